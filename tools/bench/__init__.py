@@ -1,0 +1,1 @@
+"""One module per ``antfield bench`` suite (each defines ``register(subparsers)``)."""

@@ -1,0 +1,54 @@
+"""The ``antfield`` command: one subcommand per module in ``tools/commands/``.
+
+Each module there defines ``register(subparsers)`` that adds its parser and sets
+``func(args) -> int``; ``antfield bench`` takes its suites from ``tools/bench/``
+the same way. Typed antfield errors become one line on stderr and exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import pkgutil
+import sys
+from collections.abc import Sequence
+
+from stack import __version__
+from stack.errors import AntfieldError
+
+EXIT_USAGE = 2
+
+
+def _discover(package: str) -> list[str]:
+    pkg = importlib.import_module(package)
+    return sorted(m.name for m in pkgutil.iter_modules(pkg.__path__) if not m.name.startswith("_"))
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="antfield",
+        description="Plan and drive a ground rover: IACO/IAPF navigation, a Zenoh process "
+        "graph, MCAP recording and a MAVLink bridge.",
+    )
+    parser.add_argument("--version", action="version", version=f"antfield {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name in _discover("tools.commands"):
+        importlib.import_module(f"tools.commands.{name}").register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except AntfieldError as err:
+        print(f"antfield {args.command}: error: {err}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print(f"antfield {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""One module per ``antfield`` subcommand (each defines ``register(subparsers)``)."""

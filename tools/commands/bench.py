@@ -1,0 +1,21 @@
+"""``antfield bench SUITE``: benchmarks that print ratios against a baseline run alongside."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+from typing import Any
+
+from tools.cli import _discover
+
+
+def register(sub: Any) -> None:
+    p: argparse.ArgumentParser = sub.add_parser(
+        "bench",
+        help="run a benchmark suite (planners, paper tables, movingai, sim, bus, record, mavlink)",
+        description="Benchmarks. Every suite seeds its runs, prints medians and ratios against a "
+        "baseline measured in the same run, and can write JSON.",
+    )
+    suites = p.add_subparsers(dest="suite", metavar="SUITE", required=True)
+    for name in _discover("tools.bench"):
+        importlib.import_module(f"tools.bench.{name}").register(suites)
