@@ -8,7 +8,9 @@ parameters, seeds the generator and calls it.
 from __future__ import annotations
 
 import importlib
+import secrets
 from collections.abc import Mapping
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -79,8 +81,16 @@ def run_planner(
     seed: int | None = None,
     cancel: CancelToken | None = None,
 ) -> PlanResult:
-    """Plan with the named planner; a stochastic one gets ``default_rng(seed)``."""
+    """Plan with the named planner.
+
+    A stochastic planner gets ``default_rng(seed)``; with no seed one is drawn from the
+    operating system, and either way the seed is recorded in the result.
+    """
     spec = get_planner(name)
     p = params if isinstance(params, Params) else make_params(name, params)
-    rng = np.random.default_rng(seed) if spec.stochastic else None
-    return spec.fn(grid, start, goal, params=p, rng=rng, cancel=cancel)
+    if not spec.stochastic:
+        return spec.fn(grid, start, goal, params=p, rng=None, cancel=cancel)
+    if seed is None:
+        seed = secrets.randbelow(2**31)
+    result = spec.fn(grid, start, goal, params=p, rng=np.random.default_rng(seed), cancel=cancel)
+    return replace(result, seed=seed)
