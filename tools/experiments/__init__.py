@@ -1,0 +1,1 @@
+"""The paper's experiments, reproduced on this project's seeded maps."""

@@ -1,0 +1,275 @@
+"""Table 1 of the paper: global planners on map1 (20x20, 25%) and map2 (30x30, 30%).
+
+Stochastic planners run ``runs`` times with seeds ``base_seed + i``; deterministic
+ones run once for their path and ``timing_runs`` times for their time. Every length
+is printed as a ratio to the two exact bounds: ``visibility`` (any-angle, the lower
+bound of every length) and ``centre_visibility`` (the best a path through free cell
+centres can reach, which is what node-optimised ant paths are).
+"""
+
+from __future__ import annotations
+
+import statistics
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from stack.maps.loader import load_map
+from stack.nav.grid import Cell, GridMap
+from stack.nav.interfaces import PlanResult
+from stack.nav.planners import get_planner, run_planner
+
+MAPS = {"map1": "scenarios/maps/map1.yaml", "map2": "scenarios/maps/map2.yaml"}
+STOCHASTIC = ("aco", "iaco_tac", "iaco")
+EXACT = ("astar", "dijkstra", "theta_star", "centre_visibility", "visibility")
+PAPER_PARAMS: dict[str, Any] = {
+    "iterations": 100,
+    "ants": 50,
+    "q": 1.0,
+    "alpha": 0.9,
+    "beta": 9.0,
+    "rho": 0.3,
+}
+
+# The paper's Table 1 (map, algorithm) -> min, avg, std, turning points, iterations.
+PAPER_TABLE: dict[tuple[str, str], tuple[float, float, float, float, float | None]] = {
+    ("map1", "aco"): (37.41, 37.82, 1.14, 14.10, 33.16),
+    ("map1", "iaco_tac"): (29.21, 29.21, 0.00, 8.00, 15.50),
+    ("map1", "astar"): (29.21, 29.21, 0.00, 8.00, None),
+    ("map1", "dijkstra"): (29.21, 29.21, 0.00, 10.00, None),
+    ("map1", "iaco"): (28.50, 28.52, 0.08, 6.23, 10.56),
+    ("map2", "aco"): (60.00, 70.30, 11.31, 30.66, 47.90),
+    ("map2", "iaco_tac"): (46.52, 48.20, 1.65, 20.90, 30.55),
+    ("map2", "astar"): (45.70, 45.70, 0.00, 20.00, None),
+    ("map2", "dijkstra"): (45.70, 45.70, 0.00, 21.00, None),
+    ("map2", "iaco"): (44.26, 44.96, 0.43, 15.20, 23.70),
+}
+PAPER_CLAIMS = {"length": 26.23, "turning_points": 60.00, "iterations": 73.75}
+
+
+@dataclass
+class Row:
+    """Statistics of one planner on one map."""
+
+    planner: str
+    lengths: list[float] = field(default_factory=list)
+    turns: list[int] = field(default_factory=list)
+    iterations: list[int] = field(default_factory=list)
+    times: list[float] = field(default_factory=list)
+    seeds: list[int] = field(default_factory=list)
+    best: PlanResult | None = None
+    curves: list[list[float]] = field(default_factory=list)
+
+    def add(self, r: PlanResult) -> None:
+        self.lengths.append(r.length_m)
+        self.turns.append(r.turning_points)
+        if r.iterations is not None:
+            self.iterations.append(r.iterations)
+        if r.seed is not None:
+            self.seeds.append(r.seed)
+        if r.convergence:
+            self.curves.append(list(r.convergence))
+        if self.best is None or r.length_m < self.best.length_m:
+            self.best = r
+
+    def summary(self) -> dict[str, Any]:
+        n = len(self.lengths)
+        return {
+            "planner": self.planner,
+            "runs": n,
+            "min_length_m": min(self.lengths),
+            "avg_length_m": statistics.fmean(self.lengths),
+            "std_length_m": statistics.pstdev(self.lengths) if n > 1 else 0.0,
+            "avg_turning_points": statistics.fmean(self.turns),
+            "avg_iterations": statistics.fmean(self.iterations) if self.iterations else None,
+            "avg_time_ms": statistics.fmean(self.times) * 1e3,
+            "seeds": self.seeds,
+            "lengths_m": self.lengths,
+            "turning_points": self.turns,
+            "iterations": self.iterations,
+        }
+
+
+def _params(name: str) -> dict[str, Any]:
+    fields = get_planner(name).params.model_fields
+    return {k: v for k, v in PAPER_PARAMS.items() if k in fields}
+
+
+def run_table1(
+    runs: int = 30,
+    base_seed: int = 0,
+    timing_runs: int = 5,
+    progress: Callable[[str], None] | None = None,
+    maps: dict[str, str] | None = None,
+) -> dict[str, Any]:
+    """Run every planner on every map; returns the JSON-ready results with best paths."""
+    out: dict[str, Any] = {"runs": runs, "base_seed": base_seed, "params": PAPER_PARAMS, "maps": {}}
+    for map_name, map_path in (maps or MAPS).items():
+        loaded = load_map(map_path)
+        assert loaded.start is not None and loaded.goal is not None
+        grid, start, goal = loaded.grid, loaded.start, loaded.goal
+        rows: dict[str, Row] = {}
+        for name in STOCHASTIC:
+            row = rows[name] = Row(name)
+            params = _params(name)
+            for i in range(runs):
+                r = run_planner(name, grid, start, goal, params=params, seed=base_seed + i)
+                row.add(r)
+                row.times.append(r.elapsed_s)
+                if progress:
+                    progress(f"{map_name} {name}")
+        for name in EXACT:
+            row = rows[name] = Row(name)
+            for _ in range(timing_runs):
+                r = run_planner(name, grid, start, goal)
+                row.times.append(r.elapsed_s)
+                if progress:
+                    progress(f"{map_name} {name}")
+            row.add(r)
+        out["maps"][map_name] = _map_summary(map_name, map_path, grid, start, goal, rows)
+        out["maps"][map_name]["_rows"] = rows
+        out["maps"][map_name]["_grid"] = (grid, start, goal)
+    return out
+
+
+def _map_summary(
+    map_name: str, path: str, grid: GridMap, start: Cell, goal: Cell, rows: dict[str, Row]
+) -> dict[str, Any]:
+    summaries = {name: row.summary() for name, row in rows.items()}
+    vis = summaries["visibility"]["min_length_m"]
+    cvis = summaries["centre_visibility"]["min_length_m"]
+    for s in summaries.values():
+        s["avg_over_visibility"] = s["avg_length_m"] / vis
+        s["avg_over_centre_visibility"] = s["avg_length_m"] / cvis
+    iaco, aco, astar = summaries["iaco"], summaries["aco"], summaries["astar"]
+    checks = {
+        "iaco_avg_within_2pct_of_centre_visibility": iaco["avg_length_m"] <= 1.02 * cvis,
+        "iaco_avg_below_astar": iaco["avg_length_m"] < astar["min_length_m"],
+        "iaco_std_at_most_1pct": iaco["std_length_m"] <= 0.01 * iaco["avg_length_m"],
+        "iaco_turns_at_most_astar": iaco["avg_turning_points"] <= astar["avg_turning_points"],
+    }
+    paper_ratio = {
+        "length": _reduction(PAPER_TABLE[(map_name, "iaco")][0], PAPER_TABLE[(map_name, "aco")][0]),
+        "turning_points": _reduction(
+            PAPER_TABLE[(map_name, "iaco")][3], PAPER_TABLE[(map_name, "aco")][3]
+        ),
+        "iterations": _reduction(
+            PAPER_TABLE[(map_name, "iaco")][4] or 0.0, PAPER_TABLE[(map_name, "aco")][4] or 1.0
+        ),
+    }
+    measured = {
+        "length": _reduction(iaco["min_length_m"], aco["min_length_m"]),
+        "turning_points": _reduction(iaco["avg_turning_points"], aco["avg_turning_points"]),
+        "iterations": _reduction(iaco["avg_iterations"] or 0.0, aco["avg_iterations"] or 1.0),
+    }
+    return {
+        "file": path,
+        "grid": {"rows": grid.rows, "cols": grid.cols, "density": grid.density, "name": grid.name},
+        "start": [start[1], start[0]],
+        "goal": [goal[1], goal[0]],
+        "corner_rule": rows["astar"].best.corner_rule if rows["astar"].best else "strict",
+        "planners": summaries,
+        "iaco_vs_aco_reduction_pct": {
+            "measured": measured,
+            "paper_table": paper_ratio,
+            "paper_claim": PAPER_CLAIMS,
+        },
+        "checks": checks,
+    }
+
+
+def _reduction(new: float, old: float) -> float:
+    return 100.0 * (old - new) / old if old else 0.0
+
+
+def to_markdown(results: dict[str, Any]) -> str:
+    """The Markdown table written as table1.md."""
+    lines = [
+        "# Table 1: global planners",
+        "",
+        f"{results['runs']} seeded runs per stochastic planner (seeds {results['base_seed']}.."
+        f"{results['base_seed'] + results['runs'] - 1}); parameters "
+        + ", ".join(f"{k}={v}" for k, v in results["params"].items())
+        + ". Lengths in metres, cell length 1 m.",
+        "",
+    ]
+    for map_name, m in results["maps"].items():
+        g = m["grid"]
+        lines += [
+            f"## {map_name}: {g['cols']}x{g['rows']}, {100 * g['density']:.0f}% obstacles, "
+            f"start {m['start']} goal {m['goal']} (COL,ROW), {m['corner_rule']} corner rule",
+            "",
+            "| Algorithm | Min (m) | Avg (m) | Std | Turning pts | Iterations | Time (ms) "
+            "| Avg / visibility | Avg / centre_vis | Paper min / avg / turns / iters |",
+            "|---|---|---|---|---|---|---|---|---|---|",
+        ]
+        for name, s in m["planners"].items():
+            paper = PAPER_TABLE.get((map_name, name))
+            ptxt = (
+                " / ".join("—" if v is None else f"{v:g}" for v in (paper[0], paper[1], paper[3], paper[4]))
+                if paper
+                else "—"
+            )
+            iters = f"{s['avg_iterations']:.2f}" if s["avg_iterations"] is not None else "—"
+            lines.append(
+                f"| {name} | {s['min_length_m']:.2f} | {s['avg_length_m']:.2f} | "
+                f"{s['std_length_m']:.2f} | {s['avg_turning_points']:.2f} | {iters} | "
+                f"{s['avg_time_ms']:.1f} | {s['avg_over_visibility']:.4f} | "
+                f"{s['avg_over_centre_visibility']:.4f} | {ptxt} |"
+            )
+        red = m["iaco_vs_aco_reduction_pct"]
+        lines += [
+            "",
+            "IACO against ACO (reduction, %): "
+            + "; ".join(
+                f"{k} measured {red['measured'][k]:.1f} vs paper table {red['paper_table'][k]:.1f}"
+                f" (paper's claim {red['paper_claim'][k]:.2f})"
+                for k in ("length", "turning_points", "iterations")
+            ),
+            "",
+            "Checks: "
+            + ", ".join(f"{k} {'PASS' if v else 'FAIL'}" for k, v in m["checks"].items()),
+            "",
+        ]
+    return "\n".join(lines)
+
+
+def public(results: dict[str, Any]) -> dict[str, Any]:
+    """The JSON form: drops the in-memory rows and grids."""
+    return {
+        **{k: v for k, v in results.items() if k != "maps"},
+        "maps": {
+            name: {k: v for k, v in m.items() if not k.startswith("_")}
+            for name, m in results["maps"].items()
+        },
+    }
+
+
+def write_outputs(results: dict[str, Any], out_dir: Path) -> list[Path]:
+    """table1.md, table1.json, table1_paths.png, table1_convergence.png."""
+    import json
+
+    from tools.plotting import save_convergence_png, save_maps_png
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    md, js = out_dir / "table1.md", out_dir / "table1.json"
+    md.write_text(to_markdown(results))
+    js.write_text(json.dumps(public(results), indent=1))
+    panels = []
+    curves: dict[str, dict[str, list[list[float]]]] = {}
+    refs: dict[str, dict[str, float]] = {}
+    for name, m in results["maps"].items():
+        grid, start, goal = m["_grid"]
+        rows: dict[str, Row] = m["_rows"]
+        best = [rows[p].best for p in ("aco", "iaco_tac", "astar", "iaco", "visibility")]
+        panels.append((name, grid, start, goal, [b for b in best if b is not None]))
+        curves[name] = {p: rows[p].curves for p in STOCHASTIC}
+        refs[name] = {
+            "centre_visibility": m["planners"]["centre_visibility"]["min_length_m"],
+            "astar": m["planners"]["astar"]["min_length_m"],
+        }
+    paths_png, conv_png = out_dir / "table1_paths.png", out_dir / "table1_convergence.png"
+    save_maps_png(paths_png, panels)
+    save_convergence_png(conv_png, curves, refs)
+    return [md, js, paths_png, conv_png]
