@@ -1,0 +1,139 @@
+"""A* and Dijkstra on the 8-neighbourhood (SPEC_NOTES, Baselines: exact, corner rule).
+
+Moves cost 1 (orthogonal) and sqrt2 (diagonal) times ``cell_m``; a diagonal is legal
+by the corner rule (strict: both orthogonal cells free; no_squeeze: one of them;
+cut_corners: always, as :func:`stack.nav.grid.segment_free_kernel` decides for
+adjacent centres). A* uses the octile heuristic, Dijkstra none; both return an
+optimal path. Tie-breaking, fixed: smaller f, then larger g, then earlier
+insertion; neighbours are generated N, NE, E, SE, S, SW, W, NW. The cancel token is
+checked before the search and every ``cancel_check_expansions`` expansions.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from pydantic import Field
+
+from stack.errors import NoPathFound
+from stack.nav.grid import Cell, CornerRule, GridMap, rule_code
+from stack.nav.interfaces import (
+    CancelToken,
+    Params,
+    PlannerSpec,
+    PlanResult,
+    check_endpoints,
+    make_result,
+)
+from stack.nav.planners import register
+from stack.nav.planners._search import (
+    FOUND,
+    SearchState,
+    drive,
+    grid_astar_chunk,
+    octile,
+)
+
+
+class GridSearchParams(Params):
+    """Parameters of the exact 8-neighbour searches."""
+
+    corner_rule: CornerRule = "strict"
+    cancel_check_expansions: int = Field(default=65536, gt=0)
+
+
+def _search(
+    name: str,
+    grid: GridMap,
+    start: Cell,
+    goal: Cell,
+    params: GridSearchParams,
+    cancel: CancelToken | None,
+    h_weight: float,
+) -> PlanResult:
+    t0 = time.perf_counter()
+    check_endpoints(grid, start, goal)
+    rule = params.corner_rule
+    code = rule_code(rule)
+    blocked = grid.blocked_u8
+    cols = grid.cols
+    s_id = start[0] * cols + start[1]
+    g_id = goal[0] * cols + goal[1]
+    state = SearchState.new(grid.rows * cols)
+    state.seed(s_id, h_weight * octile(start[0], start[1], goal[0], goal[1]))
+
+    def step(budget: int) -> int:
+        return int(
+            grid_astar_chunk(
+                blocked,
+                g_id,
+                code,
+                h_weight,
+                state.g,
+                state.f,
+                state.seq,
+                state.parent,
+                state.closed,
+                state.heap,
+                state.pos,
+                state.st,
+                budget,
+            )
+        )
+
+    status = drive(step, params.cancel_check_expansions, cancel, name)
+    if status != FOUND:
+        raise NoPathFound(
+            f"{name}: goal {goal[1]},{goal[0]} (COL,ROW) is unreachable from start "
+            f"{start[1]},{start[0]} under corner rule {rule!r} on map {grid.name!r} "
+            f"({state.expanded} cells searched)"
+        )
+    cells = [(i // cols, i % cols) for i in state.chain(g_id)]
+    return make_result(name, grid, cells, t0, rule, extra={"expanded": state.expanded})
+
+
+def astar(
+    grid: GridMap,
+    start: Cell,
+    goal: Cell,
+    *,
+    params: GridSearchParams | None = None,
+    rng: np.random.Generator | None = None,
+    cancel: CancelToken | None = None,
+) -> PlanResult:
+    """Optimal 8-neighbour path by A* with the octile heuristic."""
+    return _search("astar", grid, start, goal, params or GridSearchParams(), cancel, 1.0)
+
+
+def dijkstra(
+    grid: GridMap,
+    start: Cell,
+    goal: Cell,
+    *,
+    params: GridSearchParams | None = None,
+    rng: np.random.Generator | None = None,
+    cancel: CancelToken | None = None,
+) -> PlanResult:
+    """Optimal 8-neighbour path by Dijkstra (A* with a zero heuristic)."""
+    return _search("dijkstra", grid, start, goal, params or GridSearchParams(), cancel, 0.0)
+
+
+ASTAR = register(
+    PlannerSpec(
+        name="astar",
+        params=GridSearchParams,
+        fn=astar,
+        stochastic=False,
+        summary="exact 8-neighbour A*, octile heuristic, corner rule by parameter",
+    )
+)
+DIJKSTRA = register(
+    PlannerSpec(
+        name="dijkstra",
+        params=GridSearchParams,
+        fn=dijkstra,
+        stochastic=False,
+        summary="exact 8-neighbour Dijkstra, corner rule by parameter",
+    )
+)
