@@ -1,0 +1,449 @@
+"""Compiled kernels shared by the ant-colony planners (aco, iaco, iaco_tac).
+
+A colony lives on a grid of ``n`` cells (flat index ``row * cols + col``) and a move
+set of ``m`` offsets; pheromone is stored per directed edge as an ``(n, m)`` array.
+Transition rule (paper, P_ij^k):
+
+    P_ij = tau_ij^alpha * eta_ij^beta / sum_{j in A_k} tau_ij^alpha * eta_ij^beta
+
+with ``eta_ij^beta`` factored as ``eta_cell[j] * eta_move[m] * turn[prev + 1, m]``
+(each already raised to beta by the caller). A negative ``eta_cell`` marks the goal:
+it gets the largest finite heuristic among the step's candidates (SPEC_NOTES).
+
+Evaporation ``tau <- (1 - rho) tau + delta`` scales every edge alike, so pheromone is
+kept as ``tau = scale * T`` and only the deposited entries of ``T^alpha`` are
+recomputed; the common factor ``scale^alpha`` cancels in P_ij.
+
+Path lengths are kept exactly as ``a + b sqrt2 + c sqrt5`` with integer a, b, c, so
+equal lengths compare equal (the reward-penalty cases test ``L_k = L_b``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+import numpy.typing as npt
+
+from stack.errors import NoPathFound
+from stack.nav.grid import Cell, CornerRule, GridMap, segment_free_kernel
+from stack.nav.interfaces import CancelToken, PlanResult, check_cancel, make_result
+from stack.nav.path_opt import OptimiseMethod, optimise_nodes
+
+SQRT2 = math.sqrt(2.0)
+SQRT5 = math.sqrt(5.0)
+
+DEPOSIT_ANT_SYSTEM = 0
+DEPOSIT_REWARD_PENALTY = 1
+DEPOSIT_ELITIST = 2
+
+UNIT_MOVES: tuple[tuple[int, int], ...] = (
+    (-1, 0), (-1, 1), (0, 1), (1, 1), (1, 0), (1, -1), (0, -1), (-1, -1),
+)
+"""The 8 unit moves as (d_row, d_col), clockwise from north."""
+
+LONG_MOVES: tuple[tuple[int, int], ...] = tuple(
+    (dr, dc)
+    for dr in range(-2, 3)
+    for dc in range(-2, 3)
+    if max(abs(dr), abs(dc)) == 2
+)
+"""The 16 jump moves with max(|d_row|, |d_col|) = 2: lengths 2, sqrt5, 2 sqrt2."""
+
+FloatArr = npt.NDArray[np.float64]
+IntArr = npt.NDArray[np.int32]
+
+
+def move_table(moves: tuple[tuple[int, int], ...]) -> tuple[npt.NDArray[np.int64], IntArr]:
+    """Offsets (m, 2) and exact length terms (m, 3) = (a, b, c) with len = a + b sqrt2 + c sqrt5."""
+    offs = np.array(moves, dtype=np.int64).reshape(-1, 2)
+    terms = np.zeros((len(moves), 3), dtype=np.int32)
+    for i, (dr, dc) in enumerate(moves):
+        sq = dr * dr + dc * dc
+        if sq in (1, 4):
+            terms[i, 0] = math.isqrt(sq)
+        elif sq in (2, 8):
+            terms[i, 1] = 1 if sq == 2 else 2
+        elif sq == 5:
+            terms[i, 2] = 1
+        else:
+            raise ValueError(f"move {(dr, dc)} has no exact length term")
+    return offs, terms
+
+
+def move_lengths(terms: IntArr) -> FloatArr:
+    """Euclidean move lengths in cells from their exact terms."""
+    t = terms.astype(np.float64)
+    out: FloatArr = t[:, 0] + SQRT2 * t[:, 1] + SQRT5 * t[:, 2]
+    return out
+
+
+@numba.njit(cache=True, nogil=True)  # type: ignore[misc, unused-ignore]
+def neighbour_table(
+    blocked: npt.NDArray[np.uint8],
+    offsets: npt.NDArray[np.int64],
+    allowed: npt.NDArray[np.uint8],
+    rule: int,
+) -> IntArr:
+    """(n, m) flat index of the cell each move reaches, or -1 when the move is off the
+    map, not allowed, or illegal under the corner rule."""
+    rows, cols = blocked.shape
+    nm = offsets.shape[0]
+    out = np.full((rows * cols, nm), -1, dtype=np.int32)
+    for r in range(rows):
+        for c in range(cols):
+            if blocked[r, c]:
+                continue
+            for m in range(nm):
+                if not allowed[m]:
+                    continue
+                r1 = r + offsets[m, 0]
+                c1 = c + offsets[m, 1]
+                if r1 < 0 or r1 >= rows or c1 < 0 or c1 >= cols:
+                    continue
+                if segment_free_kernel(blocked, r, c, r1, c1, rule):
+                    out[r * cols + c, m] = r1 * cols + c1
+    return out
+
+
+@numba.njit(cache=True, nogil=True)  # type: ignore[misc, unused-ignore]
+def roulette(weights: FloatArr, n: int) -> int:
+    """Index drawn with probability weights[i] / sum(weights[:n]); uniform if the sum
+    underflowed or is not finite."""
+    total = 0.0
+    for i in range(n):
+        total += weights[i]
+    if not (total > 0.0) or not math.isfinite(total):
+        return min(int(np.random.random() * n), n - 1)
+    x = np.random.random() * total
+    acc = 0.0
+    for i in range(n):
+        acc += weights[i]
+        if x < acc:
+            return i
+    return n - 1
+
+
+@numba.njit(cache=True, nogil=True)  # type: ignore[misc, unused-ignore]
+def reward_penalty_deposit(lengths: FloatArr, q: float) -> FloatArr:
+    """The paper's reward-penalty increment Delta tau^k for every ant.
+
+    Over this iteration's non-deadlock ants (finite length): L_b best, L_w worst,
+    L_m mean, L_c their count. Cases: L_k = L_b -> Q/L_k (L_w + L_b)/(3 L_m) L_c;
+    L_b < L_k < L_m -> Q/L_k; L_m <= L_k < L_w -> Q/(0.5 L_k L_c); L_k = L_w ->
+    Q/(L_k L_c). An ant equal to both L_b and L_w takes the L_b case; deadlocked
+    ants (inf) get 0.
+    """
+    n = lengths.shape[0]
+    out = np.zeros(n, dtype=np.float64)
+    lb = math.inf
+    lw = -math.inf
+    total = 0.0
+    lc = 0
+    for k in range(n):
+        lk = lengths[k]
+        if math.isfinite(lk):
+            lb = min(lb, lk)
+            lw = max(lw, lk)
+            total += lk
+            lc += 1
+    if lc == 0:
+        return out
+    lm = total / lc
+    for k in range(n):
+        lk = lengths[k]
+        if not math.isfinite(lk):
+            continue
+        if lk == lb:
+            out[k] = q / lk * (lw + lb) / (3.0 * lm) * lc
+        elif lk == lw:
+            out[k] = q / (lk * lc)
+        elif lk < lm:
+            out[k] = q / lk
+        else:
+            out[k] = q / (0.5 * lk * lc)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)  # type: ignore[misc, unused-ignore]
+def _deposits(lengths: FloatArr, q: float, mode: int, elite_weight: float) -> FloatArr:
+    n = lengths.shape[0]
+    if mode == DEPOSIT_REWARD_PENALTY:
+        return reward_penalty_deposit(lengths, q)
+    out = np.zeros(n, dtype=np.float64)
+    best = -1
+    for k in range(n):
+        if math.isfinite(lengths[k]):
+            out[k] = q / lengths[k]
+            if best < 0 or lengths[k] < lengths[best]:
+                best = k
+    if mode == DEPOSIT_ELITIST and best >= 0:
+        out[best] += elite_weight * q / lengths[best]
+    return out
+
+
+@numba.njit(cache=True, nogil=True)  # type: ignore[misc, unused-ignore]
+def colony_iteration(
+    nbr: IntArr,
+    terms: IntArr,
+    tau: FloatArr,
+    tau_a: FloatArr,
+    scale: FloatArr,
+    eta_cell: FloatArr,
+    eta_move: FloatArr,
+    turn: FloatArr,
+    start: int,
+    goal: int,
+    alpha: float,
+    rho: float,
+    q: float,
+    cell_m: float,
+    deposit_mode: int,
+    elite_weight: float,
+    seed: int,
+    paths: IntArr,
+    moves: IntArr,
+    steps: IntArr,
+    lengths: FloatArr,
+    visited: npt.NDArray[np.uint8],
+) -> int:
+    """Walk every ant once (tabu list, no revisits; an ant with no legal unvisited
+    neighbour is deadlocked), evaporate, deposit, and return the iteration-best ant
+    (or -1 when every ant deadlocked).
+
+    Writes ant k's cells to ``paths[k, :steps[k] + 1]``, its moves to
+    ``moves[k, :steps[k]]`` and its length in metres to ``lengths[k]`` (inf when
+    deadlocked). ``tau`` holds T, ``tau_a`` T^alpha, ``scale[0]`` the common factor.
+    """
+    np.random.seed(seed)
+    n_ants = paths.shape[0]
+    cap = paths.shape[1] - 1
+    nm = nbr.shape[1]
+    cand = np.empty(nm, dtype=np.int64)
+    w = np.empty(nm, dtype=np.float64)
+    for k in range(n_ants):
+        cur = start
+        prev = -1
+        visited[cur] = 1
+        paths[k, 0] = cur
+        n = 0
+        ta = 0
+        tb = 0
+        tc = 0
+        reached = cur == goal
+        while not reached and n < cap:
+            nc = 0
+            goal_slot = -1
+            best_h = 0.0
+            for mi in range(nm):
+                j = nbr[cur, mi]
+                if j < 0 or visited[j]:
+                    continue
+                ec = eta_cell[j]
+                if ec < 0.0:
+                    goal_slot = nc
+                    w[nc] = 0.0
+                else:
+                    h = ec * eta_move[mi] * turn[prev + 1, mi]
+                    best_h = max(best_h, h)
+                    w[nc] = tau_a[cur, mi] * h
+                cand[nc] = mi
+                nc += 1
+            if nc == 0:
+                break
+            if goal_slot >= 0:
+                w[goal_slot] = tau_a[cur, cand[goal_slot]] * (best_h if best_h > 0.0 else 1.0)
+            mi = cand[roulette(w, nc)]
+            cur = nbr[cur, mi]
+            visited[cur] = 1
+            moves[k, n] = mi
+            n += 1
+            paths[k, n] = cur
+            ta += terms[mi, 0]
+            tb += terms[mi, 1]
+            tc += terms[mi, 2]
+            prev = mi
+            reached = cur == goal
+        steps[k] = n
+        for i in range(n + 1):
+            visited[paths[k, i]] = 0
+        if reached:
+            lengths[k] = (ta + tb * SQRT2 + tc * SQRT5) * cell_m
+        else:
+            lengths[k] = math.inf
+    delta = _deposits(lengths, q, deposit_mode, elite_weight)
+    scale[0] *= 1.0 - rho
+    s = scale[0]
+    best = -1
+    for k in range(n_ants):
+        if not math.isfinite(lengths[k]):
+            continue
+        if best < 0 or lengths[k] < lengths[best]:
+            best = k
+        if delta[k] == 0.0:
+            continue
+        add = delta[k] / s
+        for i in range(steps[k]):
+            c = paths[k, i]
+            mi = moves[k, i]
+            tau[c, mi] += add
+            tau_a[c, mi] = tau[c, mi] ** alpha
+    if s < 1e-200:
+        for c in range(tau.shape[0]):
+            for mi in range(nm):
+                tau[c, mi] *= s
+                tau_a[c, mi] = tau[c, mi] ** alpha
+        scale[0] = 1.0
+    return best
+
+
+@dataclass(frozen=True)
+class ColonyOutcome:
+    """Best raw ant path of a run, with its convergence record."""
+
+    cells: tuple[Cell, ...]
+    length_m: float
+    iterations: int
+    convergence: tuple[float, ...]
+    arrivals: int
+
+
+EtaSchedule = Callable[[int], FloatArr]
+"""Iteration K_c (1-based) -> eta_cell^beta per flat cell (negative at the goal)."""
+
+
+def run_colony(
+    grid: GridMap,
+    start: Cell,
+    goal: Cell,
+    *,
+    planner: str,
+    nbr: IntArr,
+    terms: IntArr,
+    tau0: FloatArr,
+    eta_cell: EtaSchedule,
+    eta_move: FloatArr,
+    turn: FloatArr,
+    iterations: int,
+    ants: int,
+    alpha: float,
+    rho: float,
+    q: float,
+    deposit_mode: int,
+    elite_weight: float,
+    kernel_seed: int,
+    cancel: CancelToken | None,
+) -> ColonyOutcome:
+    """Run ``iterations`` colony iterations, checking the cancel token between them.
+
+    ``iterations`` in the outcome is the 1-based iteration at which the best length
+    reached its final value; ``convergence`` the best-so-far length (m) per iteration
+    (inf before any ant arrived). Raises NoPathFound when no ant ever arrived.
+    """
+    cols = grid.cols
+    n_free = int(np.count_nonzero(~grid.occupancy))
+    s_flat = start[0] * cols + start[1]
+    g_flat = goal[0] * cols + goal[1]
+    tau = np.array(tau0, dtype=np.float64, copy=True)
+    tau_a = tau**alpha
+    scale = np.ones(1, dtype=np.float64)
+    paths = np.empty((ants, n_free + 1), dtype=np.int32)
+    moves = np.empty((ants, n_free), dtype=np.int32)
+    steps = np.zeros(ants, dtype=np.int32)
+    lengths = np.empty(ants, dtype=np.float64)
+    visited = np.zeros(grid.rows * cols, dtype=np.uint8)
+    best_len = math.inf
+    best_path: IntArr | None = None
+    best_iter = 0
+    arrivals = 0
+    curve: list[float] = []
+    for it in range(1, iterations + 1):
+        check_cancel(cancel, planner)
+        k = colony_iteration(
+            nbr, terms, tau, tau_a, scale, eta_cell(it), eta_move, turn, s_flat, g_flat,
+            alpha, rho, q, grid.cell_m, deposit_mode, elite_weight,
+            (kernel_seed * 1_000_003 + it) % (2**32), paths, moves, steps, lengths, visited,
+        )
+        if k >= 0:
+            arrivals += int(np.count_nonzero(np.isfinite(lengths)))
+            if lengths[k] < best_len:
+                best_len = float(lengths[k])
+                best_path = paths[k, : steps[k] + 1].copy()
+                best_iter = it
+        curve.append(best_len)
+    if best_path is None:
+        raise NoPathFound(
+            f"{planner}: no ant reached goal {goal[1]},{goal[0]} (COL,ROW) from start "
+            f"{start[1]},{start[0]} in {iterations} iterations of {ants} ants"
+        )
+    cells = tuple((int(f) // cols, int(f) % cols) for f in best_path)
+    return ColonyOutcome(cells, best_len, best_iter, tuple(curve), arrivals)
+
+
+def kernel_seed_from(rng: np.random.Generator | None) -> int:
+    """Seed for the compiled kernels' generator, drawn from the planner's generator."""
+    gen = rng if rng is not None else np.random.default_rng()
+    return int(gen.integers(2**31))
+
+
+def user_seed_of(rng: np.random.Generator | None) -> int | None:
+    """The integer that seeded rng's SeedSequence (what run_planner got as ``seed``),
+    or None. It reproduces the run only when the generator was fresh."""
+    if rng is None:
+        return None
+    seq = getattr(rng.bit_generator, "seed_seq", None)
+    entropy = getattr(seq, "entropy", None)
+    return entropy if isinstance(entropy, int) else None
+
+
+def colony_result(
+    planner: str,
+    grid: GridMap,
+    outcome: ColonyOutcome,
+    t0: float,
+    rule: CornerRule,
+    *,
+    optimise: OptimiseMethod | None,
+    rng: np.random.Generator | None,
+    kernel_seed: int,
+) -> PlanResult:
+    """PlanResult of a colony run: optimised (when asked) or raw best path, the raw ant
+    path in ``raw_cells``, seeds recorded."""
+    cells = (
+        optimise_nodes(grid, outcome.cells, rule, optimise) if optimise else outcome.cells
+    )
+    return make_result(
+        planner,
+        grid,
+        cells,
+        t0,
+        rule,
+        seed=user_seed_of(rng),
+        iterations=outcome.iterations,
+        convergence=outcome.convergence,
+        raw_cells=outcome.cells,
+        extra={
+            "kernel_seed": kernel_seed,
+            "arrivals": outcome.arrivals,
+            "node_optimisation": optimise or "none",
+        },
+    )
+
+
+def trivial_result(
+    planner: str, grid: GridMap, start: Cell, t0: float, rule: CornerRule,
+    rng: np.random.Generator | None,
+) -> PlanResult:
+    """The one-cell plan when start equals goal."""
+    return make_result(
+        planner, grid, (start,), t0, rule, seed=user_seed_of(rng), iterations=0,
+        raw_cells=(start,),
+    )
+
+
+def unit_turn_table(n_moves: int) -> FloatArr:
+    """A turn factor of 1 everywhere: no heading term."""
+    return np.ones((n_moves + 1, n_moves), dtype=np.float64)

@@ -1,0 +1,87 @@
+"""Classic ant system (Dorigo) on the 8-neighbourhood: the paper's ACO baseline.
+
+Transition P_ij = tau^alpha eta^beta / sum over the feasible unvisited neighbours A_k
+(tabu list, no revisits), eta_ij = 1 / d_ij; evaporation tau <- (1 - rho) tau + sum_k
+Q / L_k on the edges of every ant that reached the goal; deadlocked ants deposit
+nothing. Pheromone starts at the constant tau0 on every directed edge. Parameters
+are the paper's table (K=100, M=50, Q=1, alpha=0.9, beta=9, rho=0.3). Node
+optimisation is off by default (the paper's ACO has none) and can be enabled.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from pydantic import Field
+
+from stack.nav.grid import Cell, CornerRule, GridMap, rule_code
+from stack.nav.interfaces import CancelToken, Params, PlannerSpec, PlanResult, check_endpoints
+from stack.nav.path_opt import OptimiseMethod
+from stack.nav.planners import _ants, register
+
+NAME = "aco"
+
+
+class AcoParams(Params):
+    """Ant-system parameters (paper's Table 1 values)."""
+
+    iterations: int = Field(100, ge=1, description="K, maximum iterations")
+    ants: int = Field(50, ge=1, description="M, ants per iteration")
+    q: float = Field(1.0, gt=0, description="Q, deposit constant")
+    alpha: float = Field(0.9, ge=0, description="pheromone exponent")
+    beta: float = Field(9.0, ge=0, description="heuristic exponent")
+    rho: float = Field(0.3, gt=0, lt=1, description="evaporation rate")
+    tau0: float = Field(1.0, gt=0, description="initial pheromone on every edge")
+    corner_rule: CornerRule = "strict"
+    node_optimisation: bool = False
+    optimisation_method: OptimiseMethod = "greedy"
+
+
+def plan(
+    grid: GridMap,
+    start: Cell,
+    goal: Cell,
+    *,
+    params: AcoParams,
+    rng: np.random.Generator | None,
+    cancel: CancelToken | None,
+) -> PlanResult:
+    """One ant-system run from start to goal."""
+    t0 = time.perf_counter()
+    check_endpoints(grid, start, goal)
+    rule = params.corner_rule
+    if start == goal:
+        return _ants.trivial_result(NAME, grid, start, t0, rule, rng)
+    kseed = _ants.kernel_seed_from(rng)
+    offsets, terms = _ants.move_table(_ants.UNIT_MOVES)
+    nm = len(_ants.UNIT_MOVES)
+    nbr = _ants.neighbour_table(
+        grid.blocked_u8, offsets, np.ones(nm, dtype=np.uint8), rule_code(rule)
+    )
+    eta_move = (1.0 / _ants.move_lengths(terms)) ** params.beta
+    eta_cell = np.ones(grid.rows * grid.cols, dtype=np.float64)
+    outcome = _ants.run_colony(
+        grid, start, goal, planner=NAME, nbr=nbr, terms=terms,
+        tau0=np.full(nbr.shape, params.tau0, dtype=np.float64),
+        eta_cell=lambda _it: eta_cell, eta_move=eta_move, turn=_ants.unit_turn_table(nm),
+        iterations=params.iterations, ants=params.ants, alpha=params.alpha, rho=params.rho,
+        q=params.q, deposit_mode=_ants.DEPOSIT_ANT_SYSTEM, elite_weight=0.0,
+        kernel_seed=kseed, cancel=cancel,
+    )
+    return _ants.colony_result(
+        NAME, grid, outcome, t0, rule,
+        optimise=params.optimisation_method if params.node_optimisation else None,
+        rng=rng, kernel_seed=kseed,
+    )
+
+
+SPEC = register(
+    PlannerSpec(
+        name=NAME,
+        params=AcoParams,
+        fn=plan,
+        stochastic=True,
+        summary="classic ant system, 8-neighbourhood, eta = 1/d_ij (paper's ACO baseline)",
+    )
+)

@@ -1,0 +1,197 @@
+"""The paper's improved ant colony (IACO), each improvement switchable for ablation.
+
+On top of the ant system of :mod:`stack.nav.planners.aco` (tabu list, deadlocked ants
+deposit nothing, evaporation rho), with SPEC_NOTES' reading of each gap:
+
+1. ``extended_moves``: 24 neighbours, step lengths {1, sqrt2, 2, sqrt5, 2 sqrt2}. The
+   8 unit moves are always offered; the 16 jump moves only when their direction lies
+   in the goal quadrant R_s, from the paper's case table on start S and goal E in the
+   paper's axes (x = column, y up = -row). ``quadrant_includes_axes`` (default) counts
+   the two bounding axes as part of the quadrant; off, a move's quadrant is given by
+   the same half-open case table. Every move must pass the corner rule.
+2. ``distance_pheromone_init``: tau_ij(0) = c + 1/d(i,j), d the move length (default)
+   or, with ``pheromone_init_distance="goal"``, the distance from j to the goal
+   (clipped at 1 cell). Off: tau_ij(0) = c.
+3. ``reward_penalty``: the paper's four-case increment Delta tau^k (see
+   :func:`stack.nav.planners._ants.reward_penalty_deposit`). Off: Q / L_k.
+4. ``adaptive_heuristic``: eta_ij = 1 / d_jE^sigma, sigma = exp(-3 K_c / K), K_c the
+   1-based iteration; at the goal the largest finite candidate heuristic. Off:
+   eta_ij = 1 / d_ij.
+5. ``node_optimisation``: after the run, the best ant path is shortened by
+   :func:`stack.nav.path_opt.optimise_nodes` (``greedy``, the paper's sweep, by
+   default). The reported length is the optimised one; the raw ant path is kept in
+   ``PlanResult.raw_cells``.
+
+Pheromone is per directed edge (cell, move index).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Literal
+
+import numpy as np
+from pydantic import Field
+
+from stack.nav.grid import Cell, CornerRule, GridMap, rule_code
+from stack.nav.interfaces import CancelToken, Params, PlannerSpec, PlanResult, check_endpoints
+from stack.nav.path_opt import OptimiseMethod
+from stack.nav.planners import _ants, register
+
+NAME = "iaco"
+
+
+class IacoParams(Params):
+    """IACO parameters: the paper's table values and one switch per improvement."""
+
+    iterations: int = Field(100, ge=1, description="K, maximum iterations")
+    ants: int = Field(50, ge=1, description="M, ants per iteration")
+    q: float = Field(1.0, gt=0, description="Q, deposit constant")
+    alpha: float = Field(0.9, ge=0, description="pheromone exponent")
+    beta: float = Field(9.0, ge=0, description="heuristic exponent")
+    rho: float = Field(0.3, gt=0, lt=1, description="evaporation rate")
+    pheromone_c: float = Field(1.0, gt=0, description="c in tau_ij(0) = c + 1/d(i,j)")
+    corner_rule: CornerRule = "strict"
+    extended_moves: bool = True
+    quadrant_includes_axes: bool = True
+    distance_pheromone_init: bool = True
+    pheromone_init_distance: Literal["move", "goal"] = "move"
+    reward_penalty: bool = True
+    adaptive_heuristic: bool = True
+    node_optimisation: bool = True
+    optimisation_method: OptimiseMethod = "greedy"
+
+
+def goal_quadrant(start: Cell, goal: Cell) -> int:
+    """R_s (1..4) by the paper's case table, 0 when goal equals start.
+
+    Paper axes: E_x - S_x = goal col - start col; E_y - S_y = start row - goal row
+    (grid rows grow downward, the paper's y grows upward).
+    """
+    dx = goal[1] - start[1]
+    dy = start[0] - goal[0]
+    if dx > 0 and dy >= 0:
+        return 1
+    if dx <= 0 and dy > 0:
+        return 2
+    if dx < 0 and dy <= 0:
+        return 3
+    if dx >= 0 and dy < 0:
+        return 4
+    return 0
+
+
+def move_in_quadrant(move: Cell, quadrant: int, *, include_axes: bool = True) -> bool:
+    """True when a (d_row, d_col) move's direction lies in the paper's quadrant."""
+    if not include_axes:
+        return goal_quadrant((0, 0), move) == quadrant
+    mx, my = move[1], -move[0]
+    sx = 1 if quadrant in (1, 4) else -1
+    sy = 1 if quadrant in (1, 2) else -1
+    return quadrant != 0 and mx * sx >= 0 and my * sy >= 0
+
+
+def move_set(
+    start: Cell, goal: Cell, *, extended: bool, include_axes: bool
+) -> tuple[tuple[Cell, ...], np.ndarray]:
+    """Moves (d_row, d_col) and the 0/1 mask of those offered (SPEC_NOTES, extended moves)."""
+    if not extended:
+        return _ants.UNIT_MOVES, np.ones(len(_ants.UNIT_MOVES), dtype=np.uint8)
+    quad = goal_quadrant(start, goal)
+    moves = _ants.UNIT_MOVES + _ants.LONG_MOVES
+    mask = [1] * len(_ants.UNIT_MOVES) + [
+        int(move_in_quadrant(m, quad, include_axes=include_axes)) for m in _ants.LONG_MOVES
+    ]
+    return moves, np.array(mask, dtype=np.uint8)
+
+
+def goal_distances(grid: GridMap, goal: Cell) -> np.ndarray:
+    """Euclidean distance in cells from every flat cell to the goal."""
+    r, c = np.divmod(np.arange(grid.rows * grid.cols), grid.cols)
+    d: np.ndarray = np.hypot(r - goal[0], c - goal[1])
+    return d
+
+
+def adaptive_sigma(k_c: int, k_max: int) -> float:
+    """sigma = exp(-3 K_c / K)."""
+    return math.exp(-3.0 * k_c / k_max)
+
+
+def plan(
+    grid: GridMap,
+    start: Cell,
+    goal: Cell,
+    *,
+    params: IacoParams,
+    rng: np.random.Generator | None,
+    cancel: CancelToken | None,
+) -> PlanResult:
+    """One IACO run from start to goal."""
+    t0 = time.perf_counter()
+    check_endpoints(grid, start, goal)
+    p = params
+    rule = p.corner_rule
+    if start == goal:
+        return _ants.trivial_result(NAME, grid, start, t0, rule, rng)
+    kseed = _ants.kernel_seed_from(rng)
+    moves, allowed = move_set(
+        start, goal, extended=p.extended_moves, include_axes=p.quadrant_includes_axes
+    )
+    offsets, terms = _ants.move_table(moves)
+    nbr = _ants.neighbour_table(grid.blocked_u8, offsets, allowed, rule_code(rule))
+    step = _ants.move_lengths(terms)
+    d_goal = goal_distances(grid, goal)
+    g_flat = goal[0] * grid.cols + goal[1]
+
+    if not p.distance_pheromone_init:
+        tau0 = np.full(nbr.shape, p.pheromone_c)
+    elif p.pheromone_init_distance == "move":
+        tau0 = np.broadcast_to(p.pheromone_c + 1.0 / step, nbr.shape).copy()
+    else:
+        to = np.where(nbr >= 0, nbr, 0)
+        tau0 = p.pheromone_c + 1.0 / np.maximum(d_goal[to], 1.0)
+
+    if p.adaptive_heuristic:
+        log_d = np.log(np.maximum(d_goal, 1.0))
+        k_max = p.iterations
+
+        def eta_cell(k_c: int) -> np.ndarray:
+            e: np.ndarray = np.exp(-adaptive_sigma(k_c, k_max) * p.beta * log_d)
+            e[g_flat] = -1.0
+            return e
+
+        eta_move = np.ones(len(moves))
+    else:
+        ones = np.ones(grid.rows * grid.cols)
+
+        def eta_cell(k_c: int) -> np.ndarray:
+            return ones
+
+        eta_move = (1.0 / step) ** p.beta
+
+    outcome = _ants.run_colony(
+        grid, start, goal, planner=NAME, nbr=nbr, terms=terms, tau0=tau0,
+        eta_cell=eta_cell, eta_move=eta_move, turn=_ants.unit_turn_table(len(moves)),
+        iterations=p.iterations, ants=p.ants, alpha=p.alpha, rho=p.rho, q=p.q,
+        deposit_mode=_ants.DEPOSIT_REWARD_PENALTY if p.reward_penalty
+        else _ants.DEPOSIT_ANT_SYSTEM,
+        elite_weight=0.0, kernel_seed=kseed, cancel=cancel,
+    )
+    return _ants.colony_result(
+        NAME, grid, outcome, t0, rule,
+        optimise=p.optimisation_method if p.node_optimisation else None,
+        rng=rng, kernel_seed=kseed,
+    )
+
+
+SPEC = register(
+    PlannerSpec(
+        name=NAME,
+        params=IacoParams,
+        fn=plan,
+        stochastic=True,
+        summary="the paper's improved ACO: jump moves, distance pheromone init, "
+        "reward-penalty deposit, adaptive heuristic, node optimisation",
+    )
+)
