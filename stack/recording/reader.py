@@ -1,0 +1,443 @@
+"""Read antfield MCAP recordings: typed messages merged across files, and a tolerant scanner.
+
+``iter_messages`` is the filter vocabulary of mcap's own reader (``topics``, ``start_time``,
+``end_time``, ``log_time_order``) over one or several files, merged by log time with
+``heapq.merge`` (rosbags' AnyReader). Times are integer nanoseconds; ``start_time`` is
+inclusive and ``end_time`` exclusive, as in mcap. A complete file is read through its
+summary (chunk indexes); a file without a summary is read linearly; a truncated or corrupt
+file raises :class:`NeedsRecovery` naming the file and the byte offset.
+
+:class:`RecordScanner` walks a file record by record without trusting its summary, so that
+``info`` can say whether a file is complete and ``recover`` can keep every intact chunk.
+"""
+
+from __future__ import annotations
+
+import heapq
+import io
+import itertools
+import struct
+import zlib
+from collections.abc import Iterable, Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO
+
+from mcap.data_stream import ReadDataStream
+from mcap.exceptions import McapError
+from mcap.opcode import Opcode
+from mcap.reader import make_reader
+from mcap.records import (
+    Attachment,
+    AttachmentIndex,
+    Channel,
+    Chunk,
+    ChunkIndex,
+    DataEnd,
+    Footer,
+    Header,
+    McapRecord,
+    Message,
+    MessageIndex,
+    Metadata,
+    MetadataIndex,
+    Schema,
+    Statistics,
+    SummaryOffset,
+)
+from mcap.stream_reader import breakup_chunk
+
+from stack.errors import RecordingError
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+STATS_METADATA = "antfield.stats"
+RECORDING_METADATA = "antfield.recording"
+LATCHED_CHANNEL_KEY = "antfield.latched"
+
+_RECORD_PREFIX = 9  # opcode (1) + record length (8)
+_FOOTER_BODY = 20  # summary_start (8) + summary_offset_start (8) + summary_crc (4)
+
+
+class RecordingFileError(RecordingError):
+    """A recording file failed; names the file and, when known, the byte offset."""
+
+    def __init__(self, path: object, message: str, offset: int | None = None) -> None:
+        self.path = str(path)
+        self.offset = offset
+        where = f"{self.path} at byte {offset}" if offset is not None else self.path
+        super().__init__(f"{where}: {message}")
+
+
+class NeedsRecovery(RecordingFileError):
+    """The file is truncated or has a corrupt chunk; ``antfield recover`` can repair it."""
+
+
+@dataclass(frozen=True, slots=True)
+class RecordedMessage:
+    """One message as recorded: raw payload bytes, integer epoch nanoseconds."""
+
+    topic: str
+    schema_name: str
+    log_time_ns: int
+    publish_time_ns: int
+    data: bytes
+    message_encoding: str = "json"
+    sequence: int = 0
+
+
+# ---------------------------------------------------------------------------------------------
+# Tolerant record scanner (used by info and recover)
+# ---------------------------------------------------------------------------------------------
+
+_READERS: dict[int, type[McapRecord]] = {
+    Opcode.HEADER: Header,
+    Opcode.FOOTER: Footer,
+    Opcode.SCHEMA: Schema,
+    Opcode.CHANNEL: Channel,
+    Opcode.CHUNK: Chunk,
+    Opcode.MESSAGE_INDEX: MessageIndex,
+    Opcode.CHUNK_INDEX: ChunkIndex,
+    Opcode.ATTACHMENT: Attachment,
+    Opcode.ATTACHMENT_INDEX: AttachmentIndex,
+    Opcode.STATISTICS: Statistics,
+    Opcode.METADATA: Metadata,
+    Opcode.METADATA_INDEX: MetadataIndex,
+    Opcode.SUMMARY_OFFSET: SummaryOffset,
+    Opcode.DATA_END: DataEnd,
+}
+
+
+@dataclass(frozen=True)
+class ScannedRecord:
+    """A record outside any chunk, at byte ``offset`` of the file."""
+
+    offset: int
+    record: McapRecord
+
+
+@dataclass(frozen=True)
+class ScannedChunk:
+    """A chunk record: its inner records when intact, or why it could not be used."""
+
+    offset: int
+    index: int
+    chunk: Chunk
+    records: tuple[McapRecord, ...] | None
+    fault: str | None
+
+    @property
+    def ok(self) -> bool:
+        return self.fault is None
+
+
+def _parse_body(opcode: int, body: bytes) -> McapRecord | None:
+    """Parse one record body with mcap's record classes; None for an unknown opcode."""
+    cls = _READERS.get(opcode)
+    if cls is None:
+        return None
+    stream = ReadDataStream(io.BytesIO(body))
+    if cls is Message:
+        message: McapRecord = Message.read(stream, len(body))
+        return message
+    record: McapRecord = cls.read(stream)  # type: ignore[attr-defined]
+    return record
+
+
+def _open_chunk(chunk: Chunk) -> tuple[tuple[McapRecord, ...] | None, str | None]:
+    try:
+        records = breakup_chunk(chunk, validate_crc=True)
+    except Exception as err:  # zstd/lz4 errors, CRC mismatch, records cut inside the chunk
+        name = type(err).__name__
+        detail = str(err) or name
+        if "crc" in detail.lower():
+            return None, f"CRC mismatch ({detail})"
+        return None, f"cannot decompress or parse chunk data ({name}: {detail})"
+    return tuple(records), None
+
+
+class RecordScanner:
+    """Walk an MCAP file record by record, never raising on damage.
+
+    Iterating yields :class:`ScannedRecord` and :class:`ScannedChunk` in file order. After the
+    iteration, ``complete`` tells whether a valid footer and closing magic were found,
+    ``problem`` says what was wrong otherwise, ``end_offset`` is where reading stopped and
+    ``size`` is the file size.
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        try:
+            self._data = self.path.read_bytes()
+        except OSError as err:
+            raise RecordingFileError(path, f"cannot read: {err.strerror or err}") from err
+        self.size = len(self._data)
+        self.header: Header | None = None
+        self.footer: Footer | None = None
+        self.footer_offset: int | None = None
+        self.complete = False
+        self.problem: str | None = None
+        self.end_offset = 0
+        self.faults: list[ScannedChunk] = []
+
+    def __iter__(self) -> Iterator[ScannedRecord | ScannedChunk]:
+        data = self._data
+        if data[: len(MCAP_MAGIC)] != MCAP_MAGIC:
+            self.problem = "not an MCAP file (bad magic at byte 0)"
+            return
+        pos = len(MCAP_MAGIC)
+        chunk_index = 0
+        while True:
+            self.end_offset = pos
+            if pos + _RECORD_PREFIX > self.size:
+                self.problem = (
+                    f"truncated at byte {pos} of {self.size}: no footer or summary"
+                )
+                return
+            opcode, length = struct.unpack_from("<BQ", data, pos)
+            body_start = pos + _RECORD_PREFIX
+            if body_start + length > self.size:
+                self.problem = (
+                    f"truncated at byte {pos} of {self.size}: record "
+                    f"{_opcode_name(opcode)} needs {length} bytes, "
+                    f"{self.size - body_start} left; no footer or summary"
+                )
+                return
+            body = data[body_start : body_start + length]
+            try:
+                record = _parse_body(opcode, body)
+            except Exception as err:
+                self.problem = (
+                    f"unreadable {_opcode_name(opcode)} record at byte {pos} "
+                    f"({type(err).__name__})"
+                )
+                return
+            if record is None:  # unknown opcode: skip, as the spec asks
+                pos = body_start + length
+                continue
+            if isinstance(record, Header):
+                self.header = record
+            if isinstance(record, Chunk):
+                records, fault = _open_chunk(record)
+                scanned = ScannedChunk(pos, chunk_index, record, records, fault)
+                if fault is not None:
+                    self.faults.append(scanned)
+                chunk_index += 1
+                yield scanned
+            else:
+                yield ScannedRecord(pos, record)
+            if isinstance(record, Footer):
+                self.footer = record
+                self.footer_offset = pos
+                self._check_end(pos, body_start + length)
+                return
+            pos = body_start + length
+
+    def _check_end(self, footer_offset: int, after_footer: int) -> None:
+        self.end_offset = after_footer
+        footer = self.footer
+        assert footer is not None
+        if self._data[after_footer : after_footer + len(MCAP_MAGIC)] != MCAP_MAGIC:
+            self.problem = f"footer at byte {footer_offset} is not followed by the closing magic"
+            return
+        if footer.summary_start == 0:
+            self.problem = "no summary section (file was written without indexes)"
+            return
+        if footer.summary_crc != 0:
+            crc_end = footer_offset + _RECORD_PREFIX + _FOOTER_BODY - 4
+            actual = zlib.crc32(self._data[footer.summary_start : crc_end])
+            if actual != footer.summary_crc:
+                self.problem = (
+                    f"summary CRC mismatch (expected {footer.summary_crc:#010x}, "
+                    f"computed {actual:#010x})"
+                )
+                return
+        if self.faults:
+            first = self.faults[0]
+            self.problem = (
+                f"{len(self.faults)} corrupt chunk(s); first: chunk {first.index} at byte "
+                f"{first.offset}: {first.fault}"
+            )
+            return
+        self.complete = True
+
+
+def _opcode_name(opcode: int) -> str:
+    try:
+        return Opcode(opcode).name
+    except ValueError:
+        return f"opcode {opcode:#04x}"
+
+
+# ---------------------------------------------------------------------------------------------
+# Message iteration
+# ---------------------------------------------------------------------------------------------
+
+
+def _check_readable(path: Path, stream: IO[bytes]) -> None:
+    """Refuse a file without a valid footer and closing magic (needs recovery)."""
+    stream.seek(0, io.SEEK_END)
+    size = stream.tell()
+    tail = _RECORD_PREFIX + _FOOTER_BODY + len(MCAP_MAGIC)
+    if size < len(MCAP_MAGIC) + tail:
+        raise NeedsRecovery(path, f"only {size} bytes, no footer; run `antfield recover`", 0)
+    stream.seek(size - tail)
+    end = stream.read(tail)
+    if end[-len(MCAP_MAGIC) :] != MCAP_MAGIC or end[0] != Opcode.FOOTER:
+        raise NeedsRecovery(
+            path, "truncated: no footer at the end; run `antfield recover`", size
+        )
+    stream.seek(0)
+
+
+def _iter_one(
+    path: Path,
+    topics: Sequence[str] | None,
+    start_time: int | None,
+    end_time: int | None,
+    log_time_order: bool,
+) -> Iterator[RecordedMessage]:
+    try:
+        stream = path.open("rb")
+    except OSError as err:
+        raise RecordingFileError(path, f"cannot open: {err.strerror or err}") from err
+    with stream:
+        _check_readable(path, stream)
+        try:
+            reader = make_reader(stream, validate_crcs=True)
+            for schema, channel, message in reader.iter_messages(
+                topics=list(topics) if topics is not None else None,
+                log_time_order=log_time_order,
+                starting_at=start_time,
+                ending_before=end_time,
+            ):
+                yield RecordedMessage(
+                    topic=channel.topic,
+                    schema_name=schema.name if schema is not None else "",
+                    log_time_ns=message.log_time,
+                    publish_time_ns=message.publish_time,
+                    data=message.data,
+                    message_encoding=channel.message_encoding,
+                    sequence=message.sequence,
+                )
+        except (McapError, ValueError, struct.error, EOFError) as err:
+            raise NeedsRecovery(
+                path, f"corrupt data ({type(err).__name__}: {err}); run `antfield recover`"
+            ) from err
+
+
+def _recording_id(metadata: Iterable[Metadata]) -> str:
+    for record in metadata:
+        if record.name == RECORDING_METADATA:
+            return record.metadata.get("recording_id", "")
+    return ""
+
+
+def _file_identity(path: Path) -> tuple[str, set[str]]:
+    """The recording id of a split file and the topics its recorder marked latched."""
+    try:
+        with path.open("rb") as stream:
+            _check_readable(path, stream)
+            reader = make_reader(stream)
+            summary = reader.get_summary()
+            recording_id = _recording_id(reader.iter_metadata())
+    except OSError as err:
+        raise RecordingFileError(path, f"cannot open: {err.strerror or err}") from err
+    except (McapError, ValueError, struct.error) as err:
+        raise NeedsRecovery(path, f"unreadable summary ({err}); run `antfield recover`") from err
+    latched: set[str] = set()
+    if summary is not None:
+        latched = {
+            c.topic for c in summary.channels.values()
+            if c.metadata.get(LATCHED_CHANNEL_KEY) == "true"
+        }
+    return recording_id, latched
+
+
+def iter_messages(
+    paths: str | Path | Iterable[str | Path],
+    topics: Iterable[str] | None = None,
+    start_time: int | None = None,
+    end_time: int | None = None,
+    log_time_order: bool = True,
+    *,
+    skip_repeated_latched: bool = True,
+) -> Iterator[RecordedMessage]:
+    """Yield the messages of one or several files.
+
+    With ``log_time_order`` the files are merged by log time (ties keep file order); without,
+    files are read one after the other, each in file order. ``skip_repeated_latched`` drops
+    the copies of latched messages that the recorder re-writes at the start of each split
+    file, recognised by recording id, topic and sequence number.
+    """
+    path_list = [Path(paths)] if isinstance(paths, str | Path) else [Path(p) for p in paths]
+    topic_list = list(topics) if topics is not None else None
+    if start_time is not None and end_time is not None and end_time < start_time:
+        raise RecordingError(f"end_time {end_time} is before start_time {start_time}")
+    tagged = [
+        _tag(_file_identity(p) if skip_repeated_latched and len(path_list) > 1 else ("", set()),
+             _iter_one(p, topic_list, start_time, end_time, log_time_order))
+        for p in path_list
+    ]
+    merged: Iterator[tuple[RecordedMessage, str, bool]]
+    if log_time_order and len(tagged) > 1:
+        merged = heapq.merge(*tagged, key=lambda t: t[0].log_time_ns)
+    else:
+        merged = itertools.chain.from_iterable(tagged)
+    seen: set[tuple[str, str, int]] = set()
+    for message, recording_id, latched in merged:
+        if latched and recording_id and message.sequence != 0:
+            key = (recording_id, message.topic, message.sequence)
+            if key in seen:
+                continue
+            seen.add(key)
+        yield message
+
+
+def _tag(
+    identity: tuple[str, set[str]], messages: Iterator[RecordedMessage]
+) -> Iterator[tuple[RecordedMessage, str, bool]]:
+    recording_id, latched = identity
+    for message in messages:
+        yield message, recording_id, message.topic in latched
+
+
+def first_messages(
+    paths: str | Path | Iterable[str | Path], topics: Iterable[str] | None = None
+) -> dict[str, RecordedMessage]:
+    """The first message (by log time) of each topic."""
+    wanted = set(topics) if topics is not None else None
+    first: dict[str, RecordedMessage] = {}
+    for message in iter_messages(paths, topics=wanted):
+        first.setdefault(message.topic, message)
+        if wanted is not None and len(first) == len(wanted):
+            break
+    return first
+
+
+def latched_messages(
+    paths: str | Path | Iterable[str | Path],
+    topics: Iterable[str],
+    at_time: int | None = None,
+) -> dict[str, RecordedMessage]:
+    """The last message of each given topic logged before ``at_time`` (or in the whole file):
+    what a late joiner of a latched topic should receive first when replay starts there."""
+    last: dict[str, RecordedMessage] = {}
+    for message in iter_messages(paths, topics=list(topics), end_time=at_time):
+        last[message.topic] = message
+    return last
+
+
+def read_stats(path: str | Path) -> dict[str, dict[str, int]]:
+    """The per-topic counters the recorder wrote in the ``antfield.stats`` metadata."""
+    import json
+
+    p = Path(path)
+    with p.open("rb") as stream:
+        _check_readable(p, stream)
+        for record in make_reader(stream).iter_metadata():
+            if record.name == STATS_METADATA:
+                return {
+                    topic: {k: int(v) for k, v in json.loads(value).items()}
+                    for topic, value in record.metadata.items()
+                }
+    return {}

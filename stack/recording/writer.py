@@ -1,0 +1,564 @@
+"""Raw MCAP recorder: bus payloads in, Foxglove-readable chunked files out.
+
+``McapRecorder`` sits on mcap's ``Writer`` and works at the level the bus delivers: a topic
+string, a schema name and JSON schema bytes, a message encoding, the payload bytes exactly
+as they came off the wire, and two integer epoch-nanosecond times (``log_time`` = receive
+time, ``publish_time`` = the message's ``stamp_ns``). It registers one schema and one channel
+per topic the first time the topic is seen, refuses a topic whose schema changes, and never
+re-encodes a payload.
+
+Crash safety: the chunk in progress is closed and the file flushed whenever its oldest
+message is ``flush_interval_s`` old (checked on every write and by a small background
+thread), so a recorder killed with SIGKILL loses at most about that much. Every schema and
+channel record is also written once outside the chunks, so a corrupt chunk never takes the
+channel definitions of the others with it.
+
+Splitting by size or duration writes ``name_000.mcap``, ``name_001.mcap``, ...; each new file
+starts with the last message of every latched topic (same sequence number, marked by the
+channel metadata ``antfield.latched``) and repeats the metadata and attachments added so far.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import threading
+import time
+import uuid
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass
+from enum import StrEnum
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+from types import TracebackType
+from typing import IO, Self
+
+from mcap.data_stream import RecordBuilder
+from mcap.records import Channel, Schema
+from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, IndexType, Writer
+
+from stack.errors import RecordingError
+from stack.recording.reader import (
+    LATCHED_CHANNEL_KEY,
+    RECORDING_METADATA,
+    STATS_METADATA,
+    RecordingFileError,
+)
+
+SCHEMA_ENCODING = "jsonschema"
+MESSAGE_ENCODING = "json"
+# Foxglove treats times before this (2000-01-01) as "not a wall clock"; see TimeOffset.
+MIN_WALL_CLOCK_NS = 946_684_800 * 1_000_000_000
+_U64 = 1 << 64
+_U32 = 1 << 32
+_MESSAGE_OVERHEAD = 9 + 2 + 4 + 8 + 8  # record prefix, channel id, sequence, two times
+
+
+class SchemaChanged(RecordingFileError):
+    """A topic was offered with a schema or encoding other than the one it was registered with."""
+
+
+class RecorderFinished(RecordingError):
+    """A message, metadata or attachment was offered after ``finish()``."""
+
+
+class Compression(StrEnum):
+    ZSTD = "zstd"
+    LZ4 = "lz4"
+    NONE = "none"
+
+
+_MCAP_COMPRESSION = {
+    Compression.ZSTD: CompressionType.ZSTD,
+    Compression.LZ4: CompressionType.LZ4,
+    Compression.NONE: CompressionType.NONE,
+}
+
+
+def antfield_library() -> str:
+    """The library string written in every file header."""
+    try:
+        ours = version("antfield")
+    except PackageNotFoundError:
+        ours = "0+unknown"
+    return f"antfield/{ours}; {LIBRARY_IDENTIFIER}"
+
+
+@dataclass(frozen=True)
+class TimeOffset:
+    """Shift simulated stamps (which start near 0) onto the recording's wall-clock start.
+
+    ``TimeOffset.sim_to_wall(first_sim_ns, recorder.wall_start_ns).apply(stamp_ns)``.
+    """
+
+    offset_ns: int = 0
+
+    @classmethod
+    def sim_to_wall(cls, sim_start_ns: int, wall_start_ns: int) -> TimeOffset:
+        return cls(wall_start_ns - sim_start_ns)
+
+    @staticmethod
+    def is_wall_clock(t_ns: int) -> bool:
+        """Whether ``t_ns`` looks like an epoch time (after 2000) rather than a sim time."""
+        return t_ns >= MIN_WALL_CLOCK_NS
+
+    def apply(self, t_ns: int) -> int:
+        return t_ns + self.offset_ns
+
+
+@dataclass
+class TopicStats:
+    """Per-topic counters: messages written, dropped before writing, and failed validation."""
+
+    written: int = 0
+    dropped: int = 0
+    invalid: int = 0
+
+    def as_dict(self) -> dict[str, int]:
+        return {"written": self.written, "dropped": self.dropped, "invalid": self.invalid}
+
+
+@dataclass(frozen=True)
+class _TopicType:
+    schema_name: str
+    schema_data: bytes
+    message_encoding: str
+
+
+@dataclass(frozen=True)
+class _Latched:
+    log_time_ns: int
+    publish_time_ns: int
+    data: bytes
+    sequence: int
+
+
+@dataclass(frozen=True)
+class _Attachment:
+    name: str
+    media_type: str
+    data: bytes
+    log_time_ns: int
+    create_time_ns: int
+
+
+class _Part:
+    """One open output file."""
+
+    def __init__(self, path: Path, stream: IO[bytes], writer: Writer) -> None:
+        self.path = path
+        self.stream = stream
+        self.writer = writer
+        self.channels: dict[str, int] = {}
+        self.schemas: dict[tuple[str, bytes], int] = {}
+        self.start_log_ns: int | None = None
+        self.pending_bytes = 0
+        self.oldest_pending_mono: int | None = None
+
+
+class McapRecorder:
+    """Write raw bus messages to one MCAP file, or a split series of files.
+
+    Use as a context manager, or call :meth:`finish` (idempotent). All methods are safe to
+    call from several threads.
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        *,
+        compression: Compression | str = Compression.ZSTD,
+        chunk_size_bytes: int = 1 << 20,
+        flush_interval_s: float = 0.5,
+        max_size_bytes: int | None = None,
+        max_duration_ns: int | None = None,
+        latched_topics: Iterable[str] = (),
+        profile: str = "",
+        library: str | None = None,
+        recording_id: str | None = None,
+        overwrite: bool = False,
+        fsync: bool = False,
+        background_flush: bool = True,
+    ) -> None:
+        try:
+            self._compression = Compression(compression)
+        except ValueError as err:
+            raise RecordingError(
+                f"unknown compression {compression!r}; known: zstd, lz4, none"
+            ) from err
+        if chunk_size_bytes <= 0:
+            raise RecordingError(f"chunk_size_bytes must be positive, got {chunk_size_bytes}")
+        if not 0 < flush_interval_s <= 1.0:
+            raise RecordingError(
+                f"flush_interval_s must be in (0, 1] s for crash safety, got {flush_interval_s}"
+            )
+        if max_size_bytes is not None and max_size_bytes <= 0:
+            raise RecordingError(f"max_size_bytes must be positive, got {max_size_bytes}")
+        if max_duration_ns is not None and max_duration_ns <= 0:
+            raise RecordingError(f"max_duration_ns must be positive, got {max_duration_ns}")
+        self._base = Path(path)
+        self._split = max_size_bytes is not None or max_duration_ns is not None
+        self._chunk_size = chunk_size_bytes
+        self._flush_interval_ns = int(flush_interval_s * 1e9)
+        self._max_size = max_size_bytes
+        self._max_duration = max_duration_ns
+        self._latched_topics = frozenset(latched_topics)
+        self._profile = profile
+        self._library = library if library is not None else antfield_library()
+        self.recording_id = recording_id or uuid.uuid4().hex
+        self._overwrite = overwrite
+        self._fsync = fsync
+        self.wall_start_ns = time.time_ns()
+
+        self._lock = threading.RLock()
+        self._types: dict[str, _TopicType] = {}
+        self._stats: dict[str, TopicStats] = {}
+        self._sequence: dict[str, int] = {}
+        self._latched: dict[str, _Latched] = {}
+        self._metadata: list[tuple[str, dict[str, str]]] = []
+        self._attachments: list[_Attachment] = []
+        self._paths: list[Path] = []
+        self._finished = False
+        self._error: BaseException | None = None
+        self._part: _Part = self._open_part()
+
+        self._stop = threading.Event()
+        self._flusher: threading.Thread | None = None
+        if background_flush:
+            self._flusher = threading.Thread(
+                target=self._flush_loop, name=f"mcap-flush:{self._base.name}", daemon=True
+            )
+            self._flusher.start()
+
+    # -- context manager --------------------------------------------------------------------
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.finish()
+
+    # -- public API -------------------------------------------------------------------------
+
+    @property
+    def paths(self) -> list[Path]:
+        """Every file written so far, in order (the last one is open until finish)."""
+        with self._lock:
+            return list(self._paths)
+
+    def write_message(
+        self,
+        topic: str,
+        schema_name: str,
+        schema_data: bytes,
+        message_encoding: str,
+        data: bytes,
+        log_time_ns: int,
+        publish_time_ns: int,
+    ) -> None:
+        """Record one payload as given. Raises :class:`SchemaChanged` if ``topic`` was seen
+        with another schema name, schema or encoding."""
+        if type(log_time_ns) is not int or not 0 <= log_time_ns < _U64:
+            raise RecordingError(f"{topic}: log_time_ns must be a uint64 int, got {log_time_ns!r}")
+        if type(publish_time_ns) is not int or not 0 <= publish_time_ns < _U64:
+            raise RecordingError(
+                f"{topic}: publish_time_ns must be a uint64 int, got {publish_time_ns!r}"
+            )
+        with self._lock:
+            self._check_open()
+            topic_type = self._types.get(topic)
+            if topic_type is None:
+                topic_type = _TopicType(schema_name, bytes(schema_data), message_encoding)
+                self._types[topic] = topic_type
+            elif (
+                topic_type.schema_name != schema_name
+                or topic_type.message_encoding != message_encoding
+                or topic_type.schema_data != schema_data
+            ):
+                raise SchemaChanged(
+                    self._part.path,
+                    f"topic {topic!r} is recorded as {topic_type.schema_name!r} "
+                    f"({topic_type.message_encoding}); refusing {schema_name!r} "
+                    f"({message_encoding}) with a different schema",
+                )
+            part = self._part
+            if part.start_log_ns is not None and self._should_roll(part, log_time_ns):
+                part = self._roll(log_time_ns)
+            sequence = (self._sequence.get(topic, 0) % (_U32 - 1)) + 1
+            self._sequence[topic] = sequence
+            self._write(part, topic, data, log_time_ns, publish_time_ns, sequence)
+            self._stats_for(topic).written += 1
+            if topic in self._latched_topics:
+                self._latched[topic] = _Latched(log_time_ns, publish_time_ns, bytes(data), sequence)
+            self._maybe_flush(part)
+
+    def count_dropped(self, topic: str, n: int = 1) -> None:
+        """Count messages of ``topic`` lost before reaching the writer (queue overflow)."""
+        with self._lock:
+            self._stats_for(topic).dropped += n
+
+    def count_invalid(self, topic: str, n: int = 1) -> None:
+        """Count messages of ``topic`` that failed validation and were not written."""
+        with self._lock:
+            self._stats_for(topic).invalid += n
+
+    def stats(self) -> dict[str, TopicStats]:
+        """A copy of the per-topic counters since the recorder started (all files)."""
+        with self._lock:
+            return {t: TopicStats(s.written, s.dropped, s.invalid) for t, s in self._stats.items()}
+
+    def add_metadata(self, name: str, data: Mapping[str, str]) -> None:
+        """Add a metadata record (repeated in every later split file)."""
+        clean = {str(k): str(v) for k, v in data.items()}
+        with self._lock:
+            self._check_open()
+            self._metadata.append((name, clean))
+            self._guard(self._part, lambda: self._part.writer.add_metadata(name, clean))
+
+    def add_attachment(
+        self,
+        name: str,
+        media_type: str,
+        data: bytes,
+        *,
+        log_time_ns: int | None = None,
+        create_time_ns: int = 0,
+    ) -> None:
+        """Add an attachment, e.g. the launch file (repeated in every later split file)."""
+        attachment = _Attachment(
+            name, media_type, bytes(data),
+            log_time_ns if log_time_ns is not None else time.time_ns(), create_time_ns,
+        )
+        with self._lock:
+            self._check_open()
+            self._attachments.append(attachment)
+            self._write_attachment(self._part, attachment)
+
+    def flush(self) -> None:
+        """Close the chunk in progress and flush the file now."""
+        with self._lock:
+            self._check_open()
+            self._flush(self._part)
+
+    def finish(self) -> None:
+        """Write stats, indexes and summary, and close the file. Safe to call twice."""
+        with self._lock:
+            if self._finished:
+                return
+            self._finished = True
+        self._stop.set()
+        if self._flusher is not None:
+            self._flusher.join()
+        with self._lock:
+            self._close_part(self._part)
+            if self._error is not None:
+                raise RecordingFileError(
+                    self._part.path, f"background flush failed: {self._error}"
+                ) from self._error
+
+    # -- internals --------------------------------------------------------------------------
+
+    def _check_open(self) -> None:
+        if self._finished:
+            raise RecorderFinished(f"{self._base}: recorder is finished")
+        if self._error is not None:
+            raise RecordingFileError(
+                self._part.path, f"background flush failed: {self._error}"
+            ) from self._error
+
+    def _stats_for(self, topic: str) -> TopicStats:
+        stats = self._stats.get(topic)
+        if stats is None:
+            stats = self._stats[topic] = TopicStats()
+        return stats
+
+    def _part_path(self, index: int) -> Path:
+        if not self._split:
+            return self._base
+        return self._base.with_name(f"{self._base.stem}_{index:03d}{self._base.suffix}")
+
+    def _open_part(self) -> _Part:
+        path = self._part_path(len(self._paths))
+        if path.exists() and not self._overwrite:
+            raise RecordingFileError(path, "exists already, not overwriting")
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            stream = path.open("wb")
+        except OSError as err:
+            raise RecordingFileError(path, f"cannot create: {err.strerror or err}") from err
+        writer = Writer(
+            stream,
+            chunk_size=self._chunk_size,
+            compression=_MCAP_COMPRESSION[self._compression],
+            index_types=IndexType.ALL,
+        )
+        part = _Part(path, stream, writer)
+        self._paths.append(path)
+
+        def start() -> None:
+            writer.start(profile=self._profile, library=self._library)
+            writer.add_metadata(
+                RECORDING_METADATA,
+                {
+                    "recording_id": self.recording_id,
+                    "part": str(len(self._paths) - 1),
+                    "wall_start_ns": str(self.wall_start_ns),
+                    "library": self._library,
+                },
+            )
+            for name, data in self._metadata:
+                writer.add_metadata(name, data)
+            stream.flush()
+
+        self._guard(part, start)
+        for attachment in self._attachments:
+            self._write_attachment(part, attachment)
+        return part
+
+    def _register(self, part: _Part, topic: str) -> int:
+        topic_type = self._types[topic]
+        writer = part.writer
+        schema_id = 0
+        new_schema = False
+        encoding = SCHEMA_ENCODING if topic_type.schema_data else ""
+        if topic_type.schema_data or topic_type.schema_name:
+            key = (topic_type.schema_name, topic_type.schema_data)
+            schema_id = part.schemas.get(key, 0)
+            if not schema_id:
+                schema_id = writer.register_schema(
+                    topic_type.schema_name, encoding, topic_type.schema_data
+                )
+                part.schemas[key] = schema_id
+                new_schema = True
+        metadata = {LATCHED_CHANNEL_KEY: "true"} if topic in self._latched_topics else {}
+        channel_id = writer.register_channel(
+            topic, topic_type.message_encoding, schema_id, metadata
+        )
+        # The Writer keeps its own record buffer empty between calls and has put the schema
+        # and channel into the chunk in progress; write a copy outside the chunks too, so the
+        # definitions survive the loss of that chunk (duplicate identical records are valid).
+        builder = RecordBuilder()
+        if new_schema:
+            Schema(
+                id=schema_id, name=topic_type.schema_name, encoding=encoding,
+                data=topic_type.schema_data,
+            ).write(builder)
+        Channel(
+            id=channel_id, topic=topic, message_encoding=topic_type.message_encoding,
+            metadata=metadata, schema_id=schema_id,
+        ).write(builder)
+        part.stream.write(builder.end())  # type: ignore[no-untyped-call]
+        part.channels[topic] = channel_id
+        return channel_id
+
+    def _write(
+        self, part: _Part, topic: str, data: bytes, log_ns: int, publish_ns: int, sequence: int
+    ) -> None:
+        def do() -> None:
+            channel_id = part.channels.get(topic)
+            if channel_id is None:
+                channel_id = self._register(part, topic)
+            part.writer.add_message(
+                channel_id=channel_id, log_time=log_ns, data=data,
+                publish_time=publish_ns, sequence=sequence,
+            )
+
+        self._guard(part, do)
+        if part.start_log_ns is None:
+            part.start_log_ns = log_ns
+        part.pending_bytes += len(data) + _MESSAGE_OVERHEAD
+        if part.oldest_pending_mono is None:
+            part.oldest_pending_mono = time.monotonic_ns()
+        if part.pending_bytes > self._chunk_size:  # the Writer has just closed the chunk
+            part.pending_bytes = 0
+
+    def _write_attachment(self, part: _Part, a: _Attachment) -> None:
+        self._guard(
+            part,
+            lambda: part.writer.add_attachment(
+                create_time=a.create_time_ns, log_time=a.log_time_ns, name=a.name,
+                media_type=a.media_type, data=a.data,
+            ),
+        )
+
+    def _should_roll(self, part: _Part, log_ns: int) -> bool:
+        if (
+            self._max_duration is not None
+            and part.start_log_ns is not None
+            and log_ns - part.start_log_ns >= self._max_duration
+        ):
+            return True
+        if self._max_size is not None:
+            return part.stream.tell() + part.pending_bytes >= self._max_size
+        return False
+
+    def _roll(self, log_ns: int) -> _Part:
+        self._close_part(self._part)
+        part = self._open_part()
+        self._part = part
+        for topic in sorted(self._latched):
+            last = self._latched[topic]
+            # Re-written at the roll time so the new file's range stays tight; the original
+            # stamp and sequence number let readers of the series drop the copy.
+            self._write(part, topic, last.data, max(log_ns, last.log_time_ns),
+                        last.publish_time_ns, last.sequence)
+        return part
+
+    def _maybe_flush(self, part: _Part) -> None:
+        oldest = part.oldest_pending_mono
+        if oldest is not None and time.monotonic_ns() - oldest >= self._flush_interval_ns:
+            self._flush(part)
+
+    def _flush(self, part: _Part) -> None:
+        def do() -> None:
+            part.writer.flush()  # type: ignore[no-untyped-call]
+            if self._fsync:
+                os.fsync(part.stream.fileno())
+
+        self._guard(part, do)
+        part.pending_bytes = 0
+        part.oldest_pending_mono = None
+
+    def _flush_loop(self) -> None:
+        period_s = self._flush_interval_ns / 4e9
+        while not self._stop.wait(period_s):
+            with self._lock:
+                if self._finished:
+                    return
+                try:
+                    self._maybe_flush(self._part)
+                except RecordingError as err:
+                    self._error = err
+                    return
+
+    def _close_part(self, part: _Part) -> None:
+        stats = {t: json.dumps(s.as_dict()) for t, s in sorted(self._stats.items())}
+
+        def do() -> None:
+            part.writer.add_metadata(STATS_METADATA, stats)
+            part.writer.finish()  # type: ignore[no-untyped-call]
+            part.stream.flush()
+            if self._fsync:
+                os.fsync(part.stream.fileno())
+
+        try:
+            self._guard(part, do)
+        finally:
+            part.stream.close()
+
+    def _guard(self, part: _Part, action: Callable[[], None]) -> None:
+        try:
+            action()
+        except OSError as err:
+            offset = None
+            with contextlib.suppress(OSError, ValueError):
+                offset = part.stream.tell()
+            raise RecordingFileError(
+                part.path, f"cannot write: {err.strerror or err}", offset
+            ) from err
