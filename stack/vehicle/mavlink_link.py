@@ -1,0 +1,921 @@
+"""The MAVLink link to one vehicle: the only module in ``stack`` that imports pymavlink.
+
+A :class:`MavlinkLink` opens a connection by pymavlink URL (``udpin:HOST:PORT``,
+``udpout:HOST:PORT``, ``tcp:HOST:PORT``, ``tcpin:HOST:PORT`` or a serial device with a
+baud rate), speaks MAVLink 2 with the ``ardupilotmega`` dialect set explicitly on the
+connection (never through ``MAVLINK20`` / ``MAVLINK_DIALECT`` environment variables),
+optionally signs and verifies with a 32-byte key, and runs one receive thread that
+parses every datagram, counts and drops bad frames, tracks the vehicle's HEARTBEAT
+(link lost after ``heartbeat_timeout_s``), and sends the ground station's own
+HEARTBEAT at 1 Hz. Send helpers cover what a ground-rover bridge needs: modes, arming,
+message rates, velocity setpoints and the mission protocol. Command failures raise
+:class:`CommandRejected` / :class:`CommandTimeout` carrying the operation, the
+vehicle's result and its STATUSTEXT reason (MAVSDK's ActionError style).
+
+Listeners registered with :meth:`MavlinkLink.add_listener` run on the receive thread:
+they must not block (hand data to a queue).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import math
+import queue
+import select
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from stack.errors import VehicleError
+
+MAV_TYPE_GROUND_ROVER = 10
+ROVER_MODES: dict[str, int] = {
+    str(k): int(v) for k, v in mavutil.mode_mapping_byname(MAV_TYPE_GROUND_ROVER).items()
+}
+ROVER_MODE_NAMES: dict[int, str] = {v: k for k, v in ROVER_MODES.items()}
+
+TYPE_MASK_VELOCITY = 3527
+"""Velocity only, with the acceleration-ignore bits ArduPilot Rover requires (0x0DC7)."""
+TYPE_MASK_VELOCITY_YAW_RATE = 1479
+TYPE_MASK_POSITION = 3576
+ARM_FORCE_MAGIC = 21196.0
+
+MSG_ID: dict[str, int] = {
+    "HEARTBEAT": mavlink2.MAVLINK_MSG_ID_HEARTBEAT,
+    "SYS_STATUS": mavlink2.MAVLINK_MSG_ID_SYS_STATUS,
+    "ATTITUDE": mavlink2.MAVLINK_MSG_ID_ATTITUDE,
+    "LOCAL_POSITION_NED": mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+    "GLOBAL_POSITION_INT": mavlink2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+    "GPS_GLOBAL_ORIGIN": mavlink2.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN,
+    "HOME_POSITION": mavlink2.MAVLINK_MSG_ID_HOME_POSITION,
+    "AUTOPILOT_VERSION": mavlink2.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+    "MISSION_CURRENT": mavlink2.MAVLINK_MSG_ID_MISSION_CURRENT,
+    "POSITION_TARGET_LOCAL_NED": mavlink2.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED,
+}
+
+_MISSION_TYPES = frozenset({"MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK"})
+
+
+def _enum_name(enum: str, value: int) -> str:
+    entry = mavlink2.enums.get(enum, {}).get(value)
+    return str(entry.name) if entry is not None else f"{enum}({value})"
+
+
+def command_name(command: int) -> str:
+    """``MAV_CMD_COMPONENT_ARM_DISARM`` for 400, ``MAV_CMD(9999)`` for unknown ids."""
+    return _enum_name("MAV_CMD", command)
+
+
+def result_name(result: int) -> str:
+    """``MAV_RESULT_DENIED`` for 2."""
+    return _enum_name("MAV_RESULT", result)
+
+
+def mission_result_name(result: int) -> str:
+    return _enum_name("MAV_MISSION_RESULT", result)
+
+
+def mode_number(mode: int | str) -> int:
+    """A Rover mode by name (``"GUIDED"``) or number; unknown names raise VehicleError."""
+    if isinstance(mode, int):
+        return mode
+    try:
+        return ROVER_MODES[mode.upper()]
+    except KeyError:
+        known = ", ".join(sorted(ROVER_MODES))
+        raise VehicleError(f"unknown Rover mode {mode!r}; known: {known}") from None
+
+
+def mode_name(mode: int) -> str:
+    return ROVER_MODE_NAMES.get(mode, f"MODE({mode})")
+
+
+def signing_key_from_text(text: str) -> bytes:
+    """A 32-byte signing key from 64 hex digits, or the SHA-256 of a passphrase
+    (as MAVProxy's ``signing setup PASSPHRASE`` does)."""
+    t = text.strip()
+    if len(t) == 64:
+        with contextlib.suppress(ValueError):
+            return bytes.fromhex(t)
+    return hashlib.sha256(t.encode()).digest()
+
+
+# --- errors ----------------------------------------------------------------------------
+
+
+class CommandRejected(VehicleError):
+    """The vehicle answered a command with a result other than ACCEPTED."""
+
+    def __init__(self, operation: str, command: int, result: int, reason: str | None) -> None:
+        self.operation = operation
+        self.command = command
+        self.result = result
+        self.reason = reason
+        text = f"{operation}: vehicle answered {command_name(command)} with {result_name(result)}"
+        super().__init__(text + (f" ({reason!r})" if reason else ""))
+
+
+class CommandTimeout(VehicleError):
+    """No COMMAND_ACK arrived after all retries."""
+
+    def __init__(self, operation: str, command: int, attempts: int, timeout_s: float) -> None:
+        self.operation = operation
+        self.command = command
+        self.attempts = attempts
+        super().__init__(
+            f"{operation}: no COMMAND_ACK for {command_name(command)} after {attempts} "
+            f"attempts of {timeout_s:g} s"
+        )
+
+
+class MissionError(VehicleError):
+    """The mission protocol failed: a MISSION_ACK error or a timeout."""
+
+    def __init__(self, operation: str, message: str, result: int | None = None) -> None:
+        self.operation = operation
+        self.result = result
+        super().__init__(f"{operation}: {message}")
+
+
+class LinkTimeout(VehicleError):
+    """An expected message did not arrive in time."""
+
+
+# --- configuration and state -----------------------------------------------------------
+
+
+class LinkConfig(BaseModel):
+    """How to reach the vehicle. ``target_system`` 0 locks onto the first vehicle heard."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    url: str
+    baud: int = 115200
+    source_system: int = Field(255, ge=1, le=255)
+    source_component: int = Field(190, ge=0, le=255)
+    target_system: int = Field(1, ge=0, le=255)
+    target_component: int = Field(1, ge=0, le=255)
+    signing_key: bytes | None = None
+    allow_unsigned: bool = False
+    heartbeat_timeout_s: float = Field(3.0, gt=0)
+    gcs_heartbeat_hz: float = Field(1.0, ge=0)
+    command_timeout_s: float = Field(1.0, gt=0)
+    command_retries: int = Field(3, ge=1)
+
+    @field_validator("signing_key")
+    @classmethod
+    def _key_len(cls, v: bytes | None) -> bytes | None:
+        if v is not None and len(v) != 32:
+            raise ValueError(f"signing key must be 32 bytes, got {len(v)}")
+        return v
+
+
+@dataclass(frozen=True)
+class StatusText:
+    severity: int
+    text: str
+    t: float
+
+
+@dataclass(frozen=True)
+class RejectedCommand:
+    operation: str
+    command: str
+    result: str
+    reason: str | None
+    t: float
+
+
+@dataclass(frozen=True)
+class LinkStats:
+    rx_messages: int = 0
+    rx_bytes: int = 0
+    bad_frames: int = 0
+    unknown_messages: int = 0
+    tx_messages: int = 0
+    tx_bytes: int = 0
+    setpoints_sent: int = 0
+    link_losses: int = 0
+
+
+@dataclass(frozen=True)
+class VehicleState:
+    """A snapshot of what the link knows about the vehicle."""
+
+    url: str
+    system_id: int
+    link_ok: bool
+    heartbeat_age_s: float | None
+    mode: int | None
+    mode_name: str | None
+    armed: bool
+    system_status: int | None
+    last_statustext: StatusText | None
+    rejected_commands: tuple[RejectedCommand, ...]
+    stats: LinkStats
+
+
+@dataclass(frozen=True)
+class MissionItem:
+    """One MISSION_ITEM_INT. For global frames ``x, y`` are degrees (sent as 1e7 ints)."""
+
+    command: int = mavlink2.MAV_CMD_NAV_WAYPOINT
+    x: float = 0.0
+    y: float = 0.0
+    z: float = 0.0
+    frame: int = mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+    params: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    autocontinue: bool = True
+
+
+_GLOBAL_INT_FRAMES = frozenset(
+    {
+        mavlink2.MAV_FRAME_GLOBAL,
+        mavlink2.MAV_FRAME_GLOBAL_INT,
+        mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+        mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+        mavlink2.MAV_FRAME_GLOBAL_TERRAIN_ALT,
+        mavlink2.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT,
+    }
+)
+
+
+def _xy_to_int(frame: int, v: float) -> int:
+    return round(v * 1e7) if frame in _GLOBAL_INT_FRAMES else round(v * 1e4)
+
+
+def _xy_from_int(frame: int, v: int) -> float:
+    return v / 1e7 if frame in _GLOBAL_INT_FRAMES else v / 1e4
+
+
+RawHook = Callable[[str, bytes, float], None]
+"""``hook(direction, frame_bytes, wall_time)``: direction is ``"rx"`` or ``"tx"``."""
+Listener = Callable[[Any], None]
+
+
+def _text(raw: Any) -> str:
+    if isinstance(raw, bytes | bytearray):
+        return bytes(raw).split(b"\x00", 1)[0].decode("utf-8", "replace")
+    return str(raw).split("\x00", 1)[0]
+
+
+# --- connection ------------------------------------------------------------------------
+
+
+class _TxFile:
+    """The ``file`` a MAVLink encoder writes to: counts, hooks and forwards to the port."""
+
+    def __init__(self, link: MavlinkLink) -> None:
+        self._link = link
+
+    def write(self, buf: bytes | bytearray) -> None:
+        self._link._on_tx(bytes(buf))
+
+
+def open_connection(
+    url: str,
+    *,
+    baud: int = 115200,
+    source_system: int = 255,
+    source_component: int = 190,
+    signing_key: bytes | None = None,
+    allow_unsigned: bool = False,
+) -> Any:
+    """A pymavlink connection for ``url`` fixed to MAVLink 2 / ardupilotmega.
+
+    The connection's encoder is replaced by a MAVLink 2 ``ardupilotmega`` one with
+    robust parsing (bad bytes become BAD_DATA, never exceptions), and protocol
+    auto-detection is switched off so that pymavlink never flips its process-wide
+    dialect through ``os.environ``.
+    """
+    try:
+        conn = mavutil.mavlink_connection(
+            url,
+            baud=baud,
+            source_system=source_system,
+            source_component=source_component,
+            dialect="ardupilotmega",
+            autoreconnect=False,
+        )
+    except (OSError, ValueError) as err:
+        raise VehicleError(f"cannot open MAVLink connection {url!r}: {err}") from err
+    mav = mavlink2.MAVLink(conn, srcSystem=source_system, srcComponent=source_component)
+    mav.robust_parsing = True
+    conn.mav = mav
+    conn.WIRE_PROTOCOL_VERSION = "2.0"
+    conn.first_byte = False
+    if signing_key is not None:
+        conn.setup_signing(
+            signing_key,
+            sign_outgoing=True,
+            allow_unsigned_callback=(lambda _mav, _msgid: True) if allow_unsigned else None,
+            link_id=0,
+        )
+    return conn
+
+
+def is_datagram(conn: Any) -> bool:
+    """True for UDP connections, where every read is one whole datagram."""
+    return isinstance(conn, mavutil.mavudp)
+
+
+def read_available(conn: Any) -> bytes:
+    """One non-blocking read: a whole datagram for UDP, up to 4 KiB otherwise."""
+    data = conn.recv() if is_datagram(conn) else conn.recv(4096)
+    if isinstance(data, str):
+        return data.encode("latin-1")
+    return bytes(data)
+
+
+class FrameParser:
+    """Parses bytes into MAVLink messages, counting bad frames.
+
+    For datagram transports a frame cut off at the end of a datagram is counted as
+    bad and dropped, so that it cannot swallow the start of the next datagram.
+    """
+
+    def __init__(self, mav: Any, datagram: bool) -> None:
+        self.mav = mav
+        self.datagram = datagram
+        self.bad_frames = 0
+        self.unknown = 0
+        self.last_bad_reason = ""
+
+    def feed(self, data: bytes) -> list[Any]:
+        out: list[Any] = []
+        msgs = self.mav.parse_buffer(data) or []
+        for m in msgs:
+            t = m.get_type()
+            if t == "BAD_DATA":
+                self.bad_frames += 1
+                self.last_bad_reason = str(m.reason)
+            elif t.startswith("UNKNOWN_"):
+                self.unknown += 1
+            else:
+                out.append(m)
+        if self.datagram and self.mav.buf_len() > 0:
+            self.bad_frames += 1
+            self.last_bad_reason = "truncated frame"
+            self.mav.buf = bytearray()
+            self.mav.buf_index = 0
+            self.mav.expected_length = mavlink2.HEADER_LEN_V1 + 2
+        return out
+
+
+# --- the link --------------------------------------------------------------------------
+
+
+@dataclass
+class _Subscription:
+    types: frozenset[str]
+    q: queue.SimpleQueue[Any] = field(default_factory=queue.SimpleQueue)
+
+
+class MavlinkLink:
+    """One MAVLink connection to one vehicle, with a receive thread.
+
+    Use as a context manager, or call :meth:`start` and :meth:`close`.
+    """
+
+    def __init__(
+        self, config: LinkConfig, *, clock: Callable[[], float] = time.monotonic
+    ) -> None:
+        self.config = config
+        self._clock = clock
+        self._conn: Any = None
+        self._parser: FrameParser | None = None
+        self._tx_lock = threading.Lock()
+        self._state_lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._subs: list[_Subscription] = []
+        self._listeners: list[Listener] = []
+        self._link_listeners: list[Callable[[bool], None]] = []
+        self._raw_hooks: list[RawHook] = []
+        self._latest: dict[str, Any] = {}
+        self._latest_t: dict[str, float] = {}
+        self._statustexts: deque[StatusText] = deque(maxlen=32)
+        self._rejected: deque[RejectedCommand] = deque(maxlen=32)
+        self._target_system = config.target_system
+        self._last_hb: float | None = None
+        self._link_ok = False
+        self._mode: int | None = None
+        self._armed = False
+        self._system_status: int | None = None
+        self._rx_messages = 0
+        self._rx_bytes = 0
+        self._tx_messages = 0
+        self._tx_bytes = 0
+        self._setpoints = 0
+        self._link_losses = 0
+        self._boot = clock()
+
+    # -- lifetime ------------------------------------------------------------------------
+
+    def start(self) -> MavlinkLink:
+        if self._thread is not None:
+            return self
+        c = self.config
+        self._conn = open_connection(
+            c.url,
+            baud=c.baud,
+            source_system=c.source_system,
+            source_component=c.source_component,
+            signing_key=c.signing_key,
+            allow_unsigned=c.allow_unsigned,
+        )
+        self._conn.mav.file = _TxFile(self)
+        self._parser = FrameParser(self._conn.mav, is_datagram(self._conn))
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name=f"mavlink-rx {c.url}", daemon=True)
+        self._thread.start()
+        return self
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+            self._thread = None
+        if self._conn is not None:
+            with contextlib.suppress(OSError):
+                self._conn.close()
+            self._conn = None
+
+    def __enter__(self) -> MavlinkLink:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    @property
+    def url(self) -> str:
+        return self.config.url
+
+    @property
+    def target_system(self) -> int:
+        return self._target_system
+
+    @property
+    def local_port(self) -> int | None:
+        """The bound local port of a UDP/TCP connection (useful with port 0)."""
+        port = getattr(self._conn, "port", None)
+        if port is None or not hasattr(port, "getsockname"):
+            return None
+        return int(port.getsockname()[1])
+
+    # -- hooks ---------------------------------------------------------------------------
+
+    def add_listener(self, fn: Listener) -> None:
+        """``fn(msg)`` for every valid message, on the receive thread."""
+        self._listeners.append(fn)
+
+    def add_link_listener(self, fn: Callable[[bool], None]) -> None:
+        """``fn(link_ok)`` on every link lost / recovered transition."""
+        self._link_listeners.append(fn)
+
+    def add_raw_hook(self, fn: RawHook) -> None:
+        """``fn(direction, bytes, wall_time)`` for raw traffic in both directions."""
+        self._raw_hooks.append(fn)
+
+    @contextlib.contextmanager
+    def subscribe(self, types: Iterable[str]) -> Iterator[queue.SimpleQueue[Any]]:
+        """A queue receiving every message of ``types`` from the target while open."""
+        sub = _Subscription(frozenset(types))
+        with self._state_lock:
+            self._subs.append(sub)
+        try:
+            yield sub.q
+        finally:
+            with self._state_lock:
+                self._subs.remove(sub)
+
+    # -- receive thread ------------------------------------------------------------------
+
+    def _run(self) -> None:
+        conn = self._conn
+        assert conn is not None
+        fd = conn.fd
+        next_hb = self._clock()
+        while not self._stop.is_set():
+            now = self._clock()
+            if self.config.gcs_heartbeat_hz > 0 and now >= next_hb:
+                self._send_gcs_heartbeat()
+                next_hb = now + 1.0 / self.config.gcs_heartbeat_hz
+            self._check_link(now)
+            wait = max(0.0, min(0.05, next_hb - now))
+            try:
+                if fd is not None:
+                    ready, _, _ = select.select([fd], [], [], wait)
+                    if not ready:
+                        continue
+                else:
+                    self._stop.wait(min(wait, 0.005))
+                self._drain()
+            except (OSError, ValueError):
+                if self._stop.is_set():
+                    return
+                self._stop.wait(0.05)
+
+    def _drain(self) -> None:
+        conn = self._conn
+        parser = self._parser
+        assert conn is not None and parser is not None
+        for _ in range(256):
+            data = read_available(conn)
+            if not data:
+                return
+            wall = time.time()
+            with self._state_lock:
+                self._rx_bytes += len(data)
+            for hook in self._raw_hooks:
+                hook("rx", data, wall)
+            for msg in parser.feed(data):
+                self._dispatch(msg)
+
+    def _dispatch(self, msg: Any) -> None:
+        t = msg.get_type()
+        now = self._clock()
+        src = msg.get_srcSystem()
+        if t == "HEARTBEAT":
+            if self._target_system == 0 and msg.type not in (
+                mavlink2.MAV_TYPE_GCS,
+                mavlink2.MAV_TYPE_ONBOARD_CONTROLLER,
+                mavlink2.MAV_TYPE_GIMBAL,
+                mavlink2.MAV_TYPE_ADSB,
+            ):
+                self._target_system = src
+            if src != self._target_system or msg.get_srcComponent() != self.config.target_component:
+                return
+            with self._state_lock:
+                self._last_hb = now
+                self._mode = int(msg.custom_mode)
+                self._armed = bool(msg.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED)
+                self._system_status = int(msg.system_status)
+            self._check_link(now)
+        elif self._target_system not in (0, src):
+            return
+        with self._state_lock:
+            self._rx_messages += 1
+            self._latest[t] = msg
+            self._latest_t[t] = now
+            if t == "STATUSTEXT":
+                self._statustexts.append(StatusText(int(msg.severity), _text(msg.text), now))
+            subs = [s for s in self._subs if t in s.types]
+        for s in subs:
+            s.q.put(msg)
+        for fn in self._listeners:
+            fn(msg)
+
+    def _check_link(self, now: float) -> None:
+        with self._state_lock:
+            hb = self._last_hb
+            ok = hb is not None and now - hb <= self.config.heartbeat_timeout_s
+            changed = ok != self._link_ok
+            self._link_ok = ok
+            if changed and not ok:
+                self._link_losses += 1
+        if changed:
+            for fn in self._link_listeners:
+                fn(ok)
+
+    # -- sending -------------------------------------------------------------------------
+
+    def _on_tx(self, buf: bytes) -> None:
+        conn = self._conn
+        if conn is None:
+            return
+        conn.write(buf)
+        self._tx_messages += 1
+        self._tx_bytes += len(buf)
+        if self._raw_hooks:
+            wall = time.time()
+            for hook in self._raw_hooks:
+                hook("tx", buf, wall)
+
+    def send(self, msg: Any) -> None:
+        """Encode and send one pymavlink message (thread-safe)."""
+        if self._conn is None:
+            raise VehicleError(f"{self.url}: link is not started")
+        with self._tx_lock:
+            self._conn.mav.send(msg)
+
+    def time_boot_ms(self) -> int:
+        return int((self._clock() - self._boot) * 1000) & 0xFFFFFFFF
+
+    def _send_gcs_heartbeat(self) -> None:
+        with contextlib.suppress(OSError, VehicleError):
+            self.send(
+                mavlink2.MAVLink_heartbeat_message(
+                    mavlink2.MAV_TYPE_GCS, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0,
+                    mavlink2.MAV_STATE_ACTIVE, 3,
+                )
+            )
+
+    def _target(self) -> tuple[int, int]:
+        return self._target_system, self.config.target_component
+
+    # -- waiting -------------------------------------------------------------------------
+
+    def wait_heartbeat(self, timeout_s: float) -> None:
+        """Block until a HEARTBEAT from the target arrives; LinkTimeout names the URL."""
+        with self.subscribe({"HEARTBEAT"}) as q:
+            if self.link_ok:
+                return
+            try:
+                q.get(timeout=timeout_s)
+            except queue.Empty:
+                raise LinkTimeout(
+                    f"no HEARTBEAT from {self.url} (target system {self.config.target_system}) "
+                    f"within {timeout_s:g} s: is the vehicle running and the URL right?"
+                ) from None
+
+    def wait_message(
+        self,
+        types: Iterable[str],
+        timeout_s: float,
+        predicate: Callable[[Any], bool] | None = None,
+    ) -> Any:
+        """The next message of ``types`` (matching ``predicate``) or LinkTimeout."""
+        tset = frozenset(types)
+        deadline = self._clock() + timeout_s
+        with self.subscribe(tset) as q:
+            while True:
+                left = deadline - self._clock()
+                if left <= 0:
+                    break
+                try:
+                    m = q.get(timeout=left)
+                except queue.Empty:
+                    break
+                if predicate is None or predicate(m):
+                    return m
+        raise LinkTimeout(f"{self.url}: no {'/'.join(sorted(tset))} within {timeout_s:g} s")
+
+    def latest(self, msg_type: str) -> Any | None:
+        """The last message of a type from the target, or None."""
+        with self._state_lock:
+            return self._latest.get(msg_type)
+
+    def latest_age_s(self, msg_type: str) -> float | None:
+        with self._state_lock:
+            t = self._latest_t.get(msg_type)
+        return None if t is None else self._clock() - t
+
+    # -- commands ------------------------------------------------------------------------
+
+    def command_long(
+        self,
+        command: int,
+        params: Sequence[float] = (),
+        *,
+        operation: str | None = None,
+        timeout_s: float | None = None,
+        retries: int | None = None,
+    ) -> int:
+        """Send COMMAND_LONG and wait for its COMMAND_ACK; returns MAV_RESULT_ACCEPTED.
+
+        Retries (with the confirmation counter incremented) when no ACK arrives; raises
+        CommandRejected with the vehicle's STATUSTEXT reason or CommandTimeout.
+        """
+        op = operation or command_name(command)
+        p = [float(x) for x in params] + [0.0] * (7 - len(params))
+        tmo = self.config.command_timeout_s if timeout_s is None else timeout_s
+        tries = self.config.command_retries if retries is None else retries
+        texts: list[str] = []
+        with self.subscribe({"COMMAND_ACK", "STATUSTEXT"}) as q:
+            for attempt in range(tries):
+                ts, tc = self._target()
+                self.send(mavlink2.MAVLink_command_long_message(ts, tc, command, attempt, *p[:7]))
+                deadline = self._clock() + tmo
+                while True:
+                    left = deadline - self._clock()
+                    if left <= 0:
+                        break
+                    try:
+                        m = q.get(timeout=left)
+                    except queue.Empty:
+                        break
+                    if m.get_type() == "STATUSTEXT":
+                        texts.append(_text(m.text))
+                        continue
+                    if m.command != command:
+                        continue
+                    result = int(m.result)
+                    if result == mavlink2.MAV_RESULT_IN_PROGRESS:
+                        deadline = self._clock() + tmo
+                        continue
+                    if result == mavlink2.MAV_RESULT_ACCEPTED:
+                        return result
+                    reason = texts[-1] if texts else self._late_statustext(q)
+                    with self._state_lock:
+                        self._rejected.append(
+                            RejectedCommand(
+                                op, command_name(command), result_name(result), reason,
+                                self._clock(),
+                            )
+                        )
+                    raise CommandRejected(op, command, result, reason)
+        raise CommandTimeout(op, command, tries, tmo)
+
+    def _late_statustext(self, q: queue.SimpleQueue[Any], wait_s: float = 0.05) -> str | None:
+        """A STATUSTEXT arriving just after a denial still explains it."""
+        deadline = self._clock() + wait_s
+        while (left := deadline - self._clock()) > 0:
+            try:
+                m = q.get(timeout=left)
+            except queue.Empty:
+                return None
+            if m.get_type() == "STATUSTEXT":
+                return _text(m.text)
+        return None
+
+    def set_mode(self, mode: int | str) -> None:
+        """MAV_CMD_DO_SET_MODE with the custom-mode flag."""
+        n = mode_number(mode)
+        self.command_long(
+            mavlink2.MAV_CMD_DO_SET_MODE,
+            (mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, n),
+            operation=f"set mode {mode_name(n)}",
+        )
+
+    def arm(self, force: bool = False) -> None:
+        self.command_long(
+            mavlink2.MAV_CMD_COMPONENT_ARM_DISARM,
+            (1.0, ARM_FORCE_MAGIC if force else 0.0),
+            operation="arm",
+        )
+
+    def disarm(self, force: bool = False) -> None:
+        self.command_long(
+            mavlink2.MAV_CMD_COMPONENT_ARM_DISARM,
+            (0.0, ARM_FORCE_MAGIC if force else 0.0),
+            operation="disarm",
+        )
+
+    def set_message_interval(self, message: int | str, rate_hz: float) -> None:
+        """MAV_CMD_SET_MESSAGE_INTERVAL; ``rate_hz`` <= 0 disables the message."""
+        msg_id = MSG_ID[message] if isinstance(message, str) else message
+        interval_us = -1.0 if rate_hz <= 0 else 1e6 / rate_hz
+        self.command_long(
+            mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL,
+            (msg_id, interval_us),
+            operation=f"set interval of message {message}",
+        )
+
+    def request_message(self, message: int | str) -> None:
+        """MAV_CMD_REQUEST_MESSAGE: the vehicle sends the message once."""
+        msg_id = MSG_ID[message] if isinstance(message, str) else message
+        self.command_long(
+            mavlink2.MAV_CMD_REQUEST_MESSAGE, (msg_id,), operation=f"request message {message}"
+        )
+
+    def send_velocity_ned(
+        self, vn: float, ve: float, vd: float = 0.0, yaw_rate: float | None = None
+    ) -> None:
+        """SET_POSITION_TARGET_LOCAL_NED, MAV_FRAME_LOCAL_NED, velocity only (3527) or
+        velocity + yaw rate (1479). Fire and forget: the vehicle does not acknowledge."""
+        if not all(math.isfinite(v) for v in (vn, ve, vd)):
+            raise VehicleError(f"velocity setpoint is not finite: {(vn, ve, vd)}")
+        mask = TYPE_MASK_VELOCITY if yaw_rate is None else TYPE_MASK_VELOCITY_YAW_RATE
+        ts, tc = self._target()
+        self.send(
+            mavlink2.MAVLink_set_position_target_local_ned_message(
+                self.time_boot_ms(), ts, tc, mavlink2.MAV_FRAME_LOCAL_NED, mask,
+                0.0, 0.0, 0.0, vn, ve, vd, 0.0, 0.0, 0.0, 0.0,
+                0.0 if yaw_rate is None else yaw_rate,
+            )
+        )
+        self._setpoints += 1
+
+    # -- missions ------------------------------------------------------------------------
+
+    def upload_mission(
+        self, items: Sequence[MissionItem], *, timeout_s: float = 2.0, retries: int = 3
+    ) -> None:
+        """MISSION_COUNT, then answer MISSION_REQUEST(_INT) with MISSION_ITEM_INT until
+        MISSION_ACK. ``items[0]`` is the home slot (ArduPilot overwrites it)."""
+        op = "mission upload"
+        ts, tc = self._target()
+        count = len(items)
+        with self.subscribe(_MISSION_TYPES) as q:
+            self.send(mavlink2.MAVLink_mission_count_message(ts, tc, count, 0))
+            silent = 0
+            while True:
+                try:
+                    m = q.get(timeout=timeout_s)
+                except queue.Empty:
+                    silent += 1
+                    if silent > retries:
+                        raise MissionError(op, f"no answer from {self.url} after {retries} "
+                                           f"resends of MISSION_COUNT") from None
+                    self.send(mavlink2.MAVLink_mission_count_message(ts, tc, count, 0))
+                    continue
+                silent = 0
+                if m.get_type() == "MISSION_ACK":
+                    if int(m.type) == mavlink2.MAV_MISSION_ACCEPTED:
+                        return
+                    raise MissionError(
+                        op, f"vehicle answered {mission_result_name(int(m.type))}", int(m.type)
+                    )
+                seq = int(m.seq)
+                if not 0 <= seq < count:
+                    raise MissionError(op, f"vehicle asked for item {seq} of {count}")
+                it = items[seq]
+                self.send(
+                    mavlink2.MAVLink_mission_item_int_message(
+                        ts, tc, seq, it.frame, it.command, 0, int(it.autocontinue),
+                        *it.params, _xy_to_int(it.frame, it.x), _xy_to_int(it.frame, it.y),
+                        it.z, 0,
+                    )
+                )
+
+    def download_mission(self, *, timeout_s: float = 2.0) -> list[MissionItem]:
+        """MISSION_REQUEST_LIST, then MISSION_REQUEST_INT for each item, then MISSION_ACK."""
+        op = "mission download"
+        ts, tc = self._target()
+        with self.subscribe({"MISSION_COUNT", "MISSION_ITEM_INT"}) as q:
+            self.send(mavlink2.MAVLink_mission_request_list_message(ts, tc, 0))
+            try:
+                m = q.get(timeout=timeout_s)
+                while m.get_type() != "MISSION_COUNT":
+                    m = q.get(timeout=timeout_s)
+            except queue.Empty:
+                raise MissionError(op, f"no MISSION_COUNT from {self.url}") from None
+            items: list[MissionItem] = []
+            for seq in range(int(m.count)):
+                self.send(mavlink2.MAVLink_mission_request_int_message(ts, tc, seq, 0))
+                try:
+                    it = q.get(timeout=timeout_s)
+                    while it.get_type() != "MISSION_ITEM_INT" or int(it.seq) != seq:
+                        it = q.get(timeout=timeout_s)
+                except queue.Empty:
+                    raise MissionError(op, f"no MISSION_ITEM_INT {seq}") from None
+                fr = int(it.frame)
+                items.append(
+                    MissionItem(
+                        command=int(it.command), x=_xy_from_int(fr, int(it.x)),
+                        y=_xy_from_int(fr, int(it.y)), z=float(it.z), frame=fr,
+                        params=(float(it.param1), float(it.param2), float(it.param3),
+                                float(it.param4)),
+                        autocontinue=bool(it.autocontinue),
+                    )
+                )
+            self.send(
+                mavlink2.MAVLink_mission_ack_message(ts, tc, mavlink2.MAV_MISSION_ACCEPTED, 0)
+            )
+        return items
+
+    # -- state ---------------------------------------------------------------------------
+
+    @property
+    def link_ok(self) -> bool:
+        with self._state_lock:
+            return self._link_ok
+
+    @property
+    def bad_frames(self) -> int:
+        return 0 if self._parser is None else self._parser.bad_frames
+
+    def statustexts(self) -> tuple[StatusText, ...]:
+        with self._state_lock:
+            return tuple(self._statustexts)
+
+    def stats(self) -> LinkStats:
+        p = self._parser
+        with self._state_lock:
+            return LinkStats(
+                rx_messages=self._rx_messages,
+                rx_bytes=self._rx_bytes,
+                bad_frames=0 if p is None else p.bad_frames,
+                unknown_messages=0 if p is None else p.unknown,
+                tx_messages=self._tx_messages,
+                tx_bytes=self._tx_bytes,
+                setpoints_sent=self._setpoints,
+                link_losses=self._link_losses,
+            )
+
+    def snapshot(self) -> VehicleState:
+        stats = self.stats()
+        now = self._clock()
+        with self._state_lock:
+            return VehicleState(
+                url=self.url,
+                system_id=self._target_system,
+                link_ok=self._link_ok,
+                heartbeat_age_s=None if self._last_hb is None else now - self._last_hb,
+                mode=self._mode,
+                mode_name=None if self._mode is None else mode_name(self._mode),
+                armed=self._armed,
+                system_status=self._system_status,
+                last_statustext=self._statustexts[-1] if self._statustexts else None,
+                rejected_commands=tuple(self._rejected),
+                stats=stats,
+            )
