@@ -32,7 +32,7 @@ from PIL import Image, UnidentifiedImageError
 from pydantic import BaseModel, ConfigDict, ValidationError, field_validator, model_validator
 
 from stack.errors import ConfigError, MapFormatError
-from stack.maps._validate import validation_error
+from stack.maps._validate import validation_error, yaml_error
 from stack.nav.grid import GridMap
 
 FREE_PIXEL = 254
@@ -103,9 +103,7 @@ def parse_ros_yaml(text: str, source: object = "<string>") -> RosMapMeta:
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as err:
-        mark = getattr(err, "problem_mark", None)
-        line = mark.line + 1 if mark is not None else None
-        raise MapFormatError(source, f"invalid YAML: {err}", line) from err
+        raise yaml_error(source, err) from err
     return meta_from_dict(data, source)
 
 

@@ -46,7 +46,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, ValidationError, field_validator, model_validator
 
 from stack.errors import AntfieldError, ConfigError, MapFormatError
-from stack.maps._validate import validation_error
+from stack.maps._validate import validation_error, yaml_error
 from stack.maps.movingai import load_movingai_map
 from stack.maps.ros import load_ros_map
 from stack.nav.grid import Cell, GridMap
@@ -259,9 +259,7 @@ def load_yaml(text: str, source: object) -> Any:
     try:
         return yaml.safe_load(text)
     except yaml.YAMLError as err:
-        mark = getattr(err, "problem_mark", None)
-        line = mark.line + 1 if mark is not None else None
-        raise MapFormatError(source, f"invalid YAML: {err}", line) from err
+        raise yaml_error(source, err) from err
 
 
 def spec_from_dict(data: Any, source: object = "<string>") -> ScenarioSpec:
