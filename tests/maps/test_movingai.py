@@ -26,6 +26,7 @@ from stack.nav.grid import GridMap
 ROOT = Path(__file__).resolve().parents[2]
 ARENA = ROOT / "scenarios" / "maps" / "movingai" / "arena.map"
 
+H23 = "type octile\nheight 2\nwidth 3\nmap\n"
 SMALL = "type octile\nheight 3\nwidth 4\nmap\n.@G.\nTSWO\n....\n"
 
 
@@ -57,8 +58,8 @@ def test_round_trip(tmp_path: Path) -> None:
 @pytest.mark.parametrize(
     ("text", "match"),
     [
-        ("type octile\nheight 2\nwidth 3\nmap\n...\n..\n", r"bad\.map:6: expected 3 columns, got 2"),
-        ("type octile\nheight 2\nwidth 3\nmap\n...\n.x.\n", r":6: column 1: unknown map character 'x'"),
+        (H23 + "...\n..\n", r"bad\.map:6: expected 3 columns, got 2"),
+        (H23 + "...\n.x.\n", r":6: column 1: unknown map character 'x'"),
         ("type octile\nheight 3\nwidth 3\nmap\n...\n...\n", r"expected 3 map rows"),
         ("type tile\nheight 1\nwidth 1\nmap\n.\n", r":1: map type must be 'octile'"),
         ("type octile\nheight two\nwidth 1\nmap\n.\n", r":2: height must be an integer"),

@@ -87,7 +87,7 @@ def test_image_relative_to_yaml(tmp_path: Path) -> None:
 @pytest.mark.parametrize(
     ("text", "match"),
     [
-        ("image: m.pgm\nresolution: 0.5\norigin: [0, 0, 0.3]\n", r"origin: yaw 0.3 is not supported"),
+        (YAML.replace("0.0]", "0.3]"), r"origin: yaw 0.3 is not supported"),
         ("image: m.pgm\norigin: [0, 0, 0]\n", r"resolution: required key is missing"),
         ("image: m.pgm\nresolution: -1\norigin: [0, 0, 0]\n", r"resolution: must be a positive"),
         ("image: m.pgm\nresolution: 1\norigin: [0, 0]\n", r"origin"),
