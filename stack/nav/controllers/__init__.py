@@ -1,0 +1,135 @@
+"""Local planners, chosen by name (Nav2's controller_plugins).
+
+Each module registers a :class:`ControllerSpec`; :func:`get_controller` looks one
+up, :func:`make_params` validates parameters and :func:`make_controller` builds a
+fresh controller. Every controller follows
+:class:`~stack.nav.interfaces.LocalPlanner` and also exposes ``state``, a
+:class:`~stack.nav.controllers.checkers.ControllerState`, for the checkers.
+"""
+
+from __future__ import annotations
+
+import importlib
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+import numpy.typing as npt
+from pydantic import ValidationError
+
+from stack.errors import ConfigError, UnknownName
+from stack.nav.controllers.checkers import ControllerState
+from stack.nav.interfaces import Params, Pose2D, ScanData, Velocity
+
+
+class ScanProjector:
+    """World (x, y) of every returned beam, as ScanData.points, with the beam
+    directions cached per scan layout (one projector per controller)."""
+
+    def __init__(self) -> None:
+        self._key: tuple[int, float, float] | None = None
+        self._cos = np.zeros(0)
+        self._sin = np.zeros(0)
+
+    def __call__(self, scan: ScanData, pose: Pose2D) -> npt.NDArray[np.float64]:
+        r = np.asarray(scan.ranges, dtype=np.float64)
+        key = (r.size, float(scan.angle_min), float(scan.angle_increment))
+        if key != self._key:
+            ang = scan.angle_min + scan.angle_increment * np.arange(r.size)
+            self._key, self._cos, self._sin = key, np.cos(ang), np.sin(ang)
+        ok = np.isfinite(r) & (r < scan.range_max) & (r >= scan.range_min)
+        cy, sy = math.cos(pose.yaw), math.sin(pose.yaw)
+        ca, sa, rr = self._cos[ok], self._sin[ok], r[ok]
+        out = np.empty((rr.size, 2))
+        out[:, 0] = pose.x + rr * (cy * ca - sy * sa)
+        out[:, 1] = pose.y + rr * (sy * ca + cy * sa)
+        return out
+
+
+class Controller(Protocol):
+    """A LocalPlanner that reports its state after each command."""
+
+    state: ControllerState
+
+    def set_path(self, path_m: npt.NDArray[np.float64]) -> None: ...
+
+    def compute_command(self, pose: Pose2D, velocity: Velocity, scan: ScanData) -> Velocity: ...
+
+    def reset(self) -> None: ...
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    """Registry entry: name, parameter model, factory taking those parameters."""
+
+    name: str
+    params: type[Params]
+    factory: Callable[[Any], Controller]
+    summary: str
+
+
+_REGISTRY: dict[str, ControllerSpec] = {}
+_MODULES = ("apf", "iapf", "dwa")
+_loaded = False
+
+
+def register(spec: ControllerSpec) -> ControllerSpec:
+    """Add a controller to the registry; a name is registered once."""
+    if spec.name in _REGISTRY and _REGISTRY[spec.name] is not spec:
+        raise ConfigError(f"controller {spec.name!r} registered twice")
+    _REGISTRY[spec.name] = spec
+    return spec
+
+
+def _load() -> None:
+    global _loaded
+    if not _loaded:
+        for mod in _MODULES:
+            importlib.import_module(f"stack.nav.controllers.{mod}")
+        _loaded = True
+
+
+def controllers() -> dict[str, ControllerSpec]:
+    """Every registered controller by name."""
+    _load()
+    return dict(_REGISTRY)
+
+
+def get_controller(name: str) -> ControllerSpec:
+    """The controller called name, or UnknownName listing the known ones."""
+    _load()
+    try:
+        return _REGISTRY[name]
+    except KeyError:
+        raise UnknownName("controller", name, list(_REGISTRY)) from None
+
+
+def make_params(name: str, overrides: Mapping[str, Any] | None = None) -> Params:
+    """Validated parameters of controller name; unknown keys and bad values are ConfigError."""
+    spec = get_controller(name)
+    try:
+        return spec.params.model_validate(dict(overrides or {}))
+    except ValidationError as err:
+        problems = "; ".join(
+            f"{'.'.join(str(p) for p in e['loc']) or '(root)'}: {e['msg']}" for e in err.errors()
+        )
+        raise ConfigError(
+            f"controller {name!r} parameters: {problems} "
+            f"(known: {', '.join(spec.params.model_fields)})"
+        ) from None
+
+
+def make_controller(name: str, params: Params | Mapping[str, Any] | None = None) -> Controller:
+    """A fresh controller called name with validated parameters."""
+    spec = get_controller(name)
+    if isinstance(params, Params):
+        if not isinstance(params, spec.params):
+            raise ConfigError(
+                f"controller {name!r} takes {spec.params.__name__}, got {type(params).__name__}"
+            )
+        p = params
+    else:
+        p = make_params(name, params)
+    return spec.factory(p)

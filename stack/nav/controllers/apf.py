@@ -1,0 +1,192 @@
+"""Classic artificial potential field (paper, "For local path planning") and the
+potential-field controller shared with IAPF.
+
+Forces, for robot position P, target P_t and every scan point P_obs with
+d = d(P, P_obs) <= d0:
+
+- attractive: U_att = 1/2 eta d(P, P_t)^2, F_att = eta d(P, P_t) toward P_t;
+- repulsive: U_rep = 1/2 omega (1/d - 1/d0)^2, F_rep = -grad U_rep
+  = omega (1/d - 1/d0) (1/d^2) along (P - P_obs)/d, summed over the points.
+
+Modes (SPEC_NOTES, Local baselines): ``final_goal`` (default) steers to the last
+path node only, the classic APF that Table 2 expects to stall in a U trap;
+``subgoals`` steers along the path nodes through
+:class:`~stack.nav.controllers.subgoals.SubgoalManager` (ACO-APF; escape
+sub-goals off by default, as the baseline has none).
+
+The force becomes a unicycle command: heading = force direction, yaw rate
+``heading_gain`` times the heading error clipped to ``max_yaw_rate_rps``, speed
+min(max_speed_mps, step_m / control_period_s) (the paper's step L per control
+period) times max(cos(error), 0), slowed to ``goal_slowdown_gain`` times the
+distance inside ``goal_slowdown_m`` of the final goal. ``holonomic`` sends the
+force direction as (vx, vy) in the body frame instead. Time is the number of
+calls times ``control_period_s`` (the node owns the rate).
+
+The controller reports :class:`~stack.nav.controllers.checkers.ControllerState`;
+``stalled`` is true when the net force is below ``stall_force_ratio`` of the
+attraction, or the unit forces of the last ``oscillation_window`` calls average
+to less than ``oscillation_threshold`` (the field flips back and forth).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+import numpy as np
+import numpy.typing as npt
+from pydantic import Field
+
+from stack.nav.controllers import ControllerSpec, ScanProjector, register
+from stack.nav.controllers.checkers import ControllerState
+from stack.nav.controllers.subgoals import SubgoalManager, SubgoalParams
+from stack.nav.interfaces import Params, Pose2D, ScanData, Velocity, wrap_angle
+
+Points = npt.NDArray[np.float64]
+Mode = Literal["final_goal", "subgoals"]
+
+_MIN_DIST_M = 1e-3
+
+
+def attractive_force(p: Points, target: Points, eta: float) -> Points:
+    """F_att = eta d(P, P_t), pointing from P to the target (negative gradient of U_att)."""
+    return np.asarray(eta * (target - p), dtype=np.float64)
+
+
+def _obstacle_terms(p: Points, obstacles: Points, d0: float) -> tuple[Points, Points, Points]:
+    """For points within d0: unit vectors away from them, their distance d, 1/d - 1/d0."""
+    dx = p[0] - obstacles[:, 0]
+    dy = p[1] - obstacles[:, 1]
+    d = np.sqrt(dx * dx + dy * dy)
+    keep = np.flatnonzero(d <= d0)
+    d = np.maximum(d[keep], _MIN_DIST_M)
+    away = np.empty((keep.size, 2))
+    away[:, 0] = dx[keep] / d
+    away[:, 1] = dy[keep] / d
+    return away, d, 1.0 / d - 1.0 / d0
+
+
+def classic_repulsive_force(p: Points, obstacles: Points, omega: float, d0: float) -> Points:
+    """F_rep = sum omega (1/d - 1/d0) / d^2 away from each point within d0 (-grad U_rep)."""
+    if obstacles.shape[0] == 0:
+        return np.zeros(2)
+    away, d, k = _obstacle_terms(p, obstacles, d0)
+    return np.asarray((omega * k / (d * d)) @ away, dtype=np.float64)
+
+
+class FieldParams(Params):
+    """Parameters shared by APF and IAPF; the paper's d0, L, eta, omega as defaults."""
+
+    mode: Mode = "subgoals"
+    influence_range_m: float = Field(default=1.2, gt=0.0)
+    step_m: float = Field(default=0.1, gt=0.0)
+    attractive_gain: float = Field(default=5.0, ge=0.0)
+    repulsive_gain: float = Field(default=15.0, ge=0.0)
+    max_speed_mps: float = Field(default=0.5, gt=0.0)
+    max_yaw_rate_rps: float = Field(default=1.5, gt=0.0)
+    heading_gain: float = Field(default=2.0, gt=0.0)
+    goal_slowdown_m: float = Field(default=0.5, ge=0.0)
+    goal_slowdown_gain: float = Field(default=1.0, gt=0.0)
+    holonomic: bool = False
+    control_period_s: float = Field(default=0.1, gt=0.0)
+    stall_force_ratio: float = Field(default=0.05, ge=0.0)
+    oscillation_window: int = Field(default=20, ge=2, le=1000)
+    oscillation_threshold: float = Field(default=0.3, ge=0.0, le=1.0)
+    subgoals: SubgoalParams = Field(default_factory=SubgoalParams)
+
+
+class ApfParams(FieldParams):
+    """Classic APF: toward the final goal by default, no escape sub-goals."""
+
+    mode: Mode = "final_goal"
+    subgoals: SubgoalParams = Field(default_factory=lambda: SubgoalParams(escape=False))
+
+
+class PotentialFieldController:
+    """A LocalPlanner steering along a potential field; subclasses give the repulsion."""
+
+    name = "apf"
+
+    def __init__(self, params: FieldParams | None = None) -> None:
+        self.params = params or ApfParams()
+        self.subgoals = SubgoalManager(self.params.subgoals)
+        self._project = ScanProjector()
+        self._unit_hist = np.zeros((self.params.oscillation_window, 2))
+        self.reset()
+
+    # --- LocalPlanner ----------------------------------------------------------------------
+    def set_path(self, path_m: npt.NDArray[np.float64]) -> None:
+        path = np.asarray(path_m, dtype=np.float64).reshape(-1, 2)
+        self.subgoals.set_path(path[-1:] if self.params.mode == "final_goal" else path)
+        self.reset()
+
+    def reset(self) -> None:
+        self.subgoals.reset()
+        self._calls = 0
+        self._unit_hist[:] = 0.0
+        self._unit_sum = np.zeros(2)
+        self.state = ControllerState()
+        self.last_force: Points = np.zeros(2)
+
+    def compute_command(self, pose: Pose2D, velocity: Velocity, scan: ScanData) -> Velocity:
+        """One command from the field at the pose, obstacles from the scan."""
+        p = np.array([pose.x, pose.y])
+        obstacles = self._project(scan, pose)
+        t = self._calls * self.params.control_period_s
+        self._calls += 1
+        target = self.subgoals.update(p, t, obstacles)
+        f_att = attractive_force(p, target, self.params.attractive_gain)
+        force = f_att + self.repulsion(p, target, obstacles)
+        self.last_force = force
+        self.state = ControllerState(
+            target=(float(target[0]), float(target[1])),
+            target_index=-1 if self.subgoals.escape_point is not None else self.subgoals.index,
+            force_norm=math.hypot(float(force[0]), float(force[1])),
+            stalled=self._stalled(force, f_att),
+            escapes=self.subgoals.escapes,
+        )
+        goal = self.subgoals.goal
+        return self._command(pose, force, math.hypot(goal[0] - pose.x, goal[1] - pose.y))
+
+    # --- field -----------------------------------------------------------------------------
+    def repulsion(self, p: Points, target: Points, obstacles: Points) -> Points:
+        """Classic F_rep (the target does not enter)."""
+        pr = self.params
+        return classic_repulsive_force(p, obstacles, pr.repulsive_gain, pr.influence_range_m)
+
+    def _stalled(self, force: Points, f_att: Points) -> bool:
+        pr = self.params
+        norm = math.hypot(float(force[0]), float(force[1]))
+        k = self._calls % pr.oscillation_window
+        unit = force / norm if norm > 0.0 else np.zeros(2)
+        self._unit_sum += unit - self._unit_hist[k]
+        self._unit_hist[k] = unit
+        weak = norm <= pr.stall_force_ratio * math.hypot(float(f_att[0]), float(f_att[1]))
+        if self._calls < pr.oscillation_window:
+            return weak
+        mean = math.hypot(float(self._unit_sum[0]), float(self._unit_sum[1])) / len(self._unit_hist)
+        return weak or mean < pr.oscillation_threshold
+
+    def _command(self, pose: Pose2D, force: Points, goal_dist: float) -> Velocity:
+        pr = self.params
+        if not (force[0] or force[1]):
+            return Velocity()
+        speed = min(pr.max_speed_mps, pr.step_m / pr.control_period_s)
+        if goal_dist < pr.goal_slowdown_m:
+            speed = min(speed, pr.goal_slowdown_gain * goal_dist)
+        heading = math.atan2(float(force[1]), float(force[0]))
+        err = wrap_angle(heading - pose.yaw)
+        wz = max(-pr.max_yaw_rate_rps, min(pr.max_yaw_rate_rps, pr.heading_gain * err))
+        if pr.holonomic:
+            return Velocity(vx=speed * math.cos(err), vy=speed * math.sin(err), wz=wz)
+        return Velocity(vx=speed * max(math.cos(err), 0.0), wz=wz)
+
+
+register(
+    ControllerSpec(
+        name="apf",
+        params=ApfParams,
+        factory=PotentialFieldController,
+        summary="classic artificial potential field (final goal, or sub-goals = ACO-APF)",
+    )
+)

@@ -1,0 +1,91 @@
+"""Improved artificial potential field with sub-goals (paper, "Our IAPF"; SPEC_NOTES, IAPF).
+
+For robot position P, current sub-goal P_stp (a node of the global path, see
+:mod:`stack.nav.controllers.subgoals`), and every scan point P_obs with
+d = d(P, P_obs) <= d0:
+
+    U_rep'(P) = 1/2 omega (1/d - 1/d0)^2 d^m(P, P_stp)
+    F_rep1    = omega (1/d - 1/d0) (1/d^2) d^m(P, P_stp)        away from P_obs
+    F_rep2    = m/2 omega (1/d - 1/d0)^2 d^(m-1)(P, P_stp)       toward P_stp
+    F_att     = eta d(P, P_stp)                                  toward P_stp
+
+F_rep1 + F_rep2 = -grad U_rep'. Because F_rep1 vanishes as d(P, P_stp) -> 0 while
+F_att does not, attraction dominates near the goal even with an obstacle beside it
+(target inaccessibility). Defaults: d0 = 1.2 m, L = 0.1 m, eta = 5, omega = 15,
+m = 2 (SPEC_NOTES). The controller is the potential-field controller of
+:mod:`stack.nav.controllers.apf` with this repulsion; mode ``subgoals`` (default)
+with escape sub-goals on, ``final_goal`` uses the goal as the only sub-goal.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from pydantic import Field
+
+from stack.nav.controllers import ControllerSpec, register
+from stack.nav.controllers.apf import (
+    FieldParams,
+    Mode,
+    Points,
+    PotentialFieldController,
+    _obstacle_terms,
+)
+
+
+def improved_repulsive_forces(
+    p: Points, obstacles: Points, target: Points, omega: float, d0: float, m: float
+) -> tuple[Points, Points]:
+    """(F_rep1, F_rep2) summed over the points within d0, per the paper's U_rep'."""
+    if obstacles.shape[0] == 0:
+        return np.zeros(2), np.zeros(2)
+    away, d, k = _obstacle_terms(p, obstacles, d0)
+    if d.size == 0:
+        return np.zeros(2), np.zeros(2)
+    to_goal = target - p
+    d_stp = math.hypot(float(to_goal[0]), float(to_goal[1]))
+    rep1 = (omega * d_stp**m) * ((k / (d * d)) @ away)
+    if d_stp == 0.0:
+        return np.asarray(rep1, dtype=np.float64), np.zeros(2)
+    rep2 = 0.5 * m * omega * d_stp ** (m - 1.0) * float((k * k).sum()) * (to_goal / d_stp)
+    return np.asarray(rep1, dtype=np.float64), np.asarray(rep2, dtype=np.float64)
+
+
+class IapfParams(FieldParams):
+    """IAPF parameters: the shared field settings plus the goal-distance exponent m."""
+
+    mode: Mode = "subgoals"
+    goal_distance_exponent: float = Field(default=2.0, ge=0.0)
+
+
+class IapfController(PotentialFieldController):
+    """IAPF: F_att + F_rep1 + F_rep2 toward the current sub-goal."""
+
+    name = "iapf"
+    params: IapfParams
+
+    def __init__(self, params: IapfParams | None = None) -> None:
+        super().__init__(params or IapfParams())
+
+    def repulsion(self, p: Points, target: Points, obstacles: Points) -> Points:
+        pr = self.params
+        rep1, rep2 = improved_repulsive_forces(
+            p,
+            obstacles,
+            target,
+            pr.repulsive_gain,
+            pr.influence_range_m,
+            pr.goal_distance_exponent,
+        )
+        return rep1 + rep2
+
+
+register(
+    ControllerSpec(
+        name="iapf",
+        params=IapfParams,
+        factory=IapfController,
+        summary="the paper's improved potential field along global-path sub-goals",
+    )
+)
