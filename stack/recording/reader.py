@@ -16,6 +16,7 @@ from __future__ import annotations
 import heapq
 import io
 import itertools
+import mmap
 import struct
 import zlib
 from collections.abc import Iterable, Iterator, Sequence
@@ -167,10 +168,10 @@ class RecordScanner:
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
         try:
-            self._data = self.path.read_bytes()
+            self.size = self.path.stat().st_size
         except OSError as err:
             raise RecordingFileError(path, f"cannot read: {err.strerror or err}") from err
-        self.size = len(self._data)
+        self._data: bytes | mmap.mmap = b""
         self.header: Header | None = None
         self.footer: Footer | None = None
         self.footer_offset: int | None = None
@@ -180,7 +181,27 @@ class RecordScanner:
         self.faults: list[ScannedChunk] = []
 
     def __iter__(self) -> Iterator[ScannedRecord | ScannedChunk]:
-        data = self._data
+        self.header = self.footer = None
+        self.footer_offset = None
+        self.complete = False
+        self.problem = None
+        self.faults = []
+        try:
+            stream = self.path.open("rb")
+        except OSError as err:
+            raise RecordingFileError(self.path, f"cannot read: {err.strerror or err}") from err
+        with stream:
+            if self.size == 0:
+                self.problem = "empty file"
+                return
+            with mmap.mmap(stream.fileno(), 0, access=mmap.ACCESS_READ) as mapped:
+                self._data = mapped
+                try:
+                    yield from self._walk(mapped)
+                finally:
+                    self._data = b""
+
+    def _walk(self, data: mmap.mmap) -> Iterator[ScannedRecord | ScannedChunk]:
         if data[: len(MCAP_MAGIC)] != MCAP_MAGIC:
             self.problem = "not an MCAP file (bad magic at byte 0)"
             return
