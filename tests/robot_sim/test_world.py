@@ -22,12 +22,16 @@ def _grid(rows: int = 6, cols: int = 6, blocked: tuple[tuple[int, int], ...] = (
 
 
 def _mover(mode: str = "pingpong", **kw: object) -> MovingObstacle:
+    return _mover_from({"mode": mode, **kw})
+
+
+def _mover_from(kw: dict[str, object]) -> MovingObstacle:
     args: dict[str, object] = {
         "id": "a",
         "radius_m": 0.3,
         "waypoints": ((0.0, 0.0), (2.0, 0.0), (2.0, 1.0)),
         "speed_m_s": 1.0,
-        "mode": mode,
+        "mode": "pingpong",
     }
     args.update(kw)
     return MovingObstacle.model_validate(args)
@@ -137,7 +141,8 @@ def test_clearance_next_to_a_wall_and_a_corner() -> None:
 
 def test_clearance_to_border_and_outside() -> None:
     w = World(_grid())
-    assert w.nearest((0.3, 3.0), 0.1, 0.0) == (pytest.approx(0.2), "border")
+    c, what = w.nearest((0.3, 3.0), 0.1, 0.0)
+    assert what == "border" and c == pytest.approx(0.2)
     assert w.clearance((5.9, 3.0), 0.1, 0.0) == pytest.approx(0.0)
     assert w.clearance((-0.5, 3.0), 0.1, 0.0) == pytest.approx(-0.6)
 
@@ -234,7 +239,7 @@ def test_first_contact_with_an_obstacle_appearing_on_the_robot() -> None:
 )
 def test_moving_obstacle_validation(change: dict[str, object], match: str) -> None:
     with pytest.raises(ValidationError, match=match):
-        _mover(**change)
+        _mover_from(change)
 
 
 def test_spec_validation() -> None:
