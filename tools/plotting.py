@@ -9,11 +9,11 @@ from typing import Any
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from stack.nav.grid import Cell, GridMap  # noqa: E402
-from stack.nav.interfaces import PlanResult  # noqa: E402
+from stack.nav.grid import Cell, GridMap
+from stack.nav.interfaces import PlanResult
 
 PLANNER_COLOURS = {
     "aco": "#d62728",

@@ -25,6 +25,7 @@ published grid lengths differ by them; every reported length states its rule):
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, field
 from typing import Literal
@@ -182,7 +183,7 @@ class GridMap:
             return False
         if len(cells) == 1:
             return self.is_free(cells[0])
-        return all(self.segment_free(p, q, rule) for p, q in zip(cells[:-1], cells[1:], strict=True))
+        return all(self.segment_free(p, q, rule) for p, q in itertools.pairwise(cells))
 
     def inflated(self, radius_m: float) -> GridMap:
         """A copy with every cell whose centre is within radius_m of a blocked cell's
@@ -221,7 +222,7 @@ def _shift(a: BoolGrid, dr: int, dc: int) -> BoolGrid:
     return out
 
 
-@numba.njit(cache=True, nogil=True)  # type: ignore[misc]
+@numba.njit(cache=True, nogil=True)
 def segment_free_kernel(
     blocked: npt.NDArray[np.uint8], r0: int, c0: int, r1: int, c1: int, rule: int
 ) -> bool:
@@ -231,7 +232,7 @@ def segment_free_kernel(
     the x extent so every comparison is an exact integer one. rule: 0 strict,
     1 no_squeeze, 2 cut_corners.
     """
-    rows, cols = blocked.shape
+    rows = blocked.shape[0]
     if blocked[r0, c0] or blocked[r1, c1]:
         return False
     if c0 > c1:

@@ -10,6 +10,7 @@ import argparse
 import json
 import statistics
 import time
+from functools import partial
 from typing import Any
 
 from stack.nav.mapgen import random_map
@@ -60,14 +61,14 @@ def run(args: argparse.Namespace) -> int:
             continue
         start, goal = (size - 1, 0), (0, size - 1)
         grid = random_map(size, size, density, seed, start, goal)
-        ms = _median_ms(lambda: run_planner(planner, grid, start, goal, seed=7), args.runs)
-        base = _median_ms(lambda: run_planner("dijkstra", grid, start, goal), args.runs)
+        ms = _median_ms(partial(run_planner, planner, grid, start, goal, seed=7), args.runs)
+        base = _median_ms(partial(run_planner, "dijkstra", grid, start, goal), args.runs)
         ok = ms <= goal_ms
         failed += not ok
         if args.json:
-            print(json.dumps({"case": label, "planner": planner, "median_ms": ms, "goal_ms": goal_ms,
-                              "dijkstra_ms": base, "map": grid.name, "plan_seed": 7,
-                              "runs": args.runs, "met": ok}))
+            print(json.dumps({"case": label, "planner": planner, "median_ms": ms,
+                              "goal_ms": goal_ms, "dijkstra_ms": base, "map": grid.name,
+                              "plan_seed": 7, "runs": args.runs, "met": ok}))
         else:
             print(f"{label:<24} {ms:>10.2f} {goal_ms:>8.0f} {ms / goal_ms:>6.2f} {base:>12.2f} "
                   f"{ms / base:>10.2f}  {'met' if ok else 'MISSED'}")

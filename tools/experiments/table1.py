@@ -206,11 +206,8 @@ def to_markdown(results: dict[str, Any]) -> str:
         ]
         for name, s in m["planners"].items():
             paper = PAPER_TABLE.get((map_name, name))
-            ptxt = (
-                " / ".join("—" if v is None else f"{v:g}" for v in (paper[0], paper[1], paper[3], paper[4]))
-                if paper
-                else "—"
-            )
+            shown = (paper[0], paper[1], paper[3], paper[4]) if paper else ()
+            ptxt = " / ".join("—" if v is None else f"{v:g}" for v in shown) if paper else "—"
             iters = f"{s['avg_iterations']:.2f}" if s["avg_iterations"] is not None else "—"
             lines.append(
                 f"| {name} | {s['min_length_m']:.2f} | {s['avg_length_m']:.2f} | "

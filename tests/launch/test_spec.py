@@ -1,0 +1,92 @@
+"""Launch file parsing: substitutions, overrides, includes and precise errors."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from stack.errors import ConfigError
+from stack.launch.spec import Respawn, load_launch, parse_overrides
+
+BASE = """
+name: t
+args:
+  speed: {default: 2, description: real-time factor}
+  planner: {default: iaco, choices: [iaco, astar]}
+speed: $(arg speed)
+nodes:
+  - name: planner
+    type: planner
+    params: {planner: $(arg planner), note: "at $(arg speed)x in $(dirname)"}
+"""
+
+
+def _write(tmp_path: Path, name: str, text: str) -> Path:
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def test_arguments_substitute_with_types_and_overrides(tmp_path: Path) -> None:
+    p = _write(tmp_path, "a.yaml", BASE)
+    r = load_launch(p)
+    assert r.spec.speed == 2.0
+    assert r.spec.nodes[0].params["planner"] == "iaco"
+    assert r.spec.nodes[0].params["note"] == f"at 2x in {tmp_path}"
+    r2 = load_launch(p, parse_overrides(["speed:=4", "planner:=astar"]))
+    assert r2.spec.speed == 4.0 and r2.args["speed"] == 4
+    assert r2.spec.nodes[0].params["planner"] == "astar"
+
+
+def test_bad_override_and_choice_and_unknown_argument(tmp_path: Path) -> None:
+    p = _write(tmp_path, "a.yaml", BASE)
+    with pytest.raises(ConfigError, match=r"unknown argument.*nope"):
+        load_launch(p, {"nope": "1"})
+    with pytest.raises(ConfigError, match=r"planner='dijkstra' is not one of"):
+        load_launch(p, {"planner": "dijkstra"})
+    with pytest.raises(ConfigError, match="expected name:=value"):
+        parse_overrides(["speed=4"])
+
+
+def test_errors_name_file_and_field(tmp_path: Path) -> None:
+    p = _write(tmp_path, "b.yaml", "nodes:\n  - name: x\n    type: planner\n    colour: red\n")
+    with pytest.raises(ConfigError, match=r"b.yaml: nodes\[0\].colour: unknown key"):
+        load_launch(p)
+    p = _write(tmp_path, "c.yaml", "nodes:\n  - name: x\n    type: a\n    module: b\n")
+    with pytest.raises(ConfigError, match=r"nodes\[0\]: .*exactly one of 'type'"):
+        load_launch(p)
+    p = _write(tmp_path, "d.yaml", "nodes:\n  - name: x\n    type: a\n"
+               "    respawn: {policy: sometimes}\n")
+    with pytest.raises(ConfigError, match=r"nodes\[0\].respawn.policy"):
+        load_launch(p)
+    p = _write(tmp_path, "e.yaml", "nodes: [\n")
+    with pytest.raises(ConfigError, match=r"e.yaml:\d+: not valid YAML"):
+        load_launch(p)
+    p = _write(tmp_path, "f.yaml", "nodes:\n  - name: x\n    type: $(arg missing)\n")
+    with pytest.raises(ConfigError, match=r"nodes\[0\].type: \$\(arg missing\) is not a declared"):
+        load_launch(p)
+    with pytest.raises(ConfigError, match="no such launch file"):
+        load_launch(tmp_path / "absent.yaml")
+
+
+def test_includes_merge_nodes_pass_args_and_refuse_duplicates(tmp_path: Path) -> None:
+    _write(tmp_path, "inc.yaml", "args: {who: {default: a}}\nnodes:\n"
+           "  - {name: $(arg who), type: controller}\n")
+    p = _write(tmp_path, "top.yaml", "include:\n  - {file: inc.yaml, args: {who: ctl}}\n"
+               "nodes:\n  - {name: planner, type: planner}\n")
+    r = load_launch(p)
+    assert [n.name for n in r.spec.nodes] == ["planner", "ctl"]
+    assert r.node_sources["ctl"].name == "inc.yaml"
+    dup = _write(tmp_path, "dup.yaml", "include:\n  - {file: inc.yaml, args: {who: planner}}\n"
+                 "nodes:\n  - {name: planner, type: planner}\n")
+    with pytest.raises(ConfigError, match="used twice: planner"):
+        load_launch(dup)
+    loop = _write(tmp_path, "loop.yaml", "include:\n  - {file: loop.yaml}\n")
+    with pytest.raises(ConfigError, match="nested deeper"):
+        load_launch(loop)
+
+
+def test_respawn_backoff_is_capped() -> None:
+    r = Respawn(policy="on-failure", delay_s=0.5, backoff=2.0, max_delay_s=3.0)
+    assert [r.delay_for(i) for i in range(4)] == [0.5, 1.0, 2.0, 3.0]

@@ -1,0 +1,51 @@
+"""``antfield demo``: the main demonstration (``make demo``).
+
+Plans map1 and map2 with IACO, ACO and A*, prints the comparison and writes a picture.
+Once the process graph exists this runs ``scenarios/launch/demo.yaml`` instead.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from stack.maps.loader import load_map
+from stack.nav.planners import run_planner
+
+
+def register(sub: Any) -> None:
+    p: argparse.ArgumentParser = sub.add_parser(
+        "demo",
+        help="run the main demo (what `make demo` runs)",
+        description="Plan map1 and map2 with IACO, ACO and A*, print lengths, turning points and "
+        "times, and write out/demo/plans.png.",
+    )
+    p.add_argument("--out", type=Path, default=Path("out/demo"), help="output folder")
+    p.add_argument("--seed", type=int, default=1, help="seed of the ant planners (default 1)")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from tools.plotting import save_maps_png
+
+    args.out.mkdir(parents=True, exist_ok=True)
+    panels = []
+    for name in ("map1", "map2"):
+        loaded = load_map(f"scenarios/maps/{name}.yaml")
+        assert loaded.start is not None and loaded.goal is not None
+        results = [
+            run_planner(p, loaded.grid, loaded.start, loaded.goal, seed=args.seed)
+            for p in ("aco", "astar", "iaco")
+        ]
+        for r in results:
+            seed = f"seed {r.seed}" if r.seed is not None else "exact"
+            print(
+                f"{name}: {r.planner:<6} {r.length_m:7.2f} m  {r.turning_points:3d} turns  "
+                f"{r.elapsed_s * 1e3:7.1f} ms  ({seed}, {r.corner_rule} corner rule)"
+            )
+        panels.append((name, loaded.grid, loaded.start, loaded.goal, results))
+    png = args.out / "plans.png"
+    save_maps_png(png, panels)
+    print(f"wrote {png}")
+    return 0
