@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +15,7 @@ from stack.maps.ros import save_ros_map
 from stack.maps.scenario import load_scenario, parse_scenario, parse_scenario_spec
 from stack.nav.grid import GridMap
 from stack.nav.mapgen import connected
+from tests.maps.test_movingai import _octile_strict
 
 ROOT = Path(__file__).resolve().parents[2]
 SHIPPED = ROOT / "scenarios" / "maps"
@@ -193,3 +195,15 @@ def test_u_trap_blocks_the_straight_line() -> None:
     first = c0 + int(np.argmax(line))
     # the cells just before the back are enclosed above and below by the arms
     assert sc.grid.occupancy[:r, first - 1].any() and sc.grid.occupancy[r + 1 :, first - 1].any()
+
+
+@pytest.mark.parametrize("name", ["map1", "map2"])
+def test_random_maps_match_their_recorded_length(name: str) -> None:
+    """Pins the seeded draw: if random_map changes, the recorded seed no longer
+    gives the map its file describes (rerun tools/gen_maps.py)."""
+    path = SHIPPED / f"{name}.yaml"
+    recorded = float(re.search(r"here ([0-9.]+) m", path.read_text()).group(1))  # type: ignore[union-attr]
+    sc = load_scenario(path)
+    assert _octile_strict(sc.grid.occupancy, sc.start, sc.goal) == pytest.approx(
+        recorded, abs=0.006
+    )
