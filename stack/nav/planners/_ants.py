@@ -336,12 +336,16 @@ def run_colony(
     elite_weight: float,
     kernel_seed: int,
     cancel: CancelToken | None,
+    rescore: Callable[[tuple[Cell, ...]], float] | None = None,
 ) -> ColonyOutcome:
     """Run ``iterations`` colony iterations, checking the cancel token between them.
 
     ``iterations`` in the outcome is the 1-based iteration at which the best length
     reached its final value; ``convergence`` the best-so-far length (m) per iteration
     (inf before any ant arrived). Raises NoPathFound when no ant ever arrived.
+    With ``rescore`` (cells -> length in m, e.g. after node optimisation), every
+    arriving ant's distinct path is scored by it and the best-scored one is kept;
+    the colony's own deposits still use the raw lengths.
     """
     cols = grid.cols
     n_free = int(np.count_nonzero(~grid.occupancy))
@@ -368,11 +372,26 @@ def run_colony(
             (kernel_seed * 1_000_003 + it) % (2**32), paths, moves, steps, lengths, visited,
         )
         if k >= 0:
-            arrivals += int(np.count_nonzero(np.isfinite(lengths)))
-            if lengths[k] < best_len:
-                best_len = float(lengths[k])
-                best_path = paths[k, : steps[k] + 1].copy()
-                best_iter = it
+            arrived = np.flatnonzero(np.isfinite(lengths))
+            arrivals += int(arrived.size)
+            if rescore is None:
+                if lengths[k] < best_len:
+                    best_len = float(lengths[k])
+                    best_path = paths[k, : steps[k] + 1].copy()
+                    best_iter = it
+            else:
+                seen: set[bytes] = set()
+                for a in arrived:
+                    flat = paths[a, : steps[a] + 1]
+                    key = flat.tobytes()
+                    if key in seen:
+                        continue
+                    seen.add(key)
+                    score = rescore(tuple((int(f) // cols, int(f) % cols) for f in flat))
+                    if score < best_len:
+                        best_len = score
+                        best_path = flat.copy()
+                        best_iter = it
         curve.append(best_len)
     if best_path is None:
         raise NoPathFound(

@@ -21,6 +21,10 @@ deposit nothing, evaporation rho), with SPEC_NOTES' reading of each gap:
    :func:`stack.nav.path_opt.optimise_nodes` (``greedy``, the paper's sweep, by
    default). The reported length is the optimised one; the raw ant path is kept in
    ``PlanResult.raw_cells``.
+   Option ``select_optimised`` (off by default, not in the paper): every arriving
+   ant's path is node-optimised and the run keeps the shortest optimised path
+   instead of optimising only the shortest raw path; ``convergence`` then records
+   optimised lengths.
 
 Pheromone is per directed edge (cell, move index).
 """
@@ -29,14 +33,22 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from typing import Literal
 
 import numpy as np
 from pydantic import Field
 
 from stack.nav.grid import Cell, CornerRule, GridMap, rule_code
-from stack.nav.interfaces import CancelToken, Params, PlannerSpec, PlanResult, check_endpoints
-from stack.nav.path_opt import OptimiseMethod
+from stack.nav.interfaces import (
+    CancelToken,
+    Params,
+    PlannerSpec,
+    PlanResult,
+    check_endpoints,
+    path_length_cells,
+)
+from stack.nav.path_opt import OptimiseMethod, optimise_nodes
 from stack.nav.planners import _ants, register
 
 NAME = "iaco"
@@ -61,6 +73,7 @@ class IacoParams(Params):
     adaptive_heuristic: bool = True
     node_optimisation: bool = True
     optimisation_method: OptimiseMethod = "greedy"
+    select_optimised: bool = False
 
 
 def goal_quadrant(start: Cell, goal: Cell) -> int:
@@ -116,6 +129,15 @@ def goal_distances(grid: GridMap, goal: Cell) -> np.ndarray:
 def adaptive_sigma(k_c: int, k_max: int) -> float:
     """sigma = exp(-3 K_c / K)."""
     return math.exp(-3.0 * k_c / k_max)
+
+
+def _optimised_length(
+    grid: GridMap, rule: CornerRule, method: OptimiseMethod
+) -> Callable[[tuple[Cell, ...]], float]:
+    def score(cells: tuple[Cell, ...]) -> float:
+        return path_length_cells(optimise_nodes(grid, cells, rule, method)) * grid.cell_m
+
+    return score
 
 
 def plan(
@@ -177,6 +199,8 @@ def plan(
         deposit_mode=_ants.DEPOSIT_REWARD_PENALTY if p.reward_penalty
         else _ants.DEPOSIT_ANT_SYSTEM,
         elite_weight=0.0, kernel_seed=kseed, cancel=cancel,
+        rescore=_optimised_length(grid, rule, p.optimisation_method)
+        if p.node_optimisation and p.select_optimised else None,
     )
     return _ants.colony_result(
         NAME, grid, outcome, t0, rule,
