@@ -90,8 +90,8 @@ class FieldParams(Params):
     holonomic: bool = False
     control_period_s: float = Field(default=0.1, gt=0.0)
     stall_force_ratio: float = Field(default=0.05, ge=0.0)
-    oscillation_window: int = Field(default=20, ge=2, le=1000)
-    oscillation_threshold: float = Field(default=0.3, ge=0.0, le=1.0)
+    oscillation_window: int = Field(default=50, ge=2, le=1000)
+    oscillation_threshold: float = Field(default=0.5, ge=0.0, le=1.0)
     subgoals: SubgoalParams = Field(default_factory=SubgoalParams)
 
 

@@ -1,0 +1,240 @@
+"""The one-process simulation loop: world, LiDAR, controller and rover at a fixed step (pure).
+
+Each step at time t = k dt: check the goal; scan the world; ask the controller for
+a command; integrate the rover over dt with :func:`robot_sim.rover.step_state`;
+test the straight move for contact with :meth:`robot_sim.world.World.first_contact`
+(skipped when the clearance at the step's start exceeds what the robot and the
+fastest obstacle can close in dt, clearance being 1-Lipschitz); feed the progress
+checker. The run ends as
+
+- ``reached``: within the goal tolerance of ``goal_xy``;
+- ``Collision``: the first contact, when ``on_collision="stop"`` (default: the robot
+  would be touching an obstacle, so the rest of the run would be fiction); with
+  ``"continue"`` every entry into contact is recorded and the run goes on (Table 3
+  counts collisions), the outcome then is the outcome of the rest of the run;
+- ``LocalMinimum`` / ``NoProgress``: raised by the
+  :class:`~stack.nav.controllers.checkers.ProgressChecker`;
+- ``NoValidCommand``: the controller found no admissible command;
+- ``Timeout``: ``max_time_s`` used up.
+
+Collisions are always listed in the result, never hidden. ``seed`` (when given)
+seeds a fresh LiDAR of the same configuration, so a run does not depend on how the
+given sensor was used before; the loop is otherwise deterministic. Every loop is
+capped: ``ceil(max_time_s / dt)`` steps.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+import numpy.typing as npt
+
+from robot_sim.lidar import Lidar
+from robot_sim.rover import RoverLimits, RoverState, step_state
+from robot_sim.world import CollisionEvent, World
+from stack.errors import ConfigError, NoValidCommand
+from stack.nav.controllers import Controller
+from stack.nav.controllers.checkers import (
+    GoalChecker,
+    GoalCheckerParams,
+    ProgressChecker,
+    ProgressCheckerParams,
+)
+from stack.nav.controllers.outcomes import Collision, RunFailure, Timeout
+from stack.nav.interfaces import Pose2D, Velocity
+
+OnCollision = Literal["stop", "continue"]
+
+
+@dataclass(frozen=True)
+class SimResult:
+    """One simulated run. ``trajectory`` is (steps + 1, 4): t, x, y, yaw per step."""
+
+    outcome: str
+    path_length_m: float
+    travel_time_s: float
+    min_clearance_m: float
+    collisions: tuple[CollisionEvent, ...]
+    steps: int
+    trajectory: npt.NDArray[np.float64]
+    failure_point: tuple[float, float] | None
+    failure_time_s: float | None
+    message: str
+    seed: int | None
+    escapes: int
+    elapsed_s: float
+
+    @property
+    def reached(self) -> bool:
+        return self.outcome == "reached"
+
+
+def _fresh_lidar(lidar: Lidar, seed: int | None) -> Lidar:
+    if seed is None:
+        return lidar
+    return Lidar(
+        beams=lidar.beams,
+        fov_rad=lidar.fov_rad,
+        range_max_m=lidar.range_max_m,
+        range_min_m=lidar.range_min_m,
+        noise_std_m=lidar.noise_std_m,
+        seed=seed,
+    )
+
+
+def _route(
+    start: Pose2D, goal_xy: tuple[float, float], path: npt.ArrayLike | None
+) -> npt.NDArray[np.float64]:
+    goal = np.asarray(goal_xy, dtype=np.float64).reshape(2)
+    if path is None:
+        return np.array([[start.x, start.y], goal])
+    route = np.asarray(path, dtype=np.float64).reshape(-1, 2)
+    if len(route) == 0 or not np.allclose(route[-1], goal, atol=1e-9):
+        route = np.vstack([route, goal])
+    return route
+
+
+def simulate(
+    world: World,
+    start_pose: Pose2D,
+    goal_xy: tuple[float, float],
+    global_path_m: npt.ArrayLike | None,
+    controller: Controller,
+    lidar: Lidar,
+    rover_limits: RoverLimits | None = None,
+    *,
+    dt: float = 0.1,
+    max_time_s: float = 120.0,
+    seed: int | None = None,
+    goal: GoalCheckerParams | None = None,
+    progress: ProgressCheckerParams | None = None,
+    on_collision: OnCollision = "stop",
+) -> SimResult:
+    """Drive controller from start_pose toward goal_xy in world; see the module doc.
+
+    The path (N, 2 world metres) is given to the controller, with goal_xy appended
+    when it does not end there; without one the controller gets [start, goal].
+    """
+    t_wall = time.perf_counter()
+    limits = rover_limits or RoverLimits()
+    if not (math.isfinite(dt) and dt > 0):
+        raise ConfigError(f"simulate: dt must be positive, got {dt}")
+    if not (math.isfinite(max_time_s) and max_time_s > 0):
+        raise ConfigError(f"simulate: max_time_s must be positive, got {max_time_s}")
+    period = getattr(getattr(controller, "params", None), "control_period_s", dt)
+    if not math.isclose(float(period), dt, rel_tol=1e-9):
+        raise ConfigError(
+            f"simulate: controller control_period_s={period} must equal the step dt={dt}"
+        )
+    sensor = _fresh_lidar(lidar, seed)
+    goal_checker = GoalChecker(goal)
+    progress_checker = ProgressChecker(progress)
+    controller.set_path(_route(start_pose, goal_xy, global_path_m))
+    controller.reset()
+
+    max_steps = math.ceil(max_time_s / dt - 1e-9)
+    radius = limits.radius_m
+    closing = limits.max_speed_m_s * math.sqrt(2.0) + world.max_obstacle_speed_m_s
+    state = RoverState(start_pose, Velocity(), 0.0)
+    traj = np.empty((max_steps + 1, 4))
+    traj[0] = (0.0, start_pose.x, start_pose.y, start_pose.yaw)
+    collisions: list[CollisionEvent] = []
+    length = 0.0
+    clearance = world.clearance(start_pose, radius, 0.0)
+    min_clear = clearance
+    in_contact = clearance <= 0.0
+    if in_contact:
+        hit = world.collision_at(start_pose, radius, 0.0)
+        if hit is not None:
+            collisions.append(hit)
+    outcome, message = "Timeout", ""
+    failure: RunFailure | None = None
+    end: tuple[float, float, float] | None = None
+    steps = 0
+    for k in range(max_steps + 1):
+        pose, t = state.pose, k * dt
+        if goal_checker.reached(pose.x, pose.y, goal_xy):
+            outcome = "reached"
+            break
+        if in_contact and on_collision == "stop":
+            failure = Collision(f"collision with {collisions[-1].what}", (pose.x, pose.y), t)
+            break
+        if k == max_steps:
+            failure = Timeout(f"goal not reached within {max_time_s:g} s", (pose.x, pose.y), t)
+            break
+        scan = sensor.scan(world, pose, t)
+        try:
+            cmd = controller.compute_command(pose, state.velocity, scan)
+        except NoValidCommand as err:
+            outcome, message = "NoValidCommand", str(err)
+            end = (pose.x, pose.y, t)
+            break
+        new = step_state(state, cmd, dt, limits)
+        step_len = math.hypot(new.pose.x - pose.x, new.pose.y - pose.y)
+        hit = None
+        if clearance <= step_len + closing * dt + 1e-3:
+            hit = world.first_contact(pose, new.pose, t, t + dt, radius)
+        clearance = world.clearance(new.pose, radius, t + dt)
+        min_clear = min(min_clear, clearance, hit.clearance_m if hit else math.inf)
+        if hit is not None and not in_contact:
+            collisions.append(hit)
+        in_contact = hit is not None or clearance <= 0.0
+        length += step_len
+        state = new
+        steps = k + 1
+        traj[steps] = (new.t, new.pose.x, new.pose.y, new.pose.yaw)
+        try:
+            progress_checker.check(new.pose.x, new.pose.y, new.t, controller.state.stalled)
+        except RunFailure as err:
+            failure = err
+            break
+    if failure is not None:
+        outcome, message = type(failure).__name__, str(failure)
+        end = (failure.where[0], failure.where[1], failure.when)
+    return _result(
+        outcome,
+        message,
+        length,
+        steps * dt,
+        min_clear,
+        collisions,
+        traj[: steps + 1],
+        end,
+        seed,
+        controller,
+        t_wall,
+    )
+
+
+def _result(
+    outcome: str,
+    message: str,
+    length: float,
+    t_end: float,
+    min_clear: float,
+    collisions: list[CollisionEvent],
+    traj: npt.NDArray[np.float64],
+    end: tuple[float, float, float] | None,
+    seed: int | None,
+    controller: Controller,
+    t_wall: float,
+) -> SimResult:
+    return SimResult(
+        outcome=outcome,
+        path_length_m=length,
+        travel_time_s=t_end,
+        min_clearance_m=min_clear,
+        collisions=tuple(collisions),
+        steps=len(traj) - 1,
+        trajectory=traj.copy(),
+        failure_point=None if end is None else (end[0], end[1]),
+        failure_time_s=None if end is None else end[2],
+        message=message,
+        seed=seed,
+        escapes=controller.state.escapes,
+        elapsed_s=time.perf_counter() - t_wall,
+    )
