@@ -13,18 +13,31 @@ import time
 from functools import partial
 from typing import Any
 
+from stack.errors import PlanningError
+from stack.maps.loader import load_map
+from stack.nav.grid import Cell, GridMap
 from stack.nav.mapgen import random_map
 from stack.nav.planners import run_planner
 
-CASES: list[tuple[str, str, int, float, int, float]] = [
-    # (label, planner, size, density, map seed, goal in ms)
-    ("iaco map1 20x20 25%", "iaco", 20, 0.25, 1, 30.0),
-    ("aco map1 20x20 25%", "aco", 20, 0.25, 1, 30.0),
-    ("iaco map2 30x30 30%", "iaco", 30, 0.30, 2, 60.0),
-    ("aco map2 30x30 30%", "aco", 30, 0.30, 2, 60.0),
-    ("iaco 256x256 20%", "iaco", 256, 0.20, 3, 2000.0),
-    ("astar 512x512 20%", "astar", 512, 0.20, 4, 300.0),
+CASES: list[tuple[str, str, str | tuple[int, float, int], float]] = [
+    # (label, planner, scenario file or (size, density, map seed), goal in ms)
+    ("iaco map1 20x20 25%", "iaco", "scenarios/maps/map1.yaml", 30.0),
+    ("aco map1 20x20 25%", "aco", "scenarios/maps/map1.yaml", 30.0),
+    ("iaco map2 30x30 30%", "iaco", "scenarios/maps/map2.yaml", 60.0),
+    ("aco map2 30x30 30%", "aco", "scenarios/maps/map2.yaml", 60.0),
+    ("iaco 256x256 20%", "iaco", (256, 0.20, 3), 2000.0),
+    ("astar 512x512 20%", "astar", (512, 0.20, 4), 300.0),
 ]
+
+
+def _problem(source: str | tuple[int, float, int]) -> tuple[GridMap, Cell, Cell]:
+    if isinstance(source, str):
+        loaded = load_map(source)
+        assert loaded.start is not None and loaded.goal is not None
+        return loaded.grid, loaded.start, loaded.goal
+    size, density, seed = source
+    start, goal = (size - 1, 0), (0, size - 1)
+    return random_map(size, size, density, seed, start, goal), start, goal
 
 
 def register(sub: Any) -> None:
@@ -56,12 +69,16 @@ def run(args: argparse.Namespace) -> int:
     if not args.json:
         print(f"{'case':<24} {'median ms':>10} {'goal ms':>8} {'/goal':>6} "
               f"{'dijkstra ms':>12} {'/dijkstra':>10}")
-    for label, planner, size, density, seed, goal_ms in CASES:
+    for label, planner, source, goal_ms in CASES:
         if args.only and args.only not in label:
             continue
-        start, goal = (size - 1, 0), (0, size - 1)
-        grid = random_map(size, size, density, seed, start, goal)
-        ms = _median_ms(partial(run_planner, planner, grid, start, goal, seed=7), args.runs)
+        grid, start, goal = _problem(source)
+        try:
+            ms = _median_ms(partial(run_planner, planner, grid, start, goal, seed=7), args.runs)
+        except PlanningError as err:
+            failed += 1
+            print(f"{label:<24} FAILED: {err}")
+            continue
         base = _median_ms(partial(run_planner, "dijkstra", grid, start, goal), args.runs)
         ok = ms <= goal_ms
         failed += not ok

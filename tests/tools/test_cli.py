@@ -1,0 +1,75 @@
+"""The command line: JSON output, one-line errors with exit code 2, MovingAI optimal lengths."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from stack.maps.movingai import load_scen
+from tools.cli import main
+
+ROOT = Path(__file__).resolve().parents[2]
+MAP1 = str(ROOT / "scenarios/maps/map1.yaml")
+
+
+def test_plan_json_has_every_field_and_a_consistent_path(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["plan", MAP1, "--planner", "iaco", "--seed", "5", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert set(out) >= {"planner", "map", "start", "goal", "seed", "length_m", "turning_points",
+                        "iterations", "elapsed_s", "path_cells", "path_m"}
+    assert out["seed"] == 5
+    assert out["path_cells"][0] == out["start"] and out["path_cells"][-1] == out["goal"]
+    assert len(out["path_m"]) == len(out["path_cells"])
+    seg = [((b[0] - a[0]) ** 2 + (b[1] - a[1]) ** 2) ** 0.5
+           for a, b in zip(out["path_m"][:-1], out["path_m"][1:], strict=True)]
+    assert sum(seg) == pytest.approx(out["length_m"], rel=1e-6)
+
+
+def test_plan_plot_writes_a_png(tmp_path: Path) -> None:
+    png = tmp_path / "p.png"
+    assert main(["plan", MAP1, "--planner", "astar", "--plot", str(png)]) == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--start", "999,0"], "outside the 20x20"),
+        (["--planner", "nope"], "unknown planner 'nope'"),
+        (["--set", "bogus=1"], "bogus"),
+        (["--start", "a,b"], "expected COL,ROW"),
+    ],
+)
+def test_user_mistakes_are_one_line_and_exit_2(
+    argv: list[str], message: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["plan", MAP1, *argv]) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1 and "Traceback" not in err
+
+
+def test_occupied_start_and_malformed_map_are_clear(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    bad = tmp_path / "bad.map"
+    bad.write_text("type octile\nheight 2\nwidth 3\nmap\n...\n..\n")
+    assert main(["plan", str(bad), "--start", "0,0", "--goal", "2,0"]) == 2
+    assert "bad.map:6" in capsys.readouterr().err
+    ok = tmp_path / "ok.map"
+    ok.write_text("type octile\nheight 2\nwidth 3\nmap\n@..\n...\n")
+    assert main(["plan", str(ok), "--start", "0,0", "--goal", "2,0"]) == 2
+    assert "start 0,0 (COL,ROW) is inside an obstacle" in capsys.readouterr().err
+
+
+def test_bench_movingai_astar_and_dijkstra_match_optimal(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    scen = ROOT / "scenarios/maps/movingai/arena.map.scen"
+    problems = load_scen(scen)
+    assert main(["bench", "movingai", str(scen), "--planner", "astar,dijkstra", "--json"]) == 0
+    rows = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert len(rows) == 2 * len(problems) > 2
+    for row in rows:
+        assert row["length_m"] == pytest.approx(problems[row["index"]].optimal, abs=1e-6)
