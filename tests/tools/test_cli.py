@@ -14,7 +14,9 @@ ROOT = Path(__file__).resolve().parents[2]
 MAP1 = str(ROOT / "scenarios/maps/map1.yaml")
 
 
-def test_plan_json_has_every_field_and_a_consistent_path(capsys: pytest.CaptureFixture[str]) -> None:
+def test_plan_json_has_every_field_and_a_consistent_path(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
     assert main(["plan", MAP1, "--planner", "iaco", "--seed", "5", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert set(out) >= {"planner", "map", "start", "goal", "seed", "length_m", "turning_points",
