@@ -66,7 +66,7 @@ def _slab(
     best = np.where(ok, np.maximum(t_in, 0.0), np.inf).min(axis=1, initial=np.inf)
     p = np.array([x, y])
     box_lo = np.array(grid.origin)
-    box_hi = box_lo + [grid.width_m, grid.height_m]
+    box_hi = box_lo + np.array([grid.width_m, grid.height_m])
     exits = np.where(d > 0, (box_hi - p) * inv, np.where(d < 0, (box_lo - p) * inv, np.inf))
     best = np.minimum(best, exits.min(axis=1))
     for cx, cy, r in circles:
