@@ -1,0 +1,228 @@
+"""antfield's own messages, for what Foxglove has no well-known schema for.
+
+Each one has ``stamp_ns`` (integer nanoseconds, wall-clock epoch or simulated time
+per the clock in use) and ``frame_id``; units are in the field names. Their JSON
+schema is pydantic's (:func:`json_schema`), titled with ``SCHEMA_NAME``.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from pydantic import Field
+
+from stack.messages import Base64Bytes, Message
+
+Point2 = tuple[float, float]
+"""A planar point (x, y) in metres, JSON ``[x, y]``."""
+
+
+class Stamped(Message):
+    """Base of antfield's own messages: a time and a frame."""
+
+    stamp_ns: int = Field(ge=0)
+    frame_id: str = "map"
+
+
+class Pose2DMsg(Message):
+    """Planar pose: x east, y north (m), yaw from +x (rad, CCW)."""
+
+    x: float
+    y: float
+    yaw: float = 0.0
+
+
+class Twist2D(Message):
+    """Body-frame velocity: forward vx, lateral vy (m/s), yaw rate wz (rad/s)."""
+
+    vx: float = 0.0
+    vy: float = 0.0
+    wz: float = 0.0
+
+
+class Odometry(Stamped):
+    """Pose of ``child_frame_id`` in ``frame_id`` and its body-frame twist."""
+
+    SCHEMA_NAME = "antfield.Odometry"
+
+    child_frame_id: str = "base_link"
+    pose: Pose2DMsg
+    twist: Twist2D = Field(default_factory=Twist2D)
+
+
+class VelocityCommand(Stamped):
+    """Body-frame velocity set-point from the controller."""
+
+    SCHEMA_NAME = "antfield.VelocityCommand"
+
+    frame_id: str = "base_link"
+    vx: float = 0.0
+    vy: float = 0.0
+    wz: float = 0.0
+
+
+class GlobalPath(Stamped):
+    """A global plan in world metres, start to goal."""
+
+    SCHEMA_NAME = "antfield.GlobalPath"
+
+    points: tuple[Point2, ...]
+    planner: str
+    length_m: float = Field(ge=0.0)
+    seed: int | None = None
+    plan_id: int = Field(default=0, ge=0)
+    goal_id: int = Field(default=0, ge=0)
+    elapsed_s: float = Field(default=0.0, ge=0.0)
+
+
+class Goal(Stamped):
+    """Where to go; ``yaw`` None means any heading."""
+
+    SCHEMA_NAME = "antfield.Goal"
+
+    x: float
+    y: float
+    yaw: float | None = None
+    tolerance_m: float = Field(default=0.5, gt=0.0)
+    goal_id: int = Field(default=0, ge=0)
+
+
+NodeState = Literal["starting", "running", "degraded", "stopping", "stopped", "error"]
+
+
+class NodeStatus(Stamped):
+    """Periodic health of one node: state, topics and drop counters."""
+
+    SCHEMA_NAME = "antfield.NodeStatus"
+
+    frame_id: str = ""
+    node: str
+    state: NodeState
+    message: str = ""
+    pid: int | None = None
+    publishes: tuple[str, ...] = ()
+    subscribes: tuple[str, ...] = ()
+    counters: dict[str, int] = Field(default_factory=dict)
+
+
+MissionState = Literal["idle", "planning", "driving", "reached", "failed", "aborted"]
+
+
+class MissionStatus(Stamped):
+    """Where the mission stands; ``outcome`` is set once it is over."""
+
+    SCHEMA_NAME = "antfield.MissionStatus"
+
+    state: MissionState
+    distance_remaining_m: float | None = Field(default=None, ge=0.0)
+    outcome: Literal["reached", "failed", "aborted"] | None = None
+    reason: str = ""
+    goal_id: int = Field(default=0, ge=0)
+    elapsed_s: float = Field(default=0.0, ge=0.0)
+
+
+class Clock(Stamped):
+    """The simulation clock: ``sim_time_ns`` advances at ``rate`` x wall time unless paused.
+
+    ``stamp_ns`` is the wall-clock time of publication.
+    """
+
+    SCHEMA_NAME = "antfield.Clock"
+
+    frame_id: str = ""
+    sim_time_ns: int = Field(ge=0)
+    rate: float = Field(default=1.0, ge=0.0)
+    paused: bool = False
+
+
+class CollisionEvent(Stamped):
+    """The rover's footprint touched an obstacle."""
+
+    SCHEMA_NAME = "antfield.CollisionEvent"
+
+    x: float
+    y: float
+    obstacle: str = Field(description="'static' or the id of a moving obstacle")
+    speed_mps: float = Field(default=0.0, ge=0.0)
+
+
+class Clearance(Stamped):
+    """Distance from the rover's footprint to the nearest obstacle."""
+
+    SCHEMA_NAME = "antfield.Clearance"
+
+    min_clearance_m: float
+    nearest: Point2 | None = None
+    obstacle: str = ""
+
+
+class PathBlocked(Stamped):
+    """The controller found the current path blocked and asks for a replan."""
+
+    SCHEMA_NAME = "antfield.PathBlocked"
+
+    plan_id: int = Field(default=0, ge=0)
+    at: Point2 | None = None
+    reason: str = ""
+
+
+class VehicleStatus(Stamped):
+    """State of the (MAVLink or direct) vehicle."""
+
+    SCHEMA_NAME = "antfield.VehicleStatus"
+
+    frame_id: str = "base_link"
+    connected: bool
+    armed: bool = False
+    mode: str = ""
+    system_status: str = ""
+    battery_v: float | None = None
+    heartbeat_age_s: float | None = Field(default=None, ge=0.0)
+
+
+class MavlinkRaw(Stamped):
+    """One raw MAVLink frame as it crossed the link (bytes are base64 in JSON)."""
+
+    SCHEMA_NAME = "antfield.MavlinkRaw"
+
+    frame_id: str = ""
+    direction: Literal["from_vehicle", "to_vehicle"]
+    data: Base64Bytes
+    msg_id: int | None = Field(default=None, ge=0)
+
+
+class LaunchEvent(Stamped):
+    """A launcher event: a node started, exited, was restarted; the graph stopped."""
+
+    SCHEMA_NAME = "antfield.LaunchEvent"
+
+    frame_id: str = ""
+    event: Literal["start", "exit", "restart", "stop", "error"]
+    node: str = ""
+    pid: int | None = None
+    returncode: int | None = None
+    detail: str = ""
+
+
+ANTFIELD_MODELS: tuple[type[Stamped], ...] = (
+    Odometry,
+    VelocityCommand,
+    GlobalPath,
+    Goal,
+    NodeStatus,
+    MissionStatus,
+    Clock,
+    CollisionEvent,
+    Clearance,
+    PathBlocked,
+    VehicleStatus,
+    MavlinkRaw,
+    LaunchEvent,
+)
+
+
+def json_schema(model: type[Stamped]) -> dict[str, Any]:
+    """pydantic's JSON schema of ``model``, titled with its schema name."""
+    schema = model.model_json_schema()
+    schema["title"] = model.SCHEMA_NAME
+    return schema
