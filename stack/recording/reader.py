@@ -340,7 +340,9 @@ def _iter_one(
                     message_encoding=channel.message_encoding,
                     sequence=message.sequence,
                 )
-        except (McapError, ValueError, struct.error, EOFError) as err:
+        except RecordingError:
+            raise
+        except Exception as err:  # mcap, zstd and lz4 raise many kinds on damaged data
             raise NeedsRecovery(
                 path, f"corrupt data ({type(err).__name__}: {err}); run `antfield recover`"
             ) from err
