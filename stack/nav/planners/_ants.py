@@ -209,6 +209,7 @@ def colony_iteration(
     steps: IntArr,
     lengths: FloatArr,
     visited: npt.NDArray[np.uint8],
+    backtrack: bool,
 ) -> int:
     """Walk every ant once (tabu list, no revisits; an ant with no legal unvisited
     neighbour is deadlocked), evaporate, deposit, and return the iteration-best ant
@@ -217,6 +218,8 @@ def colony_iteration(
     Writes ant k's cells to ``paths[k, :steps[k] + 1]``, its moves to
     ``moves[k, :steps[k]]`` and its length in metres to ``lengths[k]`` (inf when
     deadlocked). ``tau`` holds T, ``tau_a`` T^alpha, ``scale[0]`` the common factor.
+    With ``backtrack`` a stuck ant steps back to the previous cell instead of
+    stopping (the dead end stays on its tabu list); it deadlocks only at the start.
     """
     np.random.seed(seed)
     n_ants = paths.shape[0]
@@ -224,10 +227,13 @@ def colony_iteration(
     nm = nbr.shape[1]
     cand = np.empty(nm, dtype=np.int64)
     w = np.empty(nm, dtype=np.float64)
+    touched = np.empty(visited.shape[0], dtype=np.int32)
     for k in range(n_ants):
         cur = start
         prev = -1
         visited[cur] = 1
+        touched[0] = cur
+        n_touched = 1
         paths[k, 0] = cur
         n = 0
         ta = 0
@@ -253,12 +259,23 @@ def colony_iteration(
                 cand[nc] = mi
                 nc += 1
             if nc == 0:
-                break
+                if not backtrack or n == 0:
+                    break
+                n -= 1
+                mi = moves[k, n]
+                ta -= terms[mi, 0]
+                tb -= terms[mi, 1]
+                tc -= terms[mi, 2]
+                cur = paths[k, n]
+                prev = moves[k, n - 1] if n > 0 else -1
+                continue
             if goal_slot >= 0:
                 w[goal_slot] = tau_a[cur, cand[goal_slot]] * (best_h if best_h > 0.0 else 1.0)
             mi = cand[roulette(w, nc)]
             cur = nbr[cur, mi]
             visited[cur] = 1
+            touched[n_touched] = cur
+            n_touched += 1
             moves[k, n] = mi
             n += 1
             paths[k, n] = cur
@@ -268,8 +285,8 @@ def colony_iteration(
             prev = mi
             reached = cur == goal
         steps[k] = n
-        for i in range(n + 1):
-            visited[paths[k, i]] = 0
+        for i in range(n_touched):
+            visited[touched[i]] = 0
         if reached:
             lengths[k] = (ta + tb * SQRT2 + tc * SQRT5) * cell_m
         else:
@@ -337,6 +354,7 @@ def run_colony(
     kernel_seed: int,
     cancel: CancelToken | None,
     rescore: Callable[[tuple[Cell, ...]], float] | None = None,
+    backtrack: bool = False,
 ) -> ColonyOutcome:
     """Run ``iterations`` colony iterations, checking the cancel token between them.
 
@@ -370,6 +388,7 @@ def run_colony(
             nbr, terms, tau, tau_a, scale, eta_cell(it), eta_move, turn, s_flat, g_flat,
             alpha, rho, q, grid.cell_m, deposit_mode, elite_weight,
             (kernel_seed * 1_000_003 + it) % (2**32), paths, moves, steps, lengths, visited,
+            backtrack,
         )
         if k >= 0:
             arrived = np.flatnonzero(np.isfinite(lengths))

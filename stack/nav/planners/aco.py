@@ -6,11 +6,17 @@ Q / L_k on the edges of every ant that reached the goal; deadlocked ants deposit
 nothing. Pheromone starts at the constant tau0 on every directed edge. Parameters
 are the paper's table (K=100, M=50, Q=1, alpha=0.9, beta=9, rho=0.3). Node
 optimisation is off by default (the paper's ACO has none) and can be enabled.
+
+Option ``heuristic="goal_distance"`` uses eta_ij = 1 / d_jE instead (the form of
+many grid-ACO codes; at the goal the largest finite candidate heuristic): with the
+default 1 / d_ij the ants have no sense of the goal and on 30x30 maps at 30% often
+none arrives in K iterations.
 """
 
 from __future__ import annotations
 
 import time
+from typing import Literal
 
 import numpy as np
 from pydantic import Field
@@ -19,6 +25,7 @@ from stack.nav.grid import Cell, CornerRule, GridMap, rule_code
 from stack.nav.interfaces import CancelToken, Params, PlannerSpec, PlanResult, check_endpoints
 from stack.nav.path_opt import OptimiseMethod
 from stack.nav.planners import _ants, register
+from stack.nav.planners.iaco import goal_distances
 
 NAME = "aco"
 
@@ -33,6 +40,7 @@ class AcoParams(Params):
     beta: float = Field(9.0, ge=0, description="heuristic exponent")
     rho: float = Field(0.3, gt=0, lt=1, description="evaporation rate")
     tau0: float = Field(1.0, gt=0, description="initial pheromone on every edge")
+    heuristic: Literal["move_length", "goal_distance"] = "move_length"
     corner_rule: CornerRule = "strict"
     node_optimisation: bool = False
     optimisation_method: OptimiseMethod = "greedy"
@@ -59,8 +67,13 @@ def plan(
     nbr = _ants.neighbour_table(
         grid.blocked_u8, offsets, np.ones(nm, dtype=np.uint8), rule_code(rule)
     )
-    eta_move = (1.0 / _ants.move_lengths(terms)) ** params.beta
-    eta_cell = np.ones(grid.rows * grid.cols, dtype=np.float64)
+    if params.heuristic == "move_length":
+        eta_move = (1.0 / _ants.move_lengths(terms)) ** params.beta
+        eta_cell = np.ones(grid.rows * grid.cols, dtype=np.float64)
+    else:
+        eta_move = np.ones(nm)
+        eta_cell = np.maximum(goal_distances(grid, goal), 1.0) ** -params.beta
+        eta_cell[goal[0] * grid.cols + goal[1]] = -1.0
     outcome = _ants.run_colony(
         grid, start, goal, planner=NAME, nbr=nbr, terms=terms,
         tau0=np.full(nbr.shape, params.tau0, dtype=np.float64),

@@ -25,6 +25,9 @@ deposit nothing, evaporation rho), with SPEC_NOTES' reading of each gap:
    ant's path is node-optimised and the run keeps the shortest optimised path
    instead of optimising only the shortest raw path; ``convergence`` then records
    optimised lengths.
+   Option ``deadlock_backtrack`` (off by default; SPEC_NOTES' deadlock rule stops
+   the ant): a stuck ant steps back instead, the dead end staying tabu. Large maps
+   need it: on 256x256 at 20% no ant of the default colony reaches the goal.
 
 Pheromone is per directed edge (cell, move index).
 """
@@ -74,6 +77,7 @@ class IacoParams(Params):
     node_optimisation: bool = True
     optimisation_method: OptimiseMethod = "greedy"
     select_optimised: bool = False
+    deadlock_backtrack: bool = False
 
 
 def goal_quadrant(start: Cell, goal: Cell) -> int:
@@ -201,6 +205,7 @@ def plan(
         elite_weight=0.0, kernel_seed=kseed, cancel=cancel,
         rescore=_optimised_length(grid, rule, p.optimisation_method)
         if p.node_optimisation and p.select_optimised else None,
+        backtrack=p.deadlock_backtrack,
     )
     return _ants.colony_result(
         NAME, grid, outcome, t0, rule,
