@@ -51,11 +51,6 @@ class _Spec(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
 
 
-def _check_finite(name: str, value: float) -> None:
-    if not math.isfinite(value):
-        raise ValueError(f"{name} must be finite, got {value}")
-
-
 class MovingObstacle(_Spec):
     """A disc moving along scripted waypoints (metres, world frame) at given speeds."""
 
@@ -195,8 +190,8 @@ class CollisionEvent:
 class _Track:
     """Unrolled motion of one obstacle: points along one period and their arrival times."""
 
-    points: FloatArray
-    times: FloatArray
+    points: tuple[Point, ...]
+    times: tuple[float, ...]
     period_s: float
     repeats: bool
     delay_s: float
@@ -205,16 +200,16 @@ class _Track:
         tau = t - self.delay_s
         pts, times = self.points, self.times
         if tau <= 0.0 or len(pts) == 1:
-            return (float(pts[0, 0]), float(pts[0, 1]))
+            return pts[0]
         if self.repeats and math.isfinite(self.period_s) and self.period_s > 0:
             tau = math.fmod(tau, self.period_s)
         elif tau >= self.period_s:
-            return (float(pts[-1, 0]), float(pts[-1, 1]))
-        i = min(int(np.searchsorted(times, tau, side="right")) - 1, len(pts) - 2)
+            return pts[-1]
+        i = min(bisect.bisect_right(times, tau) - 1, len(pts) - 2)
         span = times[i + 1] - times[i]
-        f = 0.0 if not math.isfinite(span) else (tau - times[i]) / span
-        p = pts[i] + f * (pts[i + 1] - pts[i])
-        return (float(p[0]), float(p[1]))
+        f = (tau - times[i]) / span if math.isfinite(span) else 0.0
+        (x0, y0), (x1, y1) = pts[i], pts[i + 1]
+        return (x0 + f * (x1 - x0), y0 + f * (y1 - y0))
 
 
 @functools.lru_cache(maxsize=1024)
@@ -232,7 +227,13 @@ def _track(ob: MovingObstacle) -> _Track:
     with np.errstate(divide="ignore", invalid="ignore"):
         durations = np.where(lengths == 0.0, 0.0, lengths / sp)
     times = np.concatenate([[0.0], np.cumsum(durations)])
-    return _Track(pts, times, float(times[-1]), ob.mode != "once", ob.start_delay_s)
+    return _Track(
+        tuple((float(x), float(y)) for x, y in pts),
+        tuple(float(v) for v in times),
+        float(times[-1]),
+        ob.mode != "once",
+        ob.start_delay_s,
+    )
 
 
 def _xy(p: XY) -> Point:
@@ -297,8 +298,8 @@ class World:
     def obstacles_at(self, t: float) -> FloatArray:
         """Moving discs at time t as an (N, 3) array of x, y, radius (metres)."""
         out = np.empty((len(self._tracks), 3), dtype=np.float64)
-        for i, tr in enumerate(self._tracks):
-            out[i, 0], out[i, 1] = tr.position(t)
+        if self._tracks:
+            out[:, :2] = [tr.position(t) for tr in self._tracks]
         out[:, 2] = self._radii
         return out
 
