@@ -1,0 +1,326 @@
+"""The vehicle bridge's start-up / shutdown state machine over a :class:`MavlinkLink`.
+
+Start-up (``VehicleSession.start``), each step bounded:
+
+1. wait for a HEARTBEAT (LinkTimeout names the URL),
+2. request telemetry rates (SET_MESSAGE_INTERVAL) and AUTOPILOT_VERSION,
+3. wait for a position estimate (GPS_GLOBAL_ORIGIN or LOCAL_POSITION_NED; the origin is
+   requested with REQUEST_MESSAGE, since ArduPilot sends it only once),
+4. switch to GUIDED, then
+5. arm, retrying with exponential backoff up to ``arm_timeout_s``; a refusal raises
+   :class:`ArmingFailed` with the vehicle's STATUSTEXT reasons.
+
+While ACTIVE a streamer thread sends the last velocity command as a velocity setpoint at
+``setpoint_rate_hz`` (zero once the command is older than ``command_timeout_s``). When
+the link is lost (no HEARTBEAT for 3 s) it stops sending and the state becomes
+LINK_LOST; when heartbeats return the state is LINK_RECOVERED and :meth:`rearm` must be
+called explicitly. :meth:`shutdown` switches to HOLD, then disarms.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import threading
+import time
+from collections.abc import Callable
+from enum import StrEnum
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from stack.errors import VehicleError
+from stack.nav.interfaces import Pose2D, Velocity
+from stack.vehicle import convert
+from stack.vehicle.mavlink_link import (
+    CommandRejected,
+    CommandTimeout,
+    LinkTimeout,
+    MavlinkLink,
+    result_name,
+)
+
+
+class SessionState(StrEnum):
+    IDLE = "idle"
+    CONNECTING = "connecting"
+    CONFIGURING = "configuring"
+    WAITING_ESTIMATE = "waiting_estimate"
+    SETTING_MODE = "setting_mode"
+    ARMING = "arming"
+    ACTIVE = "active"
+    LINK_LOST = "link_lost"
+    LINK_RECOVERED = "link_recovered"
+    STOPPING = "stopping"
+    STOPPED = "stopped"
+    FAILED = "failed"
+
+
+class SessionConfig(BaseModel):
+    """Bounds and rates of the bridge's session."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    heartbeat_timeout_s: float = Field(10.0, gt=0)
+    estimate_timeout_s: float = Field(30.0, gt=0)
+    arm_timeout_s: float = Field(15.0, gt=0)
+    arm_backoff_initial_s: float = Field(0.5, gt=0)
+    arm_backoff_max_s: float = Field(4.0, gt=0)
+    mode: str = "GUIDED"
+    telemetry_rates_hz: dict[str, float] = Field(
+        default_factory=lambda: {
+            "LOCAL_POSITION_NED": 20.0,
+            "ATTITUDE": 20.0,
+            "GLOBAL_POSITION_INT": 5.0,
+            "SYS_STATUS": 2.0,
+        }
+    )
+    setpoint_rate_hz: float = Field(10.0, gt=0)
+    command_timeout_s: float = Field(0.5, gt=0)
+
+
+class ArmingFailed(VehicleError):
+    """The vehicle kept refusing to arm until the bound ran out."""
+
+    def __init__(self, url: str, attempts: int, elapsed_s: float, reasons: list[str]) -> None:
+        self.operation = "arm"
+        self.attempts = attempts
+        self.reasons = tuple(reasons)
+        last = reasons[-1] if reasons else "no answer"
+        super().__init__(
+            f"arm: {url} refused {attempts} times in {elapsed_s:.1f} s; vehicle said: {last}"
+        )
+
+
+def setpoint_ned(
+    command: Velocity | None, age_s: float, timeout_s: float, yaw_ned: float | None
+) -> tuple[float, float]:
+    """The NED velocity (north, east) to send: the body command rotated by the vehicle's
+    heading, or zero when there is no command, it is stale, or the heading is unknown."""
+    if command is None or age_s > timeout_s or yaw_ned is None:
+        return 0.0, 0.0
+    vn, ve, _ = convert.body_to_ned_velocity(command, yaw_ned)
+    return vn, ve
+
+
+class VehicleSession:
+    """Drives one vehicle through start-up, setpoint streaming and shutdown."""
+
+    def __init__(
+        self,
+        link: MavlinkLink,
+        config: SessionConfig | None = None,
+        *,
+        clock: Callable[[], float] = time.monotonic,
+        on_state: Callable[[SessionState], None] | None = None,
+    ) -> None:
+        self.link = link
+        self.config = config if config is not None else SessionConfig()
+        self._clock = clock
+        self._on_state = on_state
+        self._state = SessionState.IDLE
+        self._lock = threading.Lock()
+        self._cancel = threading.Event()
+        self._command: Velocity | None = None
+        self._command_t = -float("inf")
+        self._streamer: threading.Thread | None = None
+        self._stream_stop = threading.Event()
+        self.warnings: list[str] = []
+        self.last_send_t: float | None = None
+        link.add_link_listener(self._on_link)
+
+    # -- state ---------------------------------------------------------------------------
+
+    @property
+    def state(self) -> SessionState:
+        return self._state
+
+    def _set(self, state: SessionState) -> None:
+        with self._lock:
+            if self._state == state:
+                return
+            self._state = state
+        if self._on_state is not None:
+            self._on_state(state)
+
+    def _on_link(self, ok: bool) -> None:
+        st = self._state
+        if not ok and st not in (SessionState.IDLE, SessionState.STOPPED, SessionState.FAILED):
+            self._set(SessionState.LINK_LOST)
+        elif ok and st == SessionState.LINK_LOST:
+            self._set(SessionState.LINK_RECOVERED)
+
+    def cancel(self) -> None:
+        """Abort a running :meth:`start` at its next wait."""
+        self._cancel.set()
+
+    # -- start-up ------------------------------------------------------------------------
+
+    def start(self) -> None:
+        """Run the start-up sequence; on success the state is ACTIVE and streaming."""
+        c = self.config
+        try:
+            self._set(SessionState.CONNECTING)
+            self.link.wait_heartbeat(c.heartbeat_timeout_s)
+            self._configure()
+            self._wait_estimate()
+            self._engage()
+        except VehicleError:
+            self._set(SessionState.FAILED)
+            raise
+        self._start_streamer()
+
+    def rearm(self) -> None:
+        """After LINK_RECOVERED (or a stop): rates, mode and arming again, explicitly."""
+        self._cancel.clear()
+        try:
+            self.link.wait_heartbeat(self.config.heartbeat_timeout_s)
+            self._configure()
+            self._engage()
+        except VehicleError:
+            self._set(SessionState.FAILED)
+            raise
+        self._start_streamer()
+
+    def _configure(self) -> None:
+        self._set(SessionState.CONFIGURING)
+        for name, hz in self.config.telemetry_rates_hz.items():
+            try:
+                self.link.set_message_interval(name, hz)
+            except (CommandRejected, CommandTimeout) as err:
+                self.warnings.append(str(err))
+        with contextlib.suppress(CommandRejected, CommandTimeout):
+            self.link.request_message("AUTOPILOT_VERSION")
+
+    def _has_estimate(self) -> bool:
+        return (
+            self.link.latest("GPS_GLOBAL_ORIGIN") is not None
+            or self.link.latest("LOCAL_POSITION_NED") is not None
+        )
+
+    def _wait_estimate(self) -> None:
+        self._set(SessionState.WAITING_ESTIMATE)
+        deadline = self._clock() + self.config.estimate_timeout_s
+        while not self._has_estimate():
+            if self._cancel.is_set():
+                raise VehicleError(f"{self.link.url}: start-up cancelled")
+            left = deadline - self._clock()
+            if left <= 0:
+                st = self.link.snapshot().last_statustext
+                said = f"; last STATUSTEXT: {st.text!r}" if st else ""
+                raise VehicleError(
+                    f"{self.link.url}: no position estimate (GPS_GLOBAL_ORIGIN / "
+                    f"LOCAL_POSITION_NED) within {self.config.estimate_timeout_s:g} s{said}"
+                )
+            with contextlib.suppress(CommandRejected, CommandTimeout):
+                self.link.request_message("GPS_GLOBAL_ORIGIN")
+            with contextlib.suppress(LinkTimeout):
+                self.link.wait_message(
+                    {"GPS_GLOBAL_ORIGIN", "LOCAL_POSITION_NED"}, min(1.0, max(left, 0.01))
+                )
+
+    def _engage(self) -> None:
+        self._set(SessionState.SETTING_MODE)
+        self.link.set_mode(self.config.mode)
+        self._set(SessionState.ARMING)
+        self._arm_with_retries()
+        self._set(SessionState.ACTIVE)
+
+    def _arm_with_retries(self) -> None:
+        c = self.config
+        t0 = self._clock()
+        delay = c.arm_backoff_initial_s
+        reasons: list[str] = []
+        attempts = 0
+        while True:
+            attempts += 1
+            try:
+                self.link.arm()
+                return
+            except CommandRejected as err:
+                reasons.append(err.reason or result_name(err.result))
+            except CommandTimeout as err:
+                reasons.append(str(err))
+            elapsed = self._clock() - t0
+            if elapsed + delay > c.arm_timeout_s or self._cancel.is_set():
+                raise ArmingFailed(self.link.url, attempts, elapsed, reasons)
+            self._cancel.wait(delay)
+            delay = min(delay * 2.0, c.arm_backoff_max_s)
+
+    # -- commands and streaming -----------------------------------------------------------
+
+    def set_command(self, command: Velocity) -> None:
+        """The latest body-frame velocity command from the controller."""
+        with self._lock:
+            self._command = command
+            self._command_t = self._clock()
+
+    def current_setpoint(self) -> tuple[float, float]:
+        with self._lock:
+            cmd, t = self._command, self._command_t
+        att = self.link.latest("ATTITUDE")
+        yaw = None if att is None else float(att.yaw)
+        return setpoint_ned(cmd, self._clock() - t, self.config.command_timeout_s, yaw)
+
+    def _start_streamer(self) -> None:
+        if self._streamer is not None and self._streamer.is_alive():
+            return
+        self._stream_stop.clear()
+        self._streamer = threading.Thread(target=self._stream, name="setpoints", daemon=True)
+        self._streamer.start()
+
+    def _stream(self) -> None:
+        period = 1.0 / self.config.setpoint_rate_hz
+        next_t = self._clock()
+        while not self._stream_stop.is_set():
+            if self._state == SessionState.ACTIVE and self.link.link_ok:
+                vn, ve = self.current_setpoint()
+                with contextlib.suppress(OSError, VehicleError):
+                    self.link.send_velocity_ned(vn, ve)
+                    self.last_send_t = self._clock()
+            next_t += period
+            now = self._clock()
+            if next_t < now:
+                next_t = now
+            self._stream_stop.wait(next_t - now)
+
+    def odometry(self, origin: Pose2D) -> convert.MapOdometry | None:
+        """The latest LOCAL_POSITION_NED + ATTITUDE as map-frame odometry."""
+        lp = self.link.latest("LOCAL_POSITION_NED")
+        att = self.link.latest("ATTITUDE")
+        if lp is None or att is None:
+            return None
+        return convert.odometry_from_telemetry(
+            convert.LocalNed(lp.x, lp.y, lp.z, lp.vx, lp.vy, lp.vz),
+            convert.NedAttitude(att.yaw, att.yawspeed),
+            origin,
+        )
+
+    # -- shutdown ------------------------------------------------------------------------
+
+    def stop_streaming(self) -> None:
+        self._stream_stop.set()
+        if self._streamer is not None:
+            self._streamer.join(timeout=2.0)
+            self._streamer = None
+
+    def shutdown(self) -> list[VehicleError]:
+        """Stop streaming, HOLD, then disarm; returns the errors met (best effort)."""
+        self._cancel.set()
+        self.stop_streaming()
+        errors: list[VehicleError] = []
+        if self._state == SessionState.IDLE:
+            self._set(SessionState.STOPPED)
+            return errors
+        self._set(SessionState.STOPPING)
+        if self.link.link_ok:
+            try:
+                self.link.set_mode("HOLD")
+            except VehicleError as err:
+                errors.append(err)
+            try:
+                self.link.disarm()
+            except VehicleError as err:
+                errors.append(err)
+        else:
+            errors.append(VehicleError(f"{self.link.url}: link lost, could not HOLD/disarm"))
+        self._set(SessionState.STOPPED)
+        return errors
