@@ -6,10 +6,10 @@ Each call:
    (T = ``control_period_s``), clipped to the speed and yaw-rate limits, sampled on
    a ``velocity_samples`` x ``yaw_rate_samples`` grid (plus w = 0 and the current w).
 2. Each (v, w) is simulated as a circular arc over ``horizon_s`` at
-   ``sim_step_s``; it is inadmissible when any arc point lies within
-   ``robot_radius_m`` of a scan point. The horizon exceeds the braking time
-   v / (2 a_v), so an admissible command can always stop before a collision
-   (FBT's admissibility condition v <= sqrt(2 dist a_v)).
+   ``sim_step_s``; ``free arc`` is the arc length before the first sample within
+   ``robot_radius_m`` of a scan point (infinite if none). FBT's admissibility: the
+   robot, holding (v, w) for one period and then braking at ``max_accel_mps2``,
+   stops inside the free arc: v T + v^2 / (2 a_v) <= free arc.
 3. Objective G = alpha heading + beta clearance + gamma velocity, each term
    normalised by its largest value over the admissible samples:
    heading = pi - |angle to the target seen from the arc's end pose|,
@@ -20,9 +20,11 @@ Each call:
 The target is the final goal (mode ``final_goal``, default: plain DWA) or the
 current sub-goal of the path (``subgoals``: A*-DWA) through
 :class:`~stack.nav.controllers.subgoals.SubgoalManager`, escapes off by default.
-When every sample collides (the robot already overlaps an obstacle) the call
-raises :class:`~stack.errors.NoValidCommand`. ``state.stalled`` is true when the
-chosen speed is below ``stall_speed_ratio`` of the maximum (turning in place).
+With no admissible sample (the robot cannot stop in time, or already touches an
+obstacle) it brakes as hard as the window allows, turning as the slowest sample
+with the longest free arc does (FBT's emergency stop), and reports ``stalled``.
+``state.stalled`` is also true when the chosen speed is below
+``stall_speed_ratio`` of the maximum (turning in place).
 """
 
 from __future__ import annotations
@@ -34,7 +36,6 @@ import numpy as np
 import numpy.typing as npt
 from pydantic import Field
 
-from stack.errors import NoValidCommand
 from stack.nav.controllers import ControllerSpec, ScanProjector, register
 from stack.nav.controllers.checkers import ControllerState
 from stack.nav.controllers.subgoals import SubgoalManager, SubgoalParams
@@ -136,16 +137,22 @@ class DwaController:
         xs, ys, th = rollout(pose, v, w, self._times)
         reach = pr.max_speed_mps * pr.horizon_s + pr.clearance_cap_m + pr.robot_radius_m
         near = obstacles[np.hypot(*(obstacles - p).T) <= reach] if len(obstacles) else obstacles
-        clearance = _min_distance(xs - pose.x, ys - pose.y, near - p)
-        ok = clearance > pr.robot_radius_m
+        dist = _distances(xs - pose.x, ys - pose.y, near - p)
+        clearance = dist.min(axis=1)
+        hit = dist <= pr.robot_radius_m
+        first = np.where(hit.any(axis=1), hit.argmax(axis=1), len(self._times))
+        safe_t = np.concatenate([[0.0], self._times])[first]
+        free_arc = np.where(first < len(self._times), v * safe_t, np.inf)
+        if len(near) and float(np.hypot(*(near - p).T).min()) <= pr.robot_radius_m:
+            free_arc[:] = 0.0
+        ok = v * pr.control_period_s + v * v / (2.0 * pr.max_accel_mps2) <= free_arc
+        ok &= free_arc > 0.0
         if not ok.any():
-            raise NoValidCommand(
-                f"dwa: every sampled trajectory collides at ({pose.x:.2f}, {pose.y:.2f})"
-            )
+            return self._emergency(pose, velocity, v, w, free_arc, target)
         bearing = np.arctan2(target[1] - ys[:, -1], target[0] - xs[:, -1])
         err = np.abs((bearing - th[:, -1] + math.pi) % (2.0 * math.pi) - math.pi)
         heading = math.pi - err
-        clear = np.minimum(clearance - pr.robot_radius_m, pr.clearance_cap_m)
+        clear = np.clip(clearance - pr.robot_radius_m, 0.0, pr.clearance_cap_m)
         score = (
             pr.heading_weight * _normalised(heading, ok)
             + pr.clearance_weight * _normalised(clear, ok)
@@ -162,19 +169,40 @@ class DwaController:
         )
         return cmd
 
+    def _emergency(
+        self,
+        pose: Pose2D,
+        velocity: Velocity,
+        v: Points,
+        w: Points,
+        free: Points,
+        target: Points,
+    ) -> Velocity:
+        """FBT's fallback with no admissible sample: brake as hard as the window allows,
+        turning as the slowest sample with the most free arc does."""
+        slowest = np.flatnonzero(v == v.min())
+        best = int(slowest[np.argmax(free[slowest])])
+        self.state = ControllerState(
+            target=(float(target[0]), float(target[1])),
+            target_index=-1 if self.subgoals.escape_point is not None else self.subgoals.index,
+            stalled=True,
+            escapes=self.subgoals.escapes,
+        )
+        return Velocity(vx=float(v[best]), wz=float(w[best]))
 
-def _min_distance(xs: Points, ys: Points, obstacles: Points) -> Points:
-    """Per trajectory (row of xs, ys), the distance to the nearest obstacle point.
+
+def _distances(xs: Points, ys: Points, obstacles: Points) -> Points:
+    """For every trajectory point (xs, ys: (S, T)), the distance to the nearest obstacle.
 
     Uses |a - b|^2 = |a|^2 + |b|^2 - 2 a.b with one matrix product, coordinates
     relative to the robot so the expansion loses no precision that matters."""
     if obstacles.shape[0] == 0:
-        return np.full(xs.shape[0], np.inf)
+        return np.full(xs.shape, np.inf)
     pts = np.stack([xs.ravel(), ys.ravel()], axis=1)
     g = -2.0 * (pts @ obstacles.T)
     g += np.einsum("ij,ij->i", obstacles, obstacles)[None, :]
     d2 = g.min(axis=1) + np.einsum("ij,ij->i", pts, pts)
-    return np.asarray(np.sqrt(np.maximum(d2.reshape(xs.shape).min(axis=1), 0.0)))
+    return np.asarray(np.sqrt(np.maximum(d2.reshape(xs.shape), 0.0)))
 
 
 def _normalised(x: Points, ok: npt.NDArray[np.bool_]) -> Points:

@@ -12,9 +12,9 @@ potential U_rep'. The manager advances from node i to node i+1 when
 
 When the robot has not moved ``stall_distance_m`` within ``stall_time_s`` it
 inserts a temporary escape sub-goal taken from the global path: among points
-sampled along the path within ``escape_lookahead_m`` of node i, each also offset
-sideways by multiples of ``escape_offset_m``, the visible, unblocked one farthest
-along the path (ties: smallest offset). The escape sub-goal is held until reached
+sampled along the path within ``escape_lookahead_m`` of the robot's projection on
+it, each also offset sideways by multiples of ``escape_offset_m``, the visible,
+unblocked one farthest along the path (ties: smallest offset). The escape sub-goal is held until reached
 or for ``escape_hold_s``, at most ``max_escapes`` times per path. Every loop is
 bounded by the number of nodes or candidates; time comes from the caller.
 """
@@ -183,10 +183,22 @@ class SubgoalManager:
                 self._escape_until = t + sp.escape_hold_s
                 self.escapes += 1
 
+    def arc_position(self, p: Points) -> float:
+        """Arc length along the path of the point of the path nearest to p."""
+        if len(self._path) < 2:
+            return 0.0
+        a, b = self._path[:-1], self._path[1:]
+        ab = b - a
+        denom = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-12)
+        t = np.clip(np.einsum("ij,ij->i", p - a, ab) / denom, 0.0, 1.0)
+        gap = p - (a + t[:, None] * ab)
+        j = int(np.argmin(np.einsum("ij,ij->i", gap, gap)))
+        return float(self._arc[j] + t[j] * math.sqrt(denom[j]))
+
     def escape_candidate(self, p: Points, obstacles: Points) -> Points | None:
         """The escape sub-goal for a robot stalled at p, or None when nothing is visible."""
         sp = self.params
-        s_cur = float(self._arc[self.index])
+        s_cur = self.arc_position(p)
         total = float(self._arc[-1])
         lo, hi = max(0.0, s_cur - sp.escape_lookahead_m), min(total, s_cur + sp.escape_lookahead_m)
         count = min(int((hi - lo) / sp.escape_spacing_m) + 1, 400)

@@ -1,0 +1,343 @@
+"""Local planners: the paper's force formulas, sub-goals, checkers, DWA safety, registry."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from stack.errors import ConfigError, ControlError, UnknownName
+from stack.nav.controllers import controllers, get_controller, make_controller, make_params
+from stack.nav.controllers.apf import ApfParams, attractive_force, classic_repulsive_force
+from stack.nav.controllers.checkers import (
+    GoalChecker,
+    GoalCheckerParams,
+    ProgressChecker,
+    ProgressCheckerParams,
+)
+from stack.nav.controllers.dwa import DwaController, DwaParams, rollout
+from stack.nav.controllers.iapf import IapfParams, improved_repulsive_forces
+from stack.nav.controllers.outcomes import (
+    OUTCOMES,
+    Collision,
+    LocalMinimum,
+    NoProgress,
+    Timeout,
+)
+from stack.nav.controllers.subgoals import SubgoalManager, SubgoalParams
+from stack.nav.interfaces import Pose2D, ScanData, Velocity
+
+D0, ETA, OMEGA, M = 1.2, 5.0, 15.0, 2.0
+ORIGIN = np.zeros(2)
+
+
+def scan_of(points: np.ndarray, pose: Pose2D, beams: int = 360, range_max: float = 8.0) -> ScanData:
+    """A scan whose returns are the given world points (one per beam, nearest kept)."""
+    inc = 2.0 * math.pi / beams
+    ranges = np.full(beams, np.inf)
+    rel = np.asarray(points, dtype=np.float64).reshape(-1, 2) - (pose.x, pose.y)
+    r = np.hypot(rel[:, 0], rel[:, 1])
+    ang = np.arctan2(rel[:, 1], rel[:, 0]) - pose.yaw
+    idx = np.round(((ang + math.pi) % (2 * math.pi)) / inc).astype(int) % beams
+    for i, ri in zip(idx, r, strict=True):
+        ranges[i] = min(ranges[i], ri)
+    return ScanData(ranges.astype(np.float32), -math.pi, inc, range_max)
+
+
+def u_rep_improved(p: np.ndarray, obs: np.ndarray, goal: np.ndarray) -> float:
+    d = float(np.hypot(*(p - obs)))
+    if d > D0:
+        return 0.0
+    return 0.5 * OMEGA * (1 / d - 1 / D0) ** 2 * float(np.hypot(*(p - goal))) ** M
+
+
+# --- forces against hand-computed values -------------------------------------------------------
+
+
+def test_attractive_force_is_eta_times_distance_toward_target() -> None:
+    f = attractive_force(ORIGIN, np.array([3.0, 4.0]), ETA)
+    assert f == pytest.approx([15.0, 20.0])
+    assert math.hypot(*f) == pytest.approx(ETA * 5.0)
+
+
+def test_single_point_forces_match_the_paper() -> None:
+    obs = np.array([[0.5, 0.0]])
+    goal = np.array([0.0, 2.0])
+    k = 1 / 0.5 - 1 / 1.2  # 7/6
+    # classic F_rep = omega (1/d - 1/d0) / d^2, away from the point (-x)
+    assert classic_repulsive_force(ORIGIN, obs, OMEGA, D0) == pytest.approx([-15 * k / 0.25, 0])
+    assert 15 * k / 0.25 == pytest.approx(70.0)
+    rep1, rep2 = improved_repulsive_forces(ORIGIN, obs, goal, OMEGA, D0, M)
+    # F_rep1 = omega k / d^2 * d_stp^m = 70 * 4 = 280, away from the point
+    assert rep1 == pytest.approx([-280.0, 0.0])
+    # F_rep2 = m/2 omega k^2 d_stp^(m-1) = 15 * (49/36) * 2, toward the sub-goal (+y)
+    assert rep2 == pytest.approx([0.0, 15 * 49 / 36 * 2])
+
+
+def test_improved_forces_are_the_negative_gradient_of_u_rep_prime() -> None:
+    p = np.array([0.3, -0.2])
+    obs = np.array([0.9, 0.4])
+    goal = np.array([-1.0, 2.5])
+    rep1, rep2 = improved_repulsive_forces(p, obs[None, :], goal, OMEGA, D0, M)
+    h = 1e-6
+    grad = np.array(
+        [
+            (u_rep_improved(p + e, obs, goal) - u_rep_improved(p - e, obs, goal)) / (2 * h)
+            for e in (np.array([h, 0.0]), np.array([0.0, h]))
+        ]
+    )
+    assert rep1 + rep2 == pytest.approx(-grad, rel=1e-5)
+    assert float(rep1 @ (p - obs)) > 0 and float(rep2 @ (goal - p)) > 0
+
+
+def test_forces_sum_over_points() -> None:
+    obs = np.array([[0.5, 0.0], [0.0, 0.8], [-0.7, -0.1]])
+    goal = np.array([3.0, 1.0])
+    each = [improved_repulsive_forces(ORIGIN, o[None], goal, OMEGA, D0, M) for o in obs]
+    rep1, rep2 = improved_repulsive_forces(ORIGIN, obs, goal, OMEGA, D0, M)
+    assert rep1 == pytest.approx(sum(e[0] for e in each))
+    assert rep2 == pytest.approx(sum(e[1] for e in each))
+
+
+@pytest.mark.parametrize("dist", [1.2, 1.2000001, 1.5, 7.0])
+def test_no_repulsion_beyond_influence_range(dist: float) -> None:
+    obs = np.array([[dist, 0.0]])
+    assert classic_repulsive_force(ORIGIN, obs, OMEGA, D0) == pytest.approx([0, 0])
+    rep1, rep2 = improved_repulsive_forces(ORIGIN, obs, np.array([0, 3.0]), OMEGA, D0, M)
+    assert rep1 == pytest.approx([0, 0]) and rep2 == pytest.approx([0, 0])
+
+
+def test_no_points_no_repulsion() -> None:
+    empty = np.zeros((0, 2))
+    assert classic_repulsive_force(ORIGIN, empty, OMEGA, D0) == pytest.approx([0, 0])
+    rep1, rep2 = improved_repulsive_forces(ORIGIN, empty, np.ones(2), OMEGA, D0, M)
+    assert not rep1.any() and not rep2.any()
+
+
+def test_near_goal_iapf_attraction_dominates_where_classic_apf_pushes_away() -> None:
+    """Target inaccessibility: goal 0.1 m ahead, obstacle 0.2 m behind the goal."""
+    pose = Pose2D(0.0, 0.0, 0.0)
+    goal = np.array([0.1, 0.0])
+    wall = np.array([[0.3, y] for y in np.linspace(-0.3, 0.3, 13)])
+    scan = scan_of(wall, pose)
+    apf = make_controller("apf")
+    iapf = make_controller("iapf")
+    path = np.array([[0.0, 0.0], goal])
+    for c in (apf, iapf):
+        c.set_path(path)
+    cmd_apf = apf.compute_command(pose, Velocity(), scan)
+    cmd_iapf = iapf.compute_command(pose, Velocity(), scan)
+    assert float(apf.last_force @ goal) < 0  # type: ignore[attr-defined]
+    assert float(iapf.last_force @ goal) > 0  # type: ignore[attr-defined]
+    assert cmd_apf.vx == 0.0 and cmd_iapf.vx > 0.0
+
+
+def test_command_follows_force_direction_with_limits() -> None:
+    c = make_controller("iapf", {"subgoals": {"skip_visible": False}})
+    c.set_path(np.array([[0.0, 0.0], [0.0, 5.0]]))
+    empty = ScanData(np.full(360, np.inf, dtype=np.float32), -math.pi, 2 * math.pi / 360, 8.0)
+    ahead = c.compute_command(Pose2D(0, 0, math.pi / 2), Velocity(), empty)
+    assert ahead.vx == pytest.approx(0.5) and ahead.wz == pytest.approx(0.0)
+    side = c.compute_command(Pose2D(0, 0, 0.0), Velocity(), empty)
+    assert side.vx == pytest.approx(0.5 * math.cos(math.pi / 2), abs=1e-9)
+    assert side.wz == pytest.approx(1.5)  # gain 2 * pi/2 clipped to the yaw-rate limit
+    behind = c.compute_command(Pose2D(0, 0, -math.pi / 2), Velocity(), empty)
+    assert behind.vx == 0.0
+    holo = make_controller("iapf", {"holonomic": True, "subgoals": {"skip_visible": False}})
+    holo.set_path(np.array([[0.0, 0.0], [0.0, 5.0]]))
+    cmd = holo.compute_command(Pose2D(0, 0, 0.0), Velocity(), empty)
+    assert (cmd.vx, cmd.vy) == pytest.approx((0.0, 0.5), abs=1e-9)
+
+
+# --- sub-goals ---------------------------------------------------------------------------------
+
+PATH = np.array([[0.0, 0.0], [2.0, 0.0], [4.0, 0.0], [4.0, 3.0]])
+NONE = np.zeros((0, 2))
+
+
+def test_subgoal_advances_within_switch_radius_only() -> None:
+    sg = SubgoalManager(SubgoalParams(skip_visible=False))
+    sg.set_path(PATH)
+    assert sg.update(np.array([0.0, 0.0]), 0.0, NONE) == pytest.approx([2.0, 0.0])
+    assert sg.update(np.array([1.7, 0.0]), 0.1, NONE) == pytest.approx([2.0, 0.0])
+    assert sg.update(np.array([1.81, 0.0]), 0.2, NONE) == pytest.approx([4.0, 0.0])
+    assert sg.index == 2
+
+
+def test_subgoal_skips_to_visible_closer_node_but_not_through_a_wall() -> None:
+    sg = SubgoalManager(SubgoalParams())
+    sg.set_path(PATH * [1.0, -1.0])
+    # past node 1 along the path and node 2 in view: skip to node 2, not beyond
+    assert sg.update(np.array([2.5, 0.8]), 0.0, NONE) == pytest.approx([4.0, 0.0])
+    sg.set_path(PATH)
+    # no wall: nodes 2 and then 3 (projection past node 2) are skipped to
+    assert sg.update(np.array([2.5, 0.8]), 0.0, NONE) == pytest.approx([4.0, 3.0])
+    sg.reset()
+    wall = np.array([[3.0, y] for y in np.linspace(-1.0, 1.5, 26)])
+    assert sg.update(np.array([2.5, 0.8]), 0.0, wall) == pytest.approx([2.0, 0.0])
+
+
+def test_subgoal_on_an_obstacle_is_skipped_but_the_goal_never_is() -> None:
+    sg = SubgoalManager(SubgoalParams(skip_visible=False))
+    sg.set_path(PATH)
+    on_node = np.array([[2.1, 0.0], [4.0, 3.1]])
+    assert sg.update(np.array([0.0, 0.0]), 0.0, on_node) == pytest.approx([4.0, 0.0])
+    for _ in range(3):
+        target = sg.update(np.array([4.0, 0.1]), 0.1, on_node)
+    assert target == pytest.approx([4.0, 3.0]) and sg.index == 3
+
+
+def test_stall_inserts_a_bounded_number_of_escape_subgoals() -> None:
+    params = SubgoalParams(stall_time_s=2.0, max_escapes=2, escape_hold_s=1.0)
+    sg = SubgoalManager(params)
+    sg.set_path(np.array([[0.5, 0.0], [6.0, 0.0]]))
+    block = np.array([[1.0, y] for y in np.linspace(-0.5, 0.5, 11)])
+    p = np.array([0.5, 0.0])
+    targets = [sg.update(p, 0.1 * k, block).copy() for k in range(200)]
+    assert sg.escapes == 2
+    escapes = [t for t in targets if not np.allclose(t, [6.0, 0.0])]
+    assert escapes, "an escape sub-goal was inserted"
+    assert all(abs(t[1]) >= params.escape_offset_m - 1e-9 for t in escapes)
+    assert not np.allclose(targets[10], targets[25])  # inserted after 2 s of stall
+
+
+def test_escape_is_off_in_classic_apf() -> None:
+    assert ApfParams().subgoals.escape is False
+    assert IapfParams().subgoals.escape is True
+    assert ApfParams().mode == "final_goal" and IapfParams().mode == "subgoals"
+
+
+# --- checkers ----------------------------------------------------------------------------------
+
+
+def test_progress_checker_triggers_after_time_allowance() -> None:
+    pc = ProgressChecker(ProgressCheckerParams(required_movement_m=0.5, time_allowance_s=5.0))
+    for k in range(50):
+        pc.check(0.01 * (k % 2), 0.0, 0.1 * k)
+    with pytest.raises(NoProgress) as err:
+        pc.check(0.0, 0.0, 5.0)
+    assert err.value.where == (0.0, 0.0) and err.value.when == 5.0
+
+
+def test_progress_checker_reports_local_minimum_when_the_controller_stalled() -> None:
+    pc = ProgressChecker(ProgressCheckerParams(time_allowance_s=2.0))
+    with pytest.raises(LocalMinimum, match="local minimum"):
+        for k in range(100):
+            pc.check(1.0, 2.0, 0.1 * k, stalled=True)
+
+
+def test_progress_checker_never_triggers_while_moving() -> None:
+    pc = ProgressChecker(ProgressCheckerParams(required_movement_m=0.5, time_allowance_s=2.0))
+    for k in range(1000):
+        pc.check(0.06 * k, 0.0, 0.1 * k, stalled=True)
+
+
+def test_goal_checker_tolerance() -> None:
+    gc = GoalChecker(GoalCheckerParams(tolerance_m=0.25))
+    assert gc.reached(1.0, 1.2, (1.0, 1.0))
+    assert not gc.reached(1.0, 1.3, (1.0, 1.0))
+
+
+def test_outcomes_are_control_errors_with_place_and_time() -> None:
+    for cls in OUTCOMES:
+        e = cls("x", (1.0, 2.0), 3.5)
+        assert isinstance(e, ControlError) and e.where == (1.0, 2.0) and e.when == 3.5
+    assert {c.__name__ for c in OUTCOMES} == {"LocalMinimum", "NoProgress", "Collision", "Timeout"}
+    assert Collision is not Timeout
+
+
+# --- DWA ---------------------------------------------------------------------------------------
+
+
+def corridor_scan(pose: Pose2D, half_width: float = 0.6) -> ScanData:
+    """A scan inside an endless corridor |y| <= half_width along x."""
+    inc = 2 * math.pi / 360
+    ang = pose.yaw - math.pi + inc * np.arange(360)
+    s = np.sin(ang)
+    with np.errstate(divide="ignore"):
+        r = np.where(s > 0, (half_width - pose.y) / s, (-half_width - pose.y) / s)
+    r = np.where(np.abs(s) < 1e-9, np.inf, r)
+    r = np.where(r > 8.0, np.inf, r)
+    return ScanData(r.astype(np.float32), -math.pi, inc, 8.0)
+
+
+@pytest.mark.parametrize("yaw", [-0.8, -0.3, 0.0, 0.4, 0.9])
+@pytest.mark.parametrize("y", [-0.1, 0.0, 0.1])
+@pytest.mark.parametrize("vx", [0.0, 0.25, 0.5])
+def test_dwa_never_chooses_a_colliding_trajectory_in_a_corridor(
+    yaw: float, y: float, vx: float
+) -> None:
+    """The chosen arc, held one period and then braked to a stop, touches no wall."""
+    params = DwaParams(robot_radius_m=0.25)
+    dwa = DwaController(params)
+    dwa.set_path(np.array([[0.0, 0.0], [3.0, 5.0]]))  # goal beyond the wall pulls sideways
+    pose = Pose2D(0.0, y, yaw)
+    cmd = dwa.compute_command(pose, Velocity(vx=vx), corridor_scan(pose))
+    assert not dwa.state.stalled or cmd.vx < params.stall_speed_ratio * params.max_speed_mps
+    assert abs(cmd.vx - vx) <= params.max_accel_mps2 * params.control_period_s + 1e-9
+    if cmd.vx > 0:
+        stop_s = cmd.vx * params.control_period_s + cmd.vx**2 / (2 * params.max_accel_mps2)
+        times = np.linspace(0.0, stop_s / cmd.vx, 200)
+        _, ys, _ = rollout(pose, np.array([cmd.vx]), np.array([cmd.wz]), times)
+        assert np.abs(ys).max() < 0.6 - params.robot_radius_m
+
+
+def test_dwa_drives_down_a_corridor_without_touching_the_walls() -> None:
+    params = DwaParams()
+    dwa = DwaController(params)
+    dwa.set_path(np.array([[0.0, 0.0], [10.0, 0.3]]))
+    pose, vel = Pose2D(0.0, -0.2, 0.8), Velocity()
+    for _ in range(300):
+        cmd = dwa.compute_command(pose, vel, corridor_scan(pose))
+        th = pose.yaw + cmd.wz * 0.1
+        pose = Pose2D(
+            pose.x + cmd.vx * 0.1 * math.cos(th), pose.y + cmd.vx * 0.1 * math.sin(th), th
+        )
+        vel = cmd
+        assert abs(pose.y) < 0.6 - params.robot_radius_m
+        if pose.x > 9.5:
+            break
+    assert pose.x > 9.5
+
+
+# --- registry ----------------------------------------------------------------------------------
+
+
+def test_registry_lists_the_three_controllers() -> None:
+    assert {"apf", "iapf", "dwa"} <= set(controllers())
+    for name in ("apf", "iapf", "dwa"):
+        c = make_controller(name)
+        assert callable(c.compute_command) and get_controller(name).name == name
+
+
+def test_unknown_controller_name() -> None:
+    with pytest.raises(UnknownName, match="unknown controller 'bug2'"):
+        get_controller("bug2")
+    with pytest.raises(UnknownName):
+        make_controller("bug2")
+
+
+def test_bad_parameters_are_config_errors() -> None:
+    with pytest.raises(ConfigError, match="influence_range_m"):
+        make_params("iapf", {"influence_range_m": -1.0})
+    with pytest.raises(ConfigError, match="known:"):
+        make_params("apf", {"repulsive_gian": 3.0})
+    with pytest.raises(ConfigError, match="takes DwaParams"):
+        make_controller("dwa", IapfParams())
+    p = make_params("iapf", {"goal_distance_exponent": 3, "subgoals": {"switch_radius_m": 0.4}})
+    assert isinstance(p, IapfParams) and p.subgoals.switch_radius_m == 0.4
+    with pytest.raises(ValueError):
+        p.influence_range_m = 2.0  # type: ignore[misc]
+
+
+def test_paper_defaults() -> None:
+    p = IapfParams()
+    assert (p.influence_range_m, p.step_m, p.attractive_gain, p.repulsive_gain) == (
+        1.2,
+        0.1,
+        5.0,
+        15.0,
+    )
+    assert p.goal_distance_exponent == 2.0 and p.max_speed_mps == 0.5
+    assert p.subgoals.switch_radius_m == pytest.approx(2 * p.step_m)
