@@ -393,7 +393,9 @@ def iter_messages(
     file, recognised by recording id, topic and sequence number.
     """
     path_list = [Path(paths)] if isinstance(paths, str | Path) else [Path(p) for p in paths]
-    topic_list = list(topics) if topics is not None else None
+    topic_list = [topics] if isinstance(topics, str) else (
+        list(topics) if topics is not None else None
+    )
     if start_time is not None and end_time is not None and end_time < start_time:
         raise RecordingError(f"end_time {end_time} is before start_time {start_time}")
     tagged = [
@@ -428,7 +430,7 @@ def first_messages(
     paths: str | Path | Iterable[str | Path], topics: Iterable[str] | None = None
 ) -> dict[str, RecordedMessage]:
     """The first message (by log time) of each topic."""
-    wanted = set(topics) if topics is not None else None
+    wanted = {topics} if isinstance(topics, str) else (set(topics) if topics is not None else None)
     first: dict[str, RecordedMessage] = {}
     for message in iter_messages(paths, topics=wanted):
         first.setdefault(message.topic, message)
@@ -455,12 +457,17 @@ def read_stats(path: str | Path) -> dict[str, dict[str, int]]:
     import json
 
     p = Path(path)
-    with p.open("rb") as stream:
-        _check_readable(p, stream)
-        for record in make_reader(stream).iter_metadata():
-            if record.name == STATS_METADATA:
-                return {
-                    topic: {k: int(v) for k, v in json.loads(value).items()}
-                    for topic, value in record.metadata.items()
-                }
+    try:
+        with p.open("rb") as stream:
+            _check_readable(p, stream)
+            for record in make_reader(stream).iter_metadata():
+                if record.name == STATS_METADATA:
+                    return {
+                        topic: {k: int(v) for k, v in json.loads(value).items()}
+                        for topic, value in record.metadata.items()
+                    }
+    except OSError as err:
+        raise RecordingFileError(p, f"cannot open: {err.strerror or err}") from err
+    except (McapError, ValueError, struct.error) as err:
+        raise NeedsRecovery(p, f"unreadable metadata ({err}); run `antfield recover`") from err
     return {}

@@ -460,16 +460,13 @@ class McapRecorder:
     def _write(
         self, part: _Part, topic: str, data: bytes, log_ns: int, publish_ns: int, sequence: int
     ) -> None:
-        def do() -> None:
-            channel_id = part.channels.get(topic)
+        channel_id = part.channels.get(topic)
+        try:
             if channel_id is None:
                 channel_id = self._register(part, topic)
-            part.writer.add_message(
-                channel_id=channel_id, log_time=log_ns, data=data,
-                publish_time=publish_ns, sequence=sequence,
-            )
-
-        self._guard(part, do)
+            part.writer.add_message(channel_id, log_ns, data, publish_ns, sequence)
+        except OSError as err:
+            raise self._write_error(part, err) from err
         if part.start_log_ns is None:
             part.start_log_ns = log_ns
         part.pending_bytes += len(data) + _MESSAGE_OVERHEAD
@@ -556,9 +553,11 @@ class McapRecorder:
         try:
             action()
         except OSError as err:
-            offset = None
-            with contextlib.suppress(OSError, ValueError):
-                offset = part.stream.tell()
-            raise RecordingFileError(
-                part.path, f"cannot write: {err.strerror or err}", offset
-            ) from err
+            raise self._write_error(part, err) from err
+
+    @staticmethod
+    def _write_error(part: _Part, err: OSError) -> RecordingFileError:
+        offset = None
+        with contextlib.suppress(OSError, ValueError):
+            offset = part.stream.tell()
+        return RecordingFileError(part.path, f"cannot write: {err.strerror or err}", offset)

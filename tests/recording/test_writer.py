@@ -232,6 +232,9 @@ def test_time_filters_merge_and_latched_helpers(tmp_path: Path) -> None:
     expected = sorted(m.log_time_ns for m in a + b
                       if m.topic == SCAN and start <= m.log_time_ns < end)
     assert [m.log_time_ns for m in window] == expected
+    assert [m.log_time_ns for m in iter_messages(paths, topics=SCAN)] == sorted(
+        m.log_time_ns for m in a + b if m.topic == SCAN
+    )
     at = a[200].log_time_ns
     last = latched_messages(paths, [SCAN, MAP], at_time=at)
     want = max((m for m in a + b if m.topic == SCAN and m.log_time_ns < at),
