@@ -14,9 +14,10 @@ When the robot has not moved ``stall_distance_m`` within ``stall_time_s`` it
 inserts a temporary escape sub-goal taken from the global path: among points
 sampled along the path within ``escape_lookahead_m`` of the robot's projection on
 it, each also offset sideways by multiples of ``escape_offset_m``, the visible,
-unblocked one farthest along the path (ties: smallest offset). The escape sub-goal is held until reached
-or for ``escape_hold_s``, at most ``max_escapes`` times per path. Every loop is
-bounded by the number of nodes or candidates; time comes from the caller.
+unblocked one farthest along the path (ties: smallest offset). The escape
+sub-goal is held until reached or for ``escape_hold_s``, at most ``max_escapes``
+times per path. Every loop is bounded by the number of nodes or candidates; time
+comes from the caller.
 """
 
 from __future__ import annotations
