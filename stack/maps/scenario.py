@@ -21,15 +21,17 @@ Schema (every level frozen, unknown keys refused)::
     inflate_m: 0.0                  # obstacle inflation radius (GridMap.inflated)
     start: [col, row]               # COL,ROW with row 0 at the top (MovingAI, images)
     goal: [col, row]
-    # extension point, reserved for the simulation issue (free-form mappings now):
-    world: {...}
-    rover: {...}
-    lidar: {...}
-    controller: {...}
-    planner: {...}
+    # simulation sections, typed in stack.maps.sim_sections (all optional):
+    world: {moving: [...], added: [...], start_delay_jitter_s: 0}
+    rover: {max_speed_m_s: 0.5, ...}          # robot_sim.rover.RoverLimits
+    lidar: {beams: 360, fov_deg: 360, ...}
+    controller: {name: iapf, params: {...}}   # checked against the controller registry
+    planner: {name: iaco, params: {...}}      # checked against the planner registry
+    sim: {dt_s: 0.1, max_time_s: 200, seed: 0, ...}
 
 Errors name the file and the field path (``map1.yaml: map.random.density: must be
-in [0, 1)``). Start and goal must be on the map and free after inflation.
+in [0, 1)``). Start and goal must be on the map and free after inflation, and no added
+obstacle or moving disc may cover them (see :mod:`stack.maps.sim_sections`).
 :func:`parse_scenario_spec` is pure; :func:`build_scenario` reads the map files a
 spec refers to; :func:`load_scenario` does both.
 """
@@ -43,19 +45,35 @@ from typing import Any
 
 import numpy as np
 import yaml
-from pydantic import BaseModel, ConfigDict, ValidationError, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 from stack.errors import AntfieldError, ConfigError, MapFormatError
 from stack.maps._validate import validation_error, yaml_error
 from stack.maps.movingai import load_movingai_map
 from stack.maps.ros import load_ros_map
+from stack.maps.sim_sections import (
+    ControllerSection,
+    LidarSection,
+    PlannerSection,
+    RoverLimits,
+    SimSection,
+    WorldSection,
+    check_against_grid,
+)
 from stack.nav.grid import Cell, GridMap
 from stack.nav.mapgen import random_map
 
 ColRow = tuple[int, int]
 """A cell as written in scenario files: ``[col, row]``, row 0 at the top."""
 
-EXTENSION_SECTIONS = ("world", "rover", "lidar", "controller", "planner")
+EXTENSION_SECTIONS = ("world", "rover", "lidar", "controller", "planner", "sim")
 
 
 class _Strict(BaseModel):
@@ -207,16 +225,13 @@ class ScenarioSpec(_Strict):
     start: ColRow
     goal: ColRow
 
-    # --- extension point --------------------------------------------------------------
-    # Reserved for the simulation issue. Replace ``dict[str, Any] | None`` with a typed
-    # frozen sub-model (e.g. ``rover: RoverSpec | None = None``) when one exists; until
-    # then these sections are accepted as free-form mappings and passed on unchanged.
-    world: dict[str, Any] | None = None
-    rover: dict[str, Any] | None = None
-    lidar: dict[str, Any] | None = None
-    controller: dict[str, Any] | None = None
-    planner: dict[str, Any] | None = None
-    # --- end of extension point -------------------------------------------------------
+    # --- simulation sections (stack.maps.sim_sections); defaults when left out ----------
+    world: WorldSection = Field(default_factory=WorldSection)
+    rover: RoverLimits = Field(default_factory=RoverLimits)
+    lidar: LidarSection = Field(default_factory=LidarSection)
+    controller: ControllerSection = Field(default_factory=ControllerSection)
+    planner: PlannerSection = Field(default_factory=PlannerSection)
+    sim: SimSection = Field(default_factory=SimSection)
 
     @field_validator("name")
     @classmethod
@@ -252,6 +267,7 @@ class Scenario:
     description: str = ""
     spec: ScenarioSpec | None = None
     extensions: Mapping[str, dict[str, Any]] = field(default_factory=dict)
+    """The simulation sections the file gave explicitly, as validated mappings."""
 
 
 def load_yaml(text: str, source: object) -> Any:
@@ -267,9 +283,16 @@ def spec_from_dict(data: Any, source: object = "<string>") -> ScenarioSpec:
     if not isinstance(data, dict):
         raise ConfigError(f"{source}: a scenario must be a mapping of keys")
     try:
-        return ScenarioSpec.model_validate(data)
+        spec = ScenarioSpec.model_validate(data)
     except ValidationError as err:
         raise validation_error(source, err) from None
+    period = spec.controller.params.get("control_period_s")
+    if period is not None and abs(float(period) - spec.sim.dt_s) > 1e-12:
+        raise ConfigError(
+            f"{source}: controller.params.control_period_s: {period} must equal sim.dt_s "
+            f"({spec.sim.dt_s}): the loop calls the controller once per step"
+        )
+    return spec
 
 
 def parse_scenario_spec(text: str, source: object = "<string>") -> ScenarioSpec:
@@ -347,7 +370,12 @@ def build_scenario(
         grid = grid.inflated(spec.inflate_m)
     start = _cell(src, "start", spec.start, grid, inflated)
     goal = _cell(src, "goal", spec.goal, grid, inflated)
-    extensions = {k: v for k in EXTENSION_SECTIONS if (v := getattr(spec, k)) is not None}
+    check_against_grid(src, spec.world, grid, start, goal)
+    extensions = {
+        k: getattr(spec, k).model_dump(exclude_unset=True)
+        for k in EXTENSION_SECTIONS
+        if k in spec.model_fields_set
+    }
     return Scenario(spec.name, grid, start, goal, src, spec.description, spec, extensions)
 
 

@@ -69,9 +69,13 @@ def test_random_map_is_seeded_and_connected() -> None:
     assert connected(a.grid, a.start, a.goal)
 
 
-def test_extension_sections_passed_through() -> None:
-    sc = parse_scenario(CELLS + "rover: {max_speed_mps: 0.5}\nlidar: {beams: 360}\n", "s.yaml")
-    assert sc.extensions == {"rover": {"max_speed_mps": 0.5}, "lidar": {"beams": 360}}
+def test_simulation_sections_are_typed_and_listed_when_given() -> None:
+    sc = parse_scenario(CELLS + "rover: {max_speed_m_s: 0.4}\nlidar: {beams: 90}\n", "s.yaml")
+    assert sc.extensions == {"rover": {"max_speed_m_s": 0.4}, "lidar": {"beams": 90}}
+    assert sc.spec is not None
+    assert sc.spec.rover.max_speed_m_s == 0.4 and sc.spec.rover.radius_m == 0.2
+    assert sc.spec.lidar.build(3).beams == 90
+    assert sc.spec.controller.name == "iapf" and sc.spec.sim.dt_s == 0.1
 
 
 def test_inflation_and_blocked_after_inflation() -> None:
@@ -207,3 +211,70 @@ def test_random_maps_match_their_recorded_length(name: str) -> None:
     assert _octile_strict(sc.grid.occupancy, sc.start, sc.goal) == pytest.approx(
         recorded, abs=0.006
     )
+
+
+SIM_BASE = (
+    "name: s\nmap:\n  cells: {rows: 10, cols: 10, obstacles: [[5, 5]]}\n"
+    "start: [0, 9]\ngoal: [9, 0]\n"
+)
+
+
+@pytest.mark.parametrize(
+    ("section", "message"),
+    [
+        ("rover: {max_speed_m_s: -1}", "rover.max_speed_m_s: max_speed_m_s must be > 0"),
+        ("controller: {name: nope}", "controller.name: unknown controller 'nope'"),
+        ("controller: {name: iapf, params: {gain: 1}}", "controller.params: gain: unknown"),
+        ("planner: {name: astar, params: {ants: 3}}", "planner.params: ants: unknown"),
+        ("planner: {name: bogus}", "planner.name: unknown planner 'bogus'"),
+        (
+            "world: {moving: [{id: a, radius_m: 0.3, waypoints: [], speed_m_s: 0.2}]}",
+            "world.moving.0.waypoints: waypoints must hold at least one",
+        ),
+        (
+            "world: {moving: [{id: a, radius_m: 0.3, waypoints: [[1, 1], [3, 3]], "
+            "speed_m_s: -0.2}]}",
+            "world.moving.0.speed_m_s: speed_m_s must be >= 0",
+        ),
+        (
+            "world: {moving: [{id: a, radius_m: 0.8, waypoints: [[9.5, 9.5]], speed_m_s: 0}]}",
+            "world.moving.0: obstacle 'a' covers the goal at t=0",
+        ),
+        ("world: {added: [{cells: [[0, 9]]}]}", "world.added.0.cells.0: [0, 9] (COL,ROW) covers"),
+        ("world: {added: [{cells: [[2, 2], [20, 9]]}]}", "world.added.0.cells.1: [20, 9]"),
+        ("world: {added: [{cells: []}]}", "world.added.0.cells: give at least one"),
+        ("sim: {dt_s: 0.1, bogus: 1}", "sim.bogus: unknown key"),
+        ("lidar: {range_max_m: 2, range_min_m: 3}", "lidar.range_min_m: must be below"),
+        (
+            "controller: {name: iapf, params: {control_period_s: 0.2}}",
+            "controller.params.control_period_s: 0.2 must equal sim.dt_s",
+        ),
+    ],
+)
+def test_bad_simulation_sections_name_file_and_field(section: str, message: str) -> None:
+    with pytest.raises(ConfigError) as info:
+        parse_scenario(SIM_BASE + section + "\n", "bad.yaml")
+    text = str(info.value)
+    assert text.startswith("bad.yaml: ") and message in text and "\n" not in text
+
+
+def test_start_inside_an_obstacle_names_the_field() -> None:
+    with pytest.raises(ConfigError, match=r"bad.yaml: start: \[5, 5\] \(COL,ROW\) is an obstacle"):
+        parse_scenario(SIM_BASE.replace("start: [0, 9]", "start: [5, 5]"), "bad.yaml")
+
+
+def test_seeded_start_delay_jitter_is_reproducible_and_bounded() -> None:
+    text = SIM_BASE + (
+        "world:\n  start_delay_jitter_s: 4\n  moving:\n"
+        "    - {id: a, radius_m: 0.3, waypoints: [[3, 3], [3, 7]], speed_m_s: 0.2}\n"
+        "    - {id: b, radius_m: 0.3, waypoints: [[6, 3], [6, 7]], speed_m_s: 0.2, "
+        "start_delay_s: 1}\n"
+    )
+    sc = parse_scenario(text, "j.yaml")
+    assert sc.spec is not None
+    w = sc.spec.world
+    a, b = w.to_world_spec(7), w.to_world_spec(7)
+    assert a == b and a != w.to_world_spec(8)
+    delays = [m.start_delay_s for m in a.moving]
+    assert 0.0 <= delays[0] <= 4.0 and 1.0 <= delays[1] <= 5.0
+    assert [m.start_delay_s for m in w.to_world_spec(None).moving] == [0.0, 1.0]
