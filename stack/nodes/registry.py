@@ -1,0 +1,81 @@
+"""Node types by name: what each runs, publishes and subscribes to (for launch checks).
+
+A node type is a module run as ``python -m MODULE`` with the common node flags
+(``--name``, ``--namespace``, ``--params-json``, ``--use-sim-time``, ``--remap a:=b``
+and the transport flags). Topic names are the registry's (stack.messages.topics),
+before remapping. ``params`` names the node's pydantic parameter model as
+``module:Class``, imported only when a launch file is checked.
+"""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+
+from pydantic import BaseModel
+
+from stack.errors import UnknownName
+
+
+@dataclass(frozen=True)
+class NodeType:
+    name: str
+    module: str
+    summary: str
+    publishes: tuple[str, ...]
+    subscribes: tuple[str, ...]
+    params: str
+
+    def params_model(self) -> type[BaseModel]:
+        """The node's parameter model (imported on first use)."""
+        mod, _, cls = self.params.partition(":")
+        model = getattr(importlib.import_module(mod), cls)
+        assert isinstance(model, type) and issubclass(model, BaseModel)
+        return model
+
+
+NODE_TYPES: dict[str, NodeType] = {
+    t.name: t
+    for t in (
+        NodeType(
+            "planner",
+            "stack.nodes.planner",
+            "map + odometry + goal -> global path (any registered global planner)",
+            publishes=("path", "node/status"),
+            subscribes=("map", "odom", "goal", "path/blocked"),
+            params="stack.nodes.planner:PlannerNodeParams",
+        ),
+        NodeType(
+            "controller",
+            "stack.nodes.controller",
+            "path + scan + odometry -> velocity command at a fixed rate; mission status",
+            publishes=("cmd_vel", "mission/status", "path/blocked", "node/status"),
+            subscribes=("path", "scan", "odom", "goal", "clock"),
+            params="stack.nodes.controller:ControllerNodeParams",
+        ),
+        NodeType(
+            "rover",
+            "stack.nodes.rover",
+            "direct-mode rover kinematics: velocity command -> odometry",
+            publishes=("odom", "tf", "node/status"),
+            subscribes=("cmd_vel", "clock"),
+            params="stack.nodes.rover:RoverNodeParams",
+        ),
+        NodeType(
+            "sensor_sim",
+            "robot_sim.nodes.sensor_sim",
+            "world, LiDAR and clock: map (latched), scan, collisions, clearance, clock",
+            publishes=("map", "scan", "goal", "clock", "sim/collision", "sim/clearance", "scene",
+                       "node/status"),
+            subscribes=("odom",),
+            params="robot_sim.nodes.sensor_sim:SensorSimParams",
+        ),
+    )
+}
+
+
+def get_node_type(name: str) -> NodeType:
+    try:
+        return NODE_TYPES[name]
+    except KeyError:
+        raise UnknownName("node type", name, list(NODE_TYPES)) from None
