@@ -151,7 +151,7 @@ def test_set_mode_message_and_do_set_mode() -> None:
     assert ack_result(replies) == mav.MAV_RESULT_ACCEPTED
     assert s.ap.mode == RoverMode.GUIDED
     assert ack_result(s.send(cmd(176, 1, 4))) == mav.MAV_RESULT_ACCEPTED
-    assert s.ap.mode == RoverMode.HOLD
+    assert RoverMode(s.ap.mode) == RoverMode.HOLD
     assert ack_result(s.send(cmd(176, 1, 99))) == mav.MAV_RESULT_FAILED
 
 
