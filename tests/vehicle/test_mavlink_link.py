@@ -234,3 +234,15 @@ def test_mavlink2_without_environment_side_effects(make_pair: MakePair) -> None:
     assert {d for d, _ in frames} == {"rx", "tx"}
     assert all(b[0] == 0xFD for _, b in frames)  # every frame MAVLink 2, both directions
     assert os.environ.get("MAVLINK20") == env_before
+
+
+def test_setpoint_rotates_body_command_and_zeroes_when_stale() -> None:
+    from stack.vehicle.session import setpoint_ned
+
+    assert setpoint_ned(Velocity(0.5), 0.1, 0.5, 0.0) == pytest.approx((0.5, 0.0))
+    assert setpoint_ned(Velocity(0.5), 0.1, 0.5, 1.5707963267948966) == pytest.approx(
+        (0.0, 0.5), abs=1e-12
+    )
+    assert setpoint_ned(Velocity(0.5), 0.6, 0.5, 0.0) == (0.0, 0.0)  # stale
+    assert setpoint_ned(None, 0.0, 0.5, 0.0) == (0.0, 0.0)
+    assert setpoint_ned(Velocity(0.5), 0.0, 0.5, None) == (0.0, 0.0)  # heading unknown
