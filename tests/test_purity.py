@@ -14,7 +14,8 @@ FORBIDDEN = ("zenoh", "mcap", "pymavlink", "matplotlib", "foxglove")
 
 
 def _pure_modules() -> list[str]:
-    mods = ["robot_sim.world", "robot_sim.lidar", "robot_sim.rover"]
+    mods = ["robot_sim.world", "robot_sim.lidar", "robot_sim.rover", "robot_sim.sim",
+            "stack.vehicle.convert"]
     nav = ROOT / "stack" / "nav"
     for info in pkgutil.walk_packages([str(nav)], prefix="stack.nav."):
         mods.append(info.name)

@@ -17,6 +17,7 @@ from stack.nav.interfaces import PlanResult
 
 PLANNER_COLOURS = {
     "aco": "#d62728",
+    "aco_goal": "#e377c2",
     "iaco": "#1f77b4",
     "iaco_tac": "#ff7f0e",
     "astar": "#2ca02c",
@@ -58,8 +59,9 @@ def draw_endpoints(ax: Any, grid: GridMap, start: Cell, goal: Cell) -> None:
 
 
 def draw_path(ax: Any, result: PlanResult, label: str | None = None, **kw: Any) -> None:
+    """A plan as a polyline, coloured by its row label (or planner name)."""
     xy = result.path_m
-    colour = kw.pop("color", PLANNER_COLOURS.get(result.planner))
+    colour = kw.pop("color", PLANNER_COLOURS.get(label or result.planner))
     ax.plot(
         xy[:, 0],
         xy[:, 1],
@@ -67,7 +69,7 @@ def draw_path(ax: Any, result: PlanResult, label: str | None = None, **kw: Any) 
         color=colour,
         markersize=3,
         linewidth=1.8,
-        label=label or f"{result.planner} {result.length_m:.2f} m",
+        label=f"{label or result.planner} {result.length_m:.2f} m",
         **kw,
     )
 
@@ -95,14 +97,14 @@ def save_plan_png(
 
 def save_maps_png(
     path: str | Path,
-    panels: Sequence[tuple[str, GridMap, Cell, Cell, Sequence[PlanResult]]],
+    panels: Sequence[tuple[str, GridMap, Cell, Cell, Mapping[str, PlanResult]]],
 ) -> None:
-    """Side-by-side maps, each with its best plans."""
+    """Side-by-side maps, each with its plans by label."""
     fig, axes = plt.subplots(1, len(panels), figsize=(7 * len(panels), 7), squeeze=False)
     for ax, (title, grid, start, goal, results) in zip(axes[0], panels, strict=True):
         draw_grid(ax, grid)
-        for r in results:
-            draw_path(ax, r)
+        for label, r in results.items():
+            draw_path(ax, r, label)
         draw_endpoints(ax, grid, start, goal)
         ax.legend(loc="upper left", fontsize=8, framealpha=0.9)
         ax.set_title(title)
@@ -116,19 +118,23 @@ def save_convergence_png(
     curves: Mapping[str, Mapping[str, Sequence[Sequence[float]]]],
     references: Mapping[str, Mapping[str, float]] | None = None,
 ) -> None:
-    """Best-so-far length per iteration: one panel per map, mean and spread per planner."""
+    """Best-so-far length per iteration: one panel per map; per planner the median over
+    the runs that have found a path by then, and the band between the quartiles."""
     fig, axes = plt.subplots(1, len(curves), figsize=(7 * len(curves), 4.5), squeeze=False)
     for ax, (map_name, by_planner) in zip(axes[0], curves.items(), strict=True):
         for planner, runs in by_planner.items():
             arr = np.asarray([list(r) for r in runs if len(r)], dtype=np.float64)
             if arr.size == 0:
                 continue
-            it = np.arange(1, arr.shape[1] + 1)
+            arr[~np.isfinite(arr)] = np.nan
+            seen = ~np.all(np.isnan(arr), axis=0)
+            if not seen.any():
+                continue
+            it = np.arange(1, arr.shape[1] + 1)[seen]
+            q1, med, q3 = np.nanpercentile(arr[:, seen], [25, 50, 75], axis=0)
             colour = PLANNER_COLOURS.get(planner)
-            ax.plot(it, np.nanmean(arr, axis=0), color=colour, label=f"{planner} (mean)")
-            ax.fill_between(
-                it, np.nanmin(arr, axis=0), np.nanmax(arr, axis=0), color=colour, alpha=0.15
-            )
+            ax.plot(it, med, color=colour, label=f"{planner} (median of {arr.shape[0]})")
+            ax.fill_between(it, q1, q3, color=colour, alpha=0.15)
         for name, value in (references or {}).get(map_name, {}).items():
             ax.axhline(value, linestyle="--", linewidth=1, color=PLANNER_COLOURS.get(name, "k"),
                        label=f"{name} {value:.2f} m")

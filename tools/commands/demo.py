@@ -44,7 +44,8 @@ def run(args: argparse.Namespace) -> int:
                 f"{name}: {r.planner:<6} {r.length_m:7.2f} m  {r.turning_points:3d} turns  "
                 f"{r.elapsed_s * 1e3:7.1f} ms  ({seed}, {r.corner_rule} corner rule)"
             )
-        panels.append((name, loaded.grid, loaded.start, loaded.goal, results))
+        panels.append((name, loaded.grid, loaded.start, loaded.goal,
+                       {r.planner: r for r in results}))
     png = args.out / "plans.png"
     save_maps_png(png, panels)
     print(f"wrote {png}")

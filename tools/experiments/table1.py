@@ -10,18 +10,29 @@ centres can reach, which is what node-optimised ant paths are).
 from __future__ import annotations
 
 import statistics
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from stack.errors import NoPathFound
 from stack.maps.loader import load_map
 from stack.nav.grid import Cell, GridMap
 from stack.nav.interfaces import PlanResult
 from stack.nav.planners import get_planner, run_planner
 
 MAPS = {"map1": "scenarios/maps/map1.yaml", "map2": "scenarios/maps/map2.yaml"}
-STOCHASTIC = ("aco", "iaco_tac", "iaco")
+STOCHASTIC: dict[str, tuple[str, dict[str, Any]]] = {
+    # row label -> (planner, parameters beyond the paper's)
+    "aco": ("aco", {}),
+    "aco_goal": ("aco", {"heuristic": "goal_distance"}),
+    "iaco_tac": ("iaco_tac", {}),
+    "iaco": ("iaco", {}),
+}
+"""``aco`` is the classic ant system exactly as SPEC_NOTES defines it (eta = 1/d_ij);
+``aco_goal`` is the same with the goal-distance heuristic most grid-ACO codes use, so
+the comparison is also made against the stronger classic baseline."""
 EXACT = ("astar", "dijkstra", "theta_star", "centre_visibility", "visibility")
 PAPER_PARAMS: dict[str, Any] = {
     "iterations": 100,
@@ -60,6 +71,7 @@ class Row:
     seeds: list[int] = field(default_factory=list)
     best: PlanResult | None = None
     curves: list[list[float]] = field(default_factory=list)
+    failures: list[dict[str, Any]] = field(default_factory=list)
 
     def add(self, r: PlanResult) -> None:
         self.lengths.append(r.length_m)
@@ -75,9 +87,16 @@ class Row:
 
     def summary(self) -> dict[str, Any]:
         n = len(self.lengths)
+        if n == 0:
+            return {"planner": self.planner, "runs": 0, "failures": self.failures,
+                    "min_length_m": None, "avg_length_m": None, "std_length_m": None,
+                    "avg_turning_points": None, "avg_iterations": None,
+                    "avg_time_ms": statistics.fmean(self.times) * 1e3 if self.times else None,
+                    "seeds": self.seeds}
         return {
             "planner": self.planner,
             "runs": n,
+            "failures": self.failures,
             "min_length_m": min(self.lengths),
             "avg_length_m": statistics.fmean(self.lengths),
             "std_length_m": statistics.pstdev(self.lengths) if n > 1 else 0.0,
@@ -110,15 +129,21 @@ def run_table1(
         assert loaded.start is not None and loaded.goal is not None
         grid, start, goal = loaded.grid, loaded.start, loaded.goal
         rows: dict[str, Row] = {}
-        for name in STOCHASTIC:
-            row = rows[name] = Row(name)
-            params = _params(name)
+        for label, (name, extra) in STOCHASTIC.items():
+            row = rows[label] = Row(name)
+            params = {**_params(name), **extra}
             for i in range(runs):
-                r = run_planner(name, grid, start, goal, params=params, seed=base_seed + i)
-                row.add(r)
-                row.times.append(r.elapsed_s)
+                t0 = time.perf_counter()
+                try:
+                    r = run_planner(name, grid, start, goal, params=params, seed=base_seed + i)
+                except NoPathFound as err:
+                    row.failures.append({"seed": base_seed + i, "error": str(err)})
+                    row.times.append(time.perf_counter() - t0)
+                else:
+                    row.add(r)
+                    row.times.append(r.elapsed_s)
                 if progress:
-                    progress(f"{map_name} {name}")
+                    progress(f"{map_name} {label}")
         for name in EXACT:
             row = rows[name] = Row(name)
             for _ in range(timing_runs):
@@ -140,9 +165,10 @@ def _map_summary(
     vis = summaries["visibility"]["min_length_m"]
     cvis = summaries["centre_visibility"]["min_length_m"]
     for s in summaries.values():
-        s["avg_over_visibility"] = s["avg_length_m"] / vis
-        s["avg_over_centre_visibility"] = s["avg_length_m"] / cvis
-    iaco, aco, astar = summaries["iaco"], summaries["aco"], summaries["astar"]
+        ok = s["avg_length_m"] is not None
+        s["avg_over_visibility"] = s["avg_length_m"] / vis if ok else None
+        s["avg_over_centre_visibility"] = s["avg_length_m"] / cvis if ok else None
+    iaco, astar = summaries["iaco"], summaries["astar"]
     checks = {
         "iaco_avg_within_2pct_of_centre_visibility": iaco["avg_length_m"] <= 1.02 * cvis,
         "iaco_avg_below_astar": iaco["avg_length_m"] < astar["min_length_m"],
@@ -159,9 +185,13 @@ def _map_summary(
         ),
     }
     measured = {
-        "length": _reduction(iaco["min_length_m"], aco["min_length_m"]),
-        "turning_points": _reduction(iaco["avg_turning_points"], aco["avg_turning_points"]),
-        "iterations": _reduction(iaco["avg_iterations"] or 0.0, aco["avg_iterations"] or 1.0),
+        base: {
+            "length": _reduction(iaco["min_length_m"], aco["min_length_m"]),
+            "turning_points": _reduction(iaco["avg_turning_points"], aco["avg_turning_points"]),
+            "iterations": _reduction(iaco["avg_iterations"], aco["avg_iterations"]),
+            "aco_solved": f"{aco['runs']}/{aco['runs'] + len(aco['failures'])}",
+        }
+        for base, aco in ((b, summaries[b]) for b in ("aco", "aco_goal"))
     }
     return {
         "file": path,
@@ -179,8 +209,14 @@ def _map_summary(
     }
 
 
-def _reduction(new: float, old: float) -> float:
-    return 100.0 * (old - new) / old if old else 0.0
+def _reduction(new: float | None, old: float | None) -> float | None:
+    if new is None or old is None or old == 0:
+        return None
+    return 100.0 * (old - new) / old
+
+
+def _f(v: float | None, fmt: str = ".2f") -> str:
+    return "—" if v is None else format(v, fmt)
 
 
 def to_markdown(results: dict[str, Any]) -> str:
@@ -200,30 +236,36 @@ def to_markdown(results: dict[str, Any]) -> str:
             f"## {map_name}: {g['cols']}x{g['rows']}, {100 * g['density']:.0f}% obstacles, "
             f"start {m['start']} goal {m['goal']} (COL,ROW), {m['corner_rule']} corner rule",
             "",
-            "| Algorithm | Min (m) | Avg (m) | Std | Turning pts | Iterations | Time (ms) "
+            "| Algorithm | Solved | Min (m) | Avg (m) | Std | Turning pts | Iterations | Time (ms) "
             "| Avg / visibility | Avg / centre_vis | Paper min / avg / turns / iters |",
-            "|---|---|---|---|---|---|---|---|---|---|",
+            "|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         for name, s in m["planners"].items():
             paper = PAPER_TABLE.get((map_name, name))
             shown = (paper[0], paper[1], paper[3], paper[4]) if paper else ()
             ptxt = " / ".join("—" if v is None else f"{v:g}" for v in shown) if paper else "—"
-            iters = f"{s['avg_iterations']:.2f}" if s["avg_iterations"] is not None else "—"
+            solved = f"{s['runs']}/{s['runs'] + len(s['failures'])}"
             lines.append(
-                f"| {name} | {s['min_length_m']:.2f} | {s['avg_length_m']:.2f} | "
-                f"{s['std_length_m']:.2f} | {s['avg_turning_points']:.2f} | {iters} | "
-                f"{s['avg_time_ms']:.1f} | {s['avg_over_visibility']:.4f} | "
-                f"{s['avg_over_centre_visibility']:.4f} | {ptxt} |"
+                f"| {name} | {solved} | {_f(s['min_length_m'])} | {_f(s['avg_length_m'])} | "
+                f"{_f(s['std_length_m'])} | {_f(s['avg_turning_points'])} | "
+                f"{_f(s['avg_iterations'])} | {_f(s['avg_time_ms'], '.1f')} | "
+                f"{_f(s['avg_over_visibility'], '.4f')} | "
+                f"{_f(s['avg_over_centre_visibility'], '.4f')} | {ptxt} |"
             )
         red = m["iaco_vs_aco_reduction_pct"]
+        lines.append("")
+        for base, got in red["measured"].items():
+            lines.append(
+                f"IACO against {base} (solved {got['aco_solved']}), reduction in %: "
+                + "; ".join(
+                    f"{k} measured {_f(got[k], '.1f')} (paper's table "
+                    f"{_f(red['paper_table'][k], '.1f')}, paper's claim "
+                    f"{red['paper_claim'][k]:.2f})"
+                    for k in ("length", "turning_points", "iterations")
+                )
+                + "  "
+            )
         lines += [
-            "",
-            "IACO against ACO (reduction, %): "
-            + "; ".join(
-                f"{k} measured {red['measured'][k]:.1f} vs paper table {red['paper_table'][k]:.1f}"
-                f" (paper's claim {red['paper_claim'][k]:.2f})"
-                for k in ("length", "turning_points", "iterations")
-            ),
             "",
             "Checks: "
             + ", ".join(f"{k} {'PASS' if v else 'FAIL'}" for k, v in m["checks"].items()),
@@ -259,8 +301,9 @@ def write_outputs(results: dict[str, Any], out_dir: Path) -> list[Path]:
     for name, m in results["maps"].items():
         grid, start, goal = m["_grid"]
         rows: dict[str, Row] = m["_rows"]
-        best = [rows[p].best for p in ("aco", "iaco_tac", "astar", "iaco", "visibility")]
-        panels.append((name, grid, start, goal, [b for b in best if b is not None]))
+        shown = ("aco", "aco_goal", "iaco_tac", "astar", "iaco", "visibility")
+        best = {label: rows[label].best for label in shown}
+        panels.append((name, grid, start, goal, {k: v for k, v in best.items() if v is not None}))
         curves[name] = {p: rows[p].curves for p in STOCHASTIC}
         refs[name] = {
             "centre_visibility": m["planners"]["centre_visibility"]["min_length_m"],
