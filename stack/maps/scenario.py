@@ -4,8 +4,10 @@ Schema (every level frozen, unknown keys refused)::
 
     name: map1                      # required
     description: "..."              # optional, default ""
-    map:                            # exactly one of the four sources
+    map:                            # exactly one of the five sources
       movingai: movingai/arena.map  #   a MovingAI .map, path relative to this file
+      scenario: maps/map1.yaml      #   the (inflated) grid of another scenario file,
+                                    #   relative path; start and goal are still given here
       ros: warehouse/map.yaml       #   a ROS map_server map.yaml, relative path
       random: {rows: 20, cols: 20, density: 0.25, seed: 3}
                                     #   stack.nav.mapgen.random_map: start and goal
@@ -39,6 +41,7 @@ spec refers to; :func:`load_scenario` does both.
 from __future__ import annotations
 
 from collections.abc import Mapping
+from contextvars import ContextVar
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -72,6 +75,8 @@ from stack.nav.mapgen import random_map
 
 ColRow = tuple[int, int]
 """A cell as written in scenario files: ``[col, row]``, row 0 at the top."""
+
+_NESTING: ContextVar[tuple[Path, ...]] = ContextVar("scenario_nesting")
 
 EXTENSION_SECTIONS = ("world", "rover", "lidar", "controller", "planner", "sim")
 
@@ -196,19 +201,21 @@ class CellsSource(_Strict):
 
 
 class MapSource(_Strict):
-    """Where the grid comes from: exactly one of the four keys."""
+    """Where the grid comes from: exactly one of the five keys."""
 
     movingai: str | None = None
+    scenario: str | None = None
     ros: str | None = None
     random: RandomSource | None = None
     cells: CellsSource | None = None
 
     @model_validator(mode="after")
     def _exactly_one(self) -> MapSource:
-        given = [k for k in ("movingai", "ros", "random", "cells") if getattr(self, k) is not None]
+        keys = ("movingai", "scenario", "ros", "random", "cells")
+        given = [k for k in keys if getattr(self, k) is not None]
         if len(given) != 1:
             raise ValueError(
-                "give exactly one of movingai, ros, random, cells"
+                "give exactly one of movingai, scenario, ros, random, cells"
                 + (f"; got {', '.join(given)}" if given else "")
             )
         return self
@@ -349,6 +356,29 @@ def _random_grid(spec: ScenarioSpec, rnd: RandomSource, src: Path) -> GridMap:
         raise ConfigError(f"{src}: map.random: {err}") from err
 
 
+_MAX_NESTING = 8
+
+
+def _scenario_grid(spec: ScenarioSpec, text: str, src: Path, base: Path) -> GridMap:
+    """The grid of the scenario file a ``map.scenario`` source names (nesting bounded)."""
+    path = _resolve(base, text)
+    chain = _NESTING.get(())
+    if path.resolve() in chain or len(chain) >= _MAX_NESTING:
+        raise ConfigError(f"{src}: map.scenario: {text} refers back to itself (or nests too deep)")
+    token = _NESTING.set((*chain, src.resolve(), path.resolve()))
+    try:
+        grid = load_scenario(path).grid
+    except ConfigError as err:
+        raise ConfigError(f"{src}: map.scenario: {err}") from err
+    finally:
+        _NESTING.reset(token)
+    if spec.cell_m is not None and abs(spec.cell_m - grid.cell_m) > 1e-12:
+        raise ConfigError(
+            f"{src}: cell_m: {spec.cell_m} differs from {text}'s {grid.cell_m}; leave cell_m out"
+        )
+    return grid
+
+
 def build_scenario(
     spec: ScenarioSpec, source: str | Path, base_dir: Path | None = None
 ) -> Scenario:
@@ -361,6 +391,8 @@ def build_scenario(
         grid = _random_grid(spec, m.random, src)
     elif m.cells is not None:
         grid = GridMap(m.cells.occupancy(), spec.cell_m or 1.0, name=spec.name)
+    elif m.scenario is not None:
+        grid = _scenario_grid(spec, m.scenario, src, base)
     else:
         grid = _file_grid(spec, src, base)
     _cell(src, "start", spec.start, grid, False)
