@@ -1,0 +1,274 @@
+"""``antfield launch FILE [name:=value ...]``: start, supervise and stop a process graph.
+
+The launcher opens the graph's hub Zenoh session on a free loopback port (every node
+connects to it and then to each other by gossip), checks the launch file, starts the
+recorder first when the file has a ``record:`` section, then every node; it prints a
+live one-line mission status and, when the mission ends, a summary and a picture.
+Exit code 0 when the mission reached its goal, 1 when it failed or stopped otherwise.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import socket
+import sys
+import threading
+import time
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+from stack.errors import TransportError
+from stack.launch.graph import plan_graph, process_specs
+from stack.launch.spec import ResolvedLaunch, load_launch, parse_overrides
+from stack.launch.supervisor import Event, Supervisor
+from stack.messages import antfield as af
+from stack.messages.topics import split_key
+from stack.transport.config import TransportConfig
+from stack.transport.zenoh_bus import ZenohBus
+
+EVENT_KIND = {"started": "start", "exited": "exit", "restarting": "restart",
+              "gave_up": "error", "stopping": "stop", "killed": "stop"}
+
+
+def register(sub: Any) -> None:
+    p: argparse.ArgumentParser = sub.add_parser(
+        "launch",
+        help="start a process graph from a launch file",
+        description="Start every node of a launch file as its own process, supervise them "
+        "(respawn policies, required nodes), print a live mission status and stop them all on "
+        "Ctrl-C or when the mission ends. Arguments declared in the file are set with "
+        "name:=value.",
+        epilog="Example: antfield launch scenarios/launch/demo.yaml speed:=2",
+    )
+    p.add_argument("file", type=Path, help="launch file (YAML)")
+    p.add_argument("overrides", nargs="*", metavar="name:=value", help="argument overrides")
+    p.add_argument("--show-args", action="store_true", help="list the declared arguments")
+    p.add_argument("--check", action="store_true", help="check the file and exit")
+    p.add_argument("--speed", type=float, help="real-time factor of the simulation clock")
+    p.add_argument("--timeout", type=float, default=0.0,
+                   help="stop after this many wall seconds (0 = no limit)")
+    p.add_argument("--port", type=int, default=0, help="hub port on 127.0.0.1 (default: free)")
+    p.add_argument("--out", type=Path, default=Path("out/launch"),
+                   help="folder for the run summary (JSON) and picture")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    p.add_argument("--quiet", action="store_true", help="do not print node output")
+    p.set_defaults(func=run)
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def show_args(launch: ResolvedLaunch) -> None:
+    print(f"{launch.source}: {launch.spec.name} — {launch.spec.description}".rstrip(" —"))
+    for name, spec in launch.spec.args.items():
+        extra = f" (one of {spec.choices})" if spec.choices else ""
+        print(f"  {name}:={launch.args.get(name)!s:<28} {spec.description}{extra}")
+
+
+class RunMonitor:
+    """What the launcher keeps from the bus: mission status, counts, the driven track."""
+
+    def __init__(self, bus: ZenohBus, namespace: str) -> None:
+        self.counts: Counter[str] = Counter()
+        self.status: af.MissionStatus | None = None
+        self.final = threading.Event()
+        self.track: list[tuple[float, float]] = []
+        self.path: list[tuple[float, float]] = []
+        self.collisions = 0
+        self.min_clearance: float | None = None
+        self.first_cmd_s: float | None = None
+        self._t0 = time.monotonic()
+        self._raw = bus.subscribe_raw(f"antfield/{namespace}/**", self._on_raw, queue_size=65536)
+        bus.subscribe("mission/status", self._on_status)
+        bus.subscribe("odom", self._on_odom, queue_size=4096)
+        bus.subscribe("path", self._on_path)
+        bus.subscribe("sim/collision", lambda s: self._count_collision())
+        bus.subscribe("sim/clearance", self._on_clearance, queue_size=4096)
+
+    def _on_raw(self, raw: Any) -> None:
+        try:
+            name = split_key(raw.key)[1]
+        except TransportError:
+            name = raw.key
+        self.counts[name] += 1
+        if name == "cmd_vel" and self.first_cmd_s is None:
+            self.first_cmd_s = time.monotonic() - self._t0
+
+    def _on_status(self, sample: Any) -> None:
+        self.status = sample.msg
+        if sample.msg.outcome is not None:
+            self.final.set()
+
+    def _on_odom(self, sample: Any) -> None:
+        self.track.append((sample.msg.pose.x, sample.msg.pose.y))
+
+    def _on_path(self, sample: Any) -> None:
+        msg = sample.msg
+        self.path = [(p.x, p.y) for p in msg.poses] if hasattr(msg, "poses") else []
+
+    def _count_collision(self) -> None:
+        self.collisions += 1
+
+    def _on_clearance(self, sample: Any) -> None:
+        c = float(getattr(sample.msg, "min_clearance_m", getattr(sample.msg, "clearance_m", 0.0)))
+        self.min_clearance = c if self.min_clearance is None else min(self.min_clearance, c)
+
+    def driven_length(self) -> float:
+        return float(sum(((b[0] - a[0]) ** 2 + (b[1] - a[1]) ** 2) ** 0.5
+                         for a, b in zip(self.track[:-1], self.track[1:], strict=True)))
+
+    def status_line(self) -> str:
+        s = self.status
+        if s is None:
+            return "waiting for mission status..."
+        rem = f"{s.distance_remaining_m:6.2f} m to go" if s.distance_remaining_m is not None else ""
+        return (f"mission {s.state} {rem}  t={s.elapsed_s:6.1f} s  "
+                f"driven {self.driven_length():6.2f} m")
+
+
+def run(args: argparse.Namespace) -> int:
+    launch = load_launch(args.file, parse_overrides(args.overrides))
+    if args.show_args:
+        show_args(launch)
+        return 0
+    planned = plan_graph(launch, speed=args.speed)
+    if args.check:
+        print(f"{args.file}: ok, {len(planned)} nodes: " + ", ".join(
+            f"{n.spec.name} ({n.spec.type or n.spec.module})" for n in planned))
+        return 0
+    port = args.port or free_port()
+    hub = f"tcp/127.0.0.1:{port}"
+    transport = ["--connect", hub]
+    ns = launch.spec.namespace
+    t_launch = time.monotonic()
+    bus = ZenohBus(TransportConfig(listen=(hub,), connect=()), namespace=ns)
+    monitor = RunMonitor(bus, ns)
+    tty = sys.stdout.isatty()
+
+    def on_event(ev: Event) -> None:
+        bus.publish("launch/event", af.LaunchEvent(
+            stamp_ns=time.time_ns(), event=EVENT_KIND[ev.kind], node=ev.node, pid=ev.pid,
+            returncode=ev.returncode, detail=ev.detail))
+        if ev.kind != "started" or not args.quiet:
+            sup.write_line("launch", f"{ev.node}: {ev.kind} {ev.detail}".rstrip())
+
+    specs = process_specs(launch, planned, transport)
+    out = sys.stdout if not args.quiet else open("/dev/null", "w")  # noqa: SIM115
+    sup = Supervisor(specs, on_event=on_event, out=out)
+    previous = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+
+    def on_signal(signum: int, frame: Any) -> None:
+        sup.request_stop(f"stopped by {signal.Signals(signum).name}", "signal")
+
+    for s in previous:
+        signal.signal(s, on_signal)
+
+    def watch() -> None:
+        last = 0.0
+        while not monitor.final.wait(0.25):
+            if args.timeout and time.monotonic() - t_launch > args.timeout:
+                sup.request_stop(f"timed out after {args.timeout:g} s", "timeout")
+                return
+            if time.monotonic() - last > (0.5 if tty else 5.0):
+                last = time.monotonic()
+                line = monitor.status_line()
+                if tty:
+                    sys.stderr.write(f"\r\033[K{line}")
+                    sys.stderr.flush()
+                else:
+                    sup.write_line("status", line)
+        s = monitor.status
+        assert s is not None
+        sup.request_stop(f"mission {s.outcome}" + (f": {s.reason}" if s.reason else ""),
+                         "mission")
+
+    watcher = threading.Thread(target=watch, daemon=True)
+    watcher.start()
+    t_stop = 0.0
+    try:
+        outcome = sup.run()
+        t_stop = time.monotonic()
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
+        bus.close()
+    if tty:
+        sys.stderr.write("\r\033[K")
+    status = monitor.status
+    reached = status is not None and status.outcome == "reached"
+    summary: dict[str, Any] = {
+        "launch": str(args.file),
+        "outcome": status.outcome if status else None,
+        "reason": outcome.reason,
+        "path_length_m": monitor.driven_length(),
+        "travel_time_s": status.elapsed_s if status else None,
+        "min_clearance_m": monitor.min_clearance,
+        "collisions": monitor.collisions,
+        "first_cmd_vel_s": monitor.first_cmd_s,
+        "wall_time_s": t_stop - t_launch,
+        "restarts": outcome.restarts,
+        "messages": dict(sorted(monitor.counts.items())),
+        "args": {k: v for k, v in launch.args.items()},
+    }
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "summary.json").write_text(json.dumps(summary, indent=1, default=str))
+    png = args.out / "run.png"
+    _draw_run(launch, monitor, png)
+    if args.json:
+        print(json.dumps(summary, default=str))
+    else:
+        print(f"graph stopped: {outcome.reason}")
+        print(f"  outcome {summary['outcome']}, driven {summary['path_length_m']:.2f} m, "
+              f"travel time {_fmt(summary['travel_time_s'])} s (simulated), min clearance "
+              f"{_fmt(summary['min_clearance_m'])} m, collisions {summary['collisions']}")
+        restarts = ", ".join(f"{k} {v}" for k, v in outcome.restarts.items() if v) or "none"
+        print(f"  first velocity command {_fmt(summary['first_cmd_vel_s'])} s after launch; "
+              f"wall time {summary['wall_time_s']:.1f} s; restarts {restarts}")
+        print("  messages: " + ", ".join(f"{k} {v}" for k, v in summary["messages"].items()))
+        print(f"  wrote {args.out / 'summary.json'} and {png}")
+    return 0 if reached else 1
+
+
+def _fmt(v: float | None) -> str:
+    return "—" if v is None else f"{v:.2f}"
+
+
+def _draw_run(launch: ResolvedLaunch, monitor: RunMonitor, png: Path) -> None:
+    """Map (from the sensor simulator's scenario, when there is one), path and track."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from tools.plotting import draw_grid
+
+    fig, ax = plt.subplots(figsize=(7, 7))
+    scenario = next((n.params.get("scenario") for n in launch.spec.nodes
+                     if n.type == "sensor_sim"), None)
+    if scenario:
+        try:
+            from stack.maps.loader import load_map
+
+            draw_grid(ax, load_map(scenario).grid)
+        except Exception:  # the picture is a courtesy; a missing map must not fail the run
+            pass
+    if monitor.path:
+        xs, ys = zip(*monitor.path, strict=True)
+        ax.plot(xs, ys, "--o", color="#1f77b4", markersize=3, label="global path")
+    if monitor.track:
+        xs, ys = zip(*monitor.track, strict=True)
+        ax.plot(xs, ys, "-", color="#d62728", linewidth=1.5,
+                label=f"driven {monitor.driven_length():.2f} m")
+    ax.set_aspect("equal")
+    ax.legend(loc="upper left", fontsize=8)
+    s = monitor.status
+    ax.set_title(f"{launch.spec.name}: {s.outcome if s else 'no status'}")
+    fig.tight_layout()
+    fig.savefig(png, dpi=110)
+    plt.close(fig)
