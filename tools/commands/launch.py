@@ -50,7 +50,9 @@ def register(sub: Any) -> None:
     p.add_argument("--speed", type=float, help="real-time factor of the simulation clock")
     p.add_argument("--timeout", type=float, default=0.0,
                    help="stop after this many wall seconds (0 = no limit)")
-    p.add_argument("--port", type=int, default=0, help="hub port on 127.0.0.1 (default: free)")
+    p.add_argument("--port", type=int, default=0,
+                   help="hub port on 127.0.0.1 (default 7447, the port `antfield topic` and "
+                   "`antfield graph` connect to, or a free one when 7447 is taken)")
     p.add_argument("--out", type=Path, default=Path("out/launch"),
                    help="folder for the run summary (JSON) and picture")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
@@ -58,10 +60,16 @@ def register(sub: Any) -> None:
     p.set_defaults(func=run)
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+def free_port(preferred: int = 0) -> int:
+    """``preferred`` if nothing listens there, else any free loopback port."""
+    for port in (preferred, 0) if preferred else (0,):
+        with socket.socket() as s:
+            try:
+                s.bind(("127.0.0.1", port))
+            except OSError:
+                continue
+            return int(s.getsockname()[1])
+    raise OSError("no free loopback port")
 
 
 def show_args(launch: ResolvedLaunch) -> None:
@@ -142,8 +150,10 @@ def run(args: argparse.Namespace) -> int:
         print(f"{args.file}: ok, {len(planned)} nodes: " + ", ".join(
             f"{n.spec.name} ({n.spec.type or n.spec.module})" for n in planned))
         return 0
-    port = args.port or free_port()
+    port = args.port or free_port(7447)
     hub = f"tcp/127.0.0.1:{port}"
+    if port != 7447:
+        print(f"hub {hub} (7447 is taken: give introspection tools --connect {hub})")
     transport = ["--connect", hub]
     ns = launch.spec.namespace
     t_launch = time.monotonic()
