@@ -70,6 +70,23 @@ NODE_TYPES: dict[str, NodeType] = {
             subscribes=("odom",),
             params="robot_sim.nodes.sensor_sim:SensorSimParams",
         ),
+        NodeType(
+            "vehicle_bridge",
+            "stack.nodes.vehicle_bridge",
+            "MAVLink vehicle: velocity command -> setpoints, telemetry -> odometry; vehicle "
+            "status, raw MAVLink; optional mission (AUTO) mode",
+            publishes=("odom", "vehicle/status", "mavlink/raw", "log", "node/status"),
+            subscribes=("cmd_vel", "goal", "path", "mission/status", "clock"),
+            params="stack.nodes.vehicle_bridge:VehicleBridgeParams",
+        ),
+        NodeType(
+            "mavlink_rover",
+            "robot_sim.nodes.mavlink_rover",
+            "simulated ArduPilot-like rover on a MAVLink URL; true pose on sim/truth",
+            publishes=("sim/truth", "node/status"),
+            subscribes=(),
+            params="robot_sim.nodes.mavlink_rover:MavlinkRoverParams",
+        ),
     )
 }
 
