@@ -19,7 +19,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
-from matplotlib.animation import FuncAnimation, PillowWriter
+from matplotlib.animation import PillowWriter
 from matplotlib.patches import Circle, Rectangle
 
 from tools.commands.sim import SimRun
@@ -114,6 +114,8 @@ def save_run_gif(path: str | Path, run: SimRun, max_frames: int = 120, fps: int 
         frames.append(len(traj) - 1)
     fig, ax = plt.subplots(figsize=(5.5, 5.5))
     _draw_static(ax, run)
+    ax.minorticks_off()  # the cell grid lines dominate the drawing time of every frame
+    ax.grid(False)
     ax.legend(loc="upper left", fontsize=6, framealpha=0.8)
     (line,) = ax.plot([], [], "-", color=TRAJ_COLOUR, linewidth=1.8, zorder=5)
     robot = Circle((traj[0, 1], traj[0, 2]), run.robot_radius_m, color=TRAJ_COLOUR, zorder=7)
@@ -124,7 +126,7 @@ def save_run_gif(path: str | Path, run: SimRun, max_frames: int = 120, fps: int 
         ax.add_patch(d)
     title = ax.set_title("", fontsize=8)
 
-    def draw(k: int) -> list[Any]:
+    def draw(k: int) -> None:
         t = float(traj[k, 0])
         line.set_data(traj[: k + 1, 1], traj[: k + 1, 2])
         robot.center = (float(traj[k, 1]), float(traj[k, 2]))
@@ -132,8 +134,10 @@ def save_run_gif(path: str | Path, run: SimRun, max_frames: int = 120, fps: int 
             d.center = (float(x), float(y))
         end = f": {run.result.outcome}" if k == len(traj) - 1 else ""
         title.set_text(f"{run.scenario.name} {run.label} t={t:.1f} s{end}")
-        return [line, robot, title, *discs]
 
-    anim = FuncAnimation(fig, draw, frames=frames, blit=False)
-    anim.save(str(path), writer=PillowWriter(fps=fps), dpi=70)
+    writer = PillowWriter(fps=fps)
+    with writer.saving(fig, str(path), dpi=70):
+        for k in frames:
+            draw(k)
+            writer.grab_frame()
     plt.close(fig)

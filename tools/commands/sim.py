@@ -226,6 +226,8 @@ def register(sub: Any) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--plot", metavar="PNG", type=Path, help="draw the run to PNG")
     p.add_argument("--gif", metavar="GIF", type=Path, help="animate the run to GIF")
+    p.add_argument("--gif-frames", type=int, default=100, metavar="N",
+                   help="at most N GIF frames, every k-th step (default 100)")
     p.set_defaults(func=run)
 
 
@@ -248,7 +250,7 @@ def run(args: argparse.Namespace) -> int:
             save_run_png(args.plot, result)
             written.append(args.plot)
         if args.gif:
-            save_run_gif(args.gif, result)
+            save_run_gif(args.gif, result, max_frames=max(args.gif_frames, 2))
             written.append(args.gif)
     if args.json:
         print_json(result.summary())
