@@ -1,28 +1,43 @@
 """The simulated MAVLink rover as a process: :class:`RoverAutopilot` behind a MAVLink URL.
 
-``python -m robot_sim.nodes.mavlink_rover --url udpout:127.0.0.1:14550`` runs the
-autopilot at a fixed step (default 50 Hz of simulated time per wall step), answers
-every datagram as soon as it arrives, and sends MAVLink 2 (optionally signed). The
-loop itself is :func:`run_rover`, which a bus node wraps to publish ``sim/truth``
-through ``on_step``.
+``python -m robot_sim.nodes.mavlink_rover --url udpout:127.0.0.1:14550`` (or ``antfield
+node mavlink_rover ...``) runs the autopilot at a fixed step (default 50 Hz of
+simulated time), answers every datagram as soon as it arrives, and sends MAVLink 2
+(optionally signed). The loop itself is :func:`run_rover`; :class:`MavlinkRoverNode`
+wraps it as a bus node that publishes the rover's *true* pose on ``sim/truth``, for
+the simulation only and apart from the vehicle's own estimate, which reaches the graph
+as the bridge's ``odom``. ``--no-bus`` serves MAVLink alone. The rover's flags
+(``--url``, ``--start``, ...) are its parameters and override ``--params-json``; the
+common node flags (``--name``, ``--namespace``, transport) are those of
+:mod:`stack.nodes.base`. ``speed`` runs the rover's clock at a real-time factor.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import math
 import select
 import signal
 import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
+from pydantic import Field, field_validator
 
 from robot_sim.mavlink_rover import AutopilotConfig, RoverAutopilot
-from robot_sim.rover import RoverState
-from stack.errors import AntfieldError
+from robot_sim.rover import RoverLimits, RoverState
+from stack.errors import AntfieldError, ConfigError
+from stack.maps.scenario import load_scenario
+from stack.messages.convert import pose_in_frame
+from stack.messages.topics import SIM_TRUTH
+from stack.nodes.base import Node, NodeParams, parse_params
+from stack.nodes.base import main as node_main
+from stack.nodes.clock import NodeClock
+from stack.transport.bus import BaseBus
 from stack.vehicle.mavlink_link import (
     FrameParser,
     is_datagram,
@@ -43,8 +58,11 @@ def run_rover(
     stop: threading.Event | None = None,
     on_step: Callable[[RoverState], None] | None = None,
     clock: Callable[[], float] = time.monotonic,
+    time_scale: float = 1.0,
 ) -> None:
-    """Serve ``autopilot`` on ``url`` until ``stop`` is set."""
+    """Serve ``autopilot`` on ``url`` until ``stop`` is set. ``clock`` gives simulated
+    seconds; ``time_scale`` is how many of them pass per wall second (the waits are
+    divided by it), so a clock at a real-time factor keeps the step at ``rate_hz``."""
     stop = stop if stop is not None else threading.Event()
     cfg = autopilot.config
     conn = open_connection(
@@ -74,7 +92,8 @@ def run_rover(
                 if next_t < now - 5 * step:  # fell far behind (e.g. SIGSTOP): resynchronise
                     next_t = now + step
                 continue
-            ready, _, _ = select.select([conn.fd], [], [], min(next_t - now, 0.1))
+            wait = min(next_t - now, 0.1) / time_scale
+            ready, _, _ = select.select([conn.fd], [], [], wait)
             if not ready:
                 continue
             for _ in range(256):
@@ -87,24 +106,167 @@ def run_rover(
         conn.close()
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="mavlink_rover", description="Simulated ArduPilot-like rover speaking MAVLink 2."
+def scenario_pose(path: str) -> tuple[float, float, float]:
+    """A scenario's start as a map pose: the start cell's centre, heading the scenario's
+    ``sim.start_yaw_rad`` or else toward the goal."""
+    sc = load_scenario(path)
+    x, y = sc.grid.centre(sc.start)
+    yaw = None if sc.spec is None else sc.spec.sim.start_yaw_rad
+    if yaw is None:
+        gx, gy = sc.grid.centre(sc.goal)
+        yaw = math.atan2(gy - y, gx - x)
+    return float(x), float(y), float(yaw)
+
+
+def _pose_value(value: Any) -> Any:
+    if isinstance(value, str):
+        if value.strip().lower() in ("", "none", "null", "default"):
+            return None
+        return _pose(value, "pose")
+    return value
+
+
+class MavlinkRoverParams(NodeParams):
+    """Parameters of the simulated MAVLink rover node."""
+
+    url: str = Field("udpout:127.0.0.1:14550", description="pymavlink connection URL")
+    scenario: str | None = Field(None, description="scenario file: start pose and rover limits")
+    start: tuple[float, float, float] | None = Field(
+        None, description="map start pose X,Y,YAW (default: the scenario's start, else 0,0,0)"
     )
-    p.add_argument("--url", default="udpout:127.0.0.1:14550", help="pymavlink connection URL")
-    p.add_argument("--seed", type=int, default=None, help="seed of the telemetry noise")
-    p.add_argument("--signing-key", default=None,
-                   help="MAVLink 2 signing key: 64 hex digits or a passphrase")
-    p.add_argument("--rate-hz", type=float, default=50.0, help="simulation step rate")
-    p.add_argument("--system-id", type=int, default=1)
-    p.add_argument("--estimate-delay-s", type=float, default=2.0,
-                   help="seconds in INITIALISING before the position estimate exists")
-    p.add_argument("--start", default="0,0,0", help="map start pose X,Y,YAW")
-    p.add_argument("--origin", default=None,
-                   help="map pose X,Y,YAW of the EKF origin (default: start, yaw 0)")
-    p.add_argument("--position-noise-m", type=float, default=0.0)
-    p.add_argument("--arm-refusal", default=None,
-                   help="refuse every arm with this PreArm reason (fault injection)")
+    origin: tuple[float, float, float] | None = Field(
+        None, description="map pose X,Y,YAW of the EKF origin (default: start, yaw 0)"
+    )
+    system_id: int = Field(1, ge=1, le=255)
+    estimate_delay_s: float = Field(2.0, ge=0)
+    rate_hz: float = Field(50.0, gt=0, description="simulation steps per simulated second")
+    position_noise_m: float = Field(0.0, ge=0)
+    seed: int | None = None
+    signing_key: str | None = None
+    arm_refusal: str | None = Field(None, description="refuse every arm with this reason")
+    publish_truth: bool = Field(True, description="true pose on sim/truth (simulation only)")
+    truth_rate_hz: float = Field(20.0, gt=0)
+    speed: float = Field(1.0, gt=0, description="real-time factor of the rover's own clock")
+
+    @field_validator("start", "origin", mode="before")
+    @classmethod
+    def _poses(cls, v: Any) -> Any:
+        return _pose_value(v)
+
+    def autopilot_config(self) -> AutopilotConfig:
+        start = self.start
+        limits = RoverLimits()
+        if self.scenario:
+            sc = load_scenario(self.scenario)
+            if sc.spec is not None:
+                limits = sc.spec.rover
+            if start is None:
+                start = scenario_pose(self.scenario)
+        return AutopilotConfig(
+            system_id=self.system_id,
+            estimate_delay_s=self.estimate_delay_s,
+            start=start if start is not None else (0.0, 0.0, 0.0),
+            origin=self.origin,
+            arm_refusal=self.arm_refusal,
+            limits=limits,
+        )
+
+    def key(self) -> bytes | None:
+        return None if not self.signing_key else signing_key_from_text(self.signing_key)
+
+
+def scaled_clock(speed: float) -> Callable[[], float]:
+    """Monotonic seconds running at ``speed`` x wall time from now on."""
+    t0 = time.monotonic()
+    return lambda: t0 + (time.monotonic() - t0) * speed
+
+
+class MavlinkRoverNode(Node[MavlinkRoverParams]):
+    """Simulated ArduPilot-like rover speaking MAVLink 2 on a URL; publishes its true pose
+    on ``sim/truth`` (for the simulator and the recording only: the vehicle's own
+    estimate reaches the graph through the bridge's ``odom``)."""
+
+    TYPE: ClassVar[str] = "mavlink_rover"
+    PARAMS: ClassVar[type[NodeParams]] = MavlinkRoverParams
+
+    def __init__(
+        self,
+        bus: BaseBus,
+        params: MavlinkRoverParams,
+        *,
+        name: str | None = None,
+        use_sim_time: bool = False,
+        clock: NodeClock | None = None,
+    ) -> None:
+        super().__init__(bus, params, name=name, use_sim_time=use_sim_time, clock=clock)
+        self.autopilot = RoverAutopilot(params.autopilot_config())
+        self.fatal: AntfieldError | None = None
+        self._truth: RoverState | None = None
+        self._rover_stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    @property
+    def rate_hz(self) -> float:
+        return self.params.truth_rate_hz
+
+    def setup(self) -> None:
+        self._thread = threading.Thread(target=self._serve, name="mavlink-rover", daemon=True)
+        self._thread.start()
+
+    def _serve(self) -> None:
+        p = self.params
+        try:
+            run_rover(
+                self.autopilot, p.url, rate_hz=p.rate_hz, signing_key=p.key(),
+                position_noise_m=p.position_noise_m, seed=p.seed, stop=self._rover_stop,
+                on_step=self._on_step, clock=scaled_clock(p.speed), time_scale=p.speed,
+            )
+        except AntfieldError as err:
+            self.fatal = err
+            self.request_stop()
+
+    def _on_step(self, state: RoverState) -> None:
+        self._truth = state
+
+    def tick(self, now_ns: int) -> None:
+        state = self._truth
+        if state is None or not self.params.publish_truth:
+            return
+        self.publish(SIM_TRUTH, pose_in_frame(state.pose, max(now_ns, 0)))
+        self.count("truth")
+        self.counters["mode"] = int(self.autopilot.mode)
+        self.counters["armed"] = int(self.autopilot.armed)
+
+    def on_stop(self) -> None:
+        self._rover_stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+
+
+_FLAGS: tuple[tuple[str, str, Callable[[str], Any]], ...] = (
+    ("--url", "url", str),
+    ("--scenario", "scenario", str),
+    ("--seed", "seed", int),
+    ("--signing-key", "signing_key", str),
+    ("--rate-hz", "rate_hz", float),
+    ("--system-id", "system_id", int),
+    ("--estimate-delay-s", "estimate_delay_s", float),
+    ("--start", "start", str),
+    ("--origin", "origin", str),
+    ("--position-noise-m", "position_noise_m", float),
+    ("--arm-refusal", "arm_refusal", str),
+    ("--speed", "speed", float),
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The rover's own flags (each one a parameter; they override ``--params-json``)."""
+    p = argparse.ArgumentParser(add_help=False)
+    for flag, dest, typ in _FLAGS:
+        p.add_argument(flag, dest=dest, type=typ, default=None)
+    p.add_argument("--no-truth", action="store_true", help="do not publish sim/truth")
+    p.add_argument("--no-bus", action="store_true",
+                   help="a bare MAVLink process: no bus, no sim/truth")
     return p
 
 
@@ -114,32 +276,72 @@ def _pose(text: str, what: str) -> tuple[float, float, float]:
     except ValueError:
         parts = []
     if len(parts) != 3:
-        raise AntfieldError(f"--{what} must be X,Y,YAW, got {text!r}")
+        raise ConfigError(f"--{what} must be X,Y,YAW, got {text!r}")
     return parts[0], parts[1], parts[2]
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+def _merge_params(argv: list[str], own: argparse.Namespace) -> list[str]:
+    """``argv`` with the rover's own flags folded into ``--params-json``."""
+    given = {dest: getattr(own, dest) for _, dest, _ in _FLAGS if getattr(own, dest) is not None}
+    if own.no_truth:
+        given["publish_truth"] = False
+    out, params, i = [], "{}", 0
+    while i < len(argv):
+        if argv[i] == "--params-json" and i + 1 < len(argv):
+            params, i = argv[i + 1], i + 2
+            continue
+        if argv[i].startswith("--params-json="):
+            params = argv[i].split("=", 1)[1]
+        else:
+            out.append(argv[i])
+        i += 1
     try:
-        config = AutopilotConfig(
-            system_id=args.system_id,
-            estimate_delay_s=args.estimate_delay_s,
-            start=_pose(args.start, "start"),
-            origin=None if args.origin is None else _pose(args.origin, "origin"),
-            arm_refusal=args.arm_refusal,
-        )
-        key = None if args.signing_key is None else signing_key_from_text(args.signing_key)
-        stop = threading.Event()
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, lambda *_: stop.set())
-        run_rover(
-            RoverAutopilot(config), args.url, rate_hz=args.rate_hz, signing_key=key,
-            position_noise_m=args.position_noise_m, seed=args.seed, stop=stop,
-        )
+        data = json.loads(params)
+    except json.JSONDecodeError as err:
+        raise ConfigError(f"mavlink_rover: --params-json is not valid JSON: {err}") from None
+    if not isinstance(data, dict):
+        raise ConfigError("mavlink_rover: --params-json must be a JSON object")
+    data.update(given)
+    return [*out, "--params-json", json.dumps(data)]
+
+
+def _run_bare(argv: list[str]) -> int:
+    """Serve the rover without a bus (``--no-bus``) until SIGINT or SIGTERM."""
+    params = parse_params(MavlinkRoverParams, argv[argv.index("--params-json") + 1],
+                          "mavlink_rover")
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    run_rover(
+        RoverAutopilot(params.autopilot_config()), params.url, rate_hz=params.rate_hz,
+        signing_key=params.key(), position_noise_m=params.position_noise_m, seed=params.seed,
+        stop=stop, clock=scaled_clock(params.speed), time_scale=params.speed,
+    )
+    return 0
+
+
+def main(argv: Sequence[str] | None = None, *, bus: BaseBus | None = None) -> int:
+    """``mavlink_rover [--url URL] [--start X,Y,YAW] ... [node flags]``; 2 on a bad
+    parameter, 1 when the rover could not serve its URL."""
+    own, rest = build_parser().parse_known_args(list(sys.argv[1:] if argv is None else argv))
+    nodes: list[MavlinkRoverNode] = []
+    try:
+        merged = _merge_params(rest, own)
+        if own.no_bus:
+            return _run_bare(merged)
     except AntfieldError as err:
         print(f"mavlink_rover: error: {err}", file=sys.stderr)
         return 2
-    return 0
+
+    def ready(node: Node[Any]) -> None:
+        assert isinstance(node, MavlinkRoverNode)
+        nodes.append(node)
+
+    code = node_main(MavlinkRoverNode, merged, bus=bus, on_ready=ready)
+    if code == 0 and nodes and nodes[0].fatal is not None:
+        print(f"mavlink_rover: error: {nodes[0].fatal}", file=sys.stderr)
+        return 1
+    return code
 
 
 if __name__ == "__main__":

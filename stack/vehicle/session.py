@@ -247,11 +247,21 @@ class VehicleSession:
 
     # -- commands and streaming -----------------------------------------------------------
 
-    def set_command(self, command: Velocity) -> None:
-        """The latest body-frame velocity command from the controller."""
+    def set_command(self, command: Velocity, *, send_now: bool = False) -> None:
+        """The latest body-frame velocity command from the controller. With ``send_now``
+        it also goes out at once as a setpoint (when ACTIVE), instead of waiting up to
+        one streamer period: the bus-to-vehicle latency is then the link's, not 100 ms."""
         with self._lock:
             self._command = command
             self._command_t = self._clock()
+        if send_now and self._state == SessionState.ACTIVE and self.link.link_ok:
+            self._send_setpoint()
+
+    def _send_setpoint(self) -> None:
+        vn, ve = self.current_setpoint()
+        with contextlib.suppress(OSError, VehicleError):
+            self.link.send_velocity_ned(vn, ve)
+            self.last_send_t = self._clock()
 
     def current_setpoint(self) -> tuple[float, float]:
         with self._lock:
@@ -272,10 +282,7 @@ class VehicleSession:
         next_t = self._clock()
         while not self._stream_stop.is_set():
             if self._state == SessionState.ACTIVE and self.link.link_ok:
-                vn, ve = self.current_setpoint()
-                with contextlib.suppress(OSError, VehicleError):
-                    self.link.send_velocity_ned(vn, ve)
-                    self.last_send_t = self._clock()
+                self._send_setpoint()
             next_t += period
             now = self._clock()
             if next_t < now:

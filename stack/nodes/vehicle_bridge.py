@@ -1,0 +1,545 @@
+"""The vehicle bridge: the bus on one side, a MAVLink vehicle on the other.
+
+``python -m stack.nodes.vehicle_bridge --params-json '{"url": "udpin:127.0.0.1:14550"}'``
+
+- ``cmd_vel`` -> velocity setpoints (SET_POSITION_TARGET_LOCAL_NED) through a
+  :class:`~stack.vehicle.session.VehicleSession`: each new command goes out at once, and
+  the session's streamer re-sends the last one at ``setpoint_rate_hz`` (zero once it is
+  older than ``command_timeout_s``).
+- LOCAL_POSITION_NED + ATTITUDE -> ``odom`` in the map frame, the vehicle's local origin
+  placed at ``origin`` (default: the start cell of ``scenario``, yaw 0, which is where
+  the simulated rover puts its EKF origin). Frames are converted in
+  :mod:`stack.vehicle.convert` only.
+- ``vehicle/status``: link, session state, mode, armed, heartbeat age, battery; every
+  STATUSTEXT and every rejected command (with the vehicle's reason) also goes to ``log``
+  and the node status message; raw frames in both directions go to ``mavlink/raw``.
+- Link health: after ``link_timeout_s`` without HEARTBEAT the session stops sending and
+  the status says ``link_lost``; when heartbeats return it says ``link_recovered`` and
+  the vehicle stays unarmed-by-us until the mission is re-armed explicitly: a new goal
+  on ``goal`` (a new ``goal_id`` or stamp) re-runs mode and arming.
+- ``mission: true``: instead of streaming setpoints, uploads the global path as
+  MISSION_ITEM_INT waypoints and runs it in AUTO.
+- Mission end (``mission/status`` with an outcome, or the vehicle's mission complete)
+  and node shutdown: HOLD, then disarm.
+
+Everything that can block (start-up, arming, missions, shutdown) runs on one worker
+thread, so the node loop keeps publishing odometry and status meanwhile. A vehicle
+that keeps refusing to arm ends the node with the vehicle's reason (exit code 1).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import queue
+import sys
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Sequence
+from typing import Any, ClassVar
+
+from pydantic import Field, field_validator
+
+from stack.errors import AntfieldError, ConfigError, VehicleError
+from stack.maps.scenario import load_scenario
+from stack.messages import antfield as af
+from stack.messages import foxglove as fg
+from stack.messages.convert import odometry_from, velocity_of
+from stack.messages.topics import (
+    CMD_VEL,
+    GOAL,
+    LOG,
+    MAVLINK_RAW,
+    MISSION_STATUS,
+    ODOM,
+    PATH,
+    VEHICLE_STATUS,
+)
+from stack.nav.interfaces import Pose2D
+from stack.nodes.base import Node, NodeParams
+from stack.nodes.base import main as node_main
+from stack.nodes.clock import NodeClock
+from stack.transport.bus import BaseBus, Sample
+from stack.vehicle import convert
+from stack.vehicle.mavlink_link import (
+    LinkConfig,
+    MavlinkLink,
+    MissionItem,
+    RejectedCommand,
+    signing_key_from_text,
+)
+from stack.vehicle.session import ArmingFailed, SessionConfig, SessionState, VehicleSession
+
+MAV_CMD_NAV_WAYPOINT = 16
+MAV_CMD_DO_CHANGE_SPEED = 178
+MAV_FRAME_GLOBAL_RELATIVE_ALT_INT = 6
+MISSION_STATE_COMPLETE = 5
+MISSION_COMPLETE_TEXT = "mission complete"
+
+
+def parse_pose(value: Any) -> Any:
+    """``"X,Y,YAW"`` (as launch arguments give it) -> a 3-tuple; "" or "none" -> None."""
+    if isinstance(value, str):
+        text = value.strip()
+        if text.lower() in ("", "none", "null", "default"):
+            return None
+        try:
+            parts = tuple(float(v) for v in text.split(","))
+        except ValueError:
+            raise ValueError(f"expected X,Y,YAW, got {value!r}") from None
+        if len(parts) != 3:
+            raise ValueError(f"expected X,Y,YAW (3 numbers), got {value!r}")
+        return parts
+    return value
+
+
+def scenario_start(path: str) -> Pose2D:
+    """The map position of a scenario's start cell (yaw 0)."""
+    sc = load_scenario(path)
+    x, y = sc.grid.centre(sc.start)
+    return Pose2D(float(x), float(y), 0.0)
+
+
+class VehicleBridgeParams(NodeParams):
+    """Parameters of the vehicle bridge."""
+
+    url: str = Field("udpin:127.0.0.1:14550", description="pymavlink connection URL")
+    baud: int = Field(115200, gt=0, description="serial baud rate")
+    target_system: int = Field(1, ge=0, le=255, description="0: the first vehicle heard")
+    target_component: int = Field(1, ge=0, le=255)
+    signing_key: str | None = Field(None, description="MAVLink 2 key: 64 hex digits or passphrase")
+    allow_unsigned: bool = False
+    origin: tuple[float, float, float] | None = Field(
+        None, description="map pose X,Y,YAW of the vehicle's local origin (default: scenario start)"
+    )
+    scenario: str | None = Field(None, description="scenario file whose start is the origin")
+    mission: bool = Field(False, description="upload the global path and run it in AUTO")
+    mission_speed_m_s: float | None = Field(None, gt=0)
+    odom_rate_hz: float = Field(20.0, gt=0, description="node loop rate (odometry is also "
+                                "published as each LOCAL_POSITION_NED arrives)")
+    status_rate_hz: float = Field(2.0, gt=0)
+    setpoint_rate_hz: float = Field(10.0, gt=0)
+    command_timeout_s: float = Field(0.5, gt=0)
+    link_timeout_s: float = Field(3.0, gt=0, description="no HEARTBEAT for this long: link lost")
+    connect_timeout_s: float = Field(10.0, gt=0)
+    estimate_timeout_s: float = Field(30.0, gt=0)
+    arm_timeout_s: float = Field(15.0, gt=0)
+    publish_raw: bool = Field(True, description="raw frames on mavlink/raw")
+    hold_on_mission_end: bool = True
+
+    @field_validator("origin", mode="before")
+    @classmethod
+    def _origin(cls, v: Any) -> Any:
+        return parse_pose(v)
+
+    def resolve_origin(self) -> Pose2D:
+        """The origin in force: ``origin``, else the scenario's start, else (0, 0, 0)."""
+        if self.origin is not None:
+            return Pose2D(*self.origin)
+        if self.scenario:
+            return scenario_start(self.scenario)
+        return convert.MAP_ORIGIN
+
+    def link_config(self) -> LinkConfig:
+        key = None if not self.signing_key else signing_key_from_text(self.signing_key)
+        return LinkConfig(
+            url=self.url, baud=self.baud, target_system=self.target_system,
+            target_component=self.target_component, signing_key=key,
+            allow_unsigned=self.allow_unsigned, heartbeat_timeout_s=self.link_timeout_s,
+        )
+
+    def session_config(self) -> SessionConfig:
+        return SessionConfig(
+            heartbeat_timeout_s=self.connect_timeout_s,
+            estimate_timeout_s=self.estimate_timeout_s,
+            arm_timeout_s=self.arm_timeout_s,
+            mode="HOLD" if self.mission else "GUIDED",
+            setpoint_rate_hz=self.setpoint_rate_hz,
+            command_timeout_s=self.command_timeout_s,
+        )
+
+
+_SEVERITY = {0: fg.LogLevel.FATAL, 1: fg.LogLevel.FATAL, 2: fg.LogLevel.ERROR,
+             3: fg.LogLevel.ERROR, 4: fg.LogLevel.WARNING, 5: fg.LogLevel.INFO,
+             6: fg.LogLevel.INFO, 7: fg.LogLevel.DEBUG}
+
+
+def frame_msg_id(data: bytes) -> int | None:
+    """The message id of the first MAVLink frame in ``data`` (v2 ``0xFD`` or v1 ``0xFE``)."""
+    if len(data) >= 10 and data[0] == 0xFD:
+        return data[7] | (data[8] << 8) | (data[9] << 16)
+    if len(data) >= 6 and data[0] == 0xFE:
+        return data[5]
+    return None
+
+
+def mission_items(
+    points: Sequence[tuple[float, float]],
+    origin: Pose2D,
+    lat0_deg: float,
+    lon0_deg: float,
+    speed_m_s: float | None = None,
+) -> list[MissionItem]:
+    """A global path (map metres) as a mission: home, an optional speed change, then one
+    NAV_WAYPOINT per path point after the start (GLOBAL_RELATIVE_ALT_INT, altitude 0)."""
+
+    def item(x: float, y: float) -> MissionItem:
+        north, east = convert.map_to_ned(x, y, origin)
+        lat, lon = convert.ned_to_global(lat0_deg, lon0_deg, north, east)
+        return MissionItem(MAV_CMD_NAV_WAYPOINT, lat, lon, 0.0, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
+
+    if not points:
+        raise VehicleError("mission upload: the global path has no points")
+    items = [item(*points[0])]
+    if speed_m_s is not None:
+        items.append(MissionItem(MAV_CMD_DO_CHANGE_SPEED, frame=MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                                 params=(1.0, speed_m_s, -1.0, 0.0)))
+    items += [item(x, y) for x, y in points[1:]]
+    return items
+
+
+class VehicleBridgeNode(Node[VehicleBridgeParams]):
+    """MAVLink vehicle bridge: cmd_vel -> setpoints, telemetry -> odom (see module doc)."""
+
+    TYPE: ClassVar[str] = "vehicle_bridge"
+    PARAMS: ClassVar[type[NodeParams]] = VehicleBridgeParams
+
+    def __init__(
+        self,
+        bus: BaseBus,
+        params: VehicleBridgeParams,
+        *,
+        name: str | None = None,
+        use_sim_time: bool = False,
+        clock: NodeClock | None = None,
+    ) -> None:
+        super().__init__(bus, params, name=name, use_sim_time=use_sim_time, clock=clock)
+        self.origin = params.resolve_origin()
+        self.link = MavlinkLink(params.link_config())
+        self.session = VehicleSession(
+            self.link, params.session_config(), on_state=self._on_session_state
+        )
+        self.fatal: VehicleError | None = None
+        """The error that ended the node (a vehicle that refused to arm), if any."""
+        self.last_error = ""
+        self.mission_uploads = 0
+        self._jobs: queue.Queue[tuple[str, Any]] = queue.Queue()
+        self._worker: threading.Thread | None = None
+        self._raw: deque[tuple[str, bytes, int]] = deque(maxlen=10_000)
+        self._raw_dropped = 0
+        self._new_position = threading.Event()
+        self._status_due = True
+        self._last_status_t = -float("inf")
+        self._seen_texts = 0
+        self._last_text_t = -float("inf")
+        self._seen_rejected_t = -float("inf")
+        self._last_odom_msg: Any = None
+        self._goal_key: tuple[int, int] | None = None
+        self._awaiting_rearm = False
+        self._engaged_once = False
+        self._mission_over = False
+        self._path: af.GlobalPath | None = None
+        self._path_event = threading.Event()
+        self._uploaded_plan: tuple[int, int] | None = None
+
+    @property
+    def rate_hz(self) -> float:
+        return self.params.odom_rate_hz
+
+    # --- setup ------------------------------------------------------------------------------
+    def setup(self) -> None:
+        p = self.params
+        if p.publish_raw:
+            self.link.add_raw_hook(self._on_raw)
+        self.link.add_listener(self._on_mavlink)
+        self.link.add_link_listener(lambda ok: self._poke())
+        self.bus.subscribe(CMD_VEL, self._on_cmd)
+        self.keep_latest(GOAL, on_sample=self._on_goal)
+        self.keep_latest(PATH, on_sample=self._on_path)
+        self.keep_latest(MISSION_STATUS, on_sample=self._on_mission_status)
+        try:
+            self.link.start()
+        except VehicleError as err:
+            raise ConfigError(f"node {self.name}: {err}") from err
+        self._worker = threading.Thread(target=self._work, name="vehicle-worker", daemon=True)
+        self._worker.start()
+        self._jobs.put(("start", None))
+        self.set_state("starting", f"connecting to {p.url}")
+
+    # --- callbacks (other threads: never block) ---------------------------------------------
+    def _poke(self) -> None:
+        self._status_due = True
+        self.trigger()
+
+    def _on_session_state(self, state: SessionState) -> None:
+        self._poke()
+
+    def _on_raw(self, direction: str, data: bytes, wall: float) -> None:
+        if len(self._raw) == self._raw.maxlen:
+            self._raw_dropped += 1
+        self._raw.append((direction, data, max(self.clock.now_ns(), 0)))
+
+    def _on_mavlink(self, msg: Any) -> None:
+        t = msg.get_type()
+        if t == "LOCAL_POSITION_NED":
+            self._new_position.set()
+            self.trigger()
+        elif t in ("STATUSTEXT", "HEARTBEAT"):
+            if t == "STATUSTEXT" or not self._engaged_once:
+                self._poke()
+            text = getattr(msg, "text", b"")
+            if t == "STATUSTEXT" and MISSION_COMPLETE_TEXT in _lower(text):
+                self._vehicle_mission_complete()
+        elif t == "MISSION_CURRENT" and int(getattr(msg, "mission_state", 0)) == \
+                MISSION_STATE_COMPLETE:
+            self._vehicle_mission_complete()
+
+    def _vehicle_mission_complete(self) -> None:
+        if self.params.mission and self.session.state == SessionState.ACTIVE \
+                and not self._mission_over:
+            self._mission_over = True
+            self._jobs.put(("mission_end", "vehicle: mission complete"))
+
+    def _on_cmd(self, sample: Sample[af.VelocityCommand]) -> None:
+        if self.params.mission:
+            return
+        self.count("commands")
+        self.session.set_command(velocity_of(sample.msg), send_now=True)
+
+    def _on_goal(self, sample: Sample[af.Goal]) -> None:
+        g = sample.msg
+        key = (g.goal_id, g.stamp_ns)
+        previous, self._goal_key = self._goal_key, key
+        if previous is not None and key != previous and self._awaiting_rearm:
+            self._awaiting_rearm = False
+            self._jobs.put(("rearm", f"new goal {g.goal_id}"))
+
+    def _on_path(self, sample: Sample[af.GlobalPath]) -> None:
+        self._path = sample.msg
+        self._path_event.set()
+        if self.params.mission and self.session.state == SessionState.ACTIVE:
+            self._jobs.put(("upload", None))
+
+    def _on_mission_status(self, sample: Sample[af.MissionStatus]) -> None:
+        ms = sample.msg
+        if ms.outcome is not None and not self._mission_over and \
+                self.session.state == SessionState.ACTIVE and self.params.hold_on_mission_end:
+            self._mission_over = True
+            self._jobs.put(("mission_end", f"mission {ms.outcome}"))
+
+    # --- the worker: everything that blocks ---------------------------------------------------
+    def _work(self) -> None:
+        while not self.stopping:
+            try:
+                job, arg = self._jobs.get(timeout=0.2)
+            except queue.Empty:
+                continue
+            if job == "quit":
+                return
+            try:
+                self._run_job(job, arg)
+            except ArmingFailed as err:
+                self._fail(err, fatal=not self._engaged_once)
+            except VehicleError as err:
+                self._fail(err, fatal=False)
+            self._poke()
+
+    def _run_job(self, job: str, arg: Any) -> None:
+        s = self.session
+        if job == "start":
+            s.start()
+            self._after_engage()
+        elif job == "rearm":
+            self._log(fg.LogLevel.INFO, f"re-arming ({arg})")
+            s.rearm()
+            self._after_engage()
+        elif job == "upload":
+            self._upload_and_run()
+        elif job == "mission_end":
+            self._log(fg.LogLevel.INFO, f"{arg}: HOLD, then disarm")
+            for err in s.shutdown():
+                self._log(fg.LogLevel.WARNING, str(err))
+            self._awaiting_rearm = True
+
+    def _after_engage(self) -> None:
+        self._engaged_once = True
+        self._mission_over = False
+        self.set_state("running", "")
+        if self.params.mission:
+            self.session.stop_streaming()
+            self._upload_and_run()
+
+    def _upload_and_run(self) -> None:
+        while self._path is None:
+            if self.stopping:
+                return
+            self._path_event.wait(0.2)
+        path = self._path
+        key = (path.plan_id, path.stamp_ns)
+        if key == self._uploaded_plan:
+            return
+        lat0, lon0 = self._global_origin()
+        items = mission_items(
+            [(float(x), float(y)) for x, y in path.points], self.origin, lat0, lon0,
+            self.params.mission_speed_m_s,
+        )
+        self.link.upload_mission(items)
+        self._uploaded_plan = key
+        self.mission_uploads += 1
+        self._log(fg.LogLevel.INFO, f"uploaded {len(items)} mission items (plan {path.plan_id})")
+        self.link.set_mode("AUTO")
+
+    def _global_origin(self) -> tuple[float, float]:
+        m = self.link.latest("GPS_GLOBAL_ORIGIN")
+        if m is None:
+            with contextlib.suppress(VehicleError):
+                self.link.request_message("GPS_GLOBAL_ORIGIN")
+            m = self.link.wait_message({"GPS_GLOBAL_ORIGIN"}, 2.0) if m is None else m
+        return float(m.latitude) / 1e7, float(m.longitude) / 1e7
+
+    def _fail(self, err: VehicleError, *, fatal: bool) -> None:
+        self.last_error = str(err)
+        self._log(fg.LogLevel.ERROR, str(err))
+        if fatal:
+            self.fatal = err
+            self.set_state("error", str(err))
+            self.request_stop()
+        else:
+            self._awaiting_rearm = True
+            self.set_state("degraded", str(err))
+
+    # --- the node loop ------------------------------------------------------------------------
+    def tick(self, now_ns: int) -> None:
+        if self._new_position.is_set():
+            self._new_position.clear()
+            self._publish_odometry(now_ns)
+        self._publish_raw()
+        self._publish_texts(now_ns)
+        st = self.session.state
+        if st == SessionState.LINK_RECOVERED:
+            self._awaiting_rearm = True
+        period = 1.0 / self.params.status_rate_hz
+        if self._status_due or time.monotonic() - self._last_status_t >= period:
+            self._status_due = False
+            self._last_status_t = time.monotonic()
+            self.publish(VEHICLE_STATUS, self.vehicle_status(now_ns))
+        self._update_counters()
+
+    def _publish_odometry(self, now_ns: int) -> None:
+        lp = self.link.latest("LOCAL_POSITION_NED")
+        if lp is None or lp is self._last_odom_msg:
+            return
+        odo = self.session.odometry(self.origin)
+        if odo is None:
+            return
+        self._last_odom_msg = lp
+        self.publish(ODOM, odometry_from(odo.pose, odo.velocity, max(now_ns, 0)))
+        self.count("odom")
+
+    def _publish_raw(self) -> None:
+        while self._raw:
+            direction, data, stamp = self._raw.popleft()
+            self.publish(MAVLINK_RAW, af.MavlinkRaw(
+                stamp_ns=stamp,
+                direction="from_vehicle" if direction == "rx" else "to_vehicle",
+                data=data, msg_id=frame_msg_id(data),
+            ))
+
+    def _publish_texts(self, now_ns: int) -> None:
+        # the link keeps the last 32 STATUSTEXTs: take those newer than the last one logged
+        for st in self.link.statustexts():
+            if st.t > self._last_text_t:
+                self._last_text_t = st.t
+                self._seen_texts += 1
+                level = _SEVERITY.get(st.severity, fg.LogLevel.INFO)
+                self._log(level, f"vehicle: {st.text}", now_ns)
+        for rc in self.link.snapshot().rejected_commands:
+            if rc.t > self._seen_rejected_t:
+                self._seen_rejected_t = rc.t
+                self.count("rejected_commands")
+                self._log(fg.LogLevel.WARNING, describe_rejected(rc), now_ns)
+
+    def _update_counters(self) -> None:
+        s = self.link.stats()
+        self.counters.update(
+            bad_frames=s.bad_frames, unknown_messages=s.unknown_messages,
+            rx_messages=s.rx_messages, tx_messages=s.tx_messages,
+            setpoints_sent=s.setpoints_sent, link_losses=s.link_losses,
+            raw_dropped=self._raw_dropped, statustexts=self._seen_texts,
+            mission_uploads=self.mission_uploads,
+        )
+
+    def vehicle_status(self, now_ns: int) -> af.VehicleStatus:
+        """The vehicle state as published on ``vehicle/status``. ``system_status`` is the
+        bridge's session state (``active``, ``link_lost``, ``link_recovered``, ...)."""
+        snap = self.link.snapshot()
+        sys_status = self.link.latest("SYS_STATUS")
+        battery = None
+        if sys_status is not None and int(sys_status.voltage_battery) not in (0, 0xFFFF):
+            battery = int(sys_status.voltage_battery) / 1000.0
+        age = snap.heartbeat_age_s
+        return af.VehicleStatus(
+            stamp_ns=max(now_ns, 0),
+            connected=snap.link_ok,
+            armed=snap.armed,
+            mode=snap.mode_name or "",
+            system_status=self.session.state.value,
+            battery_v=battery,
+            heartbeat_age_s=None if age is None else max(age, 0.0),
+        )
+
+    def _log(self, level: fg.LogLevel, text: str, now_ns: int | None = None) -> None:
+        stamp = max(self.clock.now_ns() if now_ns is None else now_ns, 0)
+        if level >= fg.LogLevel.WARNING:
+            self.message = text[:200]
+        with contextlib.suppress(AntfieldError):
+            if not self.bus.closed:
+                self.publish(LOG, fg.Log(timestamp=fg.Time.from_ns(stamp), level=level,
+                                         message=text, name=self.name))
+
+    # --- shutdown -----------------------------------------------------------------------------
+    def on_stop(self) -> None:
+        self.session.cancel()
+        self._jobs.put(("quit", None))
+        if self._worker is not None:
+            self._worker.join(timeout=5.0)
+        if self.session.state not in (SessionState.IDLE, SessionState.STOPPED):
+            for err in self.session.shutdown():
+                self._log(fg.LogLevel.WARNING, str(err))
+        with contextlib.suppress(AntfieldError):
+            self._publish_raw()
+            self.publish(VEHICLE_STATUS, self.vehicle_status(max(self.clock.now_ns(), 0)))
+        self.link.close()
+
+
+def describe_rejected(rc: RejectedCommand) -> str:
+    said = f": {rc.reason}" if rc.reason else ""
+    return f"vehicle rejected {rc.operation} ({rc.command} -> {rc.result}){said}"
+
+
+def _lower(text: Any) -> str:
+    if isinstance(text, bytes | bytearray):
+        return bytes(text).split(b"\x00", 1)[0].decode("utf-8", "replace").lower()
+    return str(text).lower()
+
+
+def main(argv: Sequence[str] | None = None, *, bus: BaseBus | None = None,
+         on_ready: Callable[[Node[Any]], None] | None = None) -> int:
+    """Run the bridge; exit 1 with the vehicle's reason when it refused to arm."""
+    nodes: list[VehicleBridgeNode] = []
+
+    def ready(node: Node[Any]) -> None:
+        assert isinstance(node, VehicleBridgeNode)
+        nodes.append(node)
+        if on_ready is not None:
+            on_ready(node)
+
+    code = node_main(VehicleBridgeNode, argv, bus=bus, on_ready=ready)
+    if code == 0 and nodes and nodes[0].fatal is not None:
+        print(f"vehicle_bridge: error: {nodes[0].fatal}", file=sys.stderr)
+        return 1
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())
