@@ -42,7 +42,7 @@ NODE_TYPES: dict[str, NodeType] = {
             "stack.nodes.planner",
             "map + odometry + goal -> global path (any registered global planner)",
             publishes=("path", "node/status"),
-            subscribes=("map", "odom", "goal", "path/blocked"),
+            subscribes=("map", "odom", "goal", "path/blocked", "clock"),
             params="stack.nodes.planner:PlannerNodeParams",
         ),
         NodeType(
@@ -64,10 +64,11 @@ NODE_TYPES: dict[str, NodeType] = {
         NodeType(
             "sensor_sim",
             "robot_sim.nodes.sensor_sim",
-            "world, LiDAR and clock: map (latched), scan, collisions, clearance, clock",
-            publishes=("map", "scan", "goal", "clock", "sim/collision", "sim/clearance", "scene",
-                       "node/status"),
-            subscribes=("odom",),
+            "world, LiDAR and the clock master: map and goal (latched), scan, collisions, "
+            "clearance, scene, clock",
+            publishes=("map", "goal", "scan", "clock", "sim/collision", "sim/clearance",
+                       "scene", "node/status"),
+            subscribes=("odom", "path"),
             params="robot_sim.nodes.sensor_sim:SensorSimParams",
         ),
         NodeType(

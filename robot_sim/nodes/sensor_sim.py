@@ -1,0 +1,205 @@
+"""Sensor simulator node: the world, the LiDAR and the one simulation clock.
+
+Loads a scenario file and publishes its map (latched) and goal (latched, the goal
+cell's centre with ``sim.goal_tolerance_m``). Every ``1 / scan_rate_hz`` simulated
+seconds it ray-casts a scan (:class:`robot_sim.lidar.Lidar`, seeded as the
+one-process run seeds it) from the newest odometry pose in the world at that time
+(:class:`robot_sim.world.World`: moving discs and added cells), checks the move since
+the last scan for contact (:meth:`~robot_sim.world.World.first_contact`) and
+publishes ``sim/collision`` on each entry into contact and ``sim/clearance``;
+``scene`` (path line, robot, moving obstacles) follows at ``scene_rate_hz``.
+
+It is the graph's clock master: simulated time starts at 0 when the node starts and
+runs at ``speed`` x wall time (:class:`stack.nodes.clock.SimClockMaster`); the clock
+is published at ``clock_rate_hz`` of wall time, also while paused. ``paused`` starts
+it paused; SIGUSR1 pauses and SIGUSR2 resumes a running node.
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+import sys
+import threading
+from typing import Any
+
+from pydantic import Field
+
+from robot_sim.lidar import Lidar
+from robot_sim.world import World
+from stack.maps.scenario import Scenario, load_scenario
+from stack.messages import antfield as af
+from stack.messages.convert import goal_from, grid_from, pose_of, scan_from, scene_from
+from stack.messages.topics import (
+    CLOCK,
+    GOAL,
+    MAP,
+    ODOM,
+    PATH,
+    SCAN,
+    SCENE,
+    SIM_CLEARANCE,
+    SIM_COLLISION,
+)
+from stack.nav.interfaces import Pose2D
+from stack.nodes.base import Node, NodeParams, main
+from stack.nodes.clock import SimClockMaster
+from stack.transport.bus import BaseBus
+
+
+class SensorSimParams(NodeParams):
+    """The scenario, the real-time factor and the publication rates."""
+
+    scenario: str = Field(description="scenario YAML (map, goal, world, lidar, rover, sim)")
+    speed: float = Field(default=1.0, gt=0.0, le=1000.0, description="real-time factor")
+    paused: bool = Field(default=False, description="start with the clock paused")
+    scan_rate_hz: float = Field(default=10.0, gt=0.0, le=1000.0, description="simulated Hz")
+    clock_rate_hz: float = Field(default=100.0, gt=0.0, le=2000.0, description="wall Hz")
+    scene_rate_hz: float = Field(default=5.0, ge=0.0, description="simulated Hz, 0: none")
+    seed: int | None = Field(default=None, ge=0, description="default: the scenario's sim.seed")
+    publish_goal: bool = True
+
+
+class SensorSimNode(Node[SensorSimParams]):
+    """World, LiDAR and clock: map, goal, scan, collisions, clearance, scene, clock."""
+
+    TYPE = "sensor_sim"
+    PARAMS = SensorSimParams
+
+    def __init__(
+        self,
+        bus: BaseBus,
+        params: SensorSimParams,
+        *,
+        clock: SimClockMaster | None = None,
+        **kw: Any,
+    ) -> None:
+        kw.pop("use_sim_time", None)
+        master = clock or SimClockMaster(params.speed, paused=params.paused)
+        super().__init__(bus, params, clock=master, **kw)
+        self.master = master
+        self.scenario: Scenario = load_scenario(params.scenario)
+        spec = self.scenario.spec
+        assert spec is not None
+        self.seed = spec.sim.seed if params.seed is None else params.seed
+        self.world = World(self.scenario.grid, spec.world.to_world_spec(self.seed))
+        self.lidar: Lidar = spec.lidar.build(self.seed)
+        self.radius_m = spec.rover.radius_m
+        self.goal_xy = self.scenario.grid.centre(self.scenario.goal)
+        self.goal_tolerance_m = spec.sim.goal_tolerance_m
+        self._prev: tuple[Pose2D, float] | None = None
+        self._in_contact = False
+        self._ticks = 0
+        self.collisions: list[af.CollisionEvent] = []
+        self.min_clearance_m = math.inf
+        self._clock_thread: threading.Thread | None = None
+        self.pause_request: bool | None = None
+        """Set from a signal handler: True pauses, False resumes (the clock thread acts)."""
+
+    @property
+    def rate_hz(self) -> float:
+        return self.params.scan_rate_hz
+
+    def setup(self) -> None:
+        self.odom = self.keep_latest(ODOM)
+        self.path = self.keep_latest(PATH)
+        self.publish(MAP, grid_from(self.scenario.grid, 0))
+        if self.params.publish_goal:
+            self.publish(
+                GOAL, goal_from(self.goal_xy, 0, tolerance_m=self.goal_tolerance_m, goal_id=1)
+            )
+        self.publish_clock()
+
+    def start_clock_thread(self) -> None:
+        """Publish the clock at ``clock_rate_hz`` of wall time until the node stops."""
+
+        def loop() -> None:
+            period = 1.0 / self.params.clock_rate_hz
+            while not self._stop.wait(period):
+                request, self.pause_request = self.pause_request, None
+                if request is True:
+                    self.pause()
+                elif request is False:
+                    self.resume()
+                if not self.bus.closed:
+                    self.publish_clock()
+
+        self._clock_thread = threading.Thread(target=loop, name="clock", daemon=True)
+        self._clock_thread.start()
+
+    def publish_clock(self) -> None:
+        self.publish(CLOCK, self.master.message())
+
+    def pause(self) -> None:
+        self.master.pause()
+        self.publish_clock()
+        self.set_state("running", "paused")
+
+    def resume(self) -> None:
+        self.master.resume()
+        self.publish_clock()
+        self.set_state("running", "")
+        self._wake.set()
+
+    def tick(self, now_ns: int) -> None:
+        odom = self.odom.msg
+        if odom is None:
+            return
+        t = now_ns / 1e9
+        pose = pose_of(odom)
+        scan = self.lidar.scan(self.world, pose, t)
+        self.publish(SCAN, scan_from(scan, now_ns, sensor_pose=pose))
+        self._check_contact(pose, t, now_ns)
+        self._ticks += 1
+        rate = self.params.scene_rate_hz
+        if rate > 0 and self._ticks % max(1, round(self.params.scan_rate_hz / rate)) == 0:
+            self.publish_scene(pose, t, now_ns)
+
+    def _check_contact(self, pose: Pose2D, t: float, now_ns: int) -> None:
+        prev = self._prev if self._prev is not None else (pose, t)
+        hit = self.world.first_contact(prev[0], pose, min(prev[1], t), t, self.radius_m)
+        clearance, what = self.world.nearest(pose, self.radius_m, t)
+        self._prev = (pose, t)
+        self.min_clearance_m = min(self.min_clearance_m, clearance)
+        if hit is not None and not self._in_contact:
+            event = af.CollisionEvent(
+                stamp_ns=round(hit.t * 1e9), x=hit.x, y=hit.y, obstacle=hit.what,
+                speed_mps=0.0,
+            )
+            self.collisions.append(event)
+            self.count("collisions")
+            self.publish(SIM_COLLISION, event)
+        self._in_contact = hit is not None or clearance <= 0.0
+        self.publish(
+            SIM_CLEARANCE,
+            af.Clearance(stamp_ns=now_ns, min_clearance_m=clearance, obstacle=what),
+        )
+
+    def publish_scene(self, pose: Pose2D, t: float, now_ns: int) -> None:
+        ids = [m.id for m in self.world.spec.moving]
+        discs = self.world.obstacles_at(t)
+        obstacles = [
+            (oid, float(x), float(y), float(r)) for oid, (x, y, r) in zip(ids, discs, strict=True)
+        ]
+        self.publish(
+            SCENE,
+            scene_from(
+                now_ns, path=self.path.msg, robot=pose, robot_radius_m=self.radius_m,
+                obstacles=obstacles,
+            ),
+        )
+
+
+def _run(argv: list[str] | None = None) -> int:
+    def ready(node: Node[Any]) -> None:
+        assert isinstance(node, SensorSimNode)
+        node.start_clock_thread()
+        if threading.current_thread() is threading.main_thread():
+            signal.signal(signal.SIGUSR1, lambda s, f: setattr(node, "pause_request", True))
+            signal.signal(signal.SIGUSR2, lambda s, f: setattr(node, "pause_request", False))
+
+    return main(SensorSimNode, argv, on_ready=ready)
+
+
+if __name__ == "__main__":
+    sys.exit(_run())

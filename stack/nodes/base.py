@@ -1,0 +1,414 @@
+"""The node base: common flags, parameters, bus, liveliness, status and the fixed-rate loop.
+
+Every node process is ``python -m MODULE --name NAME --namespace NS --params-json '{..}'
+[--use-sim-time] [--remap from:=to]...`` plus the transport flags of
+:mod:`stack.transport.config`. :func:`main` parses them, validates the parameters
+against the node's pydantic model (an error names the node and the field, exit 2),
+opens a :class:`~stack.transport.zenoh_bus.ZenohBus` (or takes an injected bus, e.g.
+:class:`~stack.transport.memory.InMemoryBus` in tests), and runs the node until
+SIGINT or SIGTERM, after which it stops cleanly and exits 0.
+
+A :class:`Node` owns I/O and rate, never an algorithm. It declares its liveliness
+token, publishes ``node/status`` every ``status_period_s`` of wall time and on every
+state change (with the bus's drop and decode counters and its own), and calls
+:meth:`Node.tick` at ``rate_hz`` of node time: wall time, or with ``use_sim_time`` the
+clock topic (:mod:`stack.nodes.clock`), so a paused clock pauses the loop. A node may
+call :meth:`Node.trigger` from a subscription callback to tick at once (the
+controller does on every scan); the next tick then follows one period later.
+Subscriptions store the newest sample in callback mode; ticks read them on the
+node thread. Malformed payloads are counted and dropped by the bus.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import signal
+import sys
+import threading
+import time
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Sequence
+from typing import Any, ClassVar, Generic, TypeVar
+
+from pydantic import BaseModel, ConfigDict, ValidationError
+
+from stack.errors import AntfieldError, ConfigError
+from stack.messages import Message
+from stack.messages import antfield as af
+from stack.messages.topics import CLOCK, NODE_STATUS, Topic
+from stack.nodes.clock import NodeClock, SimClockFollower, WallClock
+from stack.nodes.registry import get_node_type
+from stack.transport.bus import BaseBus, Sample
+from stack.transport.config import add_transport_arguments, transport_config_from_args
+
+log = logging.getLogger("stack.nodes")
+
+M = TypeVar("M", bound=Message)
+P = TypeVar("P", bound="NodeParams")
+
+
+class NodeParams(BaseModel):
+    """Base of every node's parameters: frozen, unknown keys refused."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+
+class Latest(Generic[M]):
+    """The newest sample of a subscription and the node time it arrived at."""
+
+    def __init__(self) -> None:
+        self.sample: Sample[M] | None = None
+        self.received_ns = 0
+        self.count = 0
+
+    @property
+    def msg(self) -> M | None:
+        s = self.sample
+        return None if s is None else s.msg
+
+
+class Node(ABC, Generic[P]):
+    """One node: subclass, set ``TYPE`` (the registry name) and ``PARAMS``, implement
+    :meth:`setup` (subscriptions) and :meth:`tick` (one period's work)."""
+
+    TYPE: ClassVar[str]
+    PARAMS: ClassVar[type[NodeParams]]
+    status_period_s: float = 1.0
+
+    def __init__(
+        self,
+        bus: BaseBus,
+        params: P,
+        *,
+        name: str | None = None,
+        use_sim_time: bool = False,
+        clock: NodeClock | None = None,
+    ) -> None:
+        self.bus = bus
+        self.params = params
+        self.name = name or self.TYPE
+        self.node_type = get_node_type(self.TYPE)
+        self.use_sim_time = use_sim_time
+        self.sim_clock: SimClockFollower | None = None
+        if clock is None:
+            if use_sim_time:
+                self.sim_clock = SimClockFollower()
+                clock = self.sim_clock
+            else:
+                clock = WallClock()
+        self.clock: NodeClock = clock
+        self.state: af.NodeState = "starting"
+        self.message = ""
+        self.counters: dict[str, int] = {}
+        self._stop = threading.Event()
+        self._wake = threading.Event()
+        self._triggered = False
+        self._token: Any = None
+        self._last_status = -float("inf")
+        self._started = False
+
+    # --- what a node implements -------------------------------------------------------------
+    @property
+    @abstractmethod
+    def rate_hz(self) -> float:
+        """Ticks per second of node time."""
+
+    @abstractmethod
+    def setup(self) -> None:
+        """Declare subscriptions and publish what is known at start."""
+
+    @abstractmethod
+    def tick(self, now_ns: int) -> None:
+        """One period's work at node time ``now_ns``."""
+
+    def on_stop(self) -> None:
+        """Called once on the node thread before the bus closes."""
+
+    # --- helpers for subclasses -------------------------------------------------------------
+    def now_ns(self) -> int:
+        return self.clock.now_ns()
+
+    def keep_latest(
+        self, topic: Topic[M], *, on_sample: Callable[[Sample[M]], None] | None = None
+    ) -> Latest[M]:
+        """Subscribe to ``topic`` keeping only its newest sample (callback mode)."""
+        holder: Latest[M] = Latest()
+
+        def store(sample: Sample[M]) -> None:
+            holder.sample = sample
+            holder.received_ns = self.clock.now_ns()
+            holder.count += 1
+            if on_sample is not None:
+                on_sample(sample)
+
+        self.bus.subscribe(topic, store)
+        return holder
+
+    def publish(self, topic: Topic[Any], msg: Message) -> None:
+        self.bus.publish(topic, msg)
+
+    def count(self, name: str, n: int = 1) -> None:
+        self.counters[name] = self.counters.get(name, 0) + n
+
+    def trigger(self) -> None:
+        """Tick as soon as possible (safe from any thread)."""
+        self._triggered = True
+        self._wake.set()
+
+    def set_state(self, state: af.NodeState, message: str = "") -> None:
+        """Change the reported state; a change is published at once."""
+        if (state, message) != (self.state, self.message):
+            self.state, self.message = state, message
+            if self._started and not self.bus.closed:
+                self.publish_status()
+
+    def status(self) -> af.NodeStatus:
+        counters = dict(self.counters)
+        for topic, stats in self.bus.stats.snapshot().items():
+            for key, value in stats.items():
+                counters[f"{topic}.{key}"] = value
+        return af.NodeStatus(
+            stamp_ns=max(self.clock.now_ns(), 0),
+            node=self.name,
+            state=self.state,
+            message=self.message,
+            pid=os.getpid(),
+            publishes=self.node_type.publishes,
+            subscribes=self.node_type.subscribes,
+            counters=counters,
+        )
+
+    def publish_status(self) -> None:
+        self._last_status = time.monotonic()
+        self.publish(NODE_STATUS, self.status())
+
+    # --- lifecycle --------------------------------------------------------------------------
+    def start(self) -> None:
+        """Declare the liveliness token, subscribe to the clock, run :meth:`setup`."""
+        self._token = self.bus.declare_node(self.name)
+        if self.sim_clock is not None:
+            follower = self.sim_clock
+
+            def on_clock(sample: Sample[af.Clock]) -> None:
+                was_running = follower.running
+                follower.update(sample.msg)
+                if follower.running != was_running:
+                    self._wake.set()
+
+            self.bus.subscribe(CLOCK, on_clock)
+        self.setup()
+        self._started = True
+        self.set_state("running" if self.state == "starting" else self.state, self.message)
+        self.publish_status()
+
+    def request_stop(self) -> None:
+        """Ask the loop to end (safe from signal handlers and other threads)."""
+        self._stop.set()
+        self._wake.set()
+
+    @property
+    def stopping(self) -> bool:
+        return self._stop.is_set()
+
+    def spin(self, *, max_wall_s: float | None = None) -> None:
+        """The fixed-rate loop until :meth:`request_stop` (or ``max_wall_s``)."""
+        period_ns = round(1e9 / self.rate_hz)
+        next_ns: int | None = None
+        end = None if max_wall_s is None else time.monotonic() + max_wall_s
+        while not self._stop.is_set():
+            if end is not None and time.monotonic() >= end:
+                break
+            if time.monotonic() - self._last_status >= self.status_period_s:
+                self.publish_status()
+            if not self.clock.running:
+                next_ns = None
+                self._wake.wait(0.05)
+                self._wake.clear()
+                continue
+            now = self.clock.now_ns()
+            if self._triggered or next_ns is None or now >= next_ns:
+                triggered, self._triggered = self._triggered, False
+                self._run_tick(now)
+                if triggered or next_ns is None:
+                    next_ns = now + period_ns
+                else:
+                    next_ns += period_ns
+                    if next_ns <= now:
+                        self.count("overruns")
+                        next_ns = now + period_ns
+                continue
+            wait = min(self.clock.wall_s_until(next_ns), self.status_period_s, 0.1)
+            if self._wake.wait(wait):
+                self._wake.clear()
+
+    def _run_tick(self, now_ns: int) -> None:
+        try:
+            self.tick(now_ns)
+            self.count("ticks")
+        except AntfieldError as err:
+            self.count("tick_errors")
+            self.set_state("degraded", f"{type(err).__name__}: {err}")
+            log.warning("%s: %s", self.name, err)
+        except Exception as err:  # a node keeps running whatever one tick does
+            self.count("tick_errors")
+            self.set_state("degraded", f"{type(err).__name__}: {err}")
+            log.exception("%s: tick failed", self.name)
+
+    def close(self) -> None:
+        """Stop: :meth:`on_stop`, a final ``stopped`` status, undeclare, close the bus."""
+        if self.bus.closed:
+            return
+        try:
+            self.on_stop()
+            self.state, self.message = "stopped", ""
+            self.publish_status()
+        finally:
+            if self._token is not None:
+                self._token.close()
+            self.bus.close()
+
+    def run(self) -> None:
+        """start, spin until stopped, close."""
+        try:
+            self.start()
+            self.spin()
+        finally:
+            self.close()
+
+
+# --- the command line -------------------------------------------------------------------------
+
+
+def params_help(model: type[BaseModel]) -> str:
+    """One line per parameter: name, type, default, description."""
+    lines = []
+    for fname, f in model.model_fields.items():
+        ann = getattr(f.annotation, "__name__", None) or str(f.annotation).replace("typing.", "")
+        default = (
+            "required"
+            if f.is_required()
+            else f"default {f.get_default(call_default_factory=True)!r}"
+        )
+        text = f"  {fname} ({ann}, {default})"
+        if f.description:
+            text += f": {f.description}"
+        lines.append(text)
+    return "\n".join(lines)
+
+
+def build_parser(node_cls: type[Node[Any]], prog: str | None = None) -> argparse.ArgumentParser:
+    nt = get_node_type(node_cls.TYPE)
+    module = sys.modules.get(node_cls.__module__)
+    doc = ((module.__doc__ if module else None) or node_cls.__doc__ or nt.summary).strip()
+    epilog = (
+        f"publishes: {', '.join(nt.publishes)}\nsubscribes: {', '.join(nt.subscribes)}\n\n"
+        f"parameters (--params-json keys):\n{params_help(node_cls.PARAMS)}"
+    )
+    parser = argparse.ArgumentParser(
+        prog=prog or f"python -m {nt.module}",
+        description=doc,
+        epilog=epilog,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--name", default=nt.name, help=f"node name (default {nt.name})")
+    parser.add_argument(
+        "--namespace", default="default", help="key layout antfield/<namespace>/<topic>"
+    )
+    parser.add_argument(
+        "--params-json", default="{}", metavar="JSON", help="parameters as one JSON object"
+    )
+    parser.add_argument(
+        "--use-sim-time", action="store_true", help="run on the clock topic, not wall time"
+    )
+    parser.add_argument(
+        "--remap",
+        action="append",
+        default=[],
+        metavar="FROM:=TO",
+        help="publish/subscribe topic FROM under the name TO (repeatable)",
+    )
+    parser.add_argument("--log-level", default="INFO", help="Python logging level")
+    add_transport_arguments(parser)
+    return parser
+
+
+def parse_params(model: type[P], text: str, node: str) -> P:
+    """Validate ``--params-json`` text; ConfigError names the node and the field."""
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as err:
+        raise ConfigError(f"node {node}: --params-json is not valid JSON: {err}") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"node {node}: --params-json must be a JSON object")
+    try:
+        return model.model_validate(data)
+    except ValidationError as err:
+        first = err.errors()[0]
+        where = ".".join(str(p) for p in first["loc"]) or "(root)"
+        msg = "unknown parameter" if first["type"] == "extra_forbidden" else first["msg"]
+        more = f" (and {err.error_count() - 1} more)" if err.error_count() > 1 else ""
+        raise ConfigError(
+            f"node {node}: parameter {where}: {msg}{more} "
+            f"(known: {', '.join(model.model_fields)})"
+        ) from None
+
+
+def parse_remaps(items: Sequence[str]) -> dict[str, str]:
+    out = {}
+    for item in items:
+        src, sep, dst = item.partition(":=")
+        if not sep or not src or not dst:
+            raise ConfigError(f"--remap {item!r}: expected FROM:=TO, e.g. path:=global_path")
+        out[src] = dst
+    return out
+
+
+def main(
+    node_cls: type[Node[Any]],
+    argv: Sequence[str] | None = None,
+    *,
+    bus: BaseBus | None = None,
+    on_ready: Callable[[Node[Any]], None] | None = None,
+) -> int:
+    """Run a node from the command line; 0 after a clean stop, 2 on a configuration error."""
+    parser = build_parser(node_cls)
+    args = parser.parse_args(argv)
+    logging.basicConfig(
+        level=getattr(logging, str(args.log_level).upper(), logging.INFO),
+        format=f"%(levelname)s {args.name}: %(message)s",
+    )
+    try:
+        params = parse_params(node_cls.PARAMS, args.params_json, args.name)
+        remaps = parse_remaps(args.remap)
+        if bus is None:
+            from stack.transport.zenoh_bus import ZenohBus
+
+            bus = ZenohBus(transport_config_from_args(args), args.namespace, remaps=remaps)
+        node = node_cls(bus, params, name=args.name, use_sim_time=args.use_sim_time)
+    except AntfieldError as err:
+        print(f"{parser.prog}: error: {err}", file=sys.stderr)
+        if bus is not None:
+            bus.close()
+        return 2
+
+    def on_signal(signum: int, frame: object) -> None:
+        node.request_stop()
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, on_signal)
+        signal.signal(signal.SIGTERM, on_signal)
+    try:
+        node.start()
+        if on_ready is not None:
+            on_ready(node)
+        node.spin()
+    except AntfieldError as err:
+        print(f"{parser.prog}: error: {err}", file=sys.stderr)
+        node.close()
+        return 2
+    finally:
+        node.close()
+    return 0

@@ -1,0 +1,197 @@
+"""Node time: wall time, the simulation clock master, and its followers.
+
+A node reads time from one :class:`NodeClock`:
+
+- :class:`WallClock`: epoch nanoseconds, never paused.
+- :class:`SimClockMaster`: the one clock master (the sensor simulator). Simulated time
+  starts at 0 and advances at ``speed`` x wall time unless paused; :meth:`message` is
+  what it publishes on the ``clock`` topic.
+- :class:`SimClockFollower`: a node with ``use_sim_time``. Its time is the latest clock
+  message, advanced between messages at the message's ``rate`` from the wall time the
+  message was stamped at, for at most ``max_extrapolation_s`` of wall time (a master
+  that went silent freezes the follower instead of letting it run on). A paused
+  message stops it; before the first message it is not started.
+- :class:`ManualClock`: set by hand, for tests.
+
+``wall_s_until(t_ns)`` converts a node-time deadline into the wall seconds a loop
+should sleep (``inf`` when the clock is stopped), so a fixed-rate loop stays at its
+rate in simulated time at any real-time factor.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from typing import Protocol
+
+from stack.errors import ConfigError
+from stack.messages import antfield as af
+
+
+class NodeClock(Protocol):
+    """What a node loop needs from its time source."""
+
+    @property
+    def running(self) -> bool:
+        """Started and not paused: node time advances."""
+
+    def now_ns(self) -> int: ...
+
+    def wall_s_until(self, t_ns: int) -> float: ...
+
+
+class WallClock:
+    """Epoch wall time."""
+
+    running = True
+
+    def now_ns(self) -> int:
+        return time.time_ns()
+
+    def wall_s_until(self, t_ns: int) -> float:
+        return max(0.0, (t_ns - time.time_ns()) / 1e9)
+
+
+class SimClockMaster:
+    """Simulated time from 0 at ``speed`` x wall time; pause, resume and change speed."""
+
+    def __init__(self, speed: float = 1.0, *, paused: bool = False, start_ns: int = 0) -> None:
+        if not (math.isfinite(speed) and speed > 0):
+            raise ConfigError(f"clock speed must be a positive real-time factor, got {speed}")
+        self._lock = threading.Lock()
+        self._speed = float(speed)
+        self._base_sim = int(start_ns)
+        self._base_wall = time.monotonic_ns()
+        self._paused = paused
+
+    @property
+    def speed(self) -> float:
+        return self._speed
+
+    @property
+    def paused(self) -> bool:
+        return self._paused
+
+    @property
+    def running(self) -> bool:
+        return not self._paused
+
+    def now_ns(self) -> int:
+        with self._lock:
+            return self._now_locked(time.monotonic_ns())
+
+    def _now_locked(self, wall: int) -> int:
+        if self._paused:
+            return self._base_sim
+        return self._base_sim + int((wall - self._base_wall) * self._speed)
+
+    def _rebase(self) -> None:
+        wall = time.monotonic_ns()
+        self._base_sim = self._now_locked(wall)
+        self._base_wall = wall
+
+    def pause(self) -> None:
+        with self._lock:
+            self._rebase()
+            self._paused = True
+
+    def resume(self) -> None:
+        with self._lock:
+            self._base_wall = time.monotonic_ns()
+            self._paused = False
+
+    def set_speed(self, speed: float) -> None:
+        if not (math.isfinite(speed) and speed > 0):
+            raise ConfigError(f"clock speed must be a positive real-time factor, got {speed}")
+        with self._lock:
+            self._rebase()
+            self._speed = float(speed)
+
+    def wall_s_until(self, t_ns: int) -> float:
+        with self._lock:
+            if self._paused:
+                return math.inf
+            return max(0.0, (t_ns - self._now_locked(time.monotonic_ns())) / 1e9 / self._speed)
+
+    def message(self) -> af.Clock:
+        """The clock message to publish now (``stamp_ns`` is epoch wall time)."""
+        with self._lock:
+            wall_epoch = time.time_ns()
+            sim = self._now_locked(time.monotonic_ns())
+            return af.Clock(
+                stamp_ns=wall_epoch, sim_time_ns=sim, rate=self._speed, paused=self._paused
+            )
+
+
+class SimClockFollower:
+    """Node time from clock messages (see the module doc); ``update`` is called by the
+    clock subscription, from any thread."""
+
+    def __init__(self, max_extrapolation_s: float = 0.5) -> None:
+        self.max_extrapolation_ns = int(max_extrapolation_s * 1e9)
+        self._lock = threading.Lock()
+        self._last: af.Clock | None = None
+        self._floor_ns = 0
+
+    def update(self, msg: af.Clock) -> None:
+        with self._lock:
+            last = self._last
+            if last is not None and msg.stamp_ns < last.stamp_ns:
+                return
+            self._last = msg
+
+    @property
+    def started(self) -> bool:
+        return self._last is not None
+
+    @property
+    def paused(self) -> bool:
+        last = self._last
+        return last is None or last.paused or last.rate <= 0.0
+
+    @property
+    def running(self) -> bool:
+        return not self.paused
+
+    def now_ns(self) -> int:
+        """Monotonic node time (a master restarted behind us does not move it back)."""
+        with self._lock:
+            t = self._extrapolate(time.time_ns())
+            self._floor_ns = max(self._floor_ns, t)
+            return self._floor_ns
+
+    def _extrapolate(self, wall: int) -> int:
+        last = self._last
+        if last is None:
+            return 0
+        if last.paused:
+            return last.sim_time_ns
+        ahead = min(max(wall - last.stamp_ns, 0), self.max_extrapolation_ns)
+        return last.sim_time_ns + int(ahead * last.rate)
+
+    def wall_s_until(self, t_ns: int) -> float:
+        last = self._last
+        if last is None or last.paused or last.rate <= 0:
+            return math.inf
+        return max(0.0, (t_ns - self.now_ns()) / 1e9 / last.rate)
+
+
+class ManualClock:
+    """A clock the test sets; ``wall_s_until`` is 0 so loops never sleep on it."""
+
+    def __init__(self, t_ns: int = 0, *, running: bool = True) -> None:
+        self.t_ns = t_ns
+        self.running = running
+
+    def set_s(self, t_s: float) -> None:
+        self.t_ns = round(t_s * 1e9)
+
+    def advance_s(self, dt_s: float) -> None:
+        self.t_ns += round(dt_s * 1e9)
+
+    def now_ns(self) -> int:
+        return self.t_ns
+
+    def wall_s_until(self, t_ns: int) -> float:
+        return 0.0

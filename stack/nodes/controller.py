@@ -1,0 +1,340 @@
+"""Controller node: path + scan + odometry -> velocity command at a fixed rate.
+
+Hosts any registered local planner (:func:`stack.nav.controllers.make_controller`),
+built fresh for every new path as :func:`robot_sim.sim.simulate` builds one per run:
+``control_period_s`` is the node's period, the speed and acceleration limits come
+from ``rover`` and ``mode`` is ``subgoals`` unless the path is the planner-less
+straight line. Each tick, as one step of the one-process loop: the goal check
+(:class:`~stack.nav.controllers.checkers.GoalChecker`, the goal message's tolerance
+unless ``goal_tolerance_m`` is set), then ``compute_command`` on the newest scan and
+odometry, then the progress check
+(:class:`~stack.nav.controllers.checkers.ProgressChecker`). With ``sync_to_scan`` a new
+scan ticks at once (the next tick follows one period later), so a command answers a
+scan within one compute time.
+
+``mission/status`` carries the state (idle, planning, driving, reached, failed), the
+distance remaining along the path and the outcome. On reached or failure the node
+commands zero at its rate. A stall (LocalMinimum, NoProgress) or NoValidCommand first
+asks the planner for a new path on ``path/blocked``, up to ``max_replans`` times per
+goal; then the mission fails. Inputs older than ``input_timeout_s`` of node time make
+it command zero until they come back.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+from pydantic import Field, field_validator
+
+from robot_sim.rover import RoverLimits
+from stack.errors import AntfieldError, NoValidCommand
+from stack.maps.scenario import load_scenario
+from stack.maps.sim_sections import NO_PLANNER
+from stack.messages import antfield as af
+from stack.messages.convert import command_from, path_points, pose_of, scan_data_of, velocity_of
+from stack.messages.topics import CMD_VEL, GOAL, MISSION_STATUS, ODOM, PATH, PATH_BLOCKED, SCAN
+from stack.nav.controllers import Controller, get_controller, make_controller
+from stack.nav.controllers.checkers import (
+    GoalChecker,
+    GoalCheckerParams,
+    ProgressChecker,
+    ProgressCheckerParams,
+)
+from stack.nav.controllers.outcomes import RunFailure
+from stack.nav.interfaces import Velocity
+from stack.nodes.base import Node, NodeParams, main
+from stack.transport.bus import BaseBus
+
+ROVER_TO_CONTROLLER = {
+    "max_speed_m_s": "max_speed_mps",
+    "max_yaw_rate_rad_s": "max_yaw_rate_rps",
+    "max_accel_m_s2": "max_accel_mps2",
+    "max_yaw_accel_rad_s2": "max_yaw_accel_rps2",
+    "holonomic": "holonomic",
+}
+"""RoverLimits field -> the controller parameter modelling it (as ``antfield sim`` maps them)."""
+
+ZERO = Velocity()
+
+
+class ControllerNodeParams(NodeParams):
+    """Which local planner, its parameters, the rate and the checks."""
+
+    controller: str = Field(default="iapf", description="registered local planner")
+    params: dict[str, Any] = Field(default_factory=dict, description="its parameters")
+    rate_hz: float = Field(default=20.0, gt=0.0, le=1000.0, description="command rate")
+    sync_to_scan: bool = Field(default=True, description="tick at once on every new scan")
+    rover: RoverLimits | None = Field(default=None, description="limits passed to the planner")
+    goal_tolerance_m: float | None = Field(default=None, gt=0.0)
+    progress: ProgressCheckerParams = Field(default_factory=ProgressCheckerParams)
+    scan_range_max_m: float = Field(default=8.0, gt=0.0, description="the LiDAR's range_max")
+    scan_range_min_m: float = Field(default=0.05, ge=0.0)
+    input_timeout_s: float = Field(default=0.5, gt=0.0, description="stale scan/odom (node s)")
+    max_replans: int = Field(default=0, ge=0, description="path/blocked requests per goal")
+    status_rate_hz: float = Field(default=5.0, gt=0.0, description="mission/status rate")
+    scenario: str | None = Field(
+        default=None,
+        description="scenario YAML: controller, params, rover, LiDAR range and goal tolerance "
+        "default to its own",
+    )
+
+    @field_validator("controller")
+    @classmethod
+    def _known(cls, v: str) -> str:
+        try:
+            get_controller(v)
+        except AntfieldError as err:
+            raise ValueError(str(err)) from None
+        return v
+
+
+def _resolve(p: ControllerNodeParams) -> ControllerNodeParams:
+    """Fill what was not given explicitly from the scenario file."""
+    if p.scenario is None:
+        return p
+    spec = load_scenario(p.scenario).spec
+    if spec is None:
+        return p
+    given = p.model_fields_set
+    update: dict[str, Any] = {}
+    if "controller" not in given:
+        update["controller"] = spec.controller.name
+        if "params" not in given:
+            update["params"] = {
+                k: v for k, v in spec.controller.params.items() if k != "control_period_s"
+            }
+    if "rover" not in given:
+        update["rover"] = spec.rover
+    if "goal_tolerance_m" not in given:
+        update["goal_tolerance_m"] = spec.sim.goal_tolerance_m
+    if "scan_range_max_m" not in given:
+        update["scan_range_max_m"] = spec.lidar.range_max_m
+    if "scan_range_min_m" not in given:
+        update["scan_range_min_m"] = spec.lidar.range_min_m
+    return p.model_copy(update=update)
+
+
+class ControllerNode(Node[ControllerNodeParams]):
+    """path + scan + odometry -> velocity command at a fixed rate; mission status."""
+
+    TYPE = "controller"
+    PARAMS = ControllerNodeParams
+
+    def __init__(self, bus: BaseBus, params: ControllerNodeParams, **kw: Any) -> None:
+        super().__init__(bus, _resolve(params), **kw)
+        self.period_s = 1.0 / self.params.rate_hz
+        self.make_local_planner(straight=False)  # fail at start on bad parameters
+        self.controller: Controller | None = None
+        self.route: npt.NDArray[np.float64] | None = None
+        self.path_key: tuple[int, int, int] | None = None
+        self.mission: af.MissionState = "idle"
+        self.outcome: str | None = None
+        self.reason = ""
+        self.goal_key: tuple[int, float, float] | None = None
+        self.replans = 0
+        self.progress = ProgressChecker(self.params.progress)
+        self.last_cmd = ZERO
+        self._status_due = 0
+        self._mission_start_ns: int | None = None
+        self._last_tick_wall: float | None = None
+        self._scan_wall: float | None = None
+        self.periods_us: list[int] = []
+        self.latencies_us: list[int] = []
+
+    @property
+    def rate_hz(self) -> float:
+        return self.params.rate_hz
+
+    def make_local_planner(self, *, straight: bool) -> Controller:
+        """A fresh local planner with the node's period and the rover's limits."""
+        p = self.params
+        fields = get_controller(p.controller).params.model_fields
+        merged: dict[str, Any] = {"control_period_s": self.period_s}
+        if p.rover is not None:
+            merged.update({c: getattr(p.rover, r) for r, c in ROVER_TO_CONTROLLER.items()})
+        if "mode" in fields and not straight:
+            merged["mode"] = "subgoals"
+        merged = {k: v for k, v in merged.items() if k in fields}
+        merged.update(p.params)
+        return make_controller(p.controller, merged)
+
+    def setup(self) -> None:
+        self.path = self.keep_latest(PATH)
+        self.goal = self.keep_latest(GOAL)
+        self.odom = self.keep_latest(ODOM)
+        self.scan = self.keep_latest(SCAN, on_sample=self._on_scan)
+
+    def _on_scan(self, sample: Any) -> None:
+        if self.params.sync_to_scan:
+            self._scan_wall = time.perf_counter()
+            self.trigger()
+
+    # --- mission bookkeeping ----------------------------------------------------------------
+    def _new_inputs(self) -> None:
+        goal = self.goal.msg
+        if goal is not None:
+            key = (goal.goal_id, goal.x, goal.y)
+            if key != self.goal_key:
+                self.goal_key = key
+                self.replans = 0
+                self.controller, self.path_key = None, None
+                self._set_mission("planning")
+        path = self.path.msg
+        if path is None or goal is None or path.goal_id != goal.goal_id:
+            return
+        pkey = (path.goal_id, path.plan_id, path.stamp_ns)
+        if pkey == self.path_key or self.mission == "reached":
+            return
+        self.path_key = pkey
+        pts = path_points(path)
+        goal_xy = np.array([goal.x, goal.y])
+        if len(pts) == 0 or not np.allclose(pts[-1], goal_xy, atol=1e-9):
+            pts = np.vstack([pts.reshape(-1, 2), goal_xy])
+        self.route = pts
+        self.controller = self.make_local_planner(straight=path.planner == NO_PLANNER)
+        self.controller.set_path(pts)
+        self.controller.reset()
+        self.progress.reset()
+        self.outcome, self.reason = None, ""
+        self._set_mission("driving")
+
+    def _set_mission(self, state: af.MissionState, reason: str = "") -> None:
+        if state != self.mission or reason != self.reason:
+            self.mission, self.reason = state, reason
+            if state in ("reached", "failed", "aborted"):
+                self.outcome = state
+            self._status_due = 0
+
+    def _fail_or_replan(self, err: AntfieldError, x: float, y: float, now_ns: int) -> None:
+        self.count("stalls")
+        if self.replans < self.params.max_replans and self.path.msg is not None:
+            self.replans += 1
+            self.publish(
+                PATH_BLOCKED,
+                af.PathBlocked(stamp_ns=now_ns, plan_id=self.path.msg.plan_id, at=(x, y),
+                               reason=f"{type(err).__name__}: {err}"),
+            )
+            self.controller = None
+            self._set_mission("planning", f"replan {self.replans}: {type(err).__name__}")
+            return
+        self._set_mission("failed", f"{type(err).__name__}: {err}")
+
+    def distance_remaining(self, x: float, y: float) -> float | None:
+        """Straight to the current target, then along the path to its end."""
+        if self.route is None:
+            return None
+        pts = self.route
+        i = -1
+        if self.controller is not None:
+            i = self.controller.state.target_index
+        if not 0 <= i < len(pts):
+            i = int(np.argmin(np.hypot(pts[:, 0] - x, pts[:, 1] - y)))
+        rest = float(np.hypot(*np.diff(pts[i:], axis=0).T).sum()) if i < len(pts) - 1 else 0.0
+        return math.hypot(pts[i, 0] - x, pts[i, 1] - y) + rest
+
+    # --- the tick ---------------------------------------------------------------------------
+    def tick(self, now_ns: int) -> None:
+        self._measure()
+        self._new_inputs()
+        odom, scan = self.odom.sample, self.scan.sample
+        timeout_ns = round(self.params.input_timeout_s * 1e9)
+        fresh = (
+            odom is not None
+            and scan is not None
+            and now_ns - self.odom.received_ns <= timeout_ns
+            and now_ns - self.scan.received_ns <= timeout_ns
+        )
+        cmd: Velocity | None = None
+        if self.mission in ("reached", "failed"):
+            cmd = ZERO
+        elif self.mission == "driving" and self.controller is not None and self.route is not None:
+            if not fresh or odom is None or scan is None:
+                cmd = ZERO
+                self.count("stale_inputs")
+            else:
+                cmd = self._drive(odom.msg, scan.msg, now_ns)
+        if cmd is not None:
+            self.last_cmd = cmd
+            self.publish(CMD_VEL, command_from(cmd, now_ns))
+            if self._scan_wall is not None:
+                self.latencies_us.append(round((time.perf_counter() - self._scan_wall) * 1e6))
+                self._scan_wall = None
+        self._status_due -= 1
+        if self._status_due <= 0:
+            self._publish_mission(now_ns)
+
+    def _drive(self, odom: af.Odometry, scan: Any, now_ns: int) -> Velocity:
+        assert self.controller is not None and self.route is not None
+        pose = pose_of(odom)
+        goal_xy = (float(self.route[-1, 0]), float(self.route[-1, 1]))
+        goal = self.goal.msg
+        tol = self.params.goal_tolerance_m or (goal.tolerance_m if goal else 0.25)
+        if self._mission_start_ns is None:
+            self._mission_start_ns = now_ns
+        if GoalChecker(GoalCheckerParams(tolerance_m=tol)).reached(pose.x, pose.y, goal_xy):
+            self._set_mission("reached", "within the goal tolerance")
+            return ZERO
+        data = scan_data_of(
+            scan, range_max=self.params.scan_range_max_m, range_min=self.params.scan_range_min_m
+        )
+        try:
+            cmd = self.controller.compute_command(pose, velocity_of(odom), data)
+        except NoValidCommand as err:
+            self._fail_or_replan(err, pose.x, pose.y, now_ns)
+            return ZERO
+        try:
+            self.progress.check(pose.x, pose.y, now_ns / 1e9, self.controller.state.stalled)
+        except RunFailure as err:
+            self._fail_or_replan(err, pose.x, pose.y, now_ns)
+            return ZERO
+        return cmd
+
+    def _publish_mission(self, now_ns: int) -> None:
+        self._status_due = max(1, round(self.params.rate_hz / self.params.status_rate_hz))
+        odom = self.odom.msg
+        remaining = None if odom is None else self.distance_remaining(odom.pose.x, odom.pose.y)
+        if self.mission == "reached":
+            remaining = 0.0
+        start = self._mission_start_ns
+        goal = self.goal.msg
+        outcome: Any = self.outcome if self.mission in ("reached", "failed", "aborted") else None
+        self.publish(
+            MISSION_STATUS,
+            af.MissionStatus(
+                stamp_ns=now_ns,
+                state=self.mission,
+                distance_remaining_m=remaining,
+                outcome=outcome,
+                reason=self.reason,
+                goal_id=0 if goal is None else goal.goal_id,
+                elapsed_s=0.0 if start is None else max(now_ns - start, 0) / 1e9,
+            ),
+        )
+
+    def _measure(self) -> None:
+        wall = time.perf_counter()
+        if self._last_tick_wall is not None and len(self.periods_us) < 100_000:
+            self.periods_us.append(round((wall - self._last_tick_wall) * 1e6))
+        self._last_tick_wall = wall
+
+    def status(self) -> af.NodeStatus:
+        for name, values in (("period_us", self.periods_us), ("scan_to_cmd_us", self.latencies_us)):
+            if values:
+                arr = np.asarray(values[-2000:])
+                self.counters[f"{name}.p50"] = int(np.percentile(arr, 50))
+                self.counters[f"{name}.p99"] = int(np.percentile(arr, 99))
+                self.counters[f"{name}.max"] = int(arr.max())
+        return super().status()
+
+    def on_stop(self) -> None:
+        if self.mission == "driving":
+            self.publish(CMD_VEL, command_from(ZERO, max(self.now_ns(), 0)))
+
+
+if __name__ == "__main__":
+    sys.exit(main(ControllerNode))
