@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
+from typing import Any
 
 import pytest
 from PIL import Image
@@ -28,9 +29,9 @@ sim: {dt_s: 0.1, max_time_s: 60, seed: 4}
 """
 
 
-def _sim(capsys: pytest.CaptureFixture[str], *argv: str) -> dict[str, object]:
+def _sim(capsys: pytest.CaptureFixture[str], *argv: str) -> dict[str, Any]:
     assert main(["sim", *argv, "--json"]) == 0
-    out: dict[str, object] = json.loads(capsys.readouterr().out)
+    out: dict[str, Any] = json.loads(capsys.readouterr().out)
     assert set(out) >= FIELDS
     return out
 
@@ -43,13 +44,13 @@ def test_reached_run_ends_at_the_goal_and_its_numbers_agree(
     out = _sim(capsys, str(f))
     assert out["outcome"] == "reached" and out["seed"] == 4 and out["collisions"] == 0
     assert out["failure_point"] is None
-    assert float(out["final_distance_m"]) <= 0.25  # type: ignore[arg-type]
-    assert out["travel_time_s"] == pytest.approx(0.1 * int(out["steps"]))  # type: ignore[call-overload]
+    assert float(out["final_distance_m"]) <= 0.25
+    assert out["travel_time_s"] == pytest.approx(0.1 * int(out["steps"]))
     # start (1.5, 1.5) to goal (8.5, 8.5), 1.5 m from the border walls (beyond d0):
     # never shorter than the straight line less the tolerance, and nearly straight
     straight = math.hypot(7.0, 7.0) - 0.25
-    assert straight - 1e-9 <= float(out["path_length_m"]) <= 1.1 * straight  # type: ignore[arg-type]
-    assert float(out["min_clearance_m"]) > 0  # type: ignore[arg-type]
+    assert straight - 1e-9 <= float(out["path_length_m"]) <= 1.1 * straight
+    assert float(out["min_clearance_m"]) > 0
 
 
 def test_astar_dwa_reaches_on_static_0_without_collision(
@@ -57,9 +58,9 @@ def test_astar_dwa_reaches_on_static_0_without_collision(
 ) -> None:
     out = _sim(capsys, str(SCEN / "static_0.yaml"), "--global", "astar", "--local", "dwa")
     assert out["outcome"] == "reached" and out["collisions"] == 0
-    assert float(out["final_distance_m"]) <= 0.25  # type: ignore[arg-type]
+    assert float(out["final_distance_m"]) <= 0.25
     # the driven path is at least the plan less the goal tolerance
-    assert float(out["path_length_m"]) >= float(out["global_length_m"]) - 0.25 - 1.0  # type: ignore[arg-type]
+    assert float(out["path_length_m"]) >= float(out["global_length_m"]) - 0.25 - 1.0
 
 
 def test_u_trap_apf_fails_as_a_typed_local_minimum_and_is_seeded(
@@ -68,7 +69,7 @@ def test_u_trap_apf_fails_as_a_typed_local_minimum_and_is_seeded(
     a = _sim(capsys, str(SCEN / "u_trap.yaml"), "--local", "apf", "--seed", "3")
     b = _sim(capsys, str(SCEN / "u_trap.yaml"), "--local", "apf", "--seed", "3")
     assert a["outcome"] == "LocalMinimum" and a["global"] == "none" and a["seed"] == 3
-    fx, fy = a["failure_point"]  # type: ignore[misc]
+    fx, fy = a["failure_point"]
     assert 6.0 <= fx <= 13.0 and 4.0 <= fy <= 16.0  # stuck inside the U, before its back
     assert a["failure_time_s"] == pytest.approx(a["travel_time_s"])
     drop = {"wall_time_s", "real_time_factor", "global_planner_s"}
@@ -84,7 +85,8 @@ def test_plot_and_bounded_gif(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     assert f"wrote {png}" in capsys.readouterr().out
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     with Image.open(gif) as im:
-        assert 10 <= im.n_frames <= 16  # every Nth of ~290 steps: at most 15 + the last
+        # every Nth of ~290 steps: at most 15 frames plus the last
+        assert 10 <= getattr(im, "n_frames", 1) <= 16
 
 
 @pytest.mark.parametrize(
