@@ -234,6 +234,7 @@ class VehicleBridgeNode(Node[VehicleBridgeParams]):
         self._last_text_t = -float("inf")
         self._seen_rejected_t = -float("inf")
         self._last_odom_msg: Any = None
+        self._last_heartbeat: tuple[int, int] | None = None
         self._goal_key: tuple[int, int] | None = None
         self._awaiting_rearm = False
         self._engaged_once = False
@@ -284,11 +285,14 @@ class VehicleBridgeNode(Node[VehicleBridgeParams]):
         if t == "LOCAL_POSITION_NED":
             self._new_position.set()
             self.trigger()
-        elif t in ("STATUSTEXT", "HEARTBEAT"):
-            if t == "STATUSTEXT" or not self._engaged_once:
+        elif t == "HEARTBEAT":
+            seen = (int(msg.custom_mode), int(msg.base_mode) & 128)
+            if seen != self._last_heartbeat:  # mode or armed changed: publish at once
+                self._last_heartbeat = seen
                 self._poke()
-            text = getattr(msg, "text", b"")
-            if t == "STATUSTEXT" and MISSION_COMPLETE_TEXT in _lower(text):
+        elif t == "STATUSTEXT":
+            self._poke()
+            if MISSION_COMPLETE_TEXT in _lower(msg.text):
                 self._vehicle_mission_complete()
         elif t == "MISSION_CURRENT" and int(getattr(msg, "mission_state", 0)) == \
                 MISSION_STATE_COMPLETE:
