@@ -1,0 +1,186 @@
+"""The one place that turns command-line flags into a ``zenoh.Config``
+(after zenoh-python's ``examples/common/common.py``).
+
+Defaults suit a graph of processes on one machine with no broker: every process is a
+Zenoh **peer**, listens on an ephemeral ``tcp/127.0.0.1`` port and connects to the
+hub endpoint ``tcp/127.0.0.1:7447`` (the launcher listens there); peers then find each
+other by gossip over those links and connect directly. Multicast scouting is off
+(nothing leaves loopback, and tests stay isolated), ``scouting/delay`` is 0 (otherwise
+a session takes 0.5 s to open), connection retries start after 50 ms, the link lease
+is 1 s (a hung peer is noticed within a second; a killed one at once, by its closed
+socket), and samples are timestamped.
+
+One flag away:
+
+- ``--mode client --connect tcp/ROUTER:7447`` joins a graph through a standard
+  ``zenohd`` router; ``--mode router`` makes this process a router;
+- ``--zenoh-config FILE`` loads a Zenoh JSON5 configuration instead of the defaults
+  (``zenoh.Config.from_file`` reads JSON5 natively); other flags still apply on top;
+- ``--cfg KEY:VALUE`` sets any configuration path to a JSON5 value
+  (``--cfg transport/link/tx/lease:2000``; a bare word is taken as a string).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any, Literal
+
+import zenoh
+from pydantic import BaseModel, ConfigDict
+
+from stack.errors import ConfigError
+
+Mode = Literal["peer", "client", "router"]
+MODES: tuple[Mode, ...] = ("peer", "client", "router")
+HUB_ENDPOINT = "tcp/127.0.0.1:7447"
+"""Where peers connect by default, and where the launcher (or a router) listens."""
+EPHEMERAL_ENDPOINT = "tcp/127.0.0.1:0"
+
+_DEFAULTS: tuple[tuple[str, str], ...] = (
+    ("scouting/multicast/enabled", "false"),
+    ("scouting/delay", "0"),
+    ("timestamping/enabled", "true"),
+    ("connect/retry", "{period_init_ms: 50, period_max_ms: 1000, period_increase_factor: 2}"),
+    ("transport/link/tx/lease", "1000"),
+)
+
+
+class TransportConfig(BaseModel):
+    """How a process joins the bus. ``None`` endpoints mean the mode's defaults:
+    peer listens on an ephemeral loopback port and connects to the hub; client only
+    connects to the hub; router listens on the hub endpoint."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    mode: Mode | None = None
+    """None: peer, or what the --zenoh-config file says."""
+    connect: tuple[str, ...] | None = None
+    listen: tuple[str, ...] | None = None
+    zenoh_config: Path | None = None
+    cfg: tuple[str, ...] = ()
+    multicast_scouting: bool = False
+
+    def endpoints(self) -> tuple[tuple[str, ...], tuple[str, ...]]:
+        """The (connect, listen) endpoints in effect, a process never connecting to itself."""
+        mode = self.mode or "peer"
+        if mode == "router":
+            listen = self.listen if self.listen is not None else (HUB_ENDPOINT,)
+            connect = self.connect if self.connect is not None else ()
+        elif mode == "client":
+            listen = self.listen if self.listen is not None else ()
+            connect = self.connect if self.connect is not None else (HUB_ENDPOINT,)
+        else:
+            listen = self.listen if self.listen is not None else (EPHEMERAL_ENDPOINT,)
+            connect = self.connect if self.connect is not None else (HUB_ENDPOINT,)
+        return tuple(e for e in connect if e not in listen), listen
+
+    def to_zenoh(self) -> Any:
+        """The ``zenoh.Config``; ConfigError names the flag or file that is wrong."""
+        return build_zenoh_config(self)
+
+
+def build_zenoh_config(tc: TransportConfig) -> Any:
+    if tc.zenoh_config is not None:
+        path = Path(tc.zenoh_config)
+        if not path.is_file():
+            raise ConfigError(f"--zenoh-config {path}: no such file")
+        try:
+            conf: Any = zenoh.Config.from_file(str(path))
+        except zenoh.ZError as err:
+            raise ConfigError(
+                f"--zenoh-config {path}: not a valid Zenoh JSON5 config: {err}"
+            ) from err
+    else:
+        conf = zenoh.Config()
+        for key, value in _DEFAULTS:
+            _insert(conf, key, value, "default")
+        if tc.multicast_scouting:
+            _insert(conf, "scouting/multicast/enabled", "true", "--multicast-scouting")
+    from_file = tc.zenoh_config is not None
+    if not from_file or tc.mode is not None:
+        _insert(conf, "mode", json.dumps(tc.mode or "peer"), "--mode")
+    connect, listen = tc.endpoints()
+    if not from_file or tc.connect is not None:
+        _insert(conf, "connect/endpoints", json.dumps(list(connect)), "--connect")
+    if not from_file or tc.listen is not None:
+        _insert(conf, "listen/endpoints", json.dumps(list(listen)), "--listen")
+    for item in tc.cfg:
+        key, value = parse_cfg(item)
+        try:
+            conf.insert_json5(key, value)
+        except zenoh.ZError:
+            # A bare word such as `--cfg mode:client` is meant as a string.
+            _insert(conf, key, json.dumps(value), f"--cfg {item}")
+    return conf
+
+
+def parse_cfg(item: str) -> tuple[str, str]:
+    """``KEY:VALUE`` split at the first colon (values such as endpoints contain colons)."""
+    key, sep, value = item.partition(":")
+    if not sep or not key or not value:
+        raise ConfigError(f"--cfg {item!r}: expected KEY:VALUE, e.g. transport/link/tx/lease:2000")
+    return key.strip(), value.strip()
+
+
+def _insert(conf: Any, key: str, value: str, flag: str) -> None:
+    try:
+        conf.insert_json5(key, value)
+    except zenoh.ZError as err:
+        raise ConfigError(f"{flag}: cannot set Zenoh config {key} = {value}: {err}") from err
+
+
+def add_transport_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add ``--mode --connect --listen --zenoh-config --cfg --multicast-scouting``."""
+    g = parser.add_argument_group("transport (Zenoh)")
+    g.add_argument("--mode", choices=MODES, help="Zenoh session mode (default peer)")
+    g.add_argument(
+        "--connect",
+        "-e",
+        metavar="ENDPOINT",
+        action="append",
+        help=f"endpoint to connect to (repeatable; default {HUB_ENDPOINT})",
+    )
+    g.add_argument(
+        "--listen",
+        "-l",
+        metavar="ENDPOINT",
+        action="append",
+        help=f"endpoint to listen on (repeatable; peer default {EPHEMERAL_ENDPOINT})",
+    )
+    g.add_argument(
+        "--zenoh-config", metavar="FILE", type=Path, help="Zenoh JSON5 configuration file"
+    )
+    g.add_argument(
+        "--cfg",
+        metavar="KEY:VALUE",
+        action="append",
+        default=[],
+        help="set a Zenoh config path to a JSON5 value, e.g. transport/link/tx/lease:2000",
+    )
+    g.add_argument(
+        "--multicast-scouting",
+        action="store_true",
+        help="discover peers on the LAN by UDP multicast (off by default)",
+    )
+
+
+def transport_config_from_args(args: argparse.Namespace) -> TransportConfig:
+    """The TransportConfig of parsed ``add_transport_arguments`` flags."""
+    return TransportConfig(
+        mode=args.mode,
+        connect=tuple(args.connect) if args.connect else None,
+        listen=tuple(args.listen) if args.listen else None,
+        zenoh_config=args.zenoh_config,
+        cfg=tuple(args.cfg or ()),
+        multicast_scouting=bool(args.multicast_scouting),
+    )
+
+
+def transport_config_from_argv(argv: Sequence[str]) -> TransportConfig:
+    """Parse transport flags alone (handy for tests and small tools)."""
+    parser = argparse.ArgumentParser(add_help=False)
+    add_transport_arguments(parser)
+    return transport_config_from_args(parser.parse_args(list(argv)))
