@@ -892,6 +892,7 @@ class BaseBus(ABC):
 
     def _t_advertise(self, key: str, topic: Topic[Any]) -> None:
         """Declare a publisher ahead of use (transports that have them)."""
+        del key, topic
 
     def wait_for_subscribers(self, topic: str | Topic[Any], timeout: float = 5.0) -> bool:
         """True once some subscriber matches the topic's key (within ``timeout`` s).
