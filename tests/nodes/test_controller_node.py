@@ -1,0 +1,167 @@
+"""Controller node on an in-memory bus, closed through robot_sim's rover and LiDAR."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+from robot_sim.lidar import Lidar
+from robot_sim.rover import RoverLimits, RoverState, step_state
+from robot_sim.world import World
+from stack.messages import antfield as af
+from stack.messages.convert import (
+    goal_from,
+    odometry_from,
+    path_from,
+    scan_from,
+    velocity_of,
+)
+from stack.messages.topics import CMD_VEL, GOAL, MISSION_STATUS, ODOM, PATH, PATH_BLOCKED, SCAN
+from stack.nav.grid import GridMap
+from stack.nav.interfaces import Pose2D, Velocity
+from stack.nodes.clock import ManualClock
+from stack.nodes.controller import ControllerNode, ControllerNodeParams
+from stack.transport.memory import InMemoryBus, MemoryNetwork
+
+RATE = 10.0
+DT = 1.0 / RATE
+
+
+def _world() -> World:
+    occ = np.zeros((8, 12), dtype=bool)
+    occ[3:8, 6] = True  # a wall to go around, open at the top
+    return World(GridMap(occ, cell_m=1.0, name="wall"))
+
+
+PATH_PTS = [(1.5, 1.5), (4.5, 3.5), (5.5, 6.5), (7.5, 6.5), (10.5, 1.5)]
+
+
+class Loop:
+    """The node between a test bus and a simulated rover: one step per tick."""
+
+    def __init__(self, **params: object) -> None:
+        net = MemoryNetwork()
+        self.clock = ManualClock(0)
+        self.node = ControllerNode(
+            InMemoryBus(network=net),
+            ControllerNodeParams.model_validate({"controller": "iapf", "rate_hz": RATE, **params}),
+            clock=self.clock,
+        )
+        self.node.start()
+        self.test = InMemoryBus(network=net)
+        self.cmds = self.test.subscribe(CMD_VEL, queue_size=10_000)
+        self.status = self.test.subscribe(MISSION_STATUS, queue_size=10_000)
+        self.world = _world()
+        self.lidar = Lidar(seed=0)
+        self.state = RoverState(Pose2D(1.5, 1.5, 0.5), Velocity())
+
+    def publish_plan(self, goal_id: int = 1) -> None:
+        self.test.publish(GOAL, goal_from(PATH_PTS[-1], 0, tolerance_m=0.25, goal_id=goal_id))
+        self.test.publish(PATH, path_from(PATH_PTS, 0, planner="astar", goal_id=goal_id))
+
+    def step(self, *, sense: bool = True) -> af.VelocityCommand | None:
+        now = self.clock.now_ns()
+        pose = self.state.pose
+        self.test.publish(ODOM, odometry_from(pose, self.state.velocity, now))
+        if sense:
+            scan = self.lidar.scan(self.world, pose, now / 1e9)
+            self.test.publish(SCAN, scan_from(scan, now, sensor_pose=pose))
+        self.node.tick(now)
+        got = self.cmds.drain()
+        cmd = got[-1].msg if got else None
+        self.state = step_state(
+            self.state, velocity_of(cmd) if cmd else Velocity(), DT, RoverLimits()
+        )
+        self.clock.advance_s(DT)
+        return cmd
+
+
+def test_drives_along_the_subgoals_and_stops_on_reached() -> None:
+    loop = Loop()
+    loop.publish_plan()
+    min_gap = [math.inf] * len(PATH_PTS)
+    reached_at = None
+    for k in range(1200):
+        cmd = loop.step()
+        assert cmd is not None
+        p = loop.state.pose
+        for i, (x, y) in enumerate(PATH_PTS):
+            min_gap[i] = min(min_gap[i], math.hypot(x - p.x, y - p.y))
+        if loop.node.mission == "reached":
+            reached_at = k
+            break
+        assert loop.world.clearance(p, 0.2, 0.0) > 0.0
+    assert reached_at is not None, loop.node.reason
+    assert max(min_gap[2:]) < 1.0, f"passed near every sub-goal over the wall: {min_gap}"
+    for _ in range(5):
+        cmd = loop.step()
+        assert cmd is not None and (cmd.vx, cmd.vy, cmd.wz) == (0.0, 0.0, 0.0)
+    last = loop.status.drain()[-1].msg
+    assert last.state == "reached" and last.outcome == "reached"
+    assert last.distance_remaining_m == 0.0
+
+
+def test_mission_status_reports_distance_remaining_while_driving() -> None:
+    loop = Loop()
+    loop.publish_plan()
+    for _ in range(20):
+        loop.step()
+    driving = [s.msg for s in loop.status.drain() if s.msg.state == "driving"]
+    assert driving
+    d = [s.distance_remaining_m for s in driving if s.distance_remaining_m is not None]
+    total = sum(math.dist(a, b) for a, b in itertools.pairwise(PATH_PTS))
+    assert d[-1] < d[0] <= total + 1.0
+
+
+def test_stale_scan_commands_zero() -> None:
+    loop = Loop(input_timeout_s=0.3)
+    loop.publish_plan()
+    for _ in range(10):
+        loop.step()
+    assert loop.state.velocity.vx > 0.0
+    cmds = [loop.step(sense=False) for _ in range(6)]
+    assert all(c is not None for c in cmds)
+    assert (cmds[-1].vx, cmds[-1].wz) == (0.0, 0.0)  # type: ignore[union-attr]
+    assert loop.node.counters["stale_inputs"] >= 1
+
+
+def test_no_progress_requests_a_replan_then_fails() -> None:
+    loop = Loop(max_replans=1, progress={"time_allowance_s": 1.0, "required_movement_m": 5.0})
+    blocked = loop.test.subscribe(PATH_BLOCKED)
+    loop.publish_plan()
+    for _ in range(30):
+        loop.step()
+    request = blocked.poll()
+    assert request is not None and request.msg.plan_id == 0
+    assert loop.node.mission == "planning"
+    loop.test.publish(PATH, path_from(PATH_PTS, 1, planner="astar", plan_id=1, goal_id=1))
+    for _ in range(30):
+        loop.step()
+    assert loop.node.outcome == "failed"  # mission is set by ticks
+    assert "NoProgress" in loop.node.reason or "LocalMinimum" in loop.node.reason
+
+
+def test_garbage_on_every_input_is_counted() -> None:
+    loop = Loop()
+    for topic in (PATH, GOAL, ODOM, SCAN):
+        loop.test.publish_raw(loop.test.key(topic), b"\xff\xfe", topic.encoding)
+    loop.publish_plan()
+    for _ in range(5):
+        assert loop.step() is not None
+    counters = loop.node.status().counters
+    for name in ("path", "goal", "odom", "scan"):
+        assert counters[f"{name}.decode_errors"] == 1
+
+
+def test_rover_limits_reach_the_local_planner() -> None:
+    node = ControllerNode(
+        InMemoryBus(),
+        ControllerNodeParams(controller="dwa", rate_hz=20, rover=RoverLimits(max_speed_m_s=0.3)),
+    )
+    planner = node.make_local_planner(straight=False)
+    params = planner.params  # type: ignore[attr-defined]
+    assert params.max_speed_mps == 0.3 and params.control_period_s == pytest.approx(0.05)
+    assert params.mode == "subgoals"

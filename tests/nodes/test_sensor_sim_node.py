@@ -1,0 +1,159 @@
+"""Sensor simulator node on an in-memory bus: map, goal, scan as the Lidar casts it,
+collisions, clearance, scene and the clock master."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+from robot_sim.nodes.sensor_sim import SensorSimNode, SensorSimParams
+from robot_sim.world import World
+from stack.maps.scenario import load_scenario
+from stack.messages import antfield as af
+from stack.messages.convert import grid_map_of, odometry_from, scan_data_of, scan_pose
+from stack.messages.topics import (
+    CLOCK,
+    GOAL,
+    MAP,
+    ODOM,
+    SCAN,
+    SCENE,
+    SIM_CLEARANCE,
+    SIM_COLLISION,
+)
+from stack.nav.interfaces import Pose2D, Velocity
+from stack.nodes.clock import SimClockFollower, SimClockMaster
+from stack.transport.memory import InMemoryBus, MemoryNetwork
+
+SCENARIO = "scenarios/u_trap.yaml"
+
+Graph = tuple[SensorSimNode, InMemoryBus]
+
+
+@pytest.fixture
+def graph() -> Graph:
+    net = MemoryNetwork()
+    node = SensorSimNode(
+        InMemoryBus(network=net),
+        SensorSimParams(scenario=SCENARIO, scene_rate_hz=10.0),
+        clock=SimClockMaster(1.0, paused=True),
+    )
+    node.start()
+    return node, InMemoryBus(network=net)
+
+
+def test_map_and_goal_are_latched_for_late_joiners(graph: Graph) -> None:
+    _, test = graph
+    sc = load_scenario(SCENARIO)
+    grid_msg = test.get_latched(MAP)
+    assert grid_msg is not None
+    grid = grid_map_of(grid_msg.msg)
+    assert np.array_equal(grid.occupancy, sc.grid.occupancy) and grid.cell_m == sc.grid.cell_m
+    goal = test.get_latched(GOAL)
+    assert goal is not None
+    assert (goal.msg.x, goal.msg.y) == sc.grid.centre(sc.goal)
+    assert goal.msg.tolerance_m == sc.spec.sim.goal_tolerance_m  # type: ignore[union-attr]
+
+
+def test_scan_is_the_lidar_cast_from_the_latest_odometry(graph: Graph) -> None:
+    node, test = graph
+    scans = test.subscribe(SCAN)
+    pose = Pose2D(3.5, 9.5, 0.7)
+    test.publish(ODOM, odometry_from(pose, Velocity(), 0))
+    node.tick(2_000_000_000)
+    sample = scans.poll()
+    assert sample is not None
+    sc = load_scenario(SCENARIO)
+    assert sc.spec is not None
+    ref = sc.spec.lidar.build(sc.spec.sim.seed)
+    world = World(sc.grid, sc.spec.world.to_world_spec(sc.spec.sim.seed))
+    expected = ref.scan(world, pose, 2.0)
+    got = scan_data_of(sample.msg, range_max=ref.range_max_m, range_min=ref.range_min_m)
+    sp = scan_pose(sample.msg)
+    assert (sp.x, sp.y, sp.yaw) == pytest.approx((3.5, 9.5, 0.7))
+    assert got.angle_min == pytest.approx(expected.angle_min)
+    assert got.angle_increment == pytest.approx(expected.angle_increment)
+    finite = np.isfinite(expected.ranges) & (expected.ranges > 0)
+    assert finite.any()
+    assert np.allclose(got.ranges[finite], expected.ranges[finite], atol=1e-6)
+    assert np.all(~np.isfinite(got.ranges[~finite]))
+    assert sample.msg.stamp_ns == 2_000_000_000
+
+
+def test_contact_is_one_collision_event_and_clearance_follows(graph: Graph) -> None:
+    node, test = graph
+    hits = test.subscribe(SIM_COLLISION)
+    clear = test.subscribe(SIM_CLEARANCE, queue_size=100)
+    sc = load_scenario(SCENARIO)
+    r, c = np.argwhere(sc.grid.occupancy)[0]
+    wall = sc.grid.centre((int(r), int(c)))
+    for k, xy in enumerate([(2.5, 9.5), wall, wall, (2.5, 9.5)]):
+        test.publish(ODOM, odometry_from(Pose2D(*xy), Velocity(), 0))
+        node.tick(k * 100_000_000)
+    events = hits.drain()
+    assert len(events) == 1 and events[0].msg.obstacle in ("static", "border")
+    values = [s.msg.min_clearance_m for s in clear.drain()]
+    assert len(values) == 4 and values[0] > 0 and values[1] <= 0 and values[3] > 0
+    assert node.counters["collisions"] == 1
+
+
+def test_scene_draws_robot_and_no_scan_without_odometry(graph: Graph) -> None:
+    node, test = graph
+    scenes = test.subscribe(SCENE)
+    scans = test.subscribe(SCAN)
+    node.tick(0)
+    assert scans.poll() is None and scenes.poll() is None
+    test.publish(ODOM, odometry_from(Pose2D(2.5, 9.5), Velocity(), 0))
+    node.tick(100_000_000)
+    scene = scenes.poll()
+    assert scene is not None
+    assert "robot" in [e.id for e in scene.msg.entities]
+
+
+def test_garbage_odometry_is_counted(graph: Graph) -> None:
+    node, test = graph
+    scans = test.subscribe(SCAN)
+    test.publish_raw(test.key(ODOM), b"{]", ODOM.encoding)
+    node.tick(0)
+    assert node.bus.stats["odom"].decode_errors == 1
+    test.publish(ODOM, odometry_from(Pose2D(2.5, 9.5), Velocity(), 0))
+    node.tick(100_000_000)
+    assert scans.poll() is not None
+
+
+def test_clock_master_pause_speed_and_follower() -> None:
+    master = SimClockMaster(4.0)
+    time.sleep(0.05)
+    t1 = master.now_ns()
+    assert 0.15e9 < t1 < 0.6e9
+    master.pause()
+    frozen = master.now_ns()
+    time.sleep(0.02)
+    assert master.now_ns() == frozen and math.isinf(master.wall_s_until(frozen + 1))
+    follower = SimClockFollower()
+    assert not follower.running and follower.now_ns() == 0
+    follower.update(master.message())
+    assert not follower.running and follower.now_ns() == frozen
+    master.resume()
+    follower.update(master.message())
+    time.sleep(0.02)
+    assert follower.running and follower.now_ns() > frozen
+    assert follower.wall_s_until(follower.now_ns() + 400_000_000) == pytest.approx(0.1, abs=0.02)
+
+
+def test_follower_freezes_when_the_master_goes_silent() -> None:
+    follower = SimClockFollower(max_extrapolation_s=0.05)
+    follower.update(af.Clock(stamp_ns=time.time_ns(), sim_time_ns=10, rate=1.0))
+    time.sleep(0.1)
+    a = follower.now_ns()
+    time.sleep(0.05)
+    assert follower.now_ns() == a <= 10 + 60_000_000
+
+
+def test_clock_topic_is_published_and_latched(graph: Graph) -> None:
+    _node, test = graph
+    clock = test.get_latched(CLOCK)
+    assert clock is not None and clock.msg.paused and clock.msg.rate == 1.0
