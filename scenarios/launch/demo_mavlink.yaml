@@ -1,0 +1,42 @@
+# The demo graph driving through MAVLink: the simulated ArduPilot-like rover speaks
+# MAVLink 2 over loopback UDP and the vehicle bridge turns the controller's commands
+# into GUIDED velocity setpoints and the rover's telemetry into odometry. Same nodes as
+# demo.yaml (sensor_sim, planner iaco, controller iapf) with mavlink_rover +
+# vehicle_bridge in place of the direct rover. The rover's true pose goes to sim/truth
+# only; the graph sees the vehicle through the bridge's odom.
+name: demo_mavlink
+description: "map1 with moving obstacles, IACO + IAPF, driven through MAVLink"
+args:
+  scenario: {default: scenarios/dynamic.yaml, description: scenario to drive in}
+  speed: {default: 4, description: real-time factor of the clock and the rover}
+  mavlink_port: {default: 14550, description: loopback UDP port between rover and bridge}
+  mission: {default: false, description: "true: upload the path and run AUTO (no local planner)"}
+namespace: demo
+use_sim_time: true
+speed: $(arg speed)
+nodes:
+  - name: sensor_sim
+    type: sensor_sim
+    params: {scenario: $(arg scenario)}
+    required: true
+  - name: mavlink_rover
+    type: mavlink_rover
+    params:
+      scenario: $(arg scenario)
+      url: udpout:127.0.0.1:$(arg mavlink_port)
+      estimate_delay_s: 1.0
+    required: true
+  - name: vehicle_bridge
+    type: vehicle_bridge
+    params:
+      scenario: $(arg scenario)
+      url: udpin:127.0.0.1:$(arg mavlink_port)
+      mission: $(arg mission)
+    required: true
+  - name: planner
+    type: planner
+    params: {planner: iaco, scenario: $(arg scenario)}
+  - name: controller
+    type: controller
+    params: {controller: iapf, scenario: $(arg scenario)}
+    respawn: {policy: on-failure, max_restarts: 3}

@@ -1,0 +1,41 @@
+# The demo graph against a real MAVLink vehicle (or an autopilot's own simulator): no
+# simulated rover. The vehicle bridge connects to vehicle_url, places the vehicle's
+# local (EKF) origin at the map pose `origin` (default: the scenario's start, yaw 0 =
+# map +y is north), and the sensor simulator takes the vehicle's pose from the
+# bridge's odometry. Wall time: a real vehicle cannot run faster than real time.
+#   antfield launch scenarios/launch/external_vehicle.yaml vehicle_url:=udpin:127.0.0.1:14550 origin:=X,Y,YAW
+name: external_vehicle
+description: "planner + controller + simulated sensors driving an external MAVLink vehicle"
+args:
+  scenario: {default: scenarios/dynamic.yaml, description: "map, goal and world of the run"}
+  vehicle_url: {default: "udpin:127.0.0.1:14550", description: pymavlink URL of the vehicle}
+  origin: {default: "", description: "map pose X,Y,YAW of the vehicle's local origin; empty: the scenario's start"}
+  target_system: {default: 1, description: "MAVLink system id of the vehicle (0 = first heard)"}
+  signing_key: {default: "", description: "MAVLink 2 signing key (64 hex digits or a passphrase); empty: unsigned"}
+  mission: {default: false, description: "true: upload the path and run AUTO"}
+namespace: vehicle
+use_sim_time: false
+speed: 1
+nodes:
+  - name: sensor_sim
+    type: sensor_sim
+    params: {scenario: $(arg scenario), speed: 1}
+    required: true
+  - name: vehicle_bridge
+    type: vehicle_bridge
+    params:
+      url: $(arg vehicle_url)
+      origin: $(arg origin)
+      scenario: $(arg scenario)
+      target_system: $(arg target_system)
+      signing_key: $(arg signing_key)
+      mission: $(arg mission)
+      connect_timeout_s: 30
+    required: true
+  - name: planner
+    type: planner
+    params: {planner: iaco, scenario: $(arg scenario)}
+  - name: controller
+    type: controller
+    params: {controller: iapf, scenario: $(arg scenario)}
+    respawn: {policy: on-failure, max_restarts: 3}
