@@ -34,7 +34,7 @@ import threading
 import time
 from abc import ABC, abstractmethod
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field, fields, replace
 from types import TracebackType
 from typing import Any, Generic, Protocol, Self, TypeVar, overload
@@ -605,6 +605,9 @@ class BaseBus(ABC):
     registered topic name to another relative name or to a full ``antfield/...`` key.
     """
 
+    _latched_retry_s: tuple[float, ...] = ()
+    """Pauses between repeated late-joiner queries while nothing answers."""
+
     def __init__(
         self,
         namespace: str = DEFAULT_NAMESPACE,
@@ -773,8 +776,20 @@ class BaseBus(ABC):
             with lock:
                 replies.append(raw)
 
-        self._t_query(key, timeout, on_reply, done.set)
-        done.wait(timeout + 0.5)
+        deadline = time.monotonic() + timeout
+        retries = iter(self._latched_retry_s)
+        while True:
+            done.clear()
+            left = max(deadline - time.monotonic(), 0.0)
+            self._t_query(key, left, on_reply, done.set)
+            done.wait(left + 0.5)
+            with lock:
+                if replies:
+                    break
+            pause = next(retries, None)
+            if pause is None or time.monotonic() + pause >= deadline:
+                break
+            threading.Event().wait(pause)  # routes to a just-joined peer are still forming
         with lock:
             ordered = sorted(replies, key=lambda r: r.timestamp_ns or 0, reverse=True)
         for raw in ordered:
@@ -835,12 +850,31 @@ class BaseBus(ABC):
         sub: Subscription[Any] = Subscription(self, t, key, queue_size or self.queue_size, handler)
         self._register(sub, self._t_subscribe(key, sub._push))
         if t.latched if latched is None else latched:
-
-            def on_reply(raw: RawSample) -> None:
-                sub._push(replace(raw, latched=True))
-
-            self._t_query(key, 2.0, on_reply, lambda: None)
+            self._fetch_latched(sub, key, iter(self._latched_retry_s))
         return sub
+
+    def _fetch_latched(self, sub: Subscription[Any], key: str, retries: Iterator[float]) -> None:
+        """Ask for the current value; while nothing came (live or answer), ask again after
+        the next pause: a peer that just joined may not see the queryables yet."""
+        if sub.closed or self._closed:
+            return
+
+        def on_reply(raw: RawSample) -> None:
+            sub._push(replace(raw, latched=True))
+
+        def on_done() -> None:
+            if sub._max_live_ts >= 0 or sub._latched_seen or sub.closed:
+                return
+            pause = next(retries, None)
+            if pause is not None:
+                timer = threading.Timer(pause, self._fetch_latched, (sub, key, retries))
+                timer.daemon = True
+                timer.start()
+
+        try:
+            self._t_query(key, 2.0, on_reply, on_done)
+        except TransportError as err:
+            log.debug("%s: latched query failed: %s", key, err)
 
     def subscribe_raw(
         self,

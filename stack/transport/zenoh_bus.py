@@ -60,6 +60,10 @@ class ZenohBus(BaseBus):
     ``open_s`` is how long opening the session took.
     """
 
+    # A session that just opened may query before it has learnt the queryables of its
+    # peers (the query then completes with no answer): ask again, for up to ~2 s.
+    _latched_retry_s = (0.02, 0.05, 0.1, 0.2, 0.4, 0.8)
+
     def __init__(
         self,
         config: TransportConfig | Any | None = None,

@@ -1,0 +1,272 @@
+"""ZenohBus between real Zenoh sessions on explicit loopback endpoints (no multicast).
+
+Every wait is on an event with a timeout. Zenoh 1.x may drop the very first samples on
+a route that is still forming even when matching is reported, so a first delivery is
+confirmed by re-publishing until it arrives (``deliver``); everything after is exact.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from stack.errors import ConfigError, TransportError
+from stack.messages import Message, convert
+from stack.messages import topics as tp
+from stack.nav.grid import GridMap
+from stack.nav.interfaces import Pose2D, Velocity
+from stack.transport.bus import NodeEvent, Subscription
+from stack.transport.config import (
+    HUB_ENDPOINT,
+    TransportConfig,
+    parse_cfg,
+    transport_config_from_argv,
+)
+from stack.transport.zenoh_bus import ZenohBus
+
+ROOT = Path(__file__).resolve().parents[2]
+T0 = 1_700_000_000_000_000_000
+
+
+def free_endpoint() -> str:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+
+
+@pytest.fixture
+def hub() -> Iterator[tuple[str, ZenohBus]]:
+    ep = free_endpoint()
+    bus = ZenohBus(TransportConfig(listen=(ep,), connect=()), "t")
+    try:
+        yield ep, bus
+    finally:
+        bus.close()
+
+
+def peer(ep: str) -> ZenohBus:
+    return ZenohBus(TransportConfig(connect=(ep,)), "t")
+
+
+def deliver(pub: ZenohBus, topic: tp.Topic[Any], msg: Message, sub: Subscription[Any]) -> Any:
+    """Publish until the subscription has a sample (route set-up), then return it."""
+    deadline = time.monotonic() + 5.0
+    while time.monotonic() < deadline:
+        pub.publish(topic, msg)
+        if sub.wait(0.05):
+            got = sub.get(0.0)
+            if got is not None:
+                return got
+    raise AssertionError(f"{topic.name}: nothing arrived within 5 s")
+
+
+def test_pub_sub_between_two_sessions(hub: tuple[str, ZenohBus]) -> None:
+    ep, a = hub
+    with peer(ep) as b:
+        assert a.open_s < 0.5 and b.open_s < 0.5  # scouting/delay 0
+        sub = b.subscribe(tp.CMD_VEL)
+        assert a.wait_for_subscribers(tp.CMD_VEL, 5.0)
+        first = deliver(a, tp.CMD_VEL, convert.command_from(Velocity(0.1, 0, 0), T0), sub)
+        assert first.raw.encoding == "application/json;antfield.VelocityCommand"
+        assert first.timestamp_ns is not None and abs(first.timestamp_ns - time.time_ns()) < 5e9
+        sub.drain()
+        for i in range(20):
+            a.publish(tp.CMD_VEL, convert.command_from(Velocity(float(i), 0, 0), T0 + i))
+        got: list[float] = []
+        while len(got) < 20:
+            s = sub.get(5.0)
+            assert s is not None, f"only {len(got)} of 20 arrived"
+            got.append(s.msg.vx)
+        assert got == [float(i) for i in range(20)]  # reliable, in order
+        assert b.peers() and a.peers()
+
+
+def test_callback_mode_and_latency(hub: tuple[str, ZenohBus]) -> None:
+    ep, a = hub
+    with peer(ep) as b:
+        arrived = threading.Event()
+        lat_ns: list[int] = []
+
+        def on_odom(s: Any) -> None:
+            lat_ns.append(time.time_ns() - s.msg.stamp_ns)
+            arrived.set()
+
+        b.subscribe(tp.ODOM, on_odom)
+        probe = b.subscribe(tp.ODOM)
+        deliver(a, tp.ODOM, convert.odometry_from(Pose2D(0, 0), Velocity(), T0), probe)
+        assert arrived.wait(5.0)
+        lat_ns.clear()
+        for _ in range(50):
+            arrived.clear()
+            a.publish(tp.ODOM, convert.odometry_from(Pose2D(1, 2), Velocity(), time.time_ns()))
+            assert arrived.wait(5.0)
+        lat_ns.sort()
+        assert lat_ns[len(lat_ns) // 2] < 20_000_000  # loopback: well under 20 ms
+
+
+def test_latched_late_joiner(hub: tuple[str, ZenohBus]) -> None:
+    ep, a = hub
+    grid = convert.grid_from(GridMap(np.eye(4, dtype=bool)), T0)
+    a.publish(tp.MAP, grid)  # nobody is listening yet
+    with peer(ep) as b:
+        got = b.get_latched(tp.MAP, timeout=2.0)
+        assert got is not None and got.msg == grid and got.raw.latched
+        sub = b.subscribe(tp.MAP)  # asks once on subscribe
+        first = sub.get(5.0)
+        assert first is not None and first.msg == grid
+        assert b.get_latched(tp.PATH, timeout=0.2) is None
+
+
+def test_garbage_counted_and_next_message_arrives(hub: tuple[str, ZenohBus]) -> None:
+    ep, a = hub
+    with peer(ep) as b:
+        sub = b.subscribe(tp.GOAL, latched=False)
+        deliver(a, tp.GOAL, convert.goal_from((1, 1), T0), sub)
+        key = a.key(tp.GOAL)
+        a.publish_raw(key, b"\xff\xfe not json", tp.encoding_for(tp.GOAL))
+        a.publish_raw(key, b'{"x": 1}', tp.encoding_for(tp.GOAL))
+        a.publish(tp.GOAL, convert.goal_from((3, 4), T0, goal_id=9))
+        got = sub.get(5.0)
+        assert got is not None and got.msg.goal_id == 9
+        assert b.stats["goal"].decode_errors == 2
+
+
+def test_liveliness_token_appears_and_vanishes_on_close(hub: tuple[str, ZenohBus]) -> None:
+    ep, a = hub
+    events: list[NodeEvent] = []
+    up, down = threading.Event(), threading.Event()
+
+    def on_node(e: NodeEvent) -> None:
+        events.append(e)
+        (up if e.alive else down).set()
+
+    a.watch_nodes(on_node)
+    c = peer(ep)
+    try:
+        c.declare_node("planner")
+        assert up.wait(5.0)
+        assert [e.name for e in a.list_nodes(timeout=1.0)] == ["planner"]
+    finally:
+        t = time.monotonic()
+        c.close()
+    assert down.wait(1.0), "token did not vanish within 1 s of the session closing"
+    assert time.monotonic() - t < 1.0
+    assert [(e.namespace, e.name, e.alive) for e in events] == [
+        ("t", "planner", True), ("t", "planner", False),
+    ]
+
+
+CHILD = """
+import sys, time
+from stack.messages import convert
+from stack.messages.topics import ODOM
+from stack.nav.interfaces import Pose2D, Velocity
+from stack.transport.config import TransportConfig
+from stack.transport.zenoh_bus import ZenohBus
+bus = ZenohBus(TransportConfig(connect=(sys.argv[1],)), "t")
+bus.advertise(ODOM)
+bus.declare_node("rover")
+print("up", flush=True)
+while True:
+    bus.publish(ODOM, convert.odometry_from(Pose2D(1.0, 2.0), Velocity(), time.time_ns()))
+    time.sleep(0.01)
+"""
+
+
+def test_other_process_and_sigkill_is_noticed(hub: tuple[str, ZenohBus]) -> None:
+    ep, a = hub
+    down = threading.Event()
+    up = threading.Event()
+    a.watch_nodes(lambda e: (up if e.alive else down).set())
+    sub = a.subscribe(tp.ODOM)
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.Popen(
+        [sys.executable, "-c", CHILD, ep], cwd=ROOT, env=env, stdout=subprocess.PIPE
+    )
+    try:
+        assert up.wait(20.0), "child node never appeared"
+        got = sub.get(10.0)
+        assert got is not None and got.msg.pose.x == 1.0
+        t = time.monotonic()
+        os.kill(proc.pid, signal.SIGKILL)
+        assert down.wait(1.0), "SIGKILLed node still alive after 1 s"
+        assert time.monotonic() - t < 1.0
+    finally:
+        if proc.poll() is None:
+            os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(10)
+        if proc.stdout is not None:
+            proc.stdout.close()
+
+
+# --- configuration --------------------------------------------------------------------------
+
+
+def test_default_config() -> None:
+    tc = TransportConfig()
+    assert tc.endpoints() == ((HUB_ENDPOINT,), ("tcp/127.0.0.1:0",))
+    conf = tc.to_zenoh()
+    assert json.loads(conf.get_json("mode")) == "peer"
+    assert json.loads(conf.get_json("scouting/multicast/enabled")) is False
+    assert json.loads(conf.get_json("scouting/delay")) == 0
+    assert json.loads(conf.get_json("timestamping/enabled")) is True
+    assert json.loads(conf.get_json("connect/endpoints")) == [HUB_ENDPOINT]
+    hub_cfg = TransportConfig(listen=(HUB_ENDPOINT,))
+    assert hub_cfg.endpoints() == ((), (HUB_ENDPOINT,))  # never connects to itself
+
+
+def test_flags_to_config(tmp_path: Path) -> None:
+    tc = transport_config_from_argv(
+        [
+            "--mode", "client", "--connect", "tcp/10.0.0.1:7447",
+            "--cfg", "transport/link/tx/lease:2000", "--cfg", "metadata:{name: 'rover'}",
+        ]
+    )
+    assert tc.mode == "client" and tc.endpoints() == (("tcp/10.0.0.1:7447",), ())
+    conf = tc.to_zenoh()
+    assert json.loads(conf.get_json("transport/link/tx/lease")) == 2000
+    assert json.loads(conf.get_json("mode")) == "client"
+    assert parse_cfg("connect/endpoints:[\"tcp/1.2.3.4:7447\"]") == (
+        "connect/endpoints", '["tcp/1.2.3.4:7447"]',
+    )
+    with pytest.raises(ConfigError, match="KEY:VALUE"):
+        parse_cfg("novalue")
+    with pytest.raises(ConfigError, match="--cfg"):
+        TransportConfig(cfg=("no/such/key:1",)).to_zenoh()
+
+
+def test_json5_config_file(tmp_path: Path) -> None:
+    path = tmp_path / "z.json5"
+    path.write_text(
+        "{\n  // a comment, JSON5 style\n  mode: 'peer',\n"
+        "  scouting: { multicast: { enabled: false }, delay: 0, },\n}\n"
+    )
+    ep = free_endpoint()
+    tc = TransportConfig(zenoh_config=path, listen=(ep,), connect=())
+    conf = tc.to_zenoh()
+    assert json.loads(conf.get_json("listen/endpoints")) == [ep]
+    with ZenohBus(tc, "t") as bus:
+        assert bus.zid
+    with pytest.raises(ConfigError, match="no such file"):
+        TransportConfig(zenoh_config=tmp_path / "missing.json5").to_zenoh()
+    bad = tmp_path / "bad.json5"
+    bad.write_text("{ mode: ")
+    with pytest.raises(ConfigError, match="not a valid Zenoh JSON5"):
+        TransportConfig(zenoh_config=bad).to_zenoh()
+
+
+def test_client_without_router_is_a_transport_error() -> None:
+    with pytest.raises(TransportError, match="could not open a Zenoh session"):
+        ZenohBus(TransportConfig(mode="client", connect=(free_endpoint(),)))
