@@ -127,6 +127,11 @@ class Node(ABC, Generic[P]):
     def on_stop(self) -> None:
         """Called once on the node thread before the bus closes."""
 
+    def due_ns(self, next_ns: int) -> int:
+        """When the timer tick scheduled at ``next_ns`` should run; a node expecting a
+        trigger just after it may postpone it (the controller waits for the next scan)."""
+        return next_ns
+
     # --- helpers for subclasses -------------------------------------------------------------
     def now_ns(self) -> int:
         return self.clock.now_ns()
@@ -229,7 +234,7 @@ class Node(ABC, Generic[P]):
                 self._wake.clear()
                 continue
             now = self.clock.now_ns()
-            if self._triggered or next_ns is None or now >= next_ns:
+            if self._triggered or next_ns is None or now >= self.due_ns(next_ns):
                 triggered, self._triggered = self._triggered, False
                 self._run_tick(now)
                 if triggered or next_ns is None:
@@ -240,7 +245,7 @@ class Node(ABC, Generic[P]):
                         self.count("overruns")
                         next_ns = now + period_ns
                 continue
-            wait = min(self.clock.wall_s_until(next_ns), self.status_period_s, 0.1)
+            wait = min(self.clock.wall_s_until(self.due_ns(next_ns)), self.status_period_s, 0.1)
             if self._wake.wait(wait):
                 self._wake.clear()
 

@@ -143,6 +143,8 @@ class ControllerNode(Node[ControllerNodeParams]):
         self._mission_start_ns: int | None = None
         self._last_tick_wall: float | None = None
         self._scan_wall: float | None = None
+        self._scan_rx_ns: int | None = None
+        self._scan_interval_ns: int | None = None
         self.periods_us: list[int] = []
         self.latencies_us: list[int] = []
 
@@ -171,8 +173,23 @@ class ControllerNode(Node[ControllerNodeParams]):
 
     def _on_scan(self, sample: Any) -> None:
         if self.params.sync_to_scan:
+            now = self.scan.received_ns
+            if self._scan_rx_ns is not None and now > self._scan_rx_ns:
+                self._scan_interval_ns = now - self._scan_rx_ns
+            self._scan_rx_ns = now
             self._scan_wall = time.perf_counter()
             self.trigger()
+
+    def due_ns(self, next_ns: int) -> int:
+        """A timer tick due less than half a period before the next expected scan waits
+        for it (a quarter period at most), so scan and timer never tick twice in a row."""
+        if self._scan_rx_ns is None or self._scan_interval_ns is None:
+            return next_ns
+        period = round(self.period_s * 1e9)
+        expected = self._scan_rx_ns + self._scan_interval_ns
+        if 0 <= expected - next_ns < period // 2 or 0 <= next_ns - expected < period // 4:
+            return max(next_ns, expected + period // 4)
+        return next_ns
 
     # --- mission bookkeeping ----------------------------------------------------------------
     def _new_inputs(self) -> None:
