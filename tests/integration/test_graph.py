@@ -68,9 +68,9 @@ class Observer:
         with self.lock:
             self.odom.append((now, s.msg))
         tw = s.msg.twist
-        if self.stopped_after is not None and now > self.stopped_after:
-            if abs(tw.vx) < 1e-6 and abs(tw.wz) < 1e-6:
-                self.stopped.set()
+        after = self.stopped_after is not None and now > self.stopped_after
+        if after and abs(tw.vx) < 1e-6 and abs(tw.wz) < 1e-6:
+            self.stopped.set()
 
     def on_scan(self, s: Sample[Any]) -> None:
         self.scans.append(time.monotonic())
