@@ -30,6 +30,7 @@ that keeps refusing to arm ends the node with the vehicle's reason (exit code 1)
 from __future__ import annotations
 
 import contextlib
+import logging
 import queue
 import sys
 import threading
@@ -69,6 +70,8 @@ from stack.vehicle.mavlink_link import (
     signing_key_from_text,
 )
 from stack.vehicle.session import ArmingFailed, SessionConfig, SessionState, VehicleSession
+
+log = logging.getLogger("stack.nodes.vehicle_bridge")
 
 MAV_CMD_NAV_WAYPOINT = 16
 MAV_CMD_DO_CHANGE_SPEED = 178
@@ -126,6 +129,10 @@ class VehicleBridgeParams(NodeParams):
     arm_timeout_s: float = Field(15.0, gt=0)
     publish_raw: bool = Field(True, description="raw frames on mavlink/raw")
     hold_on_mission_end: bool = True
+    odom_before_armed: bool = Field(
+        False, description="publish odometry before the vehicle is first armed (default: "
+        "the graph sees the vehicle once it can drive, so no mission starts on a parked one)")
+    shutdown_timeout_s: float = Field(1.5, gt=0, description="bound on HOLD + disarm at exit")
 
     @field_validator("origin", mode="before")
     @classmethod
@@ -273,6 +280,7 @@ class VehicleBridgeNode(Node[VehicleBridgeParams]):
         self.trigger()
 
     def _on_session_state(self, state: SessionState) -> None:
+        log.info("session %s", state.value)
         self._poke()
 
     def _on_raw(self, direction: str, data: bytes, wall: float) -> None:
@@ -430,6 +438,8 @@ class VehicleBridgeNode(Node[VehicleBridgeParams]):
         self._update_counters()
 
     def _publish_odometry(self, now_ns: int) -> None:
+        if not (self._engaged_once or self.params.odom_before_armed or self.params.mission):
+            return
         lp = self.link.latest("LOCAL_POSITION_NED")
         if lp is None or lp is self._last_odom_msg:
             return
@@ -494,6 +504,8 @@ class VehicleBridgeNode(Node[VehicleBridgeParams]):
 
     def _log(self, level: fg.LogLevel, text: str, now_ns: int | None = None) -> None:
         stamp = max(self.clock.now_ns() if now_ns is None else now_ns, 0)
+        log.log({fg.LogLevel.DEBUG: logging.DEBUG, fg.LogLevel.INFO: logging.INFO,
+                 fg.LogLevel.WARNING: logging.WARNING}.get(level, logging.ERROR), "%s", text)
         if level >= fg.LogLevel.WARNING:
             self.message = text[:200]
         with contextlib.suppress(AntfieldError):
@@ -506,14 +518,21 @@ class VehicleBridgeNode(Node[VehicleBridgeParams]):
         self.session.cancel()
         self._jobs.put(("quit", None))
         if self._worker is not None:
-            self._worker.join(timeout=5.0)
+            self._worker.join(timeout=1.0)
         if self.session.state not in (SessionState.IDLE, SessionState.STOPPED):
-            for err in self.session.shutdown():
-                self._log(fg.LogLevel.WARNING, str(err))
+            # HOLD, then disarm; bounded, since a vehicle that is gone answers nothing
+            done = threading.Thread(target=self._shutdown_vehicle, daemon=True)
+            done.start()
+            done.join(timeout=self.params.shutdown_timeout_s)
         with contextlib.suppress(AntfieldError):
             self._publish_raw()
             self.publish(VEHICLE_STATUS, self.vehicle_status(max(self.clock.now_ns(), 0)))
         self.link.close()
+
+
+    def _shutdown_vehicle(self) -> None:
+        for err in self.session.shutdown():
+            self._log(fg.LogLevel.WARNING, str(err))
 
 
 def describe_rejected(rc: RejectedCommand) -> str:

@@ -101,6 +101,17 @@ def setpoint_ned(
     return vn, ve
 
 
+def setpoint_ned_rate(
+    command: Velocity | None, age_s: float, timeout_s: float, yaw_ned: float | None
+) -> tuple[float, float, float]:
+    """:func:`setpoint_ned` plus the NED yaw rate (clockwise positive): a turn in place
+    (``vx == 0``, ``wz != 0``) must reach the vehicle too, or it never faces the path."""
+    vn, ve = setpoint_ned(command, age_s, timeout_s, yaw_ned)
+    if command is None or age_s > timeout_s or yaw_ned is None:
+        return vn, ve, 0.0
+    return vn, ve, -command.wz
+
+
 class VehicleSession:
     """Drives one vehicle through start-up, setpoint streaming and shutdown."""
 
@@ -257,10 +268,18 @@ class VehicleSession:
         if send_now and self._state == SessionState.ACTIVE and self.link.link_ok:
             self._send_setpoint()
 
+    def current_setpoint_rate(self) -> tuple[float, float, float]:
+        """(vn, ve, NED yaw rate) to send now."""
+        with self._lock:
+            cmd, t = self._command, self._command_t
+        att = self.link.latest("ATTITUDE")
+        yaw = None if att is None else float(att.yaw)
+        return setpoint_ned_rate(cmd, self._clock() - t, self.config.command_timeout_s, yaw)
+
     def _send_setpoint(self) -> None:
-        vn, ve = self.current_setpoint()
+        vn, ve, rate = self.current_setpoint_rate()
         with contextlib.suppress(OSError, VehicleError):
-            self.link.send_velocity_ned(vn, ve)
+            self.link.send_velocity_ned(vn, ve, yaw_rate=rate)
             self.last_send_t = self._clock()
 
     def current_setpoint(self) -> tuple[float, float]:
