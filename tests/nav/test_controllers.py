@@ -189,7 +189,11 @@ def test_subgoal_on_an_obstacle_is_skipped_but_the_goal_never_is() -> None:
 
 
 def test_stall_inserts_a_bounded_number_of_escape_subgoals() -> None:
-    params = SubgoalParams(stall_time_s=2.0, max_escapes=2, escape_hold_s=1.0)
+    # the global-path escape; with escape_source auto a [start, goal] path would
+    # follow the boundary from the scan instead (tested below)
+    params = SubgoalParams(
+        stall_time_s=2.0, max_escapes=2, escape_hold_s=1.0, escape_source="path"
+    )
     sg = SubgoalManager(params)
     sg.set_path(np.array([[0.5, 0.0], [6.0, 0.0]]))
     block = np.array([[1.0, y] for y in np.linspace(-0.5, 0.5, 11)])

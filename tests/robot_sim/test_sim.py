@@ -81,9 +81,18 @@ def test_iapf_with_subgoals_reaches_the_goal(world: World, astar_path: np.ndarra
     assert r.failure_point is None and r.failure_time_s is None
 
 
-def test_iapf_without_subgoals_is_trapped_too(world: World) -> None:
-    r = run(world, "iapf", None, mode="final_goal")
+def test_iapf_without_escape_is_trapped_too(world: World) -> None:
+    """The field alone has the U's local minimum; the escape is what gets IAPF out."""
+    r = run(world, "iapf", None, mode="final_goal", subgoals={"escape": False})
     assert r.outcome in ("LocalMinimum", "NoProgress")
+
+
+def test_iapf_without_a_global_path_escapes_the_u_from_the_scan(world: World) -> None:
+    """Regression (Table 2): with [start, goal] only, the old escape sub-goals were
+    offsets of the start-goal line, all inside the U, and IAPF ended in LocalMinimum."""
+    r = run(world, "iapf", None)
+    assert r.outcome == "reached", r.message
+    assert r.collisions == () and r.escapes >= 1
 
 
 def test_dwa_toward_the_final_goal_is_trapped(world: World) -> None:

@@ -14,12 +14,25 @@ path node only, the classic APF that Table 2 expects to stall in a U trap;
 :class:`~stack.nav.controllers.subgoals.SubgoalManager` (ACO-APF; escape
 sub-goals off by default, as the baseline has none).
 
+Obstacle points P_obs (``repulsion_points``, this project's reading of the
+paper): the paper sums over obstacles, a 360-beam scan returns dozens of points
+per obstacle, and summing them all (``every_point``) multiplies the repulsion by
+the beam density, so the attraction (and IAPF's F_rep2) no longer matter. The
+default ``nearest_per_obstacle`` splits the scan points (in beam order) into
+obstacles wherever consecutive points are more than ``obstacle_split_m`` apart,
+and keeps each obstacle's nearest point within d0, as if each were one point
+obstacle of the paper. Both laws use the same selection.
+
 The force becomes a unicycle command: heading = force direction, yaw rate
 ``heading_gain`` times the heading error clipped to ``max_yaw_rate_rps``, speed
 min(max_speed_mps, step_m / control_period_s) (the paper's step L per control
 period) times max(cos(error), 0), slowed to ``goal_slowdown_gain`` times the
-distance inside ``goal_slowdown_m`` of the final goal. ``holonomic`` sends the
-force direction as (vx, vy) in the body frame instead. Time is the number of
+distance inside ``goal_slowdown_m`` of the final goal. With
+``clearance_braking`` (default) the speed is also capped so the rover can stop,
+at ``brake_decel_mps2``, short of the nearest scan point in its swept corridor
+(``robot_radius_m`` wide each side) ahead: v <= sqrt(2 a (free - margin)). The
+field alone has no notion of the rover's inertia or footprint. ``holonomic`` sends
+the force direction as (vx, vy) in the body frame instead. Time is the number of
 calls times ``control_period_s`` (the node owns the rate).
 
 The controller reports :class:`~stack.nav.controllers.checkers.ControllerState`;
@@ -44,6 +57,7 @@ from stack.nav.interfaces import Params, Pose2D, ScanData, Velocity, wrap_angle
 
 Points = npt.NDArray[np.float64]
 Mode = Literal["final_goal", "subgoals"]
+RepulsionPoints = Literal["nearest_per_obstacle", "every_point"]
 
 _MIN_DIST_M = 1e-3
 
@@ -66,6 +80,35 @@ def _obstacle_terms(p: Points, obstacles: Points, d0: float) -> tuple[Points, Po
     return away, d, 1.0 / d - 1.0 / d0
 
 
+def nearest_per_obstacle(p: Points, points: Points, d0: float, split_m: float) -> Points:
+    """The nearest point of each obstacle within d0 of p (module doc, ``repulsion_points``).
+
+    ``points`` are in beam order; a new obstacle starts where consecutive points are
+    more than ``split_m`` apart or a point beyond d0 lies between them; the first and
+    last run are one obstacle when they meet across the scan's seam."""
+    if points.shape[0] == 0:
+        return points
+    dx = points[:, 0] - p[0]
+    dy = points[:, 1] - p[1]
+    d = dx * dx + dy * dy
+    idx = np.flatnonzero(d <= d0 * d0)
+    if idx.size <= 1:
+        return points[idx]
+    q = points[idx]
+    step = np.diff(q, axis=0)
+    new = (np.diff(idx) > 1) | (step[:, 0] ** 2 + step[:, 1] ** 2 > split_m * split_m)
+    group = np.concatenate([[0], np.cumsum(new)])
+    if group[-1] > 0 and idx[0] == 0 and idx[-1] == points.shape[0] - 1:
+        seam = q[-1] - q[0]
+        if float(seam @ seam) <= split_m * split_m:
+            group[group == group[-1]] = 0
+    dd = d[idx]
+    order = np.lexsort((dd, group))
+    g = group[order]
+    first = np.concatenate([[True], g[1:] != g[:-1]])
+    return np.asarray(q[order[first]], dtype=np.float64)
+
+
 def classic_repulsive_force(p: Points, obstacles: Points, omega: float, d0: float) -> Points:
     """F_rep = sum omega (1/d - 1/d0) / d^2 away from each point within d0 (-grad U_rep)."""
     if obstacles.shape[0] == 0:
@@ -82,11 +125,17 @@ class FieldParams(Params):
     step_m: float = Field(default=0.1, gt=0.0)
     attractive_gain: float = Field(default=5.0, ge=0.0)
     repulsive_gain: float = Field(default=15.0, ge=0.0)
+    repulsion_points: RepulsionPoints = "nearest_per_obstacle"
+    obstacle_split_m: float = Field(default=0.3, gt=0.0)
     max_speed_mps: float = Field(default=0.5, gt=0.0)
     max_yaw_rate_rps: float = Field(default=1.5, gt=0.0)
     heading_gain: float = Field(default=2.0, gt=0.0)
     goal_slowdown_m: float = Field(default=0.5, ge=0.0)
     goal_slowdown_gain: float = Field(default=1.0, gt=0.0)
+    clearance_braking: bool = True
+    brake_decel_mps2: float = Field(default=0.5, gt=0.0)
+    brake_margin_m: float = Field(default=0.05, ge=0.0)
+    robot_radius_m: float = Field(default=0.2, ge=0.0)
     holonomic: bool = False
     control_period_s: float = Field(default=0.1, gt=0.0)
     stall_force_ratio: float = Field(default=0.05, ge=0.0)
@@ -127,6 +176,7 @@ class PotentialFieldController:
         self._unit_sum = np.zeros(2)
         self.state = ControllerState()
         self.last_force: Points = np.zeros(2)
+        self.last_field_target: Points = np.full(2, np.nan)
 
     def compute_command(self, pose: Pose2D, velocity: Velocity, scan: ScanData) -> Velocity:
         """One command from the field at the pose, obstacles from the scan."""
@@ -135,9 +185,16 @@ class PotentialFieldController:
         t = self._calls * self.params.control_period_s
         self._calls += 1
         target = self.subgoals.update(p, t, obstacles)
-        f_att = attractive_force(p, target, self.params.attractive_gain)
-        force = f_att + self.repulsion(p, target, obstacles)
+        goal = self.field_target(p, target)
+        pr = self.params
+        if pr.repulsion_points == "nearest_per_obstacle":
+            rep_pts = nearest_per_obstacle(p, obstacles, pr.influence_range_m, pr.obstacle_split_m)
+        else:
+            rep_pts = obstacles
+        f_att = attractive_force(p, goal, pr.attractive_gain)
+        force = f_att + self.repulsion(p, goal, rep_pts)
         self.last_force = force
+        self.last_field_target = goal
         self.state = ControllerState(
             target=(float(target[0]), float(target[1])),
             target_index=-1 if self.subgoals.escape_point is not None else self.subgoals.index,
@@ -145,8 +202,33 @@ class PotentialFieldController:
             stalled=self._stalled(force, f_att),
             escapes=self.subgoals.escapes,
         )
-        goal = self.subgoals.goal
-        return self._command(pose, force, math.hypot(goal[0] - pose.x, goal[1] - pose.y))
+        end = self.subgoals.goal
+        cmd = self._command(pose, force, math.hypot(end[0] - pose.x, end[1] - pose.y))
+        return self._brake(pose, cmd, obstacles) if pr.clearance_braking else cmd
+
+    def field_target(self, p: Points, target: Points) -> Points:
+        """The point the field is built around: the sub-goal itself (classic APF)."""
+        return target
+
+    def _brake(self, pose: Pose2D, cmd: Velocity, obstacles: Points) -> Velocity:
+        """Cap the forward speed by the stopping distance to the corridor ahead."""
+        pr = self.params
+        if cmd.vx <= 0.0 or obstacles.shape[0] == 0:
+            return cmd
+        c, s = math.cos(pose.yaw), math.sin(pose.yaw)
+        rx = obstacles[:, 0] - pose.x
+        ry = obstacles[:, 1] - pose.y
+        ahead = rx * c + ry * s
+        side = np.abs(ry * c - rx * s)
+        w = pr.robot_radius_m + pr.brake_margin_m
+        hit = (ahead > 0.0) & (side < w)
+        if not hit.any():
+            return cmd
+        free = float(ahead[hit].min()) - pr.robot_radius_m - pr.brake_margin_m
+        v_max = math.sqrt(2.0 * pr.brake_decel_mps2 * max(free, 0.0))
+        if cmd.vx <= v_max:
+            return cmd
+        return Velocity(vx=v_max, vy=cmd.vy * (v_max / cmd.vx), wz=cmd.wz)
 
     # --- field -----------------------------------------------------------------------------
     def repulsion(self, p: Points, target: Points, obstacles: Points) -> Points:

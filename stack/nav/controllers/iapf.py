@@ -15,11 +15,30 @@ F_att does not, attraction dominates near the goal even with an obstacle beside 
 m = 2 (SPEC_NOTES). The controller is the potential-field controller of
 :mod:`stack.nav.controllers.apf` with this repulsion; mode ``subgoals`` (default)
 with escape sub-goals on, ``final_goal`` uses the goal as the only sub-goal.
+
+Which point is P_stp (``subgoal_point``, a documented deviation):
+
+- ``node``: the path node itself, as the paper writes. IACO's optimised legs are
+  up to ~10 m long, and F_rep1 grows with d_stp^m, so far from a node the
+  repulsion of a 1 m gap's edges is ~100 times the attraction and the rover stalls
+  in front of any narrow passage.
+- ``lookahead`` (default): the look-ahead point on the segment toward the current
+  node, ``lookahead_m`` ahead of the robot's projection
+  (:meth:`~stack.nav.controllers.subgoals.SubgoalManager.lookahead`), so d_stp <=
+  about lookahead_m and the paper's balance between F_att, F_rep1 and F_rep2 holds
+  on every leg, as it does near a node. On the last leg the point reaches the goal
+  itself, so F_rep1 -> 0 as d_stp -> 0 there exactly as in the paper.
+
+Default ``lookahead_m`` = 0.5 m (5 L): with it F_rep2 outweighs F_rep1's backward
+push from the two edges of a 1 m gap (whose lateral parts cancel), so the rover
+passes gaps the global plan leads through. Scan points enter per obstacle
+(``repulsion_points``, see the apf module).
 """
 
 from __future__ import annotations
 
 import math
+from typing import Literal
 
 import numpy as np
 from pydantic import Field
@@ -57,6 +76,8 @@ class IapfParams(FieldParams):
 
     mode: Mode = "subgoals"
     goal_distance_exponent: float = Field(default=2.0, ge=0.0)
+    subgoal_point: Literal["lookahead", "node"] = "lookahead"
+    lookahead_m: float = Field(default=0.5, gt=0.0)
 
 
 class IapfController(PotentialFieldController):
@@ -67,6 +88,12 @@ class IapfController(PotentialFieldController):
 
     def __init__(self, params: IapfParams | None = None) -> None:
         super().__init__(params or IapfParams())
+
+    def field_target(self, p: Points, target: Points) -> Points:
+        """P_stp: the look-ahead point toward the sub-goal, or the node (``subgoal_point``)."""
+        if self.params.subgoal_point == "node":
+            return target
+        return self.subgoals.lookahead(p, self.params.lookahead_m)
 
     def repulsion(self, p: Points, target: Points, obstacles: Points) -> Points:
         pr = self.params

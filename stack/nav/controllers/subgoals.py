@@ -4,25 +4,51 @@ The global path's nodes are the sub-goals P_stp of the improved repulsive
 potential U_rep'. The manager advances from node i to node i+1 when
 
 - the robot is within ``switch_radius_m`` of node i (default 2L = 0.2 m), or
-- node i is not the last and a scan point lies within ``blocked_radius_m`` of it
-  (an obstacle added after planning sits on it), or
+- node i is not the last and the scan shows it blocked (an obstacle added after
+  planning covers it): a scan point lies within ``blocked_radius_m`` of it, or,
+  with the node within ``node_block_check_m``, the line of sight to it ends on a
+  surface less than ``node_block_depth_m`` before it (a blocked cell's faces are
+  0.5-0.71 cell from its centre), seen by at least two beams, or
 - node i+1 is visible (no scan point within ``clearance_m`` of the straight
   segment robot -> node i+1) and closer along the path: the robot is nearer to
   node i+1 than to node i, or its projection on segment i -> i+1 lies past node i.
 
-When the robot has not moved ``stall_distance_m`` within ``stall_time_s`` it
-inserts a temporary escape sub-goal taken from the global path: among points
-sampled along the path within ``escape_lookahead_m`` of the robot's projection on
-it, each also offset sideways by multiples of ``escape_offset_m``, the visible,
-unblocked one farthest along the path (ties: smallest offset). The escape
-sub-goal is held until reached or for ``escape_hold_s``, at most ``max_escapes``
-times per path. Every loop is bounded by the number of nodes or candidates; time
+:meth:`SubgoalManager.lookahead` gives the look-ahead point IAPF builds its field
+around: on the segment from where the current sub-goal was adopted (``segment_start``)
+to the sub-goal, ``lookahead_m`` beyond the robot's projection, never past the
+sub-goal, so d(P, P_stp) stays bounded however long the leg is.
+
+Escapes. When the robot has not moved ``stall_distance_m`` within ``stall_time_s``
+it inserts a temporary escape sub-goal (at most ``max_escapes`` per path).
+``escape_source`` picks where it comes from:
+
+- ``path``: from the global path (SPEC_NOTES): among points sampled along the path
+  within ``escape_lookahead_m`` of the robot's projection on it, each also offset
+  sideways by multiples of ``escape_offset_m``, the visible, unblocked one farthest
+  along the path (ties: smallest offset); held until reached or ``escape_hold_s``.
+- ``scan``: with no useful global path (Table 2 gives only [start, goal]) the
+  paper leaves the escape undefined. This project's reading is tangent-bug-like
+  boundary following from the LiDAR alone: remember d_stuck, the distance to the
+  sub-goal at the stall; pick the side whose free direction (first segment of
+  ``follow_lookahead_m`` clear of the scan, sweeping from the sub-goal's bearing) is
+  the nearer; then every call the escape sub-goal is ``follow_lookahead_m`` ahead
+  along the tangent of the nearest scan point, bent toward or away from it to hold
+  ``follow_distance_m``, and rotated away from the obstacle in 15 degree steps (at
+  most 12) until its segment is clear. Following ends (leave condition) when the
+  robot is ``leave_margin_m`` closer to the sub-goal than d_stuck and the straight
+  segment toward it is clear for ``leave_clear_m``; or when no scan point lies within
+  ``follow_lost_m``; or after ``follow_max_s``.
+- ``auto`` (default): ``path`` for a path with interior nodes, else ``scan``; a
+  ``path`` escape that finds no candidate falls back to ``scan``.
+
+Every loop is bounded by the number of nodes, candidates or rotation steps; time
 comes from the caller.
 """
 
 from __future__ import annotations
 
 import math
+from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -50,6 +76,16 @@ class SubgoalParams(Params):
     escape_spacing_m: float = Field(default=0.25, gt=0.0)
     escape_hold_s: float = Field(default=6.0, gt=0.0)
     max_escapes: int = Field(default=20, ge=0)
+    escape_source: Literal["auto", "path", "scan"] = "auto"
+    node_block_check_m: float = Field(default=2.5, ge=0.0)
+    node_block_depth_m: float = Field(default=0.8, ge=0.0)
+    node_block_lateral_m: float = Field(default=0.1, gt=0.0)
+    follow_distance_m: float = Field(default=0.8, gt=0.0)
+    follow_lookahead_m: float = Field(default=1.0, gt=0.0)
+    follow_lost_m: float = Field(default=2.5, gt=0.0)
+    follow_max_s: float = Field(default=150.0, gt=0.0)
+    leave_margin_m: float = Field(default=0.3, ge=0.0)
+    leave_clear_m: float = Field(default=3.0, gt=0.0)
 
 
 def segment_clear(a: Points, b: Points, obstacles: Points, clearance: float) -> bool:
@@ -81,6 +117,27 @@ def segments_clear(
     return np.asarray((cx * cx + cy * cy).min(axis=1) > clearance * clearance)
 
 
+def line_of_sight_blocked(
+    p: Points, node: Points, obstacles: Points, depth: float, lateral: float
+) -> bool:
+    """True when at least two scan points lie within ``lateral`` of the sight line
+    p -> node and less than ``depth`` before the node: a surface hides the node
+    just in front of it, as the faces of a blocked cell around its centre do."""
+    if obstacles.shape[0] == 0:
+        return False
+    ux, uy = float(node[0] - p[0]), float(node[1] - p[1])
+    dist = math.hypot(ux, uy)
+    if dist <= 1e-9:
+        return False
+    ux, uy = ux / dist, uy / dist
+    rx = obstacles[:, 0] - p[0]
+    ry = obstacles[:, 1] - p[1]
+    along = rx * ux + ry * uy
+    across = np.abs(ry * ux - rx * uy)
+    hide = (across <= lateral) & (along < dist) & (along > dist - depth)
+    return int(np.count_nonzero(hide)) >= 2
+
+
 def _near(p: Points, obstacles: Points, radius: float) -> bool:
     if obstacles.shape[0] == 0:
         return False
@@ -105,6 +162,12 @@ class SubgoalManager:
         self._escape_until = -math.inf
         self.escapes = 0
         self._anchor: tuple[float, float, float] | None = None
+        self.segment_start: Points = (
+            np.array(self._path[0], dtype=np.float64) if len(self._path) else np.zeros(2)
+        )
+        self.following = False
+        self._side = 1.0
+        self._d_stuck = math.inf
 
     def set_path(self, path_m: npt.ArrayLike) -> None:
         """Nodes (N, 2) in world metres, start first; resets the manager."""
@@ -137,13 +200,46 @@ class SubgoalManager:
         if len(self._path) == 0:
             raise NoValidCommand("no path set: call set_path first")
         sp = self.params
-        if self.escape_point is not None and (
+        if self.following:
+            self._follow(p, t, obstacles)
+        elif self.escape_point is not None and (
             math.hypot(*(self.escape_point - p)) <= sp.switch_radius_m or t >= self._escape_until
         ):
-            self.escape_point = None
+            self._end_escape(p)
         self._advance(p, obstacles)
         self._watch_stall(p, t, obstacles)
         return self.target
+
+    def lookahead(self, p: Points, distance: float) -> Points:
+        """The look-ahead point (module doc): ``distance`` beyond p's projection on the
+        segment segment_start -> target, clipped to the target."""
+        b = self.target
+        a = p if self.escape_point is not None else self.segment_start
+        abx, aby = float(b[0] - a[0]), float(b[1] - a[1])
+        length = math.hypot(abx, aby)
+        if length <= 1e-9:
+            return np.array(b, dtype=np.float64)
+        ux, uy = abx / length, aby / length
+        s = (float(p[0] - a[0]) * ux + float(p[1] - a[1]) * uy) + distance
+        if s >= length:
+            return np.array(b, dtype=np.float64)
+        s = max(s, 0.0)
+        return np.array([a[0] + s * ux, a[1] + s * uy])
+
+    def _end_escape(self, p: Points) -> None:
+        self.escape_point = None
+        self.following = False
+        self.segment_start = np.array(p, dtype=np.float64)
+
+    def _blocked(self, p: Points, node: Points, obstacles: Points) -> bool:
+        sp = self.params
+        if _near(node, obstacles, sp.blocked_radius_m):
+            return True
+        if math.hypot(node[0] - p[0], node[1] - p[1]) > sp.node_block_check_m:
+            return False
+        return line_of_sight_blocked(
+            p, node, obstacles, sp.node_block_depth_m, sp.node_block_lateral_m
+        )
 
     def _advance(self, p: Points, obstacles: Points) -> None:
         sp = self.params
@@ -154,17 +250,22 @@ class SubgoalManager:
             cur = self._path[self.index]
             nxt = self._path[self.index + 1]
             d_cur = math.hypot(cur[0] - p[0], cur[1] - p[1])
-            if d_cur <= sp.switch_radius_m or _near(cur, obstacles, sp.blocked_radius_m):
-                self.index += 1
+            if d_cur <= sp.switch_radius_m or self._blocked(p, cur, obstacles):
+                self._next(p)
                 continue
             if not sp.skip_visible:
                 return
             d_nxt = math.hypot(nxt[0] - p[0], nxt[1] - p[1])
             passed = (p[0] - cur[0]) * (nxt[0] - cur[0]) + (p[1] - cur[1]) * (nxt[1] - cur[1]) > 0
             if (d_nxt < d_cur or passed) and segment_clear(p, nxt, obstacles, sp.clearance_m):
-                self.index += 1
+                self._next(p)
                 continue
             return
+
+    def _next(self, p: Points) -> None:
+        """Adopt the next node; its look-ahead segment starts at the robot."""
+        self.index += 1
+        self.segment_start = np.array(p, dtype=np.float64)
 
     def _watch_stall(self, p: Points, t: float, obstacles: Points) -> None:
         sp = self.params
@@ -177,12 +278,72 @@ class SubgoalManager:
         if t - self._anchor[2] < sp.stall_time_s or self.escape_point is not None:
             return
         self._anchor = (x, y, t)
-        if sp.escape and self.escapes < sp.max_escapes:
-            point = self.escape_candidate(p, obstacles)
-            if point is not None:
-                self.escape_point = point
-                self._escape_until = t + sp.escape_hold_s
-                self.escapes += 1
+        if not sp.escape or self.escapes >= sp.max_escapes:
+            return
+        source = sp.escape_source
+        if source == "auto":
+            source = "path" if len(self._path) > 2 else "scan"
+        point = self.escape_candidate(p, obstacles) if source == "path" else None
+        if point is not None:
+            self.escape_point = point
+            self._escape_until = t + sp.escape_hold_s
+            self.escapes += 1
+        elif sp.escape_source != "path" and obstacles.shape[0]:
+            self._start_follow(p, t, obstacles)
+
+    # --- boundary following (escape_source scan) ---------------------------------------------
+    def _start_follow(self, p: Points, t: float, obstacles: Points) -> None:
+        sp = self.params
+        ref = self._path[self.index]
+        self._d_stuck = math.hypot(ref[0] - p[0], ref[1] - p[1])
+        bearing = math.atan2(ref[1] - p[1], ref[0] - p[0])
+        steps = np.arange(37) * (math.pi / 36.0)
+        sweep = []
+        for side in (1.0, -1.0):
+            ang = bearing + side * steps
+            ends = p + sp.follow_lookahead_m * np.stack([np.cos(ang), np.sin(ang)], axis=1)
+            ok = np.flatnonzero(segments_clear(p, ends, obstacles, sp.clearance_m))
+            sweep.append(int(ok[0]) if ok.size else len(steps))
+        self._side = 1.0 if sweep[0] <= sweep[1] else -1.0
+        self.following = True
+        self._escape_until = t + sp.follow_max_s
+        self.escapes += 1
+        self.escape_point = np.array(p, dtype=np.float64)
+        self._follow(p, t, obstacles)
+
+    def _follow(self, p: Points, t: float, obstacles: Points) -> None:
+        """One boundary-following step: leave, or set the escape sub-goal."""
+        sp = self.params
+        ref = self._path[self.index]
+        gx, gy = float(ref[0] - p[0]), float(ref[1] - p[1])
+        d_goal = math.hypot(gx, gy)
+        if obstacles.shape[0] == 0 or t >= self._escape_until:
+            self._end_escape(p)
+            return
+        rel = obstacles - p
+        d2 = rel[:, 0] ** 2 + rel[:, 1] ** 2
+        j = int(np.argmin(d2))
+        dq = math.sqrt(float(d2[j]))
+        if dq > sp.follow_lost_m:
+            self._end_escape(p)
+            return
+        if d_goal < self._d_stuck - sp.leave_margin_m and d_goal > 1e-9:
+            reach = min(d_goal, sp.leave_clear_m)
+            end = p + (reach / d_goal) * np.array([gx, gy])
+            if segment_clear(p, end, obstacles, sp.clearance_m):
+                self._end_escape(p)
+                return
+        nx, ny = -rel[j, 0] / max(dq, 1e-9), -rel[j, 1] / max(dq, 1e-9)
+        side = self._side
+        tx, ty = -side * ny, side * nx
+        bend = max(-1.0, min(1.0, 2.0 * (dq - sp.follow_distance_m)))
+        heading = math.atan2(ty - bend * ny, tx - bend * nx)
+        step = -side * math.pi / 12.0
+        angles = heading + step * np.arange(13)
+        ends = p + sp.follow_lookahead_m * np.stack([np.cos(angles), np.sin(angles)], axis=1)
+        ok = np.flatnonzero(segments_clear(p, ends, obstacles, sp.clearance_m))
+        k = int(ok[0]) if ok.size else 12
+        self.escape_point = np.asarray(ends[k], dtype=np.float64)
 
     def arc_position(self, p: Points) -> float:
         """Arc length along the path of the point of the path nearest to p."""
