@@ -25,7 +25,8 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
-from stack.nav.grid import Cell, CornerRule, GridMap, rule_code, segment_free_kernel
+from stack.nav.grid import Cell, CornerRule, GridMap, rule_code
+from stack.nav.segment import segment_free_kernel
 
 OptimiseMethod = Literal["greedy", "visibility"]
 OPTIMISE_METHODS: tuple[OptimiseMethod, ...] = ("greedy", "visibility")

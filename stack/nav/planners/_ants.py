@@ -29,7 +29,8 @@ import numpy as np
 import numpy.typing as npt
 
 from stack.errors import NoPathFound
-from stack.nav.grid import Cell, CornerRule, GridMap, segment_free_kernel
+from stack.nav.grid import Cell, CornerRule, GridMap
+from stack.nav.segment import segment_free_kernel
 from stack.nav.interfaces import CancelToken, PlanResult, check_cancel, make_result
 from stack.nav.path_opt import OptimiseMethod, optimise_nodes
 

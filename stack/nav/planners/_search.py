@@ -21,8 +21,8 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
-from stack.nav.grid import segment_free_kernel
 from stack.nav.interfaces import CancelToken, check_cancel
+from stack.nav.segment import segment_free_kernel
 
 FOUND = 0
 EXHAUSTED = 1
