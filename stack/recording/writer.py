@@ -203,7 +203,7 @@ class McapRecorder:
         self._flush_interval_ns = int(flush_interval_s * 1e9)
         self._max_size = max_size_bytes
         self._max_duration = max_duration_ns
-        self._latched_topics = frozenset(latched_topics)
+        self._latched_topics = set(latched_topics)
         self._profile = profile
         self._library = library if library is not None else antfield_library()
         self.recording_id = recording_id or uuid.uuid4().hex
@@ -297,6 +297,12 @@ class McapRecorder:
             if topic in self._latched_topics:
                 self._latched[topic] = _Latched(log_time_ns, publish_time_ns, bytes(data), sequence)
             self._maybe_flush(part)
+
+    def add_latched(self, topic: str) -> None:
+        """Mark ``topic`` latched (re-written at the start of each split file). Call it before
+        the topic's first message: the channel record carries the mark."""
+        with self._lock:
+            self._latched_topics.add(topic)
 
     def count_dropped(self, topic: str, n: int = 1) -> None:
         """Count messages of ``topic`` lost before reaching the writer (queue overflow)."""

@@ -1,0 +1,658 @@
+"""Put a recording back on the bus at its original timing (``antfield replay``).
+
+Two layers, so the timing logic is tested without a bus or a real clock:
+
+- :func:`schedule` is pure: recorded messages in, :class:`Scheduled` items out, each with
+  the wall-clock offset (from the start of replay) at which it is due. It applies the
+  window (``start_offset``, ``duration``), the rate (``rate`` 0 = every item due at once),
+  loops, remaps, the clock ticks of ``--clock`` and the latched values a late start needs.
+- :class:`Player` sends the items through a ``publish`` callable on a :class:`ReplayClock`
+  (:class:`MonotonicClock` for real runs, :class:`FakeClock` in tests), supports pause,
+  resume and single steps, and measures its own timing error (publish time minus due time).
+
+Several files are merged by log time (:func:`stack.recording.reader.iter_messages`).
+Payload bytes are published exactly as recorded; the Zenoh encoding is
+``application/json;<schema name>`` as on the live bus.
+
+:class:`TopicSelector` is the topic vocabulary shared with the recorder: exact names
+(``scan``, relative to a namespace) or keys (``antfield/robot/scan``), regular expressions
+and exclusions, each matched in full against the key or the name after the namespace.
+"""
+
+from __future__ import annotations
+
+import itertools
+import re
+import statistics
+import threading
+import time
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Protocol
+
+from mcap.reader import make_reader
+
+from stack.errors import ConfigError, RecordingError
+from stack.messages import antfield as af
+from stack.messages.topics import (
+    JSON_ENCODING,
+    KEY_ROOT,
+    TOPICS,
+    encode,
+    key_for,
+)
+from stack.recording.reader import (
+    LATCHED_CHANNEL_KEY,
+    NeedsRecovery,
+    RecordedMessage,
+    RecordingFileError,
+    _check_readable,
+    iter_messages,
+)
+
+NS = 1_000_000_000
+CLOCK_TOPIC = "clock"
+
+
+# ---------------------------------------------------------------------------------------------
+# Topic selection (shared with the recorder)
+# ---------------------------------------------------------------------------------------------
+
+
+def _split(key: str) -> tuple[str, str] | None:
+    parts = key.split("/", 2)
+    if len(parts) == 3 and parts[0] == KEY_ROOT and parts[1] and parts[2]:
+        return parts[1], parts[2]
+    return None
+
+
+def _compile(patterns: Iterable[str], flag: str) -> tuple[re.Pattern[str], ...]:
+    out = []
+    for p in patterns:
+        try:
+            out.append(re.compile(p))
+        except re.error as err:
+            raise ConfigError(f"{flag} {p!r}: not a regular expression: {err}") from err
+    return tuple(out)
+
+
+@dataclass(frozen=True)
+class TopicSelector:
+    """Which keys to take. Nothing given: everything under ``antfield/**``.
+
+    ``topics``: registered or relative names (``scan``, ``mission/status``), resolved in
+    ``namespace`` (None: any namespace), or full keys (``antfield/robot/scan``).
+    ``regex`` and ``exclude``: patterns matched in full against the key or the name.
+    """
+
+    topics: tuple[str, ...] = ()
+    regex: tuple[str, ...] = ()
+    exclude: tuple[str, ...] = ()
+    namespace: str | None = None
+    _regex: tuple[re.Pattern[str], ...] = field(default=(), repr=False, compare=False)
+    _exclude: tuple[re.Pattern[str], ...] = field(default=(), repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        for t in self.topics:
+            if not t or t.startswith("/") or t.endswith("/") or "//" in t:
+                raise ConfigError(f"--topics {t!r}: expected a name such as scan or a key "
+                                  f"such as {KEY_ROOT}/default/scan")
+        object.__setattr__(self, "_regex", _compile(self.regex, "--regex"))
+        object.__setattr__(self, "_exclude", _compile(self.exclude, "--exclude"))
+
+    @classmethod
+    def of(
+        cls,
+        topics: Iterable[str] | None = None,
+        regex: Iterable[str] | None = None,
+        exclude: Iterable[str] | None = None,
+        namespace: str | None = None,
+    ) -> TopicSelector:
+        return cls(tuple(topics or ()), tuple(regex or ()), tuple(exclude or ()), namespace)
+
+    @property
+    def everything(self) -> bool:
+        return not self.topics and not self.regex
+
+    def key_exprs(self) -> list[str]:
+        """Zenoh key expressions to subscribe to (then filtered with :meth:`matches`)."""
+        if self.everything or self.regex:
+            return [f"{KEY_ROOT}/**"]
+        out: list[str] = []
+        for t in self.topics:
+            ns = self.namespace or "*"
+            expr = t if t.startswith(KEY_ROOT + "/") else f"{KEY_ROOT}/{ns}/{t}"
+            if expr not in out:
+                out.append(expr)
+        return out
+
+    def matches(self, key: str) -> bool:
+        parts = _split(key)
+        name = parts[1] if parts is not None else key
+        candidates = (key, name)
+        if any(p.fullmatch(c) for p in self._exclude for c in candidates):
+            return False
+        if self.everything:
+            return True
+        for t in self.topics:
+            if t.startswith(KEY_ROOT + "/"):
+                if key == t:
+                    return True
+            elif parts is not None and parts[1] == t and self.namespace in (None, parts[0]):
+                return True
+        return any(p.fullmatch(c) for p in self._regex for c in candidates)
+
+
+def parse_remaps(items: Iterable[str]) -> dict[str, str]:
+    """``old:=new`` pairs (names or full keys) -> dict; ConfigError for anything else."""
+    out: dict[str, str] = {}
+    for item in items:
+        old, sep, new = item.partition(":=")
+        old, new = old.strip(), new.strip()
+        if not sep or not old or not new:
+            raise ConfigError(f"--remap {item!r}: expected old:=new, e.g. scan:=scan_replayed")
+        for side in (old, new):
+            if side.startswith("/") or side.endswith("/") or "//" in side or "*" in side:
+                raise ConfigError(f"--remap {item!r}: {side!r} is not a topic name or key")
+        out[old] = new
+    return out
+
+
+def remap_key(key: str, remaps: Mapping[str, str]) -> str:
+    """Where ``key`` goes: an exact key remap, else a name remap kept in the key's namespace."""
+    if not remaps:
+        return key
+    if key in remaps:
+        return remaps[key]
+    parts = _split(key)
+    if parts is not None and parts[1] in remaps:
+        target = remaps[parts[1]]
+        if target.startswith(KEY_ROOT + "/"):
+            return target
+        try:
+            return key_for(parts[0], target)
+        except Exception as err:
+            raise ConfigError(f"--remap {parts[1]}:={target}: {err}") from err
+    return key
+
+
+def zenoh_encoding(schema_name: str, message_encoding: str) -> str:
+    """The Zenoh encoding a recorded message had on the live bus."""
+    if message_encoding == "json":
+        return f"{JSON_ENCODING};{schema_name}" if schema_name else JSON_ENCODING
+    return message_encoding or "application/octet-stream"
+
+
+# ---------------------------------------------------------------------------------------------
+# The pure scheduling core
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ReplayOptions:
+    """How to play. Times in seconds on the command line, nanoseconds inside."""
+
+    rate: float = 1.0
+    loop: bool = False
+    max_loops: int | None = None
+    """With ``loop``: stop after this many passes (None: until stopped)."""
+    start_offset_s: float = 0.0
+    duration_s: float | None = None
+    remaps: Mapping[str, str] = field(default_factory=dict)
+    clock: bool = False
+    clock_hz: float = 100.0
+    clock_namespace: str = "default"
+    paused: bool = False
+
+    def __post_init__(self) -> None:
+        if not self.rate >= 0.0 or self.rate != self.rate or self.rate == float("inf"):
+            raise ConfigError(f"--rate {self.rate}: must be a finite number >= 0 (0: fast)")
+        if self.start_offset_s < 0:
+            raise ConfigError(f"--start-offset {self.start_offset_s}: must be >= 0 s")
+        if self.duration_s is not None and not self.duration_s > 0:
+            raise ConfigError(f"--duration {self.duration_s}: must be > 0 s")
+        if not self.clock_hz > 0:
+            raise ConfigError(f"clock rate {self.clock_hz} Hz must be > 0")
+        if self.max_loops is not None and self.max_loops < 1:
+            raise ConfigError(f"max_loops {self.max_loops} must be >= 1")
+
+
+@dataclass(frozen=True, slots=True)
+class Scheduled:
+    """One thing to send: ``due_ns`` after replay start (wall clock, before pauses)."""
+
+    due_ns: int
+    key: str
+    payload: bytes
+    encoding: str
+    log_time_ns: int
+    """The recording time this item stands for (a clock tick's simulated time)."""
+    loop: int = 0
+    is_clock: bool = False
+    latched: bool = False
+    """A latched value published first because the window starts after it."""
+
+
+@dataclass(frozen=True)
+class Window:
+    """The slice of the recording to play, in recording (log) time: [start_ns, end_ns)."""
+
+    start_ns: int
+    end_ns: int
+
+    @property
+    def length_ns(self) -> int:
+        return self.end_ns - self.start_ns
+
+    @classmethod
+    def of(cls, first_ns: int, last_ns: int, options: ReplayOptions) -> Window:
+        """The window of a recording spanning [first_ns, last_ns] under ``options``."""
+        start = first_ns + round(options.start_offset_s * NS)
+        end = last_ns + 1
+        if options.duration_s is not None:
+            end = min(end, start + round(options.duration_s * NS))
+        if start >= end:
+            raise RecordingError(
+                f"--start-offset {options.start_offset_s} s is past the end of the recording "
+                f"({(last_ns - first_ns) / NS:.3f} s long)"
+            )
+        return cls(start, end)
+
+
+def _due(rec_offset_ns: int, rate: float) -> int:
+    return 0 if rate == 0 else round(rec_offset_ns / rate)
+
+
+def clock_payload(sim_time_ns: int, rate: float, *, paused: bool = False,
+                  stamp_ns: int | None = None) -> bytes:
+    """The ``antfield.Clock`` payload of a tick at ``sim_time_ns``."""
+    return encode(
+        af.Clock(
+            stamp_ns=time.time_ns() if stamp_ns is None else stamp_ns,
+            sim_time_ns=max(sim_time_ns, 0),
+            rate=rate,
+            paused=paused,
+        ),
+        CLOCK_TOPIC,
+    )
+
+
+def schedule(
+    source: Callable[[], Iterable[RecordedMessage]],
+    window: Window,
+    options: ReplayOptions,
+    *,
+    latched: Sequence[RecordedMessage] = (),
+) -> Iterator[Scheduled]:
+    """The items of a replay, in due order.
+
+    ``source()`` yields the recording's messages in log-time order (it is called again for
+    every loop and may yield messages outside the window, which are skipped). ``latched``
+    are values published at due time 0 of the first pass, before the window's messages.
+    Clock ticks (``options.clock``) run at ``clock_hz`` of wall time at rates above 0 and
+    before each message at rate 0; the recording's own clock messages are then left out.
+    """
+    rate = options.rate
+    clock_key = key_for(options.clock_namespace, CLOCK_TOPIC)
+    clock_encoding = f"{JSON_ENCODING};{af.Clock.SCHEMA_NAME}"
+    tick_rec_ns = max(1, round(rate * NS / options.clock_hz)) if rate > 0 else NS // 100
+    period = window.length_ns
+    passes: Iterable[int] = (
+        itertools.count() if options.loop and options.max_loops is None
+        else range(options.max_loops if options.loop and options.max_loops else 1)
+    )
+    for loop in passes:
+        base = loop * period
+        if loop == 0:
+            for m in latched:
+                if options.clock and m.topic.endswith("/" + CLOCK_TOPIC):
+                    continue
+                yield Scheduled(0, remap_key(m.topic, options.remaps), m.data,
+                                zenoh_encoding(m.schema_name, m.message_encoding),
+                                m.log_time_ns, loop, latched=True)
+        next_tick = window.start_ns
+        emitted = False
+        for m in source():
+            t = m.log_time_ns
+            if t < window.start_ns:
+                continue
+            if t >= window.end_ns:
+                break
+            if options.clock:
+                if m.topic.endswith("/" + CLOCK_TOPIC):
+                    continue
+                if rate > 0:
+                    while next_tick <= t:
+                        yield Scheduled(_due(base + next_tick - window.start_ns, rate),
+                                        clock_key, b"", clock_encoding, next_tick, loop,
+                                        is_clock=True)
+                        next_tick += tick_rec_ns
+                elif t >= next_tick:
+                    yield Scheduled(0, clock_key, b"", clock_encoding, t, loop, is_clock=True)
+                    next_tick = t + tick_rec_ns
+            emitted = True
+            yield Scheduled(
+                _due(base + t - window.start_ns, rate),
+                remap_key(m.topic, options.remaps),
+                m.data,
+                zenoh_encoding(m.schema_name, m.message_encoding),
+                t,
+                loop,
+            )
+        if not emitted:
+            return
+
+
+# ---------------------------------------------------------------------------------------------
+# Clocks and the player
+# ---------------------------------------------------------------------------------------------
+
+
+class ReplayClock(Protocol):
+    def now_ns(self) -> int: ...
+
+    def sleep_until(self, t_ns: int, cancel: threading.Event) -> None:
+        """Return at ``t_ns`` (of this clock) or as soon as ``cancel`` is set."""
+
+
+class MonotonicClock:
+    """``perf_counter_ns``; waits on the cancel event, then spins the last ``spin_ns``
+    (Linux timer slack makes plain sleeps late by up to ~1 ms under load)."""
+
+    def __init__(self, spin_ns: int = 1_000_000) -> None:
+        self.spin_ns = spin_ns
+
+    def now_ns(self) -> int:
+        return time.perf_counter_ns()
+
+    def sleep_until(self, t_ns: int, cancel: threading.Event) -> None:
+        while True:
+            left = t_ns - time.perf_counter_ns()
+            if left <= 0 or cancel.is_set():
+                return
+            if left > self.spin_ns:
+                cancel.wait((left - self.spin_ns) / NS)
+            else:
+                time.sleep(0)
+
+
+class FakeClock:
+    """A clock that jumps: ``sleep_until`` sets the time, so a replay runs instantly and its
+    timing is exact. ``advance`` moves it by hand; ``sleeps`` records every target."""
+
+    def __init__(self, start_ns: int = 0) -> None:
+        self._now = start_ns
+        self.sleeps: list[int] = []
+
+    def now_ns(self) -> int:
+        return self._now
+
+    def advance(self, dt_ns: int) -> None:
+        self._now += dt_ns
+
+    def sleep_until(self, t_ns: int, cancel: threading.Event) -> None:
+        self.sleeps.append(t_ns)
+        self._now = max(self._now, t_ns)
+
+
+@dataclass
+class ReplayStats:
+    """What a replay did and how well it kept time (lateness = publish time - due time)."""
+
+    published: int = 0
+    clock_ticks: int = 0
+    loops: int = 0
+    per_key: dict[str, int] = field(default_factory=dict)
+    lateness_ns: list[int] = field(default_factory=list)
+    paused_ns: int = 0
+    cancelled: bool = False
+
+    def lateness_percentile_us(self, q: float) -> float:
+        if not self.lateness_ns:
+            return 0.0
+        data = sorted(self.lateness_ns)
+        if len(data) == 1:
+            return data[0] / 1e3
+        idx = min(len(data) - 1, max(0, round(q / 100 * (len(data) - 1))))
+        return data[idx] / 1e3
+
+    def as_dict(self) -> dict[str, object]:
+        return {
+            "published": self.published,
+            "clock_ticks": self.clock_ticks,
+            "loops": self.loops,
+            "per_key": dict(sorted(self.per_key.items())),
+            "timing_error_us": {
+                "p50": self.lateness_percentile_us(50),
+                "p99": self.lateness_percentile_us(99),
+                "max": max(self.lateness_ns, default=0) / 1e3,
+                "mean": statistics.fmean(self.lateness_ns) / 1e3 if self.lateness_ns else 0.0,
+            },
+            "paused_s": self.paused_ns / NS,
+            "cancelled": self.cancelled,
+        }
+
+
+Publish = Callable[[str, bytes, str], None]
+
+
+class Player:
+    """Send scheduled items on time. Thread-safe controls: :meth:`pause`, :meth:`resume`,
+    :meth:`toggle`, :meth:`step` (while paused: send the next item now), :meth:`stop`."""
+
+    def __init__(
+        self,
+        publish: Publish,
+        clock: ReplayClock | None = None,
+        *,
+        rate: float = 1.0,
+        paused: bool = False,
+        on_pause: Callable[[bool, int], None] | None = None,
+    ) -> None:
+        self._publish = publish
+        self.clock: ReplayClock = clock if clock is not None else MonotonicClock()
+        self.rate = rate
+        self._cond = threading.Condition()
+        self._paused = paused
+        self._steps = 0
+        self._cancel = threading.Event()
+        self._wake = threading.Event()
+        self._on_pause = on_pause
+        self._last_sim_ns = 0
+
+    @property
+    def paused(self) -> bool:
+        return self._paused
+
+    def pause(self) -> None:
+        self._set_paused(True)
+
+    def resume(self) -> None:
+        self._set_paused(False)
+
+    def toggle(self) -> None:
+        self._set_paused(not self._paused)
+
+    def _set_paused(self, paused: bool) -> None:
+        with self._cond:
+            changed = self._paused != paused
+            self._paused = paused
+            self._cond.notify_all()
+        self._wake.set()
+        if changed and self._on_pause is not None:
+            self._on_pause(paused, self._last_sim_ns)
+
+    def step(self) -> None:
+        with self._cond:
+            self._steps += 1
+            self._cond.notify_all()
+
+    def stop(self) -> None:
+        self._cancel.set()
+        self._wake.set()
+        with self._cond:
+            self._cond.notify_all()
+
+    def _hold(self) -> tuple[int, bool]:
+        """Wait while paused; returns (ns spent paused, whether this item is a single step)."""
+        with self._cond:
+            if not self._paused:
+                return 0, False
+            t0 = self.clock.now_ns()
+            while self._paused and self._steps == 0 and not self._cancel.is_set():
+                self._cond.wait(0.1)
+            stepping = self._paused and self._steps > 0 and not self._cancel.is_set()
+            if stepping:
+                self._steps -= 1
+            return self.clock.now_ns() - t0, stepping
+
+    def _wait_for(self, due_ns: int, start: list[int], stats: ReplayStats) -> tuple[int, bool]:
+        """Wait until the item due at ``due_ns`` may go; returns (target, stepped). A pause
+        during the wait holds the item; ``start[0]`` moves by the time spent paused."""
+        while True:
+            held, stepping = self._hold()
+            stats.paused_ns += held
+            start[0] += held
+            if stepping:
+                now = self.clock.now_ns()
+                start[0] = now - due_ns  # resume from this item
+                return now, True
+            if self._cancel.is_set():
+                return 0, False
+            self._wake.clear()
+            if self._paused:
+                continue
+            target = start[0] + due_ns
+            self.clock.sleep_until(target, self._wake)
+            if self._cancel.is_set():
+                return 0, False
+            if self._paused and self.clock.now_ns() < target:
+                continue
+            return target, False
+
+    def run(self, items: Iterable[Scheduled]) -> ReplayStats:
+        """Send every item at ``start + due_ns`` (shifted by the time spent paused)."""
+        stats = ReplayStats()
+        start = [self.clock.now_ns()]
+        for item in items:
+            target, stepping = self._wait_for(item.due_ns, start, stats)
+            if self._cancel.is_set():
+                stats.cancelled = True
+                break
+            now = self.clock.now_ns()
+            if item.is_clock:
+                payload = clock_payload(item.log_time_ns, self.rate)
+                stats.clock_ticks += 1
+            else:
+                payload = item.payload
+                stats.published += 1
+                stats.per_key[item.key] = stats.per_key.get(item.key, 0) + 1
+            self._publish(item.key, payload, item.encoding)
+            self._last_sim_ns = item.log_time_ns
+            if not stepping and not item.latched:
+                stats.lateness_ns.append(now - target)
+            stats.loops = max(stats.loops, item.loop + 1)
+        return stats
+
+
+# ---------------------------------------------------------------------------------------------
+# Files
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class RecordingSpan:
+    first_ns: int
+    last_ns: int
+    latched_topics: frozenset[str]
+    topics: frozenset[str]
+
+
+def recording_span(paths: Sequence[str | Path]) -> RecordingSpan:
+    """First and last log time of several files (from their summaries), the topics their
+    recorder marked latched and every topic. NeedsRecovery for a file without a footer."""
+    first: int | None = None
+    last: int | None = None
+    latched: set[str] = set()
+    topics: set[str] = set()
+    for raw in paths:
+        path = Path(raw)
+        try:
+            with path.open("rb") as stream:
+                _check_readable(path, stream)
+                summary = make_reader(stream).get_summary()
+        except OSError as err:
+            raise RecordingFileError(path, f"cannot open: {err.strerror or err}") from err
+        except RecordingError:
+            raise
+        except Exception as err:
+            raise NeedsRecovery(
+                path, f"unreadable summary ({err}); run `antfield recover`"
+            ) from err
+        if summary is None or summary.statistics is None:
+            msgs = list(iter_messages(path))
+            if not msgs:
+                continue
+            lo, hi = msgs[0].log_time_ns, msgs[-1].log_time_ns
+        else:
+            if summary.statistics.message_count == 0:
+                continue
+            lo, hi = summary.statistics.message_start_time, summary.statistics.message_end_time
+        first = lo if first is None else min(first, lo)
+        last = hi if last is None else max(last, hi)
+        if summary is not None:
+            for c in summary.channels.values():
+                topics.add(c.topic)
+                if c.metadata.get(LATCHED_CHANNEL_KEY) == "true":
+                    latched.add(c.topic)
+    if first is None or last is None:
+        raise RecordingError(f"{', '.join(str(p) for p in paths)}: no messages to replay")
+    return RecordingSpan(first, last, frozenset(latched), frozenset(topics))
+
+
+def latched_before(
+    paths: Sequence[str | Path], topics: Iterable[str], at_ns: int
+) -> list[RecordedMessage]:
+    """The last message of each latched topic logged before ``at_ns`` (what a node starting
+    there would have been answered), in log-time order."""
+    wanted = sorted(topics)
+    if not wanted:
+        return []
+    last: dict[str, RecordedMessage] = {}
+    for m in iter_messages(list(paths), topics=wanted, end_time=at_ns):
+        last[m.topic] = m
+    return sorted(last.values(), key=lambda m: m.log_time_ns)
+
+
+def plan_replay(
+    paths: Sequence[str | Path],
+    options: ReplayOptions,
+    selector: TopicSelector | None = None,
+) -> tuple[Window, Iterator[Scheduled]]:
+    """The window and scheduled items of replaying ``paths`` (merged by log time)."""
+    if not paths:
+        raise ConfigError("replay: no recording given")
+    sel = selector or TopicSelector()
+    span = recording_span(paths)
+    window = Window.of(span.first_ns, span.last_ns, options)
+    chosen = sorted(t for t in span.topics if sel.matches(t))
+    if not chosen:
+        raise RecordingError(
+            f"no recorded topic matches the selection; recorded: {', '.join(sorted(span.topics))}"
+        )
+    path_list = list(paths)
+
+    def source() -> Iterator[RecordedMessage]:
+        return iter_messages(path_list, topics=chosen, start_time=window.start_ns,
+                             end_time=window.end_ns)
+
+    latched: list[RecordedMessage] = []
+    if window.start_ns > span.first_ns:
+        latched = latched_before(path_list, span.latched_topics & set(chosen), window.start_ns)
+    return window, schedule(source, window, options, latched=latched)
+
+
+def known_topic_names() -> list[str]:
+    """Registered topic names (for help texts)."""
+    return sorted(TOPICS)
