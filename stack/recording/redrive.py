@@ -1,0 +1,373 @@
+"""Offline re-drive: feed a recording's inputs into fresh planner and controller objects.
+
+``antfield replay FILE --through planner,controller --json``: no bus, no process. The
+recorded map, odometry, goal and scan go into :func:`stack.nav.planners.run_planner` and a
+fresh controller from :func:`stack.nav.controllers.make_controller`, in log-time order, and
+what they compute is compared with the recorded ``path`` and ``cmd_vel``. With the same seed
+and parameters the result is identical; otherwise the report names the first divergence
+(index, time, recorded and computed values, and the inputs used).
+
+Conventions assumed of the nodes (stated here because the node modules may still change;
+each is one place below):
+
+- planner: a ``path`` answers the latest ``goal`` or ``path/blocked`` before it; the start is
+  the latest ``odom`` received before that trigger (else before the path), the goal the
+  latest ``goal``, both turned into cells with ``GridMap.cell_at`` of the latest ``map``
+  (inflated by ``inflate_m``). The planner name and seed are the path's ``planner`` and
+  ``seed`` fields; parameters come from :class:`RedriveConfig`.
+- controller: every ``path`` is handed to ``set_path`` (with the goal appended when the path
+  does not end there, as the one-process simulation does); a goal with a new ``goal_id``
+  calls ``reset``. Each ``cmd_vel`` was computed from the latest ``odom`` (pose and twist)
+  and the latest ``scan`` before it. ``NoValidCommand`` means a zero command. Commands after
+  a ``mission/status`` with an outcome (reached, failed, aborted), and before the next goal,
+  are the node's stop commands and are not compared; neither are commands sent before the
+  node had a path, a scan and an odometry.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from stack.errors import AntfieldError, ConfigError, NoValidCommand, PlanningError
+from stack.messages import antfield as af
+from stack.messages import foxglove as fg
+from stack.messages.convert import (
+    grid_map_of,
+    path_points,
+    pose_of,
+    scan_data_of,
+    velocity_of,
+)
+from stack.messages.topics import MessageError, decode
+from stack.nav.controllers import Controller, make_controller
+from stack.nav.grid import GridMap
+from stack.nav.interfaces import Velocity
+from stack.nav.planners import run_planner
+from stack.recording.reader import RecordedMessage, iter_messages
+
+STAGES = ("planner", "controller")
+_TOPICS = ("map", "odom", "goal", "scan", "path", "path/blocked", "cmd_vel", "mission/status")
+
+
+@dataclass(frozen=True)
+class RedriveConfig:
+    controller: str = "iapf"
+    controller_params: Mapping[str, Any] = field(default_factory=dict)
+    planner_params: Mapping[str, Any] = field(default_factory=dict)
+    """Parameters of the planner named in the recorded paths."""
+    range_max_m: float = math.inf
+    """The LiDAR's range limit (Foxglove scans do not carry it)."""
+    range_min_m: float = 0.0
+    inflate_m: float = 0.0
+    """Inflation the planner node applies to the map before planning."""
+    atol: float = 0.0
+    """Largest difference still called identical (0: bit-identical floats)."""
+    namespace: str | None = None
+    """Namespace whose topics to use (None: the only one recorded)."""
+
+
+@dataclass(frozen=True)
+class Divergence:
+    index: int
+    log_time_ns: int
+    recorded: dict[str, Any]
+    computed: dict[str, Any]
+    max_abs_diff: float
+    inputs: dict[str, Any]
+
+
+@dataclass
+class StageReport:
+    stage: str
+    compared: int = 0
+    matching: int = 0
+    skipped: int = 0
+    first_divergence: Divergence | None = None
+    divergences: int = 0
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def identical(self) -> bool:
+        return self.compared > 0 and self.divergences == 0
+
+    def as_dict(self) -> dict[str, Any]:
+        d = self.first_divergence
+        return {
+            "stage": self.stage,
+            "identical": self.identical,
+            "compared": self.compared,
+            "matching": self.matching,
+            "divergences": self.divergences,
+            "skipped": self.skipped,
+            "first_divergence": None if d is None else {
+                "index": d.index, "log_time_ns": d.log_time_ns, "recorded": d.recorded,
+                "computed": d.computed, "max_abs_diff": d.max_abs_diff, "inputs": d.inputs,
+            },
+            "notes": self.notes,
+        }
+
+
+@dataclass
+class RedriveReport:
+    files: list[str]
+    namespace: str
+    stages: dict[str, StageReport]
+
+    @property
+    def identical(self) -> bool:
+        return all(s.identical for s in self.stages.values())
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "files": self.files,
+            "namespace": self.namespace,
+            "identical": self.identical,
+            "stages": {k: v.as_dict() for k, v in self.stages.items()},
+        }
+
+    def lines(self) -> list[str]:
+        out = [f"re-drive of {', '.join(self.files)} (namespace {self.namespace}): "
+               f"{'IDENTICAL' if self.identical else 'DIVERGED'}"]
+        for s in self.stages.values():
+            verdict = "identical" if s.identical else (
+                "nothing compared" if s.compared == 0 else "diverged")
+            out.append(f"  {s.stage}: {verdict}; {s.matching}/{s.compared} matching, "
+                       f"{s.skipped} skipped")
+            d = s.first_divergence
+            if d is not None:
+                out.append(f"    first divergence #{d.index} at {d.log_time_ns}: recorded "
+                           f"{d.recorded}, computed {d.computed} (max |diff| {d.max_abs_diff:g})")
+            out.extend(f"    note: {n}" for n in s.notes)
+        return out
+
+
+def parse_stages(text: str) -> tuple[str, ...]:
+    stages = tuple(s.strip() for s in text.split(",") if s.strip())
+    bad = [s for s in stages if s not in STAGES]
+    if not stages or bad:
+        raise ConfigError(f"--through {text!r}: expected a comma list of {', '.join(STAGES)}")
+    return stages
+
+
+# --- reading ---------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _In:
+    """A decoded recorded message."""
+
+    name: str
+    msg: Any
+    rec: RecordedMessage
+
+
+def _namespace_of(paths: Sequence[Path], wanted: str | None) -> str:
+    from stack.recording.replay import recording_span
+
+    namespaces = sorted({t.split("/")[1] for t in recording_span(paths).topics
+                         if t.startswith("antfield/") and t.count("/") >= 2
+                         and t.split("/", 2)[2] in _TOPICS})
+    if wanted is not None:
+        if wanted not in namespaces:
+            raise ConfigError(f"namespace {wanted!r} has no navigation topics in the recording; "
+                              f"recorded: {', '.join(namespaces) or 'none'}")
+        return wanted
+    if len(namespaces) != 1:
+        raise ConfigError("the recording has navigation topics in "
+                          f"{len(namespaces)} namespaces ({', '.join(namespaces) or 'none'}); "
+                          "choose one with --namespace")
+    return namespaces[0]
+
+
+def _inputs(paths: Sequence[Path], namespace: str, report: list[str]) -> Iterable[_In]:
+    keys = [f"antfield/{namespace}/{t}" for t in _TOPICS]
+    bad = 0
+    for rec in iter_messages(paths, topics=keys):
+        name = rec.topic.split("/", 2)[2]
+        try:
+            msg = decode(name, rec.data)
+        except MessageError:
+            bad += 1
+            continue
+        yield _In(name, msg, rec)
+    if bad:
+        report.append(f"{bad} recorded payloads failed validation and were left out")
+
+
+# --- comparison ----------------------------------------------------------------------------
+
+
+def _vel(v: Velocity) -> dict[str, float]:
+    return {"vx": v.vx, "vy": v.vy, "wz": v.wz}
+
+
+def _diff(a: Sequence[float], b: Sequence[float]) -> float:
+    if len(a) != len(b):
+        return math.inf
+    return max((abs(x - y) for x, y in zip(a, b, strict=True)), default=0.0)
+
+
+def _route(path: af.GlobalPath, goal: af.Goal | None) -> npt.NDArray[np.float64]:
+    pts = path_points(path)
+    if goal is not None and (len(pts) == 0 or not np.allclose(pts[-1], (goal.x, goal.y),
+                                                              atol=1e-9)):
+        pts = np.vstack([pts, [[goal.x, goal.y]]])
+    return pts
+
+
+# --- stages -------------------------------------------------------------------------------
+
+
+def redrive_controller(inputs: Iterable[_In], config: RedriveConfig) -> StageReport:
+    """Re-run the controller on the recorded inputs; see the module doc for the rules."""
+    report = StageReport("controller")
+    ctrl: Controller = make_controller(config.controller, dict(config.controller_params))
+    path: af.GlobalPath | None = None
+    goal: af.Goal | None = None
+    scan: _In | None = None
+    odom: _In | None = None
+    finished = False
+    index = 0
+    for item in inputs:
+        msg = item.msg
+        if item.name == "goal":
+            if goal is None or msg.goal_id != goal.goal_id:
+                ctrl.reset()
+                finished = False
+            goal = msg
+            if path is not None:
+                ctrl.set_path(_route(path, goal))
+        elif item.name == "path":
+            path = msg
+            ctrl.set_path(_route(msg, goal))
+        elif item.name == "scan":
+            scan = item
+        elif item.name == "odom":
+            odom = item
+        elif item.name == "mission/status":
+            if msg.outcome is not None:
+                finished = True
+        elif item.name == "cmd_vel":
+            index += 1
+            if finished or path is None or scan is None or odom is None:
+                report.skipped += 1
+                continue
+            assert isinstance(scan.msg, fg.LaserScan)
+            data = scan_data_of(scan.msg, range_max=config.range_max_m,
+                                range_min=config.range_min_m)
+            try:
+                computed = ctrl.compute_command(pose_of(odom.msg), velocity_of(odom.msg), data)
+            except NoValidCommand:
+                computed = Velocity()
+            recorded = velocity_of(msg)
+            diff = _diff((recorded.vx, recorded.vy, recorded.wz),
+                         (computed.vx, computed.vy, computed.wz))
+            report.compared += 1
+            if diff <= config.atol:
+                report.matching += 1
+                continue
+            report.divergences += 1
+            if report.first_divergence is None:
+                report.first_divergence = Divergence(
+                    index, item.rec.log_time_ns, _vel(recorded), _vel(computed), diff,
+                    {"odom_log_time_ns": odom.rec.log_time_ns,
+                     "scan_log_time_ns": scan.rec.log_time_ns,
+                     "path_plan_id": path.plan_id,
+                     "goal_id": goal.goal_id if goal is not None else None},
+                )
+    if report.compared == 0:
+        report.notes.append("no cmd_vel with path, scan and odom before it was recorded")
+    return report
+
+
+def redrive_planner(inputs: Iterable[_In], config: RedriveConfig) -> StageReport:
+    """Re-plan every recorded path from the recorded map, start and goal."""
+    report = StageReport("planner")
+    grid: GridMap | None = None
+    odom: af.Odometry | None = None
+    goal: af.Goal | None = None
+    start_odom: af.Odometry | None = None
+    index = 0
+    for item in inputs:
+        msg = item.msg
+        if item.name == "map":
+            grid = grid_map_of(msg).inflated(config.inflate_m)
+        elif item.name == "odom":
+            odom = msg
+        elif item.name in ("goal", "path/blocked"):
+            if item.name == "goal":
+                goal = msg
+            start_odom = odom
+        elif item.name == "path":
+            index += 1
+            origin = start_odom or odom
+            if grid is None or goal is None or origin is None:
+                report.skipped += 1
+                continue
+            recorded = path_points(msg)
+            start = grid.cell_at(origin.pose.x, origin.pose.y)
+            target = grid.cell_at(goal.x, goal.y)
+            inputs_used = {"planner": msg.planner, "seed": msg.seed,
+                           "start_cell": list(start), "goal_cell": list(target),
+                           "odom_stamp_ns": origin.stamp_ns, "goal_id": goal.goal_id}
+            try:
+                result = run_planner(msg.planner, grid, start, target,
+                                     params=dict(config.planner_params), seed=msg.seed)
+                computed = result.path_m
+                computed_d: dict[str, Any] = {"points": len(computed),
+                                              "length_m": result.length_m}
+            except PlanningError as err:
+                computed = np.zeros((0, 2))
+                computed_d = {"error": str(err)}
+            report.compared += 1
+            diff = (_diff(recorded.ravel().tolist(), computed.ravel().tolist())
+                    if recorded.shape == computed.shape else math.inf)
+            if diff <= config.atol:
+                report.matching += 1
+                continue
+            report.divergences += 1
+            if report.first_divergence is None:
+                report.first_divergence = Divergence(
+                    index, item.rec.log_time_ns,
+                    {"points": len(recorded), "length_m": msg.length_m, "plan_id": msg.plan_id},
+                    computed_d, diff, inputs_used,
+                )
+    if report.compared == 0:
+        report.notes.append("no path with map, odom and goal before it was recorded")
+    return report
+
+
+def redrive(
+    paths: Sequence[str | Path],
+    stages: Sequence[str] = STAGES,
+    config: RedriveConfig | None = None,
+) -> RedriveReport:
+    """Re-drive ``stages`` over the recordings (merged by log time) and compare."""
+    cfg = config or RedriveConfig()
+    files = [Path(p) for p in paths]
+    if not files:
+        raise ConfigError("re-drive: no recording given")
+    for s in stages:
+        if s not in STAGES:
+            raise ConfigError(f"unknown re-drive stage {s!r}; known: {', '.join(STAGES)}")
+    namespace = _namespace_of(files, cfg.namespace)
+    out: dict[str, StageReport] = {}
+    for stage in stages:
+        notes: list[str] = []
+        stream = _inputs(files, namespace, notes)
+        try:
+            report = (redrive_planner if stage == "planner" else redrive_controller)(stream, cfg)
+        except AntfieldError:
+            raise
+        except (ValueError, TypeError) as err:
+            raise ConfigError(f"re-drive {stage}: {err}") from err
+        report.notes.extend(notes)
+        out[stage] = report
+    return RedriveReport([str(f) for f in files], namespace, out)

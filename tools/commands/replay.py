@@ -1,0 +1,217 @@
+"""``antfield replay FILE [FILE ...]``: put recordings back on the bus, or re-drive them offline.
+
+On the bus: original timing scaled by ``--rate`` (0 = as fast as possible), ``--loop``,
+``--start-offset``, ``--duration``, topic filters, ``--remap old:=new``, ``--clock`` (the
+recording's time as the simulation clock), ``--paused`` (space pauses/resumes, the right
+arrow steps one message, when stdin is a terminal). Ends with the timing error it measured.
+
+Offline: ``--through planner,controller [--json]`` feeds the recorded inputs into fresh
+planner and controller objects and compares their output with the recorded one; exit 1 when
+they diverge.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import select
+import signal
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from typing import Any
+
+from stack.errors import ConfigError
+from stack.messages.topics import DEFAULT_NAMESPACE
+from stack.recording.redrive import RedriveConfig, parse_stages, redrive
+from stack.recording.replay import (
+    Player,
+    ReplayOptions,
+    TopicSelector,
+    clock_payload,
+    parse_remaps,
+    plan_replay,
+)
+from stack.transport.config import add_transport_arguments, transport_config_from_args
+
+
+def register(sub: Any) -> None:
+    p: argparse.ArgumentParser = sub.add_parser(
+        "replay",
+        help="publish recordings on the bus at their timing, or re-drive planner/controller",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("files", nargs="+", help="MCAP files (merged by log time)")
+    p.add_argument("--rate", type=float, default=1.0, help="speed factor (0: as fast as possible)")
+    p.add_argument("--loop", action="store_true", help="start again at the end")
+    p.add_argument("--loops", type=int, help="with --loop: stop after this many passes")
+    p.add_argument("--start-offset", type=float, default=0.0, metavar="S",
+                   help="skip the first S seconds (latched topics are published first)")
+    p.add_argument("--duration", type=float, metavar="S", help="play only S seconds")
+    p.add_argument("--topics", nargs="+", metavar="TOPIC", help="names or keys to replay")
+    p.add_argument("--regex", nargs="+", metavar="RE", help="keys matching these")
+    p.add_argument("--exclude", nargs="+", metavar="RE", help="leave out keys matching these")
+    p.add_argument("--remap", action="append", default=[], metavar="OLD:=NEW",
+                   help="publish OLD (name or key) on NEW (repeatable)")
+    p.add_argument("--clock", action="store_true",
+                   help="publish the recording's time on clock (recorded clock left out)")
+    p.add_argument("--clock-hz", type=float, default=100.0, help="clock ticks per second")
+    p.add_argument("--namespace", default=DEFAULT_NAMESPACE,
+                   help="namespace of the --clock topic (default default)")
+    p.add_argument("--paused", action="store_true", help="start paused (space, right arrow)")
+    p.add_argument("--wait-subscribers", type=float, default=2.0, metavar="S",
+                   help="wait up to S s for a subscriber before publishing (default 2)")
+    p.add_argument("--settle", type=float, default=0.1, metavar="S",
+                   help="after a subscriber is seen, wait S s more for the link (default 0.1)")
+    p.add_argument("--json", action="store_true", help="print the report as one JSON line")
+    g = p.add_argument_group("offline re-drive")
+    g.add_argument("--through", metavar="STAGES",
+                   help="planner,controller: re-drive these offline instead of publishing")
+    g.add_argument("--controller", default="iapf", help="controller to re-drive (default iapf)")
+    g.add_argument("--controller-params", default="{}", metavar="JSON")
+    g.add_argument("--planner-params", default="{}", metavar="JSON")
+    g.add_argument("--range-max", type=float, default=float("inf"), metavar="M",
+                   help="LiDAR range limit the controller node used")
+    g.add_argument("--inflate", type=float, default=0.0, metavar="M",
+                   help="map inflation the planner node used")
+    g.add_argument("--tolerance", type=float, default=0.0,
+                   help="largest difference still identical (default 0: bit-identical)")
+    g.add_argument("--redrive-namespace", metavar="NS",
+                   help="namespace of the navigation topics (default: the only one)")
+    add_transport_arguments(p)
+    p.set_defaults(func=run)
+
+
+def _json_object(text: str, flag: str) -> dict[str, Any]:
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as err:
+        raise ConfigError(f"{flag}: not JSON: {err}") from err
+    if not isinstance(data, dict):
+        raise ConfigError(f"{flag}: expected a JSON object")
+    return data
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.through:
+        return _redrive(args)
+    return _replay(args)
+
+
+def _redrive(args: argparse.Namespace) -> int:
+    config = RedriveConfig(
+        controller=args.controller,
+        controller_params=_json_object(args.controller_params, "--controller-params"),
+        planner_params=_json_object(args.planner_params, "--planner-params"),
+        range_max_m=args.range_max,
+        inflate_m=args.inflate,
+        atol=args.tolerance,
+        namespace=args.redrive_namespace,
+    )
+    report = redrive(args.files, parse_stages(args.through), config)
+    if args.json:
+        print(json.dumps(report.as_dict(), separators=(",", ":"), default=str))
+    else:
+        print("\n".join(report.lines()))
+    return 0 if report.identical else 1
+
+
+@contextlib.contextmanager
+def _keys(player: Player) -> Iterator[None]:
+    """Space toggles pause, right arrow steps, when stdin is a terminal."""
+    if not sys.stdin.isatty():
+        yield
+        return
+    import termios
+    import tty
+
+    fd = sys.stdin.fileno()
+    old = termios.tcgetattr(fd)
+    done = threading.Event()
+
+    def loop() -> None:
+        while not done.is_set():
+            ready, _, _ = select.select([fd], [], [], 0.1)
+            if not ready:
+                continue
+            data = os.read(fd, 8)
+            if b" " in data:
+                player.toggle()
+                print("[paused]" if player.paused else "[playing]", file=sys.stderr)
+            elif b"\x1b[C" in data:
+                player.step()
+
+    tty.setcbreak(fd)
+    thread = threading.Thread(target=loop, name="replay-keys", daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        done.set()
+        thread.join(1.0)
+        termios.tcsetattr(fd, termios.TCSADRAIN, old)
+
+
+def _replay(args: argparse.Namespace) -> int:
+    from stack.transport.zenoh_bus import ZenohBus
+
+    options = ReplayOptions(
+        rate=args.rate, loop=args.loop, max_loops=args.loops, start_offset_s=args.start_offset,
+        duration_s=args.duration, remaps=parse_remaps(args.remap), clock=args.clock,
+        clock_hz=args.clock_hz, clock_namespace=args.namespace, paused=args.paused,
+    )
+    selector = TopicSelector.of(args.topics, args.regex, args.exclude)
+    window, items = plan_replay(args.files, options, selector)
+    with ZenohBus(transport_config_from_args(args), args.namespace) as bus:
+        _wait_for_subscriber(bus, args.wait_subscribers, args.settle)
+
+        def on_pause(paused: bool, sim_ns: int) -> None:
+            if options.clock:
+                bus.publish_raw(bus.key("clock"), clock_payload(sim_ns, options.rate,
+                                                                paused=paused),
+                                "application/json;antfield.Clock")
+
+        player = Player(bus.publish_raw, rate=options.rate, paused=options.paused,
+                        on_pause=on_pause)
+        previous = signal.getsignal(signal.SIGINT)
+        signal.signal(signal.SIGINT, lambda *_: player.stop())
+        signal.signal(signal.SIGTERM, lambda *_: player.stop())
+        try:
+            t0 = time.perf_counter()
+            with _keys(player):
+                stats = player.run(items)
+            elapsed = time.perf_counter() - t0
+        finally:
+            signal.signal(signal.SIGINT, previous)
+    summary = stats.as_dict()
+    summary["elapsed_s"] = elapsed
+    summary["window_ns"] = [window.start_ns, window.end_ns]
+    if args.json:
+        print(json.dumps(summary, separators=(",", ":")))
+    else:
+        err = summary["timing_error_us"]
+        assert isinstance(err, dict)
+        print(f"replayed {stats.published} messages ({stats.clock_ticks} clock ticks, "
+              f"{stats.loops} pass(es)) in {elapsed:.2f} s; timing error p50 "
+              f"{err['p50']:.0f} us, p99 {err['p99']:.0f} us, max {err['max']:.0f} us"
+              + ("; stopped" if stats.cancelled else ""))
+    return 0
+
+
+def _wait_for_subscriber(bus: Any, timeout: float, settle: float) -> None:
+    """Wait (bounded) until some subscriber matches one of the usual keys, then ``settle``
+    seconds more: Zenoh 1.x reports a match a few ms before a new peer link delivers, and a
+    burst sent in that window is lost (seen with 1.10 on loopback)."""
+    if timeout <= 0:
+        return
+    deadline = time.monotonic() + timeout
+    topics = ("map", "scan", "odom", "cmd_vel", "path", "goal", "clock", "log")
+    while time.monotonic() < deadline:
+        for topic in topics:
+            if bus.wait_for_subscribers(topic, 0.02):
+                threading.Event().wait(settle)
+                return
