@@ -299,19 +299,22 @@ class Recorder:
             self._status_thread.start()
 
     def counters(self) -> dict[str, int]:
-        """received (samples seen), written, dropped, invalid, queued: for node/status."""
+        """received (samples selected), written, dropped, invalid, queued, and ``written:<key>``
+        per key: the counters of the recorder's node/status."""
         stats = self.writer.stats()
         with self._cond:
             queued = len(self._q.items)
             pending_drops = sum(self._q.dropped.values())
             received = self._received
-        return {
+        out = {
             "received": received,
             "written": sum(s.written for s in stats.values()),
             "dropped": sum(s.dropped for s in stats.values()) + pending_drops,
             "invalid": sum(s.invalid for s in stats.values()),
             "queued": queued,
         }
+        out.update({f"written:{k}": s.written for k, s in sorted(stats.items())})
+        return out
 
     def _status(self, state: NodeState) -> None:
         with contextlib.suppress(AntfieldError):
