@@ -8,7 +8,13 @@ import numpy as np
 import pytest
 
 from stack.errors import ConfigError, ControlError, UnknownName
-from stack.nav.controllers import controllers, get_controller, make_controller, make_params
+from stack.nav.controllers import (
+    Controller,
+    controllers,
+    get_controller,
+    make_controller,
+    make_params,
+)
 from stack.nav.controllers.apf import ApfParams, attractive_force, classic_repulsive_force
 from stack.nav.controllers.checkers import (
     GoalChecker,
@@ -49,7 +55,7 @@ def u_rep_improved(p: np.ndarray, obs: np.ndarray, goal: np.ndarray) -> float:
     d = float(np.hypot(*(p - obs)))
     if d > D0:
         return 0.0
-    return 0.5 * OMEGA * (1 / d - 1 / D0) ** 2 * float(np.hypot(*(p - goal))) ** M
+    return float(0.5 * OMEGA * (1 / d - 1 / D0) ** 2 * float(np.hypot(*(p - goal))) ** M)
 
 
 # --- forces against hand-computed values -------------------------------------------------------
@@ -130,7 +136,7 @@ def test_near_goal_iapf_attraction_dominates_where_classic_apf_pushes_away() -> 
     cmd_iapf = iapf.compute_command(pose, Velocity(), scan)
     assert float(apf.last_force @ goal) < 0  # type: ignore[attr-defined]
     assert float(iapf.last_force @ goal) > 0  # type: ignore[attr-defined]
-    assert cmd_apf.vx == 0.0 and cmd_iapf.vx > 0.0
+    assert cmd_apf.vx <= 0.0 and cmd_iapf.vx > 0.0  # APF backs away (reverse on)
 
 
 def test_command_follows_force_direction_with_limits() -> None:
@@ -143,7 +149,7 @@ def test_command_follows_force_direction_with_limits() -> None:
     assert side.vx == pytest.approx(0.5 * math.cos(math.pi / 2), abs=1e-9)
     assert side.wz == pytest.approx(1.5)  # gain 2 * pi/2 clipped to the yaw-rate limit
     behind = c.compute_command(Pose2D(0, 0, -math.pi / 2), Velocity(), empty)
-    assert behind.vx == 0.0
+    assert behind.vx == pytest.approx(-0.5)  # reverse (default): backs along the force
     holo = make_controller("iapf", {"holonomic": True, "subgoals": {"skip_visible": False}})
     holo.set_path(np.array([[0.0, 0.0], [0.0, 5.0]]))
     cmd = holo.compute_command(Pose2D(0, 0, 0.0), Velocity(), empty)
@@ -248,7 +254,7 @@ def test_outcomes_are_control_errors_with_place_and_time() -> None:
         e = cls("x", (1.0, 2.0), 3.5)
         assert isinstance(e, ControlError) and e.where == (1.0, 2.0) and e.when == 3.5
     assert {c.__name__ for c in OUTCOMES} == {"LocalMinimum", "NoProgress", "Collision", "Timeout"}
-    assert Collision is not Timeout
+    assert len(set(OUTCOMES)) == 4 and Collision in OUTCOMES and Timeout in OUTCOMES
 
 
 # --- DWA ---------------------------------------------------------------------------------------
@@ -345,3 +351,135 @@ def test_paper_defaults() -> None:
     )
     assert p.goal_distance_exponent == 2.0 and p.max_speed_mps == 0.5
     assert p.subgoals.switch_radius_m == pytest.approx(2 * p.step_m)
+
+
+# --- regressions of the IAPF fixes (seeded, pure, fast) -----------------------------------------
+
+from stack.nav.controllers.apf import nearest_per_obstacle  # noqa: E402
+from stack.nav.controllers.subgoals import line_of_sight_blocked  # noqa: E402
+
+
+def wall(x0: float, y0: float, x1: float, y1: float, step: float = 0.02) -> np.ndarray:
+    n = max(2, int(math.hypot(x1 - x0, y1 - y0) / step) + 1)
+    return np.stack([np.linspace(x0, x1, n), np.linspace(y0, y1, n)], axis=1)
+
+
+def drive(
+    ctl: Controller, path: np.ndarray, obstacles: np.ndarray, pose: Pose2D, steps: int = 400
+) -> list[Pose2D]:
+    """Unicycle integration of the controller among fixed points; returns the poses."""
+    ctl.set_path(path)
+    vel, poses = Velocity(), [pose]
+    for _ in range(steps):
+        cmd = ctl.compute_command(pose, vel, scan_of(obstacles, pose))
+        th = pose.yaw + max(-1.5, min(1.5, cmd.wz)) * 0.1
+        v = max(-0.5, min(0.5, cmd.vx))
+        pose = Pose2D(pose.x + v * 0.1 * math.cos(th), pose.y + v * 0.1 * math.sin(th), th)
+        vel = Velocity(vx=v, wz=cmd.wz)
+        poses.append(pose)
+        if math.hypot(pose.x - path[-1][0], pose.y - path[-1][1]) <= 0.25:
+            break
+    return poses
+
+
+def test_nearest_per_obstacle_keeps_one_point_per_surface() -> None:
+    """Regression: summing every beam multiplied the repulsion by the beam density."""
+    left, right = wall(-2.0, 0.5, 2.0, 0.5), wall(2.0, -0.5, -2.0, -0.5)
+    pts = np.vstack([left, right])
+    near = nearest_per_obstacle(ORIGIN, pts, D0, 0.3)
+    assert len(near) == 2
+    assert sorted(round(float(q[1]), 2) for q in near) == [-0.5, 0.5]
+    assert nearest_per_obstacle(ORIGIN, wall(5, 0, 5, 1), D0, 0.3).shape == (0, 2)
+
+
+def test_iapf_passes_a_one_metre_gap_at_the_end_of_a_long_leg() -> None:
+    """Regression (map1, gap near (2.5, 3.5)): with P_stp a node 10 m away F_rep1 ~ d_stp^2
+    held the rover in front of a 1 m gap; the look-ahead P_stp lets F_rep2 and F_att win."""
+    obstacles = np.vstack([wall(3.0, 0.5, 3.0, 4.0), wall(4.0, 0.5, 4.0, 4.0),
+                           wall(3.0, -0.5, 3.0, -4.0), wall(4.0, -0.5, 4.0, -4.0),
+                           wall(3.0, 0.5, 4.0, 0.5), wall(3.0, -0.5, 4.0, -0.5)])
+    path = np.array([[0.0, 0.0], [12.0, 0.0]])
+    poses = drive(make_controller("iapf"), path, obstacles, Pose2D(0.0, 0.0, 0.0), steps=300)
+    assert poses[-1].x > 11.7
+    gap = [p for p in poses if 2.8 < p.x < 4.2]
+    assert gap and max(abs(p.y) for p in gap) < 0.5 - 0.2
+
+
+def test_goal_half_a_metre_from_two_walls_is_reached() -> None:
+    """Regression: the rover stalled ~0.9 m short of a goal 0.5 m from two walls; with the
+    goal as P_stp, F_rep1 ~ d_stp^2 vanishes faster than F_att and F_rep2 (target
+    inaccessibility, the paper's claim) once each wall enters once."""
+    obstacles = np.vstack([wall(0.0, 5.0, 5.0, 5.0), wall(5.0, 5.0, 5.0, 0.0)])
+    goal = np.array([4.5, 4.5])
+    poses = drive(make_controller("iapf"), np.array([[1.0, 1.0], goal]), obstacles,
+                  Pose2D(1.0, 1.0, 0.7))
+    assert math.hypot(poses[-1].x - 4.5, poses[-1].y - 4.5) <= 0.25
+    ctl = make_controller("iapf")
+    ctl.set_path(np.array([[1.0, 1.0], goal]))
+    pose = Pose2D(4.2, 4.2, math.pi / 4)
+    ctl.compute_command(pose, Velocity(), scan_of(obstacles, pose))
+    assert float(ctl.last_force @ (goal - [4.2, 4.2])) > 0  # type: ignore[attr-defined]
+
+
+def test_node_inside_a_newly_blocked_cell_is_skipped_from_the_scan() -> None:
+    """Regression: the 0.35 m point test never saw a cell's faces, 0.5 m from its centre."""
+    cell = np.vstack([wall(3.5, -0.5, 3.5, 0.5), wall(3.5, 0.5, 4.5, 0.5),
+                      wall(3.5, -0.5, 4.5, -0.5)])
+    assert line_of_sight_blocked(np.zeros(2), np.array([4.0, 0.0]), cell, 0.8, 0.1)
+    sg = SubgoalManager(SubgoalParams(skip_visible=False))
+    sg.set_path(np.array([[0.0, 0.0], [4.0, 0.0], [6.0, 3.0], [9.0, 3.0]]))
+    p = np.array([2.0, 0.0])
+    sg.update(np.zeros(2), 0.0, NONE)
+    assert sg.update(p, 0.1, cell) == pytest.approx([6.0, 3.0])
+
+
+def test_blocked_node_is_kept_when_the_bypass_crosses_another_obstacle() -> None:
+    """Regression (dynamic, seed 8): a disc on a node made it 'blocked' and the straight
+    line to the next node ran through a static corner; the rover stalled there."""
+    disc = np.array([[4.0 + 0.35 * math.cos(a), 0.35 * math.sin(a)]
+                     for a in np.linspace(math.pi / 2, 3 * math.pi / 2, 20)])
+    corner = wall(3.0, 1.2, 6.0, 1.2)
+    sg = SubgoalManager(SubgoalParams(skip_visible=False))
+    sg.set_path(np.array([[0.0, 0.0], [4.0, 0.0], [5.0, 3.0]]))
+    sg.update(np.zeros(2), 0.0, NONE)
+    assert sg.update(np.array([2.5, 0.0]), 0.1, np.vstack([disc, corner])) == pytest.approx(
+        [4.0, 0.0]
+    )
+    assert sg.update(np.array([2.5, 0.0]), 0.2, disc) == pytest.approx([5.0, 3.0])
+
+
+def test_unicycle_backs_away_when_the_force_points_behind() -> None:
+    """Regression (dynamic, seed 10): turning in place for ~2 s in front of a disc driving
+    at the rover ended in a collision; the command now reverses along the force."""
+    ctl = make_controller("iapf")
+    ctl.set_path(np.array([[0.0, 0.0], [5.0, 0.0]]))
+    pose = Pose2D(0.0, 0.0, 0.0)
+    cmd = ctl.compute_command(pose, Velocity(), scan_of(wall(0.45, -0.3, 0.45, 0.3), pose))
+    assert cmd.vx < 0.0
+    old = make_controller("iapf", {"reverse": False})
+    old.set_path(np.array([[0.0, 0.0], [5.0, 0.0]]))
+    assert old.compute_command(pose, Velocity(), scan_of(wall(0.45, -0.3, 0.45, 0.3), pose)).vx == 0
+
+
+def test_scan_escape_follows_the_boundary_out_of_a_u() -> None:
+    """Regression (Table 2): with only [start, goal] the escape comes from the scan."""
+    u = np.vstack([wall(2.0, 2.0, 6.0, 2.0), wall(6.0, 2.0, 6.0, -2.0), wall(6.0, -2.0, 2.0, -2.0)])
+    poses = drive(make_controller("iapf", {"subgoals": {"stall_time_s": 2.0}}),
+                  np.array([[0.0, 0.0], [9.0, 0.0]]), u, Pose2D(0.0, 0.0, 0.0), steps=900)
+    assert math.hypot(poses[-1].x - 9.0, poses[-1].y) <= 0.25
+
+
+def test_iapf_step_is_fast_on_a_360_beam_scan() -> None:
+    import time
+
+    ctl = make_controller("iapf")
+    ctl.set_path(np.array([[0.0, 0.0], [4.0, 0.0], [8.0, 3.0]]))
+    pose = Pose2D(1.0, 0.2, 0.1)
+    scan = scan_of(np.vstack([wall(0.0, 1.0, 8.0, 1.0), wall(0.0, -0.8, 8.0, -0.8)]), pose)
+    best = math.inf
+    for _ in range(5):
+        t0 = time.perf_counter()
+        for _ in range(200):
+            ctl.compute_command(pose, Velocity(0.4), scan)
+        best = min(best, (time.perf_counter() - t0) / 200)
+    assert best < 0.4e-3  # goal 0.2 ms on the bench; slack for a loaded test machine

@@ -9,7 +9,7 @@ import pytest
 
 from robot_sim.lidar import Lidar
 from robot_sim.rover import RoverLimits
-from robot_sim.sim import simulate
+from robot_sim.sim import SimResult, simulate
 from robot_sim.world import MovingObstacle, World, WorldSpec
 from stack.errors import ConfigError
 from stack.nav.controllers import make_controller
@@ -44,7 +44,9 @@ def astar_path() -> np.ndarray:
     return np.asarray(res.path_m)
 
 
-def run(world: World, name: str, path: np.ndarray | None, seed: int = 3, **params: object):
+def run(
+    world: World, name: str, path: np.ndarray | None, seed: int = 3, **params: object
+) -> SimResult:
     return simulate(
         world,
         Pose2D(*START, 0.0),
@@ -115,7 +117,7 @@ def test_seeded_runs_are_reproducible() -> None:
     w = World(u_trap(), spec)
     noisy = Lidar(noise_std_m=0.02, seed=0)
 
-    def once(seed: int):
+    def once(seed: int) -> SimResult:
         return simulate(
             w,
             Pose2D(*START),
@@ -195,3 +197,18 @@ def test_limits_are_respected(world: World, astar_path: np.ndarray) -> None:
     )
     steps = np.hypot(*np.diff(r.trajectory[:, 1:3], axis=0).T)
     assert steps.max() <= 0.3 * 0.1 + 1e-9
+
+
+@pytest.mark.parametrize("name", ["static_1", "static_3"])
+def test_iaco_iapf_reaches_on_map1_with_added_obstacles(name: str) -> None:
+    """Regression (Table 3): IACO-IAPF stalled in the 1 m gap near (2.5, 3.5) on every
+    seed; it must now reach with zero collisions, avoiding the added cells locally."""
+    from stack.maps.scenario import load_scenario
+    from tools.commands.sim import run_scenario
+
+    run = run_scenario(load_scenario(f"scenarios/{name}.yaml"), seed=0)
+    r = run.result
+    assert r.outcome == "reached", r.message
+    assert r.collisions == () and r.min_clearance_m > 0.1
+    assert r.path_length_m < 1.3 * run.plan.length_m if run.plan else False
+    assert r.elapsed_s < 2.0

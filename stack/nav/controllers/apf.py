@@ -26,11 +26,14 @@ obstacle of the paper. Both laws use the same selection.
 The force becomes a unicycle command: heading = force direction, yaw rate
 ``heading_gain`` times the heading error clipped to ``max_yaw_rate_rps``, speed
 min(max_speed_mps, step_m / control_period_s) (the paper's step L per control
-period) times max(cos(error), 0), slowed to ``goal_slowdown_gain`` times the
-distance inside ``goal_slowdown_m`` of the final goal. With
+period) times cos(error) (``reverse``, default: negative, backing away, when the
+force points behind; else max(cos(error), 0) and turning in place), slowed to
+``goal_slowdown_gain`` times the distance inside ``goal_slowdown_m`` of the final goal. With
 ``clearance_braking`` (default) the speed is also capped so the rover can stop,
 at ``brake_decel_mps2``, short of the nearest scan point in its swept corridor
-(``robot_radius_m`` wide each side) ahead: v <= sqrt(2 a (free - margin)). The
+(``robot_radius_m`` wide each side) ahead, or behind when reversing:
+v <= sqrt(2 a (free - margin)). A unicycle turning in place for ~2 s in front of
+an obstacle driving at it is what made it collide with moving discs. The
 field alone has no notion of the rover's inertia or footprint. ``holonomic`` sends
 the force direction as (vx, vy) in the body frame instead. Time is the number of
 calls times ``control_period_s`` (the node owns the rate).
@@ -132,6 +135,11 @@ class FieldParams(Params):
     heading_gain: float = Field(default=2.0, gt=0.0)
     goal_slowdown_m: float = Field(default=0.5, ge=0.0)
     goal_slowdown_gain: float = Field(default=1.0, gt=0.0)
+    predict_s: float = Field(default=0.0, ge=0.0)
+    predict_max_m: float = Field(default=0.6, ge=0.0)
+    approach_threshold_mps: float = Field(default=0.1, ge=0.0)
+    history_steps: int = Field(default=3, ge=1, le=50)
+    reverse: bool = True
     clearance_braking: bool = True
     brake_decel_mps2: float = Field(default=0.5, gt=0.0)
     brake_margin_m: float = Field(default=0.05, ge=0.0)
@@ -177,6 +185,7 @@ class PotentialFieldController:
         self.state = ControllerState()
         self.last_force: Points = np.zeros(2)
         self.last_field_target: Points = np.full(2, np.nan)
+        self._history: list[tuple[Points, Points]] = []
 
     def compute_command(self, pose: Pose2D, velocity: Velocity, scan: ScanData) -> Velocity:
         """One command from the field at the pose, obstacles from the scan."""
@@ -187,10 +196,7 @@ class PotentialFieldController:
         target = self.subgoals.update(p, t, obstacles)
         goal = self.field_target(p, target)
         pr = self.params
-        if pr.repulsion_points == "nearest_per_obstacle":
-            rep_pts = nearest_per_obstacle(p, obstacles, pr.influence_range_m, pr.obstacle_split_m)
-        else:
-            rep_pts = obstacles
+        rep_pts = self._repulsion_points(p, obstacles)
         f_att = attractive_force(p, goal, pr.attractive_gain)
         force = f_att + self.repulsion(p, goal, rep_pts)
         self.last_force = force
@@ -206,6 +212,41 @@ class PotentialFieldController:
         cmd = self._command(pose, force, math.hypot(end[0] - pose.x, end[1] - pose.y))
         return self._brake(pose, cmd, obstacles) if pr.clearance_braking else cmd
 
+    def _repulsion_points(self, p: Points, obstacles: Points) -> Points:
+        """P_obs for the laws: per obstacle or every point, moved nearer when approaching."""
+        pr = self.params
+        reach = pr.influence_range_m + (pr.predict_max_m if pr.predict_s > 0.0 else 0.0)
+        if pr.repulsion_points == "nearest_per_obstacle":
+            pts = nearest_per_obstacle(p, obstacles, reach, pr.obstacle_split_m)
+        else:
+            rel = obstacles - p
+            pts = obstacles[rel[:, 0] ** 2 + rel[:, 1] ** 2 <= reach * reach]
+        if pr.predict_s <= 0.0:
+            return pts
+        self._history.append((p.copy(), pts))
+        if len(self._history) > pr.history_steps + 1:
+            self._history.pop(0)
+        if len(self._history) <= pr.history_steps or pts.shape[0] == 0:
+            return pts[np.hypot(*(pts - p).T) <= pr.influence_range_m] if pts.size else pts
+        p_old, old = self._history[0]
+        rel = pts - p
+        d = np.maximum(np.hypot(rel[:, 0], rel[:, 1]), 1e-6)
+        u = rel / d[:, None]
+        approach = np.zeros(len(pts))
+        if old.shape[0]:
+            gap = ((pts[:, None, :] - old[None, :, :]) ** 2).sum(axis=2)
+            j = np.argmin(gap, axis=1)
+            matched = gap[np.arange(len(pts)), j] <= 0.4**2
+            dt = pr.history_steps * pr.control_period_s
+            d_old = np.hypot(*(old[j] - p_old).T)
+            v_p = (p - p_old) / dt
+            approach = np.where(matched, (d_old - d) / dt - u @ v_p, 0.0)
+        excess = (approach - pr.approach_threshold_mps) * pr.predict_s
+        shift = np.clip(excess, 0.0, pr.predict_max_m)
+        d_eff = np.maximum(d - shift, 0.05)
+        keep = d_eff <= pr.influence_range_m
+        return np.asarray(p + u[keep] * d_eff[keep, None], dtype=np.float64)
+
     def field_target(self, p: Points, target: Points) -> Points:
         """The point the field is built around: the sub-goal itself (classic APF)."""
         return target
@@ -213,12 +254,12 @@ class PotentialFieldController:
     def _brake(self, pose: Pose2D, cmd: Velocity, obstacles: Points) -> Velocity:
         """Cap the forward speed by the stopping distance to the corridor ahead."""
         pr = self.params
-        if cmd.vx <= 0.0 or obstacles.shape[0] == 0:
+        if cmd.vx == 0.0 or obstacles.shape[0] == 0:
             return cmd
         c, s = math.cos(pose.yaw), math.sin(pose.yaw)
         rx = obstacles[:, 0] - pose.x
         ry = obstacles[:, 1] - pose.y
-        ahead = rx * c + ry * s
+        ahead = (rx * c + ry * s) * (1.0 if cmd.vx > 0.0 else -1.0)
         side = np.abs(ry * c - rx * s)
         w = pr.robot_radius_m + pr.brake_margin_m
         hit = (ahead > 0.0) & (side < w)
@@ -226,9 +267,10 @@ class PotentialFieldController:
             return cmd
         free = float(ahead[hit].min()) - pr.robot_radius_m - pr.brake_margin_m
         v_max = math.sqrt(2.0 * pr.brake_decel_mps2 * max(free, 0.0))
-        if cmd.vx <= v_max:
+        if abs(cmd.vx) <= v_max:
             return cmd
-        return Velocity(vx=v_max, vy=cmd.vy * (v_max / cmd.vx), wz=cmd.wz)
+        k = v_max / abs(cmd.vx)
+        return Velocity(vx=cmd.vx * k, vy=cmd.vy * k, wz=cmd.wz)
 
     # --- field -----------------------------------------------------------------------------
     def repulsion(self, p: Points, target: Points, obstacles: Points) -> Points:
@@ -261,7 +303,8 @@ class PotentialFieldController:
         wz = max(-pr.max_yaw_rate_rps, min(pr.max_yaw_rate_rps, pr.heading_gain * err))
         if pr.holonomic:
             return Velocity(vx=speed * math.cos(err), vy=speed * math.sin(err), wz=wz)
-        return Velocity(vx=speed * max(math.cos(err), 0.0), wz=wz)
+        along = math.cos(err)
+        return Velocity(vx=speed * (along if pr.reverse else max(along, 0.0)), wz=wz)
 
 
 register(

@@ -8,7 +8,10 @@ potential U_rep'. The manager advances from node i to node i+1 when
   planning covers it): a scan point lies within ``blocked_radius_m`` of it, or,
   with the node within ``node_block_check_m``, the line of sight to it ends on a
   surface less than ``node_block_depth_m`` before it (a blocked cell's faces are
-  0.5-0.71 cell from its centre), seen by at least two beams, or
+  0.5-0.71 cell from its centre), seen by at least two beams; and node i+1 is
+  visible from the robot ignoring the scan points within ``node_block_ignore_m``
+  of node i (the blocker's own): a moving disc on a node must not send the robot
+  straight at the next node through a static corner, or
 - node i+1 is visible (no scan point within ``clearance_m`` of the straight
   segment robot -> node i+1) and closer along the path: the robot is nearer to
   node i+1 than to node i, or its projection on segment i -> i+1 lies past node i.
@@ -80,6 +83,7 @@ class SubgoalParams(Params):
     node_block_check_m: float = Field(default=2.5, ge=0.0)
     node_block_depth_m: float = Field(default=0.8, ge=0.0)
     node_block_lateral_m: float = Field(default=0.1, gt=0.0)
+    node_block_ignore_m: float = Field(default=0.75, ge=0.0)
     follow_distance_m: float = Field(default=0.8, gt=0.0)
     follow_lookahead_m: float = Field(default=1.0, gt=0.0)
     follow_lost_m: float = Field(default=2.5, gt=0.0)
@@ -250,7 +254,9 @@ class SubgoalManager:
             cur = self._path[self.index]
             nxt = self._path[self.index + 1]
             d_cur = math.hypot(cur[0] - p[0], cur[1] - p[1])
-            if d_cur <= sp.switch_radius_m or self._blocked(p, cur, obstacles):
+            if d_cur <= sp.switch_radius_m or (
+                self._blocked(p, cur, obstacles) and self._bypass_clear(p, cur, nxt, obstacles)
+            ):
                 self._next(p)
                 continue
             if not sp.skip_visible:
@@ -261,6 +267,14 @@ class SubgoalManager:
                 self._next(p)
                 continue
             return
+
+    def _bypass_clear(self, p: Points, cur: Points, nxt: Points, obstacles: Points) -> bool:
+        """Node nxt visible from p, ignoring the points around the blocked node cur."""
+        if obstacles.shape[0] == 0:
+            return True
+        rel = obstacles - cur
+        far = obstacles[rel[:, 0] ** 2 + rel[:, 1] ** 2 > self.params.node_block_ignore_m**2]
+        return segment_clear(p, nxt, far, self.params.clearance_m)
 
     def _next(self, p: Points) -> None:
         """Adopt the next node; its look-ahead segment starts at the robot."""
