@@ -1,0 +1,314 @@
+"""The recorder: in-memory bus for the rules, a real process on loopback Zenoh for signals."""
+
+from __future__ import annotations
+
+import json
+import os
+import queue
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from stack.messages import antfield as af
+from stack.messages import foxglove as fg
+from stack.messages.topics import encode, json_schema_bytes
+from stack.nodes.recorder import (
+    READY_PREFIX,
+    VERSION_METADATA,
+    Recorder,
+    RecorderParams,
+    open_recorder,
+    stamp_of_payload,
+)
+from stack.recording import inspect, iter_messages, read_stats
+from stack.recording.writer import McapRecorder
+from stack.transport.bus import RawSample
+from stack.transport.config import TransportConfig
+from stack.transport.memory import InMemoryBus
+from stack.transport.zenoh_bus import ZenohBus
+
+ROOT = Path(__file__).resolve().parents[2]
+WALL = 1_700_000_000_000_000_000
+
+
+def _scan(i: int) -> fg.LaserScan:
+    return fg.LaserScan(timestamp=fg.Time.from_ns(WALL + i), frame_id="map", pose=fg.Pose(),
+                        start_angle=-1.0, end_angle=1.0, ranges=(1.0 + i, 2.0, float("inf")))
+
+
+# --- in-memory bus ---------------------------------------------------------------------------
+
+
+def test_payloads_stamps_schemas_and_invalid_counts(tmp_path: Path) -> None:
+    scenario = tmp_path / "scenario.yaml"
+    scenario.write_text("name: test\n")
+    bus = InMemoryBus("robot")
+    params = RecorderParams(path=str(tmp_path / "{name}.mcap"), scenario=str(scenario),
+                            status_period_s=10.0)
+    rec = open_recorder(bus, params, name="rec", argv=["--x"])
+    rec.start()
+    bus.publish("scan", _scan(1))
+    bus.publish("cmd_vel", af.VelocityCommand(stamp_ns=5, vx=0.25))  # simulated time
+    bus.publish_raw(bus.key("odom"), b"{not json", "application/json;antfield.Odometry")
+    bus.publish_raw("antfield/robot/custom", b'{"stamp_ns": 7}', "application/json")
+    report = rec.stop()
+    path = tmp_path / "rec.mcap"
+    assert report.paths == [path] and inspect(path).complete
+    got = {m.topic: m for m in iter_messages(path)}
+    assert got["antfield/robot/scan"].data == encode(_scan(1))
+    assert got["antfield/robot/scan"].publish_time_ns == WALL + 1
+    assert got["antfield/robot/scan"].schema_name == "foxglove.LaserScan"
+    cmd = got["antfield/robot/cmd_vel"]
+    assert cmd.schema_name == "antfield.VelocityCommand"
+    assert cmd.publish_time_ns >= rec.writer.wall_start_ns  # sim stamp moved to wall clock
+    assert got["antfield/robot/custom"].schema_name == ""
+    assert "antfield/robot/odom" not in got
+    assert report.stats["antfield/robot/odom"].invalid == 1
+    assert read_stats(path)["antfield/robot/odom"]["invalid"] == 1
+    info = inspect(path)
+    meta = dict(info.metadata)
+    assert meta[VERSION_METADATA]["antfield_version"] and meta[VERSION_METADATA]["git_revision"]
+    assert [a.name for a in info.attachments] == ["scenario/scenario.yaml"]
+    schemas = {t.topic: t for t in info.topics}
+    assert schemas["antfield/robot/scan"].schema_encoding == "jsonschema"
+    bus.close()
+
+
+def test_schema_bytes_are_the_registry_ones(tmp_path: Path) -> None:
+    from mcap.reader import make_reader
+
+    bus = InMemoryBus("r")
+    rec = open_recorder(bus, RecorderParams(path=str(tmp_path / "s.mcap")))
+    rec.start()
+    bus.publish("scan", _scan(0))
+    rec.stop()
+    with (tmp_path / "s.mcap").open("rb") as f:
+        schemas = {s.name: s.data for s in make_reader(f).get_summary().schemas.values()}
+    assert schemas["foxglove.LaserScan"] == json_schema_bytes("scan")
+    bus.close()
+
+
+def test_a_full_queue_drops_and_counts_per_topic(tmp_path: Path) -> None:
+    bus = InMemoryBus("r")
+    writer = McapRecorder(tmp_path / "q.mcap")
+    rec = Recorder(bus, writer, queue_size=3)
+    for i in range(5):  # before start: nothing drains the queue
+        rec._on_raw(RawSample("antfield/r/scan", encode(_scan(i)),
+                              "application/json;foxglove.LaserScan", None, WALL + i))
+    rec._on_raw(RawSample("antfield/r/goal", b"{}", "application/json;antfield.Goal", None, WALL))
+    rec.start()
+    report = rec.stop()
+    assert report.stats["antfield/r/scan"].written == 3
+    assert report.stats["antfield/r/scan"].dropped == 2
+    assert report.stats["antfield/r/goal"].dropped == 1
+    assert read_stats(tmp_path / "q.mcap")["antfield/r/scan"]["dropped"] == 2
+    bus.close()
+
+
+def test_split_files_start_with_the_latched_map(tmp_path: Path) -> None:
+    bus = InMemoryBus("r")
+    rec = open_recorder(bus, RecorderParams(path=str(tmp_path / "s.mcap"), max_size_mb=0.002,
+                                            chunk_size_kb=1))
+    rec.start()
+    grid = fg.Grid(timestamp=fg.Time.from_ns(WALL), frame_id="map", pose=fg.Pose(),
+                   column_count=2, cell_size=fg.Vector2(x=1.0, y=1.0), row_stride=2,
+                   cell_stride=1, fields=(fg.PackedElementField(name="occ", offset=0,
+                                                                type=fg.NumericType.UINT8),),
+                   data=b"\x00\x64\x00\x00")
+    bus.publish("map", grid)
+    for i in range(60):
+        bus.publish("scan", _scan(i))
+    report = rec.stop()
+    assert len(report.paths) >= 3
+    for p in report.paths:
+        first = next(iter_messages(p))
+        assert first.topic == "antfield/r/map" and first.data == encode(grid)
+    merged = list(iter_messages(report.paths))
+    assert sum(m.topic == "antfield/r/map" for m in merged) == 1
+    assert sum(m.topic == "antfield/r/scan" for m in merged) == 60
+    bus.close()
+
+
+def test_stamp_is_read_without_decoding() -> None:
+    assert stamp_of_payload(b'{"stamp_ns":42,"frame_id":"map"}') == 42
+    assert stamp_of_payload(encode(_scan(3))) == WALL + 3
+    assert stamp_of_payload(b"garbage") is None
+
+
+# --- the process on loopback Zenoh -------------------------------------------------------------
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port: int = s.getsockname()[1]
+        return port
+
+
+class RecorderProcess:
+    """``python -m stack.nodes.recorder`` listening on its own loopback port."""
+
+    def __init__(self, out: Path, *extra: str, timeout: float = 20.0) -> None:
+        self.port = free_port()
+        self.endpoint = f"tcp/127.0.0.1:{self.port}"
+        self.out = out
+        argv = [sys.executable, "-m", "stack.nodes.recorder", "-o", str(out), "--name", "rec",
+                "--listen", self.endpoint, "--cfg", "connect/endpoints:[]",
+                "--status-period", "0.05", "--exclude", "antfield/default/node/status", *extra]
+        self.proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE,
+                                     stderr=subprocess.PIPE, text=True)
+        self.lines: queue.Queue[str] = queue.Queue()
+        threading.Thread(target=self._read, daemon=True).start()
+        self.ready = self.next_line(timeout)
+        assert self.ready.startswith(READY_PREFIX), self.ready
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            self.lines.put(line.rstrip("\n"))
+
+    def next_line(self, timeout: float) -> str:
+        try:
+            return self.lines.get(timeout=timeout)
+        except queue.Empty as empty:
+            self.proc.kill()
+            err = self.proc.stderr.read() if self.proc.stderr else ""
+            raise AssertionError(
+                f"no line from the recorder in {timeout} s; stderr: {err}"
+            ) from empty
+
+    def bus(self, namespace: str) -> ZenohBus:
+        return ZenohBus(TransportConfig(connect=(self.endpoint,), listen=()), namespace)
+
+    def stop(self, sig: int = signal.SIGINT, timeout: float = 20.0) -> int:
+        os.kill(self.proc.pid, sig)
+        return self.proc.wait(timeout)
+
+    def rest(self, timeout: float = 5.0) -> list[str]:
+        out = []
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            try:
+                out.append(self.lines.get(timeout=0.1))
+            except queue.Empty:
+                if self.proc.poll() is not None and self.lines.empty():
+                    break
+        return out
+
+
+class StatusWatch:
+    """The recorder's node/status counters, seen from a peer."""
+
+    def __init__(self, bus: ZenohBus) -> None:
+        self.sub = bus.subscribe_raw("antfield/default/node/status")
+
+    def wait(self, key: str, n: int, timeout: float = 20.0) -> dict[str, int]:
+        deadline = time.monotonic() + timeout
+        last: dict[str, int] = {}
+        while time.monotonic() < deadline:
+            raw = self.sub.get(timeout=0.2)
+            if raw is None:
+                continue
+            last = json.loads(raw.payload)["counters"]
+            if last.get(f"written:{key}", 0) >= n:
+                return last
+        raise AssertionError(f"recorder did not write {n} on {key} in {timeout} s: {last}")
+
+
+def warm_up(bus: ZenohBus, status: StatusWatch, timeout: float = 20.0) -> None:
+    """Publish on antfield/warmup/log until the recorder has written one: the link is up
+    both ways (Zenoh reports a match a few ms before a new link delivers)."""
+    deadline = time.monotonic() + timeout
+    log = fg.Log(timestamp=fg.Time.from_ns(WALL), level=fg.LogLevel.INFO, message="w", name="t")
+    while time.monotonic() < deadline:
+        bus.publish_raw("antfield/warmup/log", encode(log), "application/json;foxglove.Log")
+        try:
+            status.wait("antfield/warmup/log", 1, timeout=0.3)
+            return
+        except AssertionError:
+            continue
+    raise AssertionError("the recorder never received the warm-up messages")
+
+
+def publish_traffic(bus: ZenohBus, status: StatusWatch, n: int) -> dict[str, list[bytes]]:
+    """Seeded messages on scan, odom, cmd_vel, in chunks the recorder confirms."""
+    sent: dict[str, list[bytes]] = {}
+    for chunk in range(n // 20):
+        for j in range(20):
+            i = chunk * 20 + j
+            topic, msg = [
+                ("scan", _scan(i)),
+                ("odom", af.Odometry(stamp_ns=WALL + i, pose=af.Pose2DMsg(x=i * 0.1, y=1.0))),
+                ("cmd_vel", af.VelocityCommand(stamp_ns=WALL + i, vx=i / 7)),
+            ][i % 3]
+            bus.publish(topic, msg)
+            sent.setdefault(bus.key(topic), []).append(encode(msg))
+        status.wait(bus.key("cmd_vel"), len(sent[bus.key("cmd_vel")]))
+        status.wait(bus.key("scan"), len(sent[bus.key("scan")]))
+        status.wait(bus.key("odom"), len(sent[bus.key("odom")]))
+    return sent
+
+
+@pytest.fixture
+def recorder_bus(tmp_path: Path) -> Iterator[tuple[RecorderProcess, ZenohBus, StatusWatch]]:
+    rec = RecorderProcess(tmp_path / "live.mcap")
+    bus = rec.bus("robot")
+    status = StatusWatch(bus)
+    try:
+        warm_up(bus, status)
+        yield rec, bus, status
+    finally:
+        bus.close()
+        if rec.proc.poll() is None:
+            rec.proc.kill()
+            rec.proc.wait(10)
+
+
+def test_sigint_closes_a_complete_file_with_every_payload(
+    recorder_bus: tuple[RecorderProcess, ZenohBus, StatusWatch],
+) -> None:
+    rec, bus, status = recorder_bus
+    sent = publish_traffic(bus, status, 120)
+    assert rec.stop(signal.SIGINT) == 0
+    tail = rec.rest()
+    assert any(line.startswith("recorded ") and "dropped 0" in line for line in tail), tail
+    info = inspect(rec.out)
+    assert info.complete, info.problem
+    got: dict[str, list[bytes]] = {}
+    for m in iter_messages(rec.out):
+        got.setdefault(m.topic, []).append(m.data)
+    for key, payloads in sent.items():
+        assert got[key] == payloads  # byte-identical, same order per topic
+
+
+def test_sigkill_leaves_a_file_info_refuses_and_recover_repairs(
+    recorder_bus: tuple[RecorderProcess, ZenohBus, StatusWatch],
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    from tools.cli import main
+
+    rec, bus, status = recorder_bus
+    sent = publish_traffic(bus, status, 60)
+    deadline = time.monotonic() + 10
+    while inspect(rec.out).message_count < 60 and time.monotonic() < deadline:
+        threading.Event().wait(0.05)  # the writer flushes at least every 0.5 s
+    assert rec.stop(signal.SIGKILL) == -signal.SIGKILL
+    capsys.readouterr()
+    assert main(["info", str(rec.out)]) == 2
+    captured = capsys.readouterr()
+    assert "NEEDS RECOVERY" in captured.out
+    err = captured.err.strip()
+    assert len(err.splitlines()) == 1 and "antfield recover" in err and "Traceback" not in err
+    fixed = tmp_path / "fixed.mcap"
+    assert main(["recover", str(rec.out), "-o", str(fixed)]) == 0
+    assert main(["info", str(fixed)]) == 0
+    got = [m.data for m in iter_messages(fixed, topics=[bus.key("scan")])]
+    assert got == sent[bus.key("scan")]
