@@ -222,15 +222,17 @@ class StatusWatch:
         raise AssertionError(f"recorder did not write {n} on {key} in {timeout} s: {last}")
 
 
-def warm_up(bus: ZenohBus, status: StatusWatch, timeout: float = 20.0) -> None:
-    """Publish on antfield/warmup/log until the recorder has written one: the link is up
+def warm_up(
+    bus: ZenohBus, status: StatusWatch, key: str = "antfield/warmup/log", timeout: float = 20.0
+) -> None:
+    """Publish a log on ``key`` until the recorder has written one: the link is up
     both ways (Zenoh reports a match a few ms before a new link delivers)."""
     deadline = time.monotonic() + timeout
     log = fg.Log(timestamp=fg.Time.from_ns(WALL), level=fg.LogLevel.INFO, message="w", name="t")
     while time.monotonic() < deadline:
-        bus.publish_raw("antfield/warmup/log", encode(log), "application/json;foxglove.Log")
+        bus.publish_raw(key, encode(log), "application/json;foxglove.Log")
         try:
-            status.wait("antfield/warmup/log", 1, timeout=0.3)
+            status.wait(key, 1, timeout=0.3)
             return
         except AssertionError:
             continue
