@@ -62,7 +62,7 @@ def random_map(
     probe = GridMap(np.zeros((rows, cols), dtype=bool), cell_m)
     probe.require_in_bounds(start, "start")
     probe.require_in_bounds(goal, "goal")
-    if start == goal and k > n - 1 or k > n - 2:
+    if (start == goal and k > n - 1) or k > n - 2:
         raise ConfigError(f"density {density} leaves no room for start and goal")
     keep = {start[0] * cols + start[1], goal[0] * cols + goal[1]}
     candidates = np.array([i for i in range(n) if i not in keep], dtype=np.int64)

@@ -30,9 +30,9 @@ import numpy.typing as npt
 
 from stack.errors import NoPathFound
 from stack.nav.grid import Cell, CornerRule, GridMap
-from stack.nav.segment import segment_free_kernel
 from stack.nav.interfaces import CancelToken, PlanResult, check_cancel, make_result
 from stack.nav.path_opt import OptimiseMethod, optimise_nodes
+from stack.nav.segment import segment_free_kernel
 
 SQRT2 = math.sqrt(2.0)
 SQRT5 = math.sqrt(5.0)
