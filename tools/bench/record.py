@@ -1,0 +1,299 @@
+"""``antfield bench record``: recorder throughput and loss, and replay timing, on loopback Zenoh.
+
+Three phases in one run, each against its own fresh processes on ``tcp/127.0.0.1``:
+
+1. baseline: a bare Zenoh subscriber process that only counts, fed by the same paced
+   publisher (what the bus itself delivers on this machine);
+2. recorder: ``python -m stack.nodes.recorder`` fed the same way; its file is counted and its
+   own drop report read;
+3. replay: a recording of 1 KiB messages at 500 Hz played at rate 1 by the replay player;
+   its timing error (publish time - due time) p50/p99/max.
+
+Messages are 1 KiB ``foxglove.Log`` payloads on ``antfield/bench/log`` (validated by the
+recorder), published at ``--rate`` msg/s for ``--seconds`` s in 1 ms batches.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import queue
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[2]
+KEY = "antfield/bench/log"
+ENCODING = "application/json;foxglove.Log"
+
+_BASELINE = r"""
+import os, sys, zenoh
+port = sys.argv[1]
+c = zenoh.Config()
+for k, v in [("scouting/multicast/enabled", "false"), ("scouting/delay", "0"),
+             ("mode", '"peer"'), ("listen/endpoints", f'["tcp/127.0.0.1:{port}"]'),
+             ("connect/endpoints", "[]")]:
+    c.insert_json5(k, v)
+s = zenoh.open(c)
+n = [0]
+def cb(sample):
+    sample.payload.to_bytes()
+    n[0] += 1
+sub = s.declare_subscriber("antfield/**", cb)
+ack = s.declare_publisher("antfield/bench_ack/count")
+print("ready", flush=True)
+for line in sys.stdin:
+    if line.strip() == "count":
+        print(n[0], flush=True)
+    else:
+        break
+os._exit(0)
+"""
+
+
+def register(sub: Any) -> None:
+    p: argparse.ArgumentParser = sub.add_parser(
+        "record",
+        help="recorder throughput and loss beside a raw Zenoh subscriber; replay timing",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--seconds", type=float, default=30.0, help="seconds per phase (default 30)")
+    p.add_argument("--rate", type=int, default=20_000, help="messages per second (default 20000)")
+    p.add_argument("--size", type=int, default=1024, help="payload bytes (default 1024)")
+    p.add_argument("--replay-seconds", type=float, default=5.0, help="replay phase length")
+    p.add_argument("--json", action="store_true", help="one JSON object")
+    p.set_defaults(func=run)
+
+
+def _port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port: int = s.getsockname()[1]
+        return port
+
+
+def _payload(size: int, i: int) -> bytes:
+    from stack.messages import foxglove as fg
+    from stack.messages.topics import encode
+
+    base = encode(fg.Log(timestamp=fg.Time.from_ns(time.time_ns()), level=fg.LogLevel.INFO,
+                         message="", name=f"bench{i % 10}"))
+    pad = max(0, size - len(base))
+    return encode(fg.Log(timestamp=fg.Time.from_ns(time.time_ns()), level=fg.LogLevel.INFO,
+                         message="x" * pad, name=f"bench{i % 10}"))
+
+
+def _publish(bus: Any, rate: int, seconds: float, payloads: list[bytes]) -> tuple[int, float]:
+    """Publish at ``rate`` msg/s in 1 ms batches; returns (count, achieved msg/s)."""
+    batch = max(1, rate // 1000)
+    total = int(rate * seconds)
+    sent = 0
+    wait = threading.Event()
+    t0 = time.perf_counter()
+    while sent < total:
+        for _ in range(min(batch, total - sent)):
+            bus.publish_raw(KEY, payloads[sent % len(payloads)], ENCODING)
+            sent += 1
+        ahead = t0 + sent / rate - time.perf_counter()
+        if ahead > 0:
+            wait.wait(ahead)
+    elapsed = time.perf_counter() - t0
+    return sent, sent / elapsed
+
+
+def _lines(proc: subprocess.Popen[str]) -> queue.Queue[str]:
+    q: queue.Queue[str] = queue.Queue()
+
+    def read() -> None:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            q.put(line.rstrip("\n"))
+
+    threading.Thread(target=read, daemon=True).start()
+    return q
+
+
+def _bus(port: int) -> Any:
+    from stack.transport.config import TransportConfig
+    from stack.transport.zenoh_bus import ZenohBus
+
+    return ZenohBus(TransportConfig(connect=(f"tcp/127.0.0.1:{port}",), listen=()), "bench")
+
+
+def _settle(bus: Any, probe: Any, timeout: float = 10.0) -> None:
+    """Publish probes until the far side confirms one (Zenoh reports a match a few ms before
+    a new link delivers)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        bus.publish_raw("antfield/bench_probe/log", _payload(64, 0), ENCODING)
+        if probe(0.2):
+            return
+    raise RuntimeError("the subscriber never confirmed the probe messages")
+
+
+def baseline(rate: int, seconds: float, payloads: list[bytes]) -> dict[str, Any]:
+    port = _port()
+    proc = subprocess.Popen([sys.executable, "-c", _BASELINE, str(port)], cwd=ROOT,
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    lines = _lines(proc)
+    try:
+        assert lines.get(timeout=20) == "ready"
+        with _bus(port) as bus:
+            assert proc.stdin is not None
+
+            def count(timeout: float) -> int:
+                assert proc.stdin is not None
+                proc.stdin.write("count\n")
+                proc.stdin.flush()
+                return int(lines.get(timeout=max(timeout, 5.0)))
+
+            _settle(bus, lambda t: count(t) > 0)
+            before = count(5)
+            sent, achieved = _publish(bus, rate, seconds, payloads)
+            deadline = time.monotonic() + 10
+            got = count(5) - before
+            while got < sent and time.monotonic() < deadline:
+                threading.Event().wait(0.1)
+                got = count(5) - before
+        return {"sent": sent, "received": got, "lost": sent - got, "publish_rate": achieved}
+    finally:
+        if proc.stdin is not None:
+            try:
+                proc.stdin.write("quit\n")
+                proc.stdin.flush()
+            except OSError:
+                pass
+        try:
+            proc.wait(5)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+
+
+def recorder(rate: int, seconds: float, payloads: list[bytes], out: Path) -> dict[str, Any]:
+    port = _port()
+    argv = [sys.executable, "-m", "stack.nodes.recorder", "-o", str(out), "--overwrite",
+            "--listen", f"tcp/127.0.0.1:{port}", "--cfg", "connect/endpoints:[]",
+            "--status-period", "0.2", "--exclude", "antfield/default/node/status", "--json"]
+    proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, text=True)
+    lines = _lines(proc)
+    try:
+        ready = lines.get(timeout=20)
+        if not ready.startswith("antfield-recorder ready"):
+            raise RuntimeError(f"recorder did not start: {ready}")
+        with _bus(port) as bus:
+            status = bus.subscribe_raw("antfield/default/node/status")
+
+            def written(key: str, timeout: float) -> int:
+                raw = status.get(timeout=timeout)
+                last = 0
+                while raw is not None:
+                    last = json.loads(raw.payload)["counters"].get(f"written:{key}", 0)
+                    raw = status.poll()
+                return last
+
+            _settle(bus, lambda t: written("antfield/bench_probe/log", t) > 0)
+            t0 = time.perf_counter()
+            sent, achieved = _publish(bus, rate, seconds, payloads)
+            deadline = time.monotonic() + 20
+            while written(KEY, 0.5) < sent and time.monotonic() < deadline:
+                pass
+            drain_s = time.perf_counter() - t0 - seconds
+        os.kill(proc.pid, signal.SIGINT)
+        proc.wait(60)
+        report: dict[str, Any] = {}
+        while not lines.empty():
+            line = lines.get()
+            if line.startswith("{"):
+                report = json.loads(line)
+        topic = report.get("topics", {}).get(KEY, {})
+        from stack.recording import inspect
+
+        info = inspect(out)
+        in_file = next((t.message_count for t in info.topics if t.topic == KEY), 0)
+        return {"sent": sent, "written": topic.get("written", 0), "in_file": in_file,
+                "dropped": topic.get("dropped", 0), "invalid": topic.get("invalid", 0),
+                "bus_dropped": report.get("bus_dropped", 0), "publish_rate": achieved,
+                "file_complete": info.complete, "file_bytes": info.size_bytes,
+                "drain_after_s": max(0.0, drain_s)}
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(10)
+
+
+def replay_timing(seconds: float, size: int, tmp: Path) -> dict[str, Any]:
+    from stack.recording.replay import Player, ReplayOptions, plan_replay
+    from stack.recording.writer import McapRecorder
+
+    path = tmp / "replay.mcap"
+    payload = _payload(size, 0)
+    t0 = time.time_ns()
+    with McapRecorder(path, overwrite=True) as rec:
+        for i in range(int(seconds * 500)):
+            t = t0 + i * 2_000_000 + (i * 7919 % 500_000)  # 500 Hz with deterministic jitter
+            rec.write_message(KEY, "foxglove.Log", b"", "json", payload, t, t)
+    port = _port()
+    proc = subprocess.Popen([sys.executable, "-c", _BASELINE, str(port)], cwd=ROOT,
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    lines = _lines(proc)
+    try:
+        assert lines.get(timeout=20) == "ready"
+        with _bus(port) as bus:
+            _, items = plan_replay([path], ReplayOptions(rate=1.0))
+            stats = Player(bus.publish_raw).run(items)
+    finally:
+        if proc.stdin is not None:
+            try:
+                proc.stdin.write("quit\n")
+                proc.stdin.flush()
+            except OSError:
+                pass
+        try:
+            proc.wait(5)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+    d = stats.as_dict()
+    err = d["timing_error_us"]
+    assert isinstance(err, dict)
+    return {"messages": stats.published, **{f"{k}_us": v for k, v in err.items()}}
+
+
+def run(args: argparse.Namespace) -> int:
+    payloads = [_payload(args.size, i) for i in range(16)]
+    with tempfile.TemporaryDirectory(prefix="antfield-bench-") as tmp:
+        rep = replay_timing(args.replay_seconds, args.size, Path(tmp))  # first: the quietest
+        base = baseline(args.rate, args.seconds, payloads)
+        rec = recorder(args.rate, args.seconds, payloads, Path(tmp) / "bench.mcap")
+    zero_loss = rec["in_file"] == rec["sent"] and rec["dropped"] == 0 and rec["bus_dropped"] == 0
+    met_rate = rec["publish_rate"] >= 0.95 * args.rate  # the publisher shares the cores
+    met_timing = rep["p99_us"] < 2000.0
+    result = {
+        "rate": args.rate, "seconds": args.seconds, "size": len(payloads[0]),
+        "baseline": base, "recorder": rec, "replay": rep,
+        "met": {"zero_loss": zero_loss, "rate": met_rate, "replay_p99_under_2ms": met_timing},
+    }
+    if args.json:
+        print(json.dumps(result, separators=(",", ":")))
+    else:
+        print(f"{args.rate} msg/s x {len(payloads[0])} B for {args.seconds:g} s")
+        print(f"  baseline (raw zenoh subscriber): sent {base['sent']}, received "
+              f"{base['received']}, lost {base['lost']}, publish rate {base['publish_rate']:.0f}/s")
+        print(f"  recorder: sent {rec['sent']}, in file {rec['in_file']}, dropped {rec['dropped']}"
+              f" (+{rec['bus_dropped']} bus queue), invalid {rec['invalid']}, publish rate "
+              f"{rec['publish_rate']:.0f}/s, drained {rec['drain_after_s']:.2f} s after the "
+              f"last message, file complete {rec['file_complete']}, "
+              f"{rec['file_bytes'] / 1e6:.1f} MB")
+        print(f"  replay at rate 1: {rep['messages']} msgs, timing error p50 {rep['p50_us']:.0f} "
+              f"us, p99 {rep['p99_us']:.0f} us, max {rep['max_us']:.0f} us")
+        print(f"  zero loss: {'met' if zero_loss else 'MISSED'}; rate: "
+              f"{'met' if met_rate else 'MISSED'}; replay p99 < 2 ms: "
+              f"{'met' if met_timing else 'MISSED'}")
+    return 0 if zero_loss and met_rate and met_timing else 1
