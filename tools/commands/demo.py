@@ -1,7 +1,9 @@
 """``antfield demo``: the main demonstration (``make demo``).
 
-Plans map1 and map2 with IACO, ACO and A*, prints the comparison and writes a picture.
-Once the process graph exists this runs ``scenarios/launch/demo.yaml`` instead.
+Runs the process graph of ``scenarios/launch/demo.yaml`` (sensor simulator, rover,
+IACO planner, IAPF controller as separate processes on Zenoh) on map1 with moving
+obstacles at a real-time factor of 4, then prints the summary and writes a picture.
+``--plan-only`` plans map1 and map2 with IACO, ACO and A* instead, in one process.
 """
 
 from __future__ import annotations
@@ -18,15 +20,27 @@ def register(sub: Any) -> None:
     p: argparse.ArgumentParser = sub.add_parser(
         "demo",
         help="run the main demo (what `make demo` runs)",
-        description="Plan map1 and map2 with IACO, ACO and A*, print lengths, turning points and "
-        "times, and write out/demo/plans.png.",
+        description="Launch the demo process graph (scenarios/launch/demo.yaml) until the rover "
+        "reaches the goal; print the summary and write out/demo/run.png. With --plan-only, plan "
+        "map1 and map2 with IACO, ACO and A* and write out/demo/plans.png.",
     )
+    p.add_argument("--plan-only", action="store_true", help="only the planning comparison")
+    p.add_argument("--launch", default="scenarios/launch/demo.yaml", help="launch file to run")
     p.add_argument("--out", type=Path, default=Path("out/demo"), help="output folder")
-    p.add_argument("--seed", type=int, default=1, help="seed of the ant planners (default 1)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the planners and world (default 0)")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    if not args.plan_only:
+        from tools.cli import main
+
+        return main(["launch", args.launch, f"seed:={args.seed}", "--out", str(args.out),
+                     "--timeout", "120"])
+    return plan_demo(args)
+
+
+def plan_demo(args: argparse.Namespace) -> int:
     from tools.plotting import save_maps_png
 
     args.out.mkdir(parents=True, exist_ok=True)

@@ -118,7 +118,7 @@ class RunMonitor:
 
     def _on_path(self, sample: Any) -> None:
         msg = sample.msg
-        self.path = [(p.x, p.y) for p in msg.poses] if hasattr(msg, "poses") else []
+        self.path = [(p.x, p.y) for p in msg.points]
 
     def _count_collision(self) -> None:
         self.collisions += 1
@@ -250,24 +250,34 @@ def _fmt(v: float | None) -> str:
 
 
 def _draw_run(launch: ResolvedLaunch, monitor: RunMonitor, png: Path) -> None:
-    """Map (from the sensor simulator's scenario, when there is one), path and track."""
+    """Map, global path, driven track and the moving obstacles' tracks, from the sensor
+    simulator's scenario when the graph has one."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import numpy as np
 
+    from robot_sim.world import World
+    from stack.maps.loader import load_map
     from tools.plotting import draw_grid
 
     fig, ax = plt.subplots(figsize=(7, 7))
-    scenario = next((n.params.get("scenario") for n in launch.spec.nodes
-                     if n.type == "sensor_sim"), None)
+    sim = next((n for n in launch.spec.nodes if n.type == "sensor_sim"), None)
+    scenario = sim.params.get("scenario") if sim else None
     if scenario:
-        try:
-            from stack.maps.loader import load_map
-
-            draw_grid(ax, load_map(scenario).grid)
-        except Exception:  # the picture is a courtesy; a missing map must not fail the run
-            pass
+        loaded = load_map(scenario)
+        draw_grid(ax, loaded.grid)
+        spec = loaded.scenario.spec if loaded.scenario else None
+        if spec is not None and getattr(spec, "world", None) is not None:
+            seed = int(sim.params.get("seed", 0)) if sim else 0
+            world = World(loaded.grid, spec.world.to_world_spec(seed))
+            t_end = monitor.status.elapsed_s if monitor.status else 0.0
+            times = np.linspace(0.0, max(t_end, 1.0), 200)
+            tracks = np.stack([world.obstacles_at(float(t)) for t in times])
+            for k in range(tracks.shape[1]):
+                ax.plot(tracks[:, k, 0], tracks[:, k, 1], ":", color="#9467bd", linewidth=1,
+                        label="moving obstacles" if k == 0 else None)
     if monitor.path:
         xs, ys = zip(*monitor.path, strict=True)
         ax.plot(xs, ys, "--o", color="#1f77b4", markersize=3, label="global path")
@@ -278,7 +288,8 @@ def _draw_run(launch: ResolvedLaunch, monitor: RunMonitor, png: Path) -> None:
     ax.set_aspect("equal")
     ax.legend(loc="upper left", fontsize=8)
     s = monitor.status
-    ax.set_title(f"{launch.spec.name}: {s.outcome if s else 'no status'}")
+    ax.set_title(f"{launch.spec.name}: {s.outcome if s else 'no status'}"
+                 + (f" ({s.reason})" if s and s.reason else ""))
     fig.tight_layout()
     fig.savefig(png, dpi=110)
     plt.close(fig)

@@ -1,0 +1,31 @@
+# The main demo (`make demo`): sensor simulator, direct-mode rover, IACO planner and
+# IAPF controller, each its own process on Zenoh, on map1 with five moving obstacles,
+# at a real-time factor of 4 until the goal is reached. The recording issue adds the
+# recorder through the record: section; demo_mavlink.yaml swaps the rover for MAVLink.
+name: demo
+description: "map1 with moving obstacles, IACO + IAPF, direct-mode rover"
+args:
+  scenario: {default: scenarios/dynamic.yaml, description: scenario to drive in}
+  speed: {default: 4, description: real-time factor of the simulation clock}
+  planner: {default: iaco, description: global planner by name}
+  controller: {default: iapf, description: local planner by name}
+  seed: {default: 0, description: seed of the planner and the world}
+namespace: demo
+use_sim_time: true
+speed: $(arg speed)
+nodes:
+  - name: sensor_sim
+    type: sensor_sim
+    params: {scenario: $(arg scenario), seed: $(arg seed)}
+    required: true
+  - name: rover
+    type: rover
+    params: {scenario: $(arg scenario)}
+    required: true
+  - name: planner
+    type: planner
+    params: {planner: $(arg planner), scenario: $(arg scenario), seed: $(arg seed)}
+  - name: controller
+    type: controller
+    params: {controller: $(arg controller), scenario: $(arg scenario)}
+    respawn: {policy: on-failure, max_restarts: 3, delay_s: 0.2}
