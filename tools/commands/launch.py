@@ -118,13 +118,13 @@ class RunMonitor:
 
     def _on_path(self, sample: Any) -> None:
         msg = sample.msg
-        self.path = [(p.x, p.y) for p in msg.points]
+        self.path = [(float(x), float(y)) for x, y in msg.points]
 
     def _count_collision(self) -> None:
         self.collisions += 1
 
     def _on_clearance(self, sample: Any) -> None:
-        c = float(getattr(sample.msg, "min_clearance_m", getattr(sample.msg, "clearance_m", 0.0)))
+        c = float(sample.msg.min_clearance_m)
         self.min_clearance = c if self.min_clearance is None else min(self.min_clearance, c)
 
     def driven_length(self) -> float:
