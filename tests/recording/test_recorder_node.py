@@ -90,7 +90,9 @@ def test_schema_bytes_are_the_registry_ones(tmp_path: Path) -> None:
     bus.publish("scan", _scan(0))
     rec.stop()
     with (tmp_path / "s.mcap").open("rb") as f:
-        schemas = {s.name: s.data for s in make_reader(f).get_summary().schemas.values()}
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    schemas = {s.name: s.data for s in summary.schemas.values()}
     assert schemas["foxglove.LaserScan"] == json_schema_bytes("scan")
     bus.close()
 
