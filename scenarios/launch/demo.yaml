@@ -29,3 +29,5 @@ nodes:
     type: controller
     params: {controller: $(arg controller), scenario: $(arg scenario)}
     respawn: {policy: on-failure, max_restarts: 3, delay_s: 0.2}
+record:
+  path: runs/{name}-{time}.mcap

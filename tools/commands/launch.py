@@ -11,8 +11,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import signal
 import socket
+import subprocess
 import sys
 import threading
 import time
@@ -20,12 +22,14 @@ from collections import Counter
 from pathlib import Path
 from typing import Any
 
-from stack.errors import TransportError
+from stack.errors import ConfigError, TransportError
 from stack.launch.graph import plan_graph, process_specs
-from stack.launch.spec import ResolvedLaunch, load_launch, parse_overrides
+from stack.launch.spec import RecordSpec, ResolvedLaunch, load_launch, parse_overrides
 from stack.launch.supervisor import Event, Supervisor
 from stack.messages import antfield as af
+from stack.messages import foxglove as fg
 from stack.messages.topics import split_key
+from stack.nodes.recorder import READY_PREFIX
 from stack.transport.config import TransportConfig
 from stack.transport.zenoh_bus import ZenohBus
 
@@ -57,6 +61,9 @@ def register(sub: Any) -> None:
                    help="folder for the run summary (JSON) and picture")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     p.add_argument("--quiet", action="store_true", help="do not print node output")
+    p.add_argument("--record", metavar="MCAP",
+                   help="record every message to this file (overrides the file's record: path)")
+    p.add_argument("--no-record", action="store_true", help="ignore the file's record: section")
     p.set_defaults(func=run)
 
 
@@ -140,6 +147,60 @@ class RunMonitor:
                 f"driven {self.driven_length():6.2f} m")
 
 
+class RecorderProcess:
+    """The recorder, started before every other node and stopped after them, so the
+    first and the last messages of the graph are in the file."""
+
+    def __init__(self, launch: ResolvedLaunch, record: RecordSpec, transport: list[str],
+                 path: str | None) -> None:
+        params: dict[str, Any] = record.model_dump(mode="json")
+        if path:
+            params["path"] = path
+        params["path"] = str(params["path"]).replace("{name}", launch.spec.name)
+        params["launch_file"] = str(launch.source)
+        scenario = next((n.params.get("scenario") for n in launch.spec.nodes
+                         if n.type == "sensor_sim"), None)
+        if scenario:
+            params["scenario"] = str(scenario)
+        argv = [sys.executable, "-m", "stack.nodes.recorder", "--name", "recorder",
+                "--namespace", launch.spec.namespace,
+                "--params-json", json.dumps(params), *transport]
+        self.proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                                     stderr=subprocess.STDOUT, text=True, process_group=0)
+        self.path: str | None = None
+        self.lines: list[str] = []
+        self._ready = threading.Event()
+        self._reader = threading.Thread(target=self._pump, daemon=True)
+        self._reader.start()
+
+    def _pump(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            line = line.rstrip("\n")
+            self.lines.append(line)
+            if line.startswith(READY_PREFIX):
+                self.path = next((w[5:] for w in line.split() if w.startswith("path=")), None)
+                self._ready.set()
+
+    def wait_ready(self, timeout: float) -> None:
+        if not self._ready.wait(timeout):
+            self.stop(1.0)
+            tail = "; ".join(self.lines[-3:]) or "no output"
+            raise ConfigError(f"the recorder did not report ready within {timeout:g} s ({tail})")
+
+    def stop(self, timeout: float = 3.0) -> int | None:
+        """SIGINT (the recorder finishes its file), then SIGKILL after ``timeout``."""
+        if self.proc.poll() is None:
+            os.killpg(self.proc.pid, signal.SIGINT)
+            try:
+                self.proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+                self.proc.wait()
+        self._reader.join(timeout=1.0)
+        return self.proc.returncode
+
+
 def run(args: argparse.Namespace) -> int:
     launch = load_launch(args.file, parse_overrides(args.overrides))
     if args.show_args:
@@ -158,6 +219,18 @@ def run(args: argparse.Namespace) -> int:
     ns = launch.spec.namespace
     t_launch = time.monotonic()
     bus = ZenohBus(TransportConfig(listen=(hub,), connect=()), namespace=ns)
+    record = launch.spec.record
+    if args.record:
+        record = (record or RecordSpec()).model_copy(update={"enabled": True})
+    recorder: RecorderProcess | None = None
+    if record is not None and record.enabled and not args.no_record:
+        recorder = RecorderProcess(launch, record, transport, args.record)
+        try:
+            recorder.wait_ready(15.0)
+        except ConfigError:
+            bus.close()
+            raise
+        print(f"recording to {recorder.path}")
     monitor = RunMonitor(bus, ns)
     tty = sys.stdout.isatty()
 
@@ -165,12 +238,22 @@ def run(args: argparse.Namespace) -> int:
         bus.publish("launch/event", af.LaunchEvent(
             stamp_ns=time.time_ns(), event=EVENT_KIND[ev.kind], node=ev.node, pid=ev.pid,
             returncode=ev.returncode, detail=ev.detail))
+        text = f"{ev.node}: {ev.kind} {ev.detail}".rstrip()
+        level = fg.LogLevel.WARNING if ev.kind in ("exited", "gave_up", "killed") else (
+            fg.LogLevel.INFO)
+        bus.publish("log", fg.Log(timestamp=fg.Time.from_ns(time.time_ns()), level=level,
+                                  message=text, name="launch"))
         if ev.kind != "started" or not args.quiet:
-            sup.write_line("launch", f"{ev.node}: {ev.kind} {ev.detail}".rstrip())
+            sup.write_line("launch", text)
+
+    def on_line(node: str, stream: str, line: str) -> None:
+        level = _log_level(line, stream)
+        bus.publish("log", fg.Log(timestamp=fg.Time.from_ns(time.time_ns()), level=level,
+                                  message=line, name=node))
 
     specs = process_specs(launch, planned, transport)
     out = sys.stdout if not args.quiet else open("/dev/null", "w")  # noqa: SIM115
-    sup = Supervisor(specs, on_event=on_event, out=out)
+    sup = Supervisor(specs, on_event=on_event, on_line=on_line, out=out)
     previous = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
 
     def on_signal(signum: int, frame: Any) -> None:
@@ -207,6 +290,8 @@ def run(args: argparse.Namespace) -> int:
     finally:
         for s, h in previous.items():
             signal.signal(s, h)
+        if recorder is not None:
+            recorder.stop()
         bus.close()
     if tty:
         sys.stderr.write("\r\033[K")
@@ -224,6 +309,7 @@ def run(args: argparse.Namespace) -> int:
         "wall_time_s": t_stop - t_launch,
         "restarts": outcome.restarts,
         "messages": dict(sorted(monitor.counts.items())),
+        "recording": recorder.path if recorder else None,
         "args": {k: v for k, v in launch.args.items()},
     }
     args.out.mkdir(parents=True, exist_ok=True)
@@ -241,8 +327,23 @@ def run(args: argparse.Namespace) -> int:
         print(f"  first velocity command {_fmt(summary['first_cmd_vel_s'])} s after launch; "
               f"wall time {summary['wall_time_s']:.1f} s; restarts {restarts}")
         print("  messages: " + ", ".join(f"{k} {v}" for k, v in summary["messages"].items()))
+        if recorder is not None:
+            print(f"  recorded {recorder.path} (exit {recorder.proc.returncode}); "
+                  f"see `antfield info {recorder.path}`")
         print(f"  wrote {args.out / 'summary.json'} and {png}")
     return 0 if reached else 1
+
+
+def _log_level(line: str, stream: str) -> fg.LogLevel:
+    """A node's output line as a foxglove.Log level (Python logging's prefixes)."""
+    head = line.split(" ", 1)[0].rstrip(":")
+    levels = {"DEBUG": fg.LogLevel.DEBUG, "INFO": fg.LogLevel.INFO,
+              "WARNING": fg.LogLevel.WARNING, "ERROR": fg.LogLevel.ERROR,
+              "CRITICAL": fg.LogLevel.FATAL}
+    if head in levels:
+        return levels[head]
+    return fg.LogLevel.WARNING if stream == "stderr" and "Traceback" in line else (
+        fg.LogLevel.INFO)
 
 
 def _fmt(v: float | None) -> str:

@@ -1,0 +1,89 @@
+"""The launcher end to end: a graph that reaches its goal, recorded to MCAP.
+
+``antfield launch`` runs as a subprocess on a free loopback port; the recording must
+open with the mcap reader, hold every topic the launcher counted with the registry's
+schema, the node logs as foxglove.Log, and afterwards no node process may be left.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+from mcap.reader import make_reader
+
+from stack.messages.topics import TOPICS
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(") ")[1][0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+def test_launch_reaches_goal_and_records_every_topic(tmp_path: Path) -> None:
+    mcap_path = tmp_path / "run.mcap"
+    out = tmp_path / "out"
+    argv = [sys.executable, "-m", "tools.cli", "launch", "scenarios/launch/demo.yaml",
+            "scenario:=scenarios/u_trap.yaml", "controller:=dwa", "speed:=8",
+            "--port", str(_free_port()), "--record", str(mcap_path), "--out", str(out),
+            "--timeout", "100", "--json", "--quiet"]
+    proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, process_group=0)
+    try:
+        stdout, stderr = proc.communicate(timeout=150)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 0, stderr[-2000:]
+    summary = json.loads(stdout.strip().splitlines()[-1])
+    assert summary["outcome"] == "reached"
+    assert summary["collisions"] == 0
+    assert summary["first_cmd_vel_s"] is not None
+
+    with mcap_path.open("rb") as f:
+        reader = make_reader(f)
+        channels = {c.topic: c for c in reader.get_summary().channels.values()}
+        schemas = reader.get_summary().schemas
+        counts: dict[str, int] = {}
+        pids: set[int] = set()
+        logs = 0
+        for _schema, channel, message in reader.iter_messages():
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+            if channel.topic.endswith("/launch/event"):
+                ev = json.loads(message.data)
+                if ev.get("pid"):
+                    pids.add(int(ev["pid"]))
+            if channel.topic.endswith("/log"):
+                log = json.loads(message.data)
+                logs += log["name"] == "launch" and "started" in log["message"]
+    for name, n in summary["messages"].items():
+        if name in ("launch/event", "log"):
+            continue  # published by the launcher itself around start and stop
+        key = f"antfield/demo/{name}"
+        assert key in channels, f"{key} missing from the recording"
+        assert schemas[channels[key].schema_id].name == TOPICS[name].schema_name
+        assert counts[key] >= 0.95 * n, (key, counts[key], n)
+    assert logs >= 4  # the launcher's own start events, as foxglove.Log
+    assert len(pids) >= 4
+    assert not [p for p in pids if _alive(p)]
