@@ -243,6 +243,23 @@ class PlannerSection(_Strict):
         return make_params(self.name, self.params)
 
 
+ROVER_TO_CONTROLLER: dict[str, str] = {
+    "max_speed_m_s": "max_speed_mps",
+    "max_yaw_rate_rad_s": "max_yaw_rate_rps",
+    "max_accel_m_s2": "max_accel_mps2",
+    "max_yaw_accel_rad_s2": "max_yaw_accel_rps2",
+    "holonomic": "holonomic",
+}
+"""RoverLimits field -> the local-planner parameter that models it."""
+
+
+def controller_limits(rover: RoverLimits) -> dict[str, Any]:
+    """The local-planner parameters modelling ``rover``'s limits, the same for the
+    one-process simulation and the controller node (a controller whose model lacks
+    one of them ignores it)."""
+    return {param: getattr(rover, field) for field, param in ROVER_TO_CONTROLLER.items()}
+
+
 class SimSection(_Strict):
     """The loop of robot_sim.sim.simulate: step, time budget, seed, goal, collisions."""
 
@@ -281,6 +298,7 @@ def check_against_grid(source: object, world: WorldSection, grid: GridMap, start
 
 __all__ = [
     "NO_PLANNER",
+    "ROVER_TO_CONTROLLER",
     "AddedSection",
     "ControllerSection",
     "LidarSection",
@@ -289,4 +307,5 @@ __all__ = [
     "SimSection",
     "WorldSection",
     "check_against_grid",
+    "controller_limits",
 ]

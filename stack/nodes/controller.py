@@ -25,6 +25,7 @@ from __future__ import annotations
 import math
 import sys
 import time
+from collections import deque
 from typing import Any
 
 import numpy as np
@@ -34,7 +35,7 @@ from pydantic import Field, field_validator
 from robot_sim.rover import RoverLimits
 from stack.errors import AntfieldError, NoValidCommand
 from stack.maps.scenario import load_scenario
-from stack.maps.sim_sections import NO_PLANNER
+from stack.maps.sim_sections import NO_PLANNER, controller_limits
 from stack.messages import antfield as af
 from stack.messages.convert import command_from, path_points, pose_of, scan_data_of, velocity_of
 from stack.messages.topics import CMD_VEL, GOAL, MISSION_STATUS, ODOM, PATH, PATH_BLOCKED, SCAN
@@ -50,16 +51,36 @@ from stack.nav.interfaces import Velocity
 from stack.nodes.base import Node, NodeParams, main
 from stack.transport.bus import BaseBus
 
-ROVER_TO_CONTROLLER = {
-    "max_speed_m_s": "max_speed_mps",
-    "max_yaw_rate_rad_s": "max_yaw_rate_rps",
-    "max_accel_m_s2": "max_accel_mps2",
-    "max_yaw_accel_rad_s2": "max_yaw_accel_rps2",
-    "holonomic": "holonomic",
-}
-"""RoverLimits field -> the controller parameter modelling it (as ``antfield sim`` maps them)."""
-
 ZERO = Velocity()
+
+
+class Timings:
+    """The last ``keep`` values of named wall-time measurements (microseconds)."""
+
+    def __init__(self, keep: int = 2000) -> None:
+        self.keep = keep
+        self._values: dict[str, deque[float]] = {}
+
+    def add(self, name: str, value_us: float) -> None:
+        values = self._values.get(name)
+        if values is None:
+            values = self._values[name] = deque(maxlen=self.keep)
+        values.append(value_us)
+
+    def values(self, name: str) -> list[float]:
+        return list(self._values.get(name, ()))
+
+    def counters(self) -> dict[str, int]:
+        """``NAME_us.p50``, ``.p99`` and ``.max`` of every measurement."""
+        out: dict[str, int] = {}
+        for name, values in list(self._values.items()):
+            if values:
+                arr = np.fromiter(values, dtype=np.float64)
+                p50, p99 = np.percentile(arr, (50, 99))
+                out[f"{name}_us.p50"] = round(p50)
+                out[f"{name}_us.p99"] = round(p99)
+                out[f"{name}_us.max"] = round(arr.max())
+        return out
 
 
 class ControllerNodeParams(NodeParams):
@@ -145,8 +166,11 @@ class ControllerNode(Node[ControllerNodeParams]):
         self._scan_wall: float | None = None
         self._scan_rx_ns: int | None = None
         self._scan_interval_ns: int | None = None
-        self.periods_us: list[int] = []
-        self.latencies_us: list[int] = []
+        self.timings = Timings()
+        """Wall microseconds, reported in node/status as ``NAME_us.p50/p99/max``: ``period``
+        between ticks, ``scan_to_cmd`` (scan handed to the node -> command published),
+        ``scan_queue`` (Zenoh callback -> node callback: the hand-off and the decode),
+        ``wake`` (node callback -> tick start) and ``tick`` (one tick's work)."""
 
     @property
     def rate_hz(self) -> float:
@@ -158,7 +182,7 @@ class ControllerNode(Node[ControllerNodeParams]):
         fields = get_controller(p.controller).params.model_fields
         merged: dict[str, Any] = {"control_period_s": self.period_s}
         if p.rover is not None:
-            merged.update({c: getattr(p.rover, r) for r, c in ROVER_TO_CONTROLLER.items()})
+            merged.update(controller_limits(p.rover))
         if "mode" in fields and not straight:
             merged["mode"] = "subgoals"
         merged = {k: v for k, v in merged.items() if k in fields}
@@ -173,6 +197,7 @@ class ControllerNode(Node[ControllerNodeParams]):
 
     def _on_scan(self, sample: Any) -> None:
         if self.params.sync_to_scan:
+            self.timings.add("scan_queue", (time.time_ns() - sample.received_ns) / 1e3)
             now = self.scan.received_ns
             if self._scan_rx_ns is not None and now > self._scan_rx_ns:
                 self._scan_interval_ns = now - self._scan_rx_ns
@@ -256,7 +281,11 @@ class ControllerNode(Node[ControllerNodeParams]):
 
     # --- the tick ---------------------------------------------------------------------------
     def tick(self, now_ns: int) -> None:
-        self._measure()
+        t0 = self._measure()
+        self._tick(now_ns)
+        self.timings.add("tick", (time.perf_counter() - t0) * 1e6)
+
+    def _tick(self, now_ns: int) -> None:
         self._new_inputs()
         odom, scan = self.odom.sample, self.scan.sample
         timeout_ns = round(self.params.input_timeout_s * 1e9)
@@ -279,7 +308,7 @@ class ControllerNode(Node[ControllerNodeParams]):
             self.last_cmd = cmd
             self.publish(CMD_VEL, command_from(cmd, now_ns))
             if self._scan_wall is not None:
-                self.latencies_us.append(round((time.perf_counter() - self._scan_wall) * 1e6))
+                self.timings.add("scan_to_cmd", (time.perf_counter() - self._scan_wall) * 1e6)
                 self._scan_wall = None
         self._status_due -= 1
         if self._status_due <= 0:
@@ -333,19 +362,17 @@ class ControllerNode(Node[ControllerNodeParams]):
             ),
         )
 
-    def _measure(self) -> None:
+    def _measure(self) -> float:
         wall = time.perf_counter()
-        if self._last_tick_wall is not None and len(self.periods_us) < 100_000:
-            self.periods_us.append(round((wall - self._last_tick_wall) * 1e6))
+        if self._last_tick_wall is not None:
+            self.timings.add("period", (wall - self._last_tick_wall) * 1e6)
+        if self._scan_wall is not None:
+            self.timings.add("wake", (wall - self._scan_wall) * 1e6)
         self._last_tick_wall = wall
+        return wall
 
     def status(self) -> af.NodeStatus:
-        for name, values in (("period_us", self.periods_us), ("scan_to_cmd_us", self.latencies_us)):
-            if values:
-                arr = np.asarray(values[-2000:])
-                self.counters[f"{name}.p50"] = int(np.percentile(arr, 50))
-                self.counters[f"{name}.p99"] = int(np.percentile(arr, 99))
-                self.counters[f"{name}.max"] = int(arr.max())
+        self.counters.update(self.timings.counters())
         return super().status()
 
     def on_stop(self) -> None:
