@@ -1,0 +1,611 @@
+"""``antfield bench bus``: what the process graph must reach, measured in one run.
+
+1. **raw**: Zenoh ping-pong between this process and a child process on loopback (plain
+   ``zenoh`` sessions, the bus's peer configuration, a scan-sized ping and a
+   command-sized pong echoed inside the child's callback): the baseline round trip.
+2. **scan -> cmd**: a real controller process (wall clock) on the bench's hub session;
+   the bench plays sensor and rover (a planned path, odometry at 50 Hz moving along it,
+   LiDAR scans of the world at 10 Hz) and times each scan's publication to the arrival
+   of the first velocity command the controller computed after it (the command's own
+   stamp is later than the scan's publication; arrival is the Zenoh callback's time).
+3. **jitter**: ``antfield launch`` of the demo graph at a real-time factor of 1 (the
+   controller at 20 Hz of wall time), pinned to 2 cores; the controller's tick times
+   are its commands' stamps (node time, free of bus latency), beside a bare 20 Hz sleep
+   loop in this process under the same load.
+4. **start / stop**: the same launch: its start to the first velocity command seen on
+   the bus, and SIGINT to the launcher until the launcher and every node process are
+   gone; beside the child of (1) (start to its first answer, SIGINT to exit).
+
+Everything listens on 127.0.0.1 only and every process is stopped by PID.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[2]
+DEMO = ROOT / "scenarios" / "launch" / "demo.yaml"
+SCENARIO = ROOT / "scenarios" / "dynamic.yaml"
+NAMESPACE = "benchbus"
+FAST_RETRY = "connect/retry:{period_init_ms: 20, period_max_ms: 50, period_increase_factor: 1}"
+
+GOAL_SCAN_TO_CMD_P99_MS = 5.0
+GOAL_SCAN_TO_CMD_RATIO = 3.0
+GOAL_JITTER_P99_MS = 2.0
+GOAL_FIRST_CMD_S = 3.0
+GOAL_STOP_S = 2.0
+
+
+# --- helpers ------------------------------------------------------------------------------------
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _stats_ms(values_ms: Sequence[float]) -> dict[str, float]:
+    if not values_ms:
+        return {"n": 0, "p50_ms": math.nan, "p99_ms": math.nan, "max_ms": math.nan}
+    a = np.asarray(values_ms, dtype=np.float64)
+    return {"n": int(a.size), "p50_ms": float(np.percentile(a, 50)),
+            "p99_ms": float(np.percentile(a, 99)), "max_ms": float(a.max())}
+
+
+def _ratio(a: float, b: float) -> float:
+    return a / b if b and math.isfinite(a) and math.isfinite(b) else math.nan
+
+
+def _stop_pid(proc: subprocess.Popen[bytes], timeout_s: float = 3.0) -> None:
+    """SIGINT a child by PID, SIGKILL it if it is still there after ``timeout_s``."""
+    if proc.poll() is None:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(proc.pid, signal.SIGINT)
+        try:
+            proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(proc.pid, signal.SIGKILL)
+            proc.wait(2.0)
+
+
+def _alive(pid: int) -> bool:
+    """True while ``pid`` exists and is not a zombie."""
+    try:
+        with open(f"/proc/{pid}/stat", encoding="ascii") as f:
+            state = f.read().rsplit(")", 1)[1].split()[0]
+    except (FileNotFoundError, ProcessLookupError, IndexError):
+        return False
+    return state not in ("Z", "X")
+
+
+def _children(pid: int) -> list[int]:
+    """Direct children of ``pid`` (from /proc)."""
+    out = []
+    for task in Path(f"/proc/{pid}/task").glob("*/children"):
+        with contextlib.suppress(OSError):
+            out += [int(c) for c in task.read_text().split()]
+    return out
+
+
+def _own_figures(counters: dict[str, Any]) -> dict[str, dict[str, float]]:
+    """The controller's own timing figures from its node/status (``NAME_us.p99``), in ms."""
+    out: dict[str, dict[str, float]] = {}
+    for key, value in counters.items():
+        name, sep, stat = key.rpartition("_us.")
+        if sep:
+            out.setdefault(name, {})[stat] = round(value / 1e3, 3)
+    return out
+
+
+def _two_cores() -> None:
+    """In a child before exec: run on (at most) the first two CPUs we may use."""
+    with contextlib.suppress(AttributeError, OSError):
+        cpus = sorted(os.sched_getaffinity(0))[:2]
+        os.sched_setaffinity(0, cpus)
+
+
+# --- 1. raw Zenoh ping-pong --------------------------------------------------------------------
+
+
+def pong_main(hub: str) -> int:
+    """The child of the raw round trip: answer every ping on ``bench/pong`` at once."""
+    import zenoh
+
+    from stack.transport.config import TransportConfig
+
+    stop = threading.Event()
+    signal.signal(signal.SIGINT, lambda s, f: stop.set())
+    signal.signal(signal.SIGTERM, lambda s, f: stop.set())
+    conf = TransportConfig(connect=(hub,), cfg=(FAST_RETRY,)).to_zenoh()
+    with zenoh.open(conf) as session:
+        pub = session.declare_publisher(
+            f"antfield/{NAMESPACE}/bench/pong",
+            congestion_control=zenoh.CongestionControl.BLOCK, express=True,
+        )
+        pad = b"p" * 96  # a velocity command's JSON is about this long
+
+        def on_ping(sample: Any) -> None:
+            pub.put(sample.payload.to_bytes()[:8] + pad)
+
+        session.declare_subscriber(f"antfield/{NAMESPACE}/bench/ping", on_ping)
+        while not stop.wait(0.05):
+            pass
+    return 0
+
+
+def bench_raw(n: int, rate_hz: float, payload_size: int) -> dict[str, Any]:
+    """Round trips of ``n`` pings (``payload_size`` bytes) to a child process and back."""
+    import zenoh
+
+    from stack.transport.config import TransportConfig
+
+    hub = f"tcp/127.0.0.1:{_free_port()}"
+    session: Any = zenoh.open(TransportConfig(listen=(hub,), connect=()).to_zenoh())
+    arrivals: dict[int, int] = {}
+    got = threading.Event()
+
+    def on_pong(sample: Any) -> None:
+        t = time.perf_counter_ns()
+        arrivals[int.from_bytes(sample.payload.to_bytes()[:8], "little")] = t
+        got.set()
+
+    pub = session.declare_publisher(
+        f"antfield/{NAMESPACE}/bench/ping",
+        congestion_control=zenoh.CongestionControl.BLOCK, express=True,
+    )
+    sub = session.declare_subscriber(f"antfield/{NAMESPACE}/bench/pong", on_pong)
+    body = b"s" * max(payload_size - 8, 0)
+    t_spawn = time.perf_counter()
+    child = subprocess.Popen(
+        [sys.executable, "-m", "tools.bench.bus", "--pong", hub],
+        cwd=ROOT, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+        process_group=0,
+    )
+    rtts: list[float] = []
+    lost = 0
+    start_s = stop_s = math.nan
+    try:
+        deadline = time.perf_counter() + 20.0
+        seq = 1 << 40
+        while not arrivals:  # warm-up: ping until the child answers
+            if time.perf_counter() > deadline or child.poll() is not None:
+                err = child.stderr.read().decode() if child.stderr and child.poll() else ""
+                raise RuntimeError(f"bench bus: the ping-pong child never answered {err}")
+            pub.put(seq.to_bytes(8, "little") + body)
+            got.wait(0.01)
+        start_s = time.perf_counter() - t_spawn
+        for _ in range(20):  # let the route settle
+            pub.put(seq.to_bytes(8, "little") + body)
+            time.sleep(0.005)
+        period = 1.0 / rate_hz
+        next_t = time.perf_counter()
+        for i in range(n):
+            got.clear()
+            t0 = time.perf_counter_ns()
+            pub.put(i.to_bytes(8, "little") + body)
+            if got.wait(1.0) and i in arrivals:
+                rtts.append((arrivals[i] - t0) / 1e6)
+            else:
+                lost += 1
+            next_t += period
+            time.sleep(max(0.0, next_t - time.perf_counter()))
+        t_int = time.perf_counter()
+        os.kill(child.pid, signal.SIGINT)
+        child.wait(5.0)
+        stop_s = time.perf_counter() - t_int
+    finally:
+        _stop_pid(child)
+        sub.undeclare()
+        pub.undeclare()
+        session.close()
+    return {**_stats_ms(rtts), "lost": lost, "payload_bytes": payload_size,
+            "child_start_s": start_s, "child_stop_s": stop_s}
+
+
+# --- 2. scan -> velocity command through a controller process -----------------------------------
+
+
+class _Route:
+    """A pose moving along a polyline at a constant speed (the bench's stand-in rover)."""
+
+    def __init__(self, pts: Any, speed: float) -> None:
+        self.pts = np.asarray(pts, dtype=np.float64)
+        seg = np.hypot(*np.diff(self.pts, axis=0).T)
+        self.cum = np.concatenate([[0.0], np.cumsum(seg)])
+        self.speed = speed
+
+    def at(self, t: float) -> tuple[float, float, float]:
+        s = min(t * self.speed, float(self.cum[-1]) - 1e-6)
+        i = int(np.searchsorted(self.cum, s, side="right") - 1)
+        i = min(max(i, 0), len(self.pts) - 2)
+        a, b = self.pts[i], self.pts[i + 1]
+        f = (s - self.cum[i]) / max(self.cum[i + 1] - self.cum[i], 1e-9)
+        xy = a + f * (b - a)
+        return float(xy[0]), float(xy[1]), math.atan2(b[1] - a[1], b[0] - a[0])
+
+
+def bench_scan_to_cmd(n_scans: int, controller: str, scan_hz: float) -> dict[str, Any]:
+    """Scans at ``scan_hz`` into a controller process; scan publication -> command arrival."""
+    from robot_sim.world import World
+    from stack.maps.scenario import load_scenario
+    from stack.messages import antfield as af
+    from stack.messages.convert import goal_from, odometry_from, path_from_plan, scan_from
+    from stack.messages.topics import CMD_VEL, GOAL, NODE_STATUS, ODOM, PATH, SCAN
+    from stack.nav.interfaces import Pose2D, Velocity
+    from stack.nav.planners import run_planner
+    from stack.transport.bus import RawSample, Sample
+    from stack.transport.config import TransportConfig
+    from stack.transport.zenoh_bus import ZenohBus
+
+    sc = load_scenario(str(SCENARIO))
+    spec = sc.spec
+    assert spec is not None
+    plan = run_planner("astar", sc.grid, sc.start, sc.goal)
+    route = _Route(plan.path_m, 0.8 * spec.rover.max_speed_m_s)
+    world = World(sc.grid, spec.world.to_world_spec(spec.sim.seed))
+    lidar = spec.lidar.build(spec.sim.seed)
+    hub = f"tcp/127.0.0.1:{_free_port()}"
+    bus = ZenohBus(TransportConfig(listen=(hub,), connect=()), NAMESPACE)
+    bus.advertise(SCAN, ODOM, GOAL, PATH)
+    cmds: list[tuple[int, int]] = []  # (received_ns, stamp_ns)
+    lock = threading.Lock()
+
+    def on_cmd(raw: RawSample) -> None:
+        try:
+            stamp = int(json.loads(raw.payload)["stamp_ns"])
+        except (ValueError, KeyError, TypeError):
+            return
+        with lock:
+            cmds.append((raw.received_ns, stamp))
+
+    status: dict[str, Any] = {}
+
+    def on_status(s: Sample[af.NodeStatus]) -> None:
+        if s.msg.node == "controller":
+            status.update(s.msg.counters)
+
+    bus.subscribe_raw(bus.key(CMD_VEL), on_cmd, queue_size=100_000)
+    bus.subscribe(NODE_STATUS, on_status)
+    params = {"scenario": str(SCENARIO), "controller": controller, "input_timeout_s": 1.0}
+    argv = [sys.executable, "-m", "stack.nodes.controller", "--name", "controller",
+            "--namespace", NAMESPACE, "--params-json", json.dumps(params), "--connect", hub]
+    proc = subprocess.Popen(argv, cwd=ROOT, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, process_group=0)
+    gx, gy = sc.grid.centre(sc.goal)
+    t_route = time.monotonic()
+
+    def pose() -> Pose2D:
+        x, y, yaw = route.at(time.monotonic() - t_route)
+        return Pose2D(x, y, yaw)
+
+    def send_odom() -> None:
+        bus.publish(ODOM, odometry_from(pose(), Velocity(route.speed), time.time_ns()))
+
+    def send_scan() -> int:
+        p = pose()
+        data = lidar.scan(world, p, time.monotonic() - t_route)
+        msg = scan_from(data, time.time_ns(), sensor_pose=p)
+        t = time.time_ns()
+        bus.publish(SCAN, msg)
+        return t
+
+    latencies: list[float] = []
+    missed = 0
+    try:
+        deadline = time.monotonic() + 20.0
+        nodes: list[Any] = []
+        while not any(e.name == "controller" for e in nodes):
+            if time.monotonic() > deadline or proc.poll() is not None:
+                raise RuntimeError("bench bus: the controller process did not come up")
+            nodes = bus.list_nodes(0.2, namespace=NAMESPACE)
+        bus.publish(GOAL, goal_from((gx, gy), time.time_ns(),
+                                    tolerance_m=spec.sim.goal_tolerance_m, goal_id=1))
+        bus.publish(PATH, path_from_plan(plan, time.time_ns(), goal_id=1))
+        t_route = time.monotonic()
+        while not cmds:  # warm-up until the controller drives
+            if time.monotonic() > deadline:
+                raise RuntimeError("bench bus: the controller never commanded")
+            send_odom()
+            send_scan()
+            time.sleep(0.05)
+        period = 1.0 / scan_hz
+        odom_period = 0.02
+        scans: list[int] = []
+        t_route = time.monotonic()
+        next_scan = time.monotonic() + period
+        next_odom = next_scan - period / 2
+        for _ in range(n_scans):
+            while True:
+                now = time.monotonic()
+                if next_odom < next_scan and now >= next_odom:
+                    send_odom()
+                    next_odom += odom_period
+                    continue
+                if now >= next_scan:
+                    break
+                time.sleep(max(0.0, min(next_scan, next_odom) - now))
+            scans.append(send_scan())
+            next_scan += period
+            next_odom = max(next_odom, next_scan - period + odom_period / 2)
+        time.sleep(0.2)
+        time.sleep(1.2)  # one more node/status with the controller's own figures
+        with lock:
+            got = sorted(cmds)
+        j = 0
+        for k, t_pub in enumerate(scans):
+            t_next = scans[k + 1] if k + 1 < len(scans) else t_pub + round(period * 1e9)
+            while j < len(got) and got[j][0] < t_pub:
+                j += 1
+            first = next((c for c in got[j:] if c[1] >= t_pub), None)
+            if first is None or first[0] >= t_next:
+                missed += 1
+            else:
+                latencies.append((first[0] - t_pub) / 1e6)
+    finally:
+        _stop_pid(proc)
+        bus.close()
+    return {**_stats_ms(latencies), "missed": missed, "controller": controller,
+            "scan_hz": scan_hz, "controller_reported": _own_figures(status),
+            "controller_counters": {k: v for k, v in status.items() if "_us." not in k}}
+
+
+# --- 3 and 4. the demo graph: jitter, start and stop ----------------------------------------------
+
+
+def _bare_loop(stop: threading.Event, period_s: float, out: list[float]) -> None:
+    """A 20 Hz sleep loop with nothing to do: the timer floor under the same load."""
+    nxt = time.perf_counter() + period_s
+    last = None
+    while not stop.is_set():
+        time.sleep(max(0.0, nxt - time.perf_counter()))
+        now = time.perf_counter()
+        if last is not None:
+            out.append(now - last)
+        last = now
+        nxt += period_s
+        if nxt < now:
+            nxt = now + period_s
+
+
+def bench_graph(launch_file: Path, run_s: float, rate_hz: float) -> dict[str, Any]:
+    """Launch the graph at speed 1, time its first command, its ticks, and its Ctrl-C."""
+    from stack.launch.spec import load_launch
+    from stack.messages import antfield as af
+    from stack.messages.topics import CLOCK, CMD_VEL, NODE_STATUS
+    from stack.transport.bus import RawSample, Sample
+    from stack.transport.config import TransportConfig
+    from stack.transport.zenoh_bus import ZenohBus
+
+    ns = load_launch(launch_file, {"speed": "1"}).spec.namespace
+    port = _free_port()
+    hub = f"tcp/127.0.0.1:{port}"
+    out_dir = tempfile.mkdtemp(prefix="antfield-bench-bus-")
+    argv = [sys.executable, "-m", "tools.cli", "launch", str(launch_file), "speed:=1",
+            "--port", str(port), "--quiet", "--out", out_dir]
+    bus = ZenohBus(TransportConfig(connect=(hub,), cfg=(FAST_RETRY,)), ns)
+    cmds: list[tuple[int, int]] = []
+    first = threading.Event()
+    rate = {"speed": 1.0}
+    pids: dict[str, int] = {}
+    status: dict[str, Any] = {}
+    lock = threading.Lock()
+
+    def on_cmd(raw: RawSample) -> None:
+        first.set()
+        try:
+            stamp = int(json.loads(raw.payload)["stamp_ns"])
+        except (ValueError, KeyError, TypeError):
+            return
+        with lock:
+            cmds.append((raw.received_ns, stamp))
+
+    def on_clock(s: Sample[af.Clock]) -> None:
+        rate["speed"] = s.msg.rate or 1.0
+
+    def on_status(s: Sample[af.NodeStatus]) -> None:
+        if s.msg.pid:
+            pids[s.msg.node] = s.msg.pid
+        if s.msg.node == "controller":
+            status.update(s.msg.counters)
+
+    bus.subscribe_raw(bus.key(CMD_VEL), on_cmd, queue_size=100_000)
+    bus.subscribe(CLOCK, on_clock)
+    bus.subscribe(NODE_STATUS, on_status, queue_size=1000)
+    t0 = time.time_ns()
+    proc = subprocess.Popen(argv, cwd=ROOT, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, process_group=0, preexec_fn=_two_cores)
+    known: set[int] = set()
+    bare: list[float] = []
+    stop_bare = threading.Event()
+    result: dict[str, Any] = {"launch": str(launch_file)}
+    try:
+        if not first.wait(30.0):
+            raise RuntimeError("bench bus: no velocity command within 30 s of the launch")
+        with lock:
+            result["first_cmd_s"] = (cmds[0][0] - t0) / 1e9
+            n0 = len(cmds)
+        loop = threading.Thread(target=_bare_loop, args=(stop_bare, 1.0 / rate_hz, bare),
+                                daemon=True)
+        loop.start()
+        end = time.monotonic() + run_s
+        while time.monotonic() < end and proc.poll() is None:
+            known.update(_children(proc.pid))
+            time.sleep(0.1)
+        stop_bare.set()
+        loop.join(1.0)
+        known.update(_children(proc.pid))
+        known.update(p for p in pids.values() if p)
+        with lock:
+            window = list(cmds[n0:])
+        if proc.poll() is not None:
+            raise RuntimeError(f"bench bus: the launcher ended early (exit {proc.returncode})")
+        t_int = time.monotonic()
+        os.kill(proc.pid, signal.SIGINT)
+        gone_nodes = math.nan
+        while time.monotonic() - t_int < 10.0:
+            alive = [p for p in known if _alive(p)]
+            if not alive and math.isnan(gone_nodes):
+                gone_nodes = time.monotonic() - t_int
+            if not alive and proc.poll() is not None:
+                break
+            time.sleep(0.005)
+        result["stop_s"] = time.monotonic() - t_int
+        result["nodes_gone_s"] = gone_nodes
+        result["launcher_exit"] = proc.poll()
+        result["processes"] = len(known) + 1
+    finally:
+        stop_bare.set()
+        for pid in [proc.pid, *known]:
+            if _alive(pid):
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(pid, signal.SIGKILL)
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            proc.wait(3.0)
+        bus.close()
+    nominal = 1.0 / rate_hz
+    stamps = np.asarray([s for _, s in window], dtype=np.float64) / 1e9 / rate["speed"]
+    periods = np.diff(stamps)
+    gaps = int(np.sum(periods > 3 * nominal))
+    periods = periods[periods <= 3 * nominal]
+    jitter = np.abs(periods - nominal) * 1e3
+    bare_j = np.abs(np.asarray(bare) - nominal) * 1e3
+    result["jitter"] = {**_stats_ms(list(jitter)), "gaps": gaps, "rate_hz": rate_hz,
+                        "speed": rate["speed"]}
+    result["bare_loop_jitter"] = _stats_ms(list(bare_j))
+    result["controller_reported"] = _own_figures(status)
+    return result
+
+
+# --- the command -----------------------------------------------------------------------------
+
+
+def run_all(args: argparse.Namespace) -> dict[str, Any]:
+    from robot_sim.world import World
+    from stack.maps.scenario import load_scenario
+    from stack.messages.convert import scan_from
+    from stack.messages.topics import SCAN, encode
+    from stack.nav.interfaces import Pose2D
+
+    sc = load_scenario(str(SCENARIO))
+    assert sc.spec is not None
+    lidar = sc.spec.lidar.build(0)
+    world = World(sc.grid, sc.spec.world.to_world_spec(0))
+    x, y = sc.grid.centre(sc.start)
+    scan_bytes = len(encode(scan_from(lidar.scan(world, Pose2D(x, y, 0.0), 0.0), 0), SCAN))
+    raw = bench_raw(args.pings, 50.0, scan_bytes)
+    s2c = bench_scan_to_cmd(args.scans, args.controller, 10.0) if "scan" in args.only else {}
+    s2c["scan_bytes"] = scan_bytes
+    graph = bench_graph(Path(args.launch), args.graph_s, 20.0) if "graph" in args.only else {}
+    return {"raw_rtt": raw, "scan_to_cmd": s2c, "graph": graph}
+
+
+def _verdicts(r: dict[str, Any]) -> list[dict[str, Any]]:
+    raw, s2c, g = r["raw_rtt"], r["scan_to_cmd"], r["graph"]
+    rows = [
+        {"what": "raw Zenoh round trip p50", "value": raw["p50_ms"], "unit": "ms",
+         "goal": None, "baseline": raw["p50_ms"]},
+        {"what": "raw Zenoh round trip p99", "value": raw["p99_ms"], "unit": "ms",
+         "goal": None, "baseline": raw["p99_ms"]},
+    ]
+    if "p50_ms" in s2c:
+        rows += [
+            {"what": "scan -> cmd_vel p50", "value": s2c["p50_ms"], "unit": "ms",
+             "goal": None, "baseline": raw["p50_ms"]},
+            {"what": "scan -> cmd_vel p99", "value": s2c["p99_ms"], "unit": "ms",
+             "goal": min(GOAL_SCAN_TO_CMD_P99_MS, GOAL_SCAN_TO_CMD_RATIO * raw["p99_ms"]),
+             "baseline": raw["p99_ms"]},
+        ]
+    if "jitter" in g:
+        rows += [
+            {"what": "controller period jitter p99", "value": g["jitter"]["p99_ms"],
+             "unit": "ms", "goal": GOAL_JITTER_P99_MS,
+             "baseline": g["bare_loop_jitter"]["p99_ms"]},
+            {"what": "launch -> first cmd_vel", "value": g["first_cmd_s"], "unit": "s",
+             "goal": GOAL_FIRST_CMD_S, "baseline": raw["child_start_s"]},
+            {"what": "SIGINT -> all processes gone", "value": g["stop_s"], "unit": "s",
+             "goal": GOAL_STOP_S, "baseline": raw["child_stop_s"]},
+        ]
+    for row in rows:
+        row["ratio"] = _ratio(row["value"], row["baseline"])
+        row["pass"] = None if row["goal"] is None else bool(row["value"] < row["goal"])
+    return rows
+
+
+def register(sub: Any) -> None:
+    p: argparse.ArgumentParser = sub.add_parser(
+        "bus",
+        help="Zenoh round trip, scan -> command, controller jitter, launch start/stop",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--pings", type=int, default=300, help="raw round trips (300, at 50 Hz)")
+    p.add_argument("--scans", type=int, default=250, help="timed scans at 10 Hz (250)")
+    p.add_argument("--controller", default="iapf", help="local planner of the controller")
+    p.add_argument("--graph-s", type=float, default=15.0,
+                   help="wall seconds of the demo graph for the jitter (15)")
+    p.add_argument("--launch", type=Path, default=DEMO, help="launch file (the demo)")
+    p.add_argument("--only", default="raw,scan,graph",
+                   help="comma-separated parts to run (raw always runs: it is the baseline)")
+    p.add_argument("--json", action="store_true", help="one JSON object")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    args.pings = max(20, min(int(args.pings), 3000))
+    args.scans = max(20, min(int(args.scans), 600))
+    args.graph_s = max(3.0, min(float(args.graph_s), 60.0))
+    args.only = {p.strip() for p in str(args.only).split(",")}
+    t0 = time.monotonic()
+    result = run_all(args)
+    rows = _verdicts(result)
+    ok = all(r["pass"] is not False for r in rows)
+    result["rows"] = rows
+    result["pass"] = ok
+    result["elapsed_s"] = time.monotonic() - t0
+    if args.json:
+        print(json.dumps(result, default=float))
+        return 0 if ok else 1
+    print(f"{'measure':<32}{'value':>10}  {'goal':>10}{'baseline':>10}{'ratio':>8}  result")
+    for r in rows:
+        unit = r["unit"]
+        goal = "—" if r["goal"] is None else f"< {r['goal']:.3g}"
+        verdict = "" if r["pass"] is None else ("PASS" if r["pass"] else "FAIL")
+        print(f"{r['what']:<32}{r['value']:>8.3f} {unit:<2}{goal:>10}{r['baseline']:>10.3f}"
+              f"{r['ratio']:>7.2f}x  {verdict}")
+    raw, s2c, g = result["raw_rtt"], result["scan_to_cmd"], result["graph"]
+    print(f"raw: {raw['n']} pings of {raw['payload_bytes']} B, lost {raw['lost']}")
+    if "n" in s2c:
+        print(f"scan->cmd: {s2c['n']} scans ({s2c['controller']}), missed {s2c['missed']}, "
+              f"controller's own figures {s2c['controller_reported']}")
+    if "jitter" in g:
+        print(f"graph: jitter over {g['jitter']['n']} periods (gaps {g['jitter']['gaps']}), "
+              f"bare loop {g['bare_loop_jitter']['n']}; nodes gone {g['nodes_gone_s']:.2f} s, "
+              f"launcher exit {g['launcher_exit']}; controller {g['controller_reported']}")
+    print(f"baselines: raw round trip; bare 20 Hz sleep loop; ping-pong child start and stop. "
+          f"{result['elapsed_s']:.0f} s. {'PASS' if ok else 'FAIL'}")
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    if len(sys.argv) == 3 and sys.argv[1] == "--pong":
+        sys.exit(pong_main(sys.argv[2]))
+    print("usage: antfield bench bus [--json]", file=sys.stderr)
+    sys.exit(2)
