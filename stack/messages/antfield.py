@@ -166,8 +166,26 @@ class PathBlocked(Stamped):
     reason: str = ""
 
 
+class RejectedCommand(Message):
+    """A command the vehicle refused, with its own reason (its last STATUSTEXT)."""
+
+    operation: str
+    command: str
+    result: str
+    reason: str = ""
+    stamp_ns: int = Field(default=0, ge=0)
+
+
+VehicleLink = Literal["ok", "lost", "connecting"]
+
+
 class VehicleStatus(Stamped):
-    """State of the (MAVLink or direct) vehicle."""
+    """State of the (MAVLink or direct) vehicle.
+
+    ``link`` is "connecting" until the first HEARTBEAT, then "ok" or "lost" (no
+    HEARTBEAT for the link timeout); ``rejected_commands`` are the most recent refusals,
+    oldest first; ``counters`` are the link's (bad frames, setpoints sent, link losses).
+    """
 
     SCHEMA_NAME = "antfield.VehicleStatus"
 
@@ -178,6 +196,10 @@ class VehicleStatus(Stamped):
     system_status: str = ""
     battery_v: float | None = None
     heartbeat_age_s: float | None = Field(default=None, ge=0.0)
+    link: VehicleLink = "connecting"
+    last_statustext: str = ""
+    rejected_commands: tuple[RejectedCommand, ...] = ()
+    counters: dict[str, int] = Field(default_factory=dict)
 
 
 class MavlinkRaw(Stamped):

@@ -104,7 +104,12 @@ def _samples() -> dict[str, Message]:
             file="f.py", line=3,
         ),
         "vehicle/status": af.VehicleStatus(
-            stamp_ns=T0, connected=True, armed=True, mode="GUIDED", battery_v=12.1
+            stamp_ns=T0, connected=True, armed=True, mode="GUIDED", battery_v=12.1, link="ok",
+            last_statustext="ArmingMotors", counters={"bad_frames": 2},
+            rejected_commands=(af.RejectedCommand(
+                operation="arm", command="MAV_CMD_COMPONENT_ARM_DISARM",
+                result="MAV_RESULT_FAILED", reason="PreArm:AHRS",
+                stamp_ns=T0),),
         ),
         "mavlink/raw": af.MavlinkRaw(
             stamp_ns=T0, direction="from_vehicle", data=b"\xfd\x09\x00\xff\xfe", msg_id=0
