@@ -13,7 +13,8 @@ checker. The run ends as
   ``"continue"`` every entry into contact is recorded and the run goes on (Table 3
   counts collisions), the outcome then is the outcome of the rest of the run;
 - ``LocalMinimum`` / ``NoProgress``: raised by the
-  :class:`~stack.nav.controllers.checkers.ProgressChecker`;
+  :class:`~stack.nav.controllers.checkers.ProgressChecker`, which is told when the
+  controller reports ``waiting`` for a moving obstacle (a bounded pause of its window);
 - ``NoValidCommand``: the controller found no admissible command;
 - ``Timeout``: ``max_time_s`` used up.
 
@@ -188,7 +189,10 @@ def simulate(
         steps = k + 1
         traj[steps] = (new.t, new.pose.x, new.pose.y, new.pose.yaw)
         try:
-            progress_checker.check(new.pose.x, new.pose.y, new.t, controller.state.stalled)
+            st = controller.state
+            progress_checker.check(
+                new.pose.x, new.pose.y, new.t, st.stalled, getattr(st, "waiting", False)
+            )
         except RunFailure as err:
             failure = err
             break

@@ -193,7 +193,8 @@ class PotentialFieldController:
         obstacles = self._project(scan, pose)
         t = self._calls * self.params.control_period_s
         self._calls += 1
-        target = self.subgoals.update(p, t, obstacles)
+        self._observe(pose, scan, t)
+        target = self.subgoals.update(p, t, obstacles, hold=self.state.waiting)
         goal = self.field_target(p, target)
         pr = self.params
         rep_pts = self._repulsion_points(p, obstacles)
@@ -210,7 +211,15 @@ class PotentialFieldController:
         )
         end = self.subgoals.goal
         cmd = self._command(pose, force, math.hypot(end[0] - pose.x, end[1] - pose.y))
+        cmd = self._adjust(pose, cmd, force)
         return self._brake(pose, cmd, obstacles) if pr.clearance_braking else cmd
+
+    def _observe(self, pose: Pose2D, scan: ScanData, t: float) -> None:
+        """Hook before the field: a subclass may follow obstacles across scans."""
+
+    def _adjust(self, pose: Pose2D, cmd: Velocity, force: Points) -> Velocity:
+        """Hook after the force-to-command step (classic APF: the command unchanged)."""
+        return cmd
 
     def _repulsion_points(self, p: Points, obstacles: Points) -> Points:
         """P_obs for the laws: per obstacle or every point, moved nearer when approaching."""

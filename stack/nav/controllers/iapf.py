@@ -37,6 +37,7 @@ passes gaps the global plan leads through. Scan points enter per obstacle
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Literal
 
@@ -51,6 +52,8 @@ from stack.nav.controllers.apf import (
     PotentialFieldController,
     _obstacle_terms,
 )
+from stack.nav.controllers.tracking import ObstacleTracker, TrackingParams, choose_speed
+from stack.nav.interfaces import Pose2D, ScanData, Velocity, wrap_angle
 
 
 def improved_repulsive_forces(
@@ -78,6 +81,8 @@ class IapfParams(FieldParams):
     goal_distance_exponent: float = Field(default=2.0, ge=0.0)
     subgoal_point: Literal["lookahead", "node"] = "lookahead"
     lookahead_m: float = Field(default=0.5, gt=0.0)
+    moving_obstacles: Literal["yield", "ignore"] = "yield"
+    tracking: TrackingParams = Field(default_factory=TrackingParams)
 
 
 class IapfController(PotentialFieldController):
@@ -87,7 +92,40 @@ class IapfController(PotentialFieldController):
     params: IapfParams
 
     def __init__(self, params: IapfParams | None = None) -> None:
-        super().__init__(params or IapfParams())
+        pr = params or IapfParams()
+        self.tracker = ObstacleTracker(pr.tracking)
+        super().__init__(pr)
+
+    def reset(self) -> None:
+        super().reset()
+        self.tracker.reset()
+        self.last_min_clearance = math.inf
+
+    def _use_tracks(self) -> bool:
+        return self.params.moving_obstacles == "yield" and not self.params.holonomic
+
+    def _observe(self, pose: Pose2D, scan: ScanData, t: float) -> None:
+        if self._use_tracks():
+            self.tracker.update(scan, pose, t)
+
+    def _adjust(self, pose: Pose2D, cmd: Velocity, force: Points) -> Velocity:
+        """Velocity-obstacle speed choice along the force direction (tracking module, 3)."""
+        if not self._use_tracks() or not (force[0] or force[1]):
+            return cmd
+        tracks = self.tracker.moving()
+        if tracks.shape[0] == 0:
+            self.last_min_clearance = math.inf
+            return cmd
+        pr = self.params
+        err = wrap_angle(math.atan2(float(force[1]), float(force[0])) - pose.yaw)
+        v, clear = choose_speed(
+            pose, cmd.vx, err, cmd.wz, pr.max_speed_mps, tracks, pr.robot_radius_m, pr.tracking
+        )
+        self.last_min_clearance = clear
+        if abs(v - cmd.vx) <= 1e-9:
+            return cmd
+        self.state = dataclasses.replace(self.state, waiting=True)
+        return Velocity(vx=v, vy=0.0, wz=cmd.wz)
 
     def field_target(self, p: Points, target: Points) -> Points:
         """P_stp: the look-ahead point toward the sub-goal, or the node (``subgoal_point``)."""

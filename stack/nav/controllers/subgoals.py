@@ -44,6 +44,10 @@ it inserts a temporary escape sub-goal (at most ``max_escapes`` per path).
 - ``auto`` (default): ``path`` for a path with interior nodes, else ``scan``; a
   ``path`` escape that finds no candidate falls back to ``scan``.
 
+While the controller waits for a moving obstacle (``update(..., hold=True)``) the
+stall clock restarts every call, so a deliberate wait inserts no escape; the
+progress checker bounds how long such waits may last.
+
 Every loop is bounded by the number of nodes, candidates or rotation steps; time
 comes from the caller.
 """
@@ -199,8 +203,11 @@ class SubgoalManager:
         """The escape sub-goal if one is active, else the current node."""
         return self.escape_point if self.escape_point is not None else self._path[self.index]
 
-    def update(self, p: Points, t: float, obstacles: Points) -> Points:
-        """Advance, handle stalls, and return the current target for robot position p."""
+    def update(self, p: Points, t: float, obstacles: Points, hold: bool = False) -> Points:
+        """Advance, handle stalls, and return the current target for robot position p.
+
+        ``hold``: the robot is waiting for a moving obstacle on purpose, so standing
+        still is not a stall (the stall clock restarts; no escape is inserted)."""
         if len(self._path) == 0:
             raise NoValidCommand("no path set: call set_path first")
         sp = self.params
@@ -211,7 +218,10 @@ class SubgoalManager:
         ):
             self._end_escape(p)
         self._advance(p, obstacles)
-        self._watch_stall(p, t, obstacles)
+        if hold:
+            self._anchor = (float(p[0]), float(p[1]), t)
+        else:
+            self._watch_stall(p, t, obstacles)
         return self.target
 
     def lookahead(self, p: Points, distance: float) -> Points:
