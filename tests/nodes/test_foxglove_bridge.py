@@ -1,0 +1,364 @@
+"""The Foxglove bridge: bus samples reach a WebSocket viewer byte for byte, with the
+registry's schemas, and a late viewer still gets the latched map.
+
+The viewer is a plain ``websockets`` client speaking the Foxglove WebSocket protocol
+(serverInfo, advertise, subscribe, binary messageData with opcode 1), so the test checks
+the wire protocol the Foxglove app sees, not the SDK's own objects. It offers both
+subprotocol names as the app does: the SDK server (0.30) accepts only
+``foxglove.sdk.v1``, the same wire format as the older ``foxglove.websocket.v1``.
+Buses are real Zenoh sessions on explicit loopback endpoints (multicast scouting
+off); the server binds 127.0.0.1 on a free port. Every wait has a deadline;
+everything is stopped in finally.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import signal
+import socket
+import struct
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from websockets.exceptions import ConnectionClosed
+from websockets.sync.client import ClientConnection, connect
+from websockets.typing import Subprotocol
+
+from stack.messages import convert
+from stack.messages import foxglove as fg
+from stack.messages import topics as tp
+from stack.nav.grid import GridMap
+from stack.nodes.foxglove_bridge import (
+    HOST,
+    READY_PREFIX,
+    FoxgloveBridge,
+    FoxgloveBridgeParams,
+    view_main,
+)
+from stack.transport.config import TransportConfig
+from stack.transport.memory import InMemoryBus, MemoryNetwork
+from stack.transport.zenoh_bus import ZenohBus
+
+ROOT = Path(__file__).resolve().parents[2]
+NS = "fgtest"
+T0 = 1_700_000_000_000_000_000
+SUBPROTOCOL = "foxglove.sdk.v1"
+OFFERED = ["foxglove.sdk.v1", "foxglove.websocket.v1"]
+OP_MESSAGE_DATA = 0x01
+
+
+def free_endpoint() -> str:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+
+
+def scan(i: int) -> fg.LaserScan:
+    return fg.LaserScan(
+        timestamp=fg.Time.from_ns(T0 + i),
+        frame_id="map",
+        pose=fg.Pose(),
+        start_angle=0.0,
+        end_angle=1.0,
+        ranges=(1.0 + i, 2.0, 3.0),
+    )
+
+
+def grid() -> fg.Grid:
+    return convert.grid_from(GridMap(np.eye(6, dtype=bool)), T0)
+
+
+# --- a minimal Foxglove WebSocket viewer --------------------------------------------------
+
+
+class Viewer:
+    """A Foxglove WebSocket protocol client: keeps every advertised channel by topic and
+    every messageData by subscription id."""
+
+    def __init__(self, ws: ClientConnection) -> None:
+        self.ws = ws
+        assert self.ws.subprotocol == SUBPROTOCOL
+        self.server_info: dict[str, Any] | None = None
+        self.channels: dict[str, dict[str, Any]] = {}
+        self.messages: dict[int, list[tuple[int, bytes]]] = {}
+        self._next_sub = 1
+
+    def pump(self, until: Callable[[], bool], timeout: float = 5.0) -> bool:
+        """Read frames until ``until()`` holds (True) or ``timeout`` s pass (False)."""
+        deadline = time.monotonic() + timeout
+        while not until():
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return False
+            try:
+                frame = self.ws.recv(timeout=min(left, 0.2))
+            except TimeoutError:
+                continue
+            except ConnectionClosed:
+                return until()
+            self._handle(frame)
+        return True
+
+    def _handle(self, frame: str | bytes) -> None:
+        if isinstance(frame, bytes):
+            if frame[0] == OP_MESSAGE_DATA:
+                sub_id, stamp = struct.unpack_from("<IQ", frame, 1)
+                self.messages.setdefault(sub_id, []).append((stamp, frame[13:]))
+            return
+        msg = json.loads(frame)
+        if msg["op"] == "serverInfo":
+            self.server_info = msg
+        elif msg["op"] == "advertise":
+            for ch in msg["channels"]:
+                self.channels[ch["topic"]] = ch
+        elif msg["op"] == "unadvertise":
+            gone = set(msg["channelIds"])
+            self.channels = {t: c for t, c in self.channels.items() if c["id"] not in gone}
+
+    def subscribe(self, topic: str) -> int:
+        sub_id, self._next_sub = self._next_sub, self._next_sub + 1
+        channel_id = self.channels[topic]["id"]
+        self.ws.send(json.dumps({"op": "subscribe",
+                                 "subscriptions": [{"id": sub_id, "channelId": channel_id}]}))
+        return sub_id
+
+    def payloads(self, sub_id: int) -> list[bytes]:
+        return [p for _, p in self.messages.get(sub_id, [])]
+
+
+@contextlib.contextmanager
+def open_viewer(url: str) -> Iterator[Viewer]:
+    with connect(url, subprotocols=[Subprotocol(p) for p in OFFERED], open_timeout=5.0) as ws:
+        yield Viewer(ws)
+
+
+# --- fixtures -------------------------------------------------------------------------------
+
+
+@pytest.fixture
+def hub() -> Iterator[tuple[str, ZenohBus]]:
+    """The publishing side: a Zenoh session listening on a free loopback port."""
+    ep = free_endpoint()
+    bus = ZenohBus(TransportConfig(listen=(ep,), connect=()), NS)
+    try:
+        yield ep, bus
+    finally:
+        bus.close()
+
+
+def bridge_bus(ep: str) -> ZenohBus:
+    return ZenohBus(TransportConfig(connect=(ep,), listen=(free_endpoint(),)), NS)
+
+
+def publish_until_advertised(
+    pub: ZenohBus, viewer: Viewer, topic: tp.Topic[Any], make: Callable[[int], Any]
+) -> int:
+    """Publish until the bridge advertises the topic's key (Zenoh routes form on the first
+    samples); returns how many were published."""
+    key = pub.key(topic)
+    deadline = time.monotonic() + 10.0
+    i = 0
+    while time.monotonic() < deadline:
+        pub.publish(topic, make(i))
+        i += 1
+        if viewer.pump(lambda: key in viewer.channels, timeout=0.1):
+            return i
+    raise AssertionError(f"{key} was not advertised within 10 s")
+
+
+# --- tests ----------------------------------------------------------------------------------
+
+
+def test_viewer_gets_scan_bytes_with_registry_schema_and_late_viewer_gets_map(
+    hub: tuple[str, ZenohBus],
+) -> None:
+    ep, pub = hub
+    the_map = grid()
+    pub.publish(tp.MAP, the_map)  # before the bridge exists: fetched by its start-up query
+    bus = bridge_bus(ep)
+    bridge = FoxgloveBridge(bus, FoxgloveBridgeParams(port=0), namespace=NS)
+    viewers = contextlib.ExitStack()
+    try:
+        bridge.start()
+        assert bridge.url.startswith(f"ws://{HOST}:") and bridge.port > 0
+        first = viewers.enter_context(open_viewer(bridge.url))
+        assert first.pump(lambda: first.server_info is not None)
+        assert first.server_info is not None and first.server_info["name"] == "antfield"
+
+        publish_until_advertised(pub, first, tp.SCAN, scan)
+        scan_key, map_key = pub.key(tp.SCAN), pub.key(tp.MAP)
+        assert scan_key == f"antfield/{NS}/scan"  # channels are named by the full key
+        ch = first.channels[scan_key]
+        assert ch["schemaName"] == tp.SCAN.schema_name == "foxglove.LaserScan"
+        assert ch["schemaEncoding"] == "jsonschema" and ch["encoding"] == "json"
+        assert json.loads(ch["schema"]) == tp.json_schema(tp.SCAN)
+
+        sub = first.subscribe(scan_key)
+        sent: list[bytes] = []
+        deadline = time.monotonic() + 10.0
+        # the first samples after a subscribe may precede it: publish until one arrives
+        while not first.payloads(sub) and time.monotonic() < deadline:
+            msg = scan(1000 + len(sent))
+            sent.append(tp.encode(msg, tp.SCAN))
+            pub.publish(tp.SCAN, msg)
+            first.pump(lambda: bool(first.payloads(sub)), timeout=0.1)
+        assert first.payloads(sub), "no scan reached the viewer"
+        # from now on every scan arrives, byte-identical and in order
+        more = [scan(2000 + i) for i in range(20)]
+        for msg in more:
+            sent.append(tp.encode(msg, tp.SCAN))
+            pub.publish(tp.SCAN, msg)
+        assert first.pump(lambda: first.payloads(sub)[-1:] == sent[-1:], timeout=5.0)
+        got = first.payloads(sub)
+        assert all(p in sent for p in got)
+        assert got[-20:] == sent[-20:]
+        stamps = [s for s, _ in first.messages[sub]]
+        assert all(abs(s - time.time_ns()) < 60e9 for s in stamps)  # receive time, wall clock
+
+        # the map came from the start-up query: advertised with its schema, re-sent on subscribe
+        assert first.pump(lambda: map_key in first.channels)
+        assert first.channels[map_key]["schemaName"] == "foxglove.Grid"
+        map_sub = first.subscribe(map_key)
+        assert first.pump(lambda: bool(first.payloads(map_sub)))
+        assert first.payloads(map_sub)[0] == tp.encode(the_map, tp.MAP)
+
+        # a new map, then a viewer that connects after it: it still gets the newest map
+        new_map = convert.grid_from(GridMap(np.zeros((3, 5), dtype=bool)), T0 + 5)
+        pub.publish(tp.MAP, new_map)
+        new_bytes = tp.encode(new_map, tp.MAP)
+        assert first.pump(lambda: first.payloads(map_sub)[-1:] == [new_bytes])
+        late = viewers.enter_context(open_viewer(bridge.url))
+        assert late.pump(lambda: map_key in late.channels and scan_key in late.channels)
+        late_sub = late.subscribe(map_key)
+        assert late.pump(lambda: bool(late.payloads(late_sub)))
+        assert late.payloads(late_sub) == [new_bytes]
+        assert bridge.stats.resent.get(map_key, 0) >= 2
+        assert bridge.channels()[scan_key] == "foxglove.LaserScan"
+    finally:
+        viewers.close()
+        bridge.stop()
+        bus.close()
+
+
+def test_unregistered_and_changed_encodings_on_an_in_memory_bus() -> None:
+    net = MemoryNetwork()
+    pub, bus = InMemoryBus(NS, network=net), InMemoryBus(NS, network=net)
+    bridge = FoxgloveBridge(bus, FoxgloveBridgeParams(port=0, latched_timeout_s=0.05),
+                            namespace=NS)
+    viewers = contextlib.ExitStack()
+    try:
+        bridge.start()
+        v = viewers.enter_context(open_viewer(bridge.url))
+        key = f"antfield/{NS}/custom/thing"
+        pub.publish_raw(key, b'{"a":1}', "application/json")
+        assert v.pump(lambda: key in v.channels)
+        assert v.channels[key]["encoding"] == "json"  # plain JSON, no registry schema
+        sub = v.subscribe(key)
+        deadline = time.monotonic() + 5.0
+        while not v.payloads(sub) and time.monotonic() < deadline:
+            pub.publish_raw(key, b'{"a":2}', "application/json")
+            v.pump(lambda: bool(v.payloads(sub)), timeout=0.1)
+        assert v.payloads(sub)[-1] == b'{"a":2}'
+        # the same key with another encoding is refused, binary payloads are never advertised
+        pub.publish_raw(key, b"\x00\x01", "application/octet-stream")
+        pub.publish_raw(f"antfield/{NS}/blob", b"\x00\x01", "application/octet-stream")
+        done = threading.Event()
+
+        def refused() -> bool:
+            if len(bridge.stats.refused) == 2:
+                done.set()
+            return done.is_set()
+
+        assert v.pump(refused, timeout=5.0)
+        assert f"antfield/{NS}/blob" not in v.channels
+    finally:
+        viewers.close()
+        bridge.stop()
+        pub.close()
+        bus.close()
+
+
+def test_full_queue_drops_the_oldest_and_counts_it() -> None:
+    bus = InMemoryBus(NS)
+    bridge = FoxgloveBridge(bus, FoxgloveBridgeParams(port=0, queue_size=2), namespace=NS)
+    try:
+        # not started: the relay thread is not draining, so the third sample evicts the first
+        for i in range(3):
+            bridge._on_raw(bus_raw(f"antfield/{NS}/scan", i))
+        assert bridge.stats.dropped == {f"antfield/{NS}/scan": 1}
+        assert [r.payload for r in bridge._queue] == [b"1", b"2"]
+    finally:
+        bridge.stop()
+        bus.close()
+
+
+def bus_raw(key: str, i: int) -> Any:
+    from stack.transport.bus import RawSample
+
+    return RawSample(key, str(i).encode(), tp.encoding_for("scan"), None, time.time_ns())
+
+
+def test_the_node_process_prints_its_url_and_stops_on_sigint(
+    hub: tuple[str, ZenohBus],
+) -> None:
+    ep, pub = hub
+    with socket.socket() as s:
+        s.bind((HOST, 0))
+        port = s.getsockname()[1]
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "tools.cli", "view", "--namespace", NS, "--port", str(port),
+         "--connect", ep, "--listen", free_endpoint()],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
+    viewers = contextlib.ExitStack()
+    try:
+        assert proc.stdout is not None
+        lines: list[str] = []
+        ready = threading.Event()
+
+        def read() -> None:
+            assert proc.stdout is not None
+            for line in proc.stdout:
+                lines.append(line.rstrip("\n"))
+                if line.startswith(READY_PREFIX):
+                    ready.set()
+
+        reader = threading.Thread(target=read, daemon=True)
+        reader.start()
+        assert ready.wait(20.0), f"no ready line: {lines}"
+        url = f"ws://{HOST}:{port}"
+        assert any(url in line and "Foxglove WebSocket" in line for line in lines)
+        assert any("scenarios/foxglove/antfield.json" in line for line in lines)
+        with open_viewer(url) as v:
+            publish_until_advertised(pub, v, tp.SCAN, scan)
+            assert v.channels[pub.key(tp.SCAN)]["schemaName"] == "foxglove.LaserScan"
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(10.0) == 0
+        reader.join(5.0)
+        assert any(line.startswith("relayed ") for line in lines)
+    finally:
+        viewers.close()
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(5.0)
+
+
+def test_view_main_refuses_a_bad_namespace() -> None:
+    import argparse
+
+    from stack.errors import AntfieldError
+
+    args = argparse.Namespace(params_json="{}", port=None, queue_size=None, namespace="a/b",
+                              for_s=0.0, name="x")
+    with pytest.raises(AntfieldError, match="namespace"):
+        view_main(args)
