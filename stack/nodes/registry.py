@@ -88,6 +88,15 @@ NODE_TYPES: dict[str, NodeType] = {
             subscribes=(),
             params="robot_sim.nodes.mavlink_rover:MavlinkRoverParams",
         ),
+        NodeType(
+            "foxglove_bridge",
+            "stack.nodes.foxglove_bridge",
+            "live view: every key of the namespace relayed to a Foxglove WebSocket server on "
+            "127.0.0.1 (raw subscription, so it needs no producer)",
+            publishes=(),
+            subscribes=(),
+            params="stack.nodes.foxglove_bridge:FoxgloveBridgeParams",
+        ),
     )
 }
 
