@@ -1,0 +1,278 @@
+"""Faults against the graph as ``antfield launch`` runs it: real processes over Zenoh.
+
+Each test starts ``antfield launch scenarios/launch/demo.yaml`` (U trap, DWA, speed 4,
+no recording) with its hub on a free loopback port, and watches the graph from its own
+Zenoh session connected to that hub: launcher events (PIDs, restarts), odometry,
+mission status and every node's status counters. The launcher and every node PID it
+reported are stopped by PID in ``finally``; every wait has a timeout.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import itertools
+import json
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from stack.messages import antfield as af
+from stack.messages.topics import LAUNCH_EVENT, MISSION_STATUS, NODE_STATUS, ODOM, TOPICS
+from stack.nodes.registry import get_node_type
+from stack.transport.bus import Sample
+from stack.transport.config import TransportConfig
+from stack.transport.zenoh_bus import ZenohBus
+
+pytestmark = pytest.mark.integration
+
+ROOT = Path(__file__).resolve().parents[2]
+DEMO = ROOT / "scenarios" / "launch" / "demo.yaml"
+U_TRAP = ROOT / "scenarios" / "u_trap.yaml"
+NAMESPACE = "demo"  # the demo launch file's
+NODES = ("sensor_sim", "rover", "planner", "controller")
+FAST_RETRY = "connect/retry:{period_init_ms: 20, period_max_ms: 100, period_increase_factor: 1}"
+GARBAGE = (b"", b"\x00\xff\xfe garbage \x80", b"{}", b'{"stamp_ns": "soon"}', b"[1, 2, 3]")
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat", encoding="ascii") as f:
+            state = f.read().rsplit(")", 1)[1].split()[0]
+    except (FileNotFoundError, IndexError):
+        return False
+    return state not in ("Z", "X")
+
+
+class Launch:
+    """One ``antfield launch`` process and what a session on its hub sees."""
+
+    def __init__(self, tmp_path: Path, *overrides: str) -> None:
+        self.port = _free_port()
+        self.hub = f"tcp/127.0.0.1:{self.port}"
+        self.out = tmp_path / "out"
+        self.log = tmp_path / "launch.log"
+        self.cond = threading.Condition()
+        self.events: list[af.LaunchEvent] = []
+        self.pids: dict[str, int] = {}
+        self.status: dict[str, af.NodeStatus] = {}
+        self.status_at: dict[str, float] = {}
+        self.odom: list[tuple[float, af.Odometry]] = []
+        self.outcome: af.MissionStatus | None = None
+        self.bus = ZenohBus(TransportConfig(connect=(self.hub,), cfg=(FAST_RETRY,)), NAMESPACE)
+        self.bus.subscribe(LAUNCH_EVENT, self._on_event, queue_size=1000)
+        self.bus.subscribe(NODE_STATUS, self._on_status, queue_size=1000)
+        self.bus.subscribe(ODOM, self._on_odom, queue_size=10_000)
+        self.bus.subscribe(MISSION_STATUS, self._on_mission)
+        argv = [sys.executable, "-m", "tools.cli", "launch", str(DEMO),
+                f"scenario:={U_TRAP}", "controller:=dwa", *overrides,
+                "--port", str(self.port), "--no-record", "--json", "--out", str(self.out)]
+        self._log = self.log.open("wb")
+        self.proc = subprocess.Popen(argv, cwd=ROOT, stdin=subprocess.DEVNULL,
+                                     stdout=subprocess.PIPE, stderr=self._log, process_group=0)
+
+    # --- what the session sees ----------------------------------------------------------------
+    def _on_event(self, s: Sample[af.LaunchEvent]) -> None:
+        with self.cond:
+            self.events.append(s.msg)
+            self.cond.notify_all()
+
+    def _on_status(self, s: Sample[af.NodeStatus]) -> None:
+        with self.cond:
+            self.status[s.msg.node] = s.msg
+            self.status_at[s.msg.node] = time.monotonic()
+            if s.msg.pid and s.msg.state != "stopped":
+                self.pids[s.msg.node] = s.msg.pid
+            self.cond.notify_all()
+
+    def _on_odom(self, s: Sample[af.Odometry]) -> None:
+        with self.cond:
+            self.odom.append((time.monotonic(), s.msg))
+            self.cond.notify_all()
+
+    def _on_mission(self, s: Sample[af.MissionStatus]) -> None:
+        if s.msg.outcome is not None:
+            with self.cond:
+                self.outcome = s.msg
+                self.cond.notify_all()
+
+    def wait_for(self, what: str, predicate: Callable[[], bool], timeout: float) -> None:
+        """Until ``predicate()`` (checked on every observation), the launcher's exit or
+        ``timeout`` s; AssertionError naming ``what`` unless it came true."""
+        deadline = time.monotonic() + timeout
+        with self.cond:
+            while not predicate():
+                left = deadline - time.monotonic()
+                if left <= 0 or self.proc.poll() is not None:
+                    raise AssertionError(f"{what} within {timeout:g} s (launcher exit "
+                                         f"{self.proc.poll()}; log: {self.tail()})")
+                self.cond.wait(min(left, 0.05))
+
+    def driven_m(self) -> float:
+        pts = [(m.pose.x, m.pose.y) for _, m in self.odom]
+        return float(sum(math.hypot(b[0] - a[0], b[1] - a[1])
+                         for a, b in itertools.pairwise(pts)))
+
+    def seen_pids(self) -> set[int]:
+        """Every node PID the launcher or a node status reported."""
+        with self.cond:
+            return {e.pid for e in self.events if e.pid} | set(self.pids.values())
+
+    def node_pids(self) -> dict[str, int]:
+        with self.cond:
+            return dict(self.pids)
+
+    def tail(self, n: int = 1500) -> str:
+        with contextlib.suppress(OSError):
+            return self.log.read_text(errors="replace")[-n:]
+        return ""
+
+    # --- ending ---------------------------------------------------------------------------------
+    def wait_exit(self, timeout: float) -> tuple[int, dict[str, Any]]:
+        """The launcher's exit code and its JSON summary (its last stdout line)."""
+        try:
+            out, _ = self.proc.communicate(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            raise AssertionError(f"the launcher did not exit within {timeout:g} s") from None
+        lines = [ln for ln in out.decode(errors="replace").splitlines() if ln.startswith("{")]
+        return self.proc.returncode, (json.loads(lines[-1]) if lines else {})
+
+    def close(self) -> None:
+        """SIGINT the launcher by PID, SIGKILL it and any node PID still alive after 5 s."""
+        if self.proc.poll() is None:
+            os.kill(self.proc.pid, signal.SIGINT)
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                self.proc.communicate(timeout=5.0)
+        pids = [self.proc.pid, *self.seen_pids()]
+        for pid in pids:
+            if _alive(pid):
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(pid, signal.SIGKILL)
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            self.proc.wait(5.0)
+        self.bus.close()
+        self._log.close()
+        assert not [p for p in pids if _alive(p)], "processes left behind"
+
+
+@pytest.fixture
+def launch(tmp_path: Path) -> Iterator[Callable[..., Launch]]:
+    runs: list[Launch] = []
+
+    def start(*overrides: str) -> Launch:
+        run = Launch(tmp_path, *overrides)
+        runs.append(run)
+        return run
+
+    try:
+        yield start
+    finally:
+        for run in runs:
+            run.close()
+
+
+def _all_up(run: Launch, timeout: float = 20.0) -> dict[str, int]:
+    run.wait_for("every node's status", lambda: all(n in run.status for n in NODES), timeout)
+    pids = run.node_pids()
+    assert set(pids) >= set(NODES), pids
+    return pids
+
+
+def test_sigkilled_controller_stops_the_rover_is_respawned_and_the_mission_reaches(
+    launch: Callable[..., Launch],
+) -> None:
+    run = launch()
+    pids = _all_up(run)
+    run.wait_for("the rover driving 3 m", lambda: run.driven_m() >= 3.0, 30.0)
+    victim = pids["controller"]
+    killed_at = time.monotonic()
+    os.kill(victim, signal.SIGKILL)
+
+    def stopped() -> bool:
+        return any(t > killed_at and abs(m.twist.vx) < 1e-9 and abs(m.twist.wz) < 1e-9
+                   for t, m in run.odom[-50:])
+
+    run.wait_for("the rover stopped", stopped, 0.5)
+    stop_s = next(t for t, m in run.odom if t > killed_at and abs(m.twist.vx) < 1e-9
+                  and abs(m.twist.wz) < 1e-9) - killed_at
+    at_stop = run.driven_m()
+    run.wait_for("the launcher restarting the controller",
+                 lambda: run.pids.get("controller", victim) != victim, 5.0)
+    assert any(e.event == "restart" and e.node == "controller" for e in run.events)
+    run.wait_for("the mission outcome after the restart", lambda: run.outcome is not None, 50.0)
+    assert run.outcome is not None and run.outcome.outcome == "reached", run.outcome
+    assert run.driven_m() > at_stop + 3.0, "the restarted controller never drove"
+    code, summary = run.wait_exit(10.0)
+    assert code == 0, (code, summary.get("reason"), run.tail())
+    assert summary["restarts"]["controller"] == 1, summary["restarts"]
+    assert summary["outcome"] == "reached"
+    print(f"\nrover stopped {stop_s * 1e3:.0f} ms after the SIGKILL; "
+          f"reason: {summary['reason']}")
+
+
+def test_garbage_on_every_registry_topic_is_counted_and_survived(
+    launch: Callable[..., Launch],
+) -> None:
+    run = launch()
+    before = _all_up(run)
+    burst_at = time.monotonic()
+    for topic in TOPICS.values():
+        key = run.bus.key(topic)
+        for payload in GARBAGE:
+            run.bus.publish_raw(key, payload, topic.encoding)
+
+    def uncounted() -> list[str]:
+        """node.topic pairs whose garbage no status published since the burst counts."""
+        missing = []
+        for node in NODES:
+            st = run.status.get(node)
+            fresh = run.status_at.get(node, 0.0) > burst_at
+            for t in get_node_type(node).subscribes:
+                if st is None or not fresh or not st.counters.get(f"{t}.decode_errors"):
+                    missing.append(f"{node}.{t}")
+        return missing
+
+    with contextlib.suppress(AssertionError):
+        run.wait_for("the garbage counted", lambda: not uncounted(), 5.0)
+    assert not uncounted(), f"not counted: {uncounted()}"
+    drops = {n: {k: v for k, v in run.status[n].counters.items() if k.endswith(".decode_errors")}
+             for n in NODES}
+    assert run.proc.poll() is None, "the launcher ended"
+    assert run.node_pids() == before, "a node was restarted"
+    assert not [e for e in run.events if e.event in ("exit", "restart")], run.events
+    for node, pid in before.items():
+        assert _alive(pid), f"{node} ({pid}) died"
+        assert run.status[node].pid == pid
+        assert run.status[node].state != "stopped"
+    print("\n" + "; ".join(f"{n}: {sum(d.values())} dropped" for n, d in drops.items()))
+
+
+def test_a_required_node_exiting_stops_the_graph_with_the_reason(
+    launch: Callable[..., Launch],
+) -> None:
+    run = launch()
+    pids = _all_up(run)
+    os.kill(pids["rover"], signal.SIGKILL)  # required: true, respawn never
+    code, summary = run.wait_exit(10.0)
+    assert code != 0
+    assert summary["reason"] == f"required node rover exited with code {-signal.SIGKILL}", summary
+    assert summary["outcome"] is None
+    gone = time.monotonic() + 3.0
+    while time.monotonic() < gone and any(_alive(p) for p in pids.values()):
+        time.sleep(0.02)
+    assert not [n for n, p in pids.items() if _alive(p)], "node processes outlived the launcher"
