@@ -362,3 +362,20 @@ def test_view_main_refuses_a_bad_namespace() -> None:
                               for_s=0.0, name="x")
     with pytest.raises(AntfieldError, match="namespace"):
         view_main(args)
+
+
+def test_a_port_in_use_is_one_transport_error() -> None:
+    from stack.errors import TransportError
+
+    bus = InMemoryBus(NS)
+    with socket.socket() as s:
+        s.bind((HOST, 0))
+        s.listen()
+        port = s.getsockname()[1]
+        bridge = FoxgloveBridge(bus, FoxgloveBridgeParams(port=port), namespace=NS)
+        try:
+            with pytest.raises(TransportError, match=f"{HOST}:{port}.*in use"):
+                bridge.start()
+        finally:
+            bridge.stop()
+            bus.close()
