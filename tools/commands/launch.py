@@ -25,7 +25,7 @@ from typing import Any
 from stack.errors import ConfigError, TransportError
 from stack.launch.graph import plan_graph, process_specs
 from stack.launch.spec import RecordSpec, ResolvedLaunch, load_launch, parse_overrides
-from stack.launch.supervisor import Event, Supervisor
+from stack.launch.supervisor import Event, ProcessSpec, Supervisor
 from stack.messages import antfield as af
 from stack.messages import foxglove as fg
 from stack.messages.topics import split_key
@@ -252,6 +252,12 @@ def run(args: argparse.Namespace) -> int:
                                   message=line, name=node))
 
     specs = process_specs(launch, planned, transport)
+    if launch.spec.foxglove and not any(n.type == "foxglove_bridge" for n in launch.spec.nodes):
+        specs.append(ProcessSpec(
+            name="foxglove_bridge",
+            argv=[sys.executable, "-m", "stack.nodes.foxglove_bridge", "--name",
+                  "foxglove_bridge", "--namespace", ns, "--params-json", "{}", *transport],
+        ))
     out = sys.stdout if not args.quiet else open("/dev/null", "w")  # noqa: SIM115
     sup = Supervisor(specs, on_event=on_event, on_line=on_line, out=out)
     previous = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
