@@ -27,12 +27,28 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 import numpy.typing as npt
+from pydantic import Field
 
 from stack.errors import NoPathFound
 from stack.nav.grid import Cell, CornerRule, GridMap
-from stack.nav.interfaces import CancelToken, PlanResult, check_cancel, make_result
+from stack.nav.interfaces import CancelToken, Params, PlanResult, check_cancel, make_result
 from stack.nav.path_opt import OptimiseMethod, optimise_nodes
 from stack.nav.segment import segment_free_kernel
+
+
+class ColonyParams(Params):
+    """What every ant planner shares: the paper's Table 1 values, the corner rule and
+    the node optimisation."""
+
+    iterations: int = Field(100, ge=1, description="K, maximum iterations")
+    ants: int = Field(50, ge=1, description="M, ants per iteration")
+    q: float = Field(1.0, gt=0, description="Q, deposit constant")
+    alpha: float = Field(0.9, ge=0, description="pheromone exponent")
+    beta: float = Field(9.0, ge=0, description="heuristic exponent")
+    rho: float = Field(0.3, gt=0, lt=1, description="evaporation rate")
+    corner_rule: CornerRule = "strict"
+    node_optimisation: bool = False
+    optimisation_method: OptimiseMethod = "greedy"
 
 SQRT2 = math.sqrt(2.0)
 SQRT5 = math.sqrt(5.0)

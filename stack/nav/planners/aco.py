@@ -21,29 +21,19 @@ from typing import Literal
 import numpy as np
 from pydantic import Field
 
-from stack.nav.grid import Cell, CornerRule, GridMap, rule_code
-from stack.nav.interfaces import CancelToken, Params, PlannerSpec, PlanResult, check_endpoints
-from stack.nav.path_opt import OptimiseMethod
+from stack.nav.grid import Cell, GridMap, rule_code
+from stack.nav.interfaces import CancelToken, PlannerSpec, PlanResult, check_endpoints
 from stack.nav.planners import _ants, register
 from stack.nav.planners.iaco import goal_distances
 
 NAME = "aco"
 
 
-class AcoParams(Params):
+class AcoParams(_ants.ColonyParams):
     """Ant-system parameters (paper's Table 1 values)."""
 
-    iterations: int = Field(100, ge=1, description="K, maximum iterations")
-    ants: int = Field(50, ge=1, description="M, ants per iteration")
-    q: float = Field(1.0, gt=0, description="Q, deposit constant")
-    alpha: float = Field(0.9, ge=0, description="pheromone exponent")
-    beta: float = Field(9.0, ge=0, description="heuristic exponent")
-    rho: float = Field(0.3, gt=0, lt=1, description="evaporation rate")
     tau0: float = Field(1.0, gt=0, description="initial pheromone on every edge")
     heuristic: Literal["move_length", "goal_distance"] = "move_length"
-    corner_rule: CornerRule = "strict"
-    node_optimisation: bool = False
-    optimisation_method: OptimiseMethod = "greedy"
 
 
 def plan(

@@ -45,7 +45,6 @@ from pydantic import Field
 from stack.nav.grid import Cell, CornerRule, GridMap, rule_code
 from stack.nav.interfaces import (
     CancelToken,
-    Params,
     PlannerSpec,
     PlanResult,
     check_endpoints,
@@ -57,17 +56,10 @@ from stack.nav.planners import _ants, register
 NAME = "iaco"
 
 
-class IacoParams(Params):
+class IacoParams(_ants.ColonyParams):
     """IACO parameters: the paper's table values and one switch per improvement."""
 
-    iterations: int = Field(100, ge=1, description="K, maximum iterations")
-    ants: int = Field(50, ge=1, description="M, ants per iteration")
-    q: float = Field(1.0, gt=0, description="Q, deposit constant")
-    alpha: float = Field(0.9, ge=0, description="pheromone exponent")
-    beta: float = Field(9.0, ge=0, description="heuristic exponent")
-    rho: float = Field(0.3, gt=0, lt=1, description="evaporation rate")
     pheromone_c: float = Field(1.0, gt=0, description="c in tau_ij(0) = c + 1/d(i,j)")
-    corner_rule: CornerRule = "strict"
     extended_moves: bool = True
     quadrant_includes_axes: bool = True
     distance_pheromone_init: bool = True
@@ -75,7 +67,6 @@ class IacoParams(Params):
     reward_penalty: bool = True
     adaptive_heuristic: bool = True
     node_optimisation: bool = True
-    optimisation_method: OptimiseMethod = "greedy"
     select_optimised: bool = False
     deadlock_backtrack: bool = False
 

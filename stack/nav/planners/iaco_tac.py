@@ -23,30 +23,20 @@ import time
 import numpy as np
 from pydantic import Field
 
-from stack.nav.grid import Cell, CornerRule, GridMap, rule_code
-from stack.nav.interfaces import CancelToken, Params, PlannerSpec, PlanResult, check_endpoints
-from stack.nav.path_opt import OptimiseMethod
+from stack.nav.grid import Cell, GridMap, rule_code
+from stack.nav.interfaces import CancelToken, PlannerSpec, PlanResult, check_endpoints
 from stack.nav.planners import _ants, register
 from stack.nav.planners.iaco import goal_distances
 
 NAME = "iaco_tac"
 
 
-class TacParams(Params):
+class TacParams(_ants.ColonyParams):
     """IACO-TAC parameters; the shared ones take the paper's table values."""
 
-    iterations: int = Field(100, ge=1, description="K, maximum iterations")
-    ants: int = Field(50, ge=1, description="M, ants per iteration")
-    q: float = Field(1.0, gt=0, description="Q, deposit constant")
-    alpha: float = Field(0.9, ge=0, description="pheromone exponent")
-    beta: float = Field(9.0, ge=0, description="heuristic exponent")
-    rho: float = Field(0.3, gt=0, lt=1, description="evaporation rate")
     tau0: float = Field(1.0, gt=0, description="initial pheromone on every edge")
     turn_weight: float = Field(0.1, ge=0, description="w, desirability loss per 45 deg turn")
     elite_weight: float = Field(5.0, ge=0, description="e, extra deposits on the iteration best")
-    corner_rule: CornerRule = "strict"
-    node_optimisation: bool = False
-    optimisation_method: OptimiseMethod = "greedy"
 
 
 def turn_table(moves: tuple[Cell, ...], turn_weight: float, beta: float) -> np.ndarray:
