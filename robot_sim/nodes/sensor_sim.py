@@ -23,6 +23,7 @@ import sys
 import threading
 from typing import Any
 
+import numpy as np
 from pydantic import Field
 
 from robot_sim.lidar import Lidar
@@ -40,8 +41,9 @@ from stack.messages.topics import (
     SCENE,
     SIM_CLEARANCE,
     SIM_COLLISION,
+    encode,
 )
-from stack.nav.interfaces import Pose2D
+from stack.nav.interfaces import Pose2D, ScanData
 from stack.nodes.base import Node, NodeParams, main
 from stack.nodes.clock import SimClockMaster
 from stack.transport.bus import BaseBus
@@ -99,6 +101,23 @@ class SensorSimNode(Node[SensorSimParams]):
     @property
     def rate_hz(self) -> float:
         return self.params.scan_rate_hz
+
+    def warm_up(self) -> None:
+        """One noiseless ray cast (loads the compiled kernel) and one scan message from the
+        start, without touching the LiDAR's noise generator."""
+        x, y = self.scenario.grid.centre(self.scenario.start)
+        pose = Pose2D(x, y, 0.0)
+        ranges = self.lidar.true_ranges(self.world, pose, 0.0)
+        data = ScanData(
+            ranges=np.minimum(ranges, self.lidar.range_max_m).astype(np.float32),
+            angle_min=self.lidar.angle_min,
+            angle_increment=self.lidar.angle_increment,
+            range_max=self.lidar.range_max_m,
+            range_min=self.lidar.range_min_m,
+        )
+        encode(scan_from(data, 0, sensor_pose=pose), SCAN)
+        self.world.first_contact(pose, pose, 0.0, 0.0, self.radius_m)
+        self.world.nearest(pose, self.radius_m, 0.0)
 
     def setup(self) -> None:
         self.odom = self.keep_latest(ODOM)

@@ -22,6 +22,7 @@ node thread. Malformed payloads are counted and dropped by the bus.
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import logging
 import os
@@ -127,6 +128,12 @@ class Node(ABC, Generic[P]):
     def on_stop(self) -> None:
         """Called once on the node thread before the bus closes."""
 
+    def warm_up(self) -> None:
+        """Pay one-off costs (JIT caches, first calls) before the node announces itself,
+        so they overlap with the rest of the graph starting rather than delaying the
+        first message; :func:`main` calls it before :meth:`start`. Must not consume
+        seeded randomness or publish."""
+
     def due_ns(self, next_ns: int) -> int:
         """When the timer tick scheduled at ``next_ns`` should run; a node expecting a
         trigger just after it may postpone it (the controller waits for the next scan)."""
@@ -192,7 +199,10 @@ class Node(ABC, Generic[P]):
 
     # --- lifecycle --------------------------------------------------------------------------
     def start(self) -> None:
-        """Declare the liveliness token, subscribe to the clock, run :meth:`setup`."""
+        """Declare the publishers and the liveliness token, subscribe to the clock, run
+        :meth:`setup`. Publishers are declared first: a Zenoh 1.x publisher declared just
+        as its subscribers appear can lose its first samples (see ``Bus.advertise``)."""
+        self.bus.advertise(NODE_STATUS, *self.node_type.publishes)
         self._token = self.bus.declare_node(self.name)
         if self.sim_clock is not None:
             follower = self.sim_clock
@@ -406,9 +416,15 @@ def main(
         signal.signal(signal.SIGINT, on_signal)
         signal.signal(signal.SIGTERM, on_signal)
     try:
+        node.warm_up()
         node.start()
         if on_ready is not None:
             on_ready(node)
+        # Everything alive now lives as long as the process: keep it out of the
+        # collector's generations, so no tick pays for a full collection of start-up
+        # objects (pydantic schemas, numpy, zenoh, the scenario).
+        gc.collect()
+        gc.freeze()
         node.spin()
     except AntfieldError as err:
         print(f"{parser.prog}: error: {err}", file=sys.stderr)

@@ -47,8 +47,8 @@ from stack.nav.controllers.checkers import (
     ProgressCheckerParams,
 )
 from stack.nav.controllers.outcomes import RunFailure
-from stack.nav.interfaces import Velocity
-from stack.nodes.base import Node, NodeParams, main
+from stack.nav.interfaces import Pose2D, ScanData, Velocity
+from stack.nodes.base import Node, NodeParams, log, main
 from stack.transport.bus import BaseBus
 
 ZERO = Velocity()
@@ -188,6 +188,26 @@ class ControllerNode(Node[ControllerNodeParams]):
         merged = {k: v for k, v in merged.items() if k in fields}
         merged.update(p.params)
         return make_controller(p.controller, merged)
+
+    def warm_up(self) -> None:
+        """Two commands of a throwaway local planner on a made-up path and scan: its
+        compiled kernels load (or compile) now, not on the mission's first tick."""
+        try:
+            c = self.make_local_planner(straight=False)
+            c.set_path(np.array([[0.0, 0.0], [2.0, 0.0], [4.0, 1.0]]))
+            c.reset()
+            beams = 360
+            ranges = np.full(beams, np.inf, dtype=np.float32)
+            ranges[40:60] = 1.5
+            ranges[200:230] = 3.0
+            ranges.setflags(write=False)
+            scan = ScanData(ranges=ranges, angle_min=-math.pi, angle_increment=2 * math.pi / beams,
+                            range_max=self.params.scan_range_max_m,
+                            range_min=self.params.scan_range_min_m)
+            c.compute_command(Pose2D(0.0, 0.0, 0.0), ZERO, scan)
+            c.compute_command(Pose2D(0.05, 0.0, 0.0), Velocity(0.2), scan)
+        except Exception as err:  # a warm-up that fails costs nothing but its time
+            log.debug("controller warm-up: %s", err)
 
     def setup(self) -> None:
         self.path = self.keep_latest(PATH)

@@ -12,6 +12,7 @@ of a run (0, 1, ...) uses ``seed + n`` so replans differ yet a run reproduces.
 
 from __future__ import annotations
 
+import logging
 import math
 import sys
 from typing import Any
@@ -30,6 +31,8 @@ from stack.nav.interfaces import Deadline
 from stack.nav.planners import get_planner, make_params, run_planner
 from stack.nodes.base import Node, NodeParams, main
 from stack.transport.bus import BaseBus
+
+log = logging.getLogger("stack.nodes")
 
 
 class PlannerNodeParams(NodeParams):
@@ -96,6 +99,18 @@ class PlannerNode(Node[PlannerNodeParams]):
     @property
     def rate_hz(self) -> float:
         return self.params.rate_hz
+
+    def warm_up(self) -> None:
+        """Plan once on a small free grid: a planner's first call loads its compiled
+        kernels (about 0.4 s for IACO), which would otherwise delay the first path."""
+        if self.planner == NO_PLANNER:
+            return
+        grid = GridMap(np.zeros((6, 6), dtype=bool), cell_m=1.0, name="warm-up")
+        try:
+            run_planner(self.planner, grid, (0, 0), (5, 5), params=self.planner_params,
+                        seed=0, cancel=Deadline(2.0))
+        except PlanningError as err:  # a warm-up that fails costs nothing but its time
+            log.debug("planner warm-up: %s", err)
 
     def setup(self) -> None:
         self.map = self.keep_latest(MAP, on_sample=lambda s: self.trigger())
