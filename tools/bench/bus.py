@@ -26,6 +26,7 @@ import contextlib
 import json
 import math
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -385,7 +386,9 @@ def _bare_loop(stop: threading.Event, period_s: float, out: list[float]) -> None
             nxt = now + period_s
 
 
-def bench_graph(launch_file: Path, run_s: float, rate_hz: float) -> dict[str, Any]:
+def bench_graph(
+    launch_file: Path, run_s: float, rate_hz: float, extra: Sequence[str] = ()
+) -> dict[str, Any]:
     """Launch the graph at speed 1, time its first command, its ticks, and its Ctrl-C."""
     from stack.launch.spec import load_launch
     from stack.messages import antfield as af
@@ -399,7 +402,10 @@ def bench_graph(launch_file: Path, run_s: float, rate_hz: float) -> dict[str, An
     hub = f"tcp/127.0.0.1:{port}"
     out_dir = tempfile.mkdtemp(prefix="antfield-bench-bus-")
     argv = [sys.executable, "-m", "tools.cli", "launch", str(launch_file), "speed:=1",
-            "--port", str(port), "--quiet", "--out", out_dir]
+            "--port", str(port), "--quiet", "--out", out_dir, *extra]
+    if launch_file == DEMO and not any(a.startswith("--record") or a == "--no-record"
+                                       for a in extra):
+        argv += ["--record", str(Path(out_dir) / "bench.mcap")]  # as recorded, not in runs/
     bus = ZenohBus(TransportConfig(connect=(hub,), cfg=(FAST_RETRY,)), ns)
     cmds: list[tuple[int, int]] = []
     first = threading.Event()
@@ -435,7 +441,7 @@ def bench_graph(launch_file: Path, run_s: float, rate_hz: float) -> dict[str, An
     known: set[int] = set()
     bare: list[float] = []
     stop_bare = threading.Event()
-    result: dict[str, Any] = {"launch": str(launch_file)}
+    result: dict[str, Any] = {"launch": " ".join(argv[3:])}
     try:
         if not first.wait(30.0):
             raise RuntimeError("bench bus: no velocity command within 30 s of the launch")
@@ -480,6 +486,7 @@ def bench_graph(launch_file: Path, run_s: float, rate_hz: float) -> dict[str, An
         with contextlib.suppress(subprocess.TimeoutExpired):
             proc.wait(3.0)
         bus.close()
+        shutil.rmtree(out_dir, ignore_errors=True)
     nominal = 1.0 / rate_hz
     stamps = np.asarray([s for _, s in window], dtype=np.float64) / 1e9 / rate["speed"]
     periods = np.diff(stamps)
@@ -513,7 +520,8 @@ def run_all(args: argparse.Namespace) -> dict[str, Any]:
     raw = bench_raw(args.pings, 50.0, scan_bytes)
     s2c = bench_scan_to_cmd(args.scans, args.controller, 10.0) if "scan" in args.only else {}
     s2c["scan_bytes"] = scan_bytes
-    graph = bench_graph(Path(args.launch), args.graph_s, 20.0) if "graph" in args.only else {}
+    graph = (bench_graph(Path(args.launch), args.graph_s, 20.0, args.launch_arg)
+             if "graph" in args.only else {})
     return {"raw_rtt": raw, "scan_to_cmd": s2c, "graph": graph}
 
 
@@ -562,6 +570,8 @@ def register(sub: Any) -> None:
     p.add_argument("--graph-s", type=float, default=15.0,
                    help="wall seconds of the demo graph for the jitter (15)")
     p.add_argument("--launch", type=Path, default=DEMO, help="launch file (the demo)")
+    p.add_argument("--launch-arg", action="append", default=[], metavar="ARG",
+                   help="extra argument for antfield launch (repeatable), e.g. --no-record")
     p.add_argument("--only", default="raw,scan,graph",
                    help="comma-separated parts to run (raw always runs: it is the baseline)")
     p.add_argument("--json", action="store_true", help="one JSON object")
