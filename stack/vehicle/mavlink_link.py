@@ -737,27 +737,33 @@ class MavlinkLink:
                 return _text(m.text)
         return None
 
-    def set_mode(self, mode: int | str) -> None:
+    def set_mode(
+        self, mode: int | str, *, timeout_s: float | None = None, retries: int | None = None
+    ) -> None:
         """MAV_CMD_DO_SET_MODE with the custom-mode flag."""
         n = mode_number(mode)
         self.command_long(
             mavlink2.MAV_CMD_DO_SET_MODE,
             (mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, n),
-            operation=f"set mode {mode_name(n)}",
+            operation=f"set mode {mode_name(n)}", timeout_s=timeout_s, retries=retries,
         )
 
-    def arm(self, force: bool = False) -> None:
+    def arm(
+        self, force: bool = False, *, timeout_s: float | None = None, retries: int | None = None
+    ) -> None:
         self.command_long(
             mavlink2.MAV_CMD_COMPONENT_ARM_DISARM,
             (1.0, ARM_FORCE_MAGIC if force else 0.0),
-            operation="arm",
+            operation="arm", timeout_s=timeout_s, retries=retries,
         )
 
-    def disarm(self, force: bool = False) -> None:
+    def disarm(
+        self, force: bool = False, *, timeout_s: float | None = None, retries: int | None = None
+    ) -> None:
         self.command_long(
             mavlink2.MAV_CMD_COMPONENT_ARM_DISARM,
             (0.0, ARM_FORCE_MAGIC if force else 0.0),
-            operation="disarm",
+            operation="disarm", timeout_s=timeout_s, retries=retries,
         )
 
     def set_message_interval(self, message: int | str, rate_hz: float) -> None:

@@ -75,6 +75,10 @@ class SessionConfig(BaseModel):
     )
     setpoint_rate_hz: float = Field(10.0, gt=0)
     command_timeout_s: float = Field(0.5, gt=0)
+    shutdown_ack_timeout_s: float = Field(0.3, gt=0)
+    """How long HOLD and disarm each wait for their COMMAND_ACK before a resend."""
+    shutdown_budget_s: float = Field(0.8, gt=0)
+    """Bound on the whole HOLD + disarm: within a launcher's 1 s SIGINT window."""
 
 
 class ArmingFailed(VehicleError):
@@ -175,7 +179,7 @@ class VehicleSession:
             self._wait_estimate()
             self._engage()
         except VehicleError:
-            self._set(SessionState.FAILED)
+            self._failed()
             raise
         self._start_streamer()
 
@@ -187,7 +191,7 @@ class VehicleSession:
             self._configure()
             self._engage()
         except VehicleError:
-            self._set(SessionState.FAILED)
+            self._failed()
             raise
         self._start_streamer()
 
@@ -233,7 +237,13 @@ class VehicleSession:
         self.link.set_mode(self.config.mode)
         self._set(SessionState.ARMING)
         self._arm_with_retries()
+        if self._cancel.is_set():  # shutdown ran meanwhile: do not drive a stopped vehicle
+            raise VehicleError(f"{self.link.url}: start-up cancelled")
         self._set(SessionState.ACTIVE)
+
+    def _failed(self) -> None:
+        if self._state not in (SessionState.STOPPING, SessionState.STOPPED):
+            self._set(SessionState.FAILED)
 
     def _arm_with_retries(self) -> None:
         c = self.config
@@ -329,7 +339,11 @@ class VehicleSession:
             self._streamer = None
 
     def shutdown(self) -> list[VehicleError]:
-        """Stop streaming, HOLD, then disarm; returns the errors met (best effort)."""
+        """Stop streaming, HOLD, then disarm; returns the errors met (best effort).
+
+        Each command waits ``shutdown_ack_timeout_s`` for its ACK and is resent while
+        ``shutdown_budget_s`` lasts, so the whole sequence ends inside a launcher's
+        SIGINT window even when the vehicle answers nothing."""
         self._cancel.set()
         self.stop_streaming()
         errors: list[VehicleError] = []
@@ -338,15 +352,31 @@ class VehicleSession:
             return errors
         self._set(SessionState.STOPPING)
         if self.link.link_ok:
-            try:
-                self.link.set_mode("HOLD")
-            except VehicleError as err:
-                errors.append(err)
-            try:
-                self.link.disarm()
-            except VehicleError as err:
-                errors.append(err)
+            errors.extend(self._hold_and_disarm(self._clock() + self.config.shutdown_budget_s))
         else:
             errors.append(VehicleError(f"{self.link.url}: link lost, could not HOLD/disarm"))
         self._set(SessionState.STOPPED)
         return errors
+
+    def _hold(self, timeout_s: float) -> None:
+        self.link.set_mode("HOLD", timeout_s=timeout_s, retries=1)
+
+    def _disarm(self, timeout_s: float) -> None:
+        self.link.disarm(timeout_s=timeout_s, retries=1)
+
+    def _hold_and_disarm(self, deadline: float) -> list[VehicleError]:
+        """HOLD, then disarm, one short ACK wait each; what timed out is resent, in the
+        same order, while the deadline allows. A refusal is final: it is reported."""
+        pending: list[Callable[[float], None]] = [self._hold, self._disarm]
+        errors: dict[Callable[[float], None], VehicleError] = {}
+        while pending and (left := deadline - self._clock()) > 0.02:
+            op = pending.pop(0)
+            try:
+                op(min(self.config.shutdown_ack_timeout_s, left))
+                errors.pop(op, None)
+            except CommandTimeout as err:
+                errors[op] = err
+                pending.append(op)
+            except VehicleError as err:
+                errors[op] = err
+        return list(errors.values())

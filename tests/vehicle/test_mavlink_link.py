@@ -246,3 +246,30 @@ def test_setpoint_rotates_body_command_and_zeroes_when_stale() -> None:
     assert setpoint_ned(Velocity(0.5), 0.6, 0.5, 0.0) == (0.0, 0.0)  # stale
     assert setpoint_ned(None, 0.0, 0.5, 0.0) == (0.0, 0.0)
     assert setpoint_ned(Velocity(0.5), 0.0, 0.5, None) == (0.0, 0.0)  # heading unknown
+
+
+def test_shutdown_is_bounded_when_the_vehicle_stops_answering(make_pair: MakePair) -> None:
+    link, rover = make_pair()
+    session = VehicleSession(link, SessionConfig(arm_timeout_s=5, shutdown_ack_timeout_s=0.3,
+                                                 shutdown_budget_s=0.8))
+    session.start()
+    rover.signal(signal.SIGSTOP)  # the link still looks fine: heartbeats are recent
+    assert link.link_ok
+    t0 = time.monotonic()
+    errors = session.shutdown()
+    elapsed = time.monotonic() - t0
+    assert elapsed < 0.9  # inside a launcher's 1 s SIGINT window
+    assert all("no COMMAND_ACK" in str(e) for e in errors)
+    assert sorted(str(e).split(":")[0] for e in errors) == ["disarm", "set mode HOLD"]
+    assert session.state == SessionState.STOPPED
+    rover.signal(signal.SIGCONT)
+
+
+def test_shutdown_of_a_live_vehicle_takes_milliseconds(make_pair: MakePair) -> None:
+    link, _rover = make_pair()
+    session = VehicleSession(link, SessionConfig(arm_timeout_s=5))
+    session.start()
+    t0 = time.monotonic()
+    assert session.shutdown() == []
+    assert time.monotonic() - t0 < 0.3
+    wait_until(lambda: not link.snapshot().armed and link.snapshot().mode_name == "HOLD", 2.5)
