@@ -132,7 +132,11 @@ class VehicleBridgeParams(NodeParams):
     odom_before_armed: bool = Field(
         False, description="publish odometry before the vehicle is first armed (default: "
         "the graph sees the vehicle once it can drive, so no mission starts on a parked one)")
-    shutdown_timeout_s: float = Field(1.5, gt=0, description="bound on HOLD + disarm at exit")
+    shutdown_timeout_s: float = Field(
+        0.8, gt=0, description="bound on HOLD + disarm at exit (inside the launcher's 1 s "
+        "SIGINT window)")
+    shutdown_ack_timeout_s: float = Field(0.3, gt=0, description="ACK wait of HOLD / disarm")
+    status_rejected_max: int = Field(8, ge=0, description="rejected commands kept in status")
 
     @field_validator("origin", mode="before")
     @classmethod
@@ -163,6 +167,8 @@ class VehicleBridgeParams(NodeParams):
             mode="HOLD" if self.mission else "GUIDED",
             setpoint_rate_hz=self.setpoint_rate_hz,
             command_timeout_s=self.command_timeout_s,
+            shutdown_ack_timeout_s=self.shutdown_ack_timeout_s,
+            shutdown_budget_s=self.shutdown_timeout_s,
         )
 
 
@@ -492,14 +498,35 @@ class VehicleBridgeNode(Node[VehicleBridgeParams]):
         if sys_status is not None and int(sys_status.voltage_battery) not in (0, 0xFFFF):
             battery = int(sys_status.voltage_battery) / 1000.0
         age = snap.heartbeat_age_s
+        link: af.VehicleLink = "connecting" if age is None else "ok" if snap.link_ok else "lost"
+        stamp = max(now_ns, 0)
+        mono = time.monotonic()
+        keep = self.params.status_rejected_max
+        rejected = tuple(
+            af.RejectedCommand(
+                operation=rc.operation, command=rc.command, result=rc.result,
+                reason=rc.reason or "", stamp_ns=max(stamp - int((mono - rc.t) * 1e9), 0),
+            )
+            for rc in (snap.rejected_commands[-keep:] if keep else ())
+        )
+        s = snap.stats
         return af.VehicleStatus(
-            stamp_ns=max(now_ns, 0),
+            stamp_ns=stamp,
             connected=snap.link_ok,
             armed=snap.armed,
             mode=snap.mode_name or "",
             system_status=self.session.state.value,
             battery_v=battery,
             heartbeat_age_s=None if age is None else max(age, 0.0),
+            link=link,
+            last_statustext="" if snap.last_statustext is None else snap.last_statustext.text,
+            rejected_commands=rejected,
+            counters={
+                "rx_messages": s.rx_messages, "tx_messages": s.tx_messages,
+                "bad_frames": s.bad_frames, "unknown_messages": s.unknown_messages,
+                "setpoints_sent": s.setpoints_sent, "link_losses": s.link_losses,
+                "raw_dropped": self._raw_dropped,
+            },
         )
 
     def _log(self, level: fg.LogLevel, text: str, now_ns: int | None = None) -> None:
@@ -515,15 +542,19 @@ class VehicleBridgeNode(Node[VehicleBridgeParams]):
 
     # --- shutdown -----------------------------------------------------------------------------
     def on_stop(self) -> None:
+        t0 = time.monotonic()
         self.session.cancel()
         self._jobs.put(("quit", None))
         if self._worker is not None:
-            self._worker.join(timeout=1.0)
+            # an idle worker takes the quit at once; a busy one (start-up, an upload) is
+            # cancelled at its next wait and must not hold up HOLD + disarm
+            self._worker.join(timeout=0.1)
         if self.session.state not in (SessionState.IDLE, SessionState.STOPPED):
             # HOLD, then disarm; bounded, since a vehicle that is gone answers nothing
             done = threading.Thread(target=self._shutdown_vehicle, daemon=True)
             done.start()
-            done.join(timeout=self.params.shutdown_timeout_s)
+            done.join(timeout=self.params.shutdown_timeout_s + 0.1)
+            log.info("HOLD + disarm took %.3f s", time.monotonic() - t0)
         with contextlib.suppress(AntfieldError):
             self._publish_raw()
             self.publish(VEHICLE_STATUS, self.vehicle_status(max(self.clock.now_ns(), 0)))

@@ -168,6 +168,9 @@ def test_bridge_drives_the_rover_and_publishes_odom_status_raw(
     wait_until(lambda: (s := h.last_status()) is not None and s.armed and s.mode == "GUIDED", 2)
     st = h.last_status()
     assert st is not None and st.connected and st.battery_v == 12.6
+    assert st.link == "ok" and st.last_statustext == "Arming motors"
+    assert st.counters["rx_messages"] > 0 and st.counters["bad_frames"] == 0
+    assert h.statuses()[0].link == "connecting"
     wait_until(lambda: bool(h.received[ODOM.name]), 3)
     o0 = h.odom()
     assert abs(o0.pose.x - 10.0) < 0.05 and abs(o0.pose.y - 5.0) < 0.05  # origin placed
@@ -202,7 +205,7 @@ def test_link_loss_reported_and_rearm_needs_a_new_goal(
     wait_until(lambda: h.state_is("link_lost"), 4.5)
     assert time.monotonic() - t0 < 3.6
     st = h.last_status()
-    assert st is not None and not st.connected
+    assert st is not None and not st.connected and st.link == "lost"
     sent = h.node.link.stats().setpoints_sent
     h.command(0.3)
     time.sleep(0.3)  # a window in which the streamer would have sent three setpoints
@@ -226,6 +229,11 @@ def test_arm_refusal_ends_the_node_with_the_vehicles_reason(
     assert "Hardware safety switch" in str(h.node.fatal)
     logs = [m.message for m in h.received[LOG.name]]
     assert any("Hardware safety switch" in m for m in logs)
+    st = h.last_status()  # the refusals are in the (recorded) vehicle status too
+    assert st is not None and st.last_statustext == "PreArm: Hardware safety switch"
+    arms = [rc for rc in st.rejected_commands if rc.operation == "arm"]
+    assert arms and arms[-1].reason == "PreArm: Hardware safety switch"
+    assert arms[-1].result == "MAV_RESULT_FAILED" and arms[-1].stamp_ns > 0
 
 
 def test_garbage_on_the_port_is_counted_and_dropped(harness: Callable[..., Harness]) -> None:
