@@ -59,10 +59,14 @@ def run_rover(
     on_step: Callable[[RoverState], None] | None = None,
     clock: Callable[[], float] = time.monotonic,
     time_scale: float = 1.0,
+    linger_s: float = 0.0,
 ) -> None:
     """Serve ``autopilot`` on ``url`` until ``stop`` is set. ``clock`` gives simulated
     seconds; ``time_scale`` is how many of them pass per wall second (the waits are
-    divided by it), so a clock at a real-time factor keeps the step at ``rate_hz``."""
+    divided by it), so a clock at a real-time factor keeps the step at ``rate_hz``.
+    An armed rover keeps serving up to ``linger_s`` wall seconds after ``stop``, until
+    it is disarmed: a launcher stops every node at once, and the bridge's HOLD and
+    disarm should reach the vehicle as they would a real one."""
     stop = stop if stop is not None else threading.Event()
     cfg = autopilot.config
     conn = open_connection(
@@ -82,7 +86,13 @@ def run_rover(
 
     try:
         next_t = clock()
-        while not stop.is_set():
+        stopped_at: float | None = None
+        while True:
+            if stop.is_set():
+                if stopped_at is None:
+                    stopped_at = time.monotonic()
+                if not autopilot.armed or time.monotonic() - stopped_at >= linger_s:
+                    break
             now = clock()
             if now >= next_t:
                 send(autopilot.tick(now, step))
@@ -147,6 +157,8 @@ class MavlinkRoverParams(NodeParams):
     publish_truth: bool = Field(True, description="true pose on sim/truth (simulation only)")
     truth_rate_hz: float = Field(20.0, gt=0)
     speed: float = Field(1.0, gt=0, description="real-time factor of the rover's own clock")
+    linger_s: float = Field(0.9, ge=0, description="after a stop request, keep serving an "
+                            "armed rover this long (wall s) so the bridge can HOLD + disarm")
 
     @field_validator("start", "origin", mode="before")
     @classmethod
@@ -220,6 +232,7 @@ class MavlinkRoverNode(Node[MavlinkRoverParams]):
                 self.autopilot, p.url, rate_hz=p.rate_hz, signing_key=p.key(),
                 position_noise_m=p.position_noise_m, seed=p.seed, stop=self._rover_stop,
                 on_step=self._on_step, clock=scaled_clock(p.speed), time_scale=p.speed,
+                linger_s=p.linger_s,
             )
         except AntfieldError as err:
             self.fatal = err
@@ -240,7 +253,7 @@ class MavlinkRoverNode(Node[MavlinkRoverParams]):
     def on_stop(self) -> None:
         self._rover_stop.set()
         if self._thread is not None:
-            self._thread.join(timeout=2.0)
+            self._thread.join(timeout=self.params.linger_s + 1.0)
 
 
 _FLAGS: tuple[tuple[str, str, Callable[[str], Any]], ...] = (
@@ -316,6 +329,7 @@ def _run_bare(argv: list[str]) -> int:
         RoverAutopilot(params.autopilot_config()), params.url, rate_hz=params.rate_hz,
         signing_key=params.key(), position_noise_m=params.position_noise_m, seed=params.seed,
         stop=stop, clock=scaled_clock(params.speed), time_scale=params.speed,
+        linger_s=params.linger_s,
     )
     return 0
 
