@@ -1,6 +1,7 @@
 """Raw MCAP recorder: bus payloads in, Foxglove-readable chunked files out.
 
-``McapRecorder`` sits on mcap's ``Writer`` and works at the level the bus delivers: a topic
+``McapRecorder`` sits on :class:`stack.recording.chunked.ChunkedMcapWriter` (mcap's record
+classes, with a packed fast path for messages) and works at the level the bus delivers: a topic
 string, a schema name and JSON schema bytes, a message encoding, the payload bytes exactly
 as they came off the wire, and two integer epoch-nanosecond times (``log_time`` = receive
 time, ``publish_time`` = the message's ``stamp_ns``). It registers one schema and one channel
@@ -34,11 +35,10 @@ from pathlib import Path
 from types import TracebackType
 from typing import IO, Self
 
-from mcap.data_stream import RecordBuilder
-from mcap.records import Channel, Schema
-from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, IndexType, Writer
+from mcap.writer import LIBRARY_IDENTIFIER
 
 from stack.errors import RecordingError
+from stack.recording.chunked import ChunkedMcapWriter
 from stack.recording.reader import (
     LATCHED_CHANNEL_KEY,
     RECORDING_METADATA,
@@ -52,7 +52,6 @@ MESSAGE_ENCODING = "json"
 MIN_WALL_CLOCK_NS = 946_684_800 * 1_000_000_000
 _U64 = 1 << 64
 _U32 = 1 << 32
-_MESSAGE_OVERHEAD = 9 + 2 + 4 + 8 + 8  # record prefix, channel id, sequence, two times
 
 
 class SchemaChanged(RecordingFileError):
@@ -69,11 +68,7 @@ class Compression(StrEnum):
     NONE = "none"
 
 
-_MCAP_COMPRESSION = {
-    Compression.ZSTD: CompressionType.ZSTD,
-    Compression.LZ4: CompressionType.LZ4,
-    Compression.NONE: CompressionType.NONE,
-}
+_MCAP_COMPRESSION = {Compression.ZSTD: "zstd", Compression.LZ4: "lz4", Compression.NONE: ""}
 
 
 def antfield_library() -> str:
@@ -146,14 +141,13 @@ class _Attachment:
 class _Part:
     """One open output file."""
 
-    def __init__(self, path: Path, stream: IO[bytes], writer: Writer) -> None:
+    def __init__(self, path: Path, stream: IO[bytes], writer: ChunkedMcapWriter) -> None:
         self.path = path
         self.stream = stream
         self.writer = writer
         self.channels: dict[str, int] = {}
         self.schemas: dict[tuple[str, bytes], int] = {}
         self.start_log_ns: int | None = None
-        self.pending_bytes = 0
         self.oldest_pending_mono: int | None = None
 
 
@@ -252,6 +246,34 @@ class McapRecorder:
         with self._lock:
             return list(self._paths)
 
+    def declare_topic(
+        self, topic: str, schema_name: str, schema_data: bytes, message_encoding: str
+    ) -> None:
+        """Fix ``topic``'s type (schema name, JSON schema, message encoding) for
+        :meth:`write_batch`. Raises :class:`SchemaChanged` if it was seen with another."""
+        with self._lock:
+            self._check_open()
+            self._declare(topic, schema_name, schema_data, message_encoding)
+
+    def _declare(
+        self, topic: str, schema_name: str, schema_data: bytes, message_encoding: str
+    ) -> None:
+        topic_type = self._types.get(topic)
+        if topic_type is None:
+            self._types[topic] = _TopicType(schema_name, bytes(schema_data), message_encoding)
+            return
+        if (
+            topic_type.schema_name != schema_name
+            or topic_type.message_encoding != message_encoding
+            or topic_type.schema_data != schema_data
+        ):
+            raise SchemaChanged(
+                self._part.path,
+                f"topic {topic!r} is recorded as {topic_type.schema_name!r} "
+                f"({topic_type.message_encoding}); refusing {schema_name!r} "
+                f"({message_encoding}) with a different schema",
+            )
+
     def write_message(
         self,
         topic: str,
@@ -264,39 +286,66 @@ class McapRecorder:
     ) -> None:
         """Record one payload as given. Raises :class:`SchemaChanged` if ``topic`` was seen
         with another schema name, schema or encoding."""
-        if type(log_time_ns) is not int or not 0 <= log_time_ns < _U64:
-            raise RecordingError(f"{topic}: log_time_ns must be a uint64 int, got {log_time_ns!r}")
-        if type(publish_time_ns) is not int or not 0 <= publish_time_ns < _U64:
-            raise RecordingError(
-                f"{topic}: publish_time_ns must be a uint64 int, got {publish_time_ns!r}"
-            )
         with self._lock:
             self._check_open()
-            topic_type = self._types.get(topic)
-            if topic_type is None:
-                topic_type = _TopicType(schema_name, bytes(schema_data), message_encoding)
-                self._types[topic] = topic_type
-            elif (
-                topic_type.schema_name != schema_name
-                or topic_type.message_encoding != message_encoding
-                or topic_type.schema_data != schema_data
-            ):
-                raise SchemaChanged(
-                    self._part.path,
-                    f"topic {topic!r} is recorded as {topic_type.schema_name!r} "
-                    f"({topic_type.message_encoding}); refusing {schema_name!r} "
-                    f"({message_encoding}) with a different schema",
-                )
-            part = self._part
-            if part.start_log_ns is not None and self._should_roll(part, log_time_ns):
-                part = self._roll(log_time_ns)
-            sequence = (self._sequence.get(topic, 0) % (_U32 - 1)) + 1
-            self._sequence[topic] = sequence
-            self._write(part, topic, data, log_time_ns, publish_time_ns, sequence)
-            self._stats_for(topic).written += 1
-            if topic in self._latched_topics:
-                self._latched[topic] = _Latched(log_time_ns, publish_time_ns, bytes(data), sequence)
-            self._maybe_flush(part)
+            self._declare(topic, schema_name, schema_data, message_encoding)
+            self._write_batch(((topic, data, log_time_ns, publish_time_ns),))
+
+    def write_batch(self, messages: Iterable[tuple[str, bytes, int, int]]) -> int:
+        """Record ``(topic, payload, log_time_ns, publish_time_ns)`` tuples of topics fixed by
+        :meth:`declare_topic`, in order, under one lock (the recorder's hot path). Returns
+        how many were written; RecordingError for an undeclared topic or a bad time."""
+        with self._lock:
+            self._check_open()
+            return self._write_batch(messages)
+
+    def _write_batch(self, messages: Iterable[tuple[str, bytes, int, int]]) -> int:
+        part = self._part
+        add = part.writer.add_message
+        channels = part.channels
+        sequences = self._sequence
+        latched_topics = self._latched_topics
+        split = self._split
+        stats_of = self._stats
+        if part.oldest_pending_mono is None:
+            part.oldest_pending_mono = time.monotonic_ns()
+        n = 0
+        last_topic = ""
+        stats = TopicStats()
+        try:
+            for topic, data, log_ns, publish_ns in messages:
+                if not (0 <= log_ns < _U64 and 0 <= publish_ns < _U64) or type(
+                    log_ns
+                ) is not int or type(publish_ns) is not int:
+                    raise RecordingError(
+                        f"{topic}: log_time_ns and publish_time_ns must be uint64 ints, got "
+                        f"{log_ns!r}, {publish_ns!r}"
+                    )
+                if split and part.start_log_ns is not None and self._should_roll(part, log_ns):
+                    part = self._roll(log_ns)
+                    add, channels = part.writer.add_message, part.channels
+                    part.oldest_pending_mono = time.monotonic_ns()
+                channel_id = channels.get(topic)
+                if channel_id is None:
+                    if topic not in self._types:
+                        raise RecordingError(f"{topic}: write_batch before declare_topic")
+                    channel_id = self._register(part, topic)
+                sequence = (sequences.get(topic, 0) % (_U32 - 1)) + 1
+                sequences[topic] = sequence
+                add(channel_id, log_ns, data, publish_ns, sequence)
+                if part.start_log_ns is None:
+                    part.start_log_ns = log_ns
+                if topic != last_topic:
+                    stats = stats_of.get(topic) or self._stats_for(topic)
+                    last_topic = topic
+                stats.written += 1
+                if topic in latched_topics:
+                    self._latched[topic] = _Latched(log_ns, publish_ns, bytes(data), sequence)
+                n += 1
+        except OSError as err:
+            raise self._write_error(part, err) from err
+        self._maybe_flush(part)
+        return n
 
     def add_latched(self, topic: str) -> None:
         """Mark ``topic`` latched (re-written at the start of each split file). Call it before
@@ -398,11 +447,9 @@ class McapRecorder:
             stream = path.open("wb")
         except OSError as err:
             raise RecordingFileError(path, f"cannot create: {err.strerror or err}") from err
-        writer = Writer(
-            stream,
-            chunk_size=self._chunk_size,
+        writer = ChunkedMcapWriter(
+            stream, chunk_size=self._chunk_size,
             compression=_MCAP_COMPRESSION[self._compression],
-            index_types=IndexType.ALL,
         )
         part = _Part(path, stream, writer)
         self._paths.append(path)
@@ -428,10 +475,12 @@ class McapRecorder:
         return part
 
     def _register(self, part: _Part, topic: str) -> int:
+        """Schema (once per part) and channel records of ``topic``; the writer puts each
+        both outside the chunks, so a corrupt chunk never takes the definitions with it,
+        and into the chunk in progress (duplicate identical records are valid)."""
         topic_type = self._types[topic]
         writer = part.writer
         schema_id = 0
-        new_schema = False
         encoding = SCHEMA_ENCODING if topic_type.schema_data else ""
         if topic_type.schema_data or topic_type.schema_name:
             key = (topic_type.schema_name, topic_type.schema_data)
@@ -441,25 +490,10 @@ class McapRecorder:
                     topic_type.schema_name, encoding, topic_type.schema_data
                 )
                 part.schemas[key] = schema_id
-                new_schema = True
         metadata = {LATCHED_CHANNEL_KEY: "true"} if topic in self._latched_topics else {}
         channel_id = writer.register_channel(
             topic, topic_type.message_encoding, schema_id, metadata
         )
-        # The Writer keeps its own record buffer empty between calls and has put the schema
-        # and channel into the chunk in progress; write a copy outside the chunks too, so the
-        # definitions survive the loss of that chunk (duplicate identical records are valid).
-        builder = RecordBuilder()
-        if new_schema:
-            Schema(
-                id=schema_id, name=topic_type.schema_name, encoding=encoding,
-                data=topic_type.schema_data,
-            ).write(builder)
-        Channel(
-            id=channel_id, topic=topic, message_encoding=topic_type.message_encoding,
-            metadata=metadata, schema_id=schema_id,
-        ).write(builder)
-        part.stream.write(builder.end())  # type: ignore[no-untyped-call]
         part.channels[topic] = channel_id
         return channel_id
 
@@ -475,11 +509,8 @@ class McapRecorder:
             raise self._write_error(part, err) from err
         if part.start_log_ns is None:
             part.start_log_ns = log_ns
-        part.pending_bytes += len(data) + _MESSAGE_OVERHEAD
         if part.oldest_pending_mono is None:
             part.oldest_pending_mono = time.monotonic_ns()
-        if part.pending_bytes > self._chunk_size:  # the Writer has just closed the chunk
-            part.pending_bytes = 0
 
     def _write_attachment(self, part: _Part, a: _Attachment) -> None:
         self._guard(
@@ -498,7 +529,7 @@ class McapRecorder:
         ):
             return True
         if self._max_size is not None:
-            return part.stream.tell() + part.pending_bytes >= self._max_size
+            return part.writer.tell() + part.writer.chunk_bytes >= self._max_size
         return False
 
     def _roll(self, log_ns: int) -> _Part:
@@ -520,12 +551,11 @@ class McapRecorder:
 
     def _flush(self, part: _Part) -> None:
         def do() -> None:
-            part.writer.flush()  # type: ignore[no-untyped-call]
+            part.writer.flush()
             if self._fsync:
                 os.fsync(part.stream.fileno())
 
         self._guard(part, do)
-        part.pending_bytes = 0
         part.oldest_pending_mono = None
 
     def _flush_loop(self) -> None:
@@ -545,7 +575,7 @@ class McapRecorder:
 
         def do() -> None:
             part.writer.add_metadata(STATS_METADATA, stats)
-            part.writer.finish()  # type: ignore[no-untyped-call]
+            part.writer.finish()
             part.stream.flush()
             if self._fsync:
                 os.fsync(part.stream.fileno())
