@@ -44,9 +44,8 @@ import subprocess
 import sys
 import threading
 import time
-from collections import deque
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
 from types import FrameType
@@ -61,6 +60,7 @@ from stack.messages.antfield import NodeState, NodeStatus
 from stack.messages.topics import (
     DEFAULT_NAMESPACE,
     JSON_ENCODING,
+    KEY_ROOT,
     MODELS,
     NODE_STATUS,
     TOPICS,
@@ -80,6 +80,8 @@ from stack.recording.writer import (
     TopicStats,
 )
 from stack.transport.bus import Bus, RawSample, RawSubscription
+from stack.transport.config import TransportConfig, parse_cfg
+from stack.transport.memory import key_matches
 
 log = logging.getLogger("stack.nodes.recorder")
 
@@ -89,6 +91,13 @@ PARAMS_METADATA = "antfield.params"
 DROPS_METADATA = "antfield.recorder"
 READY_PREFIX = "antfield-recorder ready"
 DEFAULT_QUEUE = 200_000
+VALIDATE_FIRST = 20
+VALIDATE_EVERY = 100
+"""``validate: sample`` decodes the first VALIDATE_FIRST messages of every key, then one in
+VALIDATE_EVERY; the others only have their stamp read from the bytes."""
+PROBE_CHUNK = "_recorder_probe"
+"""Keys ``antfield/<ns>/_recorder_probe/<name>`` carry readiness probes; never recorded."""
+_U64 = 1 << 64
 
 _WALL_STAMP = re.compile(rb'"timestamp":\{"sec":(\d+),"nsec":(\d+)\}')
 _STAMP_NS = re.compile(rb'"stamp_ns":(\d+)')
@@ -111,7 +120,12 @@ class RecorderParams(BaseModel):
     chunk_size_kb: int = Field(1024, gt=0)
     queue_size: int = Field(DEFAULT_QUEUE, gt=0)
     """Samples held between the bus and the writer before new ones are dropped."""
-    validate_payloads: Literal["all", "none"] = Field("all", alias="validate")
+    validate_payloads: Literal["all", "sample", "none"] = Field("sample", alias="validate")
+    """``all``: decode every payload, write only valid ones; ``sample`` (default): decode the
+    first messages of every key and then one in 100 (the 20,000 msg/s hot path);
+    ``none``: only read the stamp."""
+    ready_timeout_s: float = Field(10.0, gt=0)
+    """How long to wait for the readiness probe before announcing anyway (with a warning)."""
     status_period_s: float = Field(1.0, gt=0)
     """How often the recorder publishes its ``node/status`` (counters received/written/...)."""
     overwrite: bool = False
@@ -172,6 +186,16 @@ def stamp_of_payload(payload: bytes) -> int | None:
     return None
 
 
+def probe_key(namespace: str, name: str) -> str:
+    """The key of a recorder's readiness probes."""
+    return f"{KEY_ROOT}/{namespace}/{PROBE_CHUNK}/{name}"
+
+
+def is_probe_key(key: str) -> bool:
+    parts = key.split("/", 3)
+    return len(parts) >= 3 and parts[0] == KEY_ROOT and parts[2] == PROBE_CHUNK
+
+
 def _stamp_of_message(msg: Message) -> int | None:
     stamp = getattr(msg, "stamp_ns", None)
     return stamp if isinstance(stamp, int) else None
@@ -225,17 +249,18 @@ class RecorderReport:
         }
 
 
-@dataclass
-class _Queue:
-    items: deque[RawSample] = field(default_factory=deque)
-    dropped: dict[str, int] = field(default_factory=dict)
-
-
 class Recorder:
-    """Bus -> bounded queue -> writer thread -> :class:`McapRecorder`.
+    """Bus -> writer thread -> :class:`McapRecorder`, with no thread in between.
 
-    ``start()`` subscribes and starts the writer; ``stop()`` unsubscribes, writes what is
-    queued, finishes the file and returns the report. Usable as a context manager.
+    The raw subscriptions are read in queue mode: the Zenoh callback appends the sample to
+    the subscription's queue, and the writer thread drains every waiting sample at once
+    (after a short linger, so a burst becomes one batch), admits at most ``queue_size`` of
+    them (the rest are dropped and counted per topic, as a full bounded queue would), stamps
+    and validates them, and writes the batch under one writer lock. The subscription's own
+    queue holds up to twice ``queue_size``; what it drops is counted as ``bus_dropped``.
+
+    ``start()`` subscribes and starts the writer; ``stop()`` writes what is waiting,
+    unsubscribes, finishes the file and returns the report. Usable as a context manager.
     """
 
     def __init__(
@@ -245,30 +270,37 @@ class Recorder:
         selector: TopicSelector | None = None,
         *,
         queue_size: int = DEFAULT_QUEUE,
-        validate: bool = True,
+        validate: bool | Literal["all", "sample", "none"] = "sample",
         name: str = "recorder",
         status_period_s: float | None = None,
+        linger_s: float = 0.002,
     ) -> None:
         if queue_size < 1:
             raise ConfigError(f"recorder queue size must be at least 1, got {queue_size}")
         self.bus = bus
         self.writer = writer
         self.selector = selector or TopicSelector()
-        self.validate = validate
+        if validate is True:
+            validate = "all"
+        elif validate is False:
+            validate = "none"
+        self.validate: Literal["all", "sample", "none"] = validate
         self._max = queue_size
-        self._cond = threading.Condition()
-        self._q = _Queue()
-        self._waiting = False
-        self._stopping = False
+        self._linger_s = linger_s
+        self._stopping = threading.Event()
         self._subs: list[RawSubscription] = []
         self._thread: threading.Thread | None = None
-        self._channels: dict[tuple[str, str], _Channel] = {}
-        self._bad_keys: set[tuple[str, str]] = set()
+        self._channels: dict[tuple[str, str], _Channel | None] = {}
+        self._selected: dict[str, bool] = {}
+        self._seen: dict[str, int] = {}
         self._sim_offset: int | None = None
         self._t0 = time.monotonic()
         self._error: BaseException | None = None
         self._report: RecorderReport | None = None
+        self._count_lock = threading.Lock()
         self._received = 0
+        self.probe_key = probe_key(bus.namespace, name)
+        self._probes = threading.Event()
         self.name = name
         self._status_period = status_period_s
         self._status_stop = threading.Event()
@@ -286,35 +318,42 @@ class Recorder:
         return self.selector.key_exprs()
 
     def start(self) -> None:
+        exprs = self.key_exprs
+        if not any(key_matches(e, self.probe_key) for e in exprs):
+            exprs = [*exprs, self.probe_key]
+        for expr in exprs:
+            self._subs.append(self.bus.subscribe_raw(expr, queue_size=2 * self._max))
         self._thread = threading.Thread(target=self._run, name="recorder-writer", daemon=True)
         self._thread.start()
-        for expr in self.key_exprs:
-            self._subs.append(
-                self.bus.subscribe_raw(expr, self._on_raw, queue_size=max(self._max, 1000))
-            )
         if self._status_period is not None:
             self._status_thread = threading.Thread(
                 target=self._status_loop, name="recorder-status", daemon=True
             )
             self._status_thread.start()
 
+    def wait_probe(self, timeout: float) -> bool:
+        """Whether a probe on :attr:`probe_key` has come through the subscriptions."""
+        return self._probes.wait(timeout)
+
     def counters(self) -> dict[str, int]:
         """received (samples selected), written, dropped, invalid, queued, and ``written:<key>``
         per key: the counters of the recorder's node/status."""
         stats = self.writer.stats()
-        with self._cond:
-            queued = len(self._q.items)
-            pending_drops = sum(self._q.dropped.values())
+        queued = sum(sub.pending for sub in self._subs)
+        with self._count_lock:
             received = self._received
         out = {
             "received": received,
             "written": sum(s.written for s in stats.values()),
-            "dropped": sum(s.dropped for s in stats.values()) + pending_drops,
+            "dropped": sum(s.dropped for s in stats.values()) + self._bus_dropped(),
             "invalid": sum(s.invalid for s in stats.values()),
             "queued": queued,
         }
         out.update({f"written:{k}": s.written for k, s in sorted(stats.items())})
         return out
+
+    def _bus_dropped(self) -> int:
+        return sum(self.bus.stats[sub.stats_name].dropped for sub in self._subs)
 
     def _status(self, state: NodeState) -> None:
         with contextlib.suppress(AntfieldError):
@@ -332,102 +371,137 @@ class Recorder:
             except Exception:  # a status is best effort; the recording goes on
                 log.exception("recorder status failed")
 
-    # dispatcher thread: never blocks, never raises
-    def _on_raw(self, raw: RawSample) -> None:
-        if not self.selector.matches(raw.key):
-            return
-        with self._cond:
-            self._received += 1
-            q = self._q
-            if len(q.items) >= self._max:
-                q.dropped[raw.key] = q.dropped.get(raw.key, 0) + 1
-                return
-            q.items.append(raw)
-            if self._waiting:
-                self._cond.notify()
-
     def pending(self) -> int:
-        with self._cond:
-            return len(self._q.items)
+        return sum(sub.pending for sub in self._subs)
 
-    def _take(self) -> tuple[deque[RawSample], dict[str, int], bool]:
-        with self._cond:
-            if not self._q.items and not self._stopping:
-                self._waiting = True
-                self._cond.wait(0.25)
-                self._waiting = False
-            q, self._q = self._q, _Queue()
-            return q.items, q.dropped, self._stopping
+    def _drain(self) -> list[RawSample]:
+        if len(self._subs) == 1:
+            return self._subs[0].drain()
+        out: list[RawSample] = []
+        for sub in self._subs:
+            out.extend(sub.drain())
+        return out
+
+    def _wait(self, timeout: float) -> bool:
+        if len(self._subs) == 1:
+            return self._subs[0].wait(timeout)
+        if any(sub.pending for sub in self._subs):
+            return True
+        return self._subs[0].wait(min(timeout, 0.02)) or any(s.pending for s in self._subs)
 
     def _run(self) -> None:
         try:
-            while True:
-                items, dropped, stopping = self._take()
-                for key, n in dropped.items():
-                    self.writer.count_dropped(key, n)
-                for raw in items:
-                    self._write(raw)
-                if stopping and not items:
-                    with self._cond:
-                        if not self._q.items:
-                            return
+            while not self._stopping.is_set():
+                if not self._wait(0.1):
+                    continue
+                if self._linger_s > 0:
+                    self._stopping.wait(self._linger_s)
+                self.record_batch(self._drain())
+            self.record_batch(self._drain())
         except BaseException as err:  # surfaced by stop(); the process reports it
             self._error = err
             log.exception("recorder writer failed")
 
-    def _channel(self, raw: RawSample) -> _Channel:
+    def record_batch(self, batch: Sequence[RawSample]) -> int:
+        """Write one batch drained from the bus, in order: samples the selection leaves
+        out and probes are skipped; past the first ``queue_size`` selected samples the rest
+        are dropped and counted per topic. Returns how many were written."""
+        selected = self._selected
+        out: list[tuple[str, bytes, int, int]] = []
+        dropped: dict[str, int] = {}
+        admitted = 0
+        for raw in batch:
+            key = raw.key
+            take = selected.get(key)
+            if take is None:
+                take = selected[key] = (
+                    not is_probe_key(key) and self.selector.matches(key)
+                )
+                if len(selected) > 100_000:  # keys are few; bound the cache anyway
+                    selected.clear()
+            if not take:
+                if key == self.probe_key:
+                    self._probes.set()
+                continue
+            if admitted >= self._max:
+                dropped[key] = dropped.get(key, 0) + 1
+                continue
+            admitted += 1
+            item = self._prepare(raw)
+            if item is not None:
+                out.append(item)
+        with self._count_lock:
+            self._received += admitted + sum(dropped.values())
+        for key, n in dropped.items():
+            self.writer.count_dropped(key, n)
+        return self.writer.write_batch(out) if out else 0
+
+    def _channel(self, raw: RawSample) -> _Channel | None:
+        """The key's channel, declared with the writer; None if the key was first seen with
+        another type (its samples are counted invalid)."""
         ident = (raw.key, raw.encoding)
-        ch = self._channels.get(ident)
-        if ch is None:
-            ch = self._channels[ident] = channel_for(raw.key, raw.encoding)
-            if ch.latched:
-                self.writer.add_latched(raw.key)
+        if ident in self._channels:
+            return self._channels[ident]
+        ch: _Channel | None = channel_for(raw.key, raw.encoding)
+        assert ch is not None
+        if ch.latched:
+            self.writer.add_latched(raw.key)
+        try:
+            self.writer.declare_topic(raw.key, ch.schema_name, ch.schema_data,
+                                      ch.message_encoding)
+        except SchemaChanged:
+            # the key was first seen with another encoding; keep the first, count this one
+            log.warning("%s: type changed to %s; not recorded", raw.key, raw.encoding)
+            ch = None
+        self._channels[ident] = ch
         return ch
 
-    def _write(self, raw: RawSample) -> None:
+    def _prepare(self, raw: RawSample) -> tuple[str, bytes, int, int] | None:
         ch = self._channel(raw)
-        stamp: int | None
-        if ch.topic is not None and self.validate:
+        if ch is None:
+            self.writer.count_invalid(raw.key)
+            return None
+        stamp: int | None = None
+        if ch.topic is not None and self._should_validate(raw.key):
             try:
                 stamp = _stamp_of_message(decode(ch.topic, raw.payload))
             except MessageError:
                 self.writer.count_invalid(raw.key)
-                return
+                return None
         else:
             stamp = stamp_of_payload(raw.payload)
         publish = raw.received_ns if stamp is None else self._wall(stamp)
-        try:
-            self.writer.write_message(raw.key, ch.schema_name, ch.schema_data,
-                                      ch.message_encoding, raw.payload, raw.received_ns, publish)
-        except SchemaChanged:
-            # the key was first seen with another encoding; keep the first, count this one
-            if (raw.key, raw.encoding) not in self._bad_keys:
-                self._bad_keys.add((raw.key, raw.encoding))
-                log.warning("%s: type changed to %s; not recorded", raw.key, raw.encoding)
-            self.writer.count_invalid(raw.key)
+        return raw.key, raw.payload, raw.received_ns, publish
+
+    def _should_validate(self, key: str) -> bool:
+        if self.validate == "all":
+            return True
+        if self.validate == "none":
+            return False
+        n = self._seen.get(key, 0)
+        self._seen[key] = n + 1
+        return n < VALIDATE_FIRST or n % VALIDATE_EVERY == 0
 
     def _wall(self, stamp: int) -> int:
         if stamp >= MIN_WALL_CLOCK_NS:
-            return stamp
+            return stamp if stamp < _U64 else MIN_WALL_CLOCK_NS
         if self._sim_offset is None:
             self._sim_offset = self.writer.wall_start_ns - stamp
         return max(0, stamp + self._sim_offset)
 
     def stop(self, timeout: float = 30.0) -> RecorderReport:
-        """Unsubscribe, write what is queued, finish the file. Idempotent."""
+        """Write what is waiting, unsubscribe, finish the file. Idempotent."""
         if self._report is not None:
             return self._report
         self._status_stop.set()
         if self._status_thread is not None:
             self._status_thread.join(timeout)
-        for sub in self._subs:
-            sub.close()
-        bus_dropped = sum(self.bus.stats[f"raw:{e}"].dropped for e in self.key_exprs)
-        with self._cond:
-            self._stopping = True
-            self._cond.notify_all()
+        self._stopping.set()
         if self._thread is not None:
             self._thread.join(timeout)
+        bus_dropped = self._bus_dropped()
+        for sub in self._subs:
+            sub.close()
         try:
             if bus_dropped:
                 self.writer.add_metadata(DROPS_METADATA, {"bus_queue_dropped": str(bus_dropped)})
@@ -546,7 +620,7 @@ def open_recorder(
         writer.finish()
         raise
     return Recorder(bus, writer, selector, queue_size=params.queue_size,
-                    validate=params.validate_payloads == "all", name=name,
+                    validate=params.validate_payloads, name=name,
                     status_period_s=params.status_period_s)
 
 
@@ -565,8 +639,10 @@ def add_recorder_arguments(parser: argparse.ArgumentParser) -> None:
                         help="split files after this many seconds")
     parser.add_argument("--compression", choices=[c.value for c in Compression])
     parser.add_argument("--queue-size", type=int, help=f"queue length (default {DEFAULT_QUEUE})")
-    parser.add_argument("--no-validate", action="store_true",
-                        help="write payloads without validating them (stamps still extracted)")
+    parser.add_argument("--validate", choices=["all", "sample", "none"],
+                        help="decode every payload (all), the first of every key and then "
+                        "one in 100 (sample, the default), or none (stamps still read)")
+    parser.add_argument("--no-validate", action="store_true", help="same as --validate none")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing file")
     parser.add_argument("--status-period", type=float, metavar="S",
                         help="publish node/status with the counters this often (default 1 s)")
@@ -589,6 +665,8 @@ def params_from_args(
         "scenario": args.scenario, "status_period_s": args.status_period,
     }
     data.update({k: v for k, v in flags.items() if v is not None})
+    if args.validate:
+        data["validate"] = args.validate
     if args.no_validate:
         data["validate"] = "none"
     if args.overwrite:
@@ -604,6 +682,27 @@ def params_from_args(
         raise ConfigError(f"recorder parameters: {problems}") from None
 
 
+def confirm_ready(
+    recorder: Recorder, publish: Callable[[str, bytes, str], None], timeout: float
+) -> bool:
+    """Publish probes on the recorder's probe key through ``publish`` until one has come
+    back through the recorder's own subscriptions (True), or ``timeout`` s pass (False).
+
+    ``publish`` should be a separate session joined like any other node (see
+    :func:`probe_transport`): then a probe that arrives has crossed the recorder's real
+    link, not only its session's local routing, and the subscription is known to the peers
+    and routers a node starting now will ask."""
+    deadline = time.monotonic() + timeout
+    n = 0
+    while time.monotonic() < deadline:
+        n += 1
+        with contextlib.suppress(AntfieldError):
+            publish(recorder.probe_key, b'{"probe":%d}' % n, JSON_ENCODING)
+        if recorder.wait_probe(min(0.05 * n, 0.25)):
+            return True
+    return False
+
+
 def run_until_stopped(
     recorder: Recorder,
     stop: threading.Event,
@@ -611,15 +710,22 @@ def run_until_stopped(
     announce: Callable[[str], None],
     name: str = "recorder",
     for_s: float | None = None,
+    probe: Callable[[str, bytes, str], None] | None = None,
+    ready_timeout_s: float = 10.0,
 ) -> RecorderReport:
-    """Start, announce readiness, record until ``stop`` is set (or ``for_s`` pass), stop."""
+    """Start, confirm readiness with probes (through ``probe``, default the recorder's own
+    bus), announce it, record until ``stop`` is set (or ``for_s`` pass), stop."""
     recorder.start()
     token = None
     with contextlib.suppress(AntfieldError):
         token = recorder.bus.declare_node(name)
+    confirmed = confirm_ready(recorder, probe or recorder.bus.publish_raw, ready_timeout_s)
+    if not confirmed:
+        log.warning("no readiness probe came back in %.1f s; announcing anyway",
+                    ready_timeout_s)
     paths = ",".join(str(p) for p in recorder.writer.paths)
     announce(f"{READY_PREFIX} pid={os.getpid()} path={paths} "
-             f"keys={','.join(recorder.key_exprs)}")
+             f"keys={','.join(recorder.key_exprs)} probe={'ok' if confirmed else 'timeout'}")
     try:
         stop.wait(for_s)
     finally:
@@ -666,6 +772,29 @@ def _load_params_json(text: str) -> dict[str, Any]:
     return data
 
 
+def probe_transport(tc: TransportConfig) -> TransportConfig | None:
+    """A client session that reaches the recorder the way a node started next would: to the
+    recorder's fixed listen endpoints, else through the endpoints it connects to (the
+    launcher's hub, a router). None when there is no such endpoint (only an ephemeral
+    listener, or a Zenoh config file): probe through the recorder's own session."""
+    if tc.zenoh_config is not None:
+        return None
+    connect, listen = tc.endpoints()
+    for item in tc.cfg:  # --cfg connect/endpoints:[...] overrides the flags
+        key, value = parse_cfg(item)
+        with contextlib.suppress(json.JSONDecodeError):
+            endpoints = json.loads(value)
+            if key == "connect/endpoints" and isinstance(endpoints, list):
+                connect = tuple(str(e) for e in endpoints)
+            elif key == "listen/endpoints" and isinstance(endpoints, list):
+                listen = tuple(str(e) for e in endpoints)
+    fixed = tuple(e for e in listen if not e.endswith(":0"))
+    targets = fixed or connect
+    if not targets:
+        return None
+    return TransportConfig(mode="client", connect=targets[:1], listen=())
+
+
 def record_main(args: argparse.Namespace, argv: Sequence[str]) -> int:
     """Shared body of the node and of ``antfield record``; AntfieldError on bad input."""
     from stack.transport.config import transport_config_from_args
@@ -682,10 +811,25 @@ def record_main(args: argparse.Namespace, argv: Sequence[str]) -> int:
     with ZenohBus(tc, namespace or DEFAULT_NAMESPACE,
                   raw_queue_size=max(params.queue_size, 1000)) as bus:
         recorder = open_recorder(bus, params, name=args.name, namespace=namespace, argv=argv)
-        report = run_until_stopped(
-            recorder, stop, name=args.name, for_s=args.for_s,
-            announce=lambda line: print(line, flush=True),
-        )
+        with contextlib.ExitStack() as probes:
+            publish = bus.publish_raw
+            probe_tc = probe_transport(tc)
+            if probe_tc is not None:
+                try:
+                    publish = probes.enter_context(
+                        ZenohBus(probe_tc, namespace or DEFAULT_NAMESPACE)
+                    ).publish_raw
+                except AntfieldError as err:
+                    log.warning("probe session: %s; probing through the recorder's own", err)
+
+            def announce(line: str) -> None:
+                probes.close()  # the probe session is only needed until now
+                print(line, flush=True)
+
+            report = run_until_stopped(
+                recorder, stop, name=args.name, for_s=args.for_s, probe=publish,
+                ready_timeout_s=params.ready_timeout_s, announce=announce,
+            )
     if args.json:
         print(json.dumps(report.as_dict(), separators=(",", ":")), flush=True)
     else:

@@ -101,10 +101,10 @@ def test_a_full_queue_drops_and_counts_per_topic(tmp_path: Path) -> None:
     bus = InMemoryBus("r")
     writer = McapRecorder(tmp_path / "q.mcap")
     rec = Recorder(bus, writer, queue_size=3)
-    for i in range(5):  # before start: nothing drains the queue
-        rec._on_raw(RawSample("antfield/r/scan", encode(_scan(i)),
-                              "application/json;foxglove.LaserScan", None, WALL + i))
-    rec._on_raw(RawSample("antfield/r/goal", b"{}", "application/json;antfield.Goal", None, WALL))
+    batch = [RawSample("antfield/r/scan", encode(_scan(i)), "application/json;foxglove.LaserScan",
+                       None, WALL + i) for i in range(5)]
+    batch.append(RawSample("antfield/r/goal", b"{}", "application/json;antfield.Goal", None, WALL))
+    assert rec.record_batch(batch) == 3  # one drained batch longer than the queue bound
     rec.start()
     report = rec.stop()
     assert report.stats["antfield/r/scan"].written == 3

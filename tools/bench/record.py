@@ -128,6 +128,15 @@ def _bus(port: int) -> Any:
     return ZenohBus(TransportConfig(connect=(f"tcp/127.0.0.1:{port}",), listen=()), "bench")
 
 
+def _cpu_s(pid: int) -> float:
+    """User + system CPU seconds of a process so far (Linux /proc; 0 elsewhere)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def _settle(bus: Any, probe: Any, timeout: float = 10.0) -> None:
     """Publish probes until the far side confirms one (Zenoh reports a match a few ms before
     a new link delivers)."""
@@ -200,12 +209,15 @@ def recorder(rate: int, seconds: float, payloads: list[bytes], out: Path) -> dic
                 return last
 
             _settle(bus, lambda t: written("antfield/bench_probe/log", t) > 0)
+            cpu0 = _cpu_s(proc.pid)
             t0 = time.perf_counter()
             sent, achieved = _publish(bus, rate, seconds, payloads)
             deadline = time.monotonic() + 20
-            while written(KEY, 0.5) < sent and time.monotonic() < deadline:
+            while written(KEY, 0.2) < sent and time.monotonic() < deadline:
                 pass
-            drain_s = time.perf_counter() - t0 - seconds
+            busy_s = time.perf_counter() - t0
+            cpu_s = _cpu_s(proc.pid) - cpu0
+            drain_s = busy_s - seconds
         os.kill(proc.pid, signal.SIGINT)
         proc.wait(60)
         report: dict[str, Any] = {}
@@ -222,7 +234,8 @@ def recorder(rate: int, seconds: float, payloads: list[bytes], out: Path) -> dic
                 "dropped": topic.get("dropped", 0), "invalid": topic.get("invalid", 0),
                 "bus_dropped": report.get("bus_dropped", 0), "publish_rate": achieved,
                 "file_complete": info.complete, "file_bytes": info.size_bytes,
-                "drain_after_s": max(0.0, drain_s)}
+                "drain_after_s": max(0.0, drain_s), "sustained_rate": in_file / busy_s,
+                "cpu_percent": 100.0 * cpu_s / busy_s}
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -290,7 +303,8 @@ def run(args: argparse.Namespace) -> int:
               f" (+{rec['bus_dropped']} bus queue), invalid {rec['invalid']}, publish rate "
               f"{rec['publish_rate']:.0f}/s, drained {rec['drain_after_s']:.2f} s after the "
               f"last message, file complete {rec['file_complete']}, "
-              f"{rec['file_bytes'] / 1e6:.1f} MB")
+              f"{rec['file_bytes'] / 1e6:.1f} MB; {rec['sustained_rate']:.0f} msg/s sustained "
+              f"at {rec['cpu_percent']:.0f}% CPU")
         print(f"  replay at rate 1: {rep['messages']} msgs, timing error p50 {rep['p50_us']:.0f} "
               f"us, p99 {rep['p99_us']:.0f} us, max {rep['max_us']:.0f} us")
         print(f"  zero loss: {'met' if zero_loss else 'MISSED'}; rate: "
