@@ -21,11 +21,15 @@ and exclusions, each matched in full against the key or the name after the names
 
 from __future__ import annotations
 
+import contextlib
 import itertools
+import os
 import re
 import statistics
+import sys
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -357,24 +361,105 @@ class ReplayClock(Protocol):
 
 
 class MonotonicClock:
-    """``perf_counter_ns``; waits on the cancel event, then spins the last ``spin_ns``
-    (Linux timer slack makes plain sleeps late by up to ~1 ms under load)."""
+    """``perf_counter_ns`` on a fixed schedule: waits on the cancel event until ``spin_ns``
+    before the target, then busy-waits the rest (at most ``spin_ns``, checking ``cancel``).
 
-    def __init__(self, spin_ns: int = 1_000_000) -> None:
+    Measured on 2 busy cores (load 5): a normal-priority player is late by 2-30 ms at p99
+    whatever it does; as SCHED_FIFO (``Player(realtime=True)``) with a pure spin, p99 is
+    under 1 ms."""
+
+    def __init__(self, spin_ns: int = 1_000_000, *, yield_spin: bool = True) -> None:
         self.spin_ns = spin_ns
+        self.yield_spin = yield_spin
+        """Yield (``sleep(0)``) while spinning: right for a normal-priority thread, which
+        the scheduler penalises for a pure spin under load; a SCHED_FIFO player spins pure."""
 
     def now_ns(self) -> int:
         return time.perf_counter_ns()
 
     def sleep_until(self, t_ns: int, cancel: threading.Event) -> None:
-        while True:
-            left = t_ns - time.perf_counter_ns()
-            if left <= 0 or cancel.is_set():
+        now = time.perf_counter_ns
+        left = t_ns - now()
+        while left > self.spin_ns:
+            if cancel.wait((left - self.spin_ns) / NS):
                 return
-            if left > self.spin_ns:
-                cancel.wait((left - self.spin_ns) / NS)
-            else:
+            left = t_ns - now()
+        while now() < t_ns:
+            if cancel.is_set():
+                return
+            if self.yield_spin:
                 time.sleep(0)
+
+
+class _Prefetch:
+    """Items read ahead by a daemon thread into a bounded deque, so reading and
+    decompressing the next chunk of a recording overlaps the player's waits instead of
+    delaying the item after it. Iterating re-raises what the reader raised."""
+
+    _END = object()
+
+    def __init__(self, items: Iterable[Scheduled], depth: int) -> None:
+        self._items = iter(items)
+        self._depth = depth
+        self._buf: deque[Scheduled] = deque()
+        self._cond = threading.Condition()
+        self._done = False
+        self._error: BaseException | None = None
+        self._closed = False
+        self._thread = threading.Thread(target=self._fill, name="replay-prefetch", daemon=True)
+        self._thread.start()
+
+    def _fill(self) -> None:
+        try:
+            for item in self._items:
+                with self._cond:
+                    while len(self._buf) >= self._depth and not self._closed:
+                        self._cond.wait(0.1)
+                    if self._closed:
+                        return
+                    self._buf.append(item)
+                    if len(self._buf) == 1 or len(self._buf) >= self._depth:
+                        self._cond.notify_all()
+        except BaseException as err:  # re-raised in the player's thread
+            self._error = err
+        finally:
+            with self._cond:
+                self._done = True
+                self._cond.notify_all()
+
+    def wait_filled(self, timeout: float = 10.0) -> None:
+        """Wait until the read-ahead is full or the items are exhausted (before the clock
+        starts, so the first chunks are not read while their items are due)."""
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            while len(self._buf) < self._depth and not self._done:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return
+                self._cond.wait(min(left, 0.1))
+
+    def __iter__(self) -> Iterator[Scheduled]:
+        try:
+            while True:
+                with self._cond:
+                    while not self._buf and not self._done:
+                        self._cond.wait(0.1)
+                    if self._buf:
+                        item = self._buf.popleft()
+                        if len(self._buf) < self._depth // 2:
+                            self._cond.notify_all()
+                    elif self._error is not None:
+                        raise self._error
+                    else:
+                        return
+                yield item
+        finally:
+            self.close()
+
+    def close(self) -> None:
+        with self._cond:
+            self._closed = True
+            self._cond.notify_all()
 
 
 class FakeClock:
@@ -449,9 +534,21 @@ class Player:
         rate: float = 1.0,
         paused: bool = False,
         on_pause: Callable[[bool, int], None] | None = None,
+        prefetch: int | None = None,
+        realtime: bool = False,
     ) -> None:
         self._publish = publish
         self.clock: ReplayClock = clock if clock is not None else MonotonicClock()
+        self._prefetch = (
+            prefetch if prefetch is not None
+            else (4096 if isinstance(self.clock, MonotonicClock) else 0)
+        )
+        """Items read ahead by a helper thread (default: 4096 on the real clock, 0 on a
+        fake one); publishing stays on the thread that calls :meth:`run`."""
+        self.realtime = realtime
+        """Run the publishing thread as SCHED_FIFO (priority 1) while playing, if the OS
+        allows it: under CPU load a normal thread wakes up many ms late."""
+        self.realtime_granted = False
         self.rate = rate
         self._cond = threading.Condition()
         self._paused = paused
@@ -533,6 +630,49 @@ class Player:
 
     def run(self, items: Iterable[Scheduled]) -> ReplayStats:
         """Send every item at ``start + due_ns`` (shifted by the time spent paused)."""
+        with self._realtime():
+            return self._run_ahead(items)
+
+    @contextlib.contextmanager
+    def _realtime(self) -> Iterator[None]:
+        if not self.realtime or not hasattr(os, "sched_setscheduler"):
+            yield
+            return
+        try:
+            policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+        except OSError:
+            yield  # not permitted: play with normal priority
+            return
+        self.realtime_granted = True
+        clock = self.clock if isinstance(self.clock, MonotonicClock) else None
+        yielding = clock.yield_spin if clock is not None else True
+        if clock is not None:
+            clock.yield_spin = False
+        try:
+            yield
+        finally:
+            if clock is not None:
+                clock.yield_spin = yielding
+            with contextlib.suppress(OSError):
+                os.sched_setscheduler(0, policy, param)
+
+    def _run_ahead(self, items: Iterable[Scheduled]) -> ReplayStats:
+        if self._prefetch <= 0:
+            return self._run(items)
+        # the reader thread must not keep the GIL for a whole default 5 ms switch interval
+        # while the player wakes up for its next item
+        interval = sys.getswitchinterval()
+        sys.setswitchinterval(min(interval, 0.0002))
+        ahead = _Prefetch(items, self._prefetch)
+        ahead.wait_filled()
+        try:
+            return self._run(ahead)
+        finally:
+            ahead.close()
+            sys.setswitchinterval(interval)
+
+    def _run(self, items: Iterable[Scheduled]) -> ReplayStats:
         stats = ReplayStats()
         start = [self.clock.now_ns()]
         for item in items:

@@ -261,7 +261,8 @@ def replay_timing(seconds: float, size: int, tmp: Path) -> dict[str, Any]:
         assert lines.get(timeout=20) == "ready"
         with _bus(port) as bus:
             _, items = plan_replay([path], ReplayOptions(rate=1.0))
-            stats = Player(bus.publish_raw).run(items)
+            player = Player(bus.publish_raw, realtime=True)
+            stats = player.run(items)
     finally:
         if proc.stdin is not None:
             try:
@@ -276,7 +277,8 @@ def replay_timing(seconds: float, size: int, tmp: Path) -> dict[str, Any]:
     d = stats.as_dict()
     err = d["timing_error_us"]
     assert isinstance(err, dict)
-    return {"messages": stats.published, **{f"{k}_us": v for k, v in err.items()}}
+    return {"messages": stats.published, "realtime": player.realtime_granted,
+            **{f"{k}_us": v for k, v in err.items()}}
 
 
 def run(args: argparse.Namespace) -> int:
@@ -306,7 +308,8 @@ def run(args: argparse.Namespace) -> int:
               f"{rec['file_bytes'] / 1e6:.1f} MB; {rec['sustained_rate']:.0f} msg/s sustained "
               f"at {rec['cpu_percent']:.0f}% CPU")
         print(f"  replay at rate 1: {rep['messages']} msgs, timing error p50 {rep['p50_us']:.0f} "
-              f"us, p99 {rep['p99_us']:.0f} us, max {rep['max_us']:.0f} us")
+              f"us, p99 {rep['p99_us']:.0f} us, max {rep['max_us']:.0f} us"
+              f"{' (SCHED_FIFO)' if rep['realtime'] else ' (normal priority: not permitted)'}")
         print(f"  zero loss: {'met' if zero_loss else 'MISSED'}; rate: "
               f"{'met' if met_rate else 'MISSED'}; replay p99 < 2 ms: "
               f"{'met' if met_timing else 'MISSED'}")

@@ -67,6 +67,8 @@ def register(sub: Any) -> None:
                    help="wait up to S s for a subscriber before publishing (default 2)")
     p.add_argument("--settle", type=float, default=0.1, metavar="S",
                    help="after a subscriber is seen, wait S s more for the link (default 0.1)")
+    p.add_argument("--realtime", action="store_true",
+                   help="publish from a SCHED_FIFO thread if permitted (timing under CPU load)")
     p.add_argument("--json", action="store_true", help="print the report as one JSON line")
     g = p.add_argument_group("offline re-drive")
     g.add_argument("--through", metavar="STAGES",
@@ -176,7 +178,7 @@ def _replay(args: argparse.Namespace) -> int:
                                 "application/json;antfield.Clock")
 
         player = Player(bus.publish_raw, rate=options.rate, paused=options.paused,
-                        on_pause=on_pause)
+                        on_pause=on_pause, realtime=args.realtime)
         previous = signal.getsignal(signal.SIGINT)
         signal.signal(signal.SIGINT, lambda *_: player.stop())
         signal.signal(signal.SIGTERM, lambda *_: player.stop())
