@@ -316,3 +316,35 @@ def test_sigkill_leaves_a_file_info_refuses_and_recover_repairs(
     assert main(["info", str(fixed)]) == 0
     got = [m.data for m in iter_messages(fixed, topics=[bus.key("scan")])]
     assert got == sent[bus.key("scan")]
+
+
+def test_a_burst_right_after_ready_is_recorded_completely(tmp_path: Path) -> None:
+    """The launcher's case: its hub session exists, the recorder joins it and is ready only
+    once a probe from a fresh client session has come back through its subscription; 1000
+    messages the hub publishes the moment the ready line appears are all on disk."""
+    port = free_port()
+    hub = ZenohBus(TransportConfig(listen=(f"tcp/127.0.0.1:{port}",), connect=()), "burst")
+    out = tmp_path / "burst.mcap"
+    argv = [sys.executable, "-m", "stack.nodes.recorder", "-o", str(out), "--json",
+            "--connect", f"tcp/127.0.0.1:{port}", "--exclude", "antfield/default/node/status"]
+    proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout is not None
+        ready = proc.stdout.readline()
+        assert ready.startswith(READY_PREFIX) and "probe=ok" in ready, ready
+        log = fg.Log(timestamp=fg.Time.from_ns(WALL), level=fg.LogLevel.INFO, message="b",
+                     name="t")
+        payloads = [encode(log) + b" " * (i % 7) for i in range(1000)]
+        for payload in payloads:
+            hub.publish_raw("antfield/burst/log", payload, "application/json;foxglove.Log")
+        threading.Event().wait(0.5)
+        os.kill(proc.pid, signal.SIGINT)
+        assert proc.wait(20) == 0
+    finally:
+        hub.close()
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(10)
+    got = [m.data for m in iter_messages(out, topics=["antfield/burst/log"])]
+    assert got == payloads
+    assert not any("_recorder_probe" in m.topic for m in iter_messages(out))
