@@ -2,18 +2,19 @@
 
 Subscribes to ``antfield/**`` (or the keys of ``--topics``; ``--regex`` and ``--exclude``
 filter further) with raw subscriptions, so payloads are written exactly as they came off
-the bus. The Zenoh callback only copies the sample into the bus's queue; the bus's
-dispatcher thread moves it into the recorder's own bounded queue (a full queue drops the
-sample and counts it against its topic; nothing ever blocks); one writer thread validates,
-stamps and writes.
+the bus. The Zenoh callback only copies the sample into the subscription's queue; one
+writer thread drains it in batches, admits at most ``queue_size`` samples per batch (the
+rest are dropped and counted against their topic; nothing ever blocks), validates a sample
+of them, stamps and writes the batch.
 
 - ``log_time`` = receive time (wall-clock epoch ns); ``publish_time`` = the message's
   ``stamp_ns`` when the payload decodes, else the receive time. Simulated stamps (before
   2000) are shifted onto the recording's wall-clock start.
 - Channels: one per key, schema encoding ``jsonschema``, message encoding ``json``, the
   registry's schema names (Foxglove's well-known ones) and JSON schemas.
-- Validation (``validate: all``, the default): a payload that is not a valid message of its
-  topic is counted as invalid and not written. ``validate: none`` only extracts the stamp.
+- Validation: a decoded payload that is not a valid message of its topic is counted as
+  invalid and not written. ``validate: sample`` (default) decodes the first 20 messages of
+  every key and then one in 100, ``all`` every one, ``none`` only reads the stamp.
 - Metadata: ``antfield.version`` (version, git revision, host, argv), ``antfield.selection``,
   the node parameters; the launch file, scenario and parameter files as attachments.
   Per-topic written/dropped/invalid counts go into ``antfield.stats`` of every file and
@@ -22,9 +23,12 @@ stamps and writes.
   of every file.
 
 Readiness: once subscribed, the recorder declares its liveliness token
-(``antfield/<ns>/@node/<name>``) and prints one line to stdout::
+(``antfield/<ns>/@node/<name>``), publishes probes on ``antfield/<ns>/_recorder_probe/<name>``
+from a separate client session (to its fixed listen endpoint, else to the hub or router it
+connects to) until one comes back through its own subscription (probes are never
+recorded), and only then prints one line to stdout::
 
-    antfield-recorder ready pid=1234 path=runs/demo.mcap keys=antfield/**
+    antfield-recorder ready pid=1234 path=runs/demo.mcap keys=antfield/** probe=ok
 
 SIGINT or SIGTERM closes the file (complete, indexed) and prints the counts; exit 0.
 """
