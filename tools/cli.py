@@ -24,7 +24,9 @@ def _discover(package: str) -> list[str]:
     return sorted(m.name for m in pkgutil.iter_modules(pkg.__path__) if not m.name.startswith("_"))
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The whole parser, or with ``only`` just that subcommand's (so ``antfield plan``
+    does not import the bus, the recorder and the MAVLink stack)."""
     parser = argparse.ArgumentParser(
         prog="antfield",
         description="Plan and drive a ground rover: IACO/IAPF navigation, a Zenoh process "
@@ -32,13 +34,16 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"antfield {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for name in _discover("tools.commands"):
+    names = _discover("tools.commands")
+    for name in [only] if only in names else names:
         importlib.import_module(f"tools.commands.{name}").register(sub)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    first = next((a for a in argv if not a.startswith("-")), None)
+    parser = build_parser(only=first)
     args = parser.parse_args(argv)
     try:
         return int(args.func(args))

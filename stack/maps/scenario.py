@@ -389,6 +389,7 @@ def build_scenario(
     m = spec.map
     if m.random is not None:
         grid = _random_grid(spec, m.random, src)
+        grid = grid.with_occupancy(grid.occupancy, name=f"{spec.name} ({grid.name})")
     elif m.cells is not None:
         grid = GridMap(m.cells.occupancy(), spec.cell_m or 1.0, name=spec.name)
     elif m.scenario is not None:

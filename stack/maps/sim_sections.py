@@ -29,17 +29,19 @@ the map, start and goal not covered) are in :func:`check_against_grid`.
 from __future__ import annotations
 
 import math
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, field_validator
 
-from robot_sim.lidar import Lidar
 from robot_sim.rover import RoverLimits
 from robot_sim.world import AddedObstacle, MovingObstacle, WorldSpec
 from stack.errors import AntfieldError, ConfigError
 from stack.nav.grid import Cell, GridMap
 from stack.nav.interfaces import Params
+
+if TYPE_CHECKING:
+    from robot_sim.lidar import Lidar
 
 ColRow = tuple[int, int]
 """A cell as written in scenario files: ``[col, row]``, row 0 at the top."""
@@ -146,6 +148,8 @@ class LidarSection(_Strict):
 
     def build(self, run_seed: int | None) -> Lidar:
         """A fresh sensor; its noise generator is seeded by ``seed`` or the run's seed."""
+        from robot_sim.lidar import Lidar
+
         return Lidar(
             beams=self.beams,
             fov_rad=math.radians(self.fov_deg),

@@ -5,8 +5,11 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+import numpy as np
+
 from stack.errors import ConfigError
 from stack.maps.loader import load_map
+from stack.nav.grid import GridMap
 from stack.nav.planners import get_planner, planners, run_planner
 from tools.common import cell_text, parse_cell, parse_sets, plan_json, print_json
 
@@ -35,6 +38,13 @@ def register(sub: Any) -> None:
     p.set_defaults(func=run)
 
 
+def warm_up(name: str, params: dict[str, Any]) -> None:
+    """Plan once on a tiny empty map, so the reported time excludes loading the compiled
+    kernels (what a long-running planner node pays once at start-up)."""
+    tiny = GridMap(np.zeros((3, 3), dtype=bool), name="warm-up")
+    run_planner(name, tiny, (2, 0), (0, 2), params=params, seed=0)
+
+
 def run(args: argparse.Namespace) -> int:
     loaded = load_map(args.map)
     start = parse_cell(args.start, "start") if args.start else loaded.start
@@ -42,12 +52,14 @@ def run(args: argparse.Namespace) -> int:
     if start is None or goal is None:
         raise ConfigError(f"{args.map}: the map has no start/goal; give --start and --goal COL,ROW")
     spec = get_planner(args.planner)
+    params = parse_sets(args.set)
+    warm_up(args.planner, params)
     result = run_planner(
         args.planner,
         loaded.grid,
         start,
         goal,
-        params=parse_sets(args.set),
+        params=params,
         seed=args.seed if spec.stochastic else None,
     )
     if args.plot:

@@ -35,21 +35,12 @@ from robot_sim.sim import SimResult, simulate
 from robot_sim.world import World
 from stack.errors import ConfigError
 from stack.maps.scenario import Scenario, load_scenario
-from stack.maps.sim_sections import NO_PLANNER, ControllerSection
+from stack.maps.sim_sections import NO_PLANNER, ControllerSection, controller_limits
 from stack.nav.controllers import controllers, get_controller
 from stack.nav.controllers.checkers import GoalCheckerParams
 from stack.nav.interfaces import PlanResult, Pose2D
 from stack.nav.planners import get_planner, planners, run_planner
 from tools.common import parse_sets, print_json
-
-# RoverLimits field -> the controller parameter that models it.
-_ROVER_TO_CONTROLLER = {
-    "max_speed_m_s": "max_speed_mps",
-    "max_yaw_rate_rad_s": "max_yaw_rate_rps",
-    "max_accel_m_s2": "max_accel_mps2",
-    "max_yaw_accel_rad_s2": "max_yaw_accel_rps2",
-    "holonomic": "holonomic",
-}
 
 
 @dataclass(frozen=True)
@@ -158,7 +149,7 @@ def run_scenario(
             f"controller {lname!r}: " + "; ".join(str(e["msg"]) for e in err.errors())
         ) from None
     defaults: dict[str, Any] = {"control_period_s": spec.sim.dt_s}
-    defaults.update({c: getattr(spec.rover, r) for r, c in _ROVER_TO_CONTROLLER.items()})
+    defaults.update(controller_limits(spec.rover))
     if plan is not None:
         defaults["mode"] = "subgoals"
     controller = get_controller(lname).factory(section.make_params(**defaults))
