@@ -193,7 +193,7 @@ class PotentialFieldController:
         obstacles = self._project(scan, pose)
         t = self._calls * self.params.control_period_s
         self._calls += 1
-        self._observe(pose, scan, t)
+        self._observe(pose, scan, t, obstacles)
         target = self.subgoals.update(p, t, obstacles, hold=self.state.waiting)
         goal = self.field_target(p, target)
         pr = self.params
@@ -211,13 +211,13 @@ class PotentialFieldController:
         )
         end = self.subgoals.goal
         cmd = self._command(pose, force, math.hypot(end[0] - pose.x, end[1] - pose.y))
-        cmd = self._adjust(pose, cmd, force)
+        cmd = self._adjust(pose, cmd, force, obstacles)
         return self._brake(pose, cmd, obstacles) if pr.clearance_braking else cmd
 
-    def _observe(self, pose: Pose2D, scan: ScanData, t: float) -> None:
+    def _observe(self, pose: Pose2D, scan: ScanData, t: float, obstacles: Points) -> None:
         """Hook before the field: a subclass may follow obstacles across scans."""
 
-    def _adjust(self, pose: Pose2D, cmd: Velocity, force: Points) -> Velocity:
+    def _adjust(self, pose: Pose2D, cmd: Velocity, force: Points, obstacles: Points) -> Velocity:
         """Hook after the force-to-command step (classic APF: the command unchanged)."""
         return cmd
 

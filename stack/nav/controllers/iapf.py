@@ -104,11 +104,11 @@ class IapfController(PotentialFieldController):
     def _use_tracks(self) -> bool:
         return self.params.moving_obstacles == "yield" and not self.params.holonomic
 
-    def _observe(self, pose: Pose2D, scan: ScanData, t: float) -> None:
+    def _observe(self, pose: Pose2D, scan: ScanData, t: float, obstacles: Points) -> None:
         if self._use_tracks():
-            self.tracker.update(scan, pose, t)
+            self.tracker.update(scan, pose, t, obstacles)
 
-    def _adjust(self, pose: Pose2D, cmd: Velocity, force: Points) -> Velocity:
+    def _adjust(self, pose: Pose2D, cmd: Velocity, force: Points, obstacles: Points) -> Velocity:
         """Velocity-obstacle speed choice along the force direction (tracking module, 3)."""
         if not self._use_tracks() or not (force[0] or force[1]):
             return cmd
@@ -118,14 +118,22 @@ class IapfController(PotentialFieldController):
             return cmd
         pr = self.params
         err = wrap_angle(math.atan2(float(force[1]), float(force[0])) - pose.yaw)
-        v, clear = choose_speed(
-            pose, cmd.vx, err, cmd.wz, pr.max_speed_mps, tracks, pr.robot_radius_m, pr.tracking
+        choice = choose_speed(
+            pose, cmd.vx, err, cmd.wz, pr.max_speed_mps, pr.max_yaw_rate_rps, tracks,
+            obstacles, pr.robot_radius_m, pr.tracking,
         )
-        self.last_min_clearance = clear
-        if abs(v - cmd.vx) <= 1e-9:
+        self.last_min_clearance = choice.clearance_m
+        same = choice.offset_rad == 0.0 and abs(choice.speed_mps - cmd.vx) <= 1e-9
+        if same and choice.safe:
             return cmd
         self.state = dataclasses.replace(self.state, waiting=True)
-        return Velocity(vx=v, vy=0.0, wz=cmd.wz)
+        if same:
+            return cmd
+        if choice.offset_rad == 0.0:
+            return Velocity(vx=choice.speed_mps, vy=0.0, wz=cmd.wz)
+        e = wrap_angle(err + choice.offset_rad)
+        wz = max(-pr.max_yaw_rate_rps, min(pr.max_yaw_rate_rps, pr.heading_gain * e))
+        return Velocity(vx=choice.speed_mps, vy=0.0, wz=wz)
 
     def field_target(self, p: Points, target: Points) -> Points:
         """P_stp: the look-ahead point toward the sub-goal, or the node (``subgoal_point``)."""

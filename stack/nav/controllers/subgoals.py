@@ -45,8 +45,9 @@ it inserts a temporary escape sub-goal (at most ``max_escapes`` per path).
   ``path`` escape that finds no candidate falls back to ``scan``.
 
 While the controller waits for a moving obstacle (``update(..., hold=True)``) the
-stall clock restarts every call, so a deliberate wait inserts no escape; the
-progress checker bounds how long such waits may last.
+stall clock stands still, for at most ``max_hold_s`` per stall anchor, so a short
+deliberate wait inserts no escape while a robot held longer (a disc shuttling in
+front of a dead end) still gets one.
 
 Every loop is bounded by the number of nodes, candidates or rotation steps; time
 comes from the caller.
@@ -94,6 +95,7 @@ class SubgoalParams(Params):
     follow_max_s: float = Field(default=150.0, gt=0.0)
     leave_margin_m: float = Field(default=0.3, ge=0.0)
     leave_clear_m: float = Field(default=3.0, gt=0.0)
+    max_hold_s: float = Field(default=15.0, ge=0.0)
 
 
 def segment_clear(a: Points, b: Points, obstacles: Points, clearance: float) -> bool:
@@ -170,6 +172,8 @@ class SubgoalManager:
         self._escape_until = -math.inf
         self.escapes = 0
         self._anchor: tuple[float, float, float] | None = None
+        self._held = 0.0
+        self._last_t = 0.0
         self.segment_start: Points = (
             np.array(self._path[0], dtype=np.float64) if len(self._path) else np.zeros(2)
         )
@@ -218,10 +222,12 @@ class SubgoalManager:
         ):
             self._end_escape(p)
         self._advance(p, obstacles)
-        if hold:
-            self._anchor = (float(p[0]), float(p[1]), t)
-        else:
-            self._watch_stall(p, t, obstacles)
+        if hold and self._anchor is not None and self._held < sp.max_hold_s:
+            credit = min(max(t - self._last_t, 0.0), sp.max_hold_s - self._held)
+            self._held += credit
+            self._anchor = (self._anchor[0], self._anchor[1], self._anchor[2] + credit)
+        self._last_t = t
+        self._watch_stall(p, t, obstacles)
         return self.target
 
     def lookahead(self, p: Points, distance: float) -> Points:
@@ -298,6 +304,7 @@ class SubgoalManager:
             sp.stall_distance_m
         ):
             self._anchor = (x, y, t)
+            self._held = 0.0
             return
         if t - self._anchor[2] < sp.stall_time_s or self.escape_point is not None:
             return

@@ -21,20 +21,30 @@ followed here, between calls:
    whose constant-velocity prediction lies within ``gate_m`` (greedy, nearest pairs
    first), else starts a track. A track keeps its last ``window`` centres; its
    velocity is their least-squares slope over time, its radius the mean of the fits.
-   A track not seen for more than ``max_misses`` calls is dropped (it coasts on its
-   velocity until then). A track is *moving* once it has ``min_observations``
-   centres and a speed of at least ``moving_speed_mps``.
+   An established track (``min_observations``) that no candidate matched (its disc
+   touches a wall or another disc, so the cluster fails the circle tests) is refit
+   from the returns within 0.1 m of its predicted circle, at least ``refit_points`` of
+   them, with its radius fixed. A track neither matched nor refit for more than
+   ``max_misses`` calls is dropped (it coasts on its velocity until then). A track is
+   *moving* once it has ``min_observations`` centres and a speed of at least
+   ``moving_speed_mps``.
 3. Speed choice (:func:`choose_speed`, compiled): the force-to-command step gives a
    forward speed v along the heading the field asks for. Candidate speeds v * k for
    ``k`` in 1, 0.75, 0.5, 0.25, 0 and then backing speeds -``backoff_fractions`` of the
-   maximum speed are each rolled out over ``horizon_s`` (steps of ``horizon_step_s``;
-   the heading turns toward the field's at the commanded yaw rate) against every
-   moving track's constant-velocity prediction. The first candidate, in that order,
+   maximum speed, then the maximum speed along the field's heading (to clear a lane
+   quickly), and last the evasions: full speed on the field's heading turned by
+   +-``evade_offsets_rad`` at the maximum yaw rate, are each rolled out over
+   ``horizon_s`` (steps of ``horizon_step_s``; the heading turns toward the
+   candidate's at its yaw rate) against every moving track's constant-velocity
+   prediction; backing and evading rollouts must also keep ``robot_radius +
+   contact_margin_m`` from every scan point (the field does not guard them). The
+   first candidate, in that order,
    whose clearance to every disc (centre distance minus both radii) stays at least
    ``margin_m`` (or, for a disc already nearer, does not shrink) is sent; when none
    does, the one whose first violation comes latest (time to collision; ties: the
    larger minimum clearance), so a rover in a disc's lane drives out of it rather
-   than stopping there.
+   than stopping there. Evasions leave the force direction only when no speed along
+   it avoids a predicted collision.
    A speed other than the field's own is a *yield*: the rover waits for (or backs away
    from) a moving obstacle whose predicted path crosses its own. This is a choice of
    speed along the IAPF force direction: the force laws are unchanged.
@@ -48,6 +58,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numba
 import numpy as np
@@ -76,14 +87,19 @@ class TrackingParams(Params):
     width_ratio_max: float = Field(default=1.15, gt=0.0)
     gate_m: float = Field(default=0.4, gt=0.0)
     window: int = Field(default=8, ge=2, le=100)
-    max_misses: int = Field(default=5, ge=0, le=100)
+    max_misses: int = Field(default=10, ge=0, le=100)
     max_tracks: int = Field(default=32, ge=1, le=256)
     min_observations: int = Field(default=4, ge=2, le=100)
     moving_speed_mps: float = Field(default=0.06, ge=0.0)
-    horizon_s: float = Field(default=2.5, gt=0.0)
+    horizon_s: float = Field(default=3.5, gt=0.0)
     horizon_step_s: float = Field(default=0.25, gt=0.0)
-    margin_m: float = Field(default=0.1, ge=0.0)
+    margin_m: float = Field(default=0.25, ge=0.0)
+    stop_horizon_s: float = Field(default=3.0, ge=0.0)
     backoff_fractions: tuple[float, ...] = (0.25, 0.5)
+    evade_offsets_rad: tuple[float, ...] = (math.pi / 4, math.pi / 2, 3 * math.pi / 4)
+    contact_margin_m: float = Field(default=0.02, ge=0.0)
+    refit_points: int = Field(default=3, ge=1, le=360)
+    static_check: Literal["all", "backing_and_evasions"] = "backing_and_evasions"
 
 
 @numba.njit(cache=True, nogil=True)  # type: ignore[misc, unused-ignore]
@@ -279,8 +295,13 @@ class ObstacleTracker:
         self.tracks: list[Track] = []
         self.t = 0.0
 
-    def update(self, scan: ScanData, pose: Pose2D, t: float) -> None:
-        """Detect discs in scan at pose and time t; associate, update, drop old tracks."""
+    def update(
+        self, scan: ScanData, pose: Pose2D, t: float, points: Points | None = None
+    ) -> None:
+        """Detect discs in scan at pose and time t; associate, update, drop old tracks.
+
+        ``points``: the scan's returns in the world frame, for the guided refit of
+        established tracks that no candidate matched (module doc, 2)."""
         pr = self.params
         n = len(scan.ranges)
         key = (n, float(scan.angle_min), float(scan.angle_increment))
@@ -311,14 +332,44 @@ class ObstacleTracker:
             r = rows[j]
             self.tracks[i].add(t, r[0], r[1], r[2], pr.window)
         for i, trk in enumerate(self.tracks):
-            if i not in used_t:
+            if i in used_t:
+                continue
+            c = self._refit(trk, pred[i], points) if points is not None else None
+            if c is None:
                 trk.misses += 1
+            else:
+                trk.add(t, c[0], c[1], trk.radius, pr.window)
         self.tracks = [trk for trk in self.tracks if trk.misses <= pr.max_misses]
         for j, r in enumerate(rows):
             if j not in used_d and len(self.tracks) < pr.max_tracks:
                 trk = Track()
                 trk.add(t, r[0], r[1], r[2], pr.window)
                 self.tracks.append(trk)
+
+    def _refit(
+        self, trk: Track, c: tuple[float, float], points: Points
+    ) -> tuple[float, float] | None:
+        """Centre of an established track's disc from the returns on its predicted
+        circle (fixed-radius fit), when its cluster merged with another obstacle."""
+        pr = self.params
+        if len(trk.times) < pr.min_observations or points.shape[0] == 0:
+            return None
+        r = trk.radius
+        rel = points - c
+        d = np.hypot(rel[:, 0], rel[:, 1])
+        on = (d >= r - 0.1) & (d <= r + 0.1)
+        if int(np.count_nonzero(on)) < pr.refit_points:
+            return None
+        q = points[on]
+        cx, cy = c
+        for _ in range(3):
+            ux, uy = cx - q[:, 0], cy - q[:, 1]
+            n = np.maximum(np.hypot(ux, uy), 1e-9)
+            cx = float(np.mean(q[:, 0] + r * ux / n))
+            cy = float(np.mean(q[:, 1] + r * uy / n))
+        if (cx - c[0]) ** 2 + (cy - c[1]) ** 2 > pr.gate_m * pr.gate_m:
+            return None
+        return cx, cy
 
     def moving(self) -> Points:
         """Moving tracks (K, 5) at the last update's time: x, y, vx, vy, radius."""
@@ -336,19 +387,22 @@ class ObstacleTracker:
 
 @numba.njit(cache=True, nogil=True)  # type: ignore[misc, unused-ignore]
 def _speed_kernel(
-    px: float, py: float, yaw: float, err: float, wz: float, cands: Points, tracks: Points,
-    robot_r: float, horizon: float, step: float, margin: float,
-) -> tuple[int, float]:
+    px: float, py: float, yaw: float, cands: Points, tracks: Points, statics: Points,
+    robot_r: float, contact: float, horizon: float, step: float, margin: float, n_force: int,
+    stop_horizon: float,
+) -> tuple[int, float, bool]:
+    """cands (C, 3): heading error, speed, turn rate. Returns (index, min clearance,
+    whether the candidate is free of predicted violations)."""
     steps = max(1, min(int(math.ceil(horizon / step - 1e-9)), 1000))
     nt = tracks.shape[0]
+    ns = statics.shape[0]
     limit = np.empty(nt)
     for k in range(nt):
         gap0 = math.hypot(px - tracks[k, 0], py - tracks[k, 1]) - robot_r - tracks[k, 4]
         limit[k] = min(margin, gap0 - 1e-3)
     best, best_t, best_clear = 0, -1.0, -math.inf
-    turn = abs(wz)
     for c in range(cands.shape[0]):
-        v = cands[c]
+        err, v, turn = cands[c, 0], cands[c, 1], abs(cands[c, 2])
         x, y, h = px, py, yaw
         turned = 0.0
         worst = math.inf
@@ -369,31 +423,88 @@ def _speed_kernel(
                     worst = gap
                 if gap < limit[k] and t < first:
                     first = t
+            if c >= n_force or v < 0.0:
+                for j in range(ns):
+                    if (x - statics[j, 0]) ** 2 + (y - statics[j, 1]) ** 2 < contact * contact:
+                        if t < first:
+                            first = t
+                        break
+            if first < t:
+                break
         if first == math.inf:
-            return c, worst
+            # then standing at the end of the rollout: may the robot stop there?
+            t_end = steps * step
+            extra = max(0, min(int(math.ceil(stop_horizon / step - 1e-9)), 1000))
+            for s in range(1, extra + 1):
+                t = t_end + s * step
+                for k in range(nt):
+                    ox = tracks[k, 0] + tracks[k, 2] * t
+                    oy = tracks[k, 1] + tracks[k, 3] * t
+                    gap = math.hypot(x - ox, y - oy) - robot_r - tracks[k, 4]
+                    if gap < limit[k] and t < first:
+                        first = t
+                if first < t:
+                    break
+        if first == math.inf:
+            return c, worst, True
         if first > best_t or (first == best_t and worst > best_clear):
             best, best_t, best_clear = c, first, worst
-    return best, best_clear
+    return best, best_clear, False
 
 
 _SCALES = (1.0, 0.75, 0.5, 0.25, 0.0)
 
 
-def speed_candidates(v: float, max_speed: float, backoff: tuple[float, ...]) -> Points:
-    """The candidates of the module doc, in preference order."""
-    out = [v * k for k in _SCALES] + [-b * max_speed for b in backoff]
-    return np.asarray(out, dtype=np.float64)
+@dataclass(frozen=True)
+class SpeedChoice:
+    """What :func:`choose_speed` picked: speed, heading offset from the field's, the
+    predicted minimum clearance to the moving discs over the horizon, and whether
+    the choice is predicted free of collisions (else the latest-colliding one)."""
+
+    speed_mps: float
+    offset_rad: float
+    clearance_m: float
+    safe: bool = True
+
+
+def speed_candidates(
+    v: float, err: float, wz: float, max_speed: float, max_yaw_rate: float,
+    params: TrackingParams,
+) -> tuple[Points, Points]:
+    """Candidates (C, 3: heading error, speed, turn rate) in preference order, and
+    their heading offsets (C,) from the field's heading (module doc, 3)."""
+    rows = [(err, v * k, wz) for k in _SCALES]
+    rows += [(err, -b * max_speed, wz) for b in params.backoff_fractions]
+    offs = [0.0] * len(rows)
+    rows.append((err, max_speed, max_yaw_rate))
+    offs.append(0.0)
+    for o in params.evade_offsets_rad:
+        for sign in (1.0, -1.0):
+            e = math.atan2(math.sin(err + sign * o), math.cos(err + sign * o))
+            rows.append((e, max_speed, max_yaw_rate))
+            offs.append(sign * o)
+    return np.asarray(rows, dtype=np.float64), np.asarray(offs, dtype=np.float64)
 
 
 def choose_speed(
-    pose: Pose2D, v: float, err: float, wz: float, max_speed: float, tracks: Points,
-    robot_radius: float, params: TrackingParams,
-) -> tuple[float, float]:
-    """(speed, minimum predicted clearance) for a rover asked to drive at v with
-    heading error err and yaw rate wz among the moving tracks (module doc, 3)."""
+    pose: Pose2D, v: float, err: float, wz: float, max_speed: float, max_yaw_rate: float,
+    tracks: Points, obstacles: Points, robot_radius: float, params: TrackingParams,
+) -> SpeedChoice:
+    """The command for a rover asked to drive at v with heading error err and yaw rate
+    wz among the moving tracks and the scan points obstacles (module doc, 3)."""
     if tracks.shape[0] == 0:
-        return v, math.inf
-    cands = speed_candidates(v, max_speed, params.backoff_fractions)
-    i, clear = _speed_kernel(pose.x, pose.y, pose.yaw, err, wz, cands, tracks, robot_radius,
-                             params.horizon_s, params.horizon_step_s, params.margin_m)
-    return float(cands[i]), float(clear)
+        return SpeedChoice(v, 0.0, math.inf)
+    cands, offs = speed_candidates(v, err, wz, max_speed, max_yaw_rate, params)
+    reach = max_speed * params.horizon_s + robot_radius
+    if obstacles.shape[0]:
+        rel = obstacles - (pose.x, pose.y)
+        near = obstacles[rel[:, 0] ** 2 + rel[:, 1] ** 2 <= reach * reach]
+    else:
+        near = obstacles.reshape(0, 2)
+    n_force = 0 if params.static_check == "all" else len(_SCALES) + len(params.backoff_fractions)
+    i, clear, safe = _speed_kernel(
+        pose.x, pose.y, pose.yaw, cands, tracks, np.ascontiguousarray(near), robot_radius,
+        robot_radius + params.contact_margin_m, params.horizon_s, params.horizon_step_s,
+        params.margin_m, n_force, params.stop_horizon_s,
+    )
+    return SpeedChoice(float(cands[i, 1]), float(offs[i]), float(clear), bool(safe))
