@@ -7,68 +7,24 @@ parameters, seeds the generator and calls it.
 
 from __future__ import annotations
 
-import importlib
 import secrets
 from collections.abc import Mapping
 from dataclasses import replace
 from typing import Any
 
 import numpy as np
-from pydantic import ValidationError
 
-from stack.errors import ConfigError, UnknownName
 from stack.nav.grid import Cell, GridMap
 from stack.nav.interfaces import CancelToken, Params, PlannerSpec, PlanResult
+from stack.nav.registry import Registry
 
-_REGISTRY: dict[str, PlannerSpec] = {}
-_MODULES = ("astar", "theta_star", "visibility", "aco", "iaco", "iaco_tac")
-_loaded = False
-
-
-def register(spec: PlannerSpec) -> PlannerSpec:
-    """Add a planner to the registry; a name is registered once."""
-    if spec.name in _REGISTRY and _REGISTRY[spec.name] is not spec:
-        raise ConfigError(f"planner {spec.name!r} registered twice")
-    _REGISTRY[spec.name] = spec
-    return spec
-
-
-def _load() -> None:
-    global _loaded
-    if not _loaded:
-        for mod in _MODULES:
-            importlib.import_module(f"stack.nav.planners.{mod}")
-        _loaded = True
-
-
-def planners() -> dict[str, PlannerSpec]:
-    """Every registered planner by name."""
-    _load()
-    return dict(_REGISTRY)
-
-
-def get_planner(name: str) -> PlannerSpec:
-    """The planner called name, or UnknownName listing the known ones."""
-    _load()
-    try:
-        return _REGISTRY[name]
-    except KeyError:
-        raise UnknownName("planner", name, list(_REGISTRY)) from None
-
-
-def make_params(name: str, overrides: Mapping[str, Any] | None = None) -> Params:
-    """Validated parameters of planner name; unknown keys and bad values are ConfigError."""
-    spec = get_planner(name)
-    try:
-        return spec.params.model_validate(dict(overrides or {}))
-    except ValidationError as err:
-        problems = "; ".join(
-            f"{'.'.join(str(p) for p in e['loc']) or '(root)'}: {e['msg']}" for e in err.errors()
-        )
-        raise ConfigError(
-            f"planner {name!r} parameters: {problems} "
-            f"(known: {', '.join(spec.params.model_fields)})"
-        ) from None
+_PLANNERS: Registry[PlannerSpec] = Registry(
+    "planner", __name__, ("astar", "theta_star", "visibility", "aco", "iaco", "iaco_tac")
+)
+register = _PLANNERS.register
+planners = _PLANNERS.all
+get_planner = _PLANNERS.get
+make_params = _PLANNERS.make_params
 
 
 def run_planner(
