@@ -419,7 +419,7 @@ def test_registered_specs_and_params() -> None:
         "centre_visibility",
     ]
     for spec in specs:
-        assert registry._REGISTRY[spec.name] is spec
+        assert registry.get_planner(spec.name) is spec
         assert not spec.stochastic and spec.summary
         assert spec.params().model_dump()["corner_rule"] in RULES
     with pytest.raises(ValidationError):
