@@ -393,6 +393,10 @@ class MavlinkLink:
         self._conn: Any = None
         self._parser: FrameParser | None = None
         self._tx_lock = threading.Lock()
+        self._io_lock = threading.Lock()
+        """Around every socket read and write: a pymavlink ``udpin`` connection adds each
+        new sender to a set in ``recv`` that ``write`` iterates (a set changing size
+        mid-iteration killed the setpoint streamer when a stray datagram arrived)."""
         self._state_lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -529,7 +533,8 @@ class MavlinkLink:
         parser = self._parser
         assert conn is not None and parser is not None
         for _ in range(256):
-            data = read_available(conn)
+            with self._io_lock:
+                data = read_available(conn)
             if not data:
                 return
             wall = time.time()
@@ -592,7 +597,8 @@ class MavlinkLink:
         conn = self._conn
         if conn is None:
             return
-        conn.write(buf)
+        with self._io_lock:
+            conn.write(buf)
         self._tx_messages += 1
         self._tx_bytes += len(buf)
         if self._raw_hooks:
@@ -776,11 +782,14 @@ class MavlinkLink:
             operation=f"set interval of message {message}",
         )
 
-    def request_message(self, message: int | str) -> None:
+    def request_message(
+        self, message: int | str, *, timeout_s: float | None = None, retries: int | None = None
+    ) -> None:
         """MAV_CMD_REQUEST_MESSAGE: the vehicle sends the message once."""
         msg_id = MSG_ID[message] if isinstance(message, str) else message
         self.command_long(
-            mavlink2.MAV_CMD_REQUEST_MESSAGE, (msg_id,), operation=f"request message {message}"
+            mavlink2.MAV_CMD_REQUEST_MESSAGE, (msg_id,), operation=f"request message {message}",
+            timeout_s=timeout_s, retries=retries,
         )
 
     def send_velocity_ned(

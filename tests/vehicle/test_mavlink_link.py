@@ -272,4 +272,23 @@ def test_shutdown_of_a_live_vehicle_takes_milliseconds(make_pair: MakePair) -> N
     t0 = time.monotonic()
     assert session.shutdown() == []
     assert time.monotonic() - t0 < 0.3
-    wait_until(lambda: not link.snapshot().armed and link.snapshot().mode_name == "HOLD", 2.5)
+    # the HEARTBEAT asked for at the end already says so: no waiting for the next 1 Hz one
+    assert not link.snapshot().armed and link.snapshot().mode_name == "HOLD"
+
+
+def test_stray_senders_do_not_kill_the_setpoint_streamer(make_pair: MakePair) -> None:
+    """Regression: each new sender joins pymavlink's udpin client set in the receive
+    thread while the streamer's write iterates it ("Set changed size during iteration")."""
+    link, _rover = make_pair()
+    session = VehicleSession(link, SessionConfig(arm_timeout_s=5, setpoint_rate_hz=200))
+    session.start()
+    port = link.local_port
+    assert port is not None
+    for _ in range(300):
+        session.set_command(Velocity(0.2), send_now=True)
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:  # a new address each
+            s.sendto(b"\x00", ("127.0.0.1", port))
+    sent = link.stats().setpoints_sent
+    wait_until(lambda: link.stats().setpoints_sent > sent + 20, 2.0)
+    assert session._streamer is not None and session._streamer.is_alive()
+    session.shutdown()
