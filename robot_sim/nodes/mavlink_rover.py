@@ -87,11 +87,18 @@ def run_rover(
     try:
         next_t = clock()
         stopped_at: float | None = None
+        disarmed_at: float | None = None
         while True:
             if stop.is_set():
+                wall = time.monotonic()
                 if stopped_at is None:
-                    stopped_at = time.monotonic()
-                if not autopilot.armed or time.monotonic() - stopped_at >= linger_s:
+                    stopped_at = wall
+                    disarmed_at = None if autopilot.armed else wall - 1.0
+                elif disarmed_at is None and not autopilot.armed:
+                    disarmed_at = wall  # answer what follows the disarm for a moment
+                if wall - stopped_at >= linger_s or (
+                    disarmed_at is not None and wall - disarmed_at >= min(0.2, linger_s)
+                ):
                     break
             now = clock()
             if now >= next_t:

@@ -20,6 +20,7 @@ called explicitly. :meth:`shutdown` switches to HOLD, then disarms.
 from __future__ import annotations
 
 import contextlib
+import queue
 import threading
 import time
 from collections.abc import Callable
@@ -379,4 +380,16 @@ class VehicleSession:
                 pending.append(op)
             except VehicleError as err:
                 errors[op] = err
+        left = deadline - self._clock()
+        if not errors and left > 0.02:
+            # the vehicle's state in a HEARTBEAT now, not up to 1 s later: the status
+            # published (and recorded) at exit then shows HOLD and disarmed
+            with self.link.subscribe({"HEARTBEAT"}) as q, contextlib.suppress(
+                VehicleError, queue.Empty
+            ):
+                self.link.request_message(
+                    "HEARTBEAT", timeout_s=min(self.config.shutdown_ack_timeout_s, left),
+                    retries=1,
+                )
+                q.get(timeout=max(deadline - self._clock(), 0.01))
         return list(errors.values())
