@@ -11,13 +11,16 @@ args:
   speed: {default: 4, description: real-time factor of the clock and the rover}
   mavlink_port: {default: 14550, description: loopback UDP port between rover and bridge}
   mission: {default: false, description: "true: upload the path and run AUTO (no local planner)"}
+  planner: {default: iaco, description: global planner by name}
+  controller: {default: iapf, description: local planner by name}
+  seed: {default: 0, description: seed of the planner and the world}
 namespace: demo
 use_sim_time: true
 speed: $(arg speed)
 nodes:
   - name: sensor_sim
     type: sensor_sim
-    params: {scenario: $(arg scenario)}
+    params: {scenario: $(arg scenario), seed: $(arg seed)}
     required: true
   - name: mavlink_rover
     type: mavlink_rover
@@ -35,8 +38,10 @@ nodes:
     required: true
   - name: planner
     type: planner
-    params: {planner: iaco, scenario: $(arg scenario)}
+    params: {planner: $(arg planner), scenario: $(arg scenario), seed: $(arg seed)}
   - name: controller
     type: controller
-    params: {controller: iapf, scenario: $(arg scenario)}
-    respawn: {policy: on-failure, max_restarts: 3}
+    params: {controller: $(arg controller), scenario: $(arg scenario)}
+    respawn: {policy: on-failure, max_restarts: 3, delay_s: 0.2}
+record:
+  path: runs/{name}-{time}.mcap

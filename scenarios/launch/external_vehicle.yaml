@@ -39,3 +39,5 @@ nodes:
     type: controller
     params: {controller: iapf, scenario: $(arg scenario)}
     respawn: {policy: on-failure, max_restarts: 3}
+record:
+  path: runs/{name}-{time}.mcap
