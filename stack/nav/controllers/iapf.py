@@ -52,7 +52,7 @@ from stack.nav.controllers.apf import (
     PotentialFieldController,
     _obstacle_terms,
 )
-from stack.nav.controllers.tracking import ObstacleTracker, TrackingParams, choose_speed
+from stack.nav.controllers.tracking import ObstacleTracker, SpeedChooser, TrackingParams
 from stack.nav.interfaces import Pose2D, ScanData, Velocity, wrap_angle
 
 
@@ -94,6 +94,7 @@ class IapfController(PotentialFieldController):
     def __init__(self, params: IapfParams | None = None) -> None:
         pr = params or IapfParams()
         self.tracker = ObstacleTracker(pr.tracking)
+        self._choose = SpeedChooser(pr.tracking)
         super().__init__(pr)
 
     def reset(self) -> None:
@@ -118,9 +119,9 @@ class IapfController(PotentialFieldController):
             return cmd
         pr = self.params
         err = wrap_angle(math.atan2(float(force[1]), float(force[0])) - pose.yaw)
-        choice = choose_speed(
+        choice = self._choose(
             pose, cmd.vx, err, cmd.wz, pr.max_speed_mps, pr.max_yaw_rate_rps, tracks,
-            obstacles, pr.robot_radius_m, pr.tracking,
+            obstacles, pr.robot_radius_m,
         )
         self.last_min_clearance = choice.clearance_m
         same = choice.offset_rad == 0.0 and abs(choice.speed_mps - cmd.vx) <= 1e-9

@@ -56,8 +56,7 @@ candidates or horizon steps.
 from __future__ import annotations
 
 import math
-from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Literal
 
 import numba
@@ -158,43 +157,45 @@ def _fit(
 
 @numba.njit(cache=True, nogil=True)  # type: ignore[misc, unused-ignore]
 def _detect_kernel(
-    ranges: Points, ang: Points, px: float, py: float, rlo: float, rhi: float,
-    split: float, full: bool, min_pts: int, rmin: float, rmax: float, rms_max: float,
-    inc: float, wlo: float, whi: float, out: Points,
+    ranges: Points, ca: Points, sa: Points, yaw: float, a0: float, px: float, py: float,
+    rlo: float,
+    rhi: float, split: float, full: bool, min_pts: int, rmin: float, rmax: float,
+    rms_max: float, inc: float, wlo: float, whi: float, out: Points, scratch: Points,
+    idx: npt.NDArray[np.int64],
 ) -> int:
     nb = ranges.shape[0]
-    ok = np.zeros(nb, dtype=np.bool_)
-    xs_all = np.empty(nb)
-    ys_all = np.empty(nb)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    xs_all, ys_all, ang = scratch[0], scratch[1], scratch[2]
+    xs, ys = scratch[3], scratch[4]
+    ok = scratch[5]
     for i in range(nb):
         r = ranges[i]
+        ang[i] = a0 + i * inc
         if r >= rlo and r <= rhi:
-            ok[i] = True
-            xs_all[i] = px + r * math.cos(ang[i])
-            ys_all[i] = py + r * math.sin(ang[i])
-    # start after a break so a cluster across the seam is one cluster
+            ok[i] = 1.0
+            xs_all[i] = px + r * (cy * ca[i] - sy * sa[i])
+            ys_all[i] = py + r * (sy * ca[i] + cy * sa[i])
+        else:
+            ok[i] = 0.0
     start = 0
     if full:
         start = -1
         for i in range(nb):
             j = i - 1 if i > 0 else nb - 1
-            if not ok[j] or not ok[i] or (
+            if ok[j] == 0.0 or ok[i] == 0.0 or (
                 (xs_all[i] - xs_all[j]) ** 2 + (ys_all[i] - ys_all[j]) ** 2 > split * split
             ):
                 start = i
                 break
         if start < 0:
             return 0
-    xs = np.empty(nb)
-    ys = np.empty(nb)
-    idx = np.empty(nb, dtype=np.int64)
     n = 0
     k = 0
-    sx = sy = 0.0
+    sx = sy_ = 0.0
     imin = 0
     for s in range(nb + 1):
         i = (start + s) % nb
-        brk = s == nb or not ok[i]
+        brk = s == nb or ok[i] == 0.0
         if not brk and n > 0:
             dx = xs_all[i] - xs[n - 1]
             dy = ys_all[i] - ys[n - 1]
@@ -203,256 +204,346 @@ def _detect_kernel(
                 brk = True
         if brk and n > 0:
             if n >= min_pts and k < out.shape[0]:
-                k = _fit(xs, ys, n, sx, sy, imin, ranges, ang, idx, out, k, rmin, rmax,
+                k = _fit(xs, ys, n, sx, sy_, imin, ranges, ang, idx, out, k, rmin, rmax,
                          rms_max, px, py, inc, wlo, whi)
             n = 0
-            sx = sy = 0.0
-        if s < nb and ok[i]:
+            sx = sy_ = 0.0
+        if s < nb and ok[i] != 0.0:
             xs[n] = xs_all[i]
             ys[n] = ys_all[i]
             idx[n] = i
             if n == 0 or ranges[i] < ranges[idx[imin]]:
                 imin = n
             sx += xs_all[i]
-            sy += ys_all[i]
+            sy_ += ys_all[i]
             n += 1
     return k
 
 
-def detect_discs(scan: ScanData, pose: Pose2D, params: TrackingParams, beam_angles: Points,
-                 out: Points) -> Points:
-    """Disc candidates (K, 5): centre x, y, radius, fit RMS, returns (module doc, 1).
+# --- tracks: state in arrays, one compiled step per scan ------------------------------------
+@numba.njit(cache=True, nogil=True)  # type: ignore[misc, unused-ignore]
+def _add_obs(
+    i: int, t: float, x: float, y: float, r: float, ht: Points, hx: Points, hy: Points,
+    hn: npt.NDArray[np.int64], hh: npt.NDArray[np.int64], st: Points,
+) -> None:
+    """Append (t, x, y) to track i's window; radius mean; least-squares velocity."""
+    w = ht.shape[1]
+    h = hh[i]
+    ht[i, h], hx[i, h], hy[i, h] = t, x, y
+    hh[i] = (h + 1) % w
+    hn[i] = min(hn[i] + 1, w)
+    st[i, 5] += 1.0
+    st[i, 4] += (r - st[i, 4]) / min(st[i, 5], 20.0)
+    st[i, 6] = 0.0
+    st[i, 0], st[i, 1], st[i, 7] = x, y, t
+    n = hn[i]
+    if n < 2:
+        return
+    mt = mx = my = 0.0
+    for j in range(n):
+        mt += ht[i, j]
+        mx += hx[i, j]
+        my += hy[i, j]
+    mt /= n
+    mx /= n
+    my /= n
+    stt = sxt = syt = 0.0
+    for j in range(n):
+        d = ht[i, j] - mt
+        stt += d * d
+        sxt += d * (hx[i, j] - mx)
+        syt += d * (hy[i, j] - my)
+    if stt > 0.0:
+        st[i, 2] = sxt / stt
+        st[i, 3] = syt / stt
 
-    ``beam_angles`` are the beams' directions relative to the sensor; ``out`` a
-    scratch array of at least (max_tracks, 5)."""
-    r = np.asarray(scan.ranges, dtype=np.float64)
-    lo = float(scan.range_min)
-    hi = min(float(scan.range_max) - 1e-9, params.track_range_m)
-    full = abs(scan.angle_increment * r.size - 2.0 * math.pi) < 1e-6
-    ang = beam_angles + pose.yaw
-    k = _detect_kernel(r, ang, pose.x, pose.y, lo, hi, params.split_m, full,
-                       params.min_points, params.min_radius_m, params.max_radius_m,
-                       params.fit_rms_m, abs(float(scan.angle_increment)),
-                       params.width_ratio_min, params.width_ratio_max, out)
-    return out[:k]
+
+@numba.njit(cache=True, nogil=True)  # type: ignore[misc, unused-ignore]
+def _refit_kernel(cx: float, cy: float, r: float, pts: Points, min_pts: int,
+                  gate: float) -> tuple[bool, float, float]:
+    """Fixed-radius circle fit to the returns within 0.1 m of the circle (cx, cy, r)."""
+    n = 0
+    for j in range(pts.shape[0]):
+        d = math.hypot(pts[j, 0] - cx, pts[j, 1] - cy)
+        if d >= r - 0.1 and d <= r + 0.1:
+            n += 1
+    if n < min_pts:
+        return False, cx, cy
+    x, y = cx, cy
+    for _ in range(3):
+        ax = ay = 0.0
+        for j in range(pts.shape[0]):
+            d = math.hypot(pts[j, 0] - cx, pts[j, 1] - cy)
+            if d >= r - 0.1 and d <= r + 0.1:
+                ux, uy = x - pts[j, 0], y - pts[j, 1]
+                m = max(math.hypot(ux, uy), 1e-9)
+                ax += pts[j, 0] + r * ux / m
+                ay += pts[j, 1] + r * uy / m
+        x, y = ax / n, ay / n
+    if (x - cx) ** 2 + (y - cy) ** 2 > gate * gate:
+        return False, cx, cy
+    return True, x, y
 
 
-@dataclass
-class Track:
-    """One followed disc: recent (t, x, y) centres, radius fits, misses since last seen."""
+@numba.njit(cache=True, nogil=True)  # type: ignore[misc, unused-ignore]
+def _track_kernel(
+    det: Points, nd: int, t: float, pts: Points, ht: Points, hx: Points, hy: Points,
+    hn: npt.NDArray[np.int64], hh: npt.NDArray[np.int64], st: Points, gate: float,
+    max_misses: int, min_obs: int, refit_pts: int,
+) -> None:
+    """One association step (module doc, 2). st columns: x, y, vx, vy, radius, fits,
+    misses, t_last, alive."""
+    nt = st.shape[0]
+    m = 0
+    pd = np.empty(nt * max(nd, 1))
+    pi = np.empty(nt * max(nd, 1), dtype=np.int64)
+    pj = np.empty(nt * max(nd, 1), dtype=np.int64)
+    g2 = gate * gate
+    for i in range(nt):
+        if st[i, 8] == 0.0:
+            continue
+        dt = t - st[i, 7]
+        x = st[i, 0] + st[i, 2] * dt
+        y = st[i, 1] + st[i, 3] * dt
+        for j in range(nd):
+            d2 = (det[j, 0] - x) ** 2 + (det[j, 1] - y) ** 2
+            if d2 <= g2:
+                pd[m], pi[m], pj[m] = d2, i, j
+                m += 1
+    order = np.argsort(pd[:m])
+    used_t = np.zeros(nt, dtype=np.bool_)
+    used_d = np.zeros(max(nd, 1), dtype=np.bool_)
+    for q in range(m):
+        i, j = pi[order[q]], pj[order[q]]
+        if used_t[i] or used_d[j]:
+            continue
+        used_t[i] = True
+        used_d[j] = True
+        _add_obs(i, t, det[j, 0], det[j, 1], det[j, 2], ht, hx, hy, hn, hh, st)
+    for i in range(nt):
+        if st[i, 8] == 0.0 or used_t[i]:
+            continue
+        done = False
+        if hn[i] >= min_obs:
+            dt = t - st[i, 7]
+            ok, x, y = _refit_kernel(st[i, 0] + st[i, 2] * dt, st[i, 1] + st[i, 3] * dt,
+                                     st[i, 4], pts, refit_pts, gate)
+            if ok:
+                _add_obs(i, t, x, y, st[i, 4], ht, hx, hy, hn, hh, st)
+                done = True
+        if not done:
+            st[i, 6] += 1.0
+            if st[i, 6] > max_misses:
+                st[i, 8] = 0.0
+    for j in range(nd):
+        if used_d[j]:
+            continue
+        for i in range(nt):
+            if st[i, 8] == 0.0:
+                st[i, :] = 0.0
+                st[i, 8] = 1.0
+                hn[i] = 0
+                hh[i] = 0
+                _add_obs(i, t, det[j, 0], det[j, 1], det[j, 2], ht, hx, hy, hn, hh, st)
+                break
 
-    times: deque[float] = field(default_factory=deque)
-    xs: deque[float] = field(default_factory=deque)
-    ys: deque[float] = field(default_factory=deque)
-    radius: float = 0.0
-    fits: int = 0
-    misses: int = 0
-    vx: float = 0.0
-    vy: float = 0.0
 
-    def at(self, t: float) -> tuple[float, float]:
-        dt = t - self.times[-1]
-        return self.xs[-1] + self.vx * dt, self.ys[-1] + self.vy * dt
-
-    def add(self, t: float, x: float, y: float, r: float, window: int) -> None:
-        self.times.append(t)
-        self.xs.append(x)
-        self.ys.append(y)
-        if len(self.times) > window:
-            self.times.popleft()
-            self.xs.popleft()
-            self.ys.popleft()
-        self.fits += 1
-        self.radius += (r - self.radius) / min(self.fits, 20)
-        self.misses = 0
-        n = len(self.times)
-        if n < 2:
-            return
-        mt = sum(self.times) / n
-        mx = sum(self.xs) / n
-        my = sum(self.ys) / n
-        stt = sxt = syt = 0.0
-        for ti, xi, yi in zip(self.times, self.xs, self.ys, strict=True):
-            d = ti - mt
-            stt += d * d
-            sxt += d * (xi - mx)
-            syt += d * (yi - my)
-        if stt > 0.0:
-            self.vx, self.vy = sxt / stt, syt / stt
+@numba.njit(cache=True, nogil=True)  # type: ignore[misc, unused-ignore]
+def _moving_kernel(st: Points, hn: npt.NDArray[np.int64], t: float, min_obs: int,
+                   v_min: float, out: Points) -> int:
+    k = 0
+    for i in range(st.shape[0]):
+        if st[i, 8] == 0.0 or hn[i] < min_obs:
+            continue
+        if st[i, 2] * st[i, 2] + st[i, 3] * st[i, 3] < v_min * v_min:
+            continue
+        dt = t - st[i, 7]
+        out[k, 0] = st[i, 0] + st[i, 2] * dt
+        out[k, 1] = st[i, 1] + st[i, 3] * dt
+        out[k, 2], out[k, 3], out[k, 4] = st[i, 2], st[i, 3], st[i, 4]
+        k += 1
+    return k
 
 
 class ObstacleTracker:
-    """Disc tracks across scans (module doc, 2); time comes from the caller."""
+    """Disc tracks across scans (module doc, 1-2); time comes from the caller."""
 
     def __init__(self, params: TrackingParams | None = None) -> None:
         self.params = params or TrackingParams()
-        self._out = np.zeros((self.params.max_tracks, 5))
-        self._angles_key: tuple[int, float, float] | None = None
-        self._angles: Points = np.zeros(0)
+        pr = self.params
+        self._out = np.zeros((pr.max_tracks, 5))
+        self._moving = np.zeros((pr.max_tracks, 5))
+        self._key: tuple[int, float, float] | None = None
+        self._ca: Points = np.zeros(0)
+        self._sa: Points = np.zeros(0)
+        self._scratch: Points = np.zeros((6, 0))
+        self._idx = np.zeros(0, dtype=np.int64)
+        self._ht = np.zeros((pr.max_tracks, pr.window))
+        self._hx = np.zeros((pr.max_tracks, pr.window))
+        self._hy = np.zeros((pr.max_tracks, pr.window))
+        self._hn = np.zeros(pr.max_tracks, dtype=np.int64)
+        self._hh = np.zeros(pr.max_tracks, dtype=np.int64)
+        self._st = np.zeros((pr.max_tracks, 9))
         self.reset()
 
     def reset(self) -> None:
-        self.tracks: list[Track] = []
+        """Forget every track."""
+        self._st[:] = 0.0
+        self._hn[:] = 0
+        self._hh[:] = 0
         self.t = 0.0
+
+    def detect(self, scan: ScanData, pose: Pose2D) -> Points:
+        """Disc candidates (K, 5): centre x, y, radius, fit RMS, returns (module doc, 1)."""
+        pr = self.params
+        r = np.asarray(scan.ranges, dtype=np.float64)
+        key = (r.size, float(scan.angle_min), float(scan.angle_increment))
+        if key != self._key:
+            self._key = key
+            ang = scan.angle_min + scan.angle_increment * np.arange(r.size)
+            self._ca, self._sa = np.cos(ang), np.sin(ang)
+            self._scratch = np.zeros((6, r.size))
+            self._idx = np.zeros(r.size, dtype=np.int64)
+        if r.size == 0:
+            return self._out[:0]
+        hi = min(float(scan.range_max) - 1e-9, pr.track_range_m)
+        full = abs(scan.angle_increment * r.size - 2.0 * math.pi) < 1e-6
+        k = _detect_kernel(
+            r, self._ca, self._sa, pose.yaw, float(scan.angle_min) + pose.yaw, pose.x, pose.y,
+            float(scan.range_min), hi,
+            pr.split_m, full, pr.min_points, pr.min_radius_m, pr.max_radius_m, pr.fit_rms_m,
+            float(scan.angle_increment), pr.width_ratio_min, pr.width_ratio_max, self._out,
+            self._scratch, self._idx,
+        )
+        return self._out[:k]
 
     def update(
         self, scan: ScanData, pose: Pose2D, t: float, points: Points | None = None
     ) -> None:
-        """Detect discs in scan at pose and time t; associate, update, drop old tracks.
+        """Detect discs in scan at pose and time t; associate, refit, drop old tracks.
 
         ``points``: the scan's returns in the world frame, for the guided refit of
         established tracks that no candidate matched (module doc, 2)."""
         pr = self.params
-        n = len(scan.ranges)
-        key = (n, float(scan.angle_min), float(scan.angle_increment))
-        if key != self._angles_key:
-            self._angles_key = key
-            self._angles = np.asarray(
-                scan.angle_min + scan.angle_increment * np.arange(n), dtype=np.float64
-            )
-        det = detect_discs(scan, pose, pr, self._angles, self._out)
+        det = self.detect(scan, pose)
         self.t = t
-        pairs: list[tuple[float, int, int]] = []
-        pred = [trk.at(t) for trk in self.tracks]
-        rows = det.tolist()
-        gate2 = pr.gate_m * pr.gate_m
-        for j, row in enumerate(rows):
-            for i, (x, y) in enumerate(pred):
-                d2 = (row[0] - x) ** 2 + (row[1] - y) ** 2
-                if d2 <= gate2:
-                    pairs.append((d2, i, j))
-        pairs.sort()
-        used_t: set[int] = set()
-        used_d: set[int] = set()
-        for _, i, j in pairs:
-            if i in used_t or j in used_d:
-                continue
-            used_t.add(i)
-            used_d.add(j)
-            r = rows[j]
-            self.tracks[i].add(t, r[0], r[1], r[2], pr.window)
-        for i, trk in enumerate(self.tracks):
-            if i in used_t:
-                continue
-            c = self._refit(trk, pred[i], points) if points is not None else None
-            if c is None:
-                trk.misses += 1
-            else:
-                trk.add(t, c[0], c[1], trk.radius, pr.window)
-        self.tracks = [trk for trk in self.tracks if trk.misses <= pr.max_misses]
-        for j, r in enumerate(rows):
-            if j not in used_d and len(self.tracks) < pr.max_tracks:
-                trk = Track()
-                trk.add(t, r[0], r[1], r[2], pr.window)
-                self.tracks.append(trk)
+        pts = points if points is not None and points.shape[0] else np.zeros((0, 2))
+        _track_kernel(
+            det, det.shape[0], t, np.ascontiguousarray(pts, dtype=np.float64), self._ht,
+            self._hx, self._hy, self._hn, self._hh, self._st, pr.gate_m, pr.max_misses,
+            pr.min_observations, pr.refit_points,
+        )
 
-    def _refit(
-        self, trk: Track, c: tuple[float, float], points: Points
-    ) -> tuple[float, float] | None:
-        """Centre of an established track's disc from the returns on its predicted
-        circle (fixed-radius fit), when its cluster merged with another obstacle."""
-        pr = self.params
-        if len(trk.times) < pr.min_observations or points.shape[0] == 0:
-            return None
-        r = trk.radius
-        rel = points - c
-        d = np.hypot(rel[:, 0], rel[:, 1])
-        on = (d >= r - 0.1) & (d <= r + 0.1)
-        if int(np.count_nonzero(on)) < pr.refit_points:
-            return None
-        q = points[on]
-        cx, cy = c
-        for _ in range(3):
-            ux, uy = cx - q[:, 0], cy - q[:, 1]
-            n = np.maximum(np.hypot(ux, uy), 1e-9)
-            cx = float(np.mean(q[:, 0] + r * ux / n))
-            cy = float(np.mean(q[:, 1] + r * uy / n))
-        if (cx - c[0]) ** 2 + (cy - c[1]) ** 2 > pr.gate_m * pr.gate_m:
-            return None
-        return cx, cy
+    @property
+    def tracks(self) -> Points:
+        """Every live track (K, 5) at its last observation: x, y, vx, vy, radius."""
+        alive = self._st[:, 8] != 0.0
+        return np.asarray(self._st[alive, :5], dtype=np.float64)
 
     def moving(self) -> Points:
         """Moving tracks (K, 5) at the last update's time: x, y, vx, vy, radius."""
         pr = self.params
-        rows = []
-        v2 = pr.moving_speed_mps * pr.moving_speed_mps
-        for trk in self.tracks:
-            if len(trk.times) >= pr.min_observations and trk.vx * trk.vx + trk.vy * trk.vy >= v2:
-                x, y = trk.at(self.t)
-                rows.append((x, y, trk.vx, trk.vy, trk.radius))
-        if not rows:
-            return np.zeros((0, 5))
-        return np.asarray(rows, dtype=np.float64)
+        k = _moving_kernel(self._st, self._hn, self.t, pr.min_observations,
+                           pr.moving_speed_mps, self._moving)
+        return self._moving[:k]
+
+
+# --- speed choice ---------------------------------------------------------------------------
+@numba.njit(cache=True, nogil=True)  # type: ignore[misc, unused-ignore]
+def _rollout(
+    px: float, py: float, yaw: float, err: float, v: float, turn: float, tracks: Points,
+    limit: Points, near: Points, nn: int, check_static: bool, robot_r: float, contact: float,
+    steps: int, step: float, extra: int,
+) -> tuple[float, float]:
+    """(time of the first violation or inf, minimum clearance) of one candidate."""
+    nt = tracks.shape[0]
+    x, y, h = px, py, yaw
+    turned = 0.0
+    worst = math.inf
+    first = math.inf
+    aerr = abs(err)
+    for s in range(1, steps + 1):
+        t = s * step
+        dturn = min(turn * step, aerr - turned)
+        if dturn > 0.0:
+            turned += dturn
+            h += dturn if err > 0.0 else -dturn
+        x += v * step * math.cos(h)
+        y += v * step * math.sin(h)
+        for k in range(nt):
+            ox = tracks[k, 0] + tracks[k, 2] * t
+            oy = tracks[k, 1] + tracks[k, 3] * t
+            gap = math.hypot(x - ox, y - oy) - robot_r - tracks[k, 4]
+            if gap < worst:
+                worst = gap
+            if gap < limit[k]:
+                first = min(first, t)
+        if check_static:
+            for j in range(nn):
+                if (x - near[j, 0]) ** 2 + (y - near[j, 1]) ** 2 < contact * contact:
+                    first = min(first, t)
+                    break
+        if first <= t:
+            return first, worst
+    t_end = steps * step
+    for s in range(1, extra + 1):
+        t = t_end + s * step
+        for k in range(nt):
+            ox = tracks[k, 0] + tracks[k, 2] * t
+            oy = tracks[k, 1] + tracks[k, 3] * t
+            gap = math.hypot(x - ox, y - oy) - robot_r - tracks[k, 4]
+            if gap < limit[k]:
+                return t, worst
+    return math.inf, worst
 
 
 @numba.njit(cache=True, nogil=True)  # type: ignore[misc, unused-ignore]
 def _speed_kernel(
-    px: float, py: float, yaw: float, cands: Points, tracks: Points, statics: Points,
-    robot_r: float, contact: float, horizon: float, step: float, margin: float, n_force: int,
-    stop_horizon: float,
-) -> tuple[int, float, bool]:
-    """cands (C, 3): heading error, speed, turn rate. Returns (index, min clearance,
-    whether the candidate is free of predicted violations)."""
+    px: float, py: float, yaw: float, v: float, err: float, wz: float, max_speed: float,
+    max_yaw: float, scales: Points, backoff: Points, evade: Points, tracks: Points,
+    obstacles: Points, robot_r: float, contact: float, horizon: float, step: float,
+    margin: float, static_all: bool, stop_horizon: float, near: Points,
+) -> tuple[float, float, float, bool]:
+    """Returns (speed, heading offset, min clearance, safe) (module doc, 3)."""
     steps = max(1, min(int(math.ceil(horizon / step - 1e-9)), 1000))
+    extra = max(0, min(int(math.ceil(stop_horizon / step - 1e-9)), 1000))
     nt = tracks.shape[0]
-    ns = statics.shape[0]
     limit = np.empty(nt)
     for k in range(nt):
         gap0 = math.hypot(px - tracks[k, 0], py - tracks[k, 1]) - robot_r - tracks[k, 4]
         limit[k] = min(margin, gap0 - 1e-3)
-    best, best_t, best_clear = 0, -1.0, -math.inf
-    for c in range(cands.shape[0]):
-        err, v, turn = cands[c, 0], cands[c, 1], abs(cands[c, 2])
-        x, y, h = px, py, yaw
-        turned = 0.0
-        worst = math.inf
-        first = math.inf
-        for s in range(1, steps + 1):
-            t = s * step
-            dturn = min(turn * step, abs(err) - turned)
-            if dturn > 0.0:
-                turned += dturn
-                h += dturn if err > 0.0 else -dturn
-            x += v * step * math.cos(h)
-            y += v * step * math.sin(h)
-            for k in range(nt):
-                ox = tracks[k, 0] + tracks[k, 2] * t
-                oy = tracks[k, 1] + tracks[k, 3] * t
-                gap = math.hypot(x - ox, y - oy) - robot_r - tracks[k, 4]
-                if gap < worst:
-                    worst = gap
-                if gap < limit[k] and t < first:
-                    first = t
-            if c >= n_force or v < 0.0:
-                for j in range(ns):
-                    if (x - statics[j, 0]) ** 2 + (y - statics[j, 1]) ** 2 < contact * contact:
-                        if t < first:
-                            first = t
-                        break
-            if first < t:
-                break
+    reach = max_speed * horizon + contact
+    nn = 0
+    for j in range(obstacles.shape[0]):
+        if (obstacles[j, 0] - px) ** 2 + (obstacles[j, 1] - py) ** 2 <= reach * reach:
+            near[nn, 0], near[nn, 1] = obstacles[j, 0], obstacles[j, 1]
+            nn += 1
+    best_v, best_o, best_t, best_c = v, 0.0, -1.0, -math.inf
+    n_c = scales.shape[0] + backoff.shape[0] + 1 + 2 * evade.shape[0]
+    for c in range(n_c):
+        off = 0.0
+        e, turn, static = err, wz, static_all
+        if c < scales.shape[0]:
+            s = v * scales[c]
+        elif c < scales.shape[0] + backoff.shape[0]:
+            s = -backoff[c - scales.shape[0]] * max_speed
+            static = True
+        else:
+            q = c - scales.shape[0] - backoff.shape[0]
+            s, turn, static = max_speed, max_yaw, True
+            if q > 0:
+                off = evade[(q - 1) // 2] * (1.0 if q % 2 == 1 else -1.0)
+                e = math.atan2(math.sin(err + off), math.cos(err + off))
+        first, worst = _rollout(px, py, yaw, e, s, turn, tracks, limit, near, nn, static,
+                                robot_r, contact, steps, step, extra)
         if first == math.inf:
-            # then standing at the end of the rollout: may the robot stop there?
-            t_end = steps * step
-            extra = max(0, min(int(math.ceil(stop_horizon / step - 1e-9)), 1000))
-            for s in range(1, extra + 1):
-                t = t_end + s * step
-                for k in range(nt):
-                    ox = tracks[k, 0] + tracks[k, 2] * t
-                    oy = tracks[k, 1] + tracks[k, 3] * t
-                    gap = math.hypot(x - ox, y - oy) - robot_r - tracks[k, 4]
-                    if gap < limit[k] and t < first:
-                        first = t
-                if first < t:
-                    break
-        if first == math.inf:
-            return c, worst, True
-        if first > best_t or (first == best_t and worst > best_clear):
-            best, best_t, best_clear = c, first, worst
-    return best, best_clear, False
+            return s, off, worst, True
+        if first > best_t or (first == best_t and worst > best_c):
+            best_v, best_o, best_t, best_c = s, off, first, worst
+    return best_v, best_o, best_c, False
 
 
-_SCALES = (1.0, 0.75, 0.5, 0.25, 0.0)
+_SCALES = np.array([1.0, 0.75, 0.5, 0.25, 0.0])
 
 
 @dataclass(frozen=True)
@@ -467,23 +558,33 @@ class SpeedChoice:
     safe: bool = True
 
 
-def speed_candidates(
-    v: float, err: float, wz: float, max_speed: float, max_yaw_rate: float,
-    params: TrackingParams,
-) -> tuple[Points, Points]:
-    """Candidates (C, 3: heading error, speed, turn rate) in preference order, and
-    their heading offsets (C,) from the field's heading (module doc, 3)."""
-    rows = [(err, v * k, wz) for k in _SCALES]
-    rows += [(err, -b * max_speed, wz) for b in params.backoff_fractions]
-    offs = [0.0] * len(rows)
-    rows.append((err, max_speed, max_yaw_rate))
-    offs.append(0.0)
-    for o in params.evade_offsets_rad:
-        for sign in (1.0, -1.0):
-            e = math.atan2(math.sin(err + sign * o), math.cos(err + sign * o))
-            rows.append((e, max_speed, max_yaw_rate))
-            offs.append(sign * o)
-    return np.asarray(rows, dtype=np.float64), np.asarray(offs, dtype=np.float64)
+class SpeedChooser:
+    """:func:`choose_speed` with its parameter arrays and scratch space kept."""
+
+    def __init__(self, params: TrackingParams) -> None:
+        self.params = params
+        self._backoff = np.asarray(params.backoff_fractions, dtype=np.float64)
+        self._evade = np.asarray(params.evade_offsets_rad, dtype=np.float64)
+        self._near = np.zeros((0, 2))
+
+    def __call__(
+        self, pose: Pose2D, v: float, err: float, wz: float, max_speed: float,
+        max_yaw_rate: float, tracks: Points, obstacles: Points, robot_radius: float,
+    ) -> SpeedChoice:
+        pr = self.params
+        if tracks.shape[0] == 0:
+            return SpeedChoice(v, 0.0, math.inf)
+        if self._near.shape[0] < obstacles.shape[0]:
+            self._near = np.zeros((obstacles.shape[0], 2))
+        obs = obstacles if obstacles.shape[0] else np.zeros((0, 2))
+        speed, off, clear, safe = _speed_kernel(
+            pose.x, pose.y, pose.yaw, v, err, wz, max_speed, max_yaw_rate, _SCALES,
+            self._backoff, self._evade, np.ascontiguousarray(tracks),
+            np.ascontiguousarray(obs, dtype=np.float64), robot_radius,
+            robot_radius + pr.contact_margin_m, pr.horizon_s, pr.horizon_step_s, pr.margin_m,
+            pr.static_check == "all", pr.stop_horizon_s, self._near,
+        )
+        return SpeedChoice(float(speed), float(off), float(clear), bool(safe))
 
 
 def choose_speed(
@@ -492,19 +593,6 @@ def choose_speed(
 ) -> SpeedChoice:
     """The command for a rover asked to drive at v with heading error err and yaw rate
     wz among the moving tracks and the scan points obstacles (module doc, 3)."""
-    if tracks.shape[0] == 0:
-        return SpeedChoice(v, 0.0, math.inf)
-    cands, offs = speed_candidates(v, err, wz, max_speed, max_yaw_rate, params)
-    reach = max_speed * params.horizon_s + robot_radius
-    if obstacles.shape[0]:
-        rel = obstacles - (pose.x, pose.y)
-        near = obstacles[rel[:, 0] ** 2 + rel[:, 1] ** 2 <= reach * reach]
-    else:
-        near = obstacles.reshape(0, 2)
-    n_force = 0 if params.static_check == "all" else len(_SCALES) + len(params.backoff_fractions)
-    i, clear, safe = _speed_kernel(
-        pose.x, pose.y, pose.yaw, cands, tracks, np.ascontiguousarray(near), robot_radius,
-        robot_radius + params.contact_margin_m, params.horizon_s, params.horizon_step_s,
-        params.margin_m, n_force, params.stop_horizon_s,
+    return SpeedChooser(params)(
+        pose, v, err, wz, max_speed, max_yaw_rate, tracks, obstacles, robot_radius
     )
-    return SpeedChoice(float(cands[i, 1]), float(offs[i]), float(clear), bool(safe))
