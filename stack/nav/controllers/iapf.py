@@ -83,6 +83,7 @@ class IapfParams(FieldParams):
     lookahead_m: float = Field(default=0.5, gt=0.0)
     moving_obstacles: Literal["yield", "ignore"] = "yield"
     tracking: TrackingParams = Field(default_factory=TrackingParams)
+    route_nodes: int = Field(default=4, ge=1, le=100)
 
 
 class IapfController(PotentialFieldController):
@@ -109,6 +110,19 @@ class IapfController(PotentialFieldController):
         if self._use_tracks():
             self.tracker.update(scan, pose, t, obstacles)
 
+    def _route(self, pose: Pose2D) -> Points:
+        """The polyline the field leads along: robot, escape sub-goal if any, the path
+        from the current node on (at most ``route_nodes`` vertices)."""
+        sg = self.subgoals
+        pts = [np.array([pose.x, pose.y])]
+        if sg.escape_point is not None:
+            pts.append(sg.escape_point)
+        else:
+            pts.append(self.last_field_target)
+        path = sg.path
+        pts.extend(path[sg.index : sg.index + self.params.route_nodes])
+        return np.asarray(np.vstack(pts), dtype=np.float64)
+
     def _adjust(self, pose: Pose2D, cmd: Velocity, force: Points, obstacles: Points) -> Velocity:
         """Velocity-obstacle speed choice along the force direction (tracking module, 3)."""
         if not self._use_tracks() or not (force[0] or force[1]):
@@ -121,7 +135,7 @@ class IapfController(PotentialFieldController):
         err = wrap_angle(math.atan2(float(force[1]), float(force[0])) - pose.yaw)
         choice = self._choose(
             pose, cmd.vx, err, cmd.wz, pr.max_speed_mps, pr.max_yaw_rate_rps, tracks,
-            obstacles, pr.robot_radius_m,
+            obstacles, pr.robot_radius_m, self._route(pose),
         )
         self.last_min_clearance = choice.clearance_m
         same = choice.offset_rad == 0.0 and abs(choice.speed_mps - cmd.vx) <= 1e-9

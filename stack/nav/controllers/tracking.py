@@ -99,6 +99,7 @@ class TrackingParams(Params):
     contact_margin_m: float = Field(default=0.02, ge=0.0)
     refit_points: int = Field(default=3, ge=1, le=360)
     static_check: Literal["all", "backing_and_evasions"] = "backing_and_evasions"
+    rollout: Literal["route", "heading"] = "route"
 
 
 @numba.njit(cache=True, nogil=True)  # type: ignore[misc, unused-ignore]
@@ -453,23 +454,36 @@ class ObstacleTracker:
 def _rollout(
     px: float, py: float, yaw: float, err: float, v: float, turn: float, tracks: Points,
     limit: Points, near: Points, nn: int, check_static: bool, robot_r: float, contact: float,
-    steps: int, step: float, extra: int,
+    steps: int, step: float, extra: int, route: Points, arc: Points,
 ) -> tuple[float, float]:
-    """(time of the first violation or inf, minimum clearance) of one candidate."""
+    """(time of the first violation or inf, minimum clearance) of one candidate: along
+    the route polyline (arc: its cumulative lengths) when it has two or more vertices,
+    else turning toward the heading error err at the turn rate."""
     nt = tracks.shape[0]
     x, y, h = px, py, yaw
     turned = 0.0
     worst = math.inf
     first = math.inf
     aerr = abs(err)
+    nr = route.shape[0]
+    seg = 0
     for s in range(1, steps + 1):
         t = s * step
-        dturn = min(turn * step, aerr - turned)
-        if dturn > 0.0:
-            turned += dturn
-            h += dturn if err > 0.0 else -dturn
-        x += v * step * math.cos(h)
-        y += v * step * math.sin(h)
+        if nr >= 2:
+            d = v * t
+            while seg < nr - 2 and arc[seg + 1] < d:
+                seg += 1
+            ln = arc[seg + 1] - arc[seg]
+            u = min(max((d - arc[seg]) / ln, 0.0), 1.0) if ln > 1e-12 else 1.0
+            x = route[seg, 0] + u * (route[seg + 1, 0] - route[seg, 0])
+            y = route[seg, 1] + u * (route[seg + 1, 1] - route[seg, 1])
+        else:
+            dturn = min(turn * step, aerr - turned)
+            if dturn > 0.0:
+                turned += dturn
+                h += dturn if err > 0.0 else -dturn
+            x += v * step * math.cos(h)
+            y += v * step * math.sin(h)
         for k in range(nt):
             ox = tracks[k, 0] + tracks[k, 2] * t
             oy = tracks[k, 1] + tracks[k, 3] * t
@@ -502,7 +516,8 @@ def _speed_kernel(
     px: float, py: float, yaw: float, v: float, err: float, wz: float, max_speed: float,
     max_yaw: float, scales: Points, backoff: Points, evade: Points, tracks: Points,
     obstacles: Points, robot_r: float, contact: float, horizon: float, step: float,
-    margin: float, static_all: bool, stop_horizon: float, near: Points,
+    margin: float, static_all: bool, stop_horizon: float, near: Points, route: Points,
+    arc: Points,
 ) -> tuple[float, float, float, bool]:
     """Returns (speed, heading offset, min clearance, safe) (module doc, 3)."""
     steps = max(1, min(int(math.ceil(horizon / step - 1e-9)), 1000))
@@ -520,9 +535,11 @@ def _speed_kernel(
             nn += 1
     best_v, best_o, best_t, best_c = v, 0.0, -1.0, -math.inf
     n_c = scales.shape[0] + backoff.shape[0] + 1 + 2 * evade.shape[0]
+    nowhere = route[:0]
     for c in range(n_c):
         off = 0.0
         e, turn, static = err, wz, static_all
+        follow = True
         if c < scales.shape[0]:
             s = v * scales[c]
         elif c < scales.shape[0] + backoff.shape[0]:
@@ -534,8 +551,11 @@ def _speed_kernel(
             if q > 0:
                 off = evade[(q - 1) // 2] * (1.0 if q % 2 == 1 else -1.0)
                 e = math.atan2(math.sin(err + off), math.cos(err + off))
+                follow = False
+        on_route = follow and s >= 0.0 and route.shape[0] >= 2
         first, worst = _rollout(px, py, yaw, e, s, turn, tracks, limit, near, nn, static,
-                                robot_r, contact, steps, step, extra)
+                                robot_r, contact, steps, step, extra,
+                                route if on_route else nowhere, arc)
         if first == math.inf:
             return s, off, worst, True
         if first > best_t or (first == best_t and worst > best_c):
@@ -570,8 +590,16 @@ class SpeedChooser:
     def __call__(
         self, pose: Pose2D, v: float, err: float, wz: float, max_speed: float,
         max_yaw_rate: float, tracks: Points, obstacles: Points, robot_radius: float,
+        route: Points | None = None,
     ) -> SpeedChoice:
+        """route: the polyline the field will lead along, from the robot (module doc)."""
         pr = self.params
+        if route is None or route.shape[0] < 2 or pr.rollout != "route":
+            route = np.zeros((0, 2))
+            arc = np.zeros(0)
+        else:
+            route = np.ascontiguousarray(route, dtype=np.float64)
+            arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(route, axis=0).T))])
         if tracks.shape[0] == 0:
             return SpeedChoice(v, 0.0, math.inf)
         if self._near.shape[0] < obstacles.shape[0]:
@@ -582,7 +610,7 @@ class SpeedChooser:
             self._backoff, self._evade, np.ascontiguousarray(tracks),
             np.ascontiguousarray(obs, dtype=np.float64), robot_radius,
             robot_radius + pr.contact_margin_m, pr.horizon_s, pr.horizon_step_s, pr.margin_m,
-            pr.static_check == "all", pr.stop_horizon_s, self._near,
+            pr.static_check == "all", pr.stop_horizon_s, self._near, route, arc,
         )
         return SpeedChoice(float(speed), float(off), float(clear), bool(safe))
 
@@ -590,9 +618,10 @@ class SpeedChooser:
 def choose_speed(
     pose: Pose2D, v: float, err: float, wz: float, max_speed: float, max_yaw_rate: float,
     tracks: Points, obstacles: Points, robot_radius: float, params: TrackingParams,
+    route: Points | None = None,
 ) -> SpeedChoice:
     """The command for a rover asked to drive at v with heading error err and yaw rate
     wz among the moving tracks and the scan points obstacles (module doc, 3)."""
     return SpeedChooser(params)(
-        pose, v, err, wz, max_speed, max_yaw_rate, tracks, obstacles, robot_radius
+        pose, v, err, wz, max_speed, max_yaw_rate, tracks, obstacles, robot_radius, route
     )
