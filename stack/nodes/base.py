@@ -12,11 +12,21 @@ A :class:`Node` owns I/O and rate, never an algorithm. It declares its livelines
 token, publishes ``node/status`` every ``status_period_s`` of wall time and on every
 state change (with the bus's drop and decode counters and its own), and calls
 :meth:`Node.tick` at ``rate_hz`` of node time: wall time, or with ``use_sim_time`` the
-clock topic (:mod:`stack.nodes.clock`), so a paused clock pauses the loop. A node may
-call :meth:`Node.trigger` from a subscription callback to tick at once (the
-controller does on every scan); the next tick then follows one period later.
-Subscriptions store the newest sample in callback mode; ticks read them on the
-node thread. Malformed payloads are counted and dropped by the bus.
+clock topic (:mod:`stack.nodes.clock`), so a paused clock pauses the loop.
+
+Ticks run on a fixed grid of slots one period apart in node time. A node may call
+:meth:`Node.trigger` from a subscription callback (the controller does on every scan)
+to run the tick of the nearest slot at once: a trigger up to half a period early, or
+while :meth:`Node.due_ns` holds a slot for it, takes that slot, and the grid is pulled
+a fraction of the way towards the trigger (a phase lock, so a periodic trigger lands
+on its slots); a trigger within half a period after a tick waits for the next slot,
+so the loop never ticks twice in a row. A lost or late trigger leaves the grid as it
+was; only a trigger far from any slot, or an overrun, re-bases it.
+
+Subscriptions store the newest sample in callback mode (on the bus's dispatcher
+thread), or with ``direct_inputs`` on the node thread itself (the transport only
+queues and wakes the loop, one thread hand-off fewer); ticks read them on the node
+thread. Malformed payloads are counted and dropped by the bus.
 """
 
 from __future__ import annotations
@@ -78,6 +88,11 @@ class Node(ABC, Generic[P]):
     TYPE: ClassVar[str]
     PARAMS: ClassVar[type[NodeParams]]
     status_period_s: float = 1.0
+    direct_inputs: ClassVar[bool] = False
+    """Run subscription handlers (``keep_latest``, the clock) on the node thread; for a
+    node whose ticks are short, so its inputs are never held up for long."""
+    phase_gain: ClassVar[float] = 0.25
+    """Fraction of a trigger's offset from its slot that moves the grid."""
 
     def __init__(
         self,
@@ -156,7 +171,7 @@ class Node(ABC, Generic[P]):
             if on_sample is not None:
                 on_sample(sample)
 
-        self.bus.subscribe(topic, store)
+        self.bus.subscribe(topic, store, wake=self._wake if self.direct_inputs else None)
         return holder
 
     def publish(self, topic: Topic[Any], msg: Message) -> None:
@@ -213,7 +228,7 @@ class Node(ABC, Generic[P]):
                 if follower.running != was_running:
                     self._wake.set()
 
-            self.bus.subscribe(CLOCK, on_clock)
+            self.bus.subscribe(CLOCK, on_clock, wake=self._wake if self.direct_inputs else None)
         self.setup()
         self._started = True
         self.set_state("running" if self.state == "starting" else self.state, self.message)
@@ -232,32 +247,55 @@ class Node(ABC, Generic[P]):
         """The fixed-rate loop until :meth:`request_stop` (or ``max_wall_s``)."""
         period_ns = round(1e9 / self.rate_hz)
         next_ns: int | None = None
+        last_ns: int | None = None
         end = None if max_wall_s is None else time.monotonic() + max_wall_s
         while not self._stop.is_set():
+            self.bus.run_pending()
             if end is not None and time.monotonic() >= end:
                 break
             if time.monotonic() - self._last_status >= self.status_period_s:
                 self.publish_status()
             if not self.clock.running:
-                next_ns = None
+                next_ns = last_ns = None
                 self._wake.wait(0.05)
                 self._wake.clear()
                 continue
             now = self.clock.now_ns()
-            if self._triggered or next_ns is None or now >= self.due_ns(next_ns):
-                triggered, self._triggered = self._triggered, False
+            if next_ns is None or last_ns is None or now < last_ns:
+                self._triggered = False
                 self._run_tick(now)
-                if triggered or next_ns is None:
-                    next_ns = now + period_ns
-                else:
-                    next_ns += period_ns
-                    if next_ns <= now:
-                        self.count("overruns")
-                        next_ns = now + period_ns
+                next_ns, last_ns = now + period_ns, now
                 continue
-            wait = min(self.clock.wall_s_until(self.due_ns(next_ns)), self.status_period_s, 0.1)
+            if self._triggered:
+                self._triggered = False
+                if now - last_ns >= period_ns // 2:
+                    self._run_tick(now)
+                    next_ns = self._after_trigger(now, next_ns, period_ns)
+                    last_ns = now
+                    continue
+                self.count("triggers_deferred")  # the next slot's tick reads its data
+            due = self.due_ns(next_ns)
+            if now >= due:
+                self._run_tick(now)
+                last_ns = now
+                next_ns += period_ns
+                if next_ns <= now:
+                    self.count("overruns")
+                    next_ns = now + period_ns
+                continue
+            wait = min(self.clock.wall_s_until(due), self.status_period_s, 0.1)
             if self._wake.wait(wait):
                 self._wake.clear()
+
+    def _after_trigger(self, now: int, slot_ns: int, period_ns: int) -> int:
+        """The slot after a triggered tick at ``now`` that took ``slot_ns``: one period on,
+        pulled towards the trigger by ``phase_gain``; re-based when the trigger was more
+        than a quarter period off (start, or a trigger that changed its phase)."""
+        offset = now - slot_ns
+        if abs(offset) > period_ns // 4:
+            self.count("rephased")
+            return now + period_ns
+        return slot_ns + period_ns + round(offset * self.phase_gain)
 
     def _run_tick(self, now_ns: int) -> None:
         try:

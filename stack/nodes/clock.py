@@ -154,6 +154,12 @@ class SimClockFollower:
     def running(self) -> bool:
         return not self.paused
 
+    @property
+    def rate(self) -> float:
+        """The master's real-time factor (1.0 before the first message)."""
+        last = self._last
+        return 1.0 if last is None or last.rate <= 0 else last.rate
+
     def now_ns(self) -> int:
         """Monotonic node time (a master restarted behind us does not move it back)."""
         with self._lock:

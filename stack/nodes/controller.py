@@ -9,8 +9,11 @@ straight line. Each tick, as one step of the one-process loop: the goal check
 unless ``goal_tolerance_m`` is set), then ``compute_command`` on the newest scan and
 odometry, then the progress check
 (:class:`~stack.nav.controllers.checkers.ProgressChecker`). With ``sync_to_scan`` a new
-scan ticks at once (the next tick follows one period later), so a command answers a
-scan within one compute time.
+scan ticks at once, taking the nearest slot of the node's fixed-rate grid, which locks
+onto the scans' phase (:meth:`stack.nodes.base.Node.spin`); a slot where a scan is
+expected waits up to a quarter period for it. So a command answers a scan within one
+compute time and the period stays regular. Inputs are handled on the node thread
+(``direct_inputs``): the scan goes from the Zenoh callback to the tick in one hand-off.
 
 ``mission/status`` carries the state (idle, planning, driving, reached, failed), the
 distance remaining along the path and the outcome. On reached or failure the node
@@ -145,6 +148,7 @@ class ControllerNode(Node[ControllerNodeParams]):
 
     TYPE = "controller"
     PARAMS = ControllerNodeParams
+    direct_inputs = True
 
     def __init__(self, bus: BaseBus, params: ControllerNodeParams, **kw: Any) -> None:
         super().__init__(bus, _resolve(params), **kw)
@@ -163,14 +167,17 @@ class ControllerNode(Node[ControllerNodeParams]):
         self._status_due = 0
         self._mission_start_ns: int | None = None
         self._last_tick_wall: float | None = None
+        self._last_tick_ns: int | None = None
         self._scan_wall: float | None = None
         self._scan_rx_ns: int | None = None
-        self._scan_interval_ns: int | None = None
+        self._scan_intervals: deque[int] = deque(maxlen=9)
         self.timings = Timings()
         """Wall microseconds, reported in node/status as ``NAME_us.p50/p99/max``: ``period``
-        between ticks, ``scan_to_cmd`` (scan handed to the node -> command published),
-        ``scan_queue`` (Zenoh callback -> node callback: the hand-off and the decode),
-        ``wake`` (node callback -> tick start) and ``tick`` (one tick's work)."""
+        between ticks, ``jitter_node`` and ``jitter_wall`` (a period's deviation from
+        ``1 / rate_hz`` in node time, and in wall time times the clock's rate),
+        ``scan_to_cmd`` (scan handed to the node -> command published), ``scan_queue``
+        (Zenoh callback -> node callback: the hand-off and the decode), ``wake`` (node
+        callback -> tick start) and ``tick`` (one tick's work)."""
 
     @property
     def rate_hz(self) -> float:
@@ -220,20 +227,25 @@ class ControllerNode(Node[ControllerNodeParams]):
             self.timings.add("scan_queue", (time.time_ns() - sample.received_ns) / 1e3)
             now = self.scan.received_ns
             if self._scan_rx_ns is not None and now > self._scan_rx_ns:
-                self._scan_interval_ns = now - self._scan_rx_ns
+                self._scan_intervals.append(now - self._scan_rx_ns)
             self._scan_rx_ns = now
             self._scan_wall = time.perf_counter()
             self.trigger()
 
     def due_ns(self, next_ns: int) -> int:
-        """A timer tick due less than half a period before the next expected scan waits
-        for it (a quarter period at most), so scan and timer never tick twice in a row."""
-        if self._scan_rx_ns is None or self._scan_interval_ns is None:
+        """A slot where the next scan is expected (within a quarter period: the median of
+        the last scan intervals after the last scan) waits a quarter period for it, so a
+        slightly late scan still takes its slot and scan and timer never tick twice in a
+        row; a scan that is later still is read by the next slot."""
+        rx = self._scan_rx_ns
+        if not self.params.sync_to_scan or rx is None or len(self._scan_intervals) < 2:
             return next_ns
         period = round(self.period_s * 1e9)
-        expected = self._scan_rx_ns + self._scan_interval_ns
-        if 0 <= expected - next_ns < period // 2 or 0 <= next_ns - expected < period // 4:
-            return max(next_ns, expected + period // 4)
+        if self._last_tick_ns is not None and rx >= self._last_tick_ns:
+            return next_ns  # a scan came since the last tick: this slot has fresh data
+        expected = rx + int(np.median(self._scan_intervals))
+        if abs(expected - next_ns) <= period // 4:
+            return next_ns + period // 4
         return next_ns
 
     # --- mission bookkeeping ----------------------------------------------------------------
@@ -301,7 +313,7 @@ class ControllerNode(Node[ControllerNodeParams]):
 
     # --- the tick ---------------------------------------------------------------------------
     def tick(self, now_ns: int) -> None:
-        t0 = self._measure()
+        t0 = self._measure(now_ns)
         self._tick(now_ns)
         self.timings.add("tick", (time.perf_counter() - t0) * 1e6)
 
@@ -382,13 +394,22 @@ class ControllerNode(Node[ControllerNodeParams]):
             ),
         )
 
-    def _measure(self) -> float:
+    def _measure(self, now_ns: int) -> float:
         wall = time.perf_counter()
-        if self._last_tick_wall is not None:
-            self.timings.add("period", (wall - self._last_tick_wall) * 1e6)
+        period_us = self.period_s * 1e6
+        if self._last_tick_wall is not None and self._last_tick_ns is not None:
+            dt_wall = wall - self._last_tick_wall
+            self.timings.add("period", dt_wall * 1e6)
+            rate = self.sim_clock.rate if self.sim_clock is not None else 1.0
+            if dt_wall * rate < 3 * self.period_s:  # not across a pause or a stall
+                self.timings.add("jitter_wall", abs(dt_wall * rate * 1e6 - period_us))
+                self.timings.add(
+                    "jitter_node", abs((now_ns - self._last_tick_ns) / 1e3 - period_us)
+                )
         if self._scan_wall is not None:
             self.timings.add("wake", (wall - self._scan_wall) * 1e6)
         self._last_tick_wall = wall
+        self._last_tick_ns = now_ns
         return wall
 
     def status(self) -> af.NodeStatus:

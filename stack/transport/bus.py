@@ -14,7 +14,12 @@ that reads the subscription:
   to sleep until any of its subscriptions has data;
 - callback mode, ``bus.subscribe("scan", on_scan)``: the bus's dispatcher thread (one
   per bus) decodes and calls ``on_scan(sample)``; a ``queue.Queue`` works as callback
-  too (``put_nowait``, counted as dropped when full).
+  too (``put_nowait``, counted as dropped when full);
+- direct mode, ``bus.subscribe("scan", on_scan, wake=event)``: the transport callback
+  only queues and sets ``event``; the thread that waits on it (a node's loop) calls
+  ``bus.run_pending()``, which decodes and calls the handlers there. One thread
+  hand-off fewer than callback mode (the scan -> command path), for cheap handlers on
+  a thread that is never busy for long.
 
 A payload that fails validation is counted in ``bus.stats[topic].decode_errors`` and
 dropped with a rate-limited warning on the ``stack.transport`` logger; it never raises
@@ -279,6 +284,7 @@ class _Inbox:
         self._closer: Callable[[], None] | None = None
         self._scheduled = False
         self._callback_mode = False
+        self._wake: threading.Event | None = None
         self._latched_seen: set[int] = set()
         self._max_live_ts = -1
 
@@ -309,7 +315,11 @@ class _Inbox:
             else:
                 self._cond.notify_all()
         if schedule:
-            self._bus._dispatcher.submit(self._dispatch_pending)
+            if self._wake is not None and not self._bus._dispatcher.inline:
+                self._bus._mark_ready(self)
+                self._wake.set()
+            else:
+                self._bus._dispatcher.submit(self._dispatch_pending)
 
     def _pop(self) -> RawSample | None:
         with self._cond:
@@ -388,11 +398,13 @@ class Subscription(_Inbox, Generic[M]):
         key: str,
         maxlen: int,
         handler: SampleHandler[M] | None,
+        wake: threading.Event | None = None,
     ) -> None:
         super().__init__(bus, topic.name, key, maxlen)
         self.topic = topic
         self._handler = handler
         self._callback_mode = handler is not None
+        self._wake = wake if handler is not None else None
 
     def _decode(self, raw: RawSample) -> Sample[M] | None:
         return self._bus._decode(self.topic, raw)
@@ -546,6 +558,7 @@ class Bus(Protocol):
         *,
         queue_size: int | None = ...,
         latched: bool | None = ...,
+        wake: threading.Event | None = ...,
     ) -> Subscription[M]: ...
     @overload
     def subscribe(
@@ -555,6 +568,7 @@ class Bus(Protocol):
         *,
         queue_size: int | None = ...,
         latched: bool | None = ...,
+        wake: threading.Event | None = ...,
     ) -> Subscription[Any]: ...
     def subscribe_raw(
         self,
@@ -569,6 +583,7 @@ class Bus(Protocol):
     @overload
     def get_latched(self, topic: str, timeout: float = ...) -> Sample[Any] | None: ...
     def wait(self, timeout: float | None = ...) -> bool: ...
+    def run_pending(self) -> int: ...
     def advertise(self, *topics: str | Topic[Any]) -> None: ...
     def wait_for_subscribers(self, topic: str | Topic[Any], timeout: float = ...) -> bool: ...
     def declare_node(self, name: str) -> NodeToken: ...
@@ -635,6 +650,7 @@ class BaseBus(ABC):
         self._inboxes: set[_Inbox] = set()
         self._handles: set[Handle] = set()
         self._latched: dict[str, _Latched] = {}
+        self._ready: deque[_Inbox] = deque()
         self._closed = False
 
     # --- transport primitives ---------------------------------------------------------------
@@ -822,6 +838,7 @@ class BaseBus(ABC):
         *,
         queue_size: int | None = None,
         latched: bool | None = None,
+        wake: threading.Event | None = None,
     ) -> Subscription[M]: ...
     @overload
     def subscribe(
@@ -831,6 +848,7 @@ class BaseBus(ABC):
         *,
         queue_size: int | None = None,
         latched: bool | None = None,
+        wake: threading.Event | None = None,
     ) -> Subscription[Any]: ...
     def subscribe(
         self,
@@ -839,15 +857,19 @@ class BaseBus(ABC):
         *,
         queue_size: int | None = None,
         latched: bool | None = None,
+        wake: threading.Event | None = None,
     ) -> Subscription[Any]:
         """Subscribe to a registered topic. Without ``handler``, read the returned
         subscription; with a callable or a ``queue.Queue``, the bus delivers decoded
-        samples to it from its dispatcher thread. ``latched`` (default: the topic's
-        setting) also asks publishers for the current value."""
+        samples to it from its dispatcher thread, or, given ``wake``, from the thread
+        that calls :meth:`run_pending` after ``wake`` was set (direct mode). ``latched``
+        (default: the topic's setting) also asks publishers for the current value."""
         self._check_open()
         t = get_topic(topic)
         key = self.key(t)
-        sub: Subscription[Any] = Subscription(self, t, key, queue_size or self.queue_size, handler)
+        sub: Subscription[Any] = Subscription(
+            self, t, key, queue_size or self.queue_size, handler, wake
+        )
         self._register(sub, self._t_subscribe(key, sub._push))
         if t.latched if latched is None else latched:
             self._fetch_latched(sub, key, iter(self._latched_retry_s))
@@ -901,6 +923,24 @@ class BaseBus(ABC):
                 self._inboxes.discard(item)
             else:
                 self._handles.discard(item)
+
+    def _mark_ready(self, inbox: _Inbox) -> None:
+        """A direct-mode subscription has samples for :meth:`run_pending` (transport side:
+        a deque append, never blocks)."""
+        self._ready.append(inbox)
+
+    def run_pending(self) -> int:
+        """Decode and hand to their handlers, on this thread, the samples waiting in
+        direct-mode subscriptions (``subscribe(..., wake=event)``); returns how many
+        subscriptions were served. Call it from the one thread that waits on ``wake``."""
+        served = 0
+        while True:
+            try:
+                inbox = self._ready.popleft()
+            except IndexError:
+                return served
+            inbox._dispatch_pending()
+            served += 1
 
     def wait(self, timeout: float | None = None) -> bool:
         """Block until any queue-mode subscription of this bus has a sample waiting (True),
