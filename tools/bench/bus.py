@@ -392,8 +392,8 @@ def bench_graph(
     """Launch the graph at speed 1, time its first command, its ticks, and its Ctrl-C."""
     from stack.launch.spec import load_launch
     from stack.messages import antfield as af
-    from stack.messages.topics import CLOCK, CMD_VEL, NODE_STATUS
-    from stack.transport.bus import RawSample, Sample
+    from stack.messages.topics import CLOCK, CMD_VEL, GOAL, MAP, NODE_STATUS, ODOM, PATH, SCAN
+    from stack.transport.bus import NodeEvent, RawSample, Sample
     from stack.transport.config import TransportConfig
     from stack.transport.zenoh_bus import ZenohBus
 
@@ -432,7 +432,33 @@ def bench_graph(
         if s.msg.node == "controller":
             status.update(s.msg.counters)
 
+    scans: list[tuple[int, int]] = []
+
+    def on_scan(raw: RawSample) -> None:
+        try:
+            stamp = int(json.loads(raw.payload)["timestamp"]["sec"]) * 10**9 + int(
+                json.loads(raw.payload)["timestamp"]["nsec"])
+        except (ValueError, KeyError, TypeError):
+            return
+        with lock:
+            scans.append((raw.received_ns, stamp))
+
+    seen: dict[str, float] = {}  # start breakdown: s after the launch each thing was first seen
+
+    def mark(what: str) -> None:
+        if what not in seen:
+            seen[what] = (time.time_ns() - t0) / 1e9
+
+    def on_node(e: NodeEvent) -> None:
+        if e.alive:
+            mark(f"node {e.name}")
+
+    for topic in (PATH, GOAL, MAP, ODOM, SCAN):
+        bus.subscribe_raw(bus.key(topic), lambda raw, t=topic.name: mark(f"first {t}"),
+                          queue_size=10)
+    bus.watch_nodes(on_node, namespace=ns)
     bus.subscribe_raw(bus.key(CMD_VEL), on_cmd, queue_size=100_000)
+    bus.subscribe_raw(bus.key(SCAN), on_scan, queue_size=100_000)
     bus.subscribe(CLOCK, on_clock)
     bus.subscribe(NODE_STATUS, on_status, queue_size=1000)
     t0 = time.time_ns()
@@ -448,6 +474,7 @@ def bench_graph(
         with lock:
             result["first_cmd_s"] = (cmds[0][0] - t0) / 1e9
             n0 = len(cmds)
+        result["start_breakdown_s"] = dict(sorted(seen.items(), key=lambda kv: kv[1]))
         loop = threading.Thread(target=_bare_loop, args=(stop_bare, 1.0 / rate_hz, bare),
                                 daemon=True)
         loop.start()
@@ -461,6 +488,7 @@ def bench_graph(
         known.update(p for p in pids.values() if p)
         with lock:
             window = list(cmds[n0:])
+            scan_window = list(scans)
         if proc.poll() is not None:
             raise RuntimeError(f"bench bus: the launcher ended early (exit {proc.returncode})")
         t_int = time.monotonic()
@@ -496,9 +524,48 @@ def bench_graph(
     bare_j = np.abs(np.asarray(bare) - nominal) * 1e3
     result["jitter"] = {**_stats_ms(list(jitter)), "gaps": gaps, "rate_hz": rate_hz,
                         "speed": rate["speed"]}
+    result["breakdown"] = _tick_breakdown(window, scan_window, rate["speed"], nominal)
     result["bare_loop_jitter"] = _stats_ms(list(bare_j))
     result["controller_reported"] = _own_figures(status)
     return result
+
+
+def _tick_breakdown(
+    cmds: Sequence[tuple[int, int]], scans: Sequence[tuple[int, int]], speed: float,
+    nominal_s: float,
+) -> dict[str, Any]:
+    """Where the period jitter comes from: ticks that answer a scan (their command's stamp
+    within half a period after a scan's stamp) against timer ticks, the scans' own period
+    jitter (the sensor simulator's loop) and the scan stamp -> tick delay, all in node time
+    scaled to wall seconds (``/ speed``); ``arrival`` views use this process's receive times."""
+    if len(cmds) < 3 or len(scans) < 3:
+        return {}
+    c_stamp = np.asarray([s for _, s in cmds], dtype=np.float64) / 1e9 / speed
+    c_rx = np.asarray([r for r, _ in cmds], dtype=np.float64) / 1e9
+    s_stamp = np.asarray(sorted(s for _, s in scans), dtype=np.float64) / 1e9 / speed
+    s_rx = np.asarray(sorted(r for r, _ in scans), dtype=np.float64) / 1e9
+    idx = np.searchsorted(s_stamp, c_stamp, side="right") - 1
+    ok = idx >= 0
+    since = np.where(ok, c_stamp - s_stamp[np.clip(idx, 0, None)], np.inf)
+    on_scan = since < nominal_s / 2
+    dev = np.abs(np.diff(c_stamp) - nominal_s) * 1e3
+    keep = np.diff(c_stamp) <= 3 * nominal_s
+    scan_nominal = 2 * nominal_s
+    sdiff = np.diff(s_stamp)
+    sdev = np.abs(sdiff[sdiff <= 3 * scan_nominal] - scan_nominal) * 1e3
+    rx_dev = np.abs(np.diff(c_rx) - nominal_s) * 1e3
+    srx = np.diff(s_rx)
+    return {
+        "ticks_on_scan": int(on_scan.sum()),
+        "ticks_on_timer": int((~on_scan).sum()),
+        "jitter_into_scan_tick": _stats_ms(list(dev[keep & on_scan[1:]])),
+        "jitter_into_timer_tick": _stats_ms(list(dev[keep & ~on_scan[1:]])),
+        "scan_stamp_to_tick": _stats_ms(list(since[on_scan] * 1e3)),
+        "scan_period_jitter": _stats_ms(list(sdev)),
+        "scan_arrival_jitter": _stats_ms(
+            list(np.abs(srx[srx <= 3 * scan_nominal] - scan_nominal) * 1e3)),
+        "cmd_arrival_jitter": _stats_ms(list(rx_dev[rx_dev <= 2e3 * nominal_s])),
+    }
 
 
 # --- the command -----------------------------------------------------------------------------
