@@ -64,9 +64,9 @@ def run_rover(
     """Serve ``autopilot`` on ``url`` until ``stop`` is set. ``clock`` gives simulated
     seconds; ``time_scale`` is how many of them pass per wall second (the waits are
     divided by it), so a clock at a real-time factor keeps the step at ``rate_hz``.
-    An armed rover keeps serving up to ``linger_s`` wall seconds after ``stop``, until
-    it is disarmed: a launcher stops every node at once, and the bridge's HOLD and
-    disarm should reach the vehicle as they would a real one."""
+    After ``stop`` the rover keeps serving up to ``linger_s`` wall seconds, until it has
+    been disarmed for 0.2 s: a launcher stops every node at once, and the bridge's HOLD,
+    disarm and last HEARTBEAT request should reach the vehicle as they reach a real one."""
     stop = stop if stop is not None else threading.Event()
     cfg = autopilot.config
     conn = open_connection(
@@ -93,8 +93,7 @@ def run_rover(
                 wall = time.monotonic()
                 if stopped_at is None:
                     stopped_at = wall
-                    disarmed_at = None if autopilot.armed else wall - 1.0
-                elif disarmed_at is None and not autopilot.armed:
+                if disarmed_at is None and not autopilot.armed:
                     disarmed_at = wall  # answer what follows the disarm for a moment
                 if wall - stopped_at >= linger_s or (
                     disarmed_at is not None and wall - disarmed_at >= min(0.2, linger_s)

@@ -139,6 +139,7 @@ class VehicleSession:
         self._command_t = -float("inf")
         self._streamer: threading.Thread | None = None
         self._stream_stop = threading.Event()
+        self._shutdown_lock = threading.Lock()
         self.warnings: list[str] = []
         self.last_send_t: float | None = None
         link.add_link_listener(self._on_link)
@@ -346,8 +347,20 @@ class VehicleSession:
         ``shutdown_budget_s`` lasts, so the whole sequence ends inside a launcher's
         SIGINT window even when the vehicle answers nothing."""
         self._cancel.set()
+        # one shutdown at a time: a node stopping while its mission-end shutdown runs
+        # waits for that one instead of commanding a vehicle that is already stopping
+        if not self._shutdown_lock.acquire(timeout=self.config.shutdown_budget_s + 0.2):
+            return [VehicleError(f"{self.link.url}: another shutdown is still running")]
+        try:
+            return self._shutdown()
+        finally:
+            self._shutdown_lock.release()
+
+    def _shutdown(self) -> list[VehicleError]:
         self.stop_streaming()
         errors: list[VehicleError] = []
+        if self._state == SessionState.STOPPED:
+            return errors
         if self._state == SessionState.IDLE:
             self._set(SessionState.STOPPED)
             return errors

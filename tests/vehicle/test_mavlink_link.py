@@ -254,6 +254,8 @@ def test_shutdown_is_bounded_when_the_vehicle_stops_answering(make_pair: MakePai
                                                  shutdown_budget_s=0.8))
     session.start()
     rover.signal(signal.SIGSTOP)  # the link still looks fine: heartbeats are recent
+    stat = Path(f"/proc/{rover.proc.pid}/stat")
+    wait_until(lambda: stat.read_text().rsplit(")", 1)[1].split()[0] == "T", 2.0)
     assert link.link_ok
     t0 = time.monotonic()
     errors = session.shutdown()
