@@ -102,12 +102,19 @@ class IapfController(PotentialFieldController):
         super().reset()
         self.tracker.reset()
         self.last_min_clearance = math.inf
+        self._v0 = 0.0
+
+    def compute_command(self, pose: Pose2D, velocity: Velocity, scan: ScanData) -> Velocity:
+        """One command (apf module); the measured forward speed seeds the yield rollouts."""
+        self._v0 = float(velocity.vx)
+        return super().compute_command(pose, velocity, scan)
 
     def _use_tracks(self) -> bool:
         return self.params.moving_obstacles == "yield" and not self.params.holonomic
 
     def _observe(self, pose: Pose2D, scan: ScanData, t: float, obstacles: Points) -> None:
         if self._use_tracks():
+
             self.tracker.update(scan, pose, t, obstacles)
 
     def _route(self, pose: Pose2D) -> Points:
@@ -135,7 +142,7 @@ class IapfController(PotentialFieldController):
         err = wrap_angle(math.atan2(float(force[1]), float(force[0])) - pose.yaw)
         choice = self._choose(
             pose, cmd.vx, err, cmd.wz, pr.max_speed_mps, pr.max_yaw_rate_rps, tracks,
-            obstacles, pr.robot_radius_m, self._route(pose),
+            obstacles, pr.robot_radius_m, self._route(pose), self._v0,
         )
         self.last_min_clearance = choice.clearance_m
         same = choice.offset_rad == 0.0 and abs(choice.speed_mps - cmd.vx) <= 1e-9

@@ -88,7 +88,7 @@ class TrackingParams(Params):
     window: int = Field(default=8, ge=2, le=100)
     max_misses: int = Field(default=10, ge=0, le=100)
     max_tracks: int = Field(default=32, ge=1, le=256)
-    min_observations: int = Field(default=4, ge=2, le=100)
+    min_observations: int = Field(default=3, ge=2, le=100)
     moving_speed_mps: float = Field(default=0.06, ge=0.0)
     horizon_s: float = Field(default=3.5, gt=0.0)
     horizon_step_s: float = Field(default=0.25, gt=0.0)
@@ -100,6 +100,7 @@ class TrackingParams(Params):
     refit_points: int = Field(default=3, ge=1, le=360)
     static_check: Literal["all", "backing_and_evasions"] = "backing_and_evasions"
     rollout: Literal["route", "heading"] = "route"
+    accel_mps2: float = Field(default=2.0, gt=0.0)
 
 
 @numba.njit(cache=True, nogil=True)  # type: ignore[misc, unused-ignore]
@@ -454,7 +455,7 @@ class ObstacleTracker:
 def _rollout(
     px: float, py: float, yaw: float, err: float, v: float, turn: float, tracks: Points,
     limit: Points, near: Points, nn: int, check_static: bool, robot_r: float, contact: float,
-    steps: int, step: float, extra: int, route: Points, arc: Points,
+    steps: int, step: float, extra: int, route: Points, arc: Points, v0: float, accel: float,
 ) -> tuple[float, float]:
     """(time of the first violation or inf, minimum clearance) of one candidate: along
     the route polyline (arc: its cumulative lengths) when it has two or more vertices,
@@ -467,10 +468,14 @@ def _rollout(
     aerr = abs(err)
     nr = route.shape[0]
     seg = 0
+    sp = v0
+    dv = accel * step
+    d = 0.0
     for s in range(1, steps + 1):
         t = s * step
+        sp += min(max(v - sp, -dv), dv)
         if nr >= 2:
-            d = v * t
+            d = max(d + sp * step, 0.0)
             while seg < nr - 2 and arc[seg + 1] < d:
                 seg += 1
             ln = arc[seg + 1] - arc[seg]
@@ -482,8 +487,8 @@ def _rollout(
             if dturn > 0.0:
                 turned += dturn
                 h += dturn if err > 0.0 else -dturn
-            x += v * step * math.cos(h)
-            y += v * step * math.sin(h)
+            x += sp * step * math.cos(h)
+            y += sp * step * math.sin(h)
         for k in range(nt):
             ox = tracks[k, 0] + tracks[k, 2] * t
             oy = tracks[k, 1] + tracks[k, 3] * t
@@ -517,7 +522,7 @@ def _speed_kernel(
     max_yaw: float, scales: Points, backoff: Points, evade: Points, tracks: Points,
     obstacles: Points, robot_r: float, contact: float, horizon: float, step: float,
     margin: float, static_all: bool, stop_horizon: float, near: Points, route: Points,
-    arc: Points,
+    arc: Points, v0: float, accel: float,
 ) -> tuple[float, float, float, bool]:
     """Returns (speed, heading offset, min clearance, safe) (module doc, 3)."""
     steps = max(1, min(int(math.ceil(horizon / step - 1e-9)), 1000))
@@ -555,7 +560,7 @@ def _speed_kernel(
         on_route = follow and s >= 0.0 and route.shape[0] >= 2
         first, worst = _rollout(px, py, yaw, e, s, turn, tracks, limit, near, nn, static,
                                 robot_r, contact, steps, step, extra,
-                                route if on_route else nowhere, arc)
+                                route if on_route else nowhere, arc, v0, accel)
         if first == math.inf:
             return s, off, worst, True
         if first > best_t or (first == best_t and worst > best_c):
@@ -590,9 +595,10 @@ class SpeedChooser:
     def __call__(
         self, pose: Pose2D, v: float, err: float, wz: float, max_speed: float,
         max_yaw_rate: float, tracks: Points, obstacles: Points, robot_radius: float,
-        route: Points | None = None,
+        route: Points | None = None, v0: float = 0.0,
     ) -> SpeedChoice:
-        """route: the polyline the field will lead along, from the robot (module doc)."""
+        """route: the polyline the field will lead along, from the robot; v0: the
+        rover's present forward speed (module doc)."""
         pr = self.params
         if route is None or route.shape[0] < 2 or pr.rollout != "route":
             route = np.zeros((0, 2))
@@ -610,7 +616,8 @@ class SpeedChooser:
             self._backoff, self._evade, np.ascontiguousarray(tracks),
             np.ascontiguousarray(obs, dtype=np.float64), robot_radius,
             robot_radius + pr.contact_margin_m, pr.horizon_s, pr.horizon_step_s, pr.margin_m,
-            pr.static_check == "all", pr.stop_horizon_s, self._near, route, arc,
+            pr.static_check == "all", pr.stop_horizon_s, self._near, route, arc, v0,
+            pr.accel_mps2,
         )
         return SpeedChoice(float(speed), float(off), float(clear), bool(safe))
 
