@@ -101,6 +101,7 @@ class IapfController(PotentialFieldController):
     def reset(self) -> None:
         super().reset()
         self.tracker.reset()
+        self._choose.reset()
         self.last_min_clearance = math.inf
         self._v0 = 0.0
 

@@ -101,6 +101,8 @@ class TrackingParams(Params):
     static_check: Literal["all", "backing_and_evasions"] = "backing_and_evasions"
     rollout: Literal["route", "heading"] = "route"
     accel_mps2: float = Field(default=2.0, gt=0.0)
+    keep_manoeuvre: bool = True
+    leave_lane: bool = True
 
 
 @numba.njit(cache=True, nogil=True)  # type: ignore[misc, unused-ignore]
@@ -522,9 +524,9 @@ def _speed_kernel(
     max_yaw: float, scales: Points, backoff: Points, evade: Points, tracks: Points,
     obstacles: Points, robot_r: float, contact: float, horizon: float, step: float,
     margin: float, static_all: bool, stop_horizon: float, near: Points, route: Points,
-    arc: Points, v0: float, accel: float,
-) -> tuple[float, float, float, bool]:
-    """Returns (speed, heading offset, min clearance, safe) (module doc, 3)."""
+    arc: Points, v0: float, accel: float, prev: int, use_threat: bool,
+) -> tuple[float, float, float, bool, int]:
+    """Returns (speed, heading offset, min clearance, safe, candidate) (module doc, 3)."""
     steps = max(1, min(int(math.ceil(horizon / step - 1e-9)), 1000))
     extra = max(0, min(int(math.ceil(stop_horizon / step - 1e-9)), 1000))
     nt = tracks.shape[0]
@@ -538,10 +540,32 @@ def _speed_kernel(
         if (obstacles[j, 0] - px) ** 2 + (obstacles[j, 1] - py) ** 2 <= reach * reach:
             near[nn, 0], near[nn, 1] = obstacles[j, 0], obstacles[j, 1]
             nn += 1
-    best_v, best_o, best_t, best_c = v, 0.0, -1.0, -math.inf
-    n_c = scales.shape[0] + backoff.shape[0] + 1 + 2 * evade.shape[0]
+    best_v, best_o, best_t, best_c, best_i = v, 0.0, -1.0, -math.inf, 0
+    # away from the nearest moving disc's line of motion, forward or backing
+    kn, dn = 0, math.inf
+    for k in range(nt):
+        d = math.hypot(px - tracks[k, 0], py - tracks[k, 1])
+        if d < dn:
+            kn, dn = k, d
+    wx, wy = tracks[kn, 2], tracks[kn, 3]
+    wn = max(math.hypot(wx, wy), 1e-9)
+    wx, wy = wx / wn, wy / wn
+    nx, ny = px - tracks[kn, 0], py - tracks[kn, 1]
+    along = nx * wx + ny * wy
+    nx, ny = nx - along * wx, ny - along * wy
+    if math.hypot(nx, ny) < 1e-3:
+        nx, ny = -wy, wx
+    away = math.atan2(ny, nx)
+    n_threat = 2 if use_threat else 0
+    n_c = scales.shape[0] + backoff.shape[0] + n_threat + 1 + 2 * evade.shape[0]
     nowhere = route[:0]
-    for c in range(n_c):
+    order = np.arange(n_c)
+    ns = scales.shape[0]
+    if ns <= prev < n_c:  # keep a manoeuvre while it stays safe: no flip-flopping
+        for q in range(prev, ns, -1):
+            order[q] = order[q - 1]
+        order[ns] = prev
+    for c in order:
         off = 0.0
         e, turn, static = err, wz, static_all
         follow = True
@@ -550,8 +574,18 @@ def _speed_kernel(
         elif c < scales.shape[0] + backoff.shape[0]:
             s = -backoff[c - scales.shape[0]] * max_speed
             static = True
-        else:
+        elif c < scales.shape[0] + backoff.shape[0] + n_threat:
             q = c - scales.shape[0] - backoff.shape[0]
+            turn, static, follow = max_yaw, True, False
+            if q == 0:
+                s = max_speed
+                e = math.atan2(math.sin(away - yaw), math.cos(away - yaw))
+            else:
+                s = -max_speed
+                e = math.atan2(math.sin(away + math.pi - yaw), math.cos(away + math.pi - yaw))
+            off = math.atan2(math.sin(e - err), math.cos(e - err))
+        else:
+            q = c - scales.shape[0] - backoff.shape[0] - n_threat
             s, turn, static = max_speed, max_yaw, True
             if q > 0:
                 off = evade[(q - 1) // 2] * (1.0 if q % 2 == 1 else -1.0)
@@ -562,10 +596,10 @@ def _speed_kernel(
                                 robot_r, contact, steps, step, extra,
                                 route if on_route else nowhere, arc, v0, accel)
         if first == math.inf:
-            return s, off, worst, True
+            return s, off, worst, True, c
         if first > best_t or (first == best_t and worst > best_c):
-            best_v, best_o, best_t, best_c = s, off, first, worst
-    return best_v, best_o, best_c, False
+            best_v, best_o, best_t, best_c, best_i = s, off, first, worst, c
+    return best_v, best_o, best_c, False, best_i
 
 
 _SCALES = np.array([1.0, 0.75, 0.5, 0.25, 0.0])
@@ -591,6 +625,11 @@ class SpeedChooser:
         self._backoff = np.asarray(params.backoff_fractions, dtype=np.float64)
         self._evade = np.asarray(params.evade_offsets_rad, dtype=np.float64)
         self._near = np.zeros((0, 2))
+        self._prev = -1
+
+    def reset(self) -> None:
+        """Forget the previous manoeuvre."""
+        self._prev = -1
 
     def __call__(
         self, pose: Pose2D, v: float, err: float, wz: float, max_speed: float,
@@ -611,13 +650,13 @@ class SpeedChooser:
         if self._near.shape[0] < obstacles.shape[0]:
             self._near = np.zeros((obstacles.shape[0], 2))
         obs = obstacles if obstacles.shape[0] else np.zeros((0, 2))
-        speed, off, clear, safe = _speed_kernel(
+        speed, off, clear, safe, self._prev = _speed_kernel(
             pose.x, pose.y, pose.yaw, v, err, wz, max_speed, max_yaw_rate, _SCALES,
             self._backoff, self._evade, np.ascontiguousarray(tracks),
             np.ascontiguousarray(obs, dtype=np.float64), robot_radius,
             robot_radius + pr.contact_margin_m, pr.horizon_s, pr.horizon_step_s, pr.margin_m,
             pr.static_check == "all", pr.stop_horizon_s, self._near, route, arc, v0,
-            pr.accel_mps2,
+            pr.accel_mps2, self._prev if pr.keep_manoeuvre else -1, pr.leave_lane,
         )
         return SpeedChoice(float(speed), float(off), float(clear), bool(safe))
 
