@@ -93,6 +93,9 @@ class Node(ABC, Generic[P]):
     node whose ticks are short, so its inputs are never held up for long."""
     phase_gain: ClassVar[float] = 0.25
     """Fraction of a trigger's offset from its slot that moves the grid."""
+    status_slack_s: ClassVar[float] = 0.01
+    """Periodic node/status waits for this much wall time before the next tick (so
+    building it never delays a tick), or for two status periods at most."""
 
     def __init__(
         self,
@@ -248,14 +251,17 @@ class Node(ABC, Generic[P]):
         period_ns = round(1e9 / self.rate_hz)
         next_ns: int | None = None
         last_ns: int | None = None
+        last_triggered = False
+        out_of_phase = 0
         end = None if max_wall_s is None else time.monotonic() + max_wall_s
         while not self._stop.is_set():
             self.bus.run_pending()
             if end is not None and time.monotonic() >= end:
                 break
-            if time.monotonic() - self._last_status >= self.status_period_s:
-                self.publish_status()
+            status_due = time.monotonic() - self._last_status >= self.status_period_s
             if not self.clock.running:
+                if status_due:
+                    self.publish_status()
                 next_ns = last_ns = None
                 self._wake.wait(0.05)
                 self._wake.clear()
@@ -264,26 +270,39 @@ class Node(ABC, Generic[P]):
             if next_ns is None or last_ns is None or now < last_ns:
                 self._triggered = False
                 self._run_tick(now)
-                next_ns, last_ns = now + period_ns, now
+                next_ns, last_ns, last_triggered = now + period_ns, now, True
                 continue
             if self._triggered:
                 self._triggered = False
                 if now - last_ns >= period_ns // 2:
                     self._run_tick(now)
                     next_ns = self._after_trigger(now, next_ns, period_ns)
-                    last_ns = now
+                    last_ns, last_triggered, out_of_phase = now, True, 0
                     continue
-                self.count("triggers_deferred")  # the next slot's tick reads its data
+                # Too soon after a tick: the next slot reads its data. Twice in a row just
+                # after a timer tick (not one late trigger), the grid is out of phase with
+                # the triggers: move it so the next slot is one period after this trigger.
+                self.count("triggers_deferred")
+                if not last_triggered:
+                    out_of_phase += 1
+                    if out_of_phase >= 2:
+                        self.count("rephased")
+                        next_ns, out_of_phase = now + period_ns, 0
+                    last_triggered = True
             due = self.due_ns(next_ns)
             if now >= due:
                 self._run_tick(now)
-                last_ns = now
+                last_ns, last_triggered = now, False
                 next_ns += period_ns
                 if next_ns <= now:
                     self.count("overruns")
                     next_ns = now + period_ns
                 continue
             wait = min(self.clock.wall_s_until(due), self.status_period_s, 0.1)
+            if status_due and (wait >= self.status_slack_s or time.monotonic() - self._last_status
+                               >= 2 * self.status_period_s):
+                self.publish_status()  # in the slack between ticks, not just before one
+                continue
             if self._wake.wait(wait):
                 self._wake.clear()
 

@@ -29,6 +29,7 @@ import math
 import sys
 import time
 from collections import deque
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -36,8 +37,8 @@ import numpy.typing as npt
 from pydantic import Field, field_validator
 
 from robot_sim.rover import RoverLimits
-from stack.errors import AntfieldError, NoValidCommand
-from stack.maps.scenario import load_scenario
+from stack.errors import AntfieldError, MapFormatError, NoValidCommand
+from stack.maps.scenario import parse_scenario_spec
 from stack.maps.sim_sections import NO_PLANNER, controller_limits
 from stack.messages import antfield as af
 from stack.messages.convert import command_from, path_points, pose_of, scan_data_of, velocity_of
@@ -121,9 +122,14 @@ def _resolve(p: ControllerNodeParams) -> ControllerNodeParams:
     """Fill what was not given explicitly from the scenario file."""
     if p.scenario is None:
         return p
-    spec = load_scenario(p.scenario).spec
-    if spec is None:
-        return p
+    path = Path(p.scenario)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise MapFormatError(path, "no such file") from None
+    except (OSError, UnicodeDecodeError) as err:
+        raise MapFormatError(path, f"cannot read: {err}") from err
+    spec = parse_scenario_spec(text, path)  # the spec only: the node never needs the grid
     given = p.model_fields_set
     update: dict[str, Any] = {}
     if "controller" not in given:
