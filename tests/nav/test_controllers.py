@@ -483,3 +483,115 @@ def test_iapf_step_is_fast_on_a_360_beam_scan() -> None:
             ctl.compute_command(pose, Velocity(0.4), scan)
         best = min(best, (time.perf_counter() - t0) / 200)
     assert best < 0.4e-3  # goal 0.2 ms on the bench; slack for a loaded test machine
+
+
+# --- moving obstacles: tracking, speed choice, bounded waits ----------------------------------
+def circle(cx: float, cy: float, r: float = 0.35, n: int = 720) -> np.ndarray:
+    a = np.linspace(0.0, 2.0 * math.pi, n, endpoint=False)
+    return np.stack([cx + r * np.cos(a), cy + r * np.sin(a)], axis=1)
+
+
+def test_tracker_follows_a_disc_and_ignores_walls_and_corners() -> None:
+    from stack.nav.controllers.tracking import ObstacleTracker
+
+    tr = ObstacleTracker()
+    pose = Pose2D(0.0, 0.0, 0.3)
+    statics = np.vstack([wall(-1.0, 2.5, 6.0, 2.5), wall(3.0, -2.5, 3.0, -1.5),
+                         wall(3.0, -1.5, 4.0, -1.5), wall(-2.0, -1.0, -2.0, 1.0)])
+    assert tr.detect(scan_of(statics, pose), pose).shape == (0, 5)
+    for k in range(12):
+        t = 0.1 * k
+        tr.update(scan_of(np.vstack([statics, circle(2.0, -0.6 + 0.3 * t)]), pose), pose, t)
+    mov = tr.moving()
+    assert mov.shape == (1, 5)
+    x, y, vx, vy, r = mov[0]
+    assert math.hypot(x - 2.0, y - (-0.6 + 0.3 * 1.1)) < 0.06
+    assert abs(vx) < 0.05 and abs(vy - 0.3) < 0.05 and abs(r - 0.35) < 0.04
+
+
+def test_tracker_keeps_a_disc_that_touches_a_wall() -> None:
+    """The cluster of a disc against a wall fails the circle tests: the track is refit
+    from the returns on its predicted circle instead of coasting on (or being lost)."""
+    from stack.nav.controllers.tracking import ObstacleTracker
+
+    tr = ObstacleTracker()
+    pose = Pose2D(0.0, 0.0, 0.0)
+    side = wall(1.0, 0.37, 4.0, 0.37)
+    for k in range(40):
+        c = (2.5, min(-0.8 + 0.03 * k, 0.0))  # stops against the wall after 2.7 s
+        scan = scan_of(np.vstack([side, circle(*c)]), pose)
+        tr.update(scan, pose, 0.1 * k, scan.points(pose))
+    assert tr.detect(scan, pose).shape[0] == 0  # merged with the wall
+    tracks = tr.tracks
+    assert tracks.shape[0] == 1 and math.hypot(tracks[0, 0] - 2.5, tracks[0, 1]) < 0.05
+
+
+def test_speed_choice_yields_to_a_crossing_disc_only() -> None:
+    from stack.nav.controllers.tracking import TrackingParams, choose_speed
+
+    pose, pr = Pose2D(0.0, 0.0, 0.0), TrackingParams()
+
+    def pick(track: tuple[float, float, float, float]) -> tuple[float, float, bool]:
+        c = choose_speed(pose, 0.5, 0.0, 0.0, 0.5, 1.5, np.array([[*track, 0.35]]),
+                         np.zeros((0, 2)), 0.2, pr)
+        return c.speed_mps, c.offset_rad, c.safe
+
+    assert pick((1.5, 1.0, 0.0, 0.4)) == (0.5, 0.0, True)  # moving away from the path
+    assert pick((-1.5, 0.0, 0.3, 0.0)) == (0.5, 0.0, True)  # slower, behind
+    v, off, safe = pick((1.6, -1.2, 0.0, 0.4))  # crosses the path ahead in ~3 s
+    assert safe and (v < 0.5 or off != 0.0)
+
+
+def test_iapf_waits_for_a_disc_crossing_its_corridor() -> None:
+    """Regression (dynamic): the rover drove into a disc's lane and met the disc there."""
+    ctl = make_controller("iapf")
+    ctl.set_path(np.array([[0.0, 0.0], [7.0, 0.0]]))
+    pose, vel = Pose2D(0.0, 0.0, 0.0), Velocity()
+    walls = np.vstack([wall(-1.0, 2.6, 8.0, 2.6), wall(-1.0, -2.6, 8.0, -2.6)])
+    worst, waited = math.inf, 0
+    for k in range(400):
+        c = (3.0, min(-1.6 + 0.03 * k, 2.2))
+        cmd = ctl.compute_command(pose, vel, scan_of(np.vstack([walls, circle(*c)]), pose))
+        waited += ctl.state.waiting
+        th = pose.yaw + max(-1.5, min(1.5, cmd.wz)) * 0.1
+        v = max(-0.5, min(0.5, cmd.vx))
+        pose = Pose2D(pose.x + v * 0.1 * math.cos(th), pose.y + v * 0.1 * math.sin(th), th)
+        vel = Velocity(vx=v, wz=cmd.wz)
+        worst = min(worst, math.hypot(pose.x - c[0], pose.y - c[1]) - 0.55)
+        if math.hypot(pose.x - 7.0, pose.y) <= 0.25:
+            break
+    assert math.hypot(pose.x - 7.0, pose.y) <= 0.25
+    assert waited > 0 and worst > 0.4
+
+
+def test_progress_window_pauses_while_waiting_but_every_wait_is_bounded() -> None:
+    chk = ProgressChecker(ProgressCheckerParams(time_allowance_s=10.0, max_wait_s=5.0))
+    for k in range(150):
+        chk.check(0.0, 0.0, 0.1 * k, waiting=True)  # 5 s of the 15 s are credited
+    with pytest.raises(NoProgress):
+        for k in range(150, 170):
+            chk.check(0.0, 0.0, 0.1 * k, waiting=True)
+    plain = ProgressChecker(ProgressCheckerParams(time_allowance_s=10.0))
+    with pytest.raises(NoProgress):
+        for k in range(102):
+            plain.check(0.0, 0.0, 0.1 * k)
+
+
+def test_stall_hold_delays_escapes_for_at_most_max_hold() -> None:
+    sg = SubgoalManager(SubgoalParams(stall_time_s=4.0, max_hold_s=6.0))
+    sg.set_path(np.array([[0.0, 0.0], [3.0, 0.0], [6.0, 0.0]]))
+    p, none = np.array([0.5, 0.0]), np.zeros((0, 2))
+    for k in range(99):
+        sg.update(p, 0.1 * k, none, hold=True)
+    assert sg.escapes == 0  # 9.8 s held in place: 6 s credited, under 4 s of stall
+    for k in range(99, 110):
+        sg.update(p, 0.1 * k, none, hold=True)
+    assert sg.escapes == 1
+
+
+def test_moving_obstacle_options_are_named() -> None:
+    assert make_params("iapf", {"moving_obstacles": "ignore"})
+    with pytest.raises(ConfigError, match="moving_obstacles"):
+        make_params("iapf", {"moving_obstacles": "dodge"})
+    with pytest.raises(ConfigError, match="tracking"):
+        make_params("iapf", {"tracking": {"horizon": 3}})

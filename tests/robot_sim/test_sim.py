@@ -212,3 +212,44 @@ def test_iaco_iapf_reaches_on_map1_with_added_obstacles(name: str) -> None:
     assert r.collisions == () and r.min_clearance_m > 0.1
     assert r.path_length_m < 1.3 * run.plan.length_m if run.plan else False
     assert r.elapsed_s < 2.0
+
+
+@pytest.mark.parametrize("seed", [2, 8, 12, 16])
+def test_iaco_iapf_passes_the_moving_discs_of_dynamic(seed: int) -> None:
+    """Regression (dynamic, 18/30): m5 (seeds 2, 12) and m3 (16) hit the rover, and the
+    rover waiting for m4 on node (15.5, 17.5) ended as LocalMinimum (8). It now tracks
+    the discs from the scan, yields along the force, and its waits pause the progress
+    window (bounded)."""
+    from stack.maps.scenario import load_scenario
+    from tools.commands.sim import run_scenario
+
+    r = run_scenario(load_scenario("scenarios/dynamic.yaml"), seed=seed).result
+    assert r.outcome == "reached", r.message
+    assert r.collisions == () and r.min_clearance_m > 0.0
+    assert r.travel_time_s < 130.0
+
+
+def test_tracking_leaves_static_runs_unchanged() -> None:
+    """No disc in a static world is taken for a moving one: static_1 drives exactly as
+    with ``moving_obstacles: ignore`` (Table 3 unchanged)."""
+    from stack.maps.scenario import load_scenario
+    from tools.commands.sim import run_scenario
+
+    sc = load_scenario("scenarios/static_1.yaml")
+    a = run_scenario(sc, seed=0).result
+    b = run_scenario(sc, seed=0, controller_params={"moving_obstacles": "ignore"}).result
+    assert a.outcome == "reached" and np.array_equal(a.trajectory, b.trajectory)
+
+
+def test_progress_checker_hears_that_the_controller_waits(world: World) -> None:
+    class Waiting(Forward):
+        def compute_command(self, pose: Pose2D, velocity: Velocity, scan: ScanData) -> Velocity:
+            self.state = ControllerState(waiting=True)
+            return Velocity()
+
+    from stack.nav.controllers.checkers import ProgressCheckerParams
+
+    p = ProgressCheckerParams(time_allowance_s=5.0, max_wait_s=20.0)
+    r = simulate(world, Pose2D(*START), GOAL, None, Waiting(), Lidar(), max_time_s=60.0,
+                 progress=p)
+    assert r.outcome == "NoProgress" and r.failure_time_s == pytest.approx(25.0, abs=0.15)
