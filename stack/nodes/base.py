@@ -17,7 +17,8 @@ clock topic (:mod:`stack.nodes.clock`), so a paused clock pauses the loop.
 Ticks run on a fixed grid of slots one period apart in node time. A node may call
 :meth:`Node.trigger` from a subscription callback (the controller does on every scan)
 to run the tick of the nearest slot at once: a trigger up to half a period early, or
-while :meth:`Node.due_ns` holds a slot for it, takes that slot, and the grid is pulled
+while a slot where the next trigger is expected (from the median interval of the
+last triggers) waits a quarter period for it, takes that slot, and the grid is pulled
 a fraction of the way towards the trigger (a phase lock, so a periodic trigger lands
 on its slots); a trigger within half a period after a tick waits for the next slot,
 so the loop never ticks twice in a row. A lost or late trigger leaves the grid as it
@@ -41,9 +42,11 @@ import sys
 import threading
 import time
 from abc import ABC, abstractmethod
+from collections import deque
 from collections.abc import Callable, Sequence
 from typing import Any, ClassVar, Generic, TypeVar
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict, ValidationError
 
 from stack.errors import AntfieldError, ConfigError
@@ -93,6 +96,8 @@ class Node(ABC, Generic[P]):
     node whose ticks are short, so its inputs are never held up for long."""
     phase_gain: ClassVar[float] = 0.25
     """Fraction of a trigger's offset from its slot that moves the grid."""
+    trigger_hold: ClassVar[float] = 0.0
+    """Fraction of a period a slot waits for a trigger expected near it (0: none)."""
     status_slack_s: ClassVar[float] = 0.01
     """Periodic node/status waits for this much wall time before the next tick (so
     building it never delays a tick), or for two status periods at most."""
@@ -125,6 +130,7 @@ class Node(ABC, Generic[P]):
         self._stop = threading.Event()
         self._wake = threading.Event()
         self._triggered = False
+        self._trigger_ns: deque[int] = deque(maxlen=9)
         self._token: Any = None
         self._last_status = -float("inf")
         self._started = False
@@ -274,6 +280,7 @@ class Node(ABC, Generic[P]):
                 continue
             if self._triggered:
                 self._triggered = False
+                self._trigger_ns.append(now)
                 if now - last_ns >= period_ns // 2:
                     self._run_tick(now)
                     next_ns = self._after_trigger(now, next_ns, period_ns)
@@ -289,7 +296,7 @@ class Node(ABC, Generic[P]):
                         self.count("rephased")
                         next_ns, out_of_phase = now + period_ns, 0
                     last_triggered = True
-            due = self.due_ns(next_ns)
+            due = max(self.due_ns(next_ns), self._held_ns(next_ns, last_ns, period_ns))
             if now >= due:
                 self._run_tick(now)
                 last_ns, last_triggered = now, False
@@ -305,6 +312,19 @@ class Node(ABC, Generic[P]):
                 continue
             if self._wake.wait(wait):
                 self._wake.clear()
+
+    def _held_ns(self, slot_ns: int, last_ns: int, period_ns: int) -> int:
+        """When the slot at ``slot_ns`` runs without a trigger: a quarter period (the
+        ``trigger_hold``) late if the next trigger is expected within that of it and
+        none came since the last tick, so a slightly late trigger still takes its slot."""
+        times = self._trigger_ns
+        if len(times) < 3 or times[-1] >= last_ns:
+            return slot_ns
+        interval = int(np.median(np.diff(np.fromiter(times, dtype=np.int64))))
+        hold = round(period_ns * self.trigger_hold)
+        if abs(times[-1] + interval - slot_ns) <= hold:
+            return slot_ns + hold
+        return slot_ns
 
     def _after_trigger(self, now: int, slot_ns: int, period_ns: int) -> int:
         """The slot after a triggered tick at ``now`` that took ``slot_ns``: one period on,

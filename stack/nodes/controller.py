@@ -10,8 +10,8 @@ unless ``goal_tolerance_m`` is set), then ``compute_command`` on the newest scan
 odometry, then the progress check
 (:class:`~stack.nav.controllers.checkers.ProgressChecker`). With ``sync_to_scan`` a new
 scan ticks at once, taking the nearest slot of the node's fixed-rate grid, which locks
-onto the scans' phase (:meth:`stack.nodes.base.Node.spin`); a slot where a scan is
-expected waits up to a quarter period for it. So a command answers a scan within one
+onto the scans' phase, and a slot where a scan is expected waits up to a quarter
+period for it (:meth:`stack.nodes.base.Node.spin`). So a command answers a scan within one
 compute time and the period stays regular. Inputs are handled on the node thread
 (``direct_inputs``): the scan goes from the Zenoh callback to the tick in one hand-off.
 
@@ -155,6 +155,7 @@ class ControllerNode(Node[ControllerNodeParams]):
     TYPE = "controller"
     PARAMS = ControllerNodeParams
     direct_inputs = True
+    trigger_hold = 0.25
 
     def __init__(self, bus: BaseBus, params: ControllerNodeParams, **kw: Any) -> None:
         super().__init__(bus, _resolve(params), **kw)
@@ -175,8 +176,6 @@ class ControllerNode(Node[ControllerNodeParams]):
         self._last_tick_wall: float | None = None
         self._last_tick_ns: int | None = None
         self._scan_wall: float | None = None
-        self._scan_rx_ns: int | None = None
-        self._scan_intervals: deque[int] = deque(maxlen=9)
         self.timings = Timings()
         """Wall microseconds, reported in node/status as ``NAME_us.p50/p99/max``: ``period``
         between ticks, ``jitter_node`` and ``jitter_wall`` (a period's deviation from
@@ -231,28 +230,8 @@ class ControllerNode(Node[ControllerNodeParams]):
     def _on_scan(self, sample: Any) -> None:
         if self.params.sync_to_scan:
             self.timings.add("scan_queue", (time.time_ns() - sample.received_ns) / 1e3)
-            now = self.scan.received_ns
-            if self._scan_rx_ns is not None and now > self._scan_rx_ns:
-                self._scan_intervals.append(now - self._scan_rx_ns)
-            self._scan_rx_ns = now
             self._scan_wall = time.perf_counter()
             self.trigger()
-
-    def due_ns(self, next_ns: int) -> int:
-        """A slot where the next scan is expected (within a quarter period: the median of
-        the last scan intervals after the last scan) waits a quarter period for it, so a
-        slightly late scan still takes its slot and scan and timer never tick twice in a
-        row; a scan that is later still is read by the next slot."""
-        rx = self._scan_rx_ns
-        if not self.params.sync_to_scan or rx is None or len(self._scan_intervals) < 2:
-            return next_ns
-        period = round(self.period_s * 1e9)
-        if self._last_tick_ns is not None and rx >= self._last_tick_ns:
-            return next_ns  # a scan came since the last tick: this slot has fresh data
-        expected = rx + int(np.median(self._scan_intervals))
-        if abs(expected - next_ns) <= period // 4:
-            return next_ns + period // 4
-        return next_ns
 
     # --- mission bookkeeping ----------------------------------------------------------------
     def _new_inputs(self) -> None:

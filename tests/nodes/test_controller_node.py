@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -22,6 +23,7 @@ from stack.messages.convert import (
 from stack.messages.topics import CMD_VEL, GOAL, MISSION_STATUS, ODOM, PATH, PATH_BLOCKED, SCAN
 from stack.nav.grid import GridMap
 from stack.nav.interfaces import Pose2D, Velocity
+from stack.nodes.base import Node
 from stack.nodes.clock import ManualClock
 from stack.nodes.controller import ControllerNode, ControllerNodeParams
 from stack.transport.memory import InMemoryBus, MemoryNetwork
@@ -165,3 +167,109 @@ def test_rover_limits_reach_the_local_planner() -> None:
     params = planner.params  # type: ignore[attr-defined]
     assert params.max_speed_mps == 0.3 and params.control_period_s == pytest.approx(0.05)
     assert params.mode == "subgoals"
+
+
+# --- the fixed-rate loop: ticks on a grid that locks onto the scans ---------------------------
+
+
+class _ScriptedClock:
+    """Node time that jumps to wherever the loop would sleep until, or to the next
+    scripted trigger (which then fires), so ``Node.spin`` runs without real waiting."""
+
+    running = True
+
+    def __init__(self, triggers_ns: list[int], node_ref: list[Node[Any]]) -> None:
+        self.t = 0
+        self.triggers = sorted(triggers_ns)
+        self.node_ref = node_ref
+
+    def now_ns(self) -> int:
+        return self.t
+
+    def wall_s_until(self, t_ns: int) -> float:
+        if self.triggers and self.triggers[0] <= t_ns:
+            self.t = max(self.t, self.triggers.pop(0))
+            self.node_ref[0].trigger()
+        else:
+            self.t = max(self.t, t_ns)
+        return 0.0
+
+
+class _GridNode(Node[ControllerNodeParams]):
+    TYPE = "controller"
+    PARAMS = ControllerNodeParams
+    trigger_hold = 0.25
+
+    def __init__(self, clock: _ScriptedClock, end_ns: int) -> None:
+        super().__init__(InMemoryBus(), ControllerNodeParams(), clock=clock)
+        self.ticks: list[int] = []
+        self.end_ns = end_ns
+
+    @property
+    def rate_hz(self) -> float:
+        return 20.0
+
+    def setup(self) -> None:
+        pass
+
+    def tick(self, now_ns: int) -> None:
+        self.ticks.append(now_ns)
+        if now_ns >= self.end_ns:
+            self.request_stop()
+
+
+def _spin(triggers_ns: list[int], end_s: float = 3.0) -> tuple[_GridNode, list[int]]:
+    ref: list[Node[Any]] = []
+    clock = _ScriptedClock(triggers_ns, ref)
+    node = _GridNode(clock, round(end_s * 1e9))
+    ref.append(node)
+    node.start()
+    node.spin(max_wall_s=10.0)
+    return node, node.ticks
+
+
+PERIOD_NS = 50_000_000
+
+
+@pytest.mark.parametrize("phase", [0.1, 0.3, 0.45, 0.7])
+def test_scans_at_any_phase_lock_the_grid_and_tick_at_once(phase: float) -> None:
+    """10 Hz scans against a 20 Hz grid: whatever their phase (0.3 left every scan
+    deferred by the first version of the grid), after a second each scan ticks when it
+    comes, the periods are regular and no two ticks come within half a period."""
+    scans = [round((k + phase) * 2 * PERIOD_NS) for k in range(30)]
+    _, ticks = _spin(list(scans))
+    assert min(np.diff(ticks)) >= PERIOD_NS // 2
+    late = [s for s in scans if s > 1e9 and s < 2.8e9]
+    assert all(s in ticks for s in late), "each scan after the lock-in ticks at once"
+    periods = np.diff([t for t in ticks if 1e9 <= t <= 2.8e9])
+    assert np.all(np.abs(periods - PERIOD_NS) <= 500_000), periods  # the lock converging
+
+
+def test_jittered_and_missing_scans_keep_the_grid() -> None:
+    """Scans +-1 ms around their slot, one late by 30 ms and one missing: the late one
+    is read by the next slot (no double tick), the missing one leaves a timer tick a
+    quarter period late, and the grid stays where the scans put it."""
+    rng = np.random.default_rng(0)
+    scans = [round(k * 2 * PERIOD_NS + rng.uniform(-1e6, 1e6)) for k in range(30)]
+    scans[12] += 30_000_000
+    del scans[20]
+    node, ticks = _spin(scans)
+    periods = np.diff([t for t in ticks if t >= 0.5e9])
+    assert min(np.diff(ticks)) >= PERIOD_NS // 2
+    off = np.abs(periods - PERIOD_NS)
+    big = off > 2_500_000
+    # only the slots that waited for the late and the missing scan (and for the one
+    # after the last), each by the quarter-period hold; elsewhere within the +-1 ms
+    assert big.sum() <= 5 and np.all(off[big] == PERIOD_NS // 4), periods[big]
+    assert node.counters.get("rephased", 0) == 0
+
+
+def test_a_paused_clock_pauses_the_grid() -> None:
+    ref: list[Node[Any]] = []
+    clock = _ScriptedClock([], ref)
+    clock.running = False
+    node = _GridNode(clock, 10**12)
+    ref.append(node)
+    node.start()
+    node.spin(max_wall_s=0.2)
+    assert node.ticks == []
