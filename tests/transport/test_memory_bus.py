@@ -231,6 +231,30 @@ def test_threaded_mode_and_wait_wakes() -> None:
         bus.close()
 
 
+def test_direct_mode_runs_handlers_on_the_waiting_thread() -> None:
+    """subscribe(..., wake=event): the transport only queues and sets the event; the
+    handler runs in run_pending on the caller's thread, never on another one."""
+    bus = InMemoryBus(synchronous=False)
+    wake = threading.Event()
+    seen: list[tuple[float, str]] = []
+    bus.subscribe(
+        tp.ODOM, lambda s: seen.append((s.msg.pose.x, threading.current_thread().name)),
+        wake=wake,
+    )
+    try:
+        publisher = threading.Thread(target=lambda: [bus.publish(tp.ODOM, odom(x))
+                                                     for x in (1.0, 2.0)])
+        publisher.start()
+        publisher.join(5.0)
+        assert wake.wait(5.0) and seen == []
+        assert bus.run_pending() >= 1
+        me = threading.current_thread().name
+        assert seen == [(1.0, me), (2.0, me)]
+        assert bus.run_pending() == 0
+    finally:
+        bus.close()
+
+
 def test_close_is_idempotent_and_final() -> None:
     bus = InMemoryBus()
     sub = bus.subscribe(tp.ODOM)
