@@ -595,3 +595,17 @@ def test_moving_obstacle_options_are_named() -> None:
         make_params("iapf", {"moving_obstacles": "dodge"})
     with pytest.raises(ConfigError, match="tracking"):
         make_params("iapf", {"tracking": {"horizon": 3}})
+
+
+def test_compiled_nearest_per_obstacle_matches_the_numpy_statement() -> None:
+    from stack.nav.controllers.apf import nearest_per_obstacle, nearest_per_obstacle_reference
+
+    rng = np.random.default_rng(0)
+    for _ in range(300):
+        pts = rng.normal(size=(int(rng.integers(0, 40)), 2))
+        p = rng.normal(size=2)
+        a = nearest_per_obstacle(p, pts, 1.0, 0.5)
+        b = nearest_per_obstacle_reference(p, pts, 1.0, 0.5)
+        assert a.shape == b.shape and np.array_equal(a, b)
+    ring = circle(0.0, 0.0, 1.0)  # one obstacle across the scan's seam
+    assert nearest_per_obstacle(np.zeros(2), ring, 1.2, 0.3).shape == (1, 2)

@@ -15,6 +15,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any, Protocol
 
+import numba
 import numpy as np
 import numpy.typing as npt
 from pydantic import ValidationError
@@ -24,9 +25,25 @@ from stack.nav.controllers.checkers import ControllerState
 from stack.nav.interfaces import Params, Pose2D, ScanData, Velocity
 
 
+@numba.njit(cache=True, nogil=True)  # type: ignore[misc, unused-ignore]
+def _project_kernel(
+    r: npt.NDArray[np.float64], ca: npt.NDArray[np.float64], sa: npt.NDArray[np.float64],
+    px: float, py: float, cy: float, sy: float, rmin: float, rmax: float,
+    out: npt.NDArray[np.float64],
+) -> int:
+    k = 0
+    for i in range(r.shape[0]):
+        ri = r[i]
+        if math.isfinite(ri) and ri < rmax and ri >= rmin:
+            out[k, 0] = px + ri * (cy * ca[i] - sy * sa[i])
+            out[k, 1] = py + ri * (sy * ca[i] + cy * sa[i])
+            k += 1
+    return k
+
+
 class ScanProjector:
     """World (x, y) of every returned beam, as ScanData.points, with the beam
-    directions cached per scan layout (one projector per controller)."""
+    directions cached per scan layout (one projector per controller; compiled)."""
 
     def __init__(self) -> None:
         self._key: tuple[int, float, float] | None = None
@@ -39,13 +56,13 @@ class ScanProjector:
         if key != self._key:
             ang = scan.angle_min + scan.angle_increment * np.arange(r.size)
             self._key, self._cos, self._sin = key, np.cos(ang), np.sin(ang)
-        ok = np.isfinite(r) & (r < scan.range_max) & (r >= scan.range_min)
-        cy, sy = math.cos(pose.yaw), math.sin(pose.yaw)
-        ca, sa, rr = self._cos[ok], self._sin[ok], r[ok]
-        out = np.empty((rr.size, 2))
-        out[:, 0] = pose.x + rr * (cy * ca - sy * sa)
-        out[:, 1] = pose.y + rr * (sy * ca + cy * sa)
-        return out
+        out = np.empty((r.size, 2))
+        k = _project_kernel(
+            np.ascontiguousarray(r), self._cos, self._sin, float(pose.x), float(pose.y),
+            math.cos(pose.yaw), math.sin(pose.yaw), float(scan.range_min),
+            float(scan.range_max), out,
+        )
+        return out[:k]
 
 
 class Controller(Protocol):

@@ -49,6 +49,7 @@ from __future__ import annotations
 import math
 from typing import Literal
 
+import numba
 import numpy as np
 import numpy.typing as npt
 from pydantic import Field
@@ -83,12 +84,78 @@ def _obstacle_terms(p: Points, obstacles: Points, d0: float) -> tuple[Points, Po
     return away, d, 1.0 / d - 1.0 / d0
 
 
+@numba.njit(cache=True, nogil=True)  # type: ignore[misc, unused-ignore]
+def _nearest_kernel(
+    points: Points, px: float, py: float, d0: float, split_m: float, out: Points
+) -> int:
+    """nearest_per_obstacle, compiled: writes the points to out, returns their count."""
+    n = points.shape[0]
+    r2 = d0 * d0
+    s2 = split_m * split_m
+    idx = np.empty(n, dtype=np.int64)
+    m = 0
+    for i in range(n):
+        dx = points[i, 0] - px
+        dy = points[i, 1] - py
+        if dx * dx + dy * dy <= r2:
+            idx[m] = i
+            m += 1
+    if m == 0:
+        return 0
+    group = np.zeros(m, dtype=np.int64)
+    for j in range(1, m):
+        a, b = idx[j - 1], idx[j]
+        sx = points[b, 0] - points[a, 0]
+        sy = points[b, 1] - points[a, 1]
+        new = (b - a > 1) or (sx * sx + sy * sy > s2)
+        group[j] = group[j - 1] + (1 if new else 0)
+    last = group[m - 1]
+    if last > 0 and idx[0] == 0 and idx[m - 1] == n - 1:
+        sx = points[idx[m - 1], 0] - points[idx[0], 0]
+        sy = points[idx[m - 1], 1] - points[idx[0], 1]
+        if sx * sx + sy * sy <= s2:
+            for j in range(m):
+                if group[j] == last:
+                    group[j] = 0
+    best = np.full(last + 1, -1, dtype=np.int64)
+    best_d = np.empty(last + 1)
+    for j in range(m):
+        g = group[j]
+        i = idx[j]
+        dx = points[i, 0] - px
+        dy = points[i, 1] - py
+        d = dx * dx + dy * dy
+        if best[g] < 0 or d < best_d[g]:
+            best[g] = j
+            best_d[g] = d
+    k = 0
+    for g in range(last + 1):
+        if best[g] >= 0:
+            out[k, 0] = points[idx[best[g]], 0]
+            out[k, 1] = points[idx[best[g]], 1]
+            k += 1
+    return k
+
+
 def nearest_per_obstacle(p: Points, points: Points, d0: float, split_m: float) -> Points:
     """The nearest point of each obstacle within d0 of p (module doc, ``repulsion_points``).
 
     ``points`` are in beam order; a new obstacle starts where consecutive points are
     more than ``split_m`` apart or a point beyond d0 lies between them; the first and
-    last run are one obstacle when they meet across the scan's seam."""
+    last run are one obstacle when they meet across the scan's seam. Ties go to the
+    earlier point; obstacles come out in beam order (compiled, :func:`_nearest_kernel`)."""
+    if points.shape[0] == 0:
+        return points
+    pts = np.ascontiguousarray(points, dtype=np.float64)
+    out = np.empty((pts.shape[0], 2))
+    k = _nearest_kernel(pts, float(p[0]), float(p[1]), float(d0), float(split_m), out)
+    return out[:k]
+
+
+def nearest_per_obstacle_reference(
+    p: Points, points: Points, d0: float, split_m: float
+) -> Points:
+    """The numpy statement of :func:`nearest_per_obstacle`, kept for its tests."""
     if points.shape[0] == 0:
         return points
     dx = points[:, 0] - p[0]
@@ -110,6 +177,28 @@ def nearest_per_obstacle(p: Points, points: Points, d0: float, split_m: float) -
     g = group[order]
     first = np.concatenate([[True], g[1:] != g[:-1]])
     return np.asarray(q[order[first]], dtype=np.float64)
+
+
+@numba.njit(cache=True, nogil=True)  # type: ignore[misc, unused-ignore]
+def _brake_kernel(
+    obstacles: Points, px: float, py: float, c: float, s: float, sign: float, radius: float,
+    margin: float, decel: float,
+) -> float:
+    """Highest speed that stops short of the corridor (half width radius + margin)
+    ahead (or behind, sign -1): sqrt(2 a (d - radius - margin)), d the nearest
+    point's distance along the heading; inf when the corridor is empty."""
+    w = radius + margin
+    best = math.inf
+    for i in range(obstacles.shape[0]):
+        rx = obstacles[i, 0] - px
+        ry = obstacles[i, 1] - py
+        ahead = (rx * c + ry * s) * sign
+        side = abs(ry * c - rx * s)
+        if ahead > 0.0 and side < w and ahead < best:
+            best = ahead
+    if best == math.inf:
+        return math.inf
+    return math.sqrt(2.0 * decel * max(best - radius - margin, 0.0))
 
 
 def classic_repulsive_force(p: Points, obstacles: Points, omega: float, d0: float) -> Points:
@@ -265,17 +354,11 @@ class PotentialFieldController:
         pr = self.params
         if cmd.vx == 0.0 or obstacles.shape[0] == 0:
             return cmd
-        c, s = math.cos(pose.yaw), math.sin(pose.yaw)
-        rx = obstacles[:, 0] - pose.x
-        ry = obstacles[:, 1] - pose.y
-        ahead = (rx * c + ry * s) * (1.0 if cmd.vx > 0.0 else -1.0)
-        side = np.abs(ry * c - rx * s)
-        w = pr.robot_radius_m + pr.brake_margin_m
-        hit = (ahead > 0.0) & (side < w)
-        if not hit.any():
-            return cmd
-        free = float(ahead[hit].min()) - pr.robot_radius_m - pr.brake_margin_m
-        v_max = math.sqrt(2.0 * pr.brake_decel_mps2 * max(free, 0.0))
+        v_max = _brake_kernel(
+            obstacles, pose.x, pose.y, math.cos(pose.yaw), math.sin(pose.yaw),
+            1.0 if cmd.vx > 0.0 else -1.0, pr.robot_radius_m, pr.brake_margin_m,
+            pr.brake_decel_mps2,
+        )
         if abs(cmd.vx) <= v_max:
             return cmd
         k = v_max / abs(cmd.vx)

@@ -96,6 +96,7 @@ class IapfController(PotentialFieldController):
         pr = params or IapfParams()
         self.tracker = ObstacleTracker(pr.tracking)
         self._choose = SpeedChooser(pr.tracking)
+        self._route_buf = np.zeros((2 + pr.route_nodes, 2))
         super().__init__(pr)
 
     def reset(self) -> None:
@@ -119,17 +120,16 @@ class IapfController(PotentialFieldController):
             self.tracker.update(scan, pose, t, obstacles)
 
     def _route(self, pose: Pose2D) -> Points:
-        """The polyline the field leads along: robot, escape sub-goal if any, the path
-        from the current node on (at most ``route_nodes`` vertices)."""
+        """The polyline the field leads along: robot, escape sub-goal or look-ahead
+        point, then the path from the current node on (``route_nodes`` nodes at most)."""
         sg = self.subgoals
-        pts = [np.array([pose.x, pose.y])]
-        if sg.escape_point is not None:
-            pts.append(sg.escape_point)
-        else:
-            pts.append(self.last_field_target)
-        path = sg.path
-        pts.extend(path[sg.index : sg.index + self.params.route_nodes])
-        return np.asarray(np.vstack(pts), dtype=np.float64)
+        nodes = sg.path[sg.index : sg.index + self.params.route_nodes]
+        n = 2 + len(nodes)
+        buf = self._route_buf
+        buf[0, 0], buf[0, 1] = pose.x, pose.y
+        buf[1] = sg.escape_point if sg.escape_point is not None else self.last_field_target
+        buf[2:n] = nodes
+        return buf[:n]
 
     def _adjust(self, pose: Pose2D, cmd: Velocity, force: Points, obstacles: Points) -> Velocity:
         """Velocity-obstacle speed choice along the force direction (tracking module, 3)."""

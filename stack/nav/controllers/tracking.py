@@ -529,6 +529,11 @@ def _speed_kernel(
     """Returns (speed, heading offset, min clearance, safe, candidate) (module doc, 3)."""
     steps = max(1, min(int(math.ceil(horizon / step - 1e-9)), 1000))
     extra = max(0, min(int(math.ceil(stop_horizon / step - 1e-9)), 1000))
+    if route.shape[0] >= 1:
+        arc[0] = 0.0
+    for j in range(1, route.shape[0]):
+        arc[j] = arc[j - 1] + math.hypot(route[j, 0] - route[j - 1, 0],
+                                         route[j, 1] - route[j - 1, 1])
     nt = tracks.shape[0]
     limit = np.empty(nt)
     for k in range(nt):
@@ -626,6 +631,8 @@ class SpeedChooser:
         self._evade = np.asarray(params.evade_offsets_rad, dtype=np.float64)
         self._near = np.zeros((0, 2))
         self._prev = -1
+        self._none = np.zeros((0, 2))
+        self._arc = np.zeros(8)
 
     def reset(self) -> None:
         """Forget the previous manoeuvre."""
@@ -639,23 +646,22 @@ class SpeedChooser:
         """route: the polyline the field will lead along, from the robot; v0: the
         rover's present forward speed (module doc)."""
         pr = self.params
-        if route is None or route.shape[0] < 2 or pr.rollout != "route":
-            route = np.zeros((0, 2))
-            arc = np.zeros(0)
-        else:
-            route = np.ascontiguousarray(route, dtype=np.float64)
-            arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(route, axis=0).T))])
         if tracks.shape[0] == 0:
+            self._prev = -1
             return SpeedChoice(v, 0.0, math.inf)
+        if route is None or route.shape[0] < 2 or pr.rollout != "route":
+            route = self._none
+        if self._arc.shape[0] < route.shape[0]:
+            self._arc = np.zeros(route.shape[0])
         if self._near.shape[0] < obstacles.shape[0]:
             self._near = np.zeros((obstacles.shape[0], 2))
-        obs = obstacles if obstacles.shape[0] else np.zeros((0, 2))
+        obs = obstacles if obstacles.shape[0] else self._none
         speed, off, clear, safe, self._prev = _speed_kernel(
             pose.x, pose.y, pose.yaw, v, err, wz, max_speed, max_yaw_rate, _SCALES,
-            self._backoff, self._evade, np.ascontiguousarray(tracks),
-            np.ascontiguousarray(obs, dtype=np.float64), robot_radius,
+            self._backoff, self._evade, tracks, obs, robot_radius,
             robot_radius + pr.contact_margin_m, pr.horizon_s, pr.horizon_step_s, pr.margin_m,
-            pr.static_check == "all", pr.stop_horizon_s, self._near, route, arc, v0,
+            pr.static_check == "all", pr.stop_horizon_s, self._near, route,
+            self._arc[: route.shape[0]], v0,
             pr.accel_mps2, self._prev if pr.keep_manoeuvre else -1, pr.leave_lane,
         )
         return SpeedChoice(float(speed), float(off), float(clear), bool(safe))
