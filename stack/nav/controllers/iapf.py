@@ -32,7 +32,26 @@ Which point is P_stp (``subgoal_point``, a documented deviation):
 Default ``lookahead_m`` = 0.5 m (5 L): with it F_rep2 outweighs F_rep1's backward
 push from the two edges of a 1 m gap (whose lateral parts cancel), so the rover
 passes gaps the global plan leads through. Scan points enter per obstacle
-(``repulsion_points``, see the apf module).
+(``repulsion_points``, see the apf module; ``predict_s`` there shifts approaching
+points nearer, off by default: it measured 9/30 against 18/30 on dynamic).
+
+Moving obstacles (``moving_obstacles``, this project's "force to command" step; the
+paper leaves it open):
+
+- ``yield`` (default): the controller tracks discs across scans and chooses the
+  command's speed among candidates along the force direction (and, only when none of
+  those is predicted safe, a lane exit or an evasion) by rolling them out against the
+  discs' predicted motion (:mod:`stack.nav.controllers.tracking`, settings in
+  ``tracking``; the route rollouts follow the look-ahead point and at most
+  ``route_nodes`` path nodes). While it yields it reports ``state.waiting``: the
+  sub-goal manager's stall clock and the progress checker's window then stand still,
+  each for a bounded time (``subgoals.max_hold_s``, ``ProgressCheckerParams.max_wait_s``).
+  A unicycle only (``holonomic`` sends the field's command unchanged).
+- ``ignore``: the field's command as it is (moving discs are scan points like any).
+
+Measured on ``bench paper --dynamic`` (30 seeds): ``ignore`` 18/30 without collision
+(12 collisions, 3 LocalMinimum, 1 Timeout), ``yield`` 29/30 (147/150 over seeds
+0-149); static_0/1/3 and u_trap drive bit for bit as with ``ignore``.
 """
 
 from __future__ import annotations

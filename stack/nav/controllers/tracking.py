@@ -3,51 +3,65 @@
 The controllers see obstacles only through the scan, so moving discs are found and
 followed here, between calls:
 
-1. Detection (:func:`detect_discs`, compiled): the returns within ``track_range_m``
-   are split into clusters in beam order wherever consecutive returns are more than
-   ``split_m`` apart or a beam without a return lies between them (the scan's seam
-   is joined for a full circle). A cluster of at least ``min_points`` returns is a
-   disc candidate when an algebraic (Kasa) circle fit has a radius within
-   [``min_radius_m``, ``max_radius_m``], an RMS residual at most ``fit_rms_m`` and a
-   centre farther from the sensor than the nearest return (convex toward the robot);
-   its angular width (returns times the beam increment) is between
-   ``width_ratio_min`` and ``width_ratio_max`` times the width 2 asin(r / (d + r)) a
-   disc of the fit's radius r at the nearest range d subtends; a cell's straight
-   faces and corners fail these tests (measured on map1: 3 of 1800 static clusters
-   pass, 94% of the discs' do, at 0.01 m range noise). The candidate's centre is
-   taken on the ray through the middle of its arc, at the nearest return's range plus
-   the radius (less noisy on a short arc than the fit's centre).
-2. Association (:class:`ObstacleTracker`): each candidate goes to the nearest track
-   whose constant-velocity prediction lies within ``gate_m`` (greedy, nearest pairs
-   first), else starts a track. A track keeps its last ``window`` centres; its
-   velocity is their least-squares slope over time, its radius the mean of the fits.
-   An established track (``min_observations``) that no candidate matched (its disc
-   touches a wall or another disc, so the cluster fails the circle tests) is refit
-   from the returns within 0.1 m of its predicted circle, at least ``refit_points`` of
-   them, with its radius fixed. A track neither matched nor refit for more than
-   ``max_misses`` calls is dropped (it coasts on its velocity until then). A track is
-   *moving* once it has ``min_observations`` centres and a speed of at least
-   ``moving_speed_mps``.
-3. Speed choice (:func:`choose_speed`, compiled): the force-to-command step gives a
-   forward speed v along the heading the field asks for. Candidate speeds v * k for
-   ``k`` in 1, 0.75, 0.5, 0.25, 0 and then backing speeds -``backoff_fractions`` of the
-   maximum speed, then the maximum speed along the field's heading (to clear a lane
-   quickly), and last the evasions: full speed on the field's heading turned by
-   +-``evade_offsets_rad`` at the maximum yaw rate, are each rolled out over
-   ``horizon_s`` (steps of ``horizon_step_s``; the heading turns toward the
-   candidate's at its yaw rate) against every moving track's constant-velocity
-   prediction; backing and evading rollouts must also keep ``robot_radius +
-   contact_margin_m`` from every scan point (the field does not guard them). The
-   first candidate, in that order,
-   whose clearance to every disc (centre distance minus both radii) stays at least
-   ``margin_m`` (or, for a disc already nearer, does not shrink) is sent; when none
-   does, the one whose first violation comes latest (time to collision; ties: the
-   larger minimum clearance), so a rover in a disc's lane drives out of it rather
-   than stopping there. Evasions leave the force direction only when no speed along
-   it avoids a predicted collision.
-   A speed other than the field's own is a *yield*: the rover waits for (or backs away
-   from) a moving obstacle whose predicted path crosses its own. This is a choice of
-   speed along the IAPF force direction: the force laws are unchanged.
+1. Detection (:meth:`ObstacleTracker.detect`, compiled): the returns within
+   ``track_range_m`` are split into clusters in beam order wherever consecutive
+   returns are more than ``split_m`` apart or a beam without a return lies between
+   them (the scan's seam is joined for a full circle). A cluster of at least
+   ``min_points`` returns is a disc candidate when an algebraic (Kasa) circle fit has
+   a radius within [``min_radius_m``, ``max_radius_m``], an RMS residual at most
+   ``fit_rms_m`` and a centre farther from the sensor than the nearest return (convex
+   toward the robot), and its angular width (returns times the beam increment) is
+   between ``width_ratio_min`` and ``width_ratio_max`` times the width
+   2 asin(r / (d + r)) a disc of the fit's radius r at the nearest range d subtends.
+   A cell's straight faces and corners fail these tests (measured on map1: 3 of 1800
+   static clusters pass, 94% of the discs' do, at 0.01 m range noise; static_0/1/3
+   drive bit for bit as with tracking off). The candidate's centre is taken on the
+   ray through the middle of its arc, at the nearest return's range plus the radius
+   (less noisy on a short arc than the fit's centre).
+2. Association (:class:`ObstacleTracker`, compiled): each candidate goes to the
+   nearest track whose constant-velocity prediction lies within ``gate_m`` (greedy,
+   nearest pairs first), else starts a track (at most ``max_tracks``). A track keeps
+   its last ``window`` centres; its velocity is their least-squares slope over time,
+   its radius the running mean of the fits. An established track
+   (``min_observations`` centres) that no candidate matched (its disc touches a wall
+   or another disc, so the cluster fails the circle tests) is refit from the returns
+   within 0.1 m of its predicted circle, at least ``refit_points`` of them, radius
+   fixed. A track neither matched nor refit for more than ``max_misses`` calls is
+   dropped (it coasts on its velocity until then). A track is *moving* once it has
+   ``min_observations`` centres and a speed of at least ``moving_speed_mps``.
+3. Speed choice (:class:`SpeedChooser`, compiled; only with a moving track): the
+   force-to-command step asks for a forward speed v along the field's heading. The
+   candidates, in preference order:
+
+   a. v * k for k in 1, 0.75, 0.5, 0.25, 0 (the field's own command, slower, stopped);
+   b. backing at -``backoff_fractions`` of the maximum speed along the heading;
+   c. ``leave_lane``: full speed away from the nearest moving disc's line of motion,
+      forward, then backing (a rover inside a disc's lane leaves it sideways);
+   d. full speed along the field's heading (to clear a lane quickly);
+   e. evasions: full speed on the field's heading turned by +-``evade_offsets_rad``.
+
+   With ``keep_manoeuvre`` the candidate sent last (of b-e) is tried right after a,
+   so the rover does not flip between manoeuvres. Each is rolled out over
+   ``horizon_s`` in steps of ``horizon_step_s``, its speed ramping from the measured
+   one at ``accel_mps2`` (2 m/s^2, twice the rover's limit: the rover's own 1 m/s^2
+   measured 85/90 against 88/90 on dynamic). a and d follow the route the field
+   leads along (``rollout`` ``route``: robot, look-ahead point or escape sub-goal,
+   then the path's next nodes; ``heading``: straight on, turning at the commanded yaw
+   rate), the others turn toward their heading at the maximum yaw rate. The
+   discs move at their tracked velocity. Then the rover stands where the rollout ended
+   for ``stop_horizon_s``: a place it could not wait at is not safe to go to. A
+   candidate is safe when its clearance to every disc (centre distance minus both
+   radii) stays at least ``margin_m`` (for a disc already nearer: does not shrink)
+   and, for b, c and e (``static_check`` ``backing_and_evasions``; ``all`` also checks
+   a and d, which the field guards already; measured worse), no scan point comes
+   within ``robot_radius + contact_margin_m``. The first safe candidate is sent; when
+   none is safe, the one whose first violation comes latest (time to collision;
+   ties: the larger minimum clearance).
+
+   Anything but the field's own command is a *yield*: the rover slows, waits for, or
+   backs away from a moving obstacle whose predicted path crosses its own. Speeds
+   along the force (a, b, d) keep the IAPF force direction; c and e leave it only
+   when no speed along it is predicted safe. The force laws are unchanged.
 
 Every loop is bounded by the beam count, the number of tracks (``max_tracks``),
 candidates or horizon steps.
