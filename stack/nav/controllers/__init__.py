@@ -9,7 +9,6 @@ fresh controller. Every controller follows
 
 from __future__ import annotations
 
-import importlib
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -18,11 +17,11 @@ from typing import Any, Protocol
 import numba
 import numpy as np
 import numpy.typing as npt
-from pydantic import ValidationError
 
-from stack.errors import ConfigError, UnknownName
+from stack.errors import ConfigError
 from stack.nav.controllers.checkers import ControllerState
 from stack.nav.interfaces import Params, Pose2D, ScanData, Velocity
+from stack.nav.registry import Registry
 
 
 @numba.njit(cache=True, nogil=True)  # type: ignore[misc, unused-ignore]
@@ -87,55 +86,11 @@ class ControllerSpec:
     summary: str
 
 
-_REGISTRY: dict[str, ControllerSpec] = {}
-_MODULES = ("apf", "iapf", "dwa")
-_loaded = False
-
-
-def register(spec: ControllerSpec) -> ControllerSpec:
-    """Add a controller to the registry; a name is registered once."""
-    if spec.name in _REGISTRY and _REGISTRY[spec.name] is not spec:
-        raise ConfigError(f"controller {spec.name!r} registered twice")
-    _REGISTRY[spec.name] = spec
-    return spec
-
-
-def _load() -> None:
-    global _loaded
-    if not _loaded:
-        for mod in _MODULES:
-            importlib.import_module(f"stack.nav.controllers.{mod}")
-        _loaded = True
-
-
-def controllers() -> dict[str, ControllerSpec]:
-    """Every registered controller by name."""
-    _load()
-    return dict(_REGISTRY)
-
-
-def get_controller(name: str) -> ControllerSpec:
-    """The controller called name, or UnknownName listing the known ones."""
-    _load()
-    try:
-        return _REGISTRY[name]
-    except KeyError:
-        raise UnknownName("controller", name, list(_REGISTRY)) from None
-
-
-def make_params(name: str, overrides: Mapping[str, Any] | None = None) -> Params:
-    """Validated parameters of controller name; unknown keys and bad values are ConfigError."""
-    spec = get_controller(name)
-    try:
-        return spec.params.model_validate(dict(overrides or {}))
-    except ValidationError as err:
-        problems = "; ".join(
-            f"{'.'.join(str(p) for p in e['loc']) or '(root)'}: {e['msg']}" for e in err.errors()
-        )
-        raise ConfigError(
-            f"controller {name!r} parameters: {problems} "
-            f"(known: {', '.join(spec.params.model_fields)})"
-        ) from None
+_CONTROLLERS: Registry[ControllerSpec] = Registry("controller", __name__, ("apf", "iapf", "dwa"))
+register = _CONTROLLERS.register
+controllers = _CONTROLLERS.all
+get_controller = _CONTROLLERS.get
+make_params = _CONTROLLERS.make_params
 
 
 def make_controller(name: str, params: Params | Mapping[str, Any] | None = None) -> Controller:
