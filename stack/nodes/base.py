@@ -155,8 +155,8 @@ class Node(ABC, Generic[P]):
     def warm_up(self) -> None:
         """Pay one-off costs (JIT caches, first calls) before the node announces itself,
         so they overlap with the rest of the graph starting rather than delaying the
-        first message; :func:`main` calls it before :meth:`start`. Must not consume
-        seeded randomness or publish."""
+        first tick; :func:`main` calls it between :meth:`connect` and :meth:`announce`.
+        Must not consume seeded randomness or publish."""
 
     def due_ns(self, next_ns: int) -> int:
         """When the timer tick scheduled at ``next_ns`` should run; a node expecting a
@@ -223,11 +223,16 @@ class Node(ABC, Generic[P]):
 
     # --- lifecycle --------------------------------------------------------------------------
     def start(self) -> None:
-        """Declare the publishers and the liveliness token, subscribe to the clock, run
-        :meth:`setup`. Publishers are declared first: a Zenoh 1.x publisher declared just
-        as its subscribers appear can lose its first samples (see ``Bus.advertise``)."""
+        """:meth:`connect`, then :meth:`announce`."""
+        self.connect()
+        self.announce()
+
+    def connect(self) -> None:
+        """Declare the publishers, subscribe to the clock, run :meth:`setup`. Publishers
+        are declared first: a Zenoh 1.x publisher declared just as its subscribers appear
+        can lose its first samples (see ``Bus.advertise``). :func:`main` connects before
+        :meth:`warm_up`, so routes form and latched answers arrive while it runs."""
         self.bus.advertise(NODE_STATUS, *self.node_type.publishes)
-        self._token = self.bus.declare_node(self.name)
         if self.sim_clock is not None:
             follower = self.sim_clock
 
@@ -239,6 +244,10 @@ class Node(ABC, Generic[P]):
 
             self.bus.subscribe(CLOCK, on_clock, wake=self._wake if self.direct_inputs else None)
         self.setup()
+
+    def announce(self) -> None:
+        """Declare the liveliness token and publish the first status: the node is up."""
+        self._token = self.bus.declare_node(self.name)
         self._started = True
         self.set_state("running" if self.state == "starting" else self.state, self.message)
         self.publish_status()
@@ -493,8 +502,9 @@ def main(
         signal.signal(signal.SIGINT, on_signal)
         signal.signal(signal.SIGTERM, on_signal)
     try:
+        node.connect()
         node.warm_up()
-        node.start()
+        node.announce()
         if on_ready is not None:
             on_ready(node)
         # Everything alive now lives as long as the process: keep it out of the
