@@ -9,9 +9,14 @@
    of the first velocity command the controller computed after it (the command's own
    stamp is later than the scan's publication; arrival is the Zenoh callback's time).
 3. **jitter**: ``antfield launch`` of the demo graph at a real-time factor of 1 (the
-   controller at 20 Hz of wall time), pinned to 2 cores; the controller's tick times
-   are its commands' stamps (node time, free of bus latency), beside a bare 20 Hz sleep
-   loop in this process under the same load.
+   controller at 20 Hz of sim time), pinned to 2 cores. Jitter is the deviation of
+   each period between consecutive tick starts from ``1 / rate``, ``|t[k] - t[k-1] -
+   T|``, in the node's own time base: the sim-time view from the commands' stamps (the
+   node time each tick started at, free of bus latency, divided by the clock's rate),
+   and the wall-time view from the controller's own ``jitter_wall`` (tick-start wall
+   time x rate) in node/status; beside a bare 20 Hz sleep loop in this process under
+   the same load. A breakdown separates ticks that answered a scan from timer ticks
+   and shows the sensor simulator's own scan period jitter and scan stamp -> tick.
 4. **start / stop**: the same launch: its start to the first velocity command seen on
    the bus, and SIGINT to the launcher until the launcher and every node process are
    gone; beside the child of (1) (start to its first answer, SIGINT to exit).
@@ -321,17 +326,24 @@ def bench_scan_to_cmd(n_scans: int, controller: str, scan_hz: float) -> dict[str
                                     tolerance_m=spec.sim.goal_tolerance_m, goal_id=1))
         bus.publish(PATH, path_from_plan(plan, time.time_ns(), goal_id=1))
         t_route = time.monotonic()
-        while not cmds:  # warm-up until the controller drives
+        period = 1.0 / scan_hz
+        odom_period = 0.02
+        next_scan = time.monotonic()
+        warm_left: int | None = None
+        while warm_left is None or warm_left > 0:
+            # warm-up on the timed scans' own schedule until the controller drives, then
+            # one more second of it, so its grid has locked onto the scans' phase
             if time.monotonic() > deadline:
                 raise RuntimeError("bench bus: the controller never commanded")
             send_odom()
             send_scan()
-            time.sleep(0.05)
-        period = 1.0 / scan_hz
-        odom_period = 0.02
+            if warm_left is None and cmds:
+                warm_left = round(scan_hz)
+            elif warm_left is not None:
+                warm_left -= 1
+            next_scan += period
+            time.sleep(max(0.0, next_scan - time.monotonic()))
         scans: list[int] = []
-        t_route = time.monotonic()
-        next_scan = time.monotonic() + period
         next_odom = next_scan - period / 2
         for _ in range(n_scans):
             while True:
@@ -612,6 +624,9 @@ def _verdicts(r: dict[str, Any]) -> list[dict[str, Any]]:
         rows += [
             {"what": "controller period jitter p99", "value": g["jitter"]["p99_ms"],
              "unit": "ms", "goal": GOAL_JITTER_P99_MS,
+             "baseline": g["bare_loop_jitter"]["p99_ms"]},
+            {"what": "  same, wall-time view", "unit": "ms", "goal": None,
+             "value": g["controller_reported"].get("jitter_wall", {}).get("p99", math.nan),
              "baseline": g["bare_loop_jitter"]["p99_ms"]},
             {"what": "launch -> first cmd_vel", "value": g["first_cmd_s"], "unit": "s",
              "goal": GOAL_FIRST_CMD_S, "baseline": raw["child_start_s"]},
