@@ -93,6 +93,29 @@ def test_pub_sub_between_two_sessions(hub: tuple[str, ZenohBus]) -> None:
         assert b.peers() and a.peers()
 
 
+def test_direct_mode_runs_handlers_on_the_node_thread(hub: tuple[str, ZenohBus]) -> None:
+    """``subscribe(..., wake=event)`` on Zenoh: the Zenoh callback queues and sets the
+    event, and the handler runs in ``run_pending`` on the thread that waited (the
+    controller's scan path: one hand-off, no dispatcher thread)."""
+    ep, a = hub
+    with peer(ep) as b:
+        wake = threading.Event()
+        seen: list[tuple[float, str]] = []
+        b.subscribe(
+            tp.CMD_VEL, lambda s: seen.append((s.msg.vx, threading.current_thread().name)),
+            wake=wake,
+        )
+        assert a.wait_for_subscribers(tp.CMD_VEL, 5.0)
+        deadline = time.monotonic() + 5.0
+        while not seen and time.monotonic() < deadline:
+            a.publish(tp.CMD_VEL, convert.command_from(Velocity(1.0, 0, 0), T0))
+            if wake.wait(0.05):
+                wake.clear()
+                b.run_pending()
+        assert seen and {name for _, name in seen} == {threading.current_thread().name}
+        assert b._dispatcher._thread is None  # no dispatcher thread was ever needed
+
+
 def test_callback_mode_and_latency(hub: tuple[str, ZenohBus]) -> None:
     ep, a = hub
     with peer(ep) as b:
