@@ -118,7 +118,7 @@ class ControllerNodeParams(NodeParams):
         return v
 
 
-def _resolve(p: ControllerNodeParams) -> ControllerNodeParams:
+def resolve_params(p: ControllerNodeParams) -> ControllerNodeParams:
     """Fill what was not given explicitly from the scenario file."""
     if p.scenario is None:
         return p
@@ -149,6 +149,84 @@ def _resolve(p: ControllerNodeParams) -> ControllerNodeParams:
     return p.model_copy(update=update)
 
 
+PARAMS_PREFIX = "params "
+"""The controller node's ``node/status`` message while it has nothing else to say: this
+prefix and its resolved :class:`ControllerNodeParams` as JSON, so a recording names the
+exact parameters its commands were computed with (:mod:`stack.recording.redrive`)."""
+
+
+def params_message(params: ControllerNodeParams) -> str:
+    return PARAMS_PREFIX + params.model_dump_json()
+
+
+def params_of_message(message: str) -> ControllerNodeParams | None:
+    """The parameters in a controller node's status message, None when it has none."""
+    if not message.startswith(PARAMS_PREFIX):
+        return None
+    return ControllerNodeParams.model_validate_json(message[len(PARAMS_PREFIX):])
+
+
+def build_controller(
+    params: ControllerNodeParams, *, straight: bool = False
+) -> tuple[Controller, ProgressChecker]:
+    """The node's local planner and progress checker for one path, from resolved params
+    (:func:`resolve_params`): ``control_period_s`` is ``1 / rate_hz``, the speed and
+    acceleration limits come from ``rover``, ``mode`` is ``subgoals`` unless the path is
+    the planner-less straight line (``straight``); explicit ``params`` win. Pure: the
+    node and the offline re-drive build theirs with this one function."""
+    fields = get_controller(params.controller).params.model_fields
+    merged: dict[str, Any] = {"control_period_s": 1.0 / params.rate_hz}
+    if params.rover is not None:
+        merged.update(controller_limits(params.rover))
+    if "mode" in fields and not straight:
+        merged["mode"] = "subgoals"
+    merged = {k: v for k, v in merged.items() if k in fields}
+    merged.update(params.params)
+    return make_controller(params.controller, merged), ProgressChecker(params.progress)
+
+
+def route_of(path: af.GlobalPath, goal: af.Goal) -> npt.NDArray[np.float64]:
+    """The path's points with the goal appended when the path does not end there."""
+    pts = path_points(path)
+    goal_xy = np.array([goal.x, goal.y])
+    if len(pts) == 0 or not np.allclose(pts[-1], goal_xy, atol=1e-9):
+        pts = np.vstack([pts.reshape(-1, 2), goal_xy])
+    return pts
+
+
+class GoalReached(Exception):
+    """:func:`drive_step`: the robot is within the goal tolerance (command zero)."""
+
+
+def drive_step(
+    params: ControllerNodeParams,
+    controller: Controller,
+    progress: ProgressChecker,
+    route: npt.NDArray[np.float64],
+    goal: af.Goal | None,
+    odom: af.Odometry,
+    scan: Any,
+    now_ns: int,
+) -> Velocity:
+    """One driving tick, as one step of the one-process loop: the goal check, the command
+    on ``scan`` and ``odom``, then the progress check with the controller's ``stalled``
+    and ``waiting`` (as :func:`robot_sim.sim.simulate` passes them). Raises
+    :class:`GoalReached`, ``NoValidCommand`` or a ``RunFailure`` (NoProgress,
+    LocalMinimum); the node commands zero on each."""
+    pose = pose_of(odom)
+    goal_xy = (float(route[-1, 0]), float(route[-1, 1]))
+    tol = params.goal_tolerance_m or (goal.tolerance_m if goal else 0.25)
+    if GoalChecker(GoalCheckerParams(tolerance_m=tol)).reached(pose.x, pose.y, goal_xy):
+        raise GoalReached
+    data = scan_data_of(
+        scan, range_max=params.scan_range_max_m, range_min=params.scan_range_min_m
+    )
+    cmd = controller.compute_command(pose, velocity_of(odom), data)
+    st = controller.state
+    progress.check(pose.x, pose.y, now_ns / 1e9, st.stalled, getattr(st, "waiting", False))
+    return cmd
+
+
 class ControllerNode(Node[ControllerNodeParams]):
     """path + scan + odometry -> velocity command at a fixed rate; mission status."""
 
@@ -158,7 +236,8 @@ class ControllerNode(Node[ControllerNodeParams]):
     trigger_hold = 0.25
 
     def __init__(self, bus: BaseBus, params: ControllerNodeParams, **kw: Any) -> None:
-        super().__init__(bus, _resolve(params), **kw)
+        super().__init__(bus, resolve_params(params), **kw)
+        self.message = params_message(self.params)
         self.period_s = 1.0 / self.params.rate_hz
         self.make_local_planner(straight=False)  # fail at start on bad parameters
         self.controller: Controller | None = None
@@ -190,16 +269,7 @@ class ControllerNode(Node[ControllerNodeParams]):
 
     def make_local_planner(self, *, straight: bool) -> Controller:
         """A fresh local planner with the node's period and the rover's limits."""
-        p = self.params
-        fields = get_controller(p.controller).params.model_fields
-        merged: dict[str, Any] = {"control_period_s": self.period_s}
-        if p.rover is not None:
-            merged.update(controller_limits(p.rover))
-        if "mode" in fields and not straight:
-            merged["mode"] = "subgoals"
-        merged = {k: v for k, v in merged.items() if k in fields}
-        merged.update(p.params)
-        return make_controller(p.controller, merged)
+        return build_controller(self.params, straight=straight)[0]
 
     def warm_up(self) -> None:
         """Two commands of a throwaway local planner on a made-up path and scan: its
@@ -250,15 +320,13 @@ class ControllerNode(Node[ControllerNodeParams]):
         if pkey == self.path_key or self.mission == "reached":
             return
         self.path_key = pkey
-        pts = path_points(path)
-        goal_xy = np.array([goal.x, goal.y])
-        if len(pts) == 0 or not np.allclose(pts[-1], goal_xy, atol=1e-9):
-            pts = np.vstack([pts.reshape(-1, 2), goal_xy])
+        pts = route_of(path, goal)
         self.route = pts
-        self.controller = self.make_local_planner(straight=path.planner == NO_PLANNER)
+        self.controller, self.progress = build_controller(
+            self.params, straight=path.planner == NO_PLANNER
+        )
         self.controller.set_path(pts)
         self.controller.reset()
-        self.progress.reset()
         self.outcome, self.reason = None, ""
         self._set_mission("driving")
 
@@ -333,29 +401,17 @@ class ControllerNode(Node[ControllerNodeParams]):
 
     def _drive(self, odom: af.Odometry, scan: Any, now_ns: int) -> Velocity:
         assert self.controller is not None and self.route is not None
-        pose = pose_of(odom)
-        goal_xy = (float(self.route[-1, 0]), float(self.route[-1, 1]))
-        goal = self.goal.msg
-        tol = self.params.goal_tolerance_m or (goal.tolerance_m if goal else 0.25)
         if self._mission_start_ns is None:
             self._mission_start_ns = now_ns
-        if GoalChecker(GoalCheckerParams(tolerance_m=tol)).reached(pose.x, pose.y, goal_xy):
+        try:
+            return drive_step(self.params, self.controller, self.progress, self.route,
+                              self.goal.msg, odom, scan, now_ns)
+        except GoalReached:
             self._set_mission("reached", "within the goal tolerance")
-            return ZERO
-        data = scan_data_of(
-            scan, range_max=self.params.scan_range_max_m, range_min=self.params.scan_range_min_m
-        )
-        try:
-            cmd = self.controller.compute_command(pose, velocity_of(odom), data)
-        except NoValidCommand as err:
+        except (NoValidCommand, RunFailure) as err:
+            pose = pose_of(odom)
             self._fail_or_replan(err, pose.x, pose.y, now_ns)
-            return ZERO
-        try:
-            self.progress.check(pose.x, pose.y, now_ns / 1e9, self.controller.state.stalled)
-        except RunFailure as err:
-            self._fail_or_replan(err, pose.x, pose.y, now_ns)
-            return ZERO
-        return cmd
+        return ZERO
 
     def _publish_mission(self, now_ns: int) -> None:
         self._status_due = max(1, round(self.params.rate_hz / self.params.status_rate_hz))
