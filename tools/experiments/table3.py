@@ -169,10 +169,15 @@ def fusion_claims(results: dict[str, Any]) -> dict[str, Any]:
         claims[added] = {
             "iaco_iapf_zero_collisions": i["collisions"] == 0,
             "iaco_iapf_reaches": i["successes"] == i["runs"],
-            "iaco_iapf_shorter": both and i["mean_length_m"] < a["mean_length_m"],
-            "iaco_iapf_faster": both and i["mean_time_s"] < a["mean_time_s"],
+            # None: not comparable, because one of the two never reached the goal
+            "iaco_iapf_shorter": i["mean_length_m"] < a["mean_length_m"] if both else None,
+            "iaco_iapf_faster": i["mean_time_s"] < a["mean_time_s"] if both else None,
         }
     return claims
+
+
+def _claim(ok: bool | None) -> str:
+    return "n/a (A*-DWA never reached)" if ok is None else ("PASS" if ok else "FAIL")
 
 
 def _fmt(v: float | None, digits: int = 2) -> str:
@@ -204,7 +209,7 @@ def to_markdown(results: dict[str, Any]) -> str:
             )
     claims = fusion_claims(results)
     lines += ["", "Paper's claims, checked: " + "; ".join(
-        f"{k} obstacles: " + ", ".join(f"{c} {'PASS' if ok else 'FAIL'}" for c, ok in v.items())
+        f"{k} obstacles: " + ", ".join(f"{c} {_claim(ok)}" for c, ok in v.items())
         for k, v in claims.items()
     ), ""]
     return "\n".join(lines)
