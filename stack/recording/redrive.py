@@ -27,6 +27,7 @@ each is one place below):
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -36,20 +37,29 @@ import numpy as np
 import numpy.typing as npt
 
 from stack.errors import AntfieldError, ConfigError, NoValidCommand, PlanningError
+from stack.maps.sim_sections import NO_PLANNER
 from stack.messages import antfield as af
 from stack.messages import foxglove as fg
 from stack.messages.convert import (
     grid_map_of,
     path_points,
-    pose_of,
-    scan_data_of,
     velocity_of,
 )
 from stack.messages.topics import MessageError, decode
-from stack.nav.controllers import Controller, make_controller
+from stack.nav.controllers import Controller
+from stack.nav.controllers.checkers import ProgressChecker
+from stack.nav.controllers.outcomes import RunFailure
 from stack.nav.grid import GridMap
 from stack.nav.interfaces import Velocity
 from stack.nav.planners import run_planner
+from stack.nodes.controller import (
+    ControllerNodeParams,
+    GoalReached,
+    build_controller,
+    drive_step,
+    params_of_message,
+    route_of,
+)
 from stack.recording.reader import RecordedMessage, iter_messages
 
 STAGES = ("planner", "controller")
@@ -59,7 +69,12 @@ _TOPICS = ("map", "odom", "goal", "scan", "path", "path/blocked", "cmd_vel", "mi
 @dataclass(frozen=True)
 class RedriveConfig:
     controller: str = "iapf"
+    """Fallback controller when the recording does not name the node's parameters (and an
+    override when it is not the default and differs from the recorded one)."""
     controller_params: Mapping[str, Any] = field(default_factory=dict)
+    """Overrides of the local planner's parameters (on top of the recorded ones)."""
+    node_params: Mapping[str, Any] = field(default_factory=dict)
+    """Overrides of the controller node's parameters (:class:`ControllerNodeParams`)."""
     planner_params: Mapping[str, Any] = field(default_factory=dict)
     """Parameters of the planner named in the recorded paths."""
     range_max_m: float = math.inf
@@ -225,47 +240,107 @@ def _route(path: af.GlobalPath, goal: af.Goal | None) -> npt.NDArray[np.float64]
 # --- stages -------------------------------------------------------------------------------
 
 
-def redrive_controller(inputs: Iterable[_In], config: RedriveConfig) -> StageReport:
+def controller_node_params(
+    paths: Sequence[Path], namespace: str, config: RedriveConfig, notes: list[str]
+) -> ControllerNodeParams:
+    """The controller node's resolved parameters as its ``node/status`` recorded them, with
+    ``config.node_params`` and ``config.controller_params`` on top; without a recorded
+    status, the node's defaults with ``config``'s controller, parameters and LiDAR range."""
+    recorded: ControllerNodeParams | None = None
+    for rec in iter_messages(paths, topics=[f"antfield/{namespace}/node/status"]):
+        try:
+            status = decode("node/status", rec.data)
+            if isinstance(status, af.NodeStatus):
+                recorded = params_of_message(status.message)
+        except (MessageError, ValueError):
+            continue
+        if recorded is not None:
+            break
+    if recorded is None:
+        notes.append("the controller node's parameters are not in the recording; re-driving "
+                     f"{config.controller} with the given parameters and the node's defaults")
+        base: dict[str, Any] = {"controller": config.controller,
+                                "scan_range_min_m": config.range_min_m}
+        if math.isfinite(config.range_max_m):
+            base["scan_range_max_m"] = config.range_max_m
+    else:
+        base = recorded.model_dump(exclude_unset=False)
+        if config.controller != recorded.controller and config.controller != "iapf":
+            base["controller"] = config.controller
+            base["params"] = {}
+        notes.append(f"controller node parameters from the recording ({recorded.controller}, "
+                     f"{recorded.rate_hz:g} Hz)")
+    base.update(config.node_params)
+    base["params"] = {**base.get("params", {}), **config.controller_params}
+    base["scenario"] = None  # resolved already; the re-drive reads no scenario file
+    return ControllerNodeParams.model_validate(base)
+
+
+def redrive_controller(
+    inputs: Iterable[_In], config: RedriveConfig, params: ControllerNodeParams | None = None
+) -> StageReport:
     """Re-run the controller on the recorded inputs; see the module doc for the rules."""
     report = StageReport("controller")
-    ctrl: Controller = make_controller(config.controller, dict(config.controller_params))
+    p = params if params is not None else ControllerNodeParams(
+        controller=config.controller, params=dict(config.controller_params))
+    timeout_ns = round(p.input_timeout_s * 1e9)
+    ctrl: Controller | None = None
+    progress: ProgressChecker | None = None
+    route: npt.NDArray[np.float64] | None = None
     path: af.GlobalPath | None = None
     goal: af.Goal | None = None
-    scan: _In | None = None
-    odom: _In | None = None
-    finished = False
+    scans: deque[_In] = deque(maxlen=64)
+    odoms: deque[_In] = deque(maxlen=256)
+    goal_key: tuple[int, float, float] | None = None
+    path_key: tuple[int, int, int] | None = None
+    mission = "idle"
+    replans = 0
     index = 0
     for item in inputs:
         msg = item.msg
         if item.name == "goal":
-            if goal is None or msg.goal_id != goal.goal_id:
-                ctrl.reset()
-                finished = False
             goal = msg
-            if path is not None:
-                ctrl.set_path(_route(path, goal))
         elif item.name == "path":
             path = msg
-            ctrl.set_path(_route(msg, goal))
         elif item.name == "scan":
-            scan = item
+            scans.append(item)
         elif item.name == "odom":
-            odom = item
-        elif item.name == "mission/status":
-            if msg.outcome is not None:
-                finished = True
+            odoms.append(item)
         elif item.name == "cmd_vel":
             index += 1
-            if finished or path is None or scan is None or odom is None:
-                report.skipped += 1
+            scan, odom = _latest(scans, msg.stamp_ns), _latest(odoms, msg.stamp_ns)
+            # the node's _new_inputs, at the tick
+            if goal is not None and (goal.goal_id, goal.x, goal.y) != goal_key:
+                goal_key = (goal.goal_id, goal.x, goal.y)
+                replans, ctrl, path_key, mission = 0, None, None, "planning"
+            if (path is not None and goal is not None and path.goal_id == goal.goal_id
+                    and (path.goal_id, path.plan_id, path.stamp_ns) != path_key
+                    and mission != "reached"):
+                path_key = (path.goal_id, path.plan_id, path.stamp_ns)
+                route = route_of(path, goal)
+                ctrl, progress = build_controller(p, straight=path.planner == NO_PLANNER)
+                ctrl.set_path(route)
+                ctrl.reset()
+                mission = "driving"
+            if mission != "driving" or ctrl is None or progress is None or route is None:
+                report.skipped += 1  # stop commands, and any before the node drove
                 continue
-            assert isinstance(scan.msg, fg.LaserScan)
-            data = scan_data_of(scan.msg, range_max=config.range_max_m,
-                                range_min=config.range_min_m)
-            try:
-                computed = ctrl.compute_command(pose_of(odom.msg), velocity_of(odom.msg), data)
-            except NoValidCommand:
-                computed = Velocity()
+            now_ns = msg.stamp_ns
+            if (scan is None or odom is None or now_ns - _stamp(odom) > timeout_ns
+                    or now_ns - _stamp(scan) > timeout_ns):
+                computed = Velocity()  # the node's stale-input zero
+            else:
+                try:
+                    computed = drive_step(p, ctrl, progress, route, goal, odom.msg, scan.msg,
+                                          now_ns)
+                except GoalReached:
+                    mission, computed = "reached", Velocity()
+                except (NoValidCommand, RunFailure):
+                    computed = Velocity()
+                    if replans < p.max_replans:
+                        replans, ctrl, mission = replans + 1, None, "planning"
+                    else:
+                        mission = "failed"
             recorded = velocity_of(msg)
             diff = _diff((recorded.vx, recorded.vy, recorded.wz),
                          (computed.vx, computed.vy, computed.wz))
@@ -277,14 +352,33 @@ def redrive_controller(inputs: Iterable[_In], config: RedriveConfig) -> StageRep
             if report.first_divergence is None:
                 report.first_divergence = Divergence(
                     index, item.rec.log_time_ns, _vel(recorded), _vel(computed), diff,
-                    {"odom_log_time_ns": odom.rec.log_time_ns,
-                     "scan_log_time_ns": scan.rec.log_time_ns,
-                     "path_plan_id": path.plan_id,
+                    {"stamp_ns": now_ns,
+                     "odom_stamp_ns": None if odom is None else _stamp(odom),
+                     "scan_stamp_ns": None if scan is None else _stamp(scan),
+                     "odom_log_time_ns": None if odom is None else odom.rec.log_time_ns,
+                     "scan_log_time_ns": None if scan is None else scan.rec.log_time_ns,
+                     "path_plan_id": None if path is None else path.plan_id,
                      "goal_id": goal.goal_id if goal is not None else None},
                 )
     if report.compared == 0:
-        report.notes.append("no cmd_vel with path, scan and odom before it was recorded")
+        report.notes.append("no cmd_vel while the node was driving was recorded")
     return report
+
+
+def _latest(items: Sequence[_In], now_ns: int) -> _In | None:
+    """The newest of ``items`` (in receive order) stamped at or before ``now_ns``: what the
+    node held at the tick, as a recorder can receive a sample sooner than the node."""
+    for item in reversed(items):
+        if _stamp(item) <= now_ns:
+            return item
+    return None
+
+
+def _stamp(item: _In) -> int:
+    msg = item.msg
+    if isinstance(msg, fg.LaserScan):
+        return msg.timestamp.sec * 1_000_000_000 + msg.timestamp.nsec
+    return int(msg.stamp_ns)
 
 
 def redrive_planner(inputs: Iterable[_In], config: RedriveConfig) -> StageReport:
@@ -363,7 +457,11 @@ def redrive(
         notes: list[str] = []
         stream = _inputs(files, namespace, notes)
         try:
-            report = (redrive_planner if stage == "planner" else redrive_controller)(stream, cfg)
+            if stage == "planner":
+                report = redrive_planner(stream, cfg)
+            else:
+                params = controller_node_params(files, namespace, cfg, notes)
+                report = redrive_controller(stream, cfg, params)
         except AntfieldError:
             raise
         except (ValueError, TypeError) as err:

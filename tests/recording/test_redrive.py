@@ -101,7 +101,7 @@ def test_same_seed_and_params_redrive_identically(tmp_path: Path) -> None:
     report = redrive([path], config=RedriveConfig(range_max_m=10.0))
     assert report.identical, report.lines()
     ctrl = report.stages["controller"]
-    assert ctrl.compared == 25 and ctrl.matching == 25 and ctrl.skipped == 1
+    assert ctrl.compared == ctrl.matching == 26  # the stop command too: zero either way
     assert report.stages["planner"].compared == 1
 
 
@@ -136,7 +136,7 @@ def test_replay_through_json(tmp_path: Path, capsys: pytest.CaptureFixture[str])
     assert main(["replay", str(path), "--through", "planner,controller", "--json",
                  "--range-max", "10"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert out["identical"] and out["stages"]["controller"]["compared"] == 5
+    assert out["identical"] and out["stages"]["controller"]["compared"] == 6
     assert main(["replay", str(path), "--through", "controller", "--controller-params",
                  '{"max_speed_mps": 0.05}', "--range-max", "10"]) == 1
     assert "first divergence #1" in capsys.readouterr().out
@@ -148,3 +148,94 @@ def test_a_recording_without_navigation_topics_is_refused(tmp_path: Path) -> Non
         rec.write_message("antfield/a/log", "foxglove.Log", b"", "json", b"{}", T0, T0)
     with pytest.raises(ConfigError, match="namespaces"):
         redrive([path])
+
+
+# --- a controller node's own run, recorded as the recorder would ------------------------------
+
+
+def _node_run(path: Path, steps: int = 60, **params: object) -> int:
+    """A ControllerNode on an InMemoryBus closed through the rover and LiDAR simulators;
+    every sample on ``antfield/**`` is written in the order published. Returns the number
+    of commands."""
+    from robot_sim.lidar import Lidar
+    from robot_sim.rover import RoverLimits, RoverState, step_state
+    from robot_sim.world import World
+    from stack.messages.convert import path_from, velocity_of
+    from stack.messages.topics import CMD_VEL, GOAL, ODOM, PATH, SCAN
+    from stack.nodes.clock import ManualClock
+    from stack.nodes.controller import ControllerNode, ControllerNodeParams
+    from stack.transport.memory import InMemoryBus, MemoryNetwork
+
+    occ = np.zeros((8, 12), dtype=bool)
+    occ[3:8, 6] = True
+    world = World(GridMap(occ, cell_m=1.0, name="wall"))
+    pts = [(1.5, 1.5), (4.5, 3.5), (5.5, 6.5), (7.5, 6.5), (10.5, 1.5)]
+    rover = RoverLimits(max_speed_m_s=0.6, max_accel_m_s2=0.5)
+    net = MemoryNetwork()
+    rec = McapRecorder(path)
+    log_ns = [T0]
+
+    def write(sample: object) -> None:
+        key = sample.key  # type: ignore[attr-defined]
+        t = get_topic(key.split("/", 2)[2])
+        log_ns[0] += 1000
+        rec.write_message(key, t.schema_name, json_schema_bytes(t), "json",
+                          sample.payload, log_ns[0], log_ns[0])  # type: ignore[attr-defined]
+
+    net.subscribe("antfield/**", write)
+    clock = ManualClock(0)
+    node = ControllerNode(
+        InMemoryBus(network=net),
+        ControllerNodeParams.model_validate(
+            {"controller": "iapf", "rate_hz": 10.0, "rover": rover.model_dump(), **params}),
+        clock=clock,
+    )
+    node.start()
+    test = InMemoryBus(network=net)
+    cmds = test.subscribe(CMD_VEL, queue_size=10_000)
+    test.publish(GOAL, goal_from(pts[-1], 0, tolerance_m=0.25, goal_id=1))
+    test.publish(PATH, path_from(pts, 0, planner="astar", goal_id=1))
+    lidar = Lidar(seed=0)
+    state = RoverState(Pose2D(1.5, 1.5, 0.5), Velocity())
+    n = 0
+    for _ in range(steps):
+        now = clock.now_ns()
+        test.publish(ODOM, odometry_from(state.pose, state.velocity, now))
+        test.publish(SCAN, scan_from(lidar.scan(world, state.pose, now / 1e9), now,
+                                     sensor_pose=state.pose))
+        node.tick(now)
+        got = cmds.drain()
+        n += len(got)
+        state = step_state(state, velocity_of(got[-1].msg) if got else Velocity(), 0.1, rover)
+        clock.advance_s(0.1)
+    rec.finish()
+    return n
+
+
+def test_a_controller_node_run_redrives_identically_with_its_recorded_params(
+    tmp_path: Path,
+) -> None:
+    path = tmp_path / "node.mcap"
+    n = _node_run(path)
+    report = redrive([path], ["controller"])
+    ctrl = report.stages["controller"]
+    assert report.identical, report.lines()
+    assert ctrl.compared == n == 60 and ctrl.skipped == 0
+    assert any("from the recording" in note for note in ctrl.notes)
+    # the CLI's default --controller (iapf) does not override the recorded node
+    assert main(["replay", str(path), "--through", "controller"]) == 0
+
+
+def test_one_changed_node_parameter_names_the_first_divergence(tmp_path: Path) -> None:
+    path = tmp_path / "node.mcap"
+    _node_run(path)
+    report = redrive([path], ["controller"],
+                     RedriveConfig(controller_params={"max_speed_mps": 0.1}))
+    d = report.stages["controller"].first_divergence
+    assert not report.identical and d is not None
+    assert d.index >= 1 and d.recorded != d.computed and d.max_abs_diff > 0.0
+    assert d.computed["vx"] <= 0.1 < d.recorded["vx"]
+    assert d.inputs["goal_id"] == 1 and d.inputs["stamp_ns"] == (d.index - 1) * 100_000_000
+    report = redrive([path], ["controller"],
+                     RedriveConfig(node_params={"rover": {"max_speed_m_s": 0.3}}))
+    assert report.stages["controller"].first_divergence is not None
