@@ -15,13 +15,16 @@ each is one place below):
   latest ``goal``, both turned into cells with ``GridMap.cell_at`` of the latest ``map``
   (inflated by ``inflate_m``). The planner name and seed are the path's ``planner`` and
   ``seed`` fields; parameters come from :class:`RedriveConfig`.
-- controller: every ``path`` is handed to ``set_path`` (with the goal appended when the path
-  does not end there, as the one-process simulation does); a goal with a new ``goal_id``
-  calls ``reset``. Each ``cmd_vel`` was computed from the latest ``odom`` (pose and twist)
-  and the latest ``scan`` before it. ``NoValidCommand`` means a zero command. Commands after
-  a ``mission/status`` with an outcome (reached, failed, aborted), and before the next goal,
-  are the node's stop commands and are not compared; neither are commands sent before the
-  node had a path, a scan and an odometry.
+- controller: built and stepped by the node's own :func:`stack.nodes.controller.build_controller`
+  and :func:`~stack.nodes.controller.drive_step` from the parameters the node put in its
+  ``node/status`` message (``config`` only overrides; recordings without them fall back to
+  ``config`` and the node's defaults). A new path of the current goal builds a fresh
+  controller, as the node's tick does; goal reached, NoValidCommand and NoProgress mean a
+  zero command and end the drive (or wait for a replan). Each ``cmd_vel`` was computed
+  from the newest ``odom`` and ``scan`` stamped at or before its stamp: the messages do not
+  carry the node's input stamps, so a sample the node had not yet received at the tick can
+  be picked (a divergence whose ``inputs`` stamps lie just before ``stamp_ns``). Commands
+  while the node was not driving are not compared.
 """
 
 from __future__ import annotations
