@@ -59,6 +59,10 @@ class VelocityCommand(Stamped):
     vx: float = 0.0
     vy: float = 0.0
     wz: float = 0.0
+    odom_stamp_ns: int | None = None
+    """The odometry the command was computed from (for re-drive), if any."""
+    scan_stamp_ns: int | None = None
+    """The scan the command was computed from (for re-drive), if any."""
 
 
 class GlobalPath(Stamped):

@@ -62,10 +62,17 @@ def velocity_of(msg: af.Odometry | af.VelocityCommand) -> Velocity:
 
 
 def command_from(
-    velocity: Velocity, stamp_ns: int, *, frame_id: str = "base_link"
+    velocity: Velocity,
+    stamp_ns: int,
+    *,
+    frame_id: str = "base_link",
+    odom_stamp_ns: int | None = None,
+    scan_stamp_ns: int | None = None,
 ) -> af.VelocityCommand:
+    """The command message; the input stamps say which odometry and scan it came from."""
     return af.VelocityCommand(
-        stamp_ns=stamp_ns, frame_id=frame_id, vx=velocity.vx, vy=velocity.vy, wz=velocity.wz
+        stamp_ns=stamp_ns, frame_id=frame_id, vx=velocity.vx, vy=velocity.vy, wz=velocity.wz,
+        odom_stamp_ns=odom_stamp_ns, scan_stamp_ns=scan_stamp_ns,
     )
 
 

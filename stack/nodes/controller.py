@@ -391,7 +391,12 @@ class ControllerNode(Node[ControllerNodeParams]):
                 cmd = self._drive(odom.msg, scan.msg, now_ns)
         if cmd is not None:
             self.last_cmd = cmd
-            self.publish(CMD_VEL, command_from(cmd, now_ns))
+            used = cmd is not ZERO and odom is not None and scan is not None
+            self.publish(CMD_VEL, command_from(
+                cmd, now_ns,
+                odom_stamp_ns=odom.msg.stamp_ns if used and odom is not None else None,
+                scan_stamp_ns=scan.msg.stamp_ns if used and scan is not None else None,
+            ))
             if self._scan_wall is not None:
                 self.timings.add("scan_to_cmd", (time.perf_counter() - self._scan_wall) * 1e6)
                 self._scan_wall = None

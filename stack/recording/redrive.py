@@ -311,7 +311,8 @@ def redrive_controller(
             odoms.append(item)
         elif item.name == "cmd_vel":
             index += 1
-            scan, odom = _latest(scans, msg.stamp_ns), _latest(odoms, msg.stamp_ns)
+            scan = _used(scans, msg.scan_stamp_ns, msg.stamp_ns)
+            odom = _used(odoms, msg.odom_stamp_ns, msg.stamp_ns)
             # the node's _new_inputs, at the tick
             if goal is not None and (goal.goal_id, goal.x, goal.y) != goal_key:
                 goal_key = (goal.goal_id, goal.x, goal.y)
@@ -366,6 +367,16 @@ def redrive_controller(
     if report.compared == 0:
         report.notes.append("no cmd_vel while the node was driving was recorded")
     return report
+
+
+def _used(items: Sequence[_In], stamp_ns: int | None, now_ns: int) -> _In | None:
+    """The input a command names by its stamp (``odom_stamp_ns``/``scan_stamp_ns``), or,
+    for a recording made before commands carried them, the newest before the command."""
+    if stamp_ns is not None:
+        for item in reversed(items):
+            if _stamp(item) == stamp_ns:
+                return item
+    return _latest(items, now_ns)
 
 
 def _latest(items: Sequence[_In], now_ns: int) -> _In | None:
