@@ -13,7 +13,6 @@ import json
 import math
 import os
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -32,6 +31,7 @@ from stack.messages.topics import CMD_VEL, MISSION_STATUS, ODOM, SCAN
 from stack.transport.bus import Sample
 from stack.transport.config import TransportConfig
 from stack.transport.zenoh_bus import ZenohBus
+from tests.procs import free_port
 from tools.commands.sim import SimRun, run_scenario
 
 pytestmark = pytest.mark.integration
@@ -43,10 +43,6 @@ SPEED = 4.0
 NAMESPACE = "itest"
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 @dataclass
@@ -93,7 +89,7 @@ class Graph:
     """The four node processes around one observing session."""
 
     def __init__(self, reference: SimRun) -> None:
-        self.hub = f"tcp/127.0.0.1:{_free_port()}"
+        self.hub = f"tcp/127.0.0.1:{free_port()}"
         self.bus = ZenohBus(TransportConfig(listen=(self.hub,), connect=()), NAMESPACE)
         self.obs = Observer(time.monotonic())
         self.bus.subscribe(ODOM, self.obs.on_odom, queue_size=10_000)

@@ -15,7 +15,6 @@ import json
 import math
 import os
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -32,6 +31,7 @@ from stack.nodes.registry import get_node_type
 from stack.transport.bus import Sample
 from stack.transport.config import TransportConfig
 from stack.transport.zenoh_bus import ZenohBus
+from tests.procs import alive, free_port
 
 pytestmark = pytest.mark.integration
 
@@ -44,26 +44,15 @@ FAST_RETRY = "connect/retry:{period_init_ms: 20, period_max_ms: 100, period_incr
 GARBAGE = (b"", b"\x00\xff\xfe garbage \x80", b"{}", b'{"stamp_ns": "soon"}', b"[1, 2, 3]")
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
-def _alive(pid: int) -> bool:
-    try:
-        with open(f"/proc/{pid}/stat", encoding="ascii") as f:
-            state = f.read().rsplit(")", 1)[1].split()[0]
-    except (FileNotFoundError, IndexError):
-        return False
-    return state not in ("Z", "X")
 
 
 class Launch:
     """One ``antfield launch`` process and what a session on its hub sees."""
 
     def __init__(self, tmp_path: Path, *overrides: str) -> None:
-        self.port = _free_port()
+        self.port = free_port()
         self.hub = f"tcp/127.0.0.1:{self.port}"
         self.out = tmp_path / "out"
         self.log = tmp_path / "launch.log"
@@ -160,14 +149,14 @@ class Launch:
                 self.proc.communicate(timeout=5.0)
         pids = [self.proc.pid, *self.seen_pids()]
         for pid in pids:
-            if _alive(pid):
+            if alive(pid):
                 with contextlib.suppress(ProcessLookupError):
                     os.kill(pid, signal.SIGKILL)
         with contextlib.suppress(subprocess.TimeoutExpired):
             self.proc.wait(5.0)
         self.bus.close()
         self._log.close()
-        assert not [p for p in pids if _alive(p)], "processes left behind"
+        assert not [p for p in pids if alive(p)], "processes left behind"
 
 
 @pytest.fixture
@@ -256,7 +245,7 @@ def test_garbage_on_every_registry_topic_is_counted_and_survived(
     assert run.node_pids() == before, "a node was restarted"
     assert not [e for e in run.events if e.event in ("exit", "restart")], run.events
     for node, pid in before.items():
-        assert _alive(pid), f"{node} ({pid}) died"
+        assert alive(pid), f"{node} ({pid}) died"
         assert run.status[node].pid == pid
         assert run.status[node].state != "stopped"
     print("\n" + "; ".join(f"{n}: {sum(d.values())} dropped" for n, d in drops.items()))
@@ -273,6 +262,6 @@ def test_a_required_node_exiting_stops_the_graph_with_the_reason(
     assert summary["reason"] == f"required node rover exited with code {-signal.SIGKILL}", summary
     assert summary["outcome"] is None
     gone = time.monotonic() + 3.0
-    while time.monotonic() < gone and any(_alive(p) for p in pids.values()):
+    while time.monotonic() < gone and any(alive(p) for p in pids.values()):
         time.sleep(0.02)
-    assert not [n for n, p in pids.items() if _alive(p)], "node processes outlived the launcher"
+    assert not [n for n, p in pids.items() if alive(p)], "node processes outlived the launcher"

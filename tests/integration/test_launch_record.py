@@ -10,7 +10,6 @@ from __future__ import annotations
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -18,26 +17,13 @@ from pathlib import Path
 from mcap.reader import make_reader
 
 from stack.messages.topics import TOPICS
+from tests.procs import alive, free_port
 
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().split(") ")[1][0] != "Z"
-    except FileNotFoundError:
-        return False
 
 
 def test_launch_reaches_goal_and_records_every_topic(tmp_path: Path) -> None:
@@ -45,7 +31,7 @@ def test_launch_reaches_goal_and_records_every_topic(tmp_path: Path) -> None:
     out = tmp_path / "out"
     argv = [sys.executable, "-m", "tools.cli", "launch", "scenarios/launch/demo.yaml",
             "scenario:=scenarios/u_trap.yaml", "controller:=dwa", "speed:=8",
-            "--port", str(_free_port()), "--record", str(mcap_path), "--out", str(out),
+            "--port", str(free_port()), "--record", str(mcap_path), "--out", str(out),
             "--timeout", "100", "--json", "--quiet"]
     proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, process_group=0)
@@ -86,4 +72,4 @@ def test_launch_reaches_goal_and_records_every_topic(tmp_path: Path) -> None:
         assert counts[key] >= 0.95 * n, (key, counts[key], n)
     assert logs >= 4  # the launcher's own start events, as foxglove.Log
     assert len(pids) >= 4
-    assert not [p for p in pids if _alive(p)]
+    assert not [p for p in pids if alive(p)]

@@ -15,21 +15,11 @@ import pytest
 
 from stack.launch.spec import Respawn
 from stack.launch.supervisor import Event, ProcessSpec, Supervisor
+from tests.procs import alive
 
 PY = sys.executable
 
 
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    # a zombie is not alive
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().split(") ")[1][0] != "Z"
-    except FileNotFoundError:
-        return False
 
 
 def _wait_until(cond: object, timeout: float) -> bool:
@@ -88,7 +78,7 @@ def test_shutdown_escalates_to_sigkill_for_a_node_that_ignores_signals() -> None
     t.join(timeout=10)
     assert not t.is_alive()
     assert time.monotonic() - t0 < 2.0
-    assert not _alive(pid)
+    assert not alive(pid)
     assert any(e.kind == "killed" for e in sup.events)
 
 
@@ -107,10 +97,10 @@ def test_children_die_when_the_launcher_is_killed(tmp_path: Path) -> None:
     try:
         assert _wait_until(lambda: pidfile.exists() and pidfile.read_text().strip(), 15)
         child = int(pidfile.read_text())
-        assert _alive(child)
+        assert alive(child)
         proc.send_signal(signal.SIGKILL)
         proc.wait(timeout=5)
-        assert _wait_until(lambda: not _alive(child), 5)
+        assert _wait_until(lambda: not alive(child), 5)
     finally:
         if proc.poll() is None:
             proc.kill()

@@ -6,7 +6,6 @@ import json
 import os
 import queue
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -33,6 +32,7 @@ from stack.transport.bus import RawSample
 from stack.transport.config import TransportConfig
 from stack.transport.memory import InMemoryBus
 from stack.transport.zenoh_bus import ZenohBus
+from tests.procs import free_port
 
 ROOT = Path(__file__).resolve().parents[2]
 WALL = 1_700_000_000_000_000_000
@@ -147,11 +147,6 @@ def test_stamp_is_read_without_decoding() -> None:
 # --- the process on loopback Zenoh -------------------------------------------------------------
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port: int = s.getsockname()[1]
-        return port
 
 
 class RecorderProcess:
