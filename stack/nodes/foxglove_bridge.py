@@ -35,14 +35,12 @@ import contextlib
 import json
 import logging
 import os
-import signal
 import sys
 import threading
 import time
 from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
-from types import FrameType
 from typing import Any
 
 import foxglove
@@ -51,7 +49,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from stack.errors import AntfieldError, ConfigError, TransportError
 from stack.messages.topics import DEFAULT_NAMESPACE, KEY_ROOT, TOPICS, check_namespace
-from stack.nodes.recorder import channel_for
+from stack.nodes.recorder import channel_for, install_stop_signals
 from stack.transport.bus import Bus, RawSample, RawSubscription
 
 log = logging.getLogger("stack.nodes.foxglove_bridge")
@@ -436,13 +434,6 @@ def build_parser() -> argparse.ArgumentParser:
     add_transport_arguments(p)
     return p
 
-
-def install_stop_signals(stop: threading.Event) -> None:
-    def on_signal(signum: int, frame: FrameType | None) -> None:
-        stop.set()
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
 
 
 def view_main(args: argparse.Namespace, *, guide: bool = False) -> int:
