@@ -41,7 +41,12 @@ nodes:
     params: {planner: $(arg planner), scenario: $(arg scenario), seed: $(arg seed)}
   - name: controller
     type: controller
-    params: {controller: $(arg controller), scenario: $(arg scenario)}
+    params:
+      controller: $(arg controller)
+      scenario: $(arg scenario)
+      # An ArduPilot rover drives toward the direction of a velocity setpoint, so a
+      # backing command makes it turn round instead: no reversing, no backing off.
+      params: {reverse: false, tracking: {backoff_fractions: []}}
     respawn: {policy: on-failure, max_restarts: 3, delay_s: 0.2}
 record:
   path: runs/{name}-{time}.mcap
