@@ -11,12 +11,15 @@ import argparse
 import importlib
 import pkgutil
 import sys
+import time
 from collections.abc import Sequence
 
 from stack import __version__
 from stack.errors import AntfieldError
 
 EXIT_USAGE = 2
+STARTED = time.monotonic()
+"""When this process started the command (the launcher's time zero)."""
 
 
 def _discover(package: str) -> list[str]:

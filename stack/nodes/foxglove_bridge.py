@@ -49,6 +49,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from stack.errors import AntfieldError, ConfigError, TransportError
 from stack.messages.topics import DEFAULT_NAMESPACE, KEY_ROOT, TOPICS, check_namespace
+from stack.nodes.ready import FOXGLOVE_READY
 from stack.nodes.recorder import channel_for, install_stop_signals
 from stack.transport.bus import Bus, RawSample, RawSubscription
 
@@ -57,7 +58,7 @@ log = logging.getLogger("stack.nodes.foxglove_bridge")
 HOST = "127.0.0.1"
 """The only address the server binds: the live view never leaves the machine."""
 DEFAULT_PORT = 8765
-READY_PREFIX = "antfield-foxglove ready"
+READY_PREFIX = FOXGLOVE_READY
 LAYOUT_FILE = "scenarios/foxglove/antfield.json"
 SCHEMA_ENCODING = "jsonschema"
 

@@ -75,6 +75,7 @@ from stack.messages.topics import (
     schema_name_of_encoding,
     split_key,
 )
+from stack.nodes.ready import RECORDER_READY
 from stack.recording.replay import TopicSelector
 from stack.recording.writer import (
     MIN_WALL_CLOCK_NS,
@@ -93,7 +94,7 @@ VERSION_METADATA = "antfield.version"
 SELECTION_METADATA = "antfield.selection"
 PARAMS_METADATA = "antfield.params"
 DROPS_METADATA = "antfield.recorder"
-READY_PREFIX = "antfield-recorder ready"
+READY_PREFIX = RECORDER_READY
 DEFAULT_QUEUE = 200_000
 VALIDATE_FIRST = 20
 VALIDATE_EVERY = 100

@@ -29,9 +29,10 @@ from stack.launch.supervisor import Event, ProcessSpec, Supervisor
 from stack.messages import antfield as af
 from stack.messages import foxglove as fg
 from stack.messages.topics import split_key
-from stack.nodes.recorder import READY_PREFIX
+from stack.nodes.ready import RECORDER_READY
 from stack.transport.config import TransportConfig
 from stack.transport.zenoh_bus import ZenohBus
+from tools.cli import STARTED
 
 EVENT_KIND = {"started": "start", "exited": "exit", "restarting": "restart",
               "gave_up": "error", "stopping": "stop", "killed": "stop"}
@@ -89,7 +90,7 @@ def show_args(launch: ResolvedLaunch) -> None:
 class RunMonitor:
     """What the launcher keeps from the bus: mission status, counts, the driven track."""
 
-    def __init__(self, bus: ZenohBus, namespace: str) -> None:
+    def __init__(self, bus: ZenohBus, namespace: str, t0: float) -> None:
         self.counts: Counter[str] = Counter()
         self.status: af.MissionStatus | None = None
         self.final = threading.Event()
@@ -98,7 +99,7 @@ class RunMonitor:
         self.collisions = 0
         self.min_clearance: float | None = None
         self.first_cmd_s: float | None = None
-        self._t0 = time.monotonic()
+        self._t0 = t0
         self._raw = bus.subscribe_raw(f"antfield/{namespace}/**", self._on_raw, queue_size=65536)
         bus.subscribe("mission/status", self._on_status)
         bus.subscribe("odom", self._on_odom, queue_size=4096)
@@ -178,7 +179,7 @@ class RecorderProcess:
         for line in self.proc.stdout:
             line = line.rstrip("\n")
             self.lines.append(line)
-            if line.startswith(READY_PREFIX):
+            if line.startswith(RECORDER_READY):
                 self.path = next((w[5:] for w in line.split() if w.startswith("path=")), None)
                 self._ready.set()
 
@@ -187,6 +188,13 @@ class RecorderProcess:
             self.stop(1.0)
             tail = "; ".join(self.lines[-3:]) or "no output"
             raise ConfigError(f"the recorder did not report ready within {timeout:g} s ({tail})")
+
+    def discard(self) -> None:
+        """Stop a recorder whose graph will not run, and remove its (empty) file."""
+        self._ready.wait(5.0)
+        self.stop(1.0)
+        if self.path:
+            Path(self.path).unlink(missing_ok=True)
 
     def stop(self, timeout: float = 3.0) -> int | None:
         """SIGINT (the recorder finishes its file), then SIGKILL after ``timeout``."""
@@ -206,8 +214,8 @@ def run(args: argparse.Namespace) -> int:
     if args.show_args:
         show_args(launch)
         return 0
-    planned = plan_graph(launch, speed=args.speed)
     if args.check:
+        planned = plan_graph(launch, speed=args.speed)
         print(f"{args.file}: ok, {len(planned)} nodes: " + ", ".join(
             f"{n.spec.name} ({n.spec.type or n.spec.module})" for n in planned))
         return 0
@@ -217,21 +225,27 @@ def run(args: argparse.Namespace) -> int:
         print(f"hub {hub} (7447 is taken: give introspection tools --connect {hub})")
     transport = ["--connect", hub]
     ns = launch.spec.namespace
-    t_launch = time.monotonic()
+    t_launch = STARTED
     bus = ZenohBus(TransportConfig(listen=(hub,), connect=()), namespace=ns)
     record = launch.spec.record
     if args.record:
         record = (record or RecordSpec()).model_copy(update={"enabled": True})
     recorder: RecorderProcess | None = None
     if record is not None and record.enabled and not args.no_record:
+        # the recorder starts while the graph is checked: it takes longer than the check
         recorder = RecorderProcess(launch, record, transport, args.record)
-        try:
+    try:
+        planned = plan_graph(launch, speed=args.speed)
+        if recorder is not None:
             recorder.wait_ready(15.0)
-        except ConfigError:
-            bus.close()
-            raise
+    except ConfigError:
+        if recorder is not None:
+            recorder.discard()
+        bus.close()
+        raise
+    if recorder is not None:
         print(f"recording to {recorder.path}")
-    monitor = RunMonitor(bus, ns)
+    monitor = RunMonitor(bus, ns, t_launch)
     tty = sys.stdout.isatty()
 
     def on_event(ev: Event) -> None:
