@@ -27,6 +27,7 @@ from stack.vehicle.mavlink_link import (
     signing_key_from_text,
 )
 from stack.vehicle.session import ArmingFailed, SessionConfig, SessionState, VehicleSession
+from tests.procs import free_port
 
 ROOT = Path(__file__).resolve().parents[2]
 pytestmark = pytest.mark.timeout(60)
@@ -294,3 +295,43 @@ def test_stray_senders_do_not_kill_the_setpoint_streamer(make_pair: MakePair) ->
     wait_until(lambda: link.stats().setpoints_sent > sent + 20, 2.0)
     assert session._streamer is not None and session._streamer.is_alive()
     session.shutdown()
+
+
+def test_session_over_tcp_arms_and_reports_heartbeats() -> None:
+    """The same start-up over a TCP link (``tcp:`` client to a ``tcpin:`` vehicle)."""
+    port = free_port()
+    rover = subprocess.Popen(
+        [sys.executable, "-m", "robot_sim.nodes.mavlink_rover", "--no-bus",
+         "--url", f"tcpin:127.0.0.1:{port}", "--estimate-delay-s", "0.5"],
+        cwd=ROOT, stdin=subprocess.DEVNULL, stderr=subprocess.PIPE,
+    )
+    try:
+        link = _connect_tcp(port, rover)
+        with link:
+            session = VehicleSession(link, SessionConfig(heartbeat_timeout_s=10, arm_timeout_s=5))
+            session.start()
+            assert session.state == SessionState.ACTIVE
+            wait_until(lambda: link.snapshot().armed, 2.5)
+            session.shutdown()
+    finally:
+        if rover.poll() is None:
+            rover.terminate()
+            try:
+                rover.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                rover.kill()
+                rover.wait(timeout=5)
+
+
+def _connect_tcp(port: int, rover: subprocess.Popen[bytes]) -> MavlinkLink:
+    """A ``tcp:`` link once the vehicle listens (it needs a moment to start)."""
+    deadline = time.monotonic() + 15
+    while True:
+        assert rover.poll() is None, "the rover process exited"
+        with socket.socket() as probe:
+            if probe.connect_ex(("127.0.0.1", port)) == 0:
+                break
+        if time.monotonic() > deadline:
+            raise AssertionError("the rover never listened on TCP")
+        time.sleep(0.05)
+    return MavlinkLink(LinkConfig(url=f"tcp:127.0.0.1:{port}")).start()
