@@ -13,6 +13,9 @@ args:
   mission: {default: false, description: "true: upload the path and run AUTO (no local planner)"}
   planner: {default: iaco, description: global planner by name}
   controller: {default: iapf, description: local planner by name}
+  controller_params:
+    default: scenarios/params/iapf_mavlink.yaml
+    description: "controller node parameters file (scenarios/params/none.yaml with controller:=dwa or apf)"
   seed: {default: 0, description: seed of the planner and the world}
 namespace: demo
 use_sim_time: true
@@ -41,12 +44,8 @@ nodes:
     params: {planner: $(arg planner), scenario: $(arg scenario), seed: $(arg seed)}
   - name: controller
     type: controller
-    params:
-      controller: $(arg controller)
-      scenario: $(arg scenario)
-      # An ArduPilot rover drives toward the direction of a velocity setpoint, so a
-      # backing command makes it turn round instead: no reversing, no backing off.
-      params: {reverse: false, tracking: {backoff_fractions: []}}
+    params: {controller: $(arg controller), scenario: $(arg scenario)}
+    params_file: $(arg controller_params)
     respawn: {policy: on-failure, max_restarts: 3, delay_s: 0.2}
 record:
   path: runs/{name}-{time}.mcap

@@ -101,9 +101,30 @@ def plan_graph(launch: ResolvedLaunch, *, speed: float | None = None) -> list[Pl
                     f"{source}: nodes[{i}] ({spec.name}).params.{field}: {msg} "
                     f"(node type {node_type.name} takes: {', '.join(model.model_fields)})"
                 ) from None
+            _check_algorithm_params(node_type.name, params, source, i, spec.name)
         planned.append(PlannedNode(spec, node_type, params, source, i))
     _check_topics(planned)
     return planned
+
+
+def _check_algorithm_params(
+    node_type: str, params: dict[str, Any], source: Path, i: int, name: str
+) -> None:
+    """A planner or controller node's ``params`` against its algorithm's own model, so a
+    parameter the chosen algorithm does not take fails here, not in a respawn loop."""
+    if node_type == "planner":
+        from stack.nav.planners import make_params
+    elif node_type == "controller":
+        from stack.nav.controllers import make_params
+    else:
+        return
+    algorithm = params.get(node_type)
+    if not isinstance(algorithm, str):
+        return
+    try:
+        make_params(algorithm, params.get("params") or {})
+    except ConfigError as err:
+        raise ConfigError(f"{source}: nodes[{i}] ({name}).params.params: {err}") from None
 
 
 def _check_topics(planned: list[PlannedNode]) -> None:

@@ -112,3 +112,16 @@ def test_a_remap_moves_the_topic_and_both_ends_must_agree(tmp_path: Path) -> Non
     assert "lidar" in planned[3].topics("subscribes")
     argv = process_specs(load_launch(p), planned, [])[3].argv
     assert "scan:=lidar" in argv
+
+
+def test_algorithm_parameters_are_checked_against_the_chosen_algorithm(tmp_path: Path) -> None:
+    ok = _demo(controller=", params: {controller: iapf, params: {reverse: false}}")
+    assert _plan(_launch(tmp_path, *ok))[3].params["params"] == {"reverse": False}
+    dwa = ", params: {controller: dwa, params: {reverse: false}}"
+    p = _launch(tmp_path, *_demo(controller=dwa))
+    with pytest.raises(ConfigError, match=r"nodes\[3\] \(controller\)\.params\.params: "
+                       r"controller 'dwa' parameters: reverse"):
+        _plan(p)
+    p = _launch(tmp_path, *_demo(planner=", params: {planner: astar, params: {ants: 5}}"))
+    with pytest.raises(ConfigError, match=r"planner 'astar' parameters: ants"):
+        _plan(p)

@@ -1,0 +1,2 @@
+# No extra controller node parameters (the local planner's defaults).
+{}
