@@ -1,9 +1,9 @@
 """``antfield demo``: the main demonstration (``make demo``).
 
-Runs the process graph of ``scenarios/launch/demo_mavlink.yaml`` (sensor simulator,
-simulated ArduPilot-like rover on MAVLink, vehicle bridge, IACO planner, IAPF
-controller as separate processes on Zenoh) on map1 with moving obstacles at a
-real-time factor of 4, then prints the summary and writes a picture.
+Runs the process graph of ``scenarios/launch/demo.yaml`` (sensor simulator, rover,
+IACO planner, IAPF controller and recorder as separate processes on Zenoh) on map1
+with moving obstacles at a real-time factor of 4, then prints the summary and writes
+a picture. ``--launch scenarios/launch/demo_mavlink.yaml`` drives through MAVLink.
 ``--plan-only`` plans map1 and map2 with IACO, ACO and A* instead, in one process.
 """
 
@@ -21,15 +21,14 @@ def register(sub: Any) -> None:
     p: argparse.ArgumentParser = sub.add_parser(
         "demo",
         help="run the main demo (what `make demo` runs)",
-        description="Launch the demo process graph (scenarios/launch/demo_mavlink.yaml: the "
-        "rover driven through MAVLink) until it reaches the goal; print the summary and write "
-        "out/demo/run.png. With --plan-only, plan "
+        description="Launch the demo process graph (scenarios/launch/demo.yaml) until the rover "
+        "reaches the goal; print the summary and write out/demo/run.png. With --plan-only, plan "
         "map1 and map2 with IACO, ACO and A* and write out/demo/plans.png.",
     )
     p.add_argument("--plan-only", action="store_true", help="only the planning comparison")
-    p.add_argument("--launch", default="scenarios/launch/demo_mavlink.yaml",
-                   help="launch file to run (default: the graph driving through MAVLink; "
-                   "scenarios/launch/demo.yaml drives the direct-mode rover)")
+    p.add_argument("--launch", default="scenarios/launch/demo.yaml",
+                   help="launch file to run (scenarios/launch/demo_mavlink.yaml drives the "
+                   "rover through MAVLink)")
     p.add_argument("--out", type=Path, default=Path("out/demo"), help="output folder")
     p.add_argument("--seed", type=int, default=0, help="seed of the planners and world (default 0)")
     p.set_defaults(func=run)
