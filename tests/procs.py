@@ -1,8 +1,11 @@
-"""Helpers the multi-process tests share: free loopback ports and process liveness."""
+"""Helpers the multi-process tests share: free loopback ports, process liveness, and
+waiting on a condition with a timeout."""
 
 from __future__ import annotations
 
 import socket
+import time
+from collections.abc import Callable
 
 
 def free_port(kind: int = socket.SOCK_STREAM) -> int:
@@ -20,3 +23,13 @@ def alive(pid: int) -> bool:
     except (FileNotFoundError, IndexError):
         return False
     return state not in ("Z", "X")
+
+
+def wait_until(cond: Callable[[], bool], timeout_s: float, step_s: float = 0.02) -> float:
+    """Seconds until ``cond()`` held; fails the test after ``timeout_s``."""
+    t0 = time.monotonic()
+    while not cond():
+        if time.monotonic() - t0 > timeout_s:
+            raise AssertionError(f"condition not met within {timeout_s} s")
+        time.sleep(step_s)
+    return time.monotonic() - t0

@@ -44,6 +44,7 @@ from stack.transport.memory import InMemoryBus
 from stack.transport.zenoh_bus import ZenohBus
 from stack.vehicle.mavlink_link import LinkConfig, MavlinkLink
 from stack.vehicle.session import ArmingFailed, SessionConfig, SessionState, VehicleSession
+from tests.procs import wait_until
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(60)]
 
@@ -60,14 +61,6 @@ def free_port(kind: int = socket.SOCK_DGRAM) -> int:
         return int(s.getsockname()[1])
 
 
-def wait_until(cond: Callable[[], bool], timeout_s: float, step_s: float = 0.02) -> float:
-    """Seconds until cond() held; fails the test after timeout_s."""
-    t0 = time.monotonic()
-    while not cond():
-        if time.monotonic() - t0 > timeout_s:
-            raise AssertionError(f"condition not met within {timeout_s} s")
-        time.sleep(step_s)
-    return time.monotonic() - t0
 
 
 class Proc:

@@ -36,18 +36,12 @@ from stack.nodes.vehicle_bridge import (
 )
 from stack.transport.memory import InMemoryBus
 from stack.vehicle import convert
+from tests.procs import wait_until
 
 ROOT = Path(__file__).resolve().parents[2]
 pytestmark = pytest.mark.timeout(90)
 
 
-def wait_until(cond: Callable[[], bool], timeout_s: float, step_s: float = 0.02) -> float:
-    t0 = time.monotonic()
-    while not cond():
-        if time.monotonic() - t0 > timeout_s:
-            raise AssertionError(f"condition not met within {timeout_s} s")
-        time.sleep(step_s)
-    return time.monotonic() - t0
 
 
 class Rover:

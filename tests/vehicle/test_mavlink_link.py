@@ -27,20 +27,12 @@ from stack.vehicle.mavlink_link import (
     signing_key_from_text,
 )
 from stack.vehicle.session import ArmingFailed, SessionConfig, SessionState, VehicleSession
-from tests.procs import free_port
+from tests.procs import free_port, wait_until
 
 ROOT = Path(__file__).resolve().parents[2]
 pytestmark = pytest.mark.timeout(60)
 
 
-def wait_until(cond: Callable[[], bool], timeout_s: float, step_s: float = 0.02) -> float:
-    """Seconds until cond() held; fails the test after timeout_s."""
-    t0 = time.monotonic()
-    while not cond():
-        if time.monotonic() - t0 > timeout_s:
-            raise AssertionError(f"condition not met within {timeout_s} s")
-        time.sleep(step_s)
-    return time.monotonic() - t0
 
 
 def local_ned(link: MavlinkLink) -> Any:
