@@ -27,7 +27,9 @@ nodes:
     params: {planner: $(arg planner), scenario: $(arg scenario), seed: $(arg seed)}
   - name: controller
     type: controller
-    params: {controller: $(arg controller), scenario: $(arg scenario)}
+    # a stall (LocalMinimum, NoProgress) asks the planner for a new path from where the
+    # rover is, up to three times, before the mission fails
+    params: {controller: $(arg controller), scenario: $(arg scenario), max_replans: 3}
     respawn: {policy: on-failure, max_restarts: 3, delay_s: 0.2}
 record:
   path: runs/{name}-{time}.mcap
