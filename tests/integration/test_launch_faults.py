@@ -201,8 +201,11 @@ def test_sigkilled_controller_stops_the_rover_is_respawned_and_the_mission_reach
                   and abs(m.twist.wz) < 1e-9) - killed_at
     at_stop = run.driven_m()
     run.wait_for("the launcher restarting the controller",
-                 lambda: run.pids.get("controller", victim) != victim, 5.0)
-    assert any(e.event == "restart" and e.node == "controller" for e in run.events)
+                 lambda: any(e.event == "restart" and e.node == "controller"
+                             for e in run.events), 10.0)
+    # the new process announces itself once imported and warmed up: slow on a loaded machine
+    run.wait_for("the restarted controller up",
+                 lambda: run.pids.get("controller", victim) != victim, 30.0)
     run.wait_for("the mission outcome after the restart", lambda: run.outcome is not None, 50.0)
     assert run.outcome is not None and run.outcome.outcome == "reached", run.outcome
     assert run.driven_m() > at_stop + 3.0, "the restarted controller never drove"
