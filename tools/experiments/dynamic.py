@@ -14,12 +14,12 @@ issue's bar: IACO-IAPF without collision in at least 29 of 30 runs.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 from stack.maps.scenario import load_scenario
+from tools.experiments.output import public, write_experiment
 from tools.experiments.table3 import run_methods
 
 SCENARIO = "scenarios/dynamic.yaml"
@@ -98,17 +98,7 @@ def to_markdown(results: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def public(results: dict[str, Any]) -> dict[str, Any]:
-    return {k: v for k, v in results.items() if not k.startswith("_")}
-
-
 def write_outputs(results: dict[str, Any], out_dir: Path) -> list[Path]:
     """dynamic.md, dynamic.json, dynamic.png (one example run per method)."""
-    from tools.sim_plot import save_runs_png
-
-    out_dir.mkdir(parents=True, exist_ok=True)
-    md, js, png = out_dir / "dynamic.md", out_dir / "dynamic.json", out_dir / "dynamic.png"
-    md.write_text(to_markdown(results))
-    js.write_text(json.dumps(public(results), indent=1))
-    save_runs_png(png, list(results["_examples"].values()))
-    return [md, js, png]
+    return write_experiment(out_dir, "dynamic", to_markdown(results), public(results),
+                            list(results["_examples"].values()))

@@ -10,13 +10,13 @@ The paper: DWA and APF fail (local minimum), IAPF reaches in 26.69 m and 58.69 s
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from stack.maps.scenario import load_scenario
 from tools.commands.sim import SimRun, run_scenario
+from tools.experiments.output import public, write_experiment
 
 SCENARIO = "scenarios/u_trap.yaml"
 CONTROLLERS = ("dwa", "apf", "iapf")
@@ -99,17 +99,7 @@ def to_markdown(results: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def public(results: dict[str, Any]) -> dict[str, Any]:
-    return {k: v for k, v in results.items() if not k.startswith("_")}
-
-
 def write_outputs(results: dict[str, Any], out_dir: Path) -> list[Path]:
     """table2.md, table2.json, table2.png."""
-    from tools.sim_plot import save_runs_png
-
-    out_dir.mkdir(parents=True, exist_ok=True)
-    md, js, png = out_dir / "table2.md", out_dir / "table2.json", out_dir / "table2.png"
-    md.write_text(to_markdown(results))
-    js.write_text(json.dumps(public(results), indent=1))
-    save_runs_png(png, list(results["_runs"].values()))
-    return [md, js, png]
+    return write_experiment(out_dir, "table2", to_markdown(results), public(results),
+                            list(results["_runs"].values()))

@@ -12,7 +12,6 @@ Lengths and times are means over the successful runs, ``best`` the shortest one
 
 from __future__ import annotations
 
-import json
 import statistics
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -21,6 +20,7 @@ from typing import Any
 from stack.maps.scenario import Scenario, load_scenario
 from stack.nav.planners import get_planner
 from tools.commands.sim import SimRun, run_scenario
+from tools.experiments.output import public, write_experiment
 
 SCENARIOS = {
     0: "scenarios/static_0.yaml",
@@ -215,19 +215,9 @@ def to_markdown(results: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def public(results: dict[str, Any]) -> dict[str, Any]:
-    return {**{k: v for k, v in results.items() if not k.startswith("_")},
-            "claims": fusion_claims(results)}
-
-
 def write_outputs(results: dict[str, Any], out_dir: Path) -> list[Path]:
     """table3.md, table3.json, table3.png (one example run per cell)."""
-    from tools.sim_plot import save_runs_png
-
-    out_dir.mkdir(parents=True, exist_ok=True)
-    md, js, png = out_dir / "table3.md", out_dir / "table3.json", out_dir / "table3.png"
-    md.write_text(to_markdown(results))
-    js.write_text(json.dumps(public(results), indent=1))
     runs = [r for ex in results["_examples"].values() for r in ex.values()]
-    save_runs_png(png, runs, columns=max(1, len(runs) // max(len(results["_examples"]), 1)))
-    return [md, js, png]
+    data = {**public(results), "claims": fusion_claims(results)}
+    return write_experiment(out_dir, "table3", to_markdown(results), data, runs,
+                            columns=max(1, len(runs) // max(len(results["_examples"]), 1)))
