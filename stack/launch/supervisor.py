@@ -7,11 +7,14 @@ it is killed even when the launcher itself is SIGKILLed: no orphans.
 
 Output lines of every node are prefixed with its name (coloured on a terminal) and
 handed to ``on_line`` as well, so the recorder can keep them as logs.
+
+With a :class:`~stack.launch.prefork.Prefork` template, ``python -m MODULE`` nodes are
+forked from it instead of exec'd (same process group, pipes and death signal; the
+template reaps them and reports their exit codes); anything else is exec'd.
 """
 
 from __future__ import annotations
 
-import ctypes
 import itertools
 import os
 import signal
@@ -23,20 +26,12 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import IO, Literal
 
+from stack.launch.prefork import ForkedProcess, Prefork, die_with_parent, module_of
 from stack.launch.spec import Respawn
 
 COLOURS = ("\033[36m", "\033[33m", "\033[35m", "\033[32m", "\033[34m", "\033[91m", "\033[96m")
 RESET = "\033[0m"
-_PR_SET_PDEATHSIG = 1
-
-
-def _child_setup() -> None:
-    """In the child before exec: die with the launcher (Linux prctl)."""
-    try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
-    except (OSError, AttributeError):
-        pass
+ChildProcess = subprocess.Popen[bytes] | ForkedProcess
 
 
 @dataclass(frozen=True)
@@ -65,7 +60,7 @@ class Event:
 @dataclass
 class _Child:
     spec: ProcessSpec
-    proc: subprocess.Popen[bytes] | None = None
+    proc: ChildProcess | None = None
     restarts: int = 0
     restart_at: float | None = None
     done: bool = False
@@ -96,6 +91,8 @@ class Supervisor:
         sigint_timeout_s: float = 1.0,
         sigterm_timeout_s: float = 0.5,
         poll_s: float = 0.02,
+        prefork: Prefork | None = None,
+        prefork_timeout_s: float = 10.0,
     ) -> None:
         self._children = [_Child(p) for p in processes]
         self._on_line = on_line
@@ -113,6 +110,8 @@ class Supervisor:
         names = [p.name for p in processes]
         self._colours = dict(zip(names, itertools.cycle(COLOURS), strict=False))
         self.events: list[Event] = []
+        self.prefork = prefork
+        self.prefork_timeout_s = prefork_timeout_s
 
     # --- public -----------------------------------------------------------------------------
     def pids(self) -> dict[str, int | None]:
@@ -129,6 +128,10 @@ class Supervisor:
     def run(self) -> Outcome:
         """Start everything, supervise until a stop is requested or a required node ends,
         then stop all nodes. Returns why it stopped."""
+        if self.prefork is not None and not self.prefork.wait_ready(self.prefork_timeout_s):
+            detail = "; ".join(self.prefork.stderr_lines[-2:]) or "not ready"
+            self.write_line("launch", f"prefork template unavailable ({detail}): exec'ing nodes")
+            self.prefork = None
         for child in self._children:
             self._start(child)
         try:
@@ -181,7 +184,7 @@ class Supervisor:
 
     def _event(self, node: str, kind: Literal["started", "exited", "restarting", "gave_up",
                "stopping", "killed"], detail: str = "",
-               proc: subprocess.Popen[bytes] | None = None) -> None:
+               proc: ChildProcess | None = None) -> None:
         ev = Event(time.time(), node, kind, detail, proc.pid if proc else None,
                    proc.returncode if proc else None)
         self.events.append(ev)
@@ -190,14 +193,15 @@ class Supervisor:
 
     def _start(self, child: _Child) -> None:
         env = {**os.environ, **child.spec.env, "PYTHONUNBUFFERED": "1"}
-        child.proc = subprocess.Popen(
+        forked = self.prefork.spawn(child.spec.argv, env) if self.prefork else None
+        child.proc = forked or subprocess.Popen(
             list(child.spec.argv),
             stdin=subprocess.DEVNULL,
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             env=env,
             process_group=0,
-            preexec_fn=_child_setup,
+            preexec_fn=die_with_parent,
         )
         child.restart_at = None
         child.readers = [
@@ -206,7 +210,10 @@ class Supervisor:
         ]
         for t in child.readers:
             t.start()
-        self._event(child.spec.name, "started", " ".join(child.spec.argv[:4]), child.proc)
+        module = module_of(child.spec.argv)
+        what = f"python -m {module}" if module else " ".join(child.spec.argv[:2])
+        self._event(child.spec.name, "started",
+                    f"pid {child.proc.pid}{', forked' if forked else ''}: {what}", child.proc)
 
     def _pump(self, name: str, stream: IO[bytes] | None, kind: str) -> None:
         if stream is None:

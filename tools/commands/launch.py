@@ -24,12 +24,14 @@ from typing import Any
 
 from stack.errors import ConfigError, TransportError
 from stack.launch.graph import plan_graph, process_specs
+from stack.launch.prefork import Prefork
 from stack.launch.spec import RecordSpec, ResolvedLaunch, load_launch, parse_overrides
 from stack.launch.supervisor import Event, ProcessSpec, Supervisor
 from stack.messages import antfield as af
 from stack.messages import foxglove as fg
 from stack.messages.topics import split_key
 from stack.nodes.ready import RECORDER_READY
+from stack.nodes.registry import NODE_TYPES
 from stack.transport.config import TransportConfig
 from stack.transport.zenoh_bus import ZenohBus
 from tools.cli import STARTED
@@ -65,6 +67,9 @@ def register(sub: Any) -> None:
     p.add_argument("--record", metavar="MCAP",
                    help="record every message to this file (overrides the file's record: path)")
     p.add_argument("--no-record", action="store_true", help="ignore the file's record: section")
+    p.add_argument("--no-prefork", action="store_true",
+                   help="exec every node afresh instead of forking it from a template process "
+                   "that has already imported the node modules and loaded their kernels")
     p.set_defaults(func=run)
 
 
@@ -78,6 +83,13 @@ def free_port(preferred: int = 0) -> int:
                 continue
             return int(s.getsockname()[1])
     raise OSError("no free loopback port")
+
+
+def node_modules(launch: ResolvedLaunch) -> list[str]:
+    """The modules of the file's nodes, for the prefork template (no imports here)."""
+    mods = [NODE_TYPES[n.type].module if n.type in NODE_TYPES else n.module
+            for n in launch.spec.nodes]
+    return [m for m in mods if m]
 
 
 def show_args(launch: ResolvedLaunch) -> None:
@@ -172,7 +184,12 @@ class RecorderProcess:
         self.lines: list[str] = []
         self._ready = threading.Event()
         self._reader = threading.Thread(target=self._pump, daemon=True)
-        self._reader.start()
+
+    def _read(self) -> None:
+        """Start reading its output (not in the constructor: the launcher forks the
+        prefork template after starting the recorder, and wants no thread then)."""
+        if not self._reader.is_alive() and self._reader.ident is None:
+            self._reader.start()
 
     def _pump(self) -> None:
         assert self.proc.stdout is not None
@@ -184,6 +201,7 @@ class RecorderProcess:
                 self._ready.set()
 
     def wait_ready(self, timeout: float) -> None:
+        self._read()
         if not self._ready.wait(timeout):
             self.stop(1.0)
             tail = "; ".join(self.lines[-3:]) or "no output"
@@ -191,6 +209,7 @@ class RecorderProcess:
 
     def discard(self) -> None:
         """Stop a recorder whose graph will not run, and remove its (empty) file."""
+        self._read()
         self._ready.wait(5.0)
         self.stop(1.0)
         if self.path:
@@ -205,7 +224,8 @@ class RecorderProcess:
             except subprocess.TimeoutExpired:
                 os.killpg(self.proc.pid, signal.SIGKILL)
                 self.proc.wait()
-        self._reader.join(timeout=1.0)
+        if self._reader.ident is not None:
+            self._reader.join(timeout=1.0)
         return self.proc.returncode
 
 
@@ -226,7 +246,6 @@ def run(args: argparse.Namespace) -> int:
     transport = ["--connect", hub]
     ns = launch.spec.namespace
     t_launch = STARTED
-    bus = ZenohBus(TransportConfig(listen=(hub,), connect=()), namespace=ns)
     record = launch.spec.record
     if args.record:
         record = (record or RecordSpec()).model_copy(update={"enabled": True})
@@ -236,13 +255,24 @@ def run(args: argparse.Namespace) -> int:
         recorder = RecorderProcess(launch, record, transport, args.record)
     try:
         planned = plan_graph(launch, speed=args.speed)
-        if recorder is not None:
-            recorder.wait_ready(15.0)
     except ConfigError:
         if recorder is not None:
             recorder.discard()
-        bus.close()
         raise
+    # The check imported every node module: fork the template now, while this process
+    # has no other thread and no Zenoh session, so the nodes start with them imported.
+    prefork = None
+    if not args.no_prefork:
+        prefork = Prefork(node_modules(launch), fork=threading.active_count() == 1)
+    bus = ZenohBus(TransportConfig(listen=(hub,), connect=()), namespace=ns)
+    if recorder is not None:
+        try:
+            recorder.wait_ready(15.0)
+        except ConfigError:
+            if prefork is not None:
+                prefork.close()
+            bus.close()
+            raise
     if recorder is not None:
         print(f"recording to {recorder.path}")
     monitor = RunMonitor(bus, ns, t_launch)
@@ -273,7 +303,7 @@ def run(args: argparse.Namespace) -> int:
                   "foxglove_bridge", "--namespace", ns, "--params-json", "{}", *transport],
         ))
     out = sys.stdout if not args.quiet else open("/dev/null", "w")  # noqa: SIM115
-    sup = Supervisor(specs, on_event=on_event, on_line=on_line, out=out)
+    sup = Supervisor(specs, on_event=on_event, on_line=on_line, out=out, prefork=prefork)
     previous = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
 
     def on_signal(signum: int, frame: Any) -> None:
@@ -310,6 +340,8 @@ def run(args: argparse.Namespace) -> int:
     finally:
         for s, h in previous.items():
             signal.signal(s, h)
+        if prefork is not None:
+            prefork.close()
         if recorder is not None:
             recorder.stop()
         bus.close()

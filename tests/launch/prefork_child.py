@@ -1,0 +1,26 @@
+"""Run by tests/launch/test_prefork.py as ``python -m tests.launch.prefork_child MODE
+CODE``: prints what it can see of its process as one JSON line, then exits with CODE
+(MODE ``sleep`` first sleeps until killed)."""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+
+if __name__ == "__main__":
+    print(json.dumps({
+        "name": __name__,
+        "argv": sys.argv[1:],
+        "env": os.environ.get("AF_PREFORK_TEST"),
+        "pid": os.getpid(),
+        "pgid": os.getpgid(0),
+        "ppid": os.getppid(),
+        "numpy_preloaded": "numpy" in sys.modules,
+        "cwd": os.getcwd(),
+    }), flush=True)
+    print("to stderr", file=sys.stderr, flush=True)
+    if sys.argv[1] == "sleep":
+        time.sleep(60)
+    sys.exit(int(sys.argv[2]))

@@ -1,0 +1,149 @@
+"""The prefork template: forked nodes run their module as ``__main__`` with their own
+argv, environment, pipes, PID and process group, share what the template imported,
+report their exit codes, and die with the template and with the launcher."""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import pytest
+
+from stack.launch.prefork import Prefork
+from stack.launch.spec import Respawn
+from stack.launch.supervisor import Event, ProcessSpec, Supervisor
+from tests.procs import alive, wait_until
+
+PY = sys.executable
+CHILD = "tests.launch.prefork_child"
+ROOT = Path(__file__).resolve().parents[2]
+
+pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"),
+                                reason="PR_SET_PDEATHSIG and SCM_RIGHTS on Linux")
+
+
+@pytest.fixture()
+def template() -> object:
+    pf = Prefork(["numpy", CHILD], warm=False)
+    assert pf.wait_ready(30), pf.stderr_lines
+    yield pf
+    pf.close()
+    assert not alive(pf.pid)
+
+
+def test_a_forked_child_runs_its_module_as_main_with_its_own_process(
+        template: Prefork, tmp_path: Path) -> None:
+    env = {**os.environ, "AF_PREFORK_TEST": "seen"}
+    cwd = os.getcwd()
+    try:
+        os.chdir(tmp_path)
+        child = template.spawn([PY, "-m", CHILD, "exit", "7"], env)
+    finally:
+        os.chdir(cwd)
+    assert child is not None, template.error
+    assert child.stdout is not None and child.stderr is not None
+    info = json.loads(child.stdout.readline())
+    assert child.wait(10) == 7
+    assert child.poll() == 7
+    assert info["name"] == "__main__"
+    assert info["argv"] == ["exit", "7"]
+    assert info["env"] == "seen"
+    assert info["pid"] == child.pid
+    assert info["pgid"] == child.pid, "its own process group, so killpg reaches only it"
+    assert info["ppid"] == template.pid
+    assert info["numpy_preloaded"], "the child starts with what the template imported"
+    assert info["cwd"] == str(tmp_path)
+    assert child.stderr.readline() == b"to stderr\n"
+
+
+def test_a_signalled_child_reports_the_signal_and_the_template_death_kills_children(
+        template: Prefork) -> None:
+    a = template.spawn([PY, "-m", CHILD, "sleep", "0"], dict(os.environ))
+    b = template.spawn([PY, "-m", CHILD, "sleep", "0"], dict(os.environ))
+    assert a is not None and b is not None and a.stdout is not None and b.stdout is not None
+    a.stdout.readline()
+    b.stdout.readline()
+    os.killpg(a.pid, signal.SIGKILL)
+    assert a.wait(10) == -signal.SIGKILL
+    assert alive(b.pid)
+    os.kill(template.pid, signal.SIGKILL)
+    assert b.wait(10) == -signal.SIGKILL
+    wait_until(lambda: not alive(b.pid), 5)
+    assert template.spawn([PY, "-m", CHILD, "exit", "0"], dict(os.environ)) is None
+
+
+def test_what_the_template_cannot_run_is_left_to_exec(template: Prefork) -> None:
+    assert template.spawn([PY, "-c", "pass"], dict(os.environ)) is None
+    assert template.spawn(["/bin/true"], dict(os.environ)) is None
+
+
+def test_fork_mode_refuses_a_threaded_caller() -> None:
+    stop = threading.Event()
+    t = threading.Thread(target=stop.wait)
+    t.start()
+    try:
+        with pytest.raises(RuntimeError, match="single-threaded"):
+            Prefork([CHILD], fork=True, warm=False)
+    finally:
+        stop.set()
+        t.join()
+
+
+def test_the_supervisor_forks_respawns_and_reports_exit_codes(template: Prefork) -> None:
+    events: list[Event] = []
+    out = io.StringIO()
+    sup = Supervisor(
+        [ProcessSpec("flaky", [PY, "-m", CHILD, "exit", "3"],
+                     respawn=Respawn(policy="on-failure", max_restarts=1, delay_s=0.01),
+                     required=True),
+         ProcessSpec("execd", [PY, "-c", "import time; time.sleep(30)"])],
+        on_event=events.append, out=out, colour=False, prefork=template,
+    )
+    outcome = sup.run()
+    assert outcome.returncodes["flaky"] == 3
+    assert outcome.restarts["flaky"] == 1
+    started = [e.detail for e in events if e.kind == "started"]
+    assert sum("forked" in d for d in started) == 2, started
+    assert sum("forked" not in d for d in started) == 1, started
+    assert out.getvalue().count("[flaky] to stderr") == 2
+    assert outcome.returncodes["execd"] is not None
+
+
+def test_no_orphans_when_the_launcher_is_killed(tmp_path: Path) -> None:
+    """A launcher that forked its template (fork=True) and a node from it is SIGKILLed:
+    the template dies with it and the node with the template."""
+    pids = tmp_path / "pids"
+    script = (
+        "import json, os, sys, time\n"
+        "from stack.launch.prefork import Prefork\n"
+        f"pf = Prefork([{CHILD!r}], fork=True, warm=False)\n"
+        "assert pf.wait_ready(30)\n"
+        f"c = pf.spawn([sys.executable, '-m', {CHILD!r}, 'sleep', '0'], dict(os.environ))\n"
+        "c.stdout.readline()\n"
+        f"open({str(pids)!r}, 'w').write(json.dumps([pf.pid, c.pid]))\n"
+        "time.sleep(60)\n"
+    )
+    proc = subprocess.Popen([PY, "-c", script], cwd=ROOT, stdout=subprocess.DEVNULL)
+    victims: list[int] = []
+    try:
+        wait_until(lambda: pids.exists() and bool(pids.read_text()), 30)
+        victims = json.loads(pids.read_text())
+        assert all(alive(p) for p in victims)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=5)
+        wait_until(lambda: not any(alive(p) for p in victims), 5)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        for p in victims:
+            try:
+                os.kill(p, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
