@@ -88,7 +88,8 @@ class Observer:
 class Graph:
     """The four node processes around one observing session."""
 
-    def __init__(self, reference: SimRun) -> None:
+    def __init__(self, reference: SimRun, scenario: str = SCENARIO, global_planner: str = GLOBAL,
+                 local_planner: str = LOCAL) -> None:
         self.hub = f"tcp/127.0.0.1:{free_port()}"
         self.bus = ZenohBus(TransportConfig(listen=(self.hub,), connect=()), NAMESPACE)
         self.obs = Observer(time.monotonic())
@@ -98,10 +99,10 @@ class Graph:
         self.bus.subscribe(MISSION_STATUS, self.obs.on_status)
         yaw = float(reference.result.trajectory[0, 3])
         self.params: dict[str, dict[str, Any]] = {
-            "sensor_sim": {"scenario": SCENARIO, "speed": SPEED},
-            "rover": {"scenario": SCENARIO, "start_yaw_rad": yaw},
-            "planner": {"scenario": SCENARIO, "planner": GLOBAL},
-            "controller": {"scenario": SCENARIO, "controller": LOCAL},
+            "sensor_sim": {"scenario": scenario, "speed": SPEED},
+            "rover": {"scenario": scenario, "start_yaw_rad": yaw},
+            "planner": {"scenario": scenario, "planner": global_planner},
+            "controller": {"scenario": scenario, "controller": local_planner},
         }
         self.modules = {
             "sensor_sim": "robot_sim.nodes.sensor_sim",
@@ -206,6 +207,29 @@ def test_graph_reaches_the_goal_like_the_one_process_run(
     assert first_cmd < 5.0
     codes = graph.stop_all()
     assert codes == dict.fromkeys(graph.modules, 0), codes
+
+
+def test_the_demo_planners_through_the_graph_drive_like_the_one_process_run() -> None:
+    """IACO + IAPF (the demo's pair) on static_0 (map1, no moving obstacles, so both
+    runs meet the same world): the graph's controller ticks at 20 Hz on 10 Hz scans
+    where the one-process loop steps at 10 Hz, and still reaches with the same outcome
+    and a driven length within 5%."""
+    scenario = str(ROOT / "scenarios" / "static_0.yaml")
+    ref = run_scenario(load_scenario(scenario), global_planner="iaco", local_planner="iapf")
+    assert ref.result.reached, ref.result.message
+    g = Graph(ref, scenario, "iaco", "iapf")
+    try:
+        g.start_all()
+        assert g.obs.reached.wait(60.0), "no mission outcome within 60 s"
+        assert g.obs.outcome is not None and g.obs.outcome.outcome == "reached", g.obs.outcome
+        one, driven = ref.result.path_length_m, g.obs.driven_m()
+        print(f"\nstatic_0 IACO-IAPF: driven {driven:.2f} m vs one-process {one:.2f} m "
+              f"({(driven - one) / one:+.1%}); sim time {g.obs.outcome.elapsed_s:.1f} s vs "
+              f"{ref.result.travel_time_s:.1f} s")
+        assert abs(driven - one) <= 0.05 * one
+    finally:
+        codes = g.stop_all()
+    assert codes == dict.fromkeys(g.modules, 0), codes
 
 
 def test_controller_killed_mid_mission_stops_the_rover_and_the_restart_reaches(
