@@ -240,7 +240,8 @@ class ZenohBus(BaseBus):
 
         listener = pub.declare_matching_listener(on_status)
         try:
-            if pub.matching_status:
+            # matching_status is a MatchingStatus object (always truthy), not a bool
+            if pub.matching_status.matching:
                 return True
             return matched.wait(timeout)
         finally:

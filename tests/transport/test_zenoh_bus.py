@@ -93,6 +93,18 @@ def test_pub_sub_between_two_sessions(hub: tuple[str, ZenohBus]) -> None:
         assert b.peers() and a.peers()
 
 
+def test_wait_for_subscribers_is_false_until_one_matches(hub: tuple[str, ZenohBus]) -> None:
+    """Regression: ``matching_status`` is a MatchingStatus object, always truthy, so the
+    wait used to report a match at once, with nobody subscribed."""
+    ep, a = hub
+    t = time.monotonic()
+    assert not a.wait_for_subscribers(tp.GOAL, 0.2)
+    assert time.monotonic() - t >= 0.15
+    with peer(ep) as b:
+        b.subscribe(tp.GOAL, latched=False)
+        assert a.wait_for_subscribers(tp.GOAL, 5.0)
+
+
 def test_direct_mode_runs_handlers_on_the_node_thread(hub: tuple[str, ZenohBus]) -> None:
     """``subscribe(..., wake=event)`` on Zenoh: the Zenoh callback queues and sets the
     event, and the handler runs in ``run_pending`` on the thread that waited (the
