@@ -22,6 +22,12 @@ of them, stamps and writes the batch.
 - Split by ``max_size_mb`` / ``max_duration_s``; latched topics are re-written at the start
   of every file.
 
+Presence: after its recording subscriptions, the recorder subscribes to
+``antfield/*/@recorder/*`` (nothing is published there, and no other subscription matches
+it); a node started with ``--wait-for-recorder S`` (the launcher passes it when it runs a
+recorder) holds its first publication until that subscription has reached its session,
+so its first messages (the map, its first node/status) are recorded too.
+
 Readiness: once subscribed, the recorder declares its liveliness token
 (``antfield/<ns>/@node/<name>``), publishes probes on ``antfield/<ns>/_recorder_probe/<name>``
 from a separate client session (to its fixed listen endpoint, else to the hub or router it
@@ -84,7 +90,7 @@ from stack.recording.writer import (
     SchemaChanged,
     TopicStats,
 )
-from stack.transport.bus import Bus, RawSample, RawSubscription
+from stack.transport.bus import RECORDER_PRESENCE_EXPR, Bus, RawSample, RawSubscription
 from stack.transport.config import TransportConfig, parse_cfg
 from stack.transport.memory import key_matches
 
@@ -294,6 +300,7 @@ class Recorder:
         self._linger_s = linger_s
         self._stopping = threading.Event()
         self._subs: list[RawSubscription] = []
+        self._presence: RawSubscription | None = None
         self._thread: threading.Thread | None = None
         self._channels: dict[tuple[str, str], _Channel | None] = {}
         self._selected: dict[str, bool] = {}
@@ -328,6 +335,9 @@ class Recorder:
             exprs = [*exprs, self.probe_key]
         for expr in exprs:
             self._subs.append(self.bus.subscribe_raw(expr, queue_size=2 * self._max))
+        # Declared last: a link that exists already carries it after the recording ones,
+        # and a new link is sent all of the session's subscriptions in one burst.
+        self._presence = self.bus.subscribe_raw(RECORDER_PRESENCE_EXPR, queue_size=1)
         self._thread = threading.Thread(target=self._run, name="recorder-writer", daemon=True)
         self._thread.start()
         if self._status_period is not None:
@@ -505,6 +515,8 @@ class Recorder:
         if self._thread is not None:
             self._thread.join(timeout)
         bus_dropped = self._bus_dropped()
+        if self._presence is not None:
+            self._presence.close()
         for sub in self._subs:
             sub.close()
         try:

@@ -28,6 +28,15 @@ are answered to late joiners by a queryable; a new subscription to a latched top
 asks for it once, so it gets the current map or path without waiting for the next one.
 Nodes announce themselves with a liveliness token (``antfield/<ns>/@node/<name>``)
 that vanishes when the process dies.
+
+A recorder also subscribes to :data:`RECORDER_PRESENCE_EXPR` (``antfield/*/@recorder/*``),
+where nothing is ever published. The ``@recorder`` chunk is verbatim: no wildcard
+subscription (``antfield/**`` of a bridge or ``antfield topic echo``), and no node's
+subscription, matches it, so a publisher on :func:`recorder_presence_key` matches exactly
+when its session knows a recorder's subscriptions. A ZenohBus opened with
+``wait_for_recorder_s`` uses that to hold its first publication until then (Zenoh 1.x
+tells a session that just opened about its peers' subscriptions a few milliseconds
+later; what it publishes before goes nowhere).
 """
 
 from __future__ import annotations
@@ -70,6 +79,16 @@ DEFAULT_QUEUE_SIZE = 64
 DEFAULT_RAW_QUEUE_SIZE = 100_000
 """Samples a raw subscription (the recorder) holds before the oldest is dropped."""
 OCTET_STREAM = "application/octet-stream"
+RECORDER_CHUNK = "@recorder"
+RECORDER_PRESENCE_EXPR = f"{KEY_ROOT}/*/{RECORDER_CHUNK}/*"
+"""What a recorder subscribes to, besides what it records, so publishers can tell it is
+known to their session (see :func:`recorder_presence_key`)."""
+
+
+def recorder_presence_key(namespace: str, ident: str) -> str:
+    """``antfield/<ns>/@recorder/<ident>``: matched by a recorder's presence subscription
+    and by nothing else (``ident`` names the publishing session, e.g. its Zenoh id)."""
+    return f"{KEY_ROOT}/{check_namespace(namespace)}/{RECORDER_CHUNK}/{ident}"
 
 
 # --- samples ----------------------------------------------------------------------------------

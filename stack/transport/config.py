@@ -18,6 +18,11 @@ One flag away:
   (``zenoh.Config.from_file`` reads JSON5 natively); other flags still apply on top;
 - ``--cfg KEY:VALUE`` sets any configuration path to a JSON5 value
   (``--cfg transport/link/tx/lease:2000``; a bare word is taken as a string).
+
+``--wait-for-recorder S`` (the launcher passes it to every node when it runs a recorder)
+holds the session's first publication until a recorder's subscriptions have reached it,
+for at most S seconds after the session opened, then warns and publishes anyway: see
+:data:`stack.transport.bus.RECORDER_PRESENCE_EXPR`.
 """
 
 from __future__ import annotations
@@ -29,7 +34,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import zenoh
-from pydantic import BaseModel, ConfigDict
+from pydantic import BaseModel, ConfigDict, Field
 
 from stack.errors import ConfigError
 
@@ -62,6 +67,9 @@ class TransportConfig(BaseModel):
     zenoh_config: Path | None = None
     cfg: tuple[str, ...] = ()
     multicast_scouting: bool = False
+    wait_for_recorder_s: float = Field(0.0, ge=0.0)
+    """Hold the first publication until a recorder is known to the session, at most this
+    long after it opened (0: publish at once)."""
 
     def endpoints(self) -> tuple[tuple[str, ...], tuple[str, ...]]:
         """The (connect, listen) endpoints in effect, a process never connecting to itself."""
@@ -165,6 +173,24 @@ def add_transport_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="discover peers on the LAN by UDP multicast (off by default)",
     )
+    g.add_argument(
+        "--wait-for-recorder",
+        metavar="S",
+        type=_seconds,
+        default=0.0,
+        help="hold the first publication until a recorder's subscriptions have reached this "
+        "session, at most S seconds after it opened (default 0: publish at once)",
+    )
+
+
+def _seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = -1.0
+    if not value >= 0.0:  # also refuses nan
+        raise argparse.ArgumentTypeError(f"expected seconds >= 0, got {text!r}")
+    return value
 
 
 def transport_config_from_args(args: argparse.Namespace) -> TransportConfig:
@@ -176,6 +202,7 @@ def transport_config_from_args(args: argparse.Namespace) -> TransportConfig:
         zenoh_config=args.zenoh_config,
         cfg=tuple(args.cfg or ()),
         multicast_scouting=bool(args.multicast_scouting),
+        wait_for_recorder_s=float(getattr(args, "wait_for_recorder", 0.0) or 0.0),
     )
 
 

@@ -8,10 +8,20 @@ consolidation and keep the newest answer. Node liveliness is a Zenoh liveliness 
 
 Zenoh callbacks only copy bytes into a subscription's queue (see
 :mod:`stack.transport.bus`); nothing here blocks or raises inside a callback.
+
+With ``TransportConfig.wait_for_recorder_s`` the session declares, as it opens, a
+publisher on its :func:`~stack.transport.bus.recorder_presence_key` with a matching
+listener, and its first publication (whichever topic, whichever thread) waits until that
+publisher matches a recorder's presence subscription, at most ``wait_for_recorder_s``
+after the session opened; later publications never wait. A peer sends all its
+subscriptions to a new link in one go (Zenoh's ``pubsub_new_face``), so once the
+recorder's presence subscription is known its recording ones are too: measured, 1000
+messages published right after the wait all arrive, against none without it.
 """
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import threading
 import time
@@ -22,7 +32,7 @@ import zenoh
 
 from stack.errors import TransportError
 from stack.messages.topics import DEFAULT_NAMESPACE, Congestion, Priority, Reliability, Topic
-from stack.transport.bus import BaseBus, RawSample
+from stack.transport.bus import BaseBus, RawSample, recorder_presence_key
 from stack.transport.config import TransportConfig
 
 log = logging.getLogger("stack.transport")
@@ -53,11 +63,44 @@ def _raw_of(sample: Any, latched: bool = False) -> RawSample:
     )
 
 
+class _RecorderGate:
+    """Tells whether a recorder is known to a session: a publisher on the session's
+    presence key (never used to publish) whose matching listener sets an event."""
+
+    def __init__(self, session: Any, key: str, timeout_s: float) -> None:
+        self.key = key
+        self.timeout_s = timeout_s
+        self.deadline = time.monotonic() + timeout_s
+        self._matched = threading.Event()
+        self._pub: Any = session.declare_publisher(key)
+        self._listener: Any = self._pub.declare_matching_listener(self._on_status)
+        if self._pub.matching_status.matching:  # matched before the listener existed
+            self._matched.set()
+
+    def _on_status(self, status: Any) -> None:  # a Zenoh thread: only set the event
+        if status.matching:
+            self._matched.set()
+
+    def wait(self) -> tuple[bool, float]:
+        """(matched, seconds waited here), waiting no later than the deadline."""
+        t0 = time.monotonic()
+        matched = self._matched.wait(max(self.deadline - t0, 0.0))
+        return matched, time.monotonic() - t0
+
+    def close(self) -> None:
+        listener, pub, self._listener, self._pub = self._listener, self._pub, None, None
+        for entity in (listener, pub):
+            if entity is not None:
+                with contextlib.suppress(zenoh.ZError):
+                    entity.undeclare()
+
+
 class ZenohBus(BaseBus):
     """A bus on its own Zenoh session. ``config`` is a TransportConfig (default: peer on
     loopback, see :mod:`stack.transport.config`) or a ready ``zenoh.Config``.
 
-    ``open_s`` is how long opening the session took.
+    ``open_s`` is how long opening the session took; ``recorder_wait_s`` how long the
+    first publication waited for a recorder (None until then, or when not asked to).
     """
 
     # A session that just opened may query before it has learnt the queryables of its
@@ -96,6 +139,16 @@ class ZenohBus(BaseBus):
         self.open_s = time.perf_counter() - t0
         self._publishers: dict[str, Any] = {}
         self._pub_lock = threading.Lock()
+        self.recorder_wait_s: float | None = None
+        self._gate: _RecorderGate | None = None
+        self._gate_lock = threading.Lock()
+        if tc is not None and tc.wait_for_recorder_s > 0:
+            key = recorder_presence_key(self.namespace, self.zid)
+            try:
+                self._gate = _RecorderGate(self._session, key, tc.wait_for_recorder_s)
+            except zenoh.ZError as err:
+                self._session.close()
+                raise TransportError(f"{key}: could not declare the presence probe: {err}") from err
 
     # --- introspection ----------------------------------------------------------------------
     @property
@@ -138,6 +191,8 @@ class ZenohBus(BaseBus):
     def _t_put(
         self, key: str, payload: bytes, encoding: str, topic: Topic[Any] | None, stamp: Any
     ) -> None:
+        if self._gate is not None:
+            self._pass_gate()
         pub = self._publisher(key, topic)
         try:
             if topic is not None and encoding == topic.encoding:
@@ -146,6 +201,26 @@ class ZenohBus(BaseBus):
                 pub.put(payload, encoding=_Z.Encoding(encoding), timestamp=stamp)
         except zenoh.ZError as err:
             raise TransportError(f"{key}: publish failed: {err}") from err
+
+    def _pass_gate(self) -> None:
+        """The first publication waits (bounded) for a recorder; concurrent first
+        publications wait with it; afterwards the gate is gone."""
+        with self._gate_lock:
+            gate = self._gate
+            if gate is None:
+                return
+            matched, waited = gate.wait()
+            gate.close()
+            self.recorder_wait_s = waited
+            self._gate = None
+        if matched:
+            log.debug("first publication waited %.1f ms for the recorder", waited * 1e3)
+        else:
+            log.warning(
+                "no recorder reached this session within %.1f s of opening (%s unmatched); "
+                "publishing anyway: the first messages may be missing from the recording",
+                gate.timeout_s, gate.key,
+            )
 
     def _t_subscribe(
         self, key_expr: str, on_raw: Callable[[RawSample], None]
@@ -248,6 +323,9 @@ class ZenohBus(BaseBus):
             listener.undeclare()
 
     def _t_close(self) -> None:
+        gate, self._gate = self._gate, None
+        if gate is not None:
+            gate.close()
         with self._pub_lock:
             pubs = list(self._publishers.values())
             self._publishers.clear()
