@@ -343,3 +343,76 @@ def test_a_burst_right_after_ready_is_recorded_completely(tmp_path: Path) -> Non
     got = [m.data for m in iter_messages(out, topics=["antfield/burst/log"])]
     assert got == payloads
     assert not any("_recorder_probe" in m.topic for m in iter_messages(out))
+
+
+NODE = """
+import sys, time
+from stack.messages.antfield import NodeStatus
+from stack.messages.topics import NODE_STATUS
+from stack.transport.config import transport_config_from_argv
+from stack.transport.zenoh_bus import ZenohBus
+name, n = sys.argv[1], int(sys.argv[2])
+bus = ZenohBus(transport_config_from_argv(sys.argv[3:]), "nodes")
+bus.advertise(NODE_STATUS)
+for seq in range(n):
+    bus.publish(NODE_STATUS, NodeStatus(stamp_ns=time.time_ns(), node=name, state="running",
+                                        counters={"seq": seq}))
+print("done", bus.recorder_wait_s, flush=True)
+sys.stdin.read()
+bus.close()
+"""
+
+
+def test_each_node_started_after_ready_has_its_first_status_recorded(tmp_path: Path) -> None:
+    """The launcher's order: hub, recorder (ready), then node processes given
+    ``--wait-for-recorder``, each publishing its first node/status the moment its session
+    is open. Every node's statuses are in the file from the first (seq 0) on."""
+    port = free_port()
+    hub_ep = f"tcp/127.0.0.1:{port}"
+    hub = ZenohBus(TransportConfig(listen=(hub_ep,), connect=()), "nodes")
+    out = tmp_path / "nodes.mcap"
+    argv = [sys.executable, "-m", "stack.nodes.recorder", "-o", str(out), "--connect", hub_ep,
+            "--status-period", "0.05"]
+    rec = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, text=True)
+    names, n = ("planner", "controller", "rover"), 50
+    nodes: list[subprocess.Popen[str]] = []
+    key = "antfield/nodes/node/status"
+    try:
+        statuses = hub.subscribe_raw("antfield/default/node/status")  # the recorder's own
+        assert rec.stdout is not None
+        ready = rec.stdout.readline()
+        assert ready.startswith(READY_PREFIX) and "probe=ok" in ready, ready
+        env = {**os.environ, "PYTHONPATH": str(ROOT)}
+        for name in names:
+            nodes.append(subprocess.Popen(
+                [sys.executable, "-c", NODE, name, str(n), "--connect", hub_ep,
+                 "--wait-for-recorder", "2"],
+                cwd=ROOT, env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True))
+        for node in nodes:
+            assert node.stdout is not None
+            line = node.stdout.readline()
+            assert line.startswith("done") and line.split()[1] != "None", line
+        written, deadline = 0, time.monotonic() + 20
+        while written < len(names) * n and time.monotonic() < deadline:
+            raw = statuses.get(timeout=0.2)
+            if raw is not None:
+                written = json.loads(raw.payload)["counters"].get(f"written:{key}", written)
+        for node in nodes:
+            assert node.stdin is not None
+            node.stdin.close()
+            node.wait(20)
+        os.kill(rec.pid, signal.SIGINT)
+        assert rec.wait(20) == 0
+    finally:
+        hub.close()
+        for proc in [*nodes, rec]:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait(10)
+            if proc.stdout is not None:
+                proc.stdout.close()
+    seqs: dict[str, list[int]] = {}
+    for m in iter_messages(out, topics=[key]):
+        status = json.loads(m.data)
+        seqs.setdefault(status["node"], []).append(status["counters"]["seq"])
+    assert seqs == {name: list(range(n)) for name in names}
