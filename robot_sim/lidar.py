@@ -196,4 +196,6 @@ class Lidar:
             angle_increment=self.angle_increment,
             range_max=self.range_max_m,
             range_min=self.range_min_m,
+            stamp_s=t,
+            origin=pose,
         )

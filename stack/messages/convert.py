@@ -161,7 +161,9 @@ def scan_data_of(
     msg: fg.LaserScan, *, range_max: float = math.inf, range_min: float = 0.0
 ) -> ScanData:
     """The scan as the controllers take it. Foxglove scans carry no range limits: pass the
-    sensor's; no-return beams are infinity either way."""
+    sensor's; no-return beams are infinity either way. A scan in the ``map`` frame names
+    the sensor pose it was taken from (``origin``); one in the robot's frame does not,
+    and is projected from the odometry pose."""
     n = len(msg.ranges)
     inc = (msg.end_angle - msg.start_angle) / (n - 1) if n > 1 else 0.0
     ranges = np.asarray(msg.ranges, dtype=np.float32)
@@ -172,6 +174,8 @@ def scan_data_of(
         angle_increment=inc,
         range_max=range_max,
         range_min=range_min,
+        stamp_s=msg.stamp_ns / 1e9,
+        origin=scan_pose(msg) if msg.frame_id == "map" else None,
     )
 
 

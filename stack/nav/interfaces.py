@@ -187,15 +187,61 @@ class ScanData:
     angle_increment: float
     range_max: float
     range_min: float = 0.0
+    stamp_s: float | None = None
+    """When the scan was taken (s, the caller's clock); None: one control period after
+    the previous scan (see :class:`ScanClock`)."""
+    origin: Pose2D | None = None
+    """The sensor pose the ranges were measured from; None: the pose the caller gives.
+    A controller in a process graph gets its scan and its odometry at different times
+    (the scan is up to one scan period older): beams are projected from here."""
+
+    def sensor_pose(self, pose: Pose2D) -> Pose2D:
+        """Where the beams start: :attr:`origin`, else ``pose``."""
+        return self.origin if self.origin is not None else pose
 
     def points(self, pose: Pose2D) -> npt.NDArray[np.float64]:
-        """World (x, y) of every beam that returned, for a sensor at pose."""
+        """World (x, y) of every beam that returned, for a sensor at pose (or at
+        :attr:`origin` when the scan names it)."""
+        pose = self.sensor_pose(pose)
         r = np.asarray(self.ranges, dtype=np.float64)
         ang = pose.yaw + self.angle_min + self.angle_increment * np.arange(r.size)
         ok = np.isfinite(r) & (r < self.range_max) & (r >= self.range_min)
         return np.stack(
             [pose.x + r[ok] * np.cos(ang[ok]), pose.y + r[ok] * np.sin(ang[ok])], axis=1
         )
+
+
+class ScanClock:
+    """A controller's time, from the scans it is given: ``stamp_s`` relative to the first
+    scan since :meth:`reset`, or ``k * period`` for the k-th unstamped scan (the
+    one-process loop's fixed step). A scan with the stamp of the previous one is not
+    new: a controller ticking faster than its LiDAR (20 Hz on 10 Hz scans) sees it
+    twice, and must not count it as a second observation or as time passing."""
+
+    def __init__(self, period_s: float) -> None:
+        self.period_s = period_s
+        self.reset()
+
+    def reset(self) -> None:
+        self._calls = 0
+        self._t0: float | None = None
+        self._last: float | None = None
+        self.t = 0.0
+        self.new = True
+
+    def tick(self, scan: ScanData) -> float:
+        """The scan's time; sets :attr:`new`."""
+        stamp = scan.stamp_s
+        if stamp is None:
+            self.t, self.new = self._calls * self.period_s, True
+        else:
+            if self._t0 is None:
+                self._t0 = stamp
+            self.new = stamp != self._last
+            self._last = stamp
+            self.t = stamp - self._t0
+        self._calls += 1
+        return self.t
 
 
 class LocalPlanner(Protocol):

@@ -609,3 +609,56 @@ def test_compiled_nearest_per_obstacle_matches_the_numpy_statement() -> None:
         assert a.shape == b.shape and np.array_equal(a, b)
     ring = circle(0.0, 0.0, 1.0)  # one obstacle across the scan's seam
     assert nearest_per_obstacle(np.zeros(2), ring, 1.2, 0.3).shape == (1, 2)
+
+
+# --- time and place of a scan (a controller in a graph ticks faster than its LiDAR) --------
+
+
+def test_scan_clock_counts_unstamped_scans_and_follows_stamps() -> None:
+    from stack.nav.interfaces import ScanClock
+
+    r = np.full(8, np.inf, dtype=np.float32)
+    clock = ScanClock(0.1)
+    unstamped = ScanData(r, -math.pi, math.pi / 4, 8.0)
+    assert [clock.tick(unstamped) for _ in range(3)] == pytest.approx([0.0, 0.1, 0.2])
+    assert clock.new
+    clock.reset()
+    times, new = [], []
+    for stamp in (12.0, 12.0, 12.1, 12.1, 12.25):
+        times.append(clock.tick(ScanData(r, -math.pi, math.pi / 4, 8.0, stamp_s=stamp)))
+        new.append(clock.new)
+    assert times == pytest.approx([0.0, 0.0, 0.1, 0.1, 0.25])
+    assert new == [True, False, True, False, True]
+
+
+def test_a_scan_with_an_origin_is_projected_from_where_it_was_taken() -> None:
+    """One return 2 m ahead of a sensor at (1, 0) facing +x: at (3, 0) whatever pose the
+    controller has moved to since, and from the given pose without an origin."""
+    r = np.full(4, np.inf, dtype=np.float32)
+    r[0] = 2.0
+    scan = ScanData(r, 0.0, math.pi / 2, 8.0, origin=Pose2D(1.0, 0.0, 0.0))
+    later = Pose2D(1.5, 0.2, 0.3)
+    assert scan.points(later) == pytest.approx(np.array([[3.0, 0.0]]))
+    from stack.nav.controllers import ScanProjector
+
+    assert ScanProjector()(scan, later) == pytest.approx(np.array([[3.0, 0.0]]))
+    plain = ScanData(r, 0.0, math.pi / 2, 8.0)
+    assert ScanProjector()(plain, later)[0] == pytest.approx(
+        [1.5 + 2 * math.cos(0.3), 0.2 + 2 * math.sin(0.3)])
+
+
+def test_iapf_tracks_a_repeated_scan_once() -> None:
+    """At 20 Hz on 10 Hz scans every scan comes twice: the tracker must see it once, or a
+    moving disc looks half as fast (two observations at different times, one place)."""
+    from stack.nav.controllers.iapf import IapfController
+
+    ctl = IapfController(IapfParams(control_period_s=0.05))
+    ctl.set_path(np.array([[0.0, 0.0], [10.0, 0.0]]))
+    seen: list[float] = []
+    real = ctl.tracker.update
+    ctl.tracker.update = lambda *a, **k: (seen.append(a[2]), real(*a, **k))[1]  # type: ignore[method-assign]
+    r = np.full(360, np.inf, dtype=np.float32)
+    for k in range(6):
+        scan = ScanData(r, -math.pi, 2 * math.pi / 360, 8.0, stamp_s=5.0 + 0.1 * (k // 2))
+        ctl.compute_command(Pose2D(0.0, 0.0, 0.0), Velocity(), scan)
+    assert seen == pytest.approx([0.0, 0.1, 0.2])

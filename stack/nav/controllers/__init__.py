@@ -50,6 +50,7 @@ class ScanProjector:
         self._sin = np.zeros(0)
 
     def __call__(self, scan: ScanData, pose: Pose2D) -> npt.NDArray[np.float64]:
+        pose = scan.sensor_pose(pose)
         r = np.asarray(scan.ranges, dtype=np.float64)
         key = (r.size, float(scan.angle_min), float(scan.angle_increment))
         if key != self._key:

@@ -57,7 +57,7 @@ from pydantic import Field
 from stack.nav.controllers import ControllerSpec, ScanProjector, register
 from stack.nav.controllers.checkers import ControllerState
 from stack.nav.controllers.subgoals import SubgoalManager, SubgoalParams
-from stack.nav.interfaces import Params, Pose2D, ScanData, Velocity, wrap_angle
+from stack.nav.interfaces import Params, Pose2D, ScanClock, ScanData, Velocity, wrap_angle
 
 Points = npt.NDArray[np.float64]
 Mode = Literal["final_goal", "subgoals"]
@@ -258,6 +258,7 @@ class PotentialFieldController:
         self.subgoals = SubgoalManager(self.params.subgoals)
         self._project = ScanProjector()
         self._unit_hist = np.zeros((self.params.oscillation_window, 2))
+        self.clock = ScanClock(self.params.control_period_s)
         self.reset()
 
     # --- LocalPlanner ----------------------------------------------------------------------
@@ -268,6 +269,7 @@ class PotentialFieldController:
 
     def reset(self) -> None:
         self.subgoals.reset()
+        self.clock.reset()
         self._calls = 0
         self._unit_hist[:] = 0.0
         self._unit_sum = np.zeros(2)
@@ -280,7 +282,7 @@ class PotentialFieldController:
         """One command from the field at the pose, obstacles from the scan."""
         p = np.array([pose.x, pose.y])
         obstacles = self._project(scan, pose)
-        t = self._calls * self.params.control_period_s
+        t = self.clock.tick(scan)
         self._calls += 1
         self._observe(pose, scan, t, obstacles)
         target = self.subgoals.update(p, t, obstacles, hold=self.state.waiting)

@@ -39,7 +39,7 @@ from pydantic import Field
 from stack.nav.controllers import ControllerSpec, ScanProjector, register
 from stack.nav.controllers.checkers import ControllerState
 from stack.nav.controllers.subgoals import SubgoalManager, SubgoalParams
-from stack.nav.interfaces import Params, Pose2D, ScanData, Velocity
+from stack.nav.interfaces import Params, Pose2D, ScanClock, ScanData, Velocity
 
 Points = npt.NDArray[np.float64]
 
@@ -94,6 +94,7 @@ class DwaController:
         self._project = ScanProjector()
         n = max(1, math.ceil(self.params.horizon_s / self.params.sim_step_s - 1e-9))
         self._times = np.linspace(self.params.horizon_s / n, self.params.horizon_s, n)
+        self.clock = ScanClock(self.params.control_period_s)
         self.reset()
 
     def set_path(self, path_m: npt.NDArray[np.float64]) -> None:
@@ -103,7 +104,7 @@ class DwaController:
 
     def reset(self) -> None:
         self.subgoals.reset()
-        self._calls = 0
+        self.clock.reset()
         self.state = ControllerState()
 
     def window(self, velocity: Velocity) -> tuple[Points, Points]:
@@ -127,8 +128,7 @@ class DwaController:
         pr = self.params
         p = np.array([pose.x, pose.y])
         obstacles = self._project(scan, pose)
-        t = self._calls * pr.control_period_s
-        self._calls += 1
+        t = self.clock.tick(scan)
         target = self.subgoals.update(p, t, obstacles)
         v, w = self.window(velocity)
         goal_dist = float(np.hypot(*(self.subgoals.goal - p)))

@@ -134,8 +134,7 @@ class IapfController(PotentialFieldController):
         return self.params.moving_obstacles == "yield" and not self.params.holonomic
 
     def _observe(self, pose: Pose2D, scan: ScanData, t: float, obstacles: Points) -> None:
-        if self._use_tracks():
-
+        if self._use_tracks() and self.clock.new:
             self.tracker.update(scan, pose, t, obstacles)
 
     def _route(self, pose: Pose2D) -> Points:

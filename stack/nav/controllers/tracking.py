@@ -414,6 +414,7 @@ class ObstacleTracker:
     def detect(self, scan: ScanData, pose: Pose2D) -> Points:
         """Disc candidates (K, 5): centre x, y, radius, fit RMS, returns (module doc, 1)."""
         pr = self.params
+        pose = scan.sensor_pose(pose)
         r = np.asarray(scan.ranges, dtype=np.float64)
         key = (r.size, float(scan.angle_min), float(scan.angle_increment))
         if key != self._key:
