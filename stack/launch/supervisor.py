@@ -97,7 +97,7 @@ class Supervisor:
         self._children = [_Child(p) for p in processes]
         self._on_line = on_line
         self._on_event = on_event
-        self._out = out or sys.stdout
+        self._out: IO[str] | None = out or sys.stdout
         self._colour = self._out.isatty() if colour is None else colour
         self._lock = threading.Lock()
         self._stop = threading.Event()
@@ -231,8 +231,14 @@ class Supervisor:
         if self._colour:
             prefix = f"{self._colours.get(name, '')}{prefix}{RESET}"
         with self._lock:
-            self._out.write(f"{prefix} {line}\n")
-            self._out.flush()
+            if self._out is None:
+                return
+            try:
+                self._out.write(f"{prefix} {line}\n")
+                self._out.flush()
+            except (BrokenPipeError, ValueError):
+                # the reader went away (``antfield launch ... | head``): keep supervising
+                self._out = None
 
     def _supervise(self) -> None:
         now = time.monotonic()

@@ -110,3 +110,26 @@ def test_children_die_when_the_launcher_is_killed(tmp_path: Path) -> None:
                 os.kill(int(pidfile.read_text()), signal.SIGKILL)
             except ProcessLookupError:
                 pass
+
+
+class _ClosedPipe(io.StringIO):
+    """A stdout whose reader has gone (``antfield launch ... | head``)."""
+
+    def write(self, s: str) -> int:
+        raise BrokenPipeError(32, "Broken pipe")
+
+
+def test_a_closed_stdout_does_not_stop_supervision() -> None:
+    """The launcher's status thread writes through write_line: an exception there once
+    killed the thread that ends the graph when the mission is over."""
+    quiet = Supervisor([], out=_ClosedPipe(), colour=False)
+    quiet.write_line("status", "mission driving")
+    quiet.write_line("status", "mission reached")  # dropped, not raised
+    sup = Supervisor(
+        [ProcessSpec("talker", [PY, "-c", "print('a'); print('b'); raise SystemExit(4)"],
+                     required=True)],
+        out=_ClosedPipe(), colour=False,
+    )
+    outcome = sup.run()
+    assert outcome.returncodes["talker"] == 4
+    assert "required node talker exited with code 4" in outcome.reason
