@@ -295,7 +295,10 @@ def run(args: argparse.Namespace) -> int:
         bus.publish("log", fg.Log(timestamp=fg.Time.from_ns(time.time_ns()), level=level,
                                   message=line, name=node))
 
-    specs = process_specs(launch, planned, transport)
+    # with a recorder, a node's first publication waits (<= 2 s) until the recorder's
+    # subscriptions reached it, so its first messages are recorded
+    wait = ["--wait-for-recorder", "2"] if recorder is not None else []
+    specs = process_specs(launch, planned, [*transport, *wait])
     if launch.spec.foxglove and not any(n.type == "foxglove_bridge" for n in launch.spec.nodes):
         specs.append(ProcessSpec(
             name="foxglove_bridge",
