@@ -12,7 +12,9 @@ publishes ``sim/collision`` on each entry into contact and ``sim/clearance``;
 It is the graph's clock master: simulated time starts at 0 when the node starts and
 runs at ``speed`` x wall time (:class:`stack.nodes.clock.SimClockMaster`); the clock
 is published at ``clock_rate_hz`` of wall time, also while paused. ``paused`` starts
-it paused; SIGUSR1 pauses and SIGUSR2 resumes a running node.
+it paused; a ``clock/control`` request (``antfield clock pause|resume|speed X``)
+pauses, resumes or changes the speed of a running node, as do SIGUSR1 (pause) and
+SIGUSR2 (resume).
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ from stack.messages import antfield as af
 from stack.messages.convert import goal_from, grid_from, pose_of, scan_from, scene_from
 from stack.messages.topics import (
     CLOCK,
+    CLOCK_CONTROL,
     GOAL,
     MAP,
     ODOM,
@@ -44,9 +47,9 @@ from stack.messages.topics import (
     encode,
 )
 from stack.nav.interfaces import Pose2D, ScanData
-from stack.nodes.base import Node, NodeParams, main
+from stack.nodes.base import Node, NodeParams, log, main
 from stack.nodes.clock import SimClockMaster
-from stack.transport.bus import BaseBus
+from stack.transport.bus import BaseBus, Sample
 
 
 class SensorSimParams(NodeParams):
@@ -97,6 +100,9 @@ class SensorSimNode(Node[SensorSimParams]):
         self._clock_thread: threading.Thread | None = None
         self.pause_request: bool | None = None
         """Set from a signal handler: True pauses, False resumes (the clock thread acts)."""
+        self.speed_request: float | None = None
+        """A new real-time factor from ``clock/control`` (the clock thread acts)."""
+        self._clock_kick = threading.Event()
 
     @property
     def rate_hz(self) -> float:
@@ -128,13 +134,39 @@ class SensorSimNode(Node[SensorSimParams]):
                 GOAL, goal_from(self.goal_xy, 0, tolerance_m=self.goal_tolerance_m, goal_id=1)
             )
         self.publish_clock()
+        self.bus.subscribe(CLOCK_CONTROL, self._on_control)
+
+    def _on_control(self, sample: Sample[af.ClockControl]) -> None:
+        msg = sample.msg
+        self.count(f"clock_control_{msg.action}")
+        if msg.action == "speed":
+            self.request_clock(speed=msg.speed)
+        else:
+            self.request_clock(pause=msg.action == "pause")
+
+    def request_clock(self, *, pause: bool | None = None, speed: float | None = None) -> None:
+        """Pause, resume or re-speed the clock from any thread or a signal handler; the
+        clock thread acts at once and publishes the new clock."""
+        if speed is not None:
+            self.speed_request = speed
+        if pause is not None:
+            self.pause_request = pause
+        self._clock_kick.set()
 
     def start_clock_thread(self) -> None:
         """Publish the clock at ``clock_rate_hz`` of wall time until the node stops."""
 
         def loop() -> None:
             period = 1.0 / self.params.clock_rate_hz
-            while not self._stop.wait(period):
+            while not self._stop.is_set():
+                self._clock_kick.wait(period)
+                self._clock_kick.clear()
+                if self._stop.is_set():
+                    break
+                speed, self.speed_request = self.speed_request, None
+                if speed is not None:
+                    self.master.set_speed(speed)
+                    log.info("%s: clock speed %g", self.name, speed)
                 request, self.pause_request = self.pause_request, None
                 if request is True:
                     self.pause()
@@ -214,8 +246,11 @@ def _run(argv: list[str] | None = None) -> int:
         assert isinstance(node, SensorSimNode)
         node.start_clock_thread()
         if threading.current_thread() is threading.main_thread():
-            signal.signal(signal.SIGUSR1, lambda s, f: setattr(node, "pause_request", True))
-            signal.signal(signal.SIGUSR2, lambda s, f: setattr(node, "pause_request", False))
+            def on_signal(signum: int, frame: object) -> None:
+                node.request_clock(pause=signum == signal.SIGUSR1)
+
+            signal.signal(signal.SIGUSR1, on_signal)
+            signal.signal(signal.SIGUSR2, on_signal)
 
     return main(SensorSimNode, argv, on_ready=ready)
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import Any, Literal
 
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from stack.messages import Base64Bytes, Message
 
@@ -137,6 +137,23 @@ class Clock(Stamped):
     sim_time_ns: int = Field(ge=0)
     rate: float = Field(default=1.0, ge=0.0)
     paused: bool = False
+
+
+class ClockControl(Stamped):
+    """A request to the clock master (as ``gz world`` pause/step requests): pause, resume,
+    or run at real-time factor ``speed``. The master answers on ``clock``."""
+
+    SCHEMA_NAME = "antfield.ClockControl"
+
+    frame_id: str = ""
+    action: Literal["pause", "resume", "speed"]
+    speed: float | None = Field(default=None, gt=0.0, le=1000.0)
+
+    @model_validator(mode="after")
+    def _speed_given(self) -> ClockControl:
+        if (self.action == "speed") != (self.speed is not None):
+            raise ValueError("speed is given with action 'speed', and only then")
+        return self
 
 
 class CollisionEvent(Stamped):

@@ -146,6 +146,13 @@ CLOCK = Topic(
     optional=True,
     description="simulation clock; nodes with use_sim_time follow it",
 )
+CLOCK_CONTROL = Topic(
+    "clock/control",
+    af.ClockControl,
+    priority=Priority.INTERACTIVE_HIGH,
+    optional=True,
+    description="pause, resume or set the speed of the clock master (antfield clock)",
+)
 SIM_COLLISION = Topic("sim/collision", af.CollisionEvent, optional=True)
 SIM_CLEARANCE = Topic("sim/clearance", af.Clearance, congestion=_DROP, optional=True)
 SIM_TRUTH = Topic(
@@ -188,6 +195,7 @@ TOPICS: dict[str, Topic[Any]] = {
         MISSION_STATUS,
         NODE_STATUS,
         CLOCK,
+        CLOCK_CONTROL,
         SIM_COLLISION,
         SIM_CLEARANCE,
         SIM_TRUTH,

@@ -16,6 +16,7 @@ from stack.messages import antfield as af
 from stack.messages.convert import grid_map_of, odometry_from, scan_data_of, scan_pose
 from stack.messages.topics import (
     CLOCK,
+    CLOCK_CONTROL,
     GOAL,
     MAP,
     ODOM,
@@ -157,3 +158,40 @@ def test_clock_topic_is_published_and_latched(graph: Graph) -> None:
     _node, test = graph
     clock = test.get_latched(CLOCK)
     assert clock is not None and clock.msg.paused and clock.msg.rate == 1.0
+
+
+def test_clock_control_requests_pause_speed_and_resume_the_master(graph: Graph) -> None:
+    node, test = graph
+    node.start_clock_thread()
+    seen: list[af.Clock] = []
+    test.subscribe(CLOCK, lambda s: seen.append(s.msg))
+
+    def request(action: str, speed: float | None = None) -> None:
+        test.publish(CLOCK_CONTROL, af.ClockControl(stamp_ns=1, action=action, speed=speed))
+
+    def wait_for(cond: object) -> af.Clock:
+        deadline = time.monotonic() + 5.0
+        while time.monotonic() < deadline:
+            if seen and cond(seen[-1]):  # type: ignore[operator]
+                return seen[-1]
+            time.sleep(0.01)
+        raise AssertionError(f"no such clock message; last {seen[-1:]}")
+
+    request("resume")
+    wait_for(lambda c: not c.paused and c.rate == 1.0)
+    request("speed", 3.0)
+    wait_for(lambda c: c.rate == 3.0 and not c.paused)
+    request("pause")
+    frozen = wait_for(lambda c: c.paused).sim_time_ns
+    time.sleep(0.05)
+    assert node.master.message().sim_time_ns == frozen, "a paused clock stays put"
+    assert node.counters["clock_control_pause"] == 1
+    assert node.counters["clock_control_speed"] == 1
+    node.request_stop()
+
+
+def test_a_clock_control_with_a_speed_but_the_wrong_action_is_refused() -> None:
+    with pytest.raises(ValueError, match="speed is given"):
+        af.ClockControl(stamp_ns=1, action="pause", speed=2.0)
+    with pytest.raises(ValueError, match="speed is given"):
+        af.ClockControl(stamp_ns=1, action="speed")
