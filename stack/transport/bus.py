@@ -975,9 +975,7 @@ class BaseBus(ABC):
 
     def advertise(self, *topics: str | Topic[Any]) -> None:
         """Declare the publishers of ``topics`` now (at node start) rather than on first
-        publish. With Zenoh 1.x a publisher declared just as a subscriber appears can
-        lose its first samples even though matching is already reported; declaring
-        publishers early avoids that window."""
+        publish, so the first publication pays no declaration."""
         self._check_open()
         for topic in topics:
             t = get_topic(topic)
@@ -988,9 +986,10 @@ class BaseBus(ABC):
         del key, topic
 
     def wait_for_subscribers(self, topic: str | Topic[Any], timeout: float = 5.0) -> bool:
-        """True once some subscriber matches the topic's key (within ``timeout`` s).
-        Zenoh may report matching a few milliseconds before a fresh route delivers:
-        see :meth:`advertise`."""
+        """True once some subscriber matches the topic's key (within ``timeout`` s): a
+        publication after that reaches it. Any subscriber counts (the controller's scan
+        subscription as well as a recorder's ``antfield/**``); to wait for a recorder in
+        particular, open the bus with ``wait_for_recorder_s``."""
         self._check_open()
         t = get_topic(topic)
         return self._t_wait_matching(self.key(t), t, timeout)

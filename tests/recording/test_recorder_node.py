@@ -223,7 +223,7 @@ def warm_up(
     bus: ZenohBus, status: StatusWatch, key: str = "antfield/warmup/log", timeout: float = 20.0
 ) -> None:
     """Publish a log on ``key`` until the recorder has written one: the link is up
-    both ways (Zenoh reports a match a few ms before a new link delivers)."""
+    both ways (a new session learns of the recorder's subscriptions a few ms after it opens)."""
     deadline = time.monotonic() + timeout
     log = fg.Log(timestamp=fg.Time.from_ns(WALL), level=fg.LogLevel.INFO, message="w", name="t")
     while time.monotonic() < deadline:

@@ -1,8 +1,8 @@
 """ZenohBus between real Zenoh sessions on explicit loopback endpoints (no multicast).
 
-Every wait is on an event with a timeout. Zenoh 1.x may drop the very first samples on
-a route that is still forming even when matching is reported, so a first delivery is
-confirmed by re-publishing until it arrives (``deliver``); everything after is exact.
+Every wait is on an event with a timeout. A publication once ``wait_for_subscribers``
+is true arrives; where a test does not wait for matching, a first delivery is confirmed
+by re-publishing until it arrives (``deliver``); everything after is exact.
 """
 
 from __future__ import annotations
@@ -78,7 +78,9 @@ def test_pub_sub_between_two_sessions(hub: tuple[str, ZenohBus]) -> None:
         assert a.open_s < 0.5 and b.open_s < 0.5  # scouting/delay 0
         sub = b.subscribe(tp.CMD_VEL)
         assert a.wait_for_subscribers(tp.CMD_VEL, 5.0)
-        first = deliver(a, tp.CMD_VEL, convert.command_from(Velocity(0.1, 0, 0), T0), sub)
+        a.publish(tp.CMD_VEL, convert.command_from(Velocity(0.1, 0, 0), T0))
+        first = sub.get(5.0)  # matched: the very first publication arrives
+        assert first is not None
         assert first.raw.encoding == "application/json;antfield.VelocityCommand"
         assert first.timestamp_ns is not None and abs(first.timestamp_ns - time.time_ns()) < 5e9
         sub.drain()
