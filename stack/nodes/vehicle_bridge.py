@@ -9,7 +9,12 @@
 - LOCAL_POSITION_NED + ATTITUDE -> ``odom`` in the map frame, the vehicle's local origin
   placed at ``origin`` (default: the start cell of ``scenario``, yaw 0, which is where
   the simulated rover puts its EKF origin). Frames are converted in
-  :mod:`stack.vehicle.convert` only.
+  :mod:`stack.vehicle.convert` only. Odometry has its own thread, woken by each
+  LOCAL_POSITION_NED, that publishes the newest one: waiting for a slot of the node loop
+  halved the rate (a 20 Hz stream into a 20 Hz loop gave 10 Hz odometry) and aged every
+  pose by up to a period, and a backlog the receive thread works through after the
+  process was starved collapses into one publication of the newest pose. The rate is
+  ``telemetry_rate_hz`` (SET_MESSAGE_INTERVAL, in the vehicle's time).
 - ``vehicle/status``: link, session state, mode, armed, heartbeat age, battery; every
   STATUSTEXT and every rejected command (with the vehicle's reason) also goes to ``log``
   and the node status message; raw frames in both directions go to ``mavlink/raw``.
@@ -118,11 +123,16 @@ class VehicleBridgeParams(NodeParams):
     scenario: str | None = Field(None, description="scenario file whose start is the origin")
     mission: bool = Field(False, description="upload the global path and run it in AUTO")
     mission_speed_m_s: float | None = Field(None, gt=0)
-    odom_rate_hz: float = Field(20.0, gt=0, description="node loop rate (odometry is also "
-                                "published as each LOCAL_POSITION_NED arrives)")
+    odom_rate_hz: float = Field(20.0, gt=0, description="node loop rate: status, raw frames, "
+                                "STATUSTEXT (odometry goes out as each LOCAL_POSITION_NED "
+                                "arrives)")
+    telemetry_rate_hz: float = Field(
+        20.0, gt=0, le=200.0, description="LOCAL_POSITION_NED and ATTITUDE rate asked of the "
+        "vehicle (its own time: ArduPilot Rover streams up to its 50 Hz loop rate)")
     status_rate_hz: float = Field(2.0, gt=0)
     setpoint_rate_hz: float = Field(10.0, gt=0)
-    command_timeout_s: float = Field(0.5, gt=0)
+    command_timeout_s: float = Field(0.5, gt=0, description="zero setpoints once the last "
+                                     "command is this old (node time; wall time as a backstop)")
     link_timeout_s: float = Field(3.0, gt=0, description="no HEARTBEAT for this long: link lost")
     connect_timeout_s: float = Field(10.0, gt=0)
     estimate_timeout_s: float = Field(30.0, gt=0)
@@ -160,7 +170,10 @@ class VehicleBridgeParams(NodeParams):
         )
 
     def session_config(self) -> SessionConfig:
+        rates = dict(SessionConfig().telemetry_rates_hz)
+        rates.update(LOCAL_POSITION_NED=self.telemetry_rate_hz, ATTITUDE=self.telemetry_rate_hz)
         return SessionConfig(
+            telemetry_rates_hz=rates,
             heartbeat_timeout_s=self.connect_timeout_s,
             estimate_timeout_s=self.estimate_timeout_s,
             arm_timeout_s=self.arm_timeout_s,
@@ -228,9 +241,12 @@ class VehicleBridgeNode(Node[VehicleBridgeParams]):
     ) -> None:
         super().__init__(bus, params, name=name, use_sim_time=use_sim_time, clock=clock)
         self.origin = params.resolve_origin()
+        self.counters["odom"] = 0  # counted on the receive thread: the key exists up front
         self.link = MavlinkLink(params.link_config())
+        # the command timeout counts in node time (simulated at a real-time factor)
         self.session = VehicleSession(
-            self.link, params.session_config(), on_state=self._on_session_state
+            self.link, params.session_config(), on_state=self._on_session_state,
+            command_clock=self._node_seconds,
         )
         self.fatal: VehicleError | None = None
         """The error that ended the node (a vehicle that refused to arm), if any."""
@@ -240,7 +256,9 @@ class VehicleBridgeNode(Node[VehicleBridgeParams]):
         self._worker: threading.Thread | None = None
         self._raw: deque[tuple[str, bytes, int]] = deque(maxlen=10_000)
         self._raw_dropped = 0
+        self._odom_lock = threading.Lock()
         self._new_position = threading.Event()
+        self._odom_thread: threading.Thread | None = None
         self._status_due = True
         self._last_status_t = -float("inf")
         self._seen_texts = 0
@@ -260,6 +278,9 @@ class VehicleBridgeNode(Node[VehicleBridgeParams]):
     def rate_hz(self) -> float:
         return self.params.odom_rate_hz
 
+    def _node_seconds(self) -> float:
+        return self.clock.now_ns() / 1e9
+
     # --- setup ------------------------------------------------------------------------------
     def setup(self) -> None:
         p = self.params
@@ -277,6 +298,8 @@ class VehicleBridgeNode(Node[VehicleBridgeParams]):
             raise ConfigError(f"node {self.name}: {err}") from err
         self._worker = threading.Thread(target=self._work, name="vehicle-worker", daemon=True)
         self._worker.start()
+        self._odom_thread = threading.Thread(target=self._odom_loop, name="odom", daemon=True)
+        self._odom_thread.start()
         self._jobs.put(("start", None))
         self.set_state("starting", f"connecting to {p.url}")
 
@@ -298,7 +321,6 @@ class VehicleBridgeNode(Node[VehicleBridgeParams]):
         t = msg.get_type()
         if t == "LOCAL_POSITION_NED":
             self._new_position.set()
-            self.trigger()
         elif t == "HEARTBEAT":
             seen = (int(msg.custom_mode), int(msg.base_mode) & 128)
             if seen != self._last_heartbeat:  # mode or armed changed: publish at once
@@ -428,9 +450,6 @@ class VehicleBridgeNode(Node[VehicleBridgeParams]):
 
     # --- the node loop ------------------------------------------------------------------------
     def tick(self, now_ns: int) -> None:
-        if self._new_position.is_set():
-            self._new_position.clear()
-            self._publish_odometry(now_ns)
         self._publish_raw()
         self._publish_texts(now_ns)
         st = self.session.state
@@ -443,18 +462,27 @@ class VehicleBridgeNode(Node[VehicleBridgeParams]):
             self.publish(VEHICLE_STATUS, self.vehicle_status(now_ns))
         self._update_counters()
 
+    def _odom_loop(self) -> None:
+        while not self.stopping:
+            if self._new_position.wait(0.2):
+                self._new_position.clear()
+                self._publish_odometry(self.clock.now_ns())
+
     def _publish_odometry(self, now_ns: int) -> None:
+        """The newest LOCAL_POSITION_NED + ATTITUDE as ``odom`` (on the odometry thread)."""
         if not (self._engaged_once or self.params.odom_before_armed or self.params.mission):
             return
-        lp = self.link.latest("LOCAL_POSITION_NED")
-        if lp is None or lp is self._last_odom_msg:
-            return
-        odo = self.session.odometry(self.origin)
-        if odo is None:
-            return
-        self._last_odom_msg = lp
-        self.publish(ODOM, odometry_from(odo.pose, odo.velocity, max(now_ns, 0)))
-        self.count("odom")
+        with self._odom_lock:
+            lp = self.link.latest("LOCAL_POSITION_NED")
+            if lp is None or lp is self._last_odom_msg or self.bus.closed:
+                return
+            odo = self.session.odometry(self.origin)
+            if odo is None:
+                return
+            self._last_odom_msg = lp
+            with contextlib.suppress(AntfieldError):
+                self.publish(ODOM, odometry_from(odo.pose, odo.velocity, max(now_ns, 0)))
+                self.count("odom")
 
     def _publish_raw(self) -> None:
         while self._raw:
