@@ -11,7 +11,12 @@ Start-up (``VehicleSession.start``), each step bounded:
    :class:`ArmingFailed` with the vehicle's STATUSTEXT reasons.
 
 While ACTIVE a streamer thread sends the last velocity command as a velocity setpoint at
-``setpoint_rate_hz`` (zero once the command is older than ``command_timeout_s``). When
+``setpoint_rate_hz`` (zero once the command is older than ``command_timeout_s``). The
+command's age counts on ``command_clock`` (the graph's node time) and on the wall clock,
+whichever is further on: a graph at four times real time stops the vehicle after
+``command_timeout_s`` of its own time, as the direct rover does, not after four times
+that, and a graph whose clock froze still stops it after ``command_timeout_s`` of wall
+time. When
 the link is lost (no HEARTBEAT for 3 s) it stops sending and the state becomes
 LINK_LOST; when heartbeats return the state is LINK_RECOVERED and :meth:`rearm` must be
 called explicitly. :meth:`shutdown` switches to HOLD, then disarms.
@@ -126,17 +131,20 @@ class VehicleSession:
         config: SessionConfig | None = None,
         *,
         clock: Callable[[], float] = time.monotonic,
+        command_clock: Callable[[], float] | None = None,
         on_state: Callable[[SessionState], None] | None = None,
     ) -> None:
         self.link = link
         self.config = config if config is not None else SessionConfig()
         self._clock = clock
+        self._command_clock = command_clock if command_clock is not None else clock
         self._on_state = on_state
         self._state = SessionState.IDLE
         self._lock = threading.Lock()
         self._cancel = threading.Event()
         self._command: Velocity | None = None
         self._command_t = -float("inf")
+        self._command_node_t = -float("inf")
         self._streamer: threading.Thread | None = None
         self._stream_stop = threading.Event()
         self._shutdown_lock = threading.Lock()
@@ -277,16 +285,23 @@ class VehicleSession:
         with self._lock:
             self._command = command
             self._command_t = self._clock()
+            self._command_node_t = self._command_clock()
         if send_now and self._state == SessionState.ACTIVE and self.link.link_ok:
             self._send_setpoint()
+
+    def command_age_s(self) -> float:
+        """Age of the last command: the larger of its node-time and wall-time ages."""
+        with self._lock:
+            t, node_t = self._command_t, self._command_node_t
+        return max(self._clock() - t, self._command_clock() - node_t)
 
     def current_setpoint_rate(self) -> tuple[float, float, float]:
         """(vn, ve, NED yaw rate) to send now."""
         with self._lock:
-            cmd, t = self._command, self._command_t
+            cmd = self._command
         att = self.link.latest("ATTITUDE")
         yaw = None if att is None else float(att.yaw)
-        return setpoint_ned_rate(cmd, self._clock() - t, self.config.command_timeout_s, yaw)
+        return setpoint_ned_rate(cmd, self.command_age_s(), self.config.command_timeout_s, yaw)
 
     def _send_setpoint(self) -> None:
         vn, ve, rate = self.current_setpoint_rate()
@@ -296,10 +311,10 @@ class VehicleSession:
 
     def current_setpoint(self) -> tuple[float, float]:
         with self._lock:
-            cmd, t = self._command, self._command_t
+            cmd = self._command
         att = self.link.latest("ATTITUDE")
         yaw = None if att is None else float(att.yaw)
-        return setpoint_ned(cmd, self._clock() - t, self.config.command_timeout_s, yaw)
+        return setpoint_ned(cmd, self.command_age_s(), self.config.command_timeout_s, yaw)
 
     def _start_streamer(self) -> None:
         if self._streamer is not None and self._streamer.is_alive():
