@@ -9,7 +9,11 @@ the simulation only and apart from the vehicle's own estimate, which reaches the
 as the bridge's ``odom``. ``--no-bus`` serves MAVLink alone. The rover's flags
 (``--url``, ``--start``, ...) are its parameters and override ``--params-json``; the
 common node flags (``--name``, ``--namespace``, transport) are those of
-:mod:`stack.nodes.base`. ``speed`` runs the rover's clock at a real-time factor.
+:mod:`stack.nodes.base`. In a graph with ``use_sim_time`` the rover steps on the graph's
+simulation clock, as the direct rover and the world do: a paused, stalled or starved
+clock master holds the rover too, instead of letting it drive on through a world that
+stands still. Otherwise (``--no-bus``, wall-time graphs) ``speed`` runs the rover's own
+clock at a real-time factor.
 """
 
 from __future__ import annotations
@@ -231,13 +235,17 @@ class MavlinkRoverNode(Node[MavlinkRoverParams]):
         self._thread = threading.Thread(target=self._serve, name="mavlink-rover", daemon=True)
         self._thread.start()
 
+    def _sim_seconds(self) -> float:
+        return self.clock.now_ns() / 1e9
+
     def _serve(self) -> None:
         p = self.params
+        clock = self._sim_seconds if self.use_sim_time else scaled_clock(p.speed)
         try:
             run_rover(
                 self.autopilot, p.url, rate_hz=p.rate_hz, signing_key=p.key(),
                 position_noise_m=p.position_noise_m, seed=p.seed, stop=self._rover_stop,
-                on_step=self._on_step, clock=scaled_clock(p.speed), time_scale=p.speed,
+                on_step=self._on_step, clock=clock, time_scale=p.speed,
                 linger_s=p.linger_s,
             )
         except AntfieldError as err:
