@@ -38,13 +38,18 @@ nodes:
       scenario: $(arg scenario)
       url: udpin:127.0.0.1:$(arg mavlink_port)
       mission: $(arg mission)
+      # odometry at the direct rover's 50 Hz (ArduPilot Rover's loop rate): at 20 Hz the
+      # controller drove on poses 45 ms old on average instead of 12 ms
+      telemetry_rate_hz: 50
     required: true
   - name: planner
     type: planner
     params: {planner: $(arg planner), scenario: $(arg scenario), seed: $(arg seed)}
   - name: controller
     type: controller
-    params: {controller: $(arg controller), scenario: $(arg scenario)}
+    # a stall (LocalMinimum, NoProgress) asks the planner for a new path from where the
+    # rover is, up to three times, before the mission fails (as in demo.yaml)
+    params: {controller: $(arg controller), scenario: $(arg scenario), max_replans: 3}
     params_file: $(arg controller_params)
     respawn: {policy: on-failure, max_restarts: 3, delay_s: 0.2}
 record:
