@@ -93,6 +93,7 @@ def _samples() -> dict[str, Message]:
             subscribes=("map", "odom", "goal"), counters={"decode_errors": 0},
         ),
         "clock": af.Clock(stamp_ns=T0, sim_time_ns=5_000_000_000, rate=4.0),
+        "clock/control": af.ClockControl(stamp_ns=T0, action="speed", speed=2.0),
         "sim/collision": af.CollisionEvent(stamp_ns=T0, x=1, y=2, obstacle="moving:3"),
         "sim/clearance": af.Clearance(stamp_ns=T0, min_clearance_m=0.4, nearest=(1.5, 2.0)),
         "sim/truth": convert.pose_in_frame(Pose2D(1, 2, -2.0), T0),
