@@ -37,6 +37,8 @@ import time
 from collections.abc import Mapping, Sequence
 from typing import IO, Any
 
+import setproctitle
+
 _PR_SET_PDEATHSIG = 1
 _MAX_PACKET = 1 << 20
 
@@ -311,6 +313,8 @@ def _child(sock: socket.socket, req: dict[str, Any], fds: list[int]) -> None:
         os.environ.update(req["env"])
         os.chdir(req["cwd"])
         sys.argv = ["-m", *req["argv"]]
+        # ps, top and pgrep show what an exec'd node shows, not the launcher's command line
+        setproctitle.setproctitle(" ".join([sys.executable, "-m", req["module"], *req["argv"]]))
         sys.modules.pop(req["module"], None)  # as under ``python -m``: run as __main__ only
         runpy.run_module(req["module"], run_name="__main__", alter_sys=True)
         code = 0
@@ -343,6 +347,7 @@ def serve(fd: int, modules: Sequence[str], *, warm: bool) -> int:
     """The template: preload ``modules``, then fork a child per request until the
     launcher closes the socket."""
     t0 = time.perf_counter()
+    setproctitle.setproctitle(f"antfield prefork template ({len(modules)} node modules)")
     sock = socket.socket(fileno=fd)
     for name in modules:
         try:

@@ -147,3 +147,19 @@ def test_no_orphans_when_the_launcher_is_killed(tmp_path: Path) -> None:
                 os.kill(p, signal.SIGKILL)
             except ProcessLookupError:
                 pass
+
+
+def test_a_forked_child_shows_its_own_command_line(template: Prefork) -> None:
+    """ps, top and pgrep -f see the node, not the command line of the launcher it was
+    forked from."""
+    child = template.spawn([PY, "-m", CHILD, "sleep", "0"], dict(os.environ))
+    assert child is not None and child.stdout is not None
+    child.stdout.readline()
+    try:
+        cmdline = Path(f"/proc/{child.pid}/cmdline").read_bytes().replace(b"\0", b" ")
+        assert cmdline.strip() == f"{PY} -m {CHILD} sleep 0".encode()
+        title = Path(f"/proc/{template.pid}/cmdline").read_bytes()
+        assert title.startswith(b"antfield prefork template")
+    finally:
+        os.killpg(child.pid, signal.SIGKILL)
+        child.wait(10)
