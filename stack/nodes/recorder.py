@@ -13,8 +13,11 @@ of them, stamps and writes the batch.
 - Channels: one per key, schema encoding ``jsonschema``, message encoding ``json``, the
   registry's schema names (Foxglove's well-known ones) and JSON schemas.
 - Validation: a decoded payload that is not a valid message of its topic is counted as
-  invalid and not written. ``validate: sample`` (default) decodes the first 20 messages of
-  every key and then one in 100, ``all`` every one, ``none`` only reads the stamp.
+  invalid and not written. ``validate: auto`` (default) decodes every message while the
+  writer keeps up (a batch of at most ``AUTO_ALL_BELOW`` samples) and, in a larger batch
+  (the bus outpaces decoding), the first 20 of every key and then one in 100, as
+  ``sample`` always does; ``all`` decodes every one, ``none`` only reads the stamp. What
+  is written without a decode is counted per topic as ``unchecked``.
 - Metadata: ``antfield.version`` (version, git revision, host, argv), ``antfield.selection``,
   the node parameters; the launch file, scenario and parameter files as attachments.
   Per-topic written/dropped/invalid counts go into ``antfield.stats`` of every file and
@@ -97,6 +100,9 @@ from stack.transport.memory import key_matches
 log = logging.getLogger("stack.nodes.recorder")
 
 VERSION_METADATA = "antfield.version"
+Validate = Literal["auto", "all", "sample", "none"]
+"""How much the recorder decodes (:class:`RecorderParams`)."""
+
 SELECTION_METADATA = "antfield.selection"
 PARAMS_METADATA = "antfield.params"
 DROPS_METADATA = "antfield.recorder"
@@ -104,6 +110,9 @@ READY_PREFIX = RECORDER_READY
 DEFAULT_QUEUE = 200_000
 VALIDATE_FIRST = 20
 VALIDATE_EVERY = 100
+AUTO_ALL_BELOW = 500
+"""``validate: auto`` decodes every sample of a batch of at most this many (at the demo's
+few hundred messages a second a batch holds a handful; at 20,000 a second it samples)."""
 """``validate: sample`` decodes the first VALIDATE_FIRST messages of every key, then one in
 VALIDATE_EVERY; the others only have their stamp read from the bytes."""
 PROBE_CHUNK = "_recorder_probe"
@@ -131,10 +140,11 @@ class RecorderParams(BaseModel):
     chunk_size_kb: int = Field(1024, gt=0)
     queue_size: int = Field(DEFAULT_QUEUE, gt=0)
     """Samples held between the bus and the writer before new ones are dropped."""
-    validate_payloads: Literal["all", "sample", "none"] = Field("sample", alias="validate")
-    """``all``: decode every payload, write only valid ones; ``sample`` (default): decode the
-    first messages of every key and then one in 100 (the 20,000 msg/s hot path);
-    ``none``: only read the stamp."""
+    validate_payloads: Validate = Field("auto", alias="validate")
+    """``all``: decode every payload, write only valid ones; ``auto`` (default): all while
+    the writer keeps up, ``sample`` when the bus outpaces it; ``sample``: the first
+    messages of every key and then one in 100 (the 20,000 msg/s hot path); ``none``: only
+    read the stamp."""
     ready_timeout_s: float = Field(10.0, gt=0)
     """How long to wait for the readiness probe before announcing anyway (with a warning)."""
     status_period_s: float = Field(1.0, gt=0)
@@ -243,7 +253,8 @@ class RecorderReport:
         width = max((len(t) for t in self.stats), default=0)
         for topic, s in sorted(self.stats.items()):
             out.append(f"  {topic:<{width}}  written {s.written}  dropped {s.dropped}  "
-                       f"invalid {s.invalid}")
+                       f"invalid {s.invalid}"
+                       + (f"  unchecked {s.unchecked}" if s.unchecked else ""))
         if self.bus_dropped:
             out.append(f"  (bus queue, topic unknown)  dropped {self.bus_dropped}")
         return out
@@ -281,7 +292,7 @@ class Recorder:
         selector: TopicSelector | None = None,
         *,
         queue_size: int = DEFAULT_QUEUE,
-        validate: bool | Literal["all", "sample", "none"] = "sample",
+        validate: bool | Validate = "auto",
         name: str = "recorder",
         status_period_s: float | None = None,
         linger_s: float = 0.002,
@@ -295,7 +306,8 @@ class Recorder:
             validate = "all"
         elif validate is False:
             validate = "none"
-        self.validate: Literal["all", "sample", "none"] = validate
+        self.validate: Validate = validate
+        self._sampling = validate == "sample"
         self._max = queue_size
         self._linger_s = linger_s
         self._stopping = threading.Event()
@@ -422,6 +434,8 @@ class Recorder:
         out and probes are skipped; past the first ``queue_size`` selected samples the rest
         are dropped and counted per topic. Returns how many were written."""
         selected = self._selected
+        if self.validate == "auto":
+            self._sampling = len(batch) > AUTO_ALL_BELOW
         out: list[tuple[str, bytes, int, int]] = []
         dropped: dict[str, int] = {}
         admitted = 0
@@ -485,16 +499,18 @@ class Recorder:
                 return None
         else:
             stamp = stamp_of_payload(raw.payload)
+            if ch.topic is not None:
+                self.writer.count_unchecked(raw.key)
         publish = raw.received_ns if stamp is None else self._wall(stamp)
         return raw.key, raw.payload, raw.received_ns, publish
 
     def _should_validate(self, key: str) -> bool:
-        if self.validate == "all":
-            return True
         if self.validate == "none":
             return False
         n = self._seen.get(key, 0)
         self._seen[key] = n + 1
+        if self.validate == "all" or not self._sampling:
+            return True
         return n < VALIDATE_FIRST or n % VALIDATE_EVERY == 0
 
     def _wall(self, stamp: int) -> int:
@@ -656,9 +672,10 @@ def add_recorder_arguments(parser: argparse.ArgumentParser) -> None:
                         help="split files after this many seconds")
     parser.add_argument("--compression", choices=[c.value for c in Compression])
     parser.add_argument("--queue-size", type=int, help=f"queue length (default {DEFAULT_QUEUE})")
-    parser.add_argument("--validate", choices=["all", "sample", "none"],
-                        help="decode every payload (all), the first of every key and then "
-                        "one in 100 (sample, the default), or none (stamps still read)")
+    parser.add_argument("--validate", choices=["auto", "all", "sample", "none"],
+                        help="decode every payload (all); all while the writer keeps up and "
+                        "sample when the bus outpaces it (auto, the default); the first of "
+                        "every key and then one in 100 (sample); or none (stamps still read)")
     parser.add_argument("--no-validate", action="store_true", help="same as --validate none")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing file")
     parser.add_argument("--status-period", type=float, metavar="S",

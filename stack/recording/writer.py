@@ -104,14 +104,17 @@ class TimeOffset:
 
 @dataclass
 class TopicStats:
-    """Per-topic counters: messages written, dropped before writing, and failed validation."""
+    """Per-topic counters: messages written, dropped before writing, failed validation, and
+    written without a full decode (``unchecked``: only their stamp was read)."""
 
     written: int = 0
     dropped: int = 0
     invalid: int = 0
+    unchecked: int = 0
 
     def as_dict(self) -> dict[str, int]:
-        return {"written": self.written, "dropped": self.dropped, "invalid": self.invalid}
+        return {"written": self.written, "dropped": self.dropped, "invalid": self.invalid,
+                "unchecked": self.unchecked}
 
 
 @dataclass(frozen=True)
@@ -363,10 +366,16 @@ class McapRecorder:
         with self._lock:
             self._stats_for(topic).invalid += n
 
+    def count_unchecked(self, topic: str, n: int = 1) -> None:
+        """Count messages of ``topic`` written after reading only their stamp."""
+        with self._lock:
+            self._stats_for(topic).unchecked += n
+
     def stats(self) -> dict[str, TopicStats]:
         """A copy of the per-topic counters since the recorder started (all files)."""
         with self._lock:
-            return {t: TopicStats(s.written, s.dropped, s.invalid) for t, s in self._stats.items()}
+            return {t: TopicStats(s.written, s.dropped, s.invalid, s.unchecked)
+                    for t, s in self._stats.items()}
 
     def add_metadata(self, name: str, data: Mapping[str, str]) -> None:
         """Add a metadata record (repeated in every later split file)."""

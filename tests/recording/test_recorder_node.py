@@ -81,6 +81,39 @@ def test_payloads_stamps_schemas_and_invalid_counts(tmp_path: Path) -> None:
     bus.close()
 
 
+def _bad_scans(n: int, every: int) -> list[RawSample]:
+    """n scans, every ``every``-th one with a payload that is JSON but not a scan."""
+    enc = "application/json;foxglove.LaserScan"
+    bad = json.dumps({"timestamp": {"sec": 1_700_000_000, "nsec": 0}, "ranges": "nope"})
+    return [RawSample("antfield/r/scan", bad.encode() if i % every == every - 1
+                      else encode(_scan(i)), enc, None, WALL + i) for i in range(n)]
+
+
+def test_auto_validation_checks_everything_while_the_writer_keeps_up(tmp_path: Path) -> None:
+    """At the demo's rates (small batches) every payload is decoded: a bad one past the
+    sampled first 20 is still caught. In a batch larger than AUTO_ALL_BELOW the recorder
+    samples, and says how many it wrote unchecked."""
+    from stack.nodes.recorder import AUTO_ALL_BELOW
+
+    bus = InMemoryBus("r")
+    rec = Recorder(bus, McapRecorder(tmp_path / "v.mcap"))
+    assert rec.validate == "auto"
+    for i in range(0, 100, 10):  # ten small batches: 100 scans, 5 bad ones past the 20th
+        rec.record_batch(_bad_scans(100, 20)[i:i + 10])
+    stats = rec.writer.stats()["antfield/r/scan"]
+    assert (stats.written, stats.invalid, stats.unchecked) == (95, 5, 0)
+    n = AUTO_ALL_BELOW + 100
+    rec.record_batch(_bad_scans(n, 20))  # the bus outpaced the writer: sampled
+    stats = rec.writer.stats()["antfield/r/scan"]
+    assert stats.unchecked > 0.9 * n
+    assert stats.written + stats.invalid == 100 + n
+    rec.start()
+    report = rec.stop()
+    assert read_stats(tmp_path / "v.mcap")["antfield/r/scan"]["unchecked"] == stats.unchecked
+    assert any("unchecked" in line for line in report.lines())
+    bus.close()
+
+
 def test_schema_bytes_are_the_registry_ones(tmp_path: Path) -> None:
     from mcap.reader import make_reader
 
