@@ -3,11 +3,16 @@
 Loads a scenario file and publishes its map (latched) and goal (latched, the goal
 cell's centre with ``sim.goal_tolerance_m``). Every ``1 / scan_rate_hz`` simulated
 seconds it ray-casts a scan (:class:`robot_sim.lidar.Lidar`, seeded as the
-one-process run seeds it) from the newest odometry pose in the world at that time
+one-process run seeds it) from the vehicle's pose in the world at that time
 (:class:`robot_sim.world.World`: moving discs and added cells), checks the move since
 the last scan for contact (:meth:`~robot_sim.world.World.first_contact`) and
 publishes ``sim/collision`` on each entry into contact and ``sim/clearance``;
 ``scene`` (path line, robot, moving obstacles) follows at ``scene_rate_hz``.
+
+The vehicle's pose is a simulated MAVLink rover's ``sim/truth`` while it is fresh, else
+the newest odometry (``pose_source``): collisions are those of the true vehicle, and a
+scan names the odometry pose of its time (what the graph believed, as a TF lookup at the
+scan's stamp would give), so a controller projects it as a real one would.
 
 It is the graph's clock master: simulated time starts at 0 when the node starts and
 runs at ``speed`` x wall time (:class:`stack.nodes.clock.SimClockMaster`); the clock
@@ -23,7 +28,7 @@ import math
 import signal
 import sys
 import threading
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from pydantic import Field
@@ -44,6 +49,7 @@ from stack.messages.topics import (
     SCENE,
     SIM_CLEARANCE,
     SIM_COLLISION,
+    SIM_TRUTH,
     encode,
 )
 from stack.nav.interfaces import Pose2D, ScanData
@@ -62,6 +68,11 @@ class SensorSimParams(NodeParams):
     clock_rate_hz: float = Field(default=100.0, gt=0.0, le=2000.0, description="wall Hz")
     scene_rate_hz: float = Field(default=5.0, ge=0.0, description="simulated Hz, 0: none")
     seed: int | None = Field(default=None, ge=0, description="default: the scenario's sim.seed")
+    pose_source: Literal["auto", "truth", "odom"] = Field(
+        default="auto",
+        description="where the vehicle is: sim/truth while it is fresh, else odom (auto)",
+    )
+    truth_timeout_s: float = Field(default=0.5, gt=0.0, description="sim/truth older: stale")
     publish_goal: bool = True
 
 
@@ -127,6 +138,7 @@ class SensorSimNode(Node[SensorSimParams]):
 
     def setup(self) -> None:
         self.odom = self.keep_latest(ODOM)
+        self.truth = self.keep_latest(SIM_TRUTH)
         self.path = self.keep_latest(PATH)
         self.publish(MAP, grid_from(self.scenario.grid, 0))
         if self.params.publish_goal:
@@ -192,14 +204,40 @@ class SensorSimNode(Node[SensorSimParams]):
         self.set_state("running", "")
         self._wake.set()
 
-    def tick(self, now_ns: int) -> None:
+    def vehicle_poses(self, now_ns: int) -> tuple[Pose2D, Pose2D] | None:
+        """(where the vehicle is, where it believes it is): a simulated MAVLink rover's
+        ``sim/truth`` while fresh (``pose_source``) and the odometry the graph drives on,
+        each standing in for the other when it is all there is; None before either."""
         odom = self.odom.msg
-        if odom is None:
+        truth = self.truth.msg
+        if truth is not None and self.params.pose_source != "odom":
+            age_ns = now_ns - self.truth.received_ns
+            if self.params.pose_source == "auto" and age_ns > self.params.truth_timeout_s * 1e9:
+                truth = None
+        else:
+            truth = None
+        if self.params.pose_source == "truth" and truth is None:
+            return None
+        if truth is None and odom is None:
+            return None
+        if odom is not None:
+            believed = pose_of(odom)
+        else:
+            assert truth is not None
+            believed = pose_of(truth)
+        return (pose_of(truth) if truth is not None else believed), believed
+
+    def tick(self, now_ns: int) -> None:
+        poses = self.vehicle_poses(now_ns)
+        if poses is None:
             return
+        pose, believed = poses
+        self.count("truth_ticks" if pose is not believed else "odom_ticks")
         t = now_ns / 1e9
-        pose = pose_of(odom)
         scan = self.lidar.scan(self.world, pose, t)
-        self.publish(SCAN, scan_from(scan, now_ns, sensor_pose=pose))
+        # cast from the true pose; the message names the pose the graph had for the
+        # vehicle then (odometry at the scan's time), as a TF lookup at its stamp would
+        self.publish(SCAN, scan_from(scan, now_ns, sensor_pose=believed))
         self._check_contact(pose, t, now_ns)
         self._ticks += 1
         rate = self.params.scene_rate_hz

@@ -68,7 +68,7 @@ NODE_TYPES: dict[str, NodeType] = {
             "clearance, scene, clock",
             publishes=("map", "goal", "scan", "clock", "sim/collision", "sim/clearance",
                        "scene", "node/status"),
-            subscribes=("odom", "path", "clock/control"),
+            subscribes=("odom", "path", "clock/control", "sim/truth"),
             params="robot_sim.nodes.sensor_sim:SensorSimParams",
         ),
         NodeType(

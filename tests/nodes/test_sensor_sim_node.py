@@ -13,6 +13,7 @@ from robot_sim.nodes.sensor_sim import SensorSimNode, SensorSimParams
 from robot_sim.world import World
 from stack.maps.scenario import load_scenario
 from stack.messages import antfield as af
+from stack.messages import foxglove as fg
 from stack.messages.convert import grid_map_of, odometry_from, scan_data_of, scan_pose
 from stack.messages.topics import (
     CLOCK,
@@ -24,6 +25,7 @@ from stack.messages.topics import (
     SCENE,
     SIM_CLEARANCE,
     SIM_COLLISION,
+    SIM_TRUTH,
 )
 from stack.nav.interfaces import Pose2D, Velocity
 from stack.nodes.clock import SimClockFollower, SimClockMaster
@@ -195,3 +197,30 @@ def test_a_clock_control_with_a_speed_but_the_wrong_action_is_refused() -> None:
         af.ClockControl(stamp_ns=1, action="pause", speed=2.0)
     with pytest.raises(ValueError, match="speed is given"):
         af.ClockControl(stamp_ns=1, action="speed")
+
+
+def test_scans_are_cast_from_sim_truth_and_name_the_odometry_pose(graph: Graph) -> None:
+    """With a simulated MAVLink rover the world sees the true pose (sim/truth) and the
+    scan message carries the pose the graph believed (odometry); without a fresh truth
+    the odometry is both."""
+    from stack.messages.convert import pose_in_frame
+
+    node, test = graph
+    node.resume()
+    truth, believed = Pose2D(3.0, 3.0, 0.5), Pose2D(3.2, 2.9, 0.4)
+    test.publish(SIM_TRUTH, pose_in_frame(truth, 1))
+    test.publish(ODOM, odometry_from(believed, Velocity(), 1))
+    now = node.now_ns()
+    assert node.vehicle_poses(now) == (truth, believed)
+    got: list[fg.LaserScan] = []
+    test.subscribe(SCAN, lambda s: got.append(s.msg))
+    node.tick(now)
+    assert got, "a scan"
+    sp = scan_pose(got[-1])
+    assert (sp.x, sp.y, sp.yaw) == pytest.approx((believed.x, believed.y, believed.yaw))
+    expected = node.lidar.true_ranges(node.world, truth, now / 1e9)
+    ranges = np.asarray(got[-1].ranges)
+    ok = np.isfinite(ranges) & np.isfinite(expected)
+    assert np.abs(ranges[ok] - expected[ok]).max() < 0.1, "cast from the truth (noise 0.01)"
+    stale = now + round(node.params.truth_timeout_s * 1e9) + 1
+    assert node.vehicle_poses(stale) == (believed, believed)
