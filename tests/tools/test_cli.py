@@ -75,3 +75,23 @@ def test_bench_movingai_astar_and_dijkstra_match_optimal(
     assert len(rows) == 2 * len(problems) > 2
     for row in rows:
         assert row["length_m"] == pytest.approx(problems[row["index"]].optimal, abs=1e-6)
+
+
+def test_launch_on_a_port_in_use_is_refused_before_anything_starts(tmp_path: Path) -> None:
+    import socket
+    import subprocess
+    import sys
+
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        out = subprocess.run(
+            [sys.executable, "-m", "tools.cli", "launch", "scenarios/launch/demo.yaml",
+             "--port", str(port), "--out", str(tmp_path)],
+            cwd=Path(__file__).resolve().parents[2], capture_output=True, text=True, timeout=60,
+        )
+    assert out.returncode == 2, out.stdout + out.stderr
+    assert f"--port {port}: 127.0.0.1:{port} is in use" in out.stderr
+    assert "recording to" not in out.stdout
+    assert not list(tmp_path.iterdir()), "nothing was started or written"

@@ -73,15 +73,18 @@ def register(sub: Any) -> None:
     p.set_defaults(func=run)
 
 
-def free_port(preferred: int = 0) -> int:
-    """``preferred`` if nothing listens there, else any free loopback port."""
+def reserve_port(preferred: int = 0) -> socket.socket:
+    """A socket bound (not listening) to ``preferred`` on 127.0.0.1 if it is free, else to
+    any free port: held until the hub's session opens there, so another launcher starting
+    meanwhile picks a different port instead of racing for this one."""
     for port in (preferred, 0) if preferred else (0,):
-        with socket.socket() as s:
-            try:
-                s.bind(("127.0.0.1", port))
-            except OSError:
-                continue
-            return int(s.getsockname()[1])
+        s = socket.socket()
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            s.close()
+            continue
+        return s
     raise OSError("no free loopback port")
 
 
@@ -239,9 +242,14 @@ def run(args: argparse.Namespace) -> int:
         print(f"{args.file}: ok, {len(planned)} nodes: " + ", ".join(
             f"{n.spec.name} ({n.spec.type or n.spec.module})" for n in planned))
         return 0
-    port = args.port or free_port(7447)
+    reserved = reserve_port(args.port or 7447)
+    port = int(reserved.getsockname()[1])
+    if args.port and port != args.port:
+        reserved.close()
+        raise TransportError(f"--port {args.port}: 127.0.0.1:{args.port} is in use; choose "
+                             "another port, or leave --port out to take 7447 or a free one")
     hub = f"tcp/127.0.0.1:{port}"
-    if port != 7447:
+    if not args.port and port != 7447:
         print(f"hub {hub} (7447 is taken: give introspection tools --connect {hub})")
     transport = ["--connect", hub]
     ns = launch.spec.namespace
@@ -253,26 +261,27 @@ def run(args: argparse.Namespace) -> int:
     if record is not None and record.enabled and not args.no_record:
         # the recorder starts while the graph is checked: it takes longer than the check
         recorder = RecorderProcess(launch, record, transport, args.record)
+    prefork: Prefork | None = None
+    bus: ZenohBus | None = None
     try:
         planned = plan_graph(launch, speed=args.speed)
-    except ConfigError:
+        # The check imported every node module: fork the template now, while this process
+        # has no other thread and no Zenoh session, so the nodes start with them imported.
+        reserved.close()  # before the fork: the template must not keep the port bound
+        if not args.no_prefork:
+            prefork = Prefork(node_modules(launch), fork=threading.active_count() == 1)
+        bus = ZenohBus(TransportConfig(listen=(hub,), connect=()), namespace=ns)
+        if recorder is not None:
+            recorder.wait_ready(15.0)
+    except (ConfigError, TransportError):
+        reserved.close()
         if recorder is not None:
             recorder.discard()
-        raise
-    # The check imported every node module: fork the template now, while this process
-    # has no other thread and no Zenoh session, so the nodes start with them imported.
-    prefork = None
-    if not args.no_prefork:
-        prefork = Prefork(node_modules(launch), fork=threading.active_count() == 1)
-    bus = ZenohBus(TransportConfig(listen=(hub,), connect=()), namespace=ns)
-    if recorder is not None:
-        try:
-            recorder.wait_ready(15.0)
-        except ConfigError:
-            if prefork is not None:
-                prefork.close()
+        if prefork is not None:
+            prefork.close()
+        if bus is not None:
             bus.close()
-            raise
+        raise
     if recorder is not None:
         print(f"recording to {recorder.path}")
     monitor = RunMonitor(bus, ns, t_launch)
