@@ -66,14 +66,18 @@ from stack.nodes.controller import (
 from stack.recording.reader import RecordedMessage, iter_messages
 
 STAGES = ("planner", "controller")
+FALLBACK_CONTROLLER = "iapf"
+"""The controller re-driven when neither the recording nor the caller names one."""
 _TOPICS = ("map", "odom", "goal", "scan", "path", "path/blocked", "cmd_vel", "mission/status")
 
 
 @dataclass(frozen=True)
 class RedriveConfig:
-    controller: str = "iapf"
-    """Fallback controller when the recording does not name the node's parameters (and an
-    override when it is not the default and differs from the recorded one)."""
+    controller: str | None = None
+    """None: the controller the recording's controller node named in its ``node/status``
+    (with its parameters), :data:`FALLBACK_CONTROLLER` when the recording names none. A
+    name replaces a recorded controller of another name together with its parameters (the
+    recorded ones are for a different algorithm); naming the recorded one keeps them."""
     controller_params: Mapping[str, Any] = field(default_factory=dict)
     """Overrides of the local planner's parameters (on top of the recorded ones)."""
     node_params: Mapping[str, Any] = field(default_factory=dict)
@@ -260,19 +264,22 @@ def controller_node_params(
         if recorded is not None:
             break
     if recorded is None:
+        name = config.controller or FALLBACK_CONTROLLER
         notes.append("the controller node's parameters are not in the recording; re-driving "
-                     f"{config.controller} with the given parameters and the node's defaults")
-        base: dict[str, Any] = {"controller": config.controller,
+                     f"{name} with the given parameters and the node's defaults")
+        base: dict[str, Any] = {"controller": name,
                                 "scan_range_min_m": config.range_min_m}
         if math.isfinite(config.range_max_m):
             base["scan_range_max_m"] = config.range_max_m
     else:
         base = recorded.model_dump(exclude_unset=False)
-        if config.controller != recorded.controller and config.controller != "iapf":
-            base["controller"] = config.controller
-            base["params"] = {}
         notes.append(f"controller node parameters from the recording ({recorded.controller}, "
                      f"{recorded.rate_hz:g} Hz)")
+        if config.controller is not None and config.controller != recorded.controller:
+            base["controller"] = config.controller
+            base["params"] = {}
+            notes.append(f"controller {config.controller} instead of the recorded "
+                         f"{recorded.controller}, without the recorded controller parameters")
     base.update(config.node_params)
     base["params"] = {**base.get("params", {}), **config.controller_params}
     base["scenario"] = None  # resolved already; the re-drive reads no scenario file
@@ -285,7 +292,8 @@ def redrive_controller(
     """Re-run the controller on the recorded inputs; see the module doc for the rules."""
     report = StageReport("controller")
     p = params if params is not None else ControllerNodeParams(
-        controller=config.controller, params=dict(config.controller_params))
+        controller=config.controller or FALLBACK_CONTROLLER,
+        params=dict(config.controller_params))
     timeout_ns = round(p.input_timeout_s * 1e9)
     ctrl: Controller | None = None
     progress: ProgressChecker | None = None

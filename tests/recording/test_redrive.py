@@ -239,3 +239,17 @@ def test_one_changed_node_parameter_names_the_first_divergence(tmp_path: Path) -
     report = redrive([path], ["controller"],
                      RedriveConfig(node_params={"rover": {"max_speed_m_s": 0.3}}))
     assert report.stages["controller"].first_divergence is not None
+
+
+def test_the_recorded_controller_wins_unless_another_is_named(tmp_path: Path) -> None:
+    """Regression: a re-drive given ``iapf`` by name kept a recorded ``dwa`` (the name was
+    taken for the CLI's default), and without a name the CLI re-drove what it was told."""
+    path = tmp_path / "dwa.mcap"
+    _node_run(path, steps=30, controller="dwa")
+    report = redrive([path], ["controller"])
+    assert report.identical, report.lines()
+    assert any("from the recording (dwa," in n for n in report.stages["controller"].notes)
+    assert main(["replay", str(path), "--through", "controller"]) == 0
+    named = redrive([path], ["controller"], RedriveConfig(controller="iapf"))
+    assert any("iapf instead of the recorded dwa" in n for n in named.stages["controller"].notes)
+    assert not named.identical

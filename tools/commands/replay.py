@@ -73,11 +73,18 @@ def register(sub: Any) -> None:
     g = p.add_argument_group("offline re-drive")
     g.add_argument("--through", metavar="STAGES",
                    help="planner,controller: re-drive these offline instead of publishing")
-    g.add_argument("--controller", default="iapf", help="controller to re-drive (default iapf)")
-    g.add_argument("--controller-params", default="{}", metavar="JSON")
-    g.add_argument("--planner-params", default="{}", metavar="JSON")
+    g.add_argument("--controller", metavar="NAME",
+                   help="default: the controller and parameters the recording's controller "
+                        "node reported in its node/status, iapf when it reported none; a "
+                        "different name replaces the recorded controller and drops its "
+                        "parameters")
+    g.add_argument("--controller-params", default="{}", metavar="JSON",
+                   help="controller parameters applied on top of the recorded (or default) ones")
+    g.add_argument("--planner-params", default="{}", metavar="JSON",
+                   help="parameters of the planner each recorded path names")
     g.add_argument("--range-max", type=float, default=float("inf"), metavar="M",
-                   help="LiDAR range limit the controller node used")
+                   help="LiDAR range limit, used only when the recording has no controller "
+                        "parameters (recorded ones carry it)")
     g.add_argument("--inflate", type=float, default=0.0, metavar="M",
                    help="map inflation the planner node used")
     g.add_argument("--tolerance", type=float, default=0.0,
