@@ -8,12 +8,15 @@ the same way. Typed antfield errors become one line on stderr and exit code 2.
 from __future__ import annotations
 
 import argparse
+import ast
 import importlib
+import importlib.util
 import os
 import pkgutil
 import sys
 import time
 from collections.abc import Sequence
+from pathlib import Path
 
 from stack import __version__
 from stack.errors import AntfieldError
@@ -28,9 +31,26 @@ def _discover(package: str) -> list[str]:
     return sorted(m.name for m in pkgutil.iter_modules(pkg.__path__) if not m.name.startswith("_"))
 
 
+def _summary(name: str) -> str | None:
+    """The ``help=`` of the ``add_parser`` call in ``tools/commands/NAME.py``'s
+    ``register``, read from the source without importing the module."""
+    spec = importlib.util.find_spec(f"tools.commands.{name}")
+    if spec is None or spec.origin is None:
+        return None
+    tree = ast.parse(Path(spec.origin).read_text(encoding="utf-8"))
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Call) and getattr(node.func, "attr", None) == "add_parser":
+            for kw in node.keywords:
+                if kw.arg == "help" and isinstance(kw.value, ast.Constant):
+                    return str(kw.value.value)
+    return None
+
+
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     """The whole parser, or with ``only`` just that subcommand's (so ``antfield plan``
-    does not import the bus, the recorder and the MAVLink stack)."""
+    does not import the bus, the recorder and the MAVLink stack). Without a known
+    subcommand (``antfield --help``) the others are listed from their source, not
+    imported."""
     parser = argparse.ArgumentParser(
         prog="antfield",
         description="Plan and drive a ground rover: IACO/IAPF navigation, a Zenoh process "
@@ -39,8 +59,15 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"antfield {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     names = _discover("tools.commands")
-    for name in [only] if only in names else names:
-        importlib.import_module(f"tools.commands.{name}").register(sub)
+    if only in names:
+        importlib.import_module(f"tools.commands.{only}").register(sub)
+        return parser
+    for name in names:
+        text = _summary(name)
+        if text is None:
+            importlib.import_module(f"tools.commands.{name}").register(sub)
+        else:
+            sub.add_parser(name, help=text)
     return parser
 
 

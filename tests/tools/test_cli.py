@@ -95,3 +95,26 @@ def test_launch_on_a_port_in_use_is_refused_before_anything_starts(tmp_path: Pat
     assert f"--port {port}: 127.0.0.1:{port} is in use" in out.stderr
     assert "recording to" not in out.stdout
     assert not list(tmp_path.iterdir()), "nothing was started or written"
+
+
+def test_top_level_help_lists_every_command_with_its_own_help_without_importing_it() -> None:
+    import argparse
+    import importlib
+    import subprocess
+    import sys
+
+    from tools.cli import _discover, _summary
+
+    for name in _discover("tools.commands"):
+        sub = argparse.ArgumentParser().add_subparsers()
+        importlib.import_module(f"tools.commands.{name}").register(sub)
+        (action,) = sub._choices_actions
+        assert _summary(name) == action.help, name
+    probe = ("import sys; from tools.cli import main\n"
+             "try:\n    main(['--help'])\nexcept SystemExit:\n    pass\n"
+             "print(sorted(m for m in sys.modules if m.startswith(('tools.commands.', 'zenoh', "
+             "'numba'))))")
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                         cwd=Path(__file__).resolve().parents[2], timeout=60)
+    assert "clock     show, pause, resume" in out.stdout
+    assert out.stdout.strip().splitlines()[-1] == "[]", "no command module, zenoh or numba"
