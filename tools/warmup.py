@@ -11,29 +11,13 @@ from __future__ import annotations
 import sys
 import time
 
-import numpy as np
-
 
 def main() -> int:
-    from robot_sim.lidar import Lidar
-    from robot_sim.world import World, WorldSpec
-    from stack.nav.controllers import controllers, make_controller
-    from stack.nav.grid import GridMap
-    from stack.nav.interfaces import Pose2D, Velocity
-    from stack.nav.planners import planners, run_planner
+    from stack.launch.prefork import warm_kernels
 
     t0 = time.perf_counter()
     print("compiling the numba kernels (once per checkout) ...", flush=True)
-    occ = np.zeros((6, 6), dtype=bool)
-    occ[2:4, 2:4] = True
-    grid = GridMap(occ, name="warm-up")
-    for name in planners():
-        run_planner(name, grid, (5, 0), (0, 5), seed=0)
-    scan = Lidar().scan(World(grid, WorldSpec()), Pose2D(0.5, 0.5, 0.0), 0.0)
-    for name in controllers():
-        ctl = make_controller(name)
-        ctl.set_path(np.array([[0.5, 0.5], [5.5, 5.5]]))
-        ctl.compute_command(Pose2D(0.5, 0.5, 0.0), Velocity(), scan)
+    warm_kernels()
     print(f"kernels ready in {time.perf_counter() - t0:.1f} s", flush=True)
     return 0
 

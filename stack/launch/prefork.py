@@ -271,8 +271,10 @@ class Prefork:
 # --- the template's side -------------------------------------------------------------------
 
 
-def _warm() -> None:
-    """Load (or compile) every numba kernel, so no forked node pays for it."""
+def warm_kernels() -> None:
+    """Load (or, in a fresh checkout, compile) every numba kernel: one plan with every
+    planner and one command of every controller on a tiny map, so no forked node (and
+    no first plan after ``make``) pays for it."""
     import numpy as np
 
     from robot_sim.lidar import Lidar
@@ -356,7 +358,7 @@ def serve(fd: int, modules: Sequence[str], *, warm: bool) -> int:
             print(f"prefork: cannot preload {name}: {err}", file=sys.stderr)
     if warm:
         try:
-            _warm()
+            warm_kernels()
         except Exception as err:
             print(f"prefork: warm-up failed: {err}", file=sys.stderr)
     gc.collect()
