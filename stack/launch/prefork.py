@@ -25,6 +25,7 @@ import gc
 import importlib
 import io
 import json
+import logging
 import os
 import runpy
 import select
@@ -335,6 +336,12 @@ def _child(sock: socket.socket, req: dict[str, Any], fds: list[int]) -> None:
         code = 1
     finally:
         try:
+            # what interpreter exit would do for the node, without the template's atexit
+            # handlers (they belong to the launcher it was forked from)
+            for t in threading.enumerate():
+                if t is not threading.main_thread() and not t.daemon:
+                    t.join(5.0)
+            logging.shutdown()
             sys.stdout.flush()
             sys.stderr.flush()
         finally:
