@@ -2,8 +2,9 @@
 
 ``python -m stack.nodes.vehicle_bridge --params-json '{"url": "udpin:127.0.0.1:14550"}'``
 
-- ``cmd_vel`` -> velocity setpoints (SET_POSITION_TARGET_LOCAL_NED) through a
-  :class:`~stack.vehicle.session.VehicleSession`: each new command goes out at once, and
+- ``cmd_vel`` -> velocity + yaw rate setpoints (SET_POSITION_TARGET_LOCAL_NED in
+  MAV_FRAME_BODY_NED: vx = forward speed, negative to reverse; yaw rate clockwise) through
+  a :class:`~stack.vehicle.session.VehicleSession`: each new command goes out at once, and
   the session's streamer re-sends the last one at ``setpoint_rate_hz`` (zero once it is
   older than ``command_timeout_s``).
 - LOCAL_POSITION_NED + ATTITUDE -> ``odom`` in the map frame, the vehicle's local origin

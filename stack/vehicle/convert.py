@@ -9,6 +9,8 @@ Frames
   ``Velocity(vx, vy, wz)`` is forward, left, counter-clockwise (FLU).
 - local NED (the vehicle's EKF frame): x north, y east, z down (m); yaw clockwise
   from north (rad); yaw rate positive clockwise seen from above.
+- body NED (MAV_FRAME_BODY_NED, for setpoints): x forward, y right, z down; yaw rate
+  positive clockwise seen from above, as in local NED.
 - origin: the map pose of the vehicle's local origin. ``origin.x, origin.y`` is where
   the EKF origin lies in the map and ``origin.yaw`` is the map angle of the local
   frame's *east* axis (0 when the map's +y is true north). A local point with east
@@ -117,6 +119,30 @@ def body_to_ned_velocity(cmd: Velocity, yaw_ned: float) -> tuple[float, float, f
     """
     c, s = math.cos(yaw_ned), math.sin(yaw_ned)
     return cmd.vx * c + cmd.vy * s, cmd.vx * s - cmd.vy * c, -cmd.wz
+
+
+@dataclass(frozen=True)
+class BodyNedSetpoint:
+    """A velocity + yaw rate setpoint in MAV_FRAME_BODY_NED (m/s, rad/s).
+
+    ``vx`` forward (negative = reverse), ``vy`` right, ``yaw_rate`` clockwise positive.
+    ArduPilot Rover drives it as set_desired_turn_rate_and_speed(yaw_rate,
+    sign(vx) * |(vx, vy)|): the sign of ``vx`` alone chooses forward or reverse.
+    """
+
+    vx: float = 0.0
+    vy: float = 0.0
+    yaw_rate: float = 0.0
+
+
+def body_command_to_body_ned(cmd: Velocity) -> BodyNedSetpoint:
+    """Body FLU command -> BODY_NED velocity + yaw rate setpoint.
+
+    Forward stays forward (signed), a counter-clockwise rate becomes a negative
+    (clockwise-positive) yaw rate. The lateral part is dropped: a ground rover cannot
+    strafe, and Rover would add it to the speed's length instead of moving sideways.
+    """
+    return BodyNedSetpoint(vx=cmd.vx, vy=0.0, yaw_rate=-cmd.wz)
 
 
 def ned_to_body_velocity(

@@ -35,6 +35,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from stack.errors import VehicleError
+from stack.vehicle.convert import BodyNedSetpoint
 
 MAV_TYPE_GROUND_ROVER = 10
 ROVER_MODES: dict[str, int] = {
@@ -45,6 +46,8 @@ ROVER_MODE_NAMES: dict[int, str] = {v: k for k, v in ROVER_MODES.items()}
 TYPE_MASK_VELOCITY = 3527
 """Velocity only, with the acceleration-ignore bits ArduPilot Rover requires (0x0DC7)."""
 TYPE_MASK_VELOCITY_YAW_RATE = 1479
+"""Velocity + yaw rate (0x05C7). Rover takes the sign of the message's vx as the driving
+direction in every frame, so send it in MAV_FRAME_BODY_NED (vx = forward speed)."""
 TYPE_MASK_POSITION = 3576
 ARM_FORCE_MAGIC = 21196.0
 
@@ -246,6 +249,38 @@ _GLOBAL_INT_FRAMES = frozenset(
         mavlink2.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT,
     }
 )
+
+
+def velocity_ned_message(
+    vn: float, ve: float, vd: float = 0.0, time_boot_ms: int = 0,
+    target: tuple[int, int] = (1, 1),
+) -> Any:
+    """SET_POSITION_TARGET_LOCAL_NED, MAV_FRAME_LOCAL_NED, velocity only (3527).
+
+    No yaw rate in this frame on purpose: with one (1479) Rover reverses whenever the
+    message's vx, here the *north* component, is negative, whatever the vehicle faces."""
+    if not all(math.isfinite(v) for v in (vn, ve, vd)):
+        raise VehicleError(f"velocity setpoint is not finite: {(vn, ve, vd)}")
+    return mavlink2.MAVLink_set_position_target_local_ned_message(
+        time_boot_ms, target[0], target[1], mavlink2.MAV_FRAME_LOCAL_NED, TYPE_MASK_VELOCITY,
+        0.0, 0.0, 0.0, vn, ve, vd, 0.0, 0.0, 0.0, 0.0, 0.0,
+    )
+
+
+def velocity_body_message(
+    setpoint: BodyNedSetpoint, time_boot_ms: int = 0, target: tuple[int, int] = (1, 1)
+) -> Any:
+    """SET_POSITION_TARGET_LOCAL_NED, MAV_FRAME_BODY_NED, velocity + yaw rate (1479):
+    vx forward (negative = reverse), vy right, yaw rate clockwise positive (rad/s).
+    Rover drives it as set_desired_turn_rate_and_speed(yaw_rate, sign(vx) * |(vx, vy)|)."""
+    sp = setpoint
+    if not all(math.isfinite(v) for v in (sp.vx, sp.vy, sp.yaw_rate)):
+        raise VehicleError(f"velocity setpoint is not finite: {sp}")
+    return mavlink2.MAVLink_set_position_target_local_ned_message(
+        time_boot_ms, target[0], target[1], mavlink2.MAV_FRAME_BODY_NED,
+        TYPE_MASK_VELOCITY_YAW_RATE, 0.0, 0.0, 0.0, sp.vx, sp.vy, 0.0, 0.0, 0.0, 0.0, 0.0,
+        sp.yaw_rate,
+    )
 
 
 def _xy_to_int(frame: int, v: float) -> int:
@@ -792,22 +827,17 @@ class MavlinkLink:
             timeout_s=timeout_s, retries=retries,
         )
 
-    def send_velocity_ned(
-        self, vn: float, ve: float, vd: float = 0.0, yaw_rate: float | None = None
-    ) -> None:
-        """SET_POSITION_TARGET_LOCAL_NED, MAV_FRAME_LOCAL_NED, velocity only (3527) or
-        velocity + yaw rate (1479). Fire and forget: the vehicle does not acknowledge."""
-        if not all(math.isfinite(v) for v in (vn, ve, vd)):
-            raise VehicleError(f"velocity setpoint is not finite: {(vn, ve, vd)}")
-        mask = TYPE_MASK_VELOCITY if yaw_rate is None else TYPE_MASK_VELOCITY_YAW_RATE
-        ts, tc = self._target()
-        self.send(
-            mavlink2.MAVLink_set_position_target_local_ned_message(
-                self.time_boot_ms(), ts, tc, mavlink2.MAV_FRAME_LOCAL_NED, mask,
-                0.0, 0.0, 0.0, vn, ve, vd, 0.0, 0.0, 0.0, 0.0,
-                0.0 if yaw_rate is None else yaw_rate,
-            )
-        )
+    def send_velocity_ned(self, vn: float, ve: float, vd: float = 0.0) -> None:
+        """Velocity only in MAV_FRAME_LOCAL_NED (:func:`velocity_ned_message`): Rover
+        drives forward toward the NED direction at its length. Fire and forget."""
+        self.send(velocity_ned_message(vn, ve, vd, self.time_boot_ms(), self._target()))
+        self._setpoints += 1
+
+    def send_velocity_body(self, setpoint: BodyNedSetpoint) -> None:
+        """Velocity + yaw rate in MAV_FRAME_BODY_NED (:func:`velocity_body_message`):
+        Rover turns at the rate and drives forward, or reverses when ``setpoint.vx`` is
+        negative. Fire and forget: the vehicle does not acknowledge."""
+        self.send(velocity_body_message(setpoint, self.time_boot_ms(), self._target()))
         self._setpoints += 1
 
     # -- missions ------------------------------------------------------------------------

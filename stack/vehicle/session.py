@@ -10,8 +10,11 @@ Start-up (``VehicleSession.start``), each step bounded:
 5. arm, retrying with exponential backoff up to ``arm_timeout_s``; a refusal raises
    :class:`ArmingFailed` with the vehicle's STATUSTEXT reasons.
 
-While ACTIVE a streamer thread sends the last velocity command as a velocity setpoint at
-``setpoint_rate_hz`` (zero once the command is older than ``command_timeout_s``). The
+While ACTIVE a streamer thread sends the last velocity command as a velocity + yaw rate
+setpoint in MAV_FRAME_BODY_NED at ``setpoint_rate_hz`` (zero once the command is older
+than ``command_timeout_s``): Rover takes the sign of the message's vx as forward or
+reverse in every frame, so only the body frame, where vx is the forward speed, lets the
+controller reverse, and never makes a rover facing south reverse when told south. The
 command's age counts on ``command_clock`` (the graph's node time) and on the wall clock,
 whichever is further on: a graph at four times real time stops the vehicle after
 ``command_timeout_s`` of its own time, as the direct rover does, not after four times
@@ -100,26 +103,16 @@ class ArmingFailed(VehicleError):
         )
 
 
-def setpoint_ned(
-    command: Velocity | None, age_s: float, timeout_s: float, yaw_ned: float | None
-) -> tuple[float, float]:
-    """The NED velocity (north, east) to send: the body command rotated by the vehicle's
-    heading, or zero when there is no command, it is stale, or the heading is unknown."""
-    if command is None or age_s > timeout_s or yaw_ned is None:
-        return 0.0, 0.0
-    vn, ve, _ = convert.body_to_ned_velocity(command, yaw_ned)
-    return vn, ve
-
-
-def setpoint_ned_rate(
-    command: Velocity | None, age_s: float, timeout_s: float, yaw_ned: float | None
-) -> tuple[float, float, float]:
-    """:func:`setpoint_ned` plus the NED yaw rate (clockwise positive): a turn in place
-    (``vx == 0``, ``wz != 0``) must reach the vehicle too, or it never faces the path."""
-    vn, ve = setpoint_ned(command, age_s, timeout_s, yaw_ned)
-    if command is None or age_s > timeout_s or yaw_ned is None:
-        return vn, ve, 0.0
-    return vn, ve, -command.wz
+def setpoint_body(
+    command: Velocity | None, age_s: float, timeout_s: float
+) -> convert.BodyNedSetpoint:
+    """The BODY_NED velocity + yaw rate setpoint to send: the body command as it is
+    (forward speed signed, so reversing works; a turn in place reaches the vehicle too),
+    or zero when there is no command or it is stale. It needs no heading: the vehicle
+    applies its own, so a stale ATTITUDE cannot rotate the command wrongly."""
+    if command is None or age_s > timeout_s:
+        return convert.BodyNedSetpoint()
+    return convert.body_command_to_body_ned(command)
 
 
 class VehicleSession:
@@ -295,26 +288,17 @@ class VehicleSession:
             t, node_t = self._command_t, self._command_node_t
         return max(self._clock() - t, self._command_clock() - node_t)
 
-    def current_setpoint_rate(self) -> tuple[float, float, float]:
-        """(vn, ve, NED yaw rate) to send now."""
+    def current_setpoint(self) -> convert.BodyNedSetpoint:
+        """The BODY_NED velocity + yaw rate setpoint to send now."""
         with self._lock:
             cmd = self._command
-        att = self.link.latest("ATTITUDE")
-        yaw = None if att is None else float(att.yaw)
-        return setpoint_ned_rate(cmd, self.command_age_s(), self.config.command_timeout_s, yaw)
+        return setpoint_body(cmd, self.command_age_s(), self.config.command_timeout_s)
 
     def _send_setpoint(self) -> None:
-        vn, ve, rate = self.current_setpoint_rate()
+        setpoint = self.current_setpoint()
         with contextlib.suppress(OSError, VehicleError):
-            self.link.send_velocity_ned(vn, ve, yaw_rate=rate)
+            self.link.send_velocity_body(setpoint)
             self.last_send_t = self._clock()
-
-    def current_setpoint(self) -> tuple[float, float]:
-        with self._lock:
-            cmd = self._command
-        att = self.link.latest("ATTITUDE")
-        yaw = None if att is None else float(att.yaw)
-        return setpoint_ned(cmd, self.command_age_s(), self.config.command_timeout_s, yaw)
 
     def _start_streamer(self) -> None:
         if self._streamer is not None and self._streamer.is_alive():

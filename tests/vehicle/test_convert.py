@@ -41,6 +41,20 @@ def test_body_command_to_ned_at_yaw() -> None:
     assert (vn, ve) == pytest.approx((1.0, 1.0))
 
 
+def test_body_command_to_body_ned_setpoint() -> None:
+    # forward stays forward and keeps its sign: reversing is a negative vx
+    assert cv.body_command_to_body_ned(Velocity(0.4)) == cv.BodyNedSetpoint(0.4, 0.0, -0.0)
+    assert cv.body_command_to_body_ned(Velocity(-0.3)).vx == -0.3
+    # counter-clockwise (map, FLU) is a negative NED / body yaw rate (clockwise positive)
+    sp = cv.body_command_to_body_ned(Velocity(0.0, 0.0, 0.5))
+    assert (sp.vx, sp.vy, sp.yaw_rate) == (0.0, 0.0, -0.5)
+    # the lateral part is dropped: Rover would add it to the speed, not strafe
+    assert cv.body_command_to_body_ned(Velocity(0.2, 0.3, 0.0)).vy == 0.0
+    # the rate agrees with what odometry reads back from ATTITUDE.yawspeed
+    for yaw in (-2.0, 0.0, 1.0, math.pi):
+        assert cv.ned_to_body_velocity(0.0, 0.0, yaw, sp.yaw_rate).wz == pytest.approx(0.5)
+
+
 @pytest.mark.parametrize("origin", ORIGINS)
 def test_round_trips(origin: Pose2D) -> None:
     for x, y in [(0.0, 0.0), (1.5, -2.0), (-7.0, 3.3)]:

@@ -229,16 +229,64 @@ def test_mavlink2_without_environment_side_effects(make_pair: MakePair) -> None:
     assert os.environ.get("MAVLINK20") == env_before
 
 
-def test_setpoint_rotates_body_command_and_zeroes_when_stale() -> None:
-    from stack.vehicle.session import setpoint_ned
+def test_setpoint_is_the_body_command_and_zero_when_stale() -> None:
+    from stack.vehicle.convert import BodyNedSetpoint
+    from stack.vehicle.session import setpoint_body
 
-    assert setpoint_ned(Velocity(0.5), 0.1, 0.5, 0.0) == pytest.approx((0.5, 0.0))
-    assert setpoint_ned(Velocity(0.5), 0.1, 0.5, 1.5707963267948966) == pytest.approx(
-        (0.0, 0.5), abs=1e-12
-    )
-    assert setpoint_ned(Velocity(0.5), 0.6, 0.5, 0.0) == (0.0, 0.0)  # stale
-    assert setpoint_ned(None, 0.0, 0.5, 0.0) == (0.0, 0.0)
-    assert setpoint_ned(Velocity(0.5), 0.0, 0.5, None) == (0.0, 0.0)  # heading unknown
+    assert setpoint_body(Velocity(0.5, 0.0, 0.2), 0.1, 0.5) == BodyNedSetpoint(0.5, 0.0, -0.2)
+    assert setpoint_body(Velocity(-0.3), 0.1, 0.5).vx == -0.3  # reverse goes out as is
+    assert setpoint_body(Velocity(0.5), 0.6, 0.5) == BodyNedSetpoint()  # stale
+    assert setpoint_body(None, 0.0, 0.5) == BodyNedSetpoint()
+
+
+def test_setpoint_messages_frames_and_masks() -> None:
+    from stack.vehicle.convert import BodyNedSetpoint
+    from stack.vehicle.mavlink_link import velocity_body_message, velocity_ned_message
+
+    m = velocity_body_message(BodyNedSetpoint(-0.3, 0.0, 0.25), 7, (1, 2))
+    assert (m.coordinate_frame, m.type_mask) == (mav.MAV_FRAME_BODY_NED, 1479)
+    assert (m.vx, m.vy, m.yaw_rate, m.target_system, m.target_component) == (
+        -0.3, 0.0, 0.25, 1, 2)
+    m = velocity_ned_message(0.1, -0.2)
+    assert (m.coordinate_frame, m.type_mask, m.vx, m.vy) == (
+        mav.MAV_FRAME_LOCAL_NED, 3527, 0.1, -0.2)
+    with pytest.raises(VehicleError, match="not finite"):
+        velocity_body_message(BodyNedSetpoint(float("nan"), 0.0, 0.0))
+
+
+def test_session_drives_forward_and_reverses_facing_south(make_pair: MakePair) -> None:
+    """Regression: velocity + yaw rate went out in LOCAL_NED, where Rover takes the sign
+    of the north component as forward/reverse; facing south, "forward" reversed."""
+    link, _rover = make_pair("--start", "0,0,-1.5707963267948966")
+    frames: list[Any] = []
+    parser = mav.MAVLink(None)
+
+    def sent(direction: str, frame: bytes, _t: float) -> None:  # the setpoints on the wire
+        if direction == "tx" and frame[7:10] == bytes([84, 0, 0]):
+            frames.append(parser.decode(bytearray(frame)))
+
+    link.add_raw_hook(sent)
+    session = VehicleSession(link, SessionConfig(heartbeat_timeout_s=10, arm_timeout_s=5))
+    session.start()
+    wait_until(lambda: link.latest("LOCAL_POSITION_NED") is not None, 2.5)
+    n0 = local_ned(link).x
+
+    def commanding(cmd: Velocity, done: Callable[[float], bool]) -> Callable[[], bool]:
+        def step() -> bool:
+            session.set_command(cmd)
+            return done(local_ned(link).x)
+        return step
+
+    wait_until(commanding(Velocity(0.4), lambda n: n < n0 - 0.4), 5.0, step_s=0.05)
+    att = link.latest("ATTITUDE")
+    assert att is not None and abs(abs(att.yaw) - 3.14159) < 0.1  # still facing south
+    n1 = local_ned(link).x
+    wait_until(commanding(Velocity(-0.3), lambda n: n > n1 + 0.3), 5.0, step_s=0.05)
+    att = link.latest("ATTITUDE")
+    assert att is not None and abs(abs(att.yaw) - 3.14159) < 0.1  # backed up, not turned
+    assert frames and {(f.coordinate_frame, f.type_mask) for f in frames} == {
+        (mav.MAV_FRAME_BODY_NED, 1479)}
+    assert session.shutdown() == []
 
 
 def test_shutdown_is_bounded_when_the_vehicle_stops_answering(make_pair: MakePair) -> None:
