@@ -15,8 +15,11 @@ frames from :mod:`stack.vehicle.convert`. Behaviour follows ``MAVLINK_NOTES.md``
   STATUSTEXT reason, or UNSUPPORTED for commands it does not know.
 - SET_POSITION_TARGET_LOCAL_NED in GUIDED: messages without the acceleration-ignore
   bits are ignored with "set ACC_IGNORE in mask"; velocity targets stop after 3 s
-  without a new one ("target not received last 3secs, stopping"). The rover steers
-  toward the velocity's direction at its length.
+  without a new one ("target not received last 3secs, stopping"). Velocity only
+  (3527): the rover steers toward atan2(vy, vx) (plus its yaw in the BODY frames) at
+  the vector's length, forward. Velocity + yaw rate (1479): it turns at the yaw rate
+  at the vector's length, reversing when the message's vx is negative, in any frame
+  (ArduPilot's handle_set_position_target_local_ned): in LOCAL_NED that vx is north.
 - Telemetry LOCAL_POSITION_NED, ATTITUDE, GLOBAL_POSITION_INT, SYS_STATUS at rates set
   by SET_MESSAGE_INTERVAL; REQUEST_MESSAGE answers AUTOPILOT_VERSION, HOME_POSITION,
   GPS_GLOBAL_ORIGIN and the telemetry messages.
@@ -171,11 +174,21 @@ class _Upload:
 
 @dataclass(frozen=True)
 class _Target:
+    """What GUIDED drives toward, as ArduPilot's mode_guided keeps it.
+
+    - ``position``: the NED point (``north``, ``east``).
+    - ``velocity`` (set_desired_heading_and_speed): the NED direction (``north``,
+      ``east``) at its length, always forward.
+    - ``turn`` (set_desired_turn_rate_and_speed): ``speed`` (signed, negative = reverse)
+      and the NED ``yaw_rate`` (clockwise positive).
+    """
+
     kind: str  # "velocity" | "turn" | "position"
     north: float = 0.0
     east: float = 0.0
     yaw_rate: float = 0.0
     t: float = 0.0
+    speed: float = 0.0
 
 
 class RoverAutopilot:
@@ -438,13 +451,23 @@ class RoverAutopilot:
             if frame != mav.MAV_FRAME_LOCAL_NED:
                 dn, de = dn + n0, de + e0
             self._target = _Target("position", dn, de, 0.0, now)
-        elif pos_ignore and not vel_ignore:
+        elif pos_ignore and not vel_ignore and yaw_rate_ignore:
+            # velocity only: drive at the vector's length toward its direction (the
+            # direction turned by the vehicle's yaw in the BODY frames), always forward
             vn, ve = float(msg.vx), float(msg.vy)
             if body:
                 vn, ve = (vn * math.cos(psi) - ve * math.sin(psi),
                           vn * math.sin(psi) + ve * math.cos(psi))
-            kind = "velocity" if yaw_rate_ignore else "turn"
-            self._target = _Target(kind, vn, ve, float(msg.yaw_rate), now)
+            self._target = _Target("velocity", vn, ve, 0.0, now)
+        elif pos_ignore and not vel_ignore:
+            # velocity + yaw rate: the turn rate, and the vector's length as speed with
+            # the sign of the message's own vx, in whatever frame it came. In LOCAL_NED
+            # that is the north component, not the vehicle's forward speed: a rover
+            # heading south told to go south (vx < 0) reverses, as ArduPilot's does
+            speed = math.hypot(float(msg.vx), float(msg.vy))
+            if float(msg.vx) < 0:
+                speed = -speed
+            self._target = _Target("turn", yaw_rate=float(msg.yaw_rate), t=now, speed=speed)
         else:
             return []
         self._timeout_reported = False
@@ -495,11 +518,7 @@ class RoverAutopilot:
             if tg.kind == "velocity":
                 return self._steer(tg.north, tg.east)
             if tg.kind == "turn":
-                _, _, psi = self.local()
-                speed = math.hypot(tg.north, tg.east)
-                if tg.north * math.cos(psi) + tg.east * math.sin(psi) < 0:
-                    speed = -speed
-                return Velocity(speed, 0.0, -tg.yaw_rate)
+                return Velocity(tg.speed, 0.0, -tg.yaw_rate)
             cmd, _ = self._goto(tg.north, tg.east)
             return cmd
         if self.mode in (RoverMode.RTL, RoverMode.SMART_RTL):

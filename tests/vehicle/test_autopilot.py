@@ -16,7 +16,9 @@ from robot_sim.mavlink_rover import (
     RoverAutopilot,
     RoverMode,
 )
-from stack.vehicle.mavlink_link import ROVER_MODES
+from stack.nav.interfaces import Velocity
+from stack.vehicle import convert
+from stack.vehicle.mavlink_link import ROVER_MODES, velocity_body_message, velocity_ned_message
 
 DT = 0.02
 _GCS = mav.MAVLink(None, srcSystem=255, srcComponent=190)
@@ -32,12 +34,24 @@ def cmd(command: int, *params: float) -> Any:
     return gcs(mav.MAVLink_command_long_message(1, 1, command, 0, *p))
 
 
-def velocity(vn: float, ve: float, mask: int = 3527, t_ms: int = 0) -> Any:
+def velocity(
+    vn: float, ve: float, mask: int = 3527, t_ms: int = 0, frame: int = mav.MAV_FRAME_LOCAL_NED,
+    yaw_rate: float = 0.0,
+) -> Any:
     return gcs(
         mav.MAVLink_set_position_target_local_ned_message(
-            t_ms, 1, 1, mav.MAV_FRAME_LOCAL_NED, mask, 0, 0, 0, vn, ve, 0, 0, 0, 0, 0, 0
+            t_ms, 1, 1, frame, mask, 0, 0, 0, vn, ve, 0, 0, 0, 0, 0, yaw_rate
         )
     )
+
+
+def bridge(command: Velocity) -> Any:
+    """The setpoint the vehicle bridge sends for a body command (BODY_NED, 1479)."""
+    return gcs(velocity_body_message(convert.body_command_to_body_ned(command)))
+
+
+SOUTH = (0.0, 0.0, -math.pi / 2)
+"""Start pose facing map -y: NED yaw pi, facing south."""
 
 
 class Sim:
@@ -188,6 +202,105 @@ def test_guided_velocity_drives_in_commanded_direction() -> None:
     assert math.cos(psi - math.pi / 2) > 0.99  # heading east
     lp = of_type(s.out, "LOCAL_POSITION_NED")[-1]
     assert lp.vy == pytest.approx(0.4, abs=0.05) and lp.y == pytest.approx(e, abs=0.15)
+
+
+def drive(s: Sim, msg: Any, seconds: float) -> None:
+    """Re-send ``msg`` at 10 Hz for ``seconds``, as the bridge's streamer does."""
+    for _ in range(round(seconds * 10)):
+        s.send(msg)
+        s.run(0.1)
+
+
+def facing_south(psi: float) -> bool:
+    return math.cos(psi - math.pi) > 0.99
+
+
+@pytest.mark.parametrize("frame", [mav.MAV_FRAME_LOCAL_NED, mav.MAV_FRAME_LOCAL_OFFSET_NED])
+def test_local_ned_velocity_and_yaw_rate_reverses_when_vx_is_negative(frame: int) -> None:
+    """ArduPilot's quirk, which the bridge must avoid: with velocity + yaw rate, Rover
+    drives sign(packet.vx) * |v| even in LOCAL_NED, where vx is north. A rover facing
+    south told to go south (vn < 0) backs away north instead."""
+    s = Sim(estimate_delay_s=0.0, start=SOUTH)
+    s.guided_armed()
+    assert facing_south(s.ap.local()[2])
+    drive(s, velocity(-0.4, 0.0, mask=1479, frame=frame), 3.0)
+    n, e, psi = s.ap.local()
+    assert n > 0.8 and abs(e) < 0.05  # moved north: backwards
+    assert facing_south(psi)  # without turning round
+    assert s.ap.state.velocity.vx == pytest.approx(-0.4, abs=0.02)
+
+
+def test_bridge_setpoint_drives_forward_south() -> None:
+    """The same intent through the bridge's conversion (BODY_NED, vx = forward speed)."""
+    s = Sim(estimate_delay_s=0.0, start=SOUTH)
+    s.guided_armed()
+    drive(s, bridge(Velocity(0.4)), 3.0)
+    n, e, psi = s.ap.local()
+    assert n < -0.8 and abs(e) < 0.05 and facing_south(psi)
+    assert s.ap.state.velocity.vx == pytest.approx(0.4, abs=0.02)
+    lp = of_type(s.out, "LOCAL_POSITION_NED")[-1]
+    assert lp.vx == pytest.approx(-0.4, abs=0.03)  # telemetry: moving south
+
+
+@pytest.mark.parametrize("start", [SOUTH, (0.0, 0.0, 0.0), (0.0, 0.0, 2.0)])
+def test_negative_body_vx_reverses(start: tuple[float, float, float]) -> None:
+    s = Sim(estimate_delay_s=0.0, start=start)
+    s.guided_armed()
+    n0, e0, psi0 = s.ap.local()
+    drive(s, bridge(Velocity(-0.3)), 3.0)
+    n, e, psi = s.ap.local()
+    back = (n - n0) * math.cos(psi0) + (e - e0) * math.sin(psi0)  # along the heading
+    assert back < -0.6 and math.cos(psi - psi0) > 0.99
+    assert s.ap.state.velocity.vx == pytest.approx(-0.3, abs=0.02)
+
+
+def test_body_offset_ned_velocity_and_yaw_rate_also_reverses_on_negative_vx() -> None:
+    s = Sim(estimate_delay_s=0.0, start=SOUTH)
+    s.guided_armed()
+    drive(s, velocity(-0.3, 0.0, mask=1479, frame=mav.MAV_FRAME_BODY_OFFSET_NED), 2.0)
+    assert s.ap.local()[0] > 0.4  # facing south, backed north
+
+
+def test_bridge_turn_in_place_and_yaw_rate_sign() -> None:
+    # a counter-clockwise body command (map frame) is a clockwise-negative NED rate:
+    # facing south (NED yaw pi), 0.5 rad/s for 2 s ends near NED yaw pi - 1 (south-east)
+    s = Sim(estimate_delay_s=0.0, start=SOUTH)
+    s.guided_armed()
+    drive(s, bridge(Velocity(0.0, 0.0, 0.5)), 2.0)
+    n, e, psi = s.ap.local()
+    assert math.hypot(n, e) < 0.01  # turned in place
+    assert math.cos(psi - (math.pi - 1.0)) > 0.98
+    assert of_type(s.out, "ATTITUDE")[-1].yawspeed == pytest.approx(-0.5, abs=0.05)
+
+
+def test_velocity_only_body_ned_turns_toward_the_rotated_direction() -> None:
+    # facing east (NED yaw pi/2); body (vx 0, vy 0.4) is "to the right": the heading
+    # target is yaw + atan2(vy, vx) at receipt, south. Sent once (the target holds 3 s)
+    s = Sim(estimate_delay_s=0.0, start=(0.0, 0.0, 0.0))
+    s.guided_armed()
+    s.send(velocity(0.0, 0.4, mask=3527, frame=mav.MAV_FRAME_BODY_NED))
+    s.run(2.9)
+    n, _, psi = s.ap.local()
+    assert facing_south(psi)
+    assert n < -0.3 and s.ap.state.velocity.vx > 0.3  # driving south, forward
+    assert TEXT_TIMEOUT not in texts(s.out)
+
+
+def test_velocity_only_never_reverses() -> None:
+    """Velocity only (3527) is set_desired_heading_and_speed with speed_dir +1: a
+    direction behind the rover makes it turn round, never back up."""
+    s = Sim(estimate_delay_s=0.0, start=SOUTH)
+    s.guided_armed()
+    drive(s, gcs(velocity_ned_message(0.4, 0.0)), 6.0)  # north, behind it
+    _, _, psi = s.ap.local()
+    assert math.cos(psi) > 0.9  # now facing north
+    assert min(m.vx for m in of_type(s.out, "LOCAL_POSITION_NED")) > -0.05
+    assert s.ap.state.velocity.vx >= 0.0
+    # and velocity-only south while facing south: forward
+    s2 = Sim(estimate_delay_s=0.0, start=SOUTH)
+    s2.guided_armed()
+    drive(s2, gcs(velocity_ned_message(-0.4, 0.0)), 3.0)
+    assert s2.ap.local()[0] < -0.8 and s2.ap.state.velocity.vx > 0.3
 
 
 def test_setpoint_timeout_stops_after_3_s() -> None:
