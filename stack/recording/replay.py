@@ -8,7 +8,8 @@ Two layers, so the timing logic is tested without a bus or a real clock:
   loops, remaps, the clock ticks of ``--clock`` and the latched values a late start needs.
 - :class:`Player` sends the items through a ``publish`` callable on a :class:`ReplayClock`
   (:class:`MonotonicClock` for real runs, :class:`FakeClock` in tests), supports pause,
-  resume and single steps, and measures its own timing error (publish time minus due time).
+  resume and single steps, and measures its own timing error (the time its publish call
+  returned minus the due time).
 
 Several files are merged by log time (:func:`stack.recording.reader.iter_messages`).
 Payload bytes are published exactly as recorded; the Zenoh encoding is
@@ -22,6 +23,7 @@ and exclusions, each matched in full against the key or the name after the names
 from __future__ import annotations
 
 import contextlib
+import gc
 import itertools
 import os
 import re
@@ -361,14 +363,20 @@ class ReplayClock(Protocol):
 
 
 class MonotonicClock:
-    """``perf_counter_ns`` on a fixed schedule: waits on the cancel event until ``spin_ns``
-    before the target, then busy-waits the rest (at most ``spin_ns``, checking ``cancel``).
+    """``perf_counter_ns`` on a fixed schedule: sleeps on the cancel event until ``spin_ns``
+    before the target, then spins the rest (checking ``cancel``), yielding the GIL and the
+    CPU (``sleep(0)``) unless ``yield_spin`` is off.
 
-    Measured on 2 busy cores (load 5): a normal-priority player is late by 2-30 ms at p99
-    whatever it does; as SCHED_FIFO (``Player(realtime=True)``) with a pure spin, p99 is
-    under 1 ms."""
+    The sleep is precise once the thread's timer slack is small (:func:`timer_slack`, which
+    :class:`Player` applies): Linux otherwise lets a timed wait end up to 50 us late, plus
+    the wake-up itself, so a 300 us spin covers an idle machine with room to spare. A longer
+    one did not help a normal-priority player under load (500 Hz on 2 shared cores at load
+    3-4: p99 1.4-2.9 ms with a 1 ms spin, 2.1-2.8 ms with 300 us) and costs CPU the other
+    processes need: a 1 ms spin at 500 Hz is half a core. What is left of a bad p99 there is
+    the host: stalls of ~20 ms that hit a SCHED_FIFO loop doing nothing but sleep as well,
+    while /proc/stat counts 20-40 % of the CPU as stolen."""
 
-    def __init__(self, spin_ns: int = 1_000_000, *, yield_spin: bool = True) -> None:
+    def __init__(self, spin_ns: int = 300_000, *, yield_spin: bool = True) -> None:
         self.spin_ns = spin_ns
         self.yield_spin = yield_spin
         """Yield (``sleep(0)``) while spinning: right for a normal-priority thread, which
@@ -389,6 +397,72 @@ class MonotonicClock:
                 return
             if self.yield_spin:
                 time.sleep(0)
+
+
+_PR_SET_TIMERSLACK, _PR_GET_TIMERSLACK = 29, 30
+
+
+@contextlib.contextmanager
+def timer_slack(slack_ns: int = 1) -> Iterator[bool]:
+    """The calling thread's timer slack set to ``slack_ns`` (Linux ``prctl``, no privilege
+    needed) and restored afterwards; yields whether it was set (False elsewhere)."""
+    prctl = None
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(OSError, AttributeError):
+            import ctypes
+
+            prctl = ctypes.CDLL(None, use_errno=True).prctl
+    old = prctl(_PR_GET_TIMERSLACK, 0, 0, 0, 0) if prctl is not None else -1
+    if prctl is None or old < 0 or prctl(_PR_SET_TIMERSLACK, slack_ns, 0, 0, 0) != 0:
+        yield False
+        return
+    try:
+        yield True
+    finally:
+        prctl(_PR_SET_TIMERSLACK, old, 0, 0, 0)
+
+
+@contextlib.contextmanager
+def quiet_gc() -> Iterator[None]:
+    """No automatic garbage collection while playing: what exists is collected once and
+    frozen (left out of later collections), and the collector is off, so it cannot stop
+    the publishing thread (or the read-ahead thread holding the GIL) in the middle of a
+    burst; :meth:`Player.run` collects what playing makes in the gaps between items
+    instead. A full collection of a replay process's ~70,000 objects takes 20-30 ms,
+    after freezing microseconds. Restored afterwards."""
+    enabled = gc.isenabled()
+    gc.collect()
+    gc.freeze()
+    gc.disable()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
+        if enabled:
+            gc.enable()
+
+
+GC_GAP_NS = 2_000_000
+"""A gap to the next item at least this long is used for a young-generation collection
+(when one is due: tens of microseconds); ``FULL_GC_GAP_NS`` for a full one."""
+FULL_GC_GAP_NS = 50_000_000
+
+
+def collect_in_gap(gap_ns: int) -> int | None:
+    """Run the collection automatic GC would have run by now, if ``gap_ns`` leaves time
+    for it; returns the generation collected, None if none."""
+    if gap_ns < GC_GAP_NS:
+        return None
+    counts, thresholds = gc.get_count(), gc.get_threshold()
+    if counts[0] < thresholds[0]:
+        return None
+    gen = 0
+    if counts[1] >= thresholds[1]:
+        gen = 1
+        if counts[2] >= thresholds[2] and gap_ns >= FULL_GC_GAP_NS:
+            gen = 2
+    gc.collect(gen)
+    return gen
 
 
 class _Prefetch:
@@ -483,7 +557,9 @@ class FakeClock:
 
 @dataclass
 class ReplayStats:
-    """What a replay did and how well it kept time (lateness = publish time - due time)."""
+    """What a replay did and how well it kept time: lateness = publish time - due time,
+    where publish time is when the ``publish`` call returned (the message is with the bus),
+    for every item but latched values and single steps."""
 
     published: int = 0
     clock_ticks: int = 0
@@ -492,6 +568,8 @@ class ReplayStats:
     lateness_ns: list[int] = field(default_factory=list)
     paused_ns: int = 0
     cancelled: bool = False
+    gc_collections: int = 0
+    """Garbage collections run in gaps between items (automatic collection is off)."""
 
     def lateness_percentile_us(self, q: float) -> float:
         if not self.lateness_ns:
@@ -516,6 +594,7 @@ class ReplayStats:
             },
             "paused_s": self.paused_ns / NS,
             "cancelled": self.cancelled,
+            "gc_collections": self.gc_collections,
         }
 
 
@@ -536,9 +615,14 @@ class Player:
         on_pause: Callable[[bool, int], None] | None = None,
         prefetch: int | None = None,
         realtime: bool = False,
+        quiet: bool | None = None,
     ) -> None:
         self._publish = publish
         self.clock: ReplayClock = clock if clock is not None else MonotonicClock()
+        self.quiet = quiet if quiet is not None else isinstance(self.clock, MonotonicClock)
+        """While playing: automatic GC off (:func:`quiet_gc`, collections in the gaps
+        instead) and a 1 ns timer slack for the publishing thread (:func:`timer_slack`).
+        Default: on with the real clock, off with a fake one (tests keep their GC)."""
         self._prefetch = (
             prefetch if prefetch is not None
             else (4096 if isinstance(self.clock, MonotonicClock) else 0)
@@ -630,7 +714,10 @@ class Player:
 
     def run(self, items: Iterable[Scheduled]) -> ReplayStats:
         """Send every item at ``start + due_ns`` (shifted by the time spent paused)."""
-        with self._realtime():
+        with contextlib.ExitStack() as stack:
+            stack.enter_context(self._realtime())
+            if self.quiet:
+                stack.enter_context(timer_slack())
             return self._run_ahead(items)
 
     @contextlib.contextmanager
@@ -659,7 +746,8 @@ class Player:
 
     def _run_ahead(self, items: Iterable[Scheduled]) -> ReplayStats:
         if self._prefetch <= 0:
-            return self._run(items)
+            with quiet_gc() if self.quiet else contextlib.nullcontext():
+                return self._run(items)
         # the reader thread must not keep the GIL for a whole default 5 ms switch interval
         # while the player wakes up for its next item
         interval = sys.getswitchinterval()
@@ -667,31 +755,43 @@ class Player:
         ahead = _Prefetch(items, self._prefetch)
         ahead.wait_filled()
         try:
-            return self._run(ahead)
+            with quiet_gc() if self.quiet else contextlib.nullcontext():
+                return self._run(ahead)
         finally:
             ahead.close()
             sys.setswitchinterval(interval)
 
     def _run(self, items: Iterable[Scheduled]) -> ReplayStats:
         stats = ReplayStats()
-        start = [self.clock.now_ns()]
+        clock = self.clock
+        start = [clock.now_ns()]
+        collect = self.quiet and not gc.isenabled()
         for item in items:
+            # everything an item needs is ready before its due time: the clock payload is
+            # encoded with the wall time it is due at, garbage collected in the gap
+            now = clock.now_ns()
+            ahead_ns = start[0] + item.due_ns - now
+            if collect and collect_in_gap(ahead_ns) is not None:
+                stats.gc_collections += 1
+            payload, planned = item.payload, start[0]
+            if item.is_clock:
+                payload = clock_payload(item.log_time_ns, self.rate,
+                                        stamp_ns=time.time_ns() + max(ahead_ns, 0))
             target, stepping = self._wait_for(item.due_ns, start, stats)
             if self._cancel.is_set():
                 stats.cancelled = True
                 break
-            now = self.clock.now_ns()
             if item.is_clock:
-                payload = clock_payload(item.log_time_ns, self.rate)
+                if stepping or start[0] != planned:  # paused or stepped: due another time
+                    payload = clock_payload(item.log_time_ns, self.rate)
                 stats.clock_ticks += 1
             else:
-                payload = item.payload
                 stats.published += 1
                 stats.per_key[item.key] = stats.per_key.get(item.key, 0) + 1
             self._publish(item.key, payload, item.encoding)
-            self._last_sim_ns = item.log_time_ns
             if not stepping and not item.latched:
-                stats.lateness_ns.append(now - target)
+                stats.lateness_ns.append(clock.now_ns() - target)
+            self._last_sim_ns = item.log_time_ns
             stats.loops = max(stats.loops, item.loop + 1)
         return stats
 
@@ -791,6 +891,26 @@ def plan_replay(
     if window.start_ns > span.first_ns:
         latched = latched_before(path_list, span.latched_topics & set(chosen), window.start_ns)
     return window, schedule(source, window, options, latched=latched)
+
+
+def replayed_keys(
+    paths: Sequence[str | Path],
+    options: ReplayOptions,
+    selector: TopicSelector | None = None,
+) -> list[str]:
+    """The keys a replay of ``paths`` publishes on (after remaps; the clock key with
+    ``options.clock``, whose recorded clocks are then left out), sorted."""
+    sel = selector or TopicSelector()
+    out = set()
+    for topic in recording_span(paths).topics:
+        if not sel.matches(topic):
+            continue
+        if options.clock and topic.endswith("/" + CLOCK_TOPIC):
+            continue
+        out.add(remap_key(topic, options.remaps))
+    if options.clock:
+        out.add(key_for(options.clock_namespace, CLOCK_TOPIC))
+    return sorted(out)
 
 
 def known_topic_names() -> list[str]:

@@ -1,10 +1,14 @@
-"""Replay scheduling on a fake clock: rate, window, loop, clock ticks, remap, pause and step."""
+"""Replay scheduling on a fake clock: rate, window, loop, clock ticks, remap, pause and step;
+what the player prepares before an item is due, and the replay command's subscriber wait."""
 
 from __future__ import annotations
 
+import gc
 import itertools
 import json
+import sys
 import threading
+import time
 from pathlib import Path
 
 import pytest
@@ -12,16 +16,21 @@ import pytest
 from stack.errors import ConfigError, RecordingError
 from stack.recording.reader import RecordedMessage
 from stack.recording.replay import (
+    GC_GAP_NS,
     FakeClock,
     Player,
     ReplayOptions,
     Scheduled,
     TopicSelector,
     Window,
+    collect_in_gap,
     parse_remaps,
     plan_replay,
+    quiet_gc,
     remap_key,
+    replayed_keys,
     schedule,
+    timer_slack,
 )
 from tests.recording import T0_NS, Sent, record, traffic
 
@@ -172,3 +181,100 @@ def test_plan_replay_merges_files_and_publishes_latched_values_before_a_late_sta
     with pytest.raises(RecordingError, match="no recorded topic matches"):
         plan_replay([c], ReplayOptions(), TopicSelector.of(["nothing"]))
     assert json.loads(first.payload) == {"m": 1}
+
+
+class _CostlyPublish:
+    """A publish call that takes ``cost_ns`` of the fake clock's time."""
+
+    def __init__(self, clock: FakeClock, cost_ns: int) -> None:
+        self.clock, self.cost_ns = clock, cost_ns
+        self.sent: list[tuple[str, bytes]] = []
+
+    def __call__(self, key: str, payload: bytes, encoding: str) -> None:
+        self.clock.advance(self.cost_ns)
+        self.sent.append((key, payload))
+
+
+def test_timing_error_is_taken_when_the_publish_call_returns() -> None:
+    """Regression: the error was taken before publishing, so the put's own cost (and any
+    stall inside it) was left out of the figure the goal is about."""
+    clock = FakeClock()
+    publish = _CostlyPublish(clock, 7_000)
+    stats = Player(publish, clock).run(_plan(_msgs([0, 10, 30])))
+    assert stats.lateness_ns == [7_000, 7_000, 7_000]
+
+
+def test_clock_ticks_are_encoded_before_they_are_due_with_the_time_they_are_due_at() -> None:
+    clock = FakeClock()
+    publish = _CostlyPublish(clock, 0)
+    items = _plan(_msgs([0, 40]), clock=True, clock_hz=50.0)
+    wall0 = time.time_ns()
+    Player(publish, clock).run(items)
+    ticks = [(s, json.loads(p)) for s, (k, p) in zip(items, publish.sent, strict=True)
+             if s.is_clock]
+    assert [t["sim_time_ns"] - T0_NS for _, t in ticks] == [0, 20 * MS, 40 * MS]
+    # the 20 ms tick was encoded at fake time 0 (before its wait), stamped 20 ms ahead
+    assert ticks[1][0].due_ns == 20 * MS and ticks[1][1]["stamp_ns"] >= wall0 + 20 * MS
+
+
+def test_quiet_gc_freezes_and_disables_collection_while_playing_and_restores_it() -> None:
+    assert gc.isenabled()
+    with quiet_gc():
+        assert not gc.isenabled() and gc.get_freeze_count() > 0
+        gc.set_threshold(*gc.get_threshold())
+        junk = [[i] for i in range(gc.get_threshold()[0] + 10)]
+        assert collect_in_gap(GC_GAP_NS - 1) is None  # no time for it
+        assert collect_in_gap(GC_GAP_NS) in (0, 1)
+        del junk
+    assert gc.isenabled() and gc.get_freeze_count() == 0
+
+
+def test_a_real_clock_player_plays_quietly_and_a_fake_one_leaves_gc_alone() -> None:
+    seen: list[bool] = []
+    player = Player(lambda k, p, e: seen.append(gc.isenabled()), prefetch=0)
+    assert player.quiet
+    player.run(_plan(_msgs([0, 1])))
+    assert seen == [False, False] and gc.isenabled()
+    fake = Player(lambda k, p, e: seen.append(gc.isenabled()), FakeClock())
+    assert not fake.quiet
+    fake.run(_plan(_msgs([0])))
+    assert seen[-1]
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="prctl timer slack")
+def test_timer_slack_is_set_for_the_thread_and_restored() -> None:
+    before = Path("/proc/thread-self/timerslack_ns")
+    old = int(before.read_text()) if before.exists() else None
+    with timer_slack(1) as applied:
+        assert applied
+        if old is not None:
+            assert int(before.read_text()) == 1
+    if old is not None:
+        assert int(before.read_text()) == old
+
+
+def test_replayed_keys_after_remap_and_with_the_clock(tmp_path: Path) -> None:
+    path = tmp_path / "r.mcap"
+    tick = Sent("antfield/robot/clock", "antfield.Clock", b"{}", T0_NS + 99 * MS, T0_NS + 99 * MS)
+    record(path, [*traffic(10, seed=1, topics=["antfield/robot/scan", "antfield/robot/odom"]),
+                  tick])
+    opts = ReplayOptions(remaps=parse_remaps(["scan:=scan_replayed"]))
+    assert replayed_keys([path], opts) == ["antfield/robot/clock", "antfield/robot/odom",
+                                           "antfield/robot/scan_replayed"]
+    clocked = ReplayOptions(clock=True, clock_namespace="robot")
+    assert replayed_keys([path], clocked, TopicSelector.of(["odom", "clock"])) == [
+        "antfield/robot/clock", "antfield/robot/odom"]
+
+
+def test_the_replay_command_waits_for_a_subscriber_of_a_replayed_key() -> None:
+    from stack.transport.memory import InMemoryBus
+    from tools.commands.replay import _wait_for_subscriber
+
+    bus = InMemoryBus("robot")
+    keys = ["antfield/robot/odom", "antfield/robot/scan", "antfield/other/scan"]
+    assert not _wait_for_subscriber(bus, keys, 0.05)  # nobody: bounded, then False
+    listener = InMemoryBus("robot", network=bus.network)
+    listener.subscribe("scan")
+    assert _wait_for_subscriber(bus, keys, 5.0)
+    assert not _wait_for_subscriber(bus, ["antfield/other/scan"], 5.0)  # cannot check: at once
+    assert not _wait_for_subscriber(bus, keys, 0.0)

@@ -25,7 +25,7 @@ from collections.abc import Iterator
 from typing import Any
 
 from stack.errors import ConfigError
-from stack.messages.topics import DEFAULT_NAMESPACE
+from stack.messages.topics import DEFAULT_NAMESPACE, TOPICS
 from stack.recording.redrive import RedriveConfig, parse_stages, redrive
 from stack.recording.replay import (
     Player,
@@ -34,6 +34,7 @@ from stack.recording.replay import (
     clock_payload,
     parse_remaps,
     plan_replay,
+    replayed_keys,
 )
 from stack.transport.config import add_transport_arguments, transport_config_from_args
 
@@ -64,9 +65,9 @@ def register(sub: Any) -> None:
                    help="namespace of the --clock topic (default default)")
     p.add_argument("--paused", action="store_true", help="start paused (space, right arrow)")
     p.add_argument("--wait-subscribers", type=float, default=2.0, metavar="S",
-                   help="wait up to S s for a subscriber before publishing (default 2)")
-    p.add_argument("--settle", type=float, default=0.1, metavar="S",
-                   help="after a subscriber is seen, wait S s more for the link (default 0.1)")
+                   help="wait up to S s for a subscriber of a replayed topic in --namespace "
+                        "before publishing, so the first messages are not lost (default 2; "
+                        "0: publish at once)")
     p.add_argument("--realtime", action="store_true",
                    help="publish from a SCHED_FIFO thread if permitted (timing under CPU load)")
     p.add_argument("--json", action="store_true", help="print the report as one JSON line")
@@ -175,8 +176,9 @@ def _replay(args: argparse.Namespace) -> int:
     )
     selector = TopicSelector.of(args.topics, args.regex, args.exclude)
     window, items = plan_replay(args.files, options, selector)
+    keys = replayed_keys(args.files, options, selector)
     with ZenohBus(transport_config_from_args(args), args.namespace) as bus:
-        _wait_for_subscriber(bus, args.wait_subscribers, args.settle)
+        _wait_for_subscriber(bus, keys, args.wait_subscribers)
 
         def on_pause(paused: bool, sim_ns: int) -> None:
             if options.clock:
@@ -211,16 +213,30 @@ def _replay(args: argparse.Namespace) -> int:
     return 0
 
 
-def _wait_for_subscriber(bus: Any, timeout: float, settle: float) -> None:
-    """Wait (bounded) until some subscriber matches one of the usual keys, then ``settle``
-    seconds more: Zenoh 1.x reports a match a few ms before a new peer link delivers, and a
-    burst sent in that window is lost (seen with 1.10 on loopback)."""
-    if timeout <= 0:
-        return
+def _wait_for_subscriber(bus: Any, keys: list[str], timeout: float) -> bool:
+    """Wait (at most ``timeout`` s) until some subscriber matches one of the replayed
+    ``keys`` that the bus can check (registered topics in its namespace); True if one did.
+    A Zenoh peer sends a new session all its subscriptions at once, so once one is matched
+    the others of the nodes already connected are known too and the first message reaches
+    them. Checking a key also declares its publisher, which the first publication would
+    otherwise do while its item is due (about 2 ms)."""
+    names = []
+    for key in keys:
+        parts = key.split("/", 2)
+        if len(parts) == 3 and parts[1] == bus.namespace and parts[2] in TOPICS:
+            names.append(parts[2])
+    if timeout <= 0 or not names:
+        if timeout > 0:
+            print(f"replay: no replayed topic is a known topic in namespace {bus.namespace!r}; "
+                  "publishing without waiting for subscribers", file=sys.stderr)
+        return False
     deadline = time.monotonic() + timeout
-    topics = ("map", "scan", "odom", "cmd_vel", "path", "goal", "clock", "log")
-    while time.monotonic() < deadline:
-        for topic in topics:
-            if bus.wait_for_subscribers(topic, 0.02):
-                threading.Event().wait(settle)
-                return
+    while True:
+        for name in names:
+            left = deadline - time.monotonic()
+            if bus.wait_for_subscribers(name, max(0.0, min(left, 0.01))):
+                return True
+        if time.monotonic() >= deadline:
+            print(f"replay: no subscriber within {timeout:g} s; publishing anyway",
+                  file=sys.stderr)
+            return False
