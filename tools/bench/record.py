@@ -6,8 +6,14 @@ Three phases in one run, each against its own fresh processes on ``tcp/127.0.0.1
    publisher (what the bus itself delivers on this machine);
 2. recorder: ``python -m stack.nodes.recorder`` fed the same way; its file is counted and its
    own drop report read;
-3. replay: a recording of 1 KiB messages at 500 Hz played at rate 1 by the replay player;
-   its timing error (publish time - due time) p50/p99/max.
+3. replay: a recording of 1 KiB messages at 500 Hz played at rate 1 by the replay player
+   at normal priority (``--replay-realtime``: as SCHED_FIFO), after a subscriber process is
+   matched. Timing error = when the player's publish call returned - when the item was due
+   (the replay's own error, what the goal means), p50/p99/max; beside it the error at the
+   subscriber (arrival - due, CLOCK_MONOTONIC in both processes), which adds Zenoh's
+   delivery and the subscriber's wake-up. Also reported: the load average before and the
+   CPU time the hypervisor stole during the phase (/proc/stat), which no guest priority
+   avoids: on a shared VM it explains most of a bad p99.
 
 Messages are 1 KiB ``foxglove.Log`` payloads on ``antfield/bench/log`` (validated by the
 recorder), published at ``--rate`` msg/s for ``--seconds`` s in 1 ms batches.
@@ -57,6 +63,24 @@ for line in sys.stdin:
 os._exit(0)
 """
 
+_ARRIVALS = r"""
+import os, sys, time, zenoh
+port = sys.argv[1]
+c = zenoh.Config()
+for k, v in [("scouting/multicast/enabled", "false"), ("scouting/delay", "0"),
+             ("mode", '"peer"'), ("listen/endpoints", f'["tcp/127.0.0.1:{port}"]'),
+             ("connect/endpoints", "[]")]:
+    c.insert_json5(k, v)
+s = zenoh.open(c)
+arrivals = []
+clock = time.perf_counter_ns
+sub = s.declare_subscriber("antfield/**", lambda sample: arrivals.append(clock()))
+print("ready", flush=True)
+sys.stdin.readline()
+print(" ".join(map(str, arrivals)), flush=True)
+os._exit(0)
+"""
+
 
 def register(sub: Any) -> None:
     p: argparse.ArgumentParser = sub.add_parser(
@@ -69,6 +93,8 @@ def register(sub: Any) -> None:
     p.add_argument("--rate", type=int, default=20_000, help="messages per second (default 20000)")
     p.add_argument("--size", type=int, default=1024, help="payload bytes (default 1024)")
     p.add_argument("--replay-seconds", type=float, default=5.0, help="replay phase length")
+    p.add_argument("--replay-realtime", action="store_true",
+                   help="play the replay phase as SCHED_FIFO (default: normal priority)")
     p.add_argument("--json", action="store_true", help="one JSON object")
     p.set_defaults(func=run)
 
@@ -137,15 +163,31 @@ def _cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def _settle(bus: Any, probe: Any, timeout: float = 10.0) -> None:
-    """Publish probes until the far side confirms one (Zenoh reports a match a few ms before
-    a new link delivers)."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        bus.publish_raw("antfield/bench_probe/log", _payload(64, 0), ENCODING)
-        if probe(0.2):
-            return
-    raise RuntimeError("the subscriber never confirmed the probe messages")
+def _matched(bus: Any, timeout: float = 10.0) -> None:
+    """Wait until the far side's subscription has reached ``bus``: publications after that
+    arrive from the first one."""
+    if not bus.wait_for_subscribers("log", timeout):
+        raise RuntimeError(f"no subscriber of {KEY} reached the bench within {timeout:g} s")
+
+
+def _steal_s() -> float:
+    """CPU seconds stolen by the hypervisor so far, all CPUs (Linux /proc; 0 elsewhere)."""
+    try:
+        fields = Path("/proc/stat").read_text().split("\n", 1)[0].split()
+    except OSError:
+        return 0.0
+    return int(fields[8]) / os.sysconf("SC_CLK_TCK") if len(fields) > 8 else 0.0
+
+
+def _percentiles_us(data_ns: list[int]) -> dict[str, float]:
+    if not data_ns:
+        return {"p50_us": 0.0, "p99_us": 0.0, "max_us": 0.0}
+    d = sorted(data_ns)
+
+    def at(q: float) -> float:
+        return d[min(len(d) - 1, round(q / 100 * (len(d) - 1)))] / 1e3
+
+    return {"p50_us": at(50), "p99_us": at(99), "max_us": d[-1] / 1e3}
 
 
 def baseline(rate: int, seconds: float, payloads: list[bytes]) -> dict[str, Any]:
@@ -164,7 +206,7 @@ def baseline(rate: int, seconds: float, payloads: list[bytes]) -> dict[str, Any]
                 proc.stdin.flush()
                 return int(lines.get(timeout=max(timeout, 5.0)))
 
-            _settle(bus, lambda t: count(t) > 0)
+            _matched(bus)
             before = count(5)
             sent, achieved = _publish(bus, rate, seconds, payloads)
             deadline = time.monotonic() + 10
@@ -208,7 +250,7 @@ def recorder(rate: int, seconds: float, payloads: list[bytes], out: Path) -> dic
                     raw = status.poll()
                 return last
 
-            _settle(bus, lambda t: written("antfield/bench_probe/log", t) > 0)
+            _matched(bus)
             cpu0 = _cpu_s(proc.pid)
             t0 = time.perf_counter()
             sent, achieved = _publish(bus, rate, seconds, payloads)
@@ -242,7 +284,20 @@ def recorder(rate: int, seconds: float, payloads: list[bytes], out: Path) -> dic
             proc.wait(10)
 
 
-def replay_timing(seconds: float, size: int, tmp: Path) -> dict[str, Any]:
+def _noting_clock(targets: list[int]) -> Any:
+    """The player's real clock, appending each item's due time to ``targets``."""
+    from stack.recording.replay import MonotonicClock
+
+    class NotingClock(MonotonicClock):
+        def sleep_until(self, t_ns: int, cancel: threading.Event) -> None:
+            targets.append(t_ns)
+            super().sleep_until(t_ns, cancel)
+
+    return NotingClock()
+
+
+def replay_timing(seconds: float, size: int, tmp: Path, *, realtime: bool = False
+                  ) -> dict[str, Any]:
     from stack.recording.replay import Player, ReplayOptions, plan_replay
     from stack.recording.writer import McapRecorder
 
@@ -254,37 +309,45 @@ def replay_timing(seconds: float, size: int, tmp: Path) -> dict[str, Any]:
             t = t0 + i * 2_000_000 + (i * 7919 % 500_000)  # 500 Hz with deterministic jitter
             rec.write_message(KEY, "foxglove.Log", b"", "json", payload, t, t)
     port = _port()
-    proc = subprocess.Popen([sys.executable, "-c", _BASELINE, str(port)], cwd=ROOT,
+    proc = subprocess.Popen([sys.executable, "-c", _ARRIVALS, str(port)], cwd=ROOT,
                             stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     lines = _lines(proc)
+    arrivals: list[int] = []
     try:
         assert lines.get(timeout=20) == "ready"
         with _bus(port) as bus:
+            _matched(bus)
             _, items = plan_replay([path], ReplayOptions(rate=1.0))
-            player = Player(bus.publish_raw, realtime=True)
+            targets: list[int] = []
+            player = Player(bus.publish_raw, _noting_clock(targets), realtime=realtime)
+            load = os.getloadavg()[0] if hasattr(os, "getloadavg") else 0.0
+            steal0, w0 = _steal_s(), time.perf_counter()
             stats = player.run(items)
+            stolen = (_steal_s() - steal0) / ((time.perf_counter() - w0) * (os.cpu_count() or 1))
+            threading.Event().wait(0.5)  # the last ones arrive
+        assert proc.stdin is not None
+        proc.stdin.write("quit\n")
+        proc.stdin.flush()
+        arrivals = [int(x) for x in lines.get(timeout=10).split()]
     finally:
-        if proc.stdin is not None:
-            try:
-                proc.stdin.write("quit\n")
-                proc.stdin.flush()
-            except OSError:
-                pass
         try:
             proc.wait(5)
         except subprocess.TimeoutExpired:
             proc.kill()
-    d = stats.as_dict()
-    err = d["timing_error_us"]
-    assert isinstance(err, dict)
-    return {"messages": stats.published, "realtime": player.realtime_granted,
-            **{f"{k}_us": v for k, v in err.items()}}
+            proc.wait(5)
+    at_sub = [a - t for a, t in zip(arrivals, targets, strict=False)]
+    return {"messages": stats.published, "received": len(arrivals),
+            "realtime": player.realtime_granted, "load_1min": load,
+            "steal_percent": 100.0 * stolen, "gc_collections": stats.gc_collections,
+            **_percentiles_us(stats.lateness_ns),
+            "subscriber": _percentiles_us(at_sub)}
 
 
 def run(args: argparse.Namespace) -> int:
     payloads = [_payload(args.size, i) for i in range(16)]
     with tempfile.TemporaryDirectory(prefix="antfield-bench-") as tmp:
-        rep = replay_timing(args.replay_seconds, args.size, Path(tmp))  # first: the quietest
+        rep = replay_timing(args.replay_seconds, args.size, Path(tmp),  # first: the quietest
+                            realtime=args.replay_realtime)
         base = baseline(args.rate, args.seconds, payloads)
         rec = recorder(args.rate, args.seconds, payloads, Path(tmp) / "bench.mcap")
     zero_loss = rec["in_file"] == rec["sent"] and rec["dropped"] == 0 and rec["bus_dropped"] == 0
@@ -307,9 +370,16 @@ def run(args: argparse.Namespace) -> int:
               f"last message, file complete {rec['file_complete']}, "
               f"{rec['file_bytes'] / 1e6:.1f} MB; {rec['sustained_rate']:.0f} msg/s sustained "
               f"at {rec['cpu_percent']:.0f}% CPU")
-        print(f"  replay at rate 1: {rep['messages']} msgs, timing error p50 {rep['p50_us']:.0f} "
-              f"us, p99 {rep['p99_us']:.0f} us, max {rep['max_us']:.0f} us"
-              f"{' (SCHED_FIFO)' if rep['realtime'] else ' (normal priority: not permitted)'}")
+        sub_ = rep["subscriber"]
+        prio = ("SCHED_FIFO" if rep["realtime"] else
+                "normal priority" + (": SCHED_FIFO not permitted" if args.replay_realtime
+                                     else ""))
+        print(f"  replay at rate 1 ({prio}; load {rep['load_1min']:.2f}, "
+              f"{rep['steal_percent']:.1f}% CPU stolen by the host): {rep['messages']} msgs, "
+              f"timing error p50 {rep['p50_us']:.0f} us, p99 {rep['p99_us']:.0f} us, max "
+              f"{rep['max_us']:.0f} us; at the subscriber ({rep['received']} received) p50 "
+              f"{sub_['p50_us']:.0f} us, p99 {sub_['p99_us']:.0f} us, max "
+              f"{sub_['max_us']:.0f} us")
         print(f"  zero loss: {'met' if zero_loss else 'MISSED'}; rate: "
               f"{'met' if met_rate else 'MISSED'}; replay p99 < 2 ms: "
               f"{'met' if met_timing else 'MISSED'}")
