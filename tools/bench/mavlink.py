@@ -107,7 +107,11 @@ def bench_bridge(n: int, rate_hz: float, bus_kind: str) -> dict[str, Any]:
                 raise AntfieldError(f"bench mavlink: bridge did not become active "
                                     f"({node.session.state}, {node.fatal})")
             time.sleep(0.02)
-        pub_bus.wait_for_subscribers(CMD_VEL, 5.0)
+        # returns as soon as the bridge's cmd_vel subscription reaches this session (ms);
+        # the 5 s only bound a bridge that never subscribes, which is then an error
+        if not pub_bus.wait_for_subscribers(CMD_VEL, 5.0):
+            raise AntfieldError("bench mavlink: the bridge's cmd_vel subscription did not "
+                                "reach the publishing session within 5 s")
         sent: dict[int, int] = {}
         period = 1.0 / rate_hz
         for i in range(n + 20):
