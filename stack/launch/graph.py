@@ -170,6 +170,7 @@ def process_specs(
             env=dict(n.spec.env),
             respawn=n.spec.respawn,
             required=n.spec.required,
+            nice=n.spec.nice,
         )
         for n in planned
     ]

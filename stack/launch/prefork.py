@@ -53,6 +53,22 @@ def die_with_parent() -> None:
         pass
 
 
+def set_nice(nice: int) -> None:
+    """Add ``nice`` to this process's niceness; a refused raise of priority is a warning
+    on stderr, not an error (the node runs at the niceness it has)."""
+    if nice:
+        try:
+            os.nice(nice)
+        except OSError as err:
+            os.write(2, f"antfield: cannot set nice {nice}: {err.strerror}\n".encode())
+
+
+def child_setup(nice: int = 0) -> None:
+    """In a node process before it runs: die with the parent, then take its niceness."""
+    die_with_parent()
+    set_nice(nice)
+
+
 def module_of(argv: Sequence[str]) -> str | None:
     """``MODULE`` when ``argv`` is this interpreter's ``python -m MODULE ...``."""
     if len(argv) >= 3 and argv[0] == sys.executable and argv[1] == "-m":
@@ -156,8 +172,8 @@ class Prefork:
     def alive(self) -> bool:
         return self._ready.is_set() and not self._dead
 
-    def spawn(self, argv: Sequence[str], env: Mapping[str, str],
-              timeout: float = 5.0) -> ForkedProcess | None:
+    def spawn(self, argv: Sequence[str], env: Mapping[str, str], timeout: float = 5.0, *,
+              nice: int = 0) -> ForkedProcess | None:
         """Fork ``argv`` (``python -m MODULE ...``) from the template, with its stdout and
         stderr on fresh pipes; None when the template cannot (the caller execs instead)."""
         module = module_of(argv)
@@ -170,7 +186,7 @@ class Prefork:
             self._next_id += 1
             rid = self._next_id
             req = {"id": rid, "module": module, "argv": list(argv[3:]), "env": dict(env),
-                   "cwd": os.getcwd()}
+                   "cwd": os.getcwd(), "nice": int(nice)}
             try:
                 socket.send_fds(self._sock, [json.dumps(req).encode()], [null, out_w, err_w])
                 sent = True
@@ -309,6 +325,7 @@ def _child(sock: socket.socket, req: dict[str, Any], fds: list[int]) -> None:
         for target, fd in enumerate(fds):
             os.dup2(fd, target)
             os.close(fd)
+        set_nice(int(req.get("nice", 0)))
         sys.stdin = io.TextIOWrapper(io.FileIO(0, "r", closefd=False))
         sys.stdout = io.TextIOWrapper(io.FileIO(1, "w", closefd=False), write_through=True)
         sys.stderr = io.TextIOWrapper(io.FileIO(2, "w", closefd=False), write_through=True)

@@ -96,6 +96,8 @@ class RecordSpec(_Strict):
     exclude: list[str] = []
     max_size_mb: float | None = Field(None, gt=0)
     max_duration_s: float | None = Field(None, gt=0)
+    nice: int = Field(5, ge=-20, le=19)
+    """The recorder's scheduling niceness: by default it yields the CPU to the nodes."""
 
 
 class NodeSpec(_Strict):
@@ -111,6 +113,10 @@ class NodeSpec(_Strict):
     required: bool = False
     optional_inputs: list[str] = []
     args: list[str] = []
+    nice: int = Field(0, ge=-20, le=19)
+    """Scheduling niceness (as ``nice(1)``): positive yields the CPU to the other nodes
+    (a planner, say, so the controller keeps its period on two cores); negative needs
+    the privilege to raise priority, and is refused with a warning without it."""
 
     @field_validator("name")
     @classmethod

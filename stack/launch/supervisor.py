@@ -26,7 +26,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import IO, Literal
 
-from stack.launch.prefork import ForkedProcess, Prefork, die_with_parent, module_of
+from stack.launch.prefork import ForkedProcess, Prefork, child_setup, module_of
 from stack.launch.spec import Respawn
 
 COLOURS = ("\033[36m", "\033[33m", "\033[35m", "\033[32m", "\033[34m", "\033[91m", "\033[96m")
@@ -43,6 +43,7 @@ class ProcessSpec:
     env: dict[str, str] = field(default_factory=dict)
     respawn: Respawn = field(default_factory=Respawn)
     required: bool = False
+    nice: int = 0
 
 
 @dataclass(frozen=True)
@@ -193,7 +194,8 @@ class Supervisor:
 
     def _start(self, child: _Child) -> None:
         env = {**os.environ, **child.spec.env, "PYTHONUNBUFFERED": "1"}
-        forked = self.prefork.spawn(child.spec.argv, env) if self.prefork else None
+        nice = child.spec.nice
+        forked = self.prefork.spawn(child.spec.argv, env, nice=nice) if self.prefork else None
         child.proc = forked or subprocess.Popen(
             list(child.spec.argv),
             stdin=subprocess.DEVNULL,
@@ -201,7 +203,7 @@ class Supervisor:
             stderr=subprocess.PIPE,
             env=env,
             process_group=0,
-            preexec_fn=die_with_parent,
+            preexec_fn=(lambda: child_setup(nice)),
         )
         child.restart_at = None
         child.readers = [

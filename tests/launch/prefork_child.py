@@ -19,6 +19,7 @@ if __name__ == "__main__":
         "ppid": os.getppid(),
         "numpy_preloaded": "numpy" in sys.modules,
         "cwd": os.getcwd(),
+        "nice": os.nice(0),
     }), flush=True)
     print("to stderr", file=sys.stderr, flush=True)
     if sys.argv[1] == "sleep":

@@ -163,3 +163,21 @@ def test_a_forked_child_shows_its_own_command_line(template: Prefork) -> None:
     finally:
         os.killpg(child.pid, signal.SIGKILL)
         child.wait(10)
+
+
+def test_nodes_take_their_niceness_forked_or_execd(template: Prefork) -> None:
+    """A launch file's ``nice: 5`` lowers a node's priority the same way whether the
+    node is forked from the template or exec'd."""
+    base = os.nice(0)
+    probe = "import os; print(os.nice(0))"
+    lines: dict[str, str] = {}
+    sup = Supervisor(
+        [ProcessSpec("forked", [PY, "-m", CHILD, "exit", "0"], nice=5),
+         ProcessSpec("execd", [PY, "-c", probe], nice=3)],
+        on_line=lambda n, k, line: lines.setdefault(n, line) if k == "stdout" else None,
+        out=io.StringIO(), colour=False, prefork=template,
+    )
+    sup.run()
+    assert int(lines["execd"]) == base + 3
+    forked = json.loads(lines["forked"])
+    assert forked["nice"] == base + 5

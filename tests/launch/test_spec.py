@@ -90,3 +90,10 @@ def test_includes_merge_nodes_pass_args_and_refuse_duplicates(tmp_path: Path) ->
 def test_respawn_backoff_is_capped() -> None:
     r = Respawn(policy="on-failure", delay_s=0.5, backoff=2.0, max_delay_s=3.0)
     assert [r.delay_for(i) for i in range(4)] == [0.5, 1.0, 2.0, 3.0]
+
+
+def test_niceness_out_of_range_names_the_node_and_field(tmp_path: Path) -> None:
+    p = tmp_path / "bad.yaml"
+    p.write_text("name: x\nnodes:\n  - {name: planner, type: planner, nice: 40}\n")
+    with pytest.raises(ConfigError, match=r"bad\.yaml: nodes\[0\]\.nice: .*or equal to 19"):
+        load_launch(p)

@@ -24,7 +24,7 @@ from typing import Any
 
 from stack.errors import ConfigError, TransportError
 from stack.launch.graph import plan_graph, process_specs
-from stack.launch.prefork import Prefork
+from stack.launch.prefork import Prefork, set_nice
 from stack.launch.spec import RecordSpec, ResolvedLaunch, load_launch, parse_overrides
 from stack.launch.supervisor import Event, ProcessSpec, Supervisor
 from stack.messages import antfield as af
@@ -170,6 +170,7 @@ class RecorderProcess:
     def __init__(self, launch: ResolvedLaunch, record: RecordSpec, transport: list[str],
                  path: str | None) -> None:
         params: dict[str, Any] = record.model_dump(mode="json")
+        nice = int(params.pop("nice"))
         if path:
             params["path"] = path
         params["path"] = str(params["path"]).replace("{name}", launch.spec.name)
@@ -182,7 +183,8 @@ class RecorderProcess:
                 "--namespace", launch.spec.namespace,
                 "--params-json", json.dumps(params), *transport]
         self.proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                                     stderr=subprocess.STDOUT, text=True, process_group=0)
+                                     stderr=subprocess.STDOUT, text=True, process_group=0,
+                                     preexec_fn=lambda: set_nice(nice))
         self.path: str | None = None
         self.lines: list[str] = []
         self._ready = threading.Event()
