@@ -25,7 +25,6 @@ nodes:
   - name: planner
     type: planner
     params: {planner: $(arg planner), scenario: $(arg scenario), seed: $(arg seed)}
-    nice: 5  # plans now and then; the sensor, controller and rover keep their periods
   - name: controller
     type: controller
     # a stall (LocalMinimum, NoProgress) asks the planner for a new path from where the

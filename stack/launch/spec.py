@@ -96,8 +96,11 @@ class RecordSpec(_Strict):
     exclude: list[str] = []
     max_size_mb: float | None = Field(None, gt=0)
     max_duration_s: float | None = Field(None, gt=0)
-    nice: int = Field(5, ge=-20, le=19)
-    """The recorder's scheduling niceness: by default it yields the CPU to the nodes."""
+    nice: int = Field(0, ge=-20, le=19)
+    """The recorder's scheduling niceness. Not raised by default: a recorder slowed down
+    by it drains its links later, and reliable (BLOCK) topics then hold up their
+    publishers; at nice 5 the demo's controller jitter p99 went from 2.5-3.0 ms to
+    6.3-10.4 ms."""
 
 
 class NodeSpec(_Strict):
@@ -114,9 +117,10 @@ class NodeSpec(_Strict):
     optional_inputs: list[str] = []
     args: list[str] = []
     nice: int = Field(0, ge=-20, le=19)
-    """Scheduling niceness (as ``nice(1)``): positive yields the CPU to the other nodes
-    (a planner, say, so the controller keeps its period on two cores); negative needs
-    the privilege to raise priority, and is refused with a warning without it."""
+    """Scheduling niceness (as ``nice(1)``): positive yields the CPU to the other nodes;
+    negative needs the privilege to raise priority, and is refused with a warning
+    without it. A node that subscribes to reliable topics slows their publishers down
+    when it falls behind: measure before lowering a subscriber's priority."""
 
     @field_validator("name")
     @classmethod
