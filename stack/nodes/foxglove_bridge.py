@@ -3,8 +3,9 @@
 
 Subscribes raw to ``antfield/**`` (or ``antfield/<ns>/**`` with ``--namespace``) and
 advertises one Foxglove channel per key, named by the full key like the recorder's MCAP
-channels (``antfield/default/scan``), so the layout in ``scenarios/foxglove/`` works
-live and on recordings alike. Schemas are the recorder's
+channels (``antfield/demo/scan``), so the layout in ``scenarios/foxglove/`` works
+live and on recordings alike (the layout names the demo's namespace, ``demo``; for
+another, :func:`layout_for` rewrites it). Schemas are the recorder's
 (:func:`stack.nodes.recorder.channel_for`): schema encoding ``jsonschema``, the
 registry's schema name and JSON schema, message encoding ``json``. Payload bytes are
 forwarded exactly as they came off the bus; ``log_time`` is the receive time.
@@ -41,6 +42,7 @@ import time
 from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import Any
 
 import foxglove
@@ -372,12 +374,36 @@ def _is_latched_key(key: str) -> bool:
 # --- the process ----------------------------------------------------------------------------
 
 
-def how_to_open(url: str, app_url: str | None = None) -> list[str]:
+LAYOUT_NAMESPACE = "demo"
+"""The namespace the shipped layout's topics are under."""
+
+
+def layout_for(namespace: str, layout: str | None = None) -> str:
+    """The shipped layout (JSON text) with every ``antfield/demo/`` topic moved to
+    ``antfield/<namespace>/``: the 3D panel's topics and the plots' message paths."""
+    text = layout if layout is not None else Path(LAYOUT_FILE).read_text(encoding="utf-8")
+    check_namespace(namespace)
+    return text.replace(f"{KEY_ROOT}/{LAYOUT_NAMESPACE}/", f"{KEY_ROOT}/{namespace}/")
+
+
+def layout_file_for(namespace: str | None, out_dir: Path = Path("out/foxglove")) -> Path:
+    """The layout file to import for ``namespace``: the shipped one for the demo's (or
+    every) namespace, else a rewritten copy written to ``out_dir``."""
+    if namespace is None or namespace == LAYOUT_NAMESPACE:
+        return Path(LAYOUT_FILE)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    path = out_dir / f"antfield-{namespace}.json"
+    path.write_text(layout_for(namespace), encoding="utf-8")
+    return path
+
+
+def how_to_open(url: str, app_url: str | None = None,
+                layout: Path | str = LAYOUT_FILE) -> list[str]:
     """What a user does with the URL, for ``antfield view`` and the node's start-up."""
     lines = [
         f"Foxglove WebSocket server: {url}",
         f"  Foxglove app: Open connection -> Foxglove WebSocket -> {url}",
-        f"  layout: Layouts -> Import from file -> {LAYOUT_FILE}",
+        f"  layout: Layouts -> Import from file -> {layout}",
     ]
     if app_url:
         lines.append(f"  web app: {app_url}")
@@ -459,7 +485,10 @@ def view_main(args: argparse.Namespace, *, guide: bool = False) -> int:
             with contextlib.suppress(AntfieldError):
                 token = bus.declare_node(args.name)
             if guide:
-                for line in how_to_open(bridge.url, bridge.app_url()):
+                layout: Path | str = LAYOUT_FILE
+                with contextlib.suppress(OSError):
+                    layout = layout_file_for(namespace)
+                for line in how_to_open(bridge.url, bridge.app_url(), layout):
                     print(line, flush=True)
             print(f"{READY_PREFIX} pid={os.getpid()} url={bridge.url} keys={bridge.key_expr}",
                   flush=True)

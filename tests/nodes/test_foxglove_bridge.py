@@ -338,7 +338,9 @@ def test_the_node_process_prints_its_url_and_stops_on_sigint(
         assert ready.wait(20.0), f"no ready line: {lines}"
         url = f"ws://{HOST}:{port}"
         assert any(url in line and "Foxglove WebSocket" in line for line in lines)
-        assert any("scenarios/foxglove/antfield.json" in line for line in lines)
+        layout = ROOT / "out" / "foxglove" / f"antfield-{NS}.json"
+        assert any(f"Import from file -> {layout.relative_to(ROOT)}" in line for line in lines)
+        assert f'"antfield/{NS}/scan"' in layout.read_text(), "the layout names this namespace"
         with open_viewer(url) as v:
             publish_until_advertised(pub, v, tp.SCAN, scan)
             assert v.channels[pub.key(tp.SCAN)]["schemaName"] == "foxglove.LaserScan"
