@@ -307,7 +307,15 @@ def redrive_controller(
     mission = "idle"
     replans = 0
     index = 0
-    for item in inputs:
+    # A command names the odometry and scan it was computed from, but the recorder can
+    # receive the command before one of them (other links, other latencies): look them up
+    # by stamp in the whole recording, not only in what was received before.
+    items = list(inputs)
+    by_stamp: dict[str, dict[int, _In]] = {"scan": {}, "odom": {}}
+    for it in items:
+        if it.name in by_stamp:
+            by_stamp[it.name].setdefault(_stamp(it), it)
+    for item in items:
         msg = item.msg
         if item.name == "goal":
             goal = msg
@@ -319,8 +327,8 @@ def redrive_controller(
             odoms.append(item)
         elif item.name == "cmd_vel":
             index += 1
-            scan = _used(scans, msg.scan_stamp_ns, msg.stamp_ns)
-            odom = _used(odoms, msg.odom_stamp_ns, msg.stamp_ns)
+            scan = _used(scans, msg.scan_stamp_ns, msg.stamp_ns, by_stamp["scan"])
+            odom = _used(odoms, msg.odom_stamp_ns, msg.stamp_ns, by_stamp["odom"])
             # the node's _new_inputs, at the tick
             if goal is not None and (goal.goal_id, goal.x, goal.y) != goal_key:
                 goal_key = (goal.goal_id, goal.x, goal.y)
@@ -377,10 +385,14 @@ def redrive_controller(
     return report
 
 
-def _used(items: Sequence[_In], stamp_ns: int | None, now_ns: int) -> _In | None:
-    """The input a command names by its stamp (``odom_stamp_ns``/``scan_stamp_ns``), or,
-    for a recording made before commands carried them, the newest before the command."""
+def _used(items: Sequence[_In], stamp_ns: int | None, now_ns: int,
+          by_stamp: dict[int, _In] | None = None) -> _In | None:
+    """The input a command names by its stamp (``odom_stamp_ns``/``scan_stamp_ns``),
+    anywhere in the recording (``by_stamp``) or among ``items``; for a recording made
+    before commands carried them, the newest of ``items`` before the command."""
     if stamp_ns is not None:
+        if by_stamp is not None and stamp_ns in by_stamp:
+            return by_stamp[stamp_ns]
         for item in reversed(items):
             if _stamp(item) == stamp_ns:
                 return item

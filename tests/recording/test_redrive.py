@@ -153,10 +153,12 @@ def test_a_recording_without_navigation_topics_is_refused(tmp_path: Path) -> Non
 # --- a controller node's own run, recorded as the recorder would ------------------------------
 
 
-def _node_run(path: Path, steps: int = 60, **params: object) -> int:
+def _node_run(path: Path, steps: int = 60, *, odom_late: bool = False,
+              **params: object) -> int:
     """A ControllerNode on an InMemoryBus closed through the rover and LiDAR simulators;
-    every sample on ``antfield/**`` is written in the order published. Returns the number
-    of commands."""
+    every sample on ``antfield/**`` is written in the order published, or with
+    ``odom_late`` each odometry after the command computed from it (as a recorder on
+    another link can receive them). Returns the number of commands."""
     from robot_sim.lidar import Lidar
     from robot_sim.rover import RoverLimits, RoverState, step_state
     from robot_sim.world import World
@@ -175,12 +177,24 @@ def _node_run(path: Path, steps: int = 60, **params: object) -> int:
     rec = McapRecorder(path)
     log_ns = [T0]
 
+    held: list[object] = []
+
     def write(sample: object) -> None:
         key = sample.key  # type: ignore[attr-defined]
+        if odom_late and key.endswith("/odom"):
+            held.append(sample)
+            return
         t = get_topic(key.split("/", 2)[2])
         log_ns[0] += 1000
         rec.write_message(key, t.schema_name, json_schema_bytes(t), "json",
                           sample.payload, log_ns[0], log_ns[0])  # type: ignore[attr-defined]
+        if key.endswith("/cmd_vel"):
+            for late in held:
+                log_ns[0] += 1000
+                rec.write_message(late.key, "antfield.Odometry",  # type: ignore[attr-defined]
+                                  json_schema_bytes("odom"), "json",
+                                  late.payload, log_ns[0], log_ns[0])  # type: ignore[attr-defined]
+            held.clear()
 
     net.subscribe("antfield/**", write)
     clock = ManualClock(0)
@@ -224,6 +238,16 @@ def test_a_controller_node_run_redrives_identically_with_its_recorded_params(
     assert any("from the recording" in note for note in ctrl.notes)
     # the CLI's default --controller (iapf) does not override the recorded node
     assert main(["replay", str(path), "--through", "controller"]) == 0
+
+
+def test_a_command_recorded_before_its_odometry_still_redrives_identically(
+    tmp_path: Path,
+) -> None:
+    path = tmp_path / "late.mcap"
+    n = _node_run(path, odom_late=True)
+    report = redrive([path], ["controller"])
+    assert report.identical, report.lines()
+    assert report.stages["controller"].compared == n
 
 
 def test_one_changed_node_parameter_names_the_first_divergence(tmp_path: Path) -> None:
