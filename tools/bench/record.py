@@ -39,8 +39,7 @@ ROOT = Path(__file__).resolve().parents[2]
 KEY = "antfield/bench/log"
 ENCODING = "application/json;foxglove.Log"
 
-_BASELINE = r"""
-import os, sys, zenoh
+_SESSION = r"""
 port = sys.argv[1]
 c = zenoh.Config()
 for k, v in [("scouting/multicast/enabled", "false"), ("scouting/delay", "0"),
@@ -48,7 +47,12 @@ for k, v in [("scouting/multicast/enabled", "false"), ("scouting/delay", "0"),
              ("connect/endpoints", "[]")]:
     c.insert_json5(k, v)
 s = zenoh.open(c)
-n = [0]
+"""
+"""A child's plain Zenoh peer session listening on ``sys.argv[1]`` (the bus's config)."""
+
+_BASELINE = r"""
+import os, sys, zenoh
+""" + _SESSION + r"""n = [0]
 def cb(sample):
     sample.payload.to_bytes()
     n[0] += 1
@@ -65,14 +69,7 @@ os._exit(0)
 
 _ARRIVALS = r"""
 import os, sys, time, zenoh
-port = sys.argv[1]
-c = zenoh.Config()
-for k, v in [("scouting/multicast/enabled", "false"), ("scouting/delay", "0"),
-             ("mode", '"peer"'), ("listen/endpoints", f'["tcp/127.0.0.1:{port}"]'),
-             ("connect/endpoints", "[]")]:
-    c.insert_json5(k, v)
-s = zenoh.open(c)
-arrivals = []
+""" + _SESSION + r"""arrivals = []
 clock = time.perf_counter_ns
 sub = s.declare_subscriber("antfield/**", lambda sample: arrivals.append(clock()))
 print("ready", flush=True)
