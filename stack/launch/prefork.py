@@ -289,28 +289,34 @@ class Prefork:
 
 
 def warm_kernels() -> None:
-    """Load (or, in a fresh checkout, compile) every numba kernel: one plan with every
-    planner and one command of every controller on a tiny map, so no forked node (and
-    no first plan after ``make``) pays for it."""
+    """Load (or, in a fresh checkout, compile) every numba kernel a node calls: one plan
+    with every planner, and a short simulated drive of every controller past a moving
+    disc, so the tracker and the speed chooser run too (a kernel first called mid-run
+    compiles there, for seconds, and the node misses its period meanwhile)."""
     import numpy as np
 
     from robot_sim.lidar import Lidar
-    from robot_sim.world import World, WorldSpec
+    from robot_sim.sim import simulate
+    from robot_sim.world import MovingObstacle, World, WorldSpec
     from stack.nav.controllers import controllers, make_controller
     from stack.nav.grid import GridMap
-    from stack.nav.interfaces import Pose2D, Velocity
+    from stack.nav.interfaces import Pose2D
     from stack.nav.planners import planners, run_planner
 
-    occ = np.zeros((6, 6), dtype=bool)
+    occ = np.zeros((8, 8), dtype=bool)
     occ[2:4, 2:4] = True
     grid = GridMap(occ, name="warm-up")
     for name in planners():
-        run_planner(name, grid, (5, 0), (0, 5), seed=0)
-    scan = Lidar().scan(World(grid, WorldSpec()), Pose2D(0.5, 0.5, 0.0), 0.0)
+        run_planner(name, grid, (7, 0), (0, 7), seed=0)
+    grid.segment_free((0, 0), (7, 7))
+    disc = MovingObstacle(id="m", radius_m=0.35, waypoints=((6.5, 1.0), (1.0, 6.5)),
+                          speed_m_s=0.4)
+    world = World(grid, WorldSpec(moving=(disc,)))
+    route = np.array([[0.5, 0.5], [4.5, 5.5], [7.5, 7.5]])
     for name in controllers():
-        ctl = make_controller(name)
-        ctl.set_path(np.array([[0.5, 0.5], [5.5, 5.5]]))
-        ctl.compute_command(Pose2D(0.5, 0.5, 0.0), Velocity(), scan)
+        ctl = make_controller(name, {"control_period_s": 0.1, "mode": "subgoals"})
+        simulate(world, Pose2D(0.5, 0.5, 0.8), (7.5, 7.5), route, ctl, Lidar(seed=0),
+                 dt=0.1, max_time_s=3.0, on_collision="continue")
 
 
 def _child(sock: socket.socket, req: dict[str, Any], fds: list[int]) -> None:

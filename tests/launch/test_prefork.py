@@ -181,3 +181,30 @@ def test_nodes_take_their_niceness_forked_or_execd(template: Prefork) -> None:
     assert int(lines["execd"]) == base + 3
     forked = json.loads(lines["forked"])
     assert forked["nice"] == base + 5
+
+
+def test_the_warm_up_compiles_every_kernel_a_mission_calls() -> None:
+    """A kernel first called mid-mission compiles there, for seconds, while the node
+    misses its period: after warm_kernels, 30 s of the dynamic scenario (moving discs,
+    so the tracker and the speed chooser run) and a plan on map1 add no signature."""
+    probe = (
+        "import sys\n"
+        "from numba.core.registry import CPUDispatcher\n"
+        "import stack.nodes.controller, stack.nodes.planner, robot_sim.nodes.sensor_sim\n"
+        "from stack.launch.prefork import warm_kernels\n"
+        "def sigs():\n"
+        "    return {f'{n}.{a}': len(o.signatures) for n, m in list(sys.modules.items())\n"
+        "            if n.startswith(('stack', 'robot_sim'))\n"
+        "            for a, o in vars(m).items() if isinstance(o, CPUDispatcher)}\n"
+        "warm_kernels()\n"
+        "before = sigs()\n"
+        "from stack.maps.scenario import load_scenario\n"
+        "from tools.commands.sim import run_scenario\n"
+        "run_scenario(load_scenario('scenarios/dynamic.yaml'), seed=1, max_time_s=30.0)\n"
+        "after = sigs()\n"
+        "print(sorted(k for k in after if after[k] > before.get(k, 0)))\n"
+    )
+    out = subprocess.run([PY, "-c", probe], cwd=ROOT, capture_output=True, text=True,
+                         timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip().splitlines()[-1] == "[]", out.stdout
