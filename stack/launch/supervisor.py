@@ -196,6 +196,9 @@ class Supervisor:
         env = {**os.environ, **child.spec.env, "PYTHONUNBUFFERED": "1"}
         nice = child.spec.nice
         forked = self.prefork.spawn(child.spec.argv, env, nice=nice) if self.prefork else None
+        if self.prefork is not None and forked is None and module_of(child.spec.argv):
+            why = self.prefork.error or "the template is gone"
+            self.write_line("launch", f"{child.spec.name}: not forked ({why}); exec'ing it")
         child.proc = forked or subprocess.Popen(
             list(child.spec.argv),
             stdin=subprocess.DEVNULL,

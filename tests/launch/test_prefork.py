@@ -76,6 +76,12 @@ def test_a_signalled_child_reports_the_signal_and_the_template_death_kills_child
     assert b.wait(10) == -signal.SIGKILL
     wait_until(lambda: not alive(b.pid), 5)
     assert template.spawn([PY, "-m", CHILD, "exit", "0"], dict(os.environ)) is None
+    out = io.StringIO()
+    sup = Supervisor([ProcessSpec("late", [PY, "-m", CHILD, "exit", "5"], required=True)],
+                     out=out, colour=False)
+    sup.prefork = template  # the template died after the graph started
+    assert sup.run().returncodes["late"] == 5, "exec'd instead"
+    assert "late: not forked" in out.getvalue()
 
 
 def test_what_the_template_cannot_run_is_left_to_exec(template: Prefork) -> None:
