@@ -76,12 +76,28 @@ def test_a_signalled_child_reports_the_signal_and_the_template_death_kills_child
     assert b.wait(10) == -signal.SIGKILL
     wait_until(lambda: not alive(b.pid), 5)
     assert template.spawn([PY, "-m", CHILD, "exit", "0"], dict(os.environ)) is None
+
+
+def test_a_respawn_after_the_template_died_is_execd_and_says_so(template: Prefork) -> None:
     out = io.StringIO()
-    sup = Supervisor([ProcessSpec("late", [PY, "-m", CHILD, "exit", "5"], required=True)],
-                     out=out, colour=False)
-    sup.prefork = template  # the template died after the graph started
-    assert sup.run().returncodes["late"] == 5, "exec'd instead"
-    assert "late: not forked" in out.getvalue()
+    killed: list[int] = []
+
+    def on_event(ev: Event) -> None:
+        if ev.kind == "exited" and not killed:  # the first run ended: now the template dies
+            killed.append(template.pid)
+            os.kill(template.pid, signal.SIGKILL)
+            wait_until(lambda: not template.alive, 5)
+
+    sup = Supervisor(
+        [ProcessSpec("flaky", [PY, "-m", CHILD, "exit", "3"], required=True,
+                     respawn=Respawn(policy="on-failure", max_restarts=1, delay_s=0.01))],
+        on_event=on_event, out=out, colour=False, prefork=template,
+    )
+    outcome = sup.run()
+    assert outcome.restarts["flaky"] == 1 and outcome.returncodes["flaky"] == 3
+    started = [e.detail for e in sup.events if e.kind == "started"]
+    assert "forked" in started[0] and "forked" not in started[1], started
+    assert "flaky: not forked" in out.getvalue()
 
 
 def test_what_the_template_cannot_run_is_left_to_exec(template: Prefork) -> None:
@@ -177,10 +193,15 @@ def test_nodes_take_their_niceness_forked_or_execd(template: Prefork) -> None:
     base = os.nice(0)
     probe = "import os; print(os.nice(0))"
     lines: dict[str, str] = {}
+
+    def first_stdout(node: str, kind: str, line: str) -> None:
+        if kind == "stdout":
+            lines.setdefault(node, line)
+
     sup = Supervisor(
         [ProcessSpec("forked", [PY, "-m", CHILD, "exit", "0"], nice=5),
          ProcessSpec("execd", [PY, "-c", probe], nice=3)],
-        on_line=lambda n, k, line: lines.setdefault(n, line) if k == "stdout" else None,
+        on_line=first_stdout,
         out=io.StringIO(), colour=False, prefork=template,
     )
     sup.run()
