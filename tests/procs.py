@@ -3,9 +3,13 @@ waiting on a condition with a timeout."""
 
 from __future__ import annotations
 
+import os
+import signal
 import socket
+import subprocess
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from pathlib import Path
 
 
 def free_port(kind: int = socket.SOCK_STREAM) -> int:
@@ -33,3 +37,18 @@ def wait_until(cond: Callable[[], bool], timeout_s: float, step_s: float = 0.02)
             raise AssertionError(f"condition not met within {timeout_s} s")
         time.sleep(step_s)
     return time.monotonic() - t0
+
+
+def run_launch(argv: Sequence[str], timeout_s: float, cwd: Path) -> tuple[int, str, str]:
+    """Run an ``antfield launch`` process in its own group to the end (its own
+    ``--timeout`` stops the graph first); SIGKILL the group after ``timeout_s``.
+    Returns (exit code, stdout, stderr)."""
+    proc = subprocess.Popen(list(argv), cwd=cwd, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, process_group=0)
+    try:
+        stdout, stderr = proc.communicate(timeout=timeout_s)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    return proc.returncode, stdout, stderr

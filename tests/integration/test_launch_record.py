@@ -8,16 +8,13 @@ schema, the node logs as foxglove.Log, and afterwards no node process may be lef
 from __future__ import annotations
 
 import json
-import os
-import signal
-import subprocess
 import sys
 from pathlib import Path
 
 from mcap.reader import make_reader
 
 from stack.messages.topics import TOPICS
-from tests.procs import alive, free_port
+from tests.procs import alive, free_port, run_launch
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -33,15 +30,8 @@ def test_launch_reaches_goal_and_records_every_topic(tmp_path: Path) -> None:
             "scenario:=scenarios/u_trap.yaml", "controller:=dwa", "speed:=8",
             "--port", str(free_port()), "--record", str(mcap_path), "--out", str(out),
             "--timeout", "100", "--json", "--quiet"]
-    proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, process_group=0)
-    try:
-        stdout, stderr = proc.communicate(timeout=150)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
-    assert proc.returncode == 0, stderr[-2000:]
+    returncode, stdout, stderr = run_launch(argv, 150, ROOT)
+    assert returncode == 0, stderr[-2000:]
     summary = json.loads(stdout.strip().splitlines()[-1])
     assert summary["outcome"] == "reached"
     assert summary["collisions"] == 0

@@ -9,41 +9,25 @@ other seeds' lengths vary with timing by several percent for either rover)."""
 from __future__ import annotations
 
 import json
-import os
-import signal
 import socket
-import subprocess
 import sys
 from pathlib import Path
 from typing import Any
 
-from tests.procs import free_port
+from tests.procs import free_port, run_launch
 
 ROOT = Path(__file__).resolve().parents[2]
 DIRECT = "scenarios/launch/demo.yaml"
 MAVLINK = "scenarios/launch/demo_mavlink.yaml"
 
 
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def _launch(out: Path, launch_file: str, *args: str) -> dict[str, Any]:
     if launch_file == MAVLINK:  # never the default 14550 another MAVLink peer may use
-        args = (*args, f"mavlink_port:={free_udp_port()}")
+        args = (*args, f"mavlink_port:={free_port(socket.SOCK_DGRAM)}")
     argv = [sys.executable, "-m", "tools.cli", "launch", launch_file, *args, "speed:=4",
             "--port", str(free_port()), "--no-record", "--json", "--quiet",
             "--out", str(out / Path(launch_file).stem), "--timeout", "150"]
-    proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, process_group=0)
-    try:
-        stdout, stderr = proc.communicate(timeout=200)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
+    _, stdout, stderr = run_launch(argv, 200, ROOT)
     assert stdout.strip(), stderr[-2000:]
     summary: dict[str, Any] = json.loads(stdout.strip().splitlines()[-1])
     return summary
