@@ -158,8 +158,6 @@ class Prefork:
         self._early_exits: dict[int, int] = {}
         self._next_id = 0
         self._dead = False
-        self.ready_s: float | None = None
-        """Seconds the template took from its start to ready."""
         self.error = ""
         self._reader = threading.Thread(target=self._read, name="prefork", daemon=True)
         self._reader.start()
@@ -235,7 +233,6 @@ class Prefork:
                 break
             msg = json.loads(data)
             if "ready" in msg:
-                self.ready_s = float(msg["ready"])
                 self._ready.set()
             elif "exit" in msg:
                 pid, rc = int(msg["exit"]), int(msg["returncode"])
