@@ -44,11 +44,12 @@ _PR_SET_PDEATHSIG = 1
 _MAX_PACKET = 1 << 20
 
 
-def die_with_parent() -> None:
-    """``PR_SET_PDEATHSIG`` SIGKILL (Linux): this process ends when its parent does."""
+def die_with_parent(sig: int = signal.SIGKILL) -> None:
+    """``PR_SET_PDEATHSIG`` (Linux): this process gets ``sig`` when its parent ends;
+    SIGKILL for a node, SIGTERM for the recorder, which then closes its file."""
     try:
         libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+        libc.prctl(_PR_SET_PDEATHSIG, int(sig), 0, 0, 0)
     except (OSError, AttributeError):
         pass
 

@@ -63,3 +63,44 @@ def test_launch_reaches_goal_and_records_every_topic(tmp_path: Path) -> None:
     assert logs >= 4  # the launcher's own start events, as foxglove.Log
     assert len(pids) >= 4
     assert not [p for p in pids if alive(p)]
+
+
+def test_a_killed_launcher_leaves_no_recorder_and_a_closed_file(tmp_path: Path) -> None:
+    """SIGKILL the launcher mid-run: the nodes die with it, and the recorder, told by
+    SIGTERM, closes its file with a summary (before, it kept running alone)."""
+    import os
+    import signal
+    import subprocess
+
+    from tests.procs import wait_until
+    from tools.bench.bus import _children
+
+    mcap_path = tmp_path / "run.mcap"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "tools.cli", "launch", "scenarios/launch/demo.yaml", "speed:=1",
+         "--port", str(free_port()), "--record", str(mcap_path), "--out", str(tmp_path / "out"),
+         "--timeout", "120", "--quiet"],
+        cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, process_group=0,
+    )
+    seen: set[int] = set()
+
+    def nodes_up() -> bool:
+        seen.update(_children(proc.pid))
+        return len(seen) >= 6 and mcap_path.exists()  # recorder, template, four nodes
+
+    try:
+        wait_until(nodes_up, 60.0, step_s=0.1)
+        wait_until(lambda: mcap_path.stat().st_size > 100_000, 60.0, step_s=0.1)
+        seen.update(_children(proc.pid))
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(5)
+        wait_until(lambda: not any(alive(p) for p in seen), 15.0)
+    finally:
+        for pid in [proc.pid, *seen]:
+            if alive(pid):
+                os.kill(pid, signal.SIGKILL)
+        proc.wait(5)
+    with mcap_path.open("rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None and summary.statistics is not None
+    assert summary.statistics.message_count > 50

@@ -24,7 +24,7 @@ from typing import Any
 
 from stack.errors import ConfigError, TransportError
 from stack.launch.graph import plan_graph, process_specs
-from stack.launch.prefork import Prefork, set_nice
+from stack.launch.prefork import Prefork, die_with_parent, set_nice
 from stack.launch.spec import RecordSpec, ResolvedLaunch, load_launch, parse_overrides
 from stack.launch.supervisor import Event, ProcessSpec, Supervisor
 from stack.messages import antfield as af
@@ -97,9 +97,11 @@ def node_modules(launch: ResolvedLaunch) -> list[str]:
 
 def show_args(launch: ResolvedLaunch) -> None:
     print(f"{launch.source}: {launch.spec.name} — {launch.spec.description}".rstrip(" —"))
+    cells = {name: f"{name}:={launch.args.get(name)!s}" for name in launch.spec.args}
+    width = max((len(c) for c in cells.values()), default=0)
     for name, spec in launch.spec.args.items():
         extra = f" (one of {spec.choices})" if spec.choices else ""
-        print(f"  {name}:={launch.args.get(name)!s:<28} {spec.description}{extra}")
+        print(f"  {cells[name]:<{width}}  {spec.description}{extra}")
 
 
 class RunMonitor:
@@ -163,6 +165,13 @@ class RunMonitor:
                 f"driven {self.driven_length():6.2f} m")
 
 
+def _recorder_setup(nice: int) -> None:
+    """In the recorder before exec: SIGTERM when the launcher dies (even by SIGKILL), so
+    it writes the file's summary and exits instead of recording an empty graph."""
+    die_with_parent(signal.SIGTERM)
+    set_nice(nice)
+
+
 class RecorderProcess:
     """The recorder, started before every other node and stopped after them, so the
     first and the last messages of the graph are in the file."""
@@ -184,7 +193,7 @@ class RecorderProcess:
                 "--params-json", json.dumps(params), *transport]
         self.proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                                      stderr=subprocess.STDOUT, text=True, process_group=0,
-                                     preexec_fn=lambda: set_nice(nice))
+                                     preexec_fn=lambda: _recorder_setup(nice))
         self.path: str | None = None
         self.lines: list[str] = []
         self._ready = threading.Event()
