@@ -13,7 +13,9 @@ import importlib
 import importlib.util
 import os
 import pkgutil
+import signal
 import sys
+import threading
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -71,11 +73,27 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     return parser
 
 
+def _terminated(signum: int, frame: object) -> None:
+    raise SystemExit(128 + signum)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     first = next((a for a in argv if not a.startswith("-")), None)
     parser = build_parser(only=first)
-    args = parser.parse_args(argv)
+    args, extra = parser.parse_known_args(argv)
+    # ``name:=value`` overrides may follow options (``launch F --quiet speed:=2``), as
+    # ``ros2 launch`` takes them; argparse stops collecting a positional at the first option
+    late = [a for a in extra if ":=" in a and not a.startswith("-")]
+    if late and isinstance(getattr(args, "overrides", None), list):
+        args.overrides += late
+        extra = [a for a in extra if a not in late]
+    if extra:
+        parser.error(f"unrecognized arguments: {' '.join(extra)}")
+    if threading.current_thread() is threading.main_thread():
+        # SIGTERM unwinds like Ctrl-C, so a command's finally blocks stop what it started
+        # (a bench's launcher, a replay's session); commands that supervise install their own
+        signal.signal(signal.SIGTERM, _terminated)
     try:
         return int(args.func(args))
     except AntfieldError as err:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -118,3 +119,66 @@ def test_top_level_help_lists_every_command_with_its_own_help_without_importing_
                          cwd=Path(__file__).resolve().parents[2], timeout=60)
     assert "clock     show, pause, resume" in out.stdout
     assert out.stdout.strip().splitlines()[-1] == "[]", "no command module, zenoh or numba"
+
+
+def test_launch_overrides_may_follow_options_and_unknown_ones_are_still_refused(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """``launch FILE --show-args speed:=2`` takes the override, as ``ros2 launch`` does
+    after its options; a stray word that is no override is still an error."""
+    demo = str(ROOT / "scenarios/launch/demo.yaml")
+    assert main(["launch", demo, "--show-args", "speed:=2", "controller_priority:=0"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert any(ln.split() == ["speed:=2", "real-time", "factor", "of", "the", "simulation",
+                              "clock"] for ln in lines), lines
+    assert any(ln.strip().startswith("controller_priority:=0 ") for ln in lines), lines
+    columns = {len(re.match(r"\s*\S+\s+", ln).group()) for ln in lines[1:]}  # type: ignore[union-attr]
+    assert len(columns) == 1, "descriptions start in one column"
+    with pytest.raises(SystemExit) as stop:
+        main(["launch", demo, "--show-args", "bogus"])
+    assert stop.value.code == 2
+    assert "unrecognized arguments: bogus" in capsys.readouterr().err
+
+
+def test_sigterm_to_a_bench_stops_the_graph_it_launched() -> None:
+    """A bench stopped by SIGTERM (as a CI timeout or ``kill`` stops it) unwinds like
+    Ctrl-C: the launcher it started and every node below it are gone, not orphaned."""
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    from tests.procs import alive, wait_until
+    from tools.bench.bus import _children
+
+    bench = subprocess.Popen(
+        [sys.executable, "-m", "tools.cli", "bench", "bus", "--only", "graph", "--pings", "20",
+         "--graph-s", "60"],
+        cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, process_group=0,
+    )
+    seen: set[int] = set()
+
+    def cmdline(pid: int) -> bytes:
+        try:
+            return Path(f"/proc/{pid}/cmdline").read_bytes()
+        except OSError:
+            return b""
+
+    def nodes_up() -> bool:
+        seen.update(_children(bench.pid))
+        return any(b"stack.nodes.controller" in cmdline(p) for p in seen)
+
+    try:
+        wait_until(nodes_up, 60.0, step_s=0.1)
+        os.kill(bench.pid, signal.SIGTERM)
+        assert bench.wait(20) == 128 + signal.SIGTERM
+        try:
+            wait_until(lambda: not any(alive(p) for p in seen), 10.0)
+        except AssertionError:
+            raise AssertionError(f"left running: {[cmdline(p)[:80] for p in seen if alive(p)]}")
+        assert len(seen) >= 5, seen  # launcher, template and the nodes, as it saw them
+    finally:
+        for pid in [bench.pid, *seen]:
+            if alive(pid):
+                os.kill(pid, signal.SIGKILL)
+        bench.wait(5)
