@@ -10,6 +10,7 @@ args:
   planner: {default: iaco, description: global planner by name}
   controller: {default: iapf, description: local planner by name}
   seed: {default: 0, description: seed of the planner and the world}
+  controller_priority: {default: 50, description: "SCHED_FIFO priority of the controller (0: normal scheduling)"}
 namespace: demo
 use_sim_time: true
 speed: $(arg speed)
@@ -31,5 +32,8 @@ nodes:
     # rover is, up to three times, before the mission fails
     params: {controller: $(arg controller), scenario: $(arg scenario), max_replans: 3}
     respawn: {policy: on-failure, max_restarts: 3, delay_s: 0.2}
+    # its period is what the rover feels: scheduled ahead of every other process (as
+    # ros2_control runs its loop), where permitted; otherwise a warning and normal priority
+    realtime: $(arg controller_priority)
 record:
   path: runs/{name}-{time}.mcap

@@ -17,6 +17,7 @@ args:
     default: scenarios/params/iapf_mavlink.yaml
     description: "controller node parameters file (scenarios/params/none.yaml with controller:=dwa or apf)"
   seed: {default: 0, description: seed of the planner and the world}
+  controller_priority: {default: 50, description: "SCHED_FIFO priority of the controller (0: normal scheduling)"}
 namespace: demo
 use_sim_time: true
 speed: $(arg speed)
@@ -52,5 +53,6 @@ nodes:
     params: {controller: $(arg controller), scenario: $(arg scenario), max_replans: 3}
     params_file: $(arg controller_params)
     respawn: {policy: on-failure, max_restarts: 3, delay_s: 0.2}
+    realtime: $(arg controller_priority)  # as in demo.yaml
 record:
   path: runs/{name}-{time}.mcap

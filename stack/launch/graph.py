@@ -171,6 +171,7 @@ def process_specs(
             respawn=n.spec.respawn,
             required=n.spec.required,
             nice=n.spec.nice,
+            realtime=n.spec.realtime,
         )
         for n in planned
     ]

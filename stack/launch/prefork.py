@@ -64,10 +64,28 @@ def set_nice(nice: int) -> None:
             os.write(2, f"antfield: cannot set nice {nice}: {err.strerror}\n".encode())
 
 
-def child_setup(nice: int = 0) -> None:
-    """In a node process before it runs: die with the parent, then take its niceness."""
+def set_realtime(priority: int) -> None:
+    """Run this process under ``SCHED_FIFO`` at ``priority`` (1-98), as ros2_control's
+    controller manager runs its loop; threads started later (Zenoh's receiving threads
+    among them) inherit it. Refused without the privilege
+    (``CAP_SYS_NICE`` or an ``RLIMIT_RTPRIO``): a warning on stderr, and the node runs at
+    normal priority. The kernel's RT throttling (``sched_rt_runtime_us``) keeps a share
+    of the CPU for other processes whatever the node does."""
+    if priority:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        except OSError as err:
+            os.write(2, f"antfield: cannot run at realtime priority {priority} "
+                        f"(SCHED_FIFO): {err.strerror}; running at normal priority\n"
+                        .encode())
+
+
+def child_setup(nice: int = 0, realtime: int = 0) -> None:
+    """In a node process before it runs: die with the parent, then take its niceness
+    and scheduling policy."""
     die_with_parent()
     set_nice(nice)
+    set_realtime(realtime)
 
 
 def module_of(argv: Sequence[str]) -> str | None:
@@ -172,7 +190,7 @@ class Prefork:
         return self._ready.is_set() and not self._dead
 
     def spawn(self, argv: Sequence[str], env: Mapping[str, str], timeout: float = 5.0, *,
-              nice: int = 0) -> ForkedProcess | None:
+              nice: int = 0, realtime: int = 0) -> ForkedProcess | None:
         """Fork ``argv`` (``python -m MODULE ...``) from the template, with its stdout and
         stderr on fresh pipes; None when the template cannot (the caller execs instead)."""
         module = module_of(argv)
@@ -185,7 +203,8 @@ class Prefork:
             self._next_id += 1
             rid = self._next_id
             req = {"id": rid, "module": module, "argv": list(argv[3:]), "env": dict(env),
-                   "cwd": os.getcwd(), "nice": int(nice)}
+                   "cwd": os.getcwd(), "nice": int(nice),
+                   "realtime": int(realtime)}
             try:
                 socket.send_fds(self._sock, [json.dumps(req).encode()], [null, out_w, err_w])
                 sent = True
@@ -330,6 +349,7 @@ def _child(sock: socket.socket, req: dict[str, Any], fds: list[int]) -> None:
             os.dup2(fd, target)
             os.close(fd)
         set_nice(int(req.get("nice", 0)))
+        set_realtime(int(req.get("realtime", 0)))
         sys.stdin = io.TextIOWrapper(io.FileIO(0, "r", closefd=False))
         sys.stdout = io.TextIOWrapper(io.FileIO(1, "w", closefd=False), write_through=True)
         sys.stderr = io.TextIOWrapper(io.FileIO(2, "w", closefd=False), write_through=True)

@@ -121,6 +121,10 @@ class NodeSpec(_Strict):
     negative needs the privilege to raise priority, and is refused with a warning
     without it. A node that subscribes to reliable topics slows their publishers down
     when it falls behind: measure before lowering a subscriber's priority."""
+    realtime: int = Field(0, ge=0, le=98)
+    """``SCHED_FIFO`` priority (1-98; 0 is normal scheduling), for a node whose period
+    matters more than anyone's throughput: the controller. Needs ``CAP_SYS_NICE`` (root)
+    or an ``RLIMIT_RTPRIO``; without it the node warns and runs at normal priority."""
 
     @field_validator("name")
     @classmethod

@@ -44,6 +44,7 @@ class ProcessSpec:
     respawn: Respawn = field(default_factory=Respawn)
     required: bool = False
     nice: int = 0
+    realtime: int = 0
 
 
 @dataclass(frozen=True)
@@ -194,8 +195,9 @@ class Supervisor:
 
     def _start(self, child: _Child) -> None:
         env = {**os.environ, **child.spec.env, "PYTHONUNBUFFERED": "1"}
-        nice = child.spec.nice
-        forked = self.prefork.spawn(child.spec.argv, env, nice=nice) if self.prefork else None
+        nice, realtime = child.spec.nice, child.spec.realtime
+        forked = (self.prefork.spawn(child.spec.argv, env, nice=nice, realtime=realtime)
+                  if self.prefork else None)
         if self.prefork is not None and forked is None and module_of(child.spec.argv):
             why = self.prefork.error or "the template is gone"
             self.write_line("launch", f"{child.spec.name}: not forked ({why}); exec'ing it")
@@ -206,7 +208,7 @@ class Supervisor:
             stderr=subprocess.PIPE,
             env=env,
             process_group=0,
-            preexec_fn=(lambda: child_setup(nice)),
+            preexec_fn=(lambda: child_setup(nice, realtime)),
         )
         child.restart_at = None
         child.readers = [

@@ -20,6 +20,7 @@ if __name__ == "__main__":
         "numpy_preloaded": "numpy" in sys.modules,
         "cwd": os.getcwd(),
         "nice": os.nice(0),
+        "sched": [os.sched_getscheduler(0), os.sched_getparam(0).sched_priority],
     }), flush=True)
     print("to stderr", file=sys.stderr, flush=True)
     if sys.argv[1] == "sleep":

@@ -210,6 +210,65 @@ def test_nodes_take_their_niceness_forked_or_execd(template: Prefork) -> None:
     assert forked["nice"] == base + 5
 
 
+def _may_use_fifo() -> bool:
+    """Whether a child of this process may take SCHED_FIFO (root, or an RLIMIT_RTPRIO)."""
+    probe = "import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))"
+    return subprocess.run([PY, "-c", probe], capture_output=True, timeout=30).returncode == 0
+
+
+def test_realtime_nodes_run_fifo_forked_or_execd_threads_included(template: Prefork) -> None:
+    """``realtime: 10`` puts a node under SCHED_FIFO at priority 10, forked or exec'd, and
+    threads it starts afterwards (Zenoh's) inherit it; where the privilege is missing
+    the node says so on stderr and runs at normal priority instead of failing."""
+    probe = ("import os, threading, json\n"
+             "out = []\n"
+             "t = threading.Thread(target=lambda: out.append(os.sched_getscheduler(0)))\n"
+             "t.start(); t.join()\n"
+             "print(json.dumps([os.sched_getscheduler(0), os.sched_getparam(0).sched_priority,"
+             " out[0]]))\n")
+    lines: dict[str, list[str]] = {}
+
+    def collect(node: str, kind: str, line: str) -> None:
+        lines.setdefault(f"{node}.{kind}", []).append(line)
+
+    sup = Supervisor(
+        [ProcessSpec("forked", [PY, "-m", CHILD, "exit", "0"], realtime=10),
+         ProcessSpec("execd", [PY, "-c", probe], realtime=10),
+         ProcessSpec("normal", [PY, "-m", CHILD, "exit", "0"])],
+        on_line=collect, out=io.StringIO(), colour=False, prefork=template,
+    )
+    sup.run()
+    forked = json.loads(lines["forked.stdout"][0])
+    execd = json.loads(lines["execd.stdout"][0])
+    assert json.loads(lines["normal.stdout"][0])["sched"] == [os.SCHED_OTHER, 0]
+    if _may_use_fifo():
+        assert forked["sched"] == [os.SCHED_FIFO, 10]
+        assert execd == [os.SCHED_FIFO, 10, os.SCHED_FIFO]
+    else:
+        assert forked["sched"] == [os.SCHED_OTHER, 0]
+        assert execd[:2] == [os.SCHED_OTHER, 0]
+        for node in ("forked", "execd"):
+            assert any("cannot run at realtime priority 10" in ln
+                       for ln in lines[f"{node}.stderr"])
+
+
+def test_a_refused_realtime_priority_is_a_warning_not_a_failure() -> None:
+    """Without the privilege (here: root dropping to nobody, whose RLIMIT_RTPRIO is 0)
+    ``set_realtime`` warns with the priority and the reason, and the process goes on."""
+    code = ("import os, sys\n"
+            "from stack.launch.prefork import set_realtime\n"
+            "if os.getuid() == 0:\n"
+            "    os.setgid(65534); os.setuid(65534)\n"
+            "set_realtime(20)\n"
+            "print(os.sched_getscheduler(0))\n")
+    done = subprocess.run([PY, "-c", code], capture_output=True, text=True, timeout=60,
+                          cwd=Path(__file__).resolve().parents[2])
+    assert done.returncode == 0, done.stderr
+    assert int(done.stdout) == os.SCHED_OTHER
+    assert "cannot run at realtime priority 20 (SCHED_FIFO): Operation not permitted" in (
+        done.stderr)
+
+
 def test_the_warm_up_compiles_every_kernel_a_mission_calls() -> None:
     """A kernel first called mid-mission compiles there, for seconds, while the node
     misses its period: after warm_kernels, 30 s of the dynamic scenario (moving discs,

@@ -92,6 +92,13 @@ def test_respawn_backoff_is_capped() -> None:
     assert [r.delay_for(i) for i in range(4)] == [0.5, 1.0, 2.0, 3.0]
 
 
+def test_realtime_priority_out_of_range_names_the_node_and_field(tmp_path: Path) -> None:
+    p = tmp_path / "bad.yaml"
+    p.write_text("name: x\nnodes:\n  - {name: planner, type: planner, realtime: 99}\n")
+    with pytest.raises(ConfigError, match=r"bad\.yaml: nodes\[0\]\.realtime: .*or equal to 98"):
+        load_launch(p)
+
+
 def test_niceness_out_of_range_names_the_node_and_field(tmp_path: Path) -> None:
     p = tmp_path / "bad.yaml"
     p.write_text("name: x\nnodes:\n  - {name: planner, type: planner, nice: 40}\n")
