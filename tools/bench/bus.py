@@ -45,6 +45,8 @@ from typing import Any
 
 import numpy as np
 
+from tools.bench._host import StealMeter
+
 ROOT = Path(__file__).resolve().parents[2]
 DEMO = ROOT / "scenarios" / "launch" / "demo.yaml"
 SCENARIO = ROOT / "scenarios" / "dynamic.yaml"
@@ -254,9 +256,13 @@ class _Route:
         return float(xy[0]), float(xy[1]), math.atan2(b[1] - a[1], b[0] - a[0])
 
 
-def bench_scan_to_cmd(n_scans: int, controller: str, scan_hz: float) -> dict[str, Any]:
-    """Scans at ``scan_hz`` into a controller process; scan publication -> command arrival."""
+def bench_scan_to_cmd(
+    n_scans: int, controller: str, scan_hz: float, realtime: int = 0
+) -> dict[str, Any]:
+    """Scans at ``scan_hz`` into a controller process (``SCHED_FIFO`` at ``realtime``, as
+    the demo's launch file runs it; 0: normal); scan publication -> command arrival."""
     from robot_sim.world import World
+    from stack.launch.prefork import child_setup
     from stack.maps.scenario import load_scenario
     from stack.messages import antfield as af
     from stack.messages.convert import goal_from, odometry_from, path_from_plan, scan_from
@@ -300,7 +306,8 @@ def bench_scan_to_cmd(n_scans: int, controller: str, scan_hz: float) -> dict[str
     argv = [sys.executable, "-m", "stack.nodes.controller", "--name", "controller",
             "--namespace", NAMESPACE, "--params-json", json.dumps(params), "--connect", hub]
     proc = subprocess.Popen(argv, cwd=ROOT, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, process_group=0)
+                            stderr=subprocess.PIPE, process_group=0,
+                            preexec_fn=lambda: child_setup(realtime=realtime))
     gx, gy = sc.grid.centre(sc.goal)
     t_route = time.monotonic()
 
@@ -321,6 +328,7 @@ def bench_scan_to_cmd(n_scans: int, controller: str, scan_hz: float) -> dict[str
 
     latencies: list[float] = []
     missed = 0
+    steal = math.nan
     try:
         deadline = time.monotonic() + 20.0
         nodes: list[Any] = []
@@ -351,6 +359,7 @@ def bench_scan_to_cmd(n_scans: int, controller: str, scan_hz: float) -> dict[str
             time.sleep(max(0.0, next_scan - time.monotonic()))
         scans: list[int] = []
         next_odom = next_scan - period / 2
+        meter = StealMeter()
         for _ in range(n_scans):
             while True:
                 now = time.monotonic()
@@ -364,6 +373,7 @@ def bench_scan_to_cmd(n_scans: int, controller: str, scan_hz: float) -> dict[str
             scans.append(send_scan())
             next_scan += period
             next_odom = max(next_odom, next_scan - period + odom_period / 2)
+        steal = meter.percent
         time.sleep(0.2)
         time.sleep(1.2)  # one more node/status with the controller's own figures
         with lock:
@@ -382,7 +392,8 @@ def bench_scan_to_cmd(n_scans: int, controller: str, scan_hz: float) -> dict[str
         _stop_pid(proc)
         bus.close()
     return {**_stats_ms(latencies), "missed": missed, "controller": controller,
-            "scan_hz": scan_hz, "controller_reported": _own_figures(status),
+            "scan_hz": scan_hz, "steal_percent": steal, "realtime": realtime,
+            "controller_reported": _own_figures(status),
             "controller_counters": {k: v for k, v in status.items() if "_us." not in k}}
 
 
@@ -496,11 +507,13 @@ def bench_graph(
         loop = threading.Thread(target=_bare_loop, args=(stop_bare, 1.0 / rate_hz, bare),
                                 daemon=True)
         loop.start()
+        meter = StealMeter()
         end = time.monotonic() + run_s
         while time.monotonic() < end and proc.poll() is None:
             known.update(_children(proc.pid))
             time.sleep(0.1)
         stop_bare.set()
+        result["steal_percent"] = meter.percent
         loop.join(1.0)
         known.update(_children(proc.pid))
         known.update(p for p in pids.values() if p)
@@ -541,7 +554,7 @@ def bench_graph(
     jitter = np.abs(periods - nominal) * 1e3
     bare_j = np.abs(np.asarray(bare) - nominal) * 1e3
     result["jitter"] = {**_stats_ms(list(jitter)), "gaps": gaps, "rate_hz": rate_hz,
-                        "speed": rate["speed"]}
+                        "speed": rate["speed"], "steal_percent": result["steal_percent"]}
     result["breakdown"] = _tick_breakdown(window, scan_window, rate["speed"], nominal)
     result["bare_loop_jitter"] = _stats_ms(list(bare_j))
     result["controller_reported"] = _own_figures(status)
@@ -603,7 +616,14 @@ def run_all(args: argparse.Namespace) -> dict[str, Any]:
     x, y = sc.grid.centre(sc.start)
     scan_bytes = len(encode(scan_from(lidar.scan(world, Pose2D(x, y, 0.0), 0.0), 0), SCAN))
     raw = bench_raw(args.pings, 50.0, scan_bytes)
-    s2c = bench_scan_to_cmd(args.scans, args.controller, 10.0) if "scan" in args.only else {}
+    realtime = args.controller_realtime
+    if realtime is None:
+        from stack.launch.spec import load_launch
+
+        nodes = load_launch(DEMO).spec.nodes
+        realtime = next((n.realtime for n in nodes if n.type == "controller"), 0)
+    s2c = (bench_scan_to_cmd(args.scans, args.controller, 10.0, realtime)
+           if "scan" in args.only else {})
     s2c["scan_bytes"] = scan_bytes
     graph = (bench_graph(Path(args.launch), args.graph_s, 20.0, args.launch_arg)
              if "graph" in args.only else {})
@@ -655,6 +675,9 @@ def register(sub: Any) -> None:
     p.add_argument("--pings", type=int, default=300, help="raw round trips (300, at 50 Hz)")
     p.add_argument("--scans", type=int, default=250, help="timed scans at 10 Hz (250)")
     p.add_argument("--controller", default="iapf", help="local planner of the controller")
+    p.add_argument("--controller-realtime", type=int, metavar="PRIO",
+                   help="SCHED_FIFO priority of the scan -> cmd controller (default: the "
+                        "demo launch file's controller; 0: normal scheduling)")
     p.add_argument("--graph-s", type=float, default=15.0,
                    help="wall seconds of the demo graph for the jitter (15)")
     p.add_argument("--launch", type=Path, default=DEMO, help="launch file (the demo)")
@@ -691,10 +714,13 @@ def run(args: argparse.Namespace) -> int:
     raw, s2c, g = result["raw_rtt"], result["scan_to_cmd"], result["graph"]
     print(f"raw: {raw['n']} pings of {raw['payload_bytes']} B, lost {raw['lost']}")
     if "n" in s2c:
-        print(f"scan->cmd: {s2c['n']} scans ({s2c['controller']}), missed {s2c['missed']}, "
+        print(f"scan->cmd: {s2c['n']} scans ({s2c['controller']}, realtime priority "
+              f"{s2c['realtime'] or 'none'}), missed {s2c['missed']}, host took "
+              f"{s2c['steal_percent']:.1f}% of the CPU, "
               f"controller's own figures {s2c['controller_reported']}")
     if "jitter" in g:
         print(f"graph: jitter over {g['jitter']['n']} periods (gaps {g['jitter']['gaps']}), "
+              f"host took {g['steal_percent']:.1f}% of the CPU, "
               f"bare loop {g['bare_loop_jitter']['n']}; nodes gone {g['nodes_gone_s']:.2f} s, "
               f"launcher exit {g['launcher_exit']}; controller {g['controller_reported']}")
     print(f"baselines: raw round trip; bare 20 Hz sleep loop; ping-pong child start and stop. "

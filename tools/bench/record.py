@@ -35,6 +35,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from tools.bench._host import StealMeter
+
 ROOT = Path(__file__).resolve().parents[2]
 KEY = "antfield/bench/log"
 ENCODING = "application/json;foxglove.Log"
@@ -165,15 +167,6 @@ def _matched(bus: Any, timeout: float = 10.0) -> None:
     arrive from the first one."""
     if not bus.wait_for_subscribers("log", timeout):
         raise RuntimeError(f"no subscriber of {KEY} reached the bench within {timeout:g} s")
-
-
-def _steal_s() -> float:
-    """CPU seconds stolen by the hypervisor so far, all CPUs (Linux /proc; 0 elsewhere)."""
-    try:
-        fields = Path("/proc/stat").read_text().split("\n", 1)[0].split()
-    except OSError:
-        return 0.0
-    return int(fields[8]) / os.sysconf("SC_CLK_TCK") if len(fields) > 8 else 0.0
 
 
 def _percentiles_us(data_ns: list[int]) -> dict[str, float]:
@@ -318,9 +311,9 @@ def replay_timing(seconds: float, size: int, tmp: Path, *, realtime: bool = Fals
             targets: list[int] = []
             player = Player(bus.publish_raw, _noting_clock(targets), realtime=realtime)
             load = os.getloadavg()[0] if hasattr(os, "getloadavg") else 0.0
-            steal0, w0 = _steal_s(), time.perf_counter()
+            meter = StealMeter()
             stats = player.run(items)
-            stolen = (_steal_s() - steal0) / ((time.perf_counter() - w0) * (os.cpu_count() or 1))
+            stolen = meter.percent / 100.0
             threading.Event().wait(0.5)  # the last ones arrive
         assert proc.stdin is not None
         proc.stdin.write("quit\n")
