@@ -131,6 +131,7 @@ class Node(ABC, Generic[P]):
         self._wake = threading.Event()
         self._triggered = False
         self._trigger_ns: deque[int] = deque(maxlen=9)
+        self._trigger_interval_ns = 0
         self._token: Any = None
         self._last_status = -float("inf")
         self._started = False
@@ -289,7 +290,7 @@ class Node(ABC, Generic[P]):
                 continue
             if self._triggered:
                 self._triggered = False
-                self._trigger_ns.append(now)
+                self._note_trigger(now)
                 if now - last_ns >= period_ns // 2:
                     self._run_tick(now)
                     next_ns = self._after_trigger(now, next_ns, period_ns)
@@ -322,6 +323,14 @@ class Node(ABC, Generic[P]):
             if self._wake.wait(wait):
                 self._wake.clear()
 
+    def _note_trigger(self, now_ns: int) -> None:
+        """Keep the trigger's time and the median interval of the last ones (once per
+        trigger here, not on every pass of the loop)."""
+        times = self._trigger_ns
+        times.append(now_ns)
+        if len(times) >= 3:
+            self._trigger_interval_ns = int(np.median(np.diff(np.fromiter(times, np.int64))))
+
     def _held_ns(self, slot_ns: int, last_ns: int, period_ns: int) -> int:
         """When the slot at ``slot_ns`` runs without a trigger: a quarter period (the
         ``trigger_hold``) late if the next trigger is expected within that of it and
@@ -329,7 +338,7 @@ class Node(ABC, Generic[P]):
         times = self._trigger_ns
         if len(times) < 3 or times[-1] >= last_ns:
             return slot_ns
-        interval = int(np.median(np.diff(np.fromiter(times, dtype=np.int64))))
+        interval = self._trigger_interval_ns
         hold = round(period_ns * self.trigger_hold)
         if abs(times[-1] + interval - slot_ns) <= hold:
             return slot_ns + hold
