@@ -175,7 +175,8 @@ def test_sigterm_to_a_bench_stops_the_graph_it_launched() -> None:
         try:
             wait_until(lambda: not any(alive(p) for p in seen), 10.0)
         except AssertionError:
-            raise AssertionError(f"left running: {[cmdline(p)[:80] for p in seen if alive(p)]}")
+            raise AssertionError(
+                f"left running: {[cmdline(p)[:80] for p in seen if alive(p)]}") from None
         assert len(seen) >= 5, seen  # launcher, template and the nodes, as it saw them
     finally:
         for pid in [bench.pid, *seen]:
