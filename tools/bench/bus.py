@@ -3,7 +3,8 @@
 1. **raw**: Zenoh ping-pong between this process and a child process on loopback (plain
    ``zenoh`` sessions, the bus's peer configuration, a scan-sized ping and a
    command-sized pong echoed inside the child's callback): the baseline round trip.
-2. **scan -> cmd**: a real controller process (wall clock) on the bench's hub session;
+2. **scan -> cmd**: a real controller process (wall clock, scheduled as the demo's
+   launch file schedules it: ``SCHED_FIFO`` 50 where permitted) on the bench's hub session;
    the bench plays sensor and rover (a planned path, odometry at 50 Hz moving along it,
    LiDAR scans of the world at 10 Hz) and times each scan's publication to the arrival
    of the first velocity command the controller computed after it (the command's own
@@ -20,6 +21,9 @@
 4. **start / stop**: the same launch: its start to the first velocity command seen on
    the bus, and SIGINT to the launcher until the launcher and every node process are
    gone; beside the child of (1) (start to its first answer, SIGINT to exit).
+
+Each part prints the share of the CPU the host took while it measured (``steal`` in
+``/proc/stat``): on a shared VM the latencies and the jitter move with it.
 
 Everything listens on 127.0.0.1 only and every process is stopped by PID.
 """
