@@ -22,6 +22,8 @@ Shape (every key checked; unknown keys are errors naming the file and field)::
         respawn: {policy: on-failure, max_restarts: 3, delay_s: 0.5, backoff: 2.0}
         required: false
         optional_inputs: [goal]
+        nice: 0                      # niceness, as nice(1)
+        realtime: 0                  # SCHED_FIFO priority 1-98 (0: normal scheduling)
     record: {enabled: true, path: runs/demo.mcap, topics: [], exclude: []}
     foxglove: false
 
