@@ -21,7 +21,9 @@ while a slot where the next trigger is expected (from the median interval of the
 last triggers) waits a quarter period for it, takes that slot, and the grid is pulled
 a fraction of the way towards the trigger (a phase lock, so a periodic trigger lands
 on its slots); a trigger within half a period after a tick waits for the next slot,
-so the loop never ticks twice in a row. A lost or late trigger leaves the grid as it
+so the loop never ticks twice in a row. The grid's first trigger (taken or deferred)
+gives it its phase at once, so the lock costs one or two triggers, not the ten a
+quarter-gain pull-in took. After that a lost or late trigger leaves the grid as it
 was; only a trigger far from any slot, or an overrun, re-bases it.
 
 Subscriptions store the newest sample in callback mode (on the bus's dispatcher
@@ -132,6 +134,7 @@ class Node(ABC, Generic[P]):
         self._triggered = False
         self._trigger_ns: deque[int] = deque(maxlen=9)
         self._trigger_interval_ns = 0
+        self._phase_locked = False
         self._token: Any = None
         self._last_status = -float("inf")
         self._started = False
@@ -285,6 +288,7 @@ class Node(ABC, Generic[P]):
             now = self.clock.now_ns()
             if next_ns is None or last_ns is None or now < last_ns:
                 self._triggered = False
+                self._phase_locked = False
                 self._run_tick(now)
                 next_ns, last_ns, last_triggered = now + period_ns, now, True
                 continue
@@ -300,7 +304,9 @@ class Node(ABC, Generic[P]):
                 # after a timer tick (not one late trigger), the grid is out of phase with
                 # the triggers: move it so the next slot is one period after this trigger.
                 self.count("triggers_deferred")
-                if not last_triggered:
+                if not self._phase_locked:
+                    next_ns = now + period_ns  # no phase yet: the next slot is this one's
+                elif not last_triggered:
                     out_of_phase += 1
                     if out_of_phase >= 2:
                         self.count("rephased")
@@ -346,11 +352,15 @@ class Node(ABC, Generic[P]):
 
     def _after_trigger(self, now: int, slot_ns: int, period_ns: int) -> int:
         """The slot after a triggered tick at ``now`` that took ``slot_ns``: one period on,
-        pulled towards the trigger by ``phase_gain``; re-based when the trigger was more
-        than a quarter period off (start, or a trigger that changed its phase)."""
+        pulled towards the trigger by ``phase_gain``; re-based on the grid's first trigger
+        (the start's grid has an arbitrary phase: pulling it in at ``phase_gain`` took ten
+        scans, each a period off by milliseconds) and when a trigger was more than a
+        quarter period off (a trigger that changed its phase)."""
         offset = now - slot_ns
-        if abs(offset) > period_ns // 4:
-            self.count("rephased")
+        if not self._phase_locked or abs(offset) > period_ns // 4:
+            if self._phase_locked:
+                self.count("rephased")
+            self._phase_locked = True
             return now + period_ns
         return slot_ns + period_ns + round(offset * self.phase_gain)
 

@@ -245,6 +245,22 @@ def test_scans_at_any_phase_lock_the_grid_and_tick_at_once(phase: float) -> None
     assert np.all(np.abs(periods - PERIOD_NS) <= 500_000), periods  # the lock converging
 
 
+@pytest.mark.parametrize("phase", [0.03, 0.1, 0.2, 0.3, 0.45, 0.7, 0.9])
+def test_the_first_scan_sets_the_phase_so_the_next_periods_are_regular(phase: float) -> None:
+    """The grid starts at an arbitrary phase; the first scan re-bases it, so from there
+    on every period is one period (the first version pulled the grid in at a quarter
+    of the offset per scan: ten scans, each period off by up to a quarter period)."""
+    scans = [round((k + phase) * 2 * PERIOD_NS) for k in range(30)]
+    node, ticks = _spin(list(scans))
+    # a scan within half a period after the start's tick waits for the next slot; the
+    # first one that ticks locks the grid
+    first = next(s for s in scans if s in ticks)
+    assert first <= scans[1]
+    after = [t for t in ticks if first <= t <= scans[-1]]
+    assert np.all(np.abs(np.diff(after) - PERIOD_NS) <= 1), np.diff(after)
+    assert node.counters.get("rephased", 0) == 0, "the first lock is not a re-phase"
+
+
 def test_jittered_and_missing_scans_keep_the_grid() -> None:
     """Scans +-1 ms around their slot, one late by 30 ms and one missing: the late one
     is read by the next slot (no double tick), the missing one leaves a timer tick a
