@@ -16,7 +16,10 @@ scan's stamp would give), so a controller projects it as a real one would.
 
 It is the graph's clock master: simulated time starts at 0 when the node starts and
 runs at ``speed`` x wall time (:class:`stack.nodes.clock.SimClockMaster`); the clock
-is published at ``clock_rate_hz`` of wall time, also while paused. ``paused`` starts
+is published at ``clock_rate_hz`` of wall time, also while paused: 20 Hz, since every
+follower extrapolates between messages from the master's wall stamp, so the rate sets
+only how soon a pause or a new speed reaches the graph (at 100 Hz, six subscribers
+decoding it cost about a tenth of the demo graph's CPU). ``paused`` starts
 it paused; a ``clock/control`` request (``antfield clock pause|resume|speed X``)
 pauses, resumes or changes the speed of a running node, as do SIGUSR1 (pause) and
 SIGUSR2 (resume).
@@ -65,7 +68,7 @@ class SensorSimParams(NodeParams):
     speed: float = Field(default=1.0, gt=0.0, le=1000.0, description="real-time factor")
     paused: bool = Field(default=False, description="start with the clock paused")
     scan_rate_hz: float = Field(default=10.0, gt=0.0, le=1000.0, description="simulated Hz")
-    clock_rate_hz: float = Field(default=100.0, gt=0.0, le=2000.0, description="wall Hz")
+    clock_rate_hz: float = Field(default=20.0, gt=0.0, le=2000.0, description="wall Hz")
     scene_rate_hz: float = Field(default=5.0, ge=0.0, description="simulated Hz, 0: none")
     seed: int | None = Field(default=None, ge=0, description="default: the scenario's sim.seed")
     pose_source: Literal["auto", "truth", "odom"] = Field(
