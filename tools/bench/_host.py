@@ -22,12 +22,9 @@ def steal_s() -> float:
 
 
 class StealMeter:
-    """Stolen share of all CPUs between :meth:`start` and :attr:`percent`."""
+    """Stolen share of all CPUs between its creation and :attr:`percent`."""
 
     def __init__(self) -> None:
-        self.start()
-
-    def start(self) -> None:
         self._steal0, self._wall0 = steal_s(), time.perf_counter()
 
     @property

@@ -558,7 +558,7 @@ def bench_graph(
     jitter = np.abs(periods - nominal) * 1e3
     bare_j = np.abs(np.asarray(bare) - nominal) * 1e3
     result["jitter"] = {**_stats_ms(list(jitter)), "gaps": gaps, "rate_hz": rate_hz,
-                        "speed": rate["speed"], "steal_percent": result["steal_percent"]}
+                        "speed": rate["speed"]}
     result["breakdown"] = _tick_breakdown(window, scan_window, rate["speed"], nominal)
     result["bare_loop_jitter"] = _stats_ms(list(bare_j))
     result["controller_reported"] = _own_figures(status)
