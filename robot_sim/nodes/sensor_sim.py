@@ -23,6 +23,12 @@ decoding it cost about a tenth of the demo graph's CPU). ``paused`` starts
 it paused; a ``clock/control`` request (``antfield clock pause|resume|speed X``)
 pauses, resumes or changes the speed of a running node, as do SIGUSR1 (pause) and
 SIGUSR2 (resume).
+
+The moving obstacles keep their start positions until the first global path is
+published (``world_start: path``) and move on the clock from then: the one-process run
+plans before its t = 0, so they meet the rover as they do there, however long the graph
+takes to start and plan (the planner's first IACO search alone varies by seconds of
+simulated time at speed 4). ``world_start: clock`` moves them from the clock's 0.
 """
 
 from __future__ import annotations
@@ -77,6 +83,10 @@ class SensorSimParams(NodeParams):
     )
     truth_timeout_s: float = Field(default=0.5, gt=0.0, description="sim/truth older: stale")
     publish_goal: bool = True
+    world_start: Literal["path", "clock"] = Field(
+        default="path",
+        description="moving obstacles start on the first global path (path) or at 0 (clock)",
+    )
 
 
 class SensorSimNode(Node[SensorSimParams]):
@@ -117,6 +127,8 @@ class SensorSimNode(Node[SensorSimParams]):
         self.speed_request: float | None = None
         """A new real-time factor from ``clock/control`` (the clock thread acts)."""
         self._clock_kick = threading.Event()
+        self.world_epoch_ns: int | None = 0 if params.world_start == "clock" else None
+        """Node time at which the moving obstacles start; None until the first path."""
 
     @property
     def rate_hz(self) -> float:
@@ -142,7 +154,7 @@ class SensorSimNode(Node[SensorSimParams]):
     def setup(self) -> None:
         self.odom = self.keep_latest(ODOM)
         self.truth = self.keep_latest(SIM_TRUTH)
-        self.path = self.keep_latest(PATH)
+        self.path = self.keep_latest(PATH, on_sample=self._on_path)
         self.publish(MAP, grid_from(self.scenario.grid, 0))
         if self.params.publish_goal:
             self.publish(
@@ -150,6 +162,17 @@ class SensorSimNode(Node[SensorSimParams]):
             )
         self.publish_clock()
         self.bus.subscribe(CLOCK_CONTROL, self._on_control)
+
+    def _on_path(self, sample: Sample[af.GlobalPath]) -> None:
+        if self.world_epoch_ns is None:
+            self.world_epoch_ns = self.clock.now_ns()
+            log.info("%s: the moving obstacles start at %.2f s (the first path)",
+                     self.name, self.world_epoch_ns / 1e9)
+
+    def world_time_s(self, now_ns: int) -> float:
+        """The moving obstacles' time at node time ``now_ns``: 0 until they start."""
+        epoch = self.world_epoch_ns
+        return 0.0 if epoch is None else max(now_ns - epoch, 0) / 1e9
 
     def _on_control(self, sample: Sample[af.ClockControl]) -> None:
         msg = sample.msg
@@ -236,7 +259,7 @@ class SensorSimNode(Node[SensorSimParams]):
             return
         pose, believed = poses
         self.count("truth_ticks" if pose is not believed else "odom_ticks")
-        t = now_ns / 1e9
+        t = self.world_time_s(now_ns)
         scan = self.lidar.scan(self.world, pose, t)
         # cast from the true pose; the message names the pose the graph had for the
         # vehicle then (odometry at the scan's time), as a TF lookup at its stamp would
@@ -255,7 +278,7 @@ class SensorSimNode(Node[SensorSimParams]):
         self.min_clearance_m = min(self.min_clearance_m, clearance)
         if hit is not None and not self._in_contact:
             event = af.CollisionEvent(
-                stamp_ns=round(hit.t * 1e9), x=hit.x, y=hit.y, obstacle=hit.what,
+                stamp_ns=now_ns - round((t - hit.t) * 1e9), x=hit.x, y=hit.y, obstacle=hit.what,
                 speed_mps=0.0,
             )
             self.collisions.append(event)

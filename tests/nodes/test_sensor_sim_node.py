@@ -14,13 +14,20 @@ from robot_sim.world import World
 from stack.maps.scenario import load_scenario
 from stack.messages import antfield as af
 from stack.messages import foxglove as fg
-from stack.messages.convert import grid_map_of, odometry_from, scan_data_of, scan_pose
+from stack.messages.convert import (
+    grid_map_of,
+    odometry_from,
+    path_from,
+    scan_data_of,
+    scan_pose,
+)
 from stack.messages.topics import (
     CLOCK,
     CLOCK_CONTROL,
     GOAL,
     MAP,
     ODOM,
+    PATH,
     SCAN,
     SCENE,
     SIM_CLEARANCE,
@@ -224,3 +231,47 @@ def test_scans_are_cast_from_sim_truth_and_name_the_odometry_pose(graph: Graph) 
     assert np.abs(ranges[ok] - expected[ok]).max() < 0.1, "cast from the truth (noise 0.01)"
     stale = now + round(node.params.truth_timeout_s * 1e9) + 1
     assert node.vehicle_poses(stale) == (believed, believed)
+
+
+def _obstacle_xy(scene: fg.SceneUpdate) -> np.ndarray:
+    return np.array([(e.cylinders[0].pose.position.x, e.cylinders[0].pose.position.y)
+                     for e in scene.entities if e.id.startswith("obstacle/")])
+
+
+@pytest.mark.parametrize("world_start", ["path", "clock"])
+def test_moving_obstacles_start_with_the_first_path(world_start: str) -> None:
+    """``world_start: path`` (the default) holds the moving obstacles at their start until
+    the first global path, then moves them on the time since: the graph's start-up and
+    first search (seconds at speed 4) no longer decide where the rover meets them.
+    ``clock`` moves them from the clock's 0."""
+    net = MemoryNetwork()
+    scenario = "scenarios/dynamic.yaml"
+    params = SensorSimParams(scenario=scenario, seed=0, world_start=world_start)  # type: ignore[arg-type]
+    node = SensorSimNode(InMemoryBus(network=net), params,
+                         clock=SimClockMaster(1.0, paused=True, start_ns=30_000_000_000))
+    node.start()
+    test = InMemoryBus(network=net)
+    scenes = test.subscribe(SCENE, queue_size=10)
+    sc = load_scenario(scenario)
+    assert sc.spec is not None
+    world = World(sc.grid, sc.spec.world.to_world_spec(0))
+    test.publish(ODOM, odometry_from(Pose2D(0.5, 0.5), Velocity(), 0))
+
+    def obstacles_after_tick(now_s: float) -> np.ndarray:
+        for _ in range(round(params.scan_rate_hz / params.scene_rate_hz)):
+            node.tick(round(now_s * 1e9))
+        scene = scenes.drain()[-1]
+        return _obstacle_xy(scene.msg)
+
+    before = obstacles_after_tick(25.0)
+    test.publish(PATH, path_from([(0.5, 0.5), (19.5, 19.5)], 30_000_000_000,
+                                   planner="astar"))  # at 30 s
+    after = obstacles_after_tick(42.0)
+    if world_start == "path":
+        assert np.allclose(before, world.obstacles_at(0.0)[:, :2])
+        assert np.allclose(after, world.obstacles_at(12.0)[:, :2])
+    else:
+        assert np.allclose(before, world.obstacles_at(25.0)[:, :2])
+        assert np.allclose(after, world.obstacles_at(42.0)[:, :2])
+    assert not np.allclose(world.obstacles_at(12.0), world.obstacles_at(42.0))
+    assert not np.allclose(world.obstacles_at(0.0), world.obstacles_at(12.0))
