@@ -113,6 +113,8 @@ class RunMonitor:
         self.final = threading.Event()
         self.track: list[tuple[float, float]] = []
         self.path: list[tuple[float, float]] = []
+        self.plans: set[tuple[int, int]] = set()
+        """(goal_id, plan_id) of every global path seen: more than one is a replan."""
         self.collisions = 0
         self.min_clearance: float | None = None
         self.first_cmd_s: float | None = None
@@ -143,6 +145,7 @@ class RunMonitor:
 
     def _on_path(self, sample: Any) -> None:
         msg = sample.msg
+        self.plans.add((msg.goal_id, msg.plan_id))
         self.path = [(float(x), float(y)) for x, y in msg.points]
 
     def _count_collision(self) -> None:
@@ -383,6 +386,7 @@ def run(args: argparse.Namespace) -> int:
         "first_cmd_vel_s": monitor.first_cmd_s,
         "wall_time_s": t_stop - t_launch,
         "restarts": outcome.restarts,
+        "global_paths": len(monitor.plans),
         "messages": dict(sorted(monitor.counts.items())),
         "recording": recorder.path if recorder else None,
         "args": {k: v for k, v in launch.args.items()},
@@ -400,7 +404,8 @@ def run(args: argparse.Namespace) -> int:
               f"{_fmt(summary['min_clearance_m'])} m, collisions {summary['collisions']}")
         restarts = ", ".join(f"{k} {v}" for k, v in outcome.restarts.items() if v) or "none"
         print(f"  first velocity command {_fmt(summary['first_cmd_vel_s'])} s after launch; "
-              f"wall time {summary['wall_time_s']:.1f} s; restarts {restarts}")
+              f"wall time {summary['wall_time_s']:.1f} s; global paths "
+              f"{summary['global_paths']}; restarts {restarts}")
         print("  messages: " + ", ".join(f"{k} {v}" for k, v in summary["messages"].items()))
         if recorder is not None:
             print(f"  recorded {recorder.path} (exit {recorder.proc.returncode}); "
