@@ -307,3 +307,24 @@ def test_json5_config_file(tmp_path: Path) -> None:
 def test_client_without_router_is_a_transport_error() -> None:
     with pytest.raises(TransportError, match="could not open a Zenoh session"):
         ZenohBus(TransportConfig(mode="client", connect=(free_endpoint(),)))
+
+
+def test_clients_reach_each_other_through_a_router() -> None:
+    """The multi-machine layout: a router (a ``zenohd`` stands in the same place) and
+    two client sessions that only know its endpoint. Samples, a latched late-joiner
+    answer and liveliness all cross the router; clients never talk to each other
+    directly, so this fails if routing does."""
+    ep = free_endpoint()
+    with ZenohBus(TransportConfig(mode="router", listen=(ep,), connect=()), "t"):
+        client = TransportConfig(mode="client", connect=(ep,))
+        with ZenohBus(client, "t") as a:
+            grid = convert.grid_from(GridMap(np.eye(3, dtype=bool)), T0)
+            a.publish(tp.MAP, grid)  # latched: b asks for it when it joins
+            a.declare_node("pub_node")
+            with ZenohBus(client, "t") as b:
+                got = b.get_latched(tp.MAP, timeout=5.0)
+                assert got is not None and got.msg == grid
+                odom = b.subscribe(tp.ODOM)
+                msg = convert.odometry_from(Pose2D(3, 4), Velocity(0.5), T0)
+                assert deliver(a, tp.ODOM, msg, odom).msg == msg
+                assert [e.name for e in b.list_nodes(timeout=2.0)] == ["pub_node"]
