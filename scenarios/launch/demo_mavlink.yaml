@@ -18,6 +18,7 @@ args:
     description: "controller node parameters file (scenarios/params/none.yaml with controller:=dwa or apf)"
   seed: {default: 0, description: seed of the planner and the world}
   controller_priority: {default: 50, description: "SCHED_FIFO priority of the controller (0: normal scheduling)"}
+  sim_priority: {default: 40, description: "SCHED_FIFO priority of the sensor simulator, below the controller (0: normal scheduling)"}
 namespace: demo
 use_sim_time: true
 speed: $(arg speed)
@@ -26,6 +27,9 @@ nodes:
     type: sensor_sim
     params: {scenario: $(arg scenario), seed: $(arg seed)}
     required: true
+    # its scans set the controller's ticks: a scan published late stretches a control
+    # period, so the sensor stand-in runs ahead of the planner's searches too
+    realtime: $(arg sim_priority)
   - name: mavlink_rover
     type: mavlink_rover
     params:

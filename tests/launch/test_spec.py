@@ -104,3 +104,15 @@ def test_niceness_out_of_range_names_the_node_and_field(tmp_path: Path) -> None:
     p.write_text("name: x\nnodes:\n  - {name: planner, type: planner, nice: 40}\n")
     with pytest.raises(ConfigError, match=r"bad\.yaml: nodes\[0\]\.nice: .*or equal to 19"):
         load_launch(p)
+
+
+@pytest.mark.parametrize("name", ["demo.yaml", "demo_mavlink.yaml"])
+def test_the_demos_schedule_the_controller_then_the_sensor_ahead_of_the_rest(name: str) -> None:
+    """The controller under SCHED_FIFO 50, the sensor simulator whose scans trigger its
+    ticks at 40, every other node at normal priority; ``*_priority:=0`` turns them off."""
+    path = Path(__file__).resolve().parents[2] / "scenarios" / "launch" / name
+    prio = {n.name: n.realtime for n in load_launch(path).spec.nodes}
+    assert prio.pop("controller") == 50 and prio.pop("sensor_sim") == 40
+    assert set(prio.values()) == {0}, prio
+    off = load_launch(path, {"controller_priority": "0", "sim_priority": "0"})
+    assert {n.realtime for n in off.spec.nodes} == {0}
