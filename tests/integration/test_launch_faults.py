@@ -252,6 +252,9 @@ def test_garbage_on_every_registry_topic_is_counted_and_survived(
         assert run.status[node].pid == pid
         assert run.status[node].state != "stopped"
     print("\n" + "; ".join(f"{n}: {sum(d.values())} dropped" for n, d in drops.items()))
+    os.kill(run.proc.pid, signal.SIGINT)  # the launcher's own monitor counted its share
+    _, summary = run.wait_exit(15.0)
+    assert summary["invalid_payloads"] == {"odom": len(GARBAGE), "sim/clearance": len(GARBAGE)}
 
 
 def test_a_required_node_exiting_stops_the_graph_with_the_reason(

@@ -29,7 +29,7 @@ from stack.launch.spec import RecordSpec, ResolvedLaunch, load_launch, parse_ove
 from stack.launch.supervisor import Event, ProcessSpec, Supervisor
 from stack.messages import antfield as af
 from stack.messages import foxglove as fg
-from stack.messages.topics import split_key
+from stack.messages.topics import ODOM, SIM_CLEARANCE, MessageError, decode, split_key
 from stack.nodes.ready import RECORDER_READY
 from stack.nodes.registry import NODE_TYPES
 from stack.transport.config import TransportConfig
@@ -119,12 +119,14 @@ class RunMonitor:
         self.min_clearance: float | None = None
         self.first_cmd_s: float | None = None
         self._t0 = t0
+        self.invalid: Counter[str] = Counter()
+        """Payloads of odom and sim/clearance that failed validation, per topic."""
+        # the high-rate topics come out of the one subscription that counts every message:
+        # a second subscription to them would cross into Python twice per sample
         self._raw = bus.subscribe_raw(f"antfield/{namespace}/**", self._on_raw, queue_size=65536)
         bus.subscribe("mission/status", self._on_status)
-        bus.subscribe("odom", self._on_odom, queue_size=4096)
         bus.subscribe("path", self._on_path)
         bus.subscribe("sim/collision", lambda s: self._count_collision())
-        bus.subscribe("sim/clearance", self._on_clearance, queue_size=4096)
 
     def _on_raw(self, raw: Any) -> None:
         try:
@@ -134,14 +136,21 @@ class RunMonitor:
         self.counts[name] += 1
         if name == "cmd_vel" and self.first_cmd_s is None:
             self.first_cmd_s = time.monotonic() - self._t0
+        try:
+            if name == ODOM.name:
+                self._on_odom(decode(ODOM, raw.payload))
+            elif name == SIM_CLEARANCE.name:
+                self._on_clearance(decode(SIM_CLEARANCE, raw.payload))
+        except MessageError:
+            self.invalid[name] += 1
 
     def _on_status(self, sample: Any) -> None:
         self.status = sample.msg
         if sample.msg.outcome is not None:
             self.final.set()
 
-    def _on_odom(self, sample: Any) -> None:
-        self.track.append((sample.msg.pose.x, sample.msg.pose.y))
+    def _on_odom(self, msg: af.Odometry) -> None:
+        self.track.append((msg.pose.x, msg.pose.y))
 
     def _on_path(self, sample: Any) -> None:
         msg = sample.msg
@@ -151,8 +160,8 @@ class RunMonitor:
     def _count_collision(self) -> None:
         self.collisions += 1
 
-    def _on_clearance(self, sample: Any) -> None:
-        c = float(sample.msg.min_clearance_m)
+    def _on_clearance(self, msg: af.Clearance) -> None:
+        c = float(msg.min_clearance_m)
         self.min_clearance = c if self.min_clearance is None else min(self.min_clearance, c)
 
     def driven_length(self) -> float:
@@ -387,6 +396,7 @@ def run(args: argparse.Namespace) -> int:
         "wall_time_s": t_stop - t_launch,
         "restarts": outcome.restarts,
         "global_paths": len(monitor.plans),
+        "invalid_payloads": dict(sorted(monitor.invalid.items())),
         "messages": dict(sorted(monitor.counts.items())),
         "recording": recorder.path if recorder else None,
         "args": {k: v for k, v in launch.args.items()},
