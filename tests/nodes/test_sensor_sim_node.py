@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import time
+from typing import Literal
 
 import numpy as np
 import pytest
@@ -239,14 +240,16 @@ def _obstacle_xy(scene: fg.SceneUpdate) -> np.ndarray:
 
 
 @pytest.mark.parametrize("world_start", ["path", "clock"])
-def test_moving_obstacles_start_with_the_first_path(world_start: str) -> None:
+def test_moving_obstacles_start_with_the_first_path(
+    world_start: Literal["path", "clock"],
+) -> None:
     """``world_start: path`` (the default) holds the moving obstacles at their start until
     the first global path, then moves them on the time since: the graph's start-up and
     first search (seconds at speed 4) no longer decide where the rover meets them.
     ``clock`` moves them from the clock's 0."""
     net = MemoryNetwork()
     scenario = "scenarios/dynamic.yaml"
-    params = SensorSimParams(scenario=scenario, seed=0, world_start=world_start)  # type: ignore[arg-type]
+    params = SensorSimParams(scenario=scenario, seed=0, world_start=world_start)
     node = SensorSimNode(InMemoryBus(network=net), params,
                          clock=SimClockMaster(1.0, paused=True, start_ns=30_000_000_000))
     node.start()
