@@ -162,6 +162,9 @@ class SensorSimNode(Node[SensorSimParams]):
             )
         self.publish_clock()
         self.bus.subscribe(CLOCK_CONTROL, self._on_control)
+        if self.world_epoch_ns is None and self.world.spec.moving:
+            log.info("%s: the moving obstacles wait for the first global path "
+                     "(world_start: path; clock starts them at 0)", self.name)
 
     def _on_path(self, sample: Sample[af.GlobalPath]) -> None:
         if self.world_epoch_ns is None:
