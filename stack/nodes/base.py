@@ -100,6 +100,9 @@ class Node(ABC, Generic[P]):
     """Fraction of a trigger's offset from its slot that moves the grid."""
     trigger_hold: ClassVar[float] = 0.0
     """Fraction of a period a slot waits for a trigger expected near it (0: none)."""
+    trigger_gap: ClassVar[float] = 0.5
+    """Fraction of a period after a tick before a trigger ticks at once; one sooner is
+    left to the next slot (a sensor-synced loop). 0: every trigger ticks at once."""
     status_slack_s: ClassVar[float] = 0.01
     """Periodic node/status waits for this much wall time before the next tick (so
     building it never delays a tick), or for two status periods at most."""
@@ -295,7 +298,7 @@ class Node(ABC, Generic[P]):
             if self._triggered:
                 self._triggered = False
                 self._note_trigger(now)
-                if now - last_ns >= period_ns // 2:
+                if now - last_ns >= period_ns * self.trigger_gap:
                     self._run_tick(now)
                     next_ns = self._after_trigger(now, next_ns, period_ns)
                     last_ns, last_triggered, out_of_phase = now, True, 0

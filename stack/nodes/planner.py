@@ -45,7 +45,11 @@ class PlannerNodeParams(NodeParams):
         default=None, description="scenario YAML: planner, params and seed default to its own"
     )
     timeout_s: float = Field(default=30.0, gt=0.0, description="planning budget (wall s)")
-    rate_hz: float = Field(default=20.0, gt=0.0, description="how often inputs are checked")
+    rate_hz: float = Field(
+        default=1.0, gt=0.0,
+        description="timer ticks per second; map, goal, path/blocked and the first odometry "
+                    "tick it at once",
+    )
     replan_on_blocked: bool = True
 
     @field_validator("planner")
@@ -84,6 +88,7 @@ class PlannerNode(Node[PlannerNodeParams]):
 
     TYPE = "planner"
     PARAMS = PlannerNodeParams
+    trigger_gap = 0.0  # event-driven: each input that can start a plan ticks at once
 
     def __init__(self, bus: BaseBus, params: PlannerNodeParams, **kw: Any) -> None:
         super().__init__(bus, params, **kw)
@@ -114,10 +119,14 @@ class PlannerNode(Node[PlannerNodeParams]):
 
     def setup(self) -> None:
         self.map = self.keep_latest(MAP, on_sample=lambda s: self.trigger())
-        self.odom = self.keep_latest(ODOM)
+        self.odom = self.keep_latest(ODOM, on_sample=self._on_odom)
         self.goal = self.keep_latest(GOAL, on_sample=lambda s: self.trigger())
         self.blocked = self.keep_latest(PATH_BLOCKED, on_sample=lambda s: self.trigger())
         self.set_state("running", "waiting for map, odometry and goal")
+
+    def _on_odom(self, sample: Any) -> None:
+        if self.odom.count == 1:  # a goal that came first waits for it
+            self.trigger()
 
     def _update_grid(self) -> None:
         sample = self.map.sample

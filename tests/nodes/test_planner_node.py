@@ -133,3 +133,46 @@ def test_scenario_supplies_planner_and_seed() -> None:
         InMemoryBus(), PlannerNodeParams(scenario="scenarios/static_0.yaml", planner="astar")
     )
     assert node.planner == "astar"
+
+
+def test_the_first_odometry_after_the_goal_plans_at_once_not_on_the_timer() -> None:
+    """The timer ticks at 1 Hz (a fallback); map, goal, path/blocked and the first
+    odometry tick the planner at once, so a goal that came before any odometry is
+    planned as soon as the pose arrives, not up to a second later."""
+    import threading
+    import time
+
+    net = MemoryNetwork()
+    node = PlannerNode(InMemoryBus("t", network=net, synchronous=False),
+                       PlannerNodeParams(planner="astar"))
+    assert node.rate_hz == 1.0
+    goal_ticked = threading.Event()
+    tick = node.tick
+
+    def tick_and_tell(now_ns: int) -> None:
+        tick(now_ns)
+        if node.goal.msg is not None:
+            goal_ticked.set()
+
+    node.tick = tick_and_tell  # type: ignore[method-assign]
+    test = InMemoryBus("t", network=net)
+    paths = test.subscribe(PATH)
+    node.start()
+    thread = threading.Thread(target=node.spin, daemon=True)
+    thread.start()
+    try:
+        grid = _grid()
+        test.publish(MAP, grid_from(grid, 0))
+        test.publish(GOAL, goal_from(grid.centre((0, 9)), 0, goal_id=1))
+        assert goal_ticked.wait(2.0), "the goal did not tick the planner"
+        assert paths.get(0.05) is None, "no pose yet: no path"
+        t0 = time.monotonic()
+        test.publish(ODOM, odometry_from(Pose2D(*grid.centre((5, 0))), Velocity(), 0))
+        path = paths.get(0.5)
+        assert path is not None, "planned on the timer, not on the odometry"
+        assert time.monotonic() - t0 < 0.5
+    finally:
+        node.request_stop()
+        thread.join(2.0)
+        node.close()
+    assert not thread.is_alive()
