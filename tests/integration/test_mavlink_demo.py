@@ -9,7 +9,7 @@ one-process length moves by under 1% when the obstacles run 0.4 s early or late)
 direct graph drives within 5% of the one-process run. The MAVLink graph drives within
 5% longer and 10% shorter: its escape loop around obstacle m2 comes out smaller, or
 not at all, as the ArduPilot-like vehicle turns later (17 runs: 29.1-31.7 m, median
-30.7, against 31.8 m one-process and 31.3-32.0 m direct)."""
+30.9, against 31.8 m one-process and 31.3-32.0 m direct)."""
 
 from __future__ import annotations
 
