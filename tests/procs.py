@@ -19,14 +19,41 @@ def free_port(kind: int = socket.SOCK_STREAM) -> int:
         return int(s.getsockname()[1])
 
 
-def alive(pid: int) -> bool:
-    """True while the process exists and is not a zombie."""
+def _stat(pid: int) -> list[str] | None:
+    """The fields of /proc/PID/stat after the command name (state first), or None."""
     try:
         with open(f"/proc/{pid}/stat", encoding="ascii") as f:
-            state = f.read().rsplit(")", 1)[1].split()[0]
-    except (FileNotFoundError, IndexError):
+            return f.read().rsplit(")", 1)[1].split()
+    except (FileNotFoundError, IndexError, ProcessLookupError):
+        return None
+
+
+def started(pid: int) -> int | None:
+    """The process's start time (clock ticks after boot), None if there is no such
+    process: with the PID it names one process, even once the PID is reused (PIDs wrap
+    at 32768 here, and every Zenoh thread takes one)."""
+    fields = _stat(pid)
+    return int(fields[19]) if fields is not None and len(fields) > 19 else None
+
+
+def alive(pid: int, started_at: int | None = None) -> bool:
+    """True while the process exists and is not a zombie; given ``started_at`` (see
+    :func:`started`), only while it is that same process."""
+    fields = _stat(pid)
+    if fields is None or fields[0] in ("Z", "X"):
         return False
-    return state not in ("Z", "X")
+    return started_at is None or (len(fields) > 19 and int(fields[19]) == started_at)
+
+
+def describe(pid: int) -> str:
+    """``PID STATE command line`` for a failure message."""
+    fields = _stat(pid)
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as f:
+            cmd = f.read().replace(b"\0", b" ").decode(errors="replace").strip()
+    except OSError:
+        cmd = "?"
+    return f"{pid} {fields[0] if fields else '-'} {cmd[:160]}"
 
 
 def wait_until(cond: Callable[[], bool], timeout_s: float, step_s: float = 0.02) -> float:

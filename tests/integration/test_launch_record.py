@@ -7,6 +7,7 @@ schema, the node logs as foxglove.Log, and afterwards no node process may be lef
 
 from __future__ import annotations
 
+import contextlib
 import json
 import sys
 from pathlib import Path
@@ -72,7 +73,7 @@ def test_a_killed_launcher_leaves_no_recorder_and_a_closed_file(tmp_path: Path) 
     import signal
     import subprocess
 
-    from tests.procs import wait_until
+    from tests.procs import describe, started, wait_until
     from tools.bench.bus import _children
 
     mcap_path = tmp_path / "run.mcap"
@@ -82,23 +83,34 @@ def test_a_killed_launcher_leaves_no_recorder_and_a_closed_file(tmp_path: Path) 
          "--timeout", "120", "--quiet"],
         cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, process_group=0,
     )
-    seen: set[int] = set()
+    seen: dict[int, int | None] = {}  # PID -> start time: a reused PID is not ours
+
+    def look() -> None:
+        for pid in _children(proc.pid):
+            seen.setdefault(pid, started(pid))
 
     def nodes_up() -> bool:
-        seen.update(_children(proc.pid))
+        look()
         return len(seen) >= 6 and mcap_path.exists()  # recorder, template, four nodes
+
+    def survivors() -> list[int]:
+        return [pid for pid, t in seen.items() if alive(pid, t)]
 
     try:
         wait_until(nodes_up, 60.0, step_s=0.1)
         wait_until(lambda: mcap_path.stat().st_size > 100_000, 60.0, step_s=0.1)
-        seen.update(_children(proc.pid))
+        look()
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(5)
-        wait_until(lambda: not any(alive(p) for p in seen), 15.0)
+        with contextlib.suppress(AssertionError):
+            wait_until(lambda: not survivors(), 15.0)
+        assert not survivors(), "alive 15 s after the launcher's SIGKILL: " + "; ".join(
+            describe(pid) for pid in survivors())
     finally:
-        for pid in [proc.pid, *seen]:
-            if alive(pid):
-                os.kill(pid, signal.SIGKILL)
+        if proc.poll() is None:
+            os.kill(proc.pid, signal.SIGKILL)
+        for pid in survivors():
+            os.kill(pid, signal.SIGKILL)
         proc.wait(5)
     with mcap_path.open("rb") as f:
         summary = make_reader(f).get_summary()
