@@ -52,7 +52,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from stack.errors import AntfieldError, ConfigError, TransportError
 from stack.messages.topics import DEFAULT_NAMESPACE, KEY_ROOT, TOPICS, check_namespace
 from stack.nodes.ready import FOXGLOVE_READY
-from stack.nodes.recorder import channel_for, install_stop_signals
+from stack.nodes.recorder import channel_for, install_stop_signals, wait_for_stop
 from stack.transport.bus import Bus, RawSample, RawSubscription
 
 log = logging.getLogger("stack.nodes.foxglove_bridge")
@@ -492,7 +492,7 @@ def view_main(args: argparse.Namespace, *, guide: bool = False) -> int:
                     print(line, flush=True)
             print(f"{READY_PREFIX} pid={os.getpid()} url={bridge.url} keys={bridge.key_expr}",
                   flush=True)
-            stop.wait(args.for_s)
+            wait_for_stop(stop, args.for_s)
         finally:
             stats = bridge.stop()
             if token is not None:

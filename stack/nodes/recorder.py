@@ -761,7 +761,7 @@ def run_until_stopped(
     announce(f"{READY_PREFIX} pid={os.getpid()} path={paths} "
              f"keys={','.join(recorder.key_exprs)} probe={'ok' if confirmed else 'timeout'}")
     try:
-        stop.wait(for_s)
+        wait_for_stop(stop, for_s)
     finally:
         report = recorder.stop()
         if token is not None:
@@ -770,11 +770,31 @@ def run_until_stopped(
 
 
 def install_stop_signals(stop: threading.Event) -> None:
+    """SIGINT and SIGTERM set ``stop``; wait on it with :func:`wait_for_stop`."""
+
     def on_signal(signum: int, frame: FrameType | None) -> None:
         stop.set()
 
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
+
+
+STOP_POLL_S = 0.2
+"""How often a main thread waiting for a stop signal wakes to let its handler run."""
+
+
+def wait_for_stop(stop: threading.Event, for_s: float | None = None) -> None:
+    """Wait until ``stop`` is set or ``for_s`` pass, in slices of :data:`STOP_POLL_S`.
+
+    CPython runs signal handlers on the main thread only, and a lock wait without a
+    timeout there is interrupted only if the signal lands on that thread. The kernel
+    may give a process's SIGTERM (the recorder's parent-death signal among them) to any
+    of its threads, such as Zenoh's, and an ``Event.wait()`` then never returns."""
+    deadline = None if for_s is None else time.monotonic() + for_s
+    while not stop.is_set():
+        left = STOP_POLL_S if deadline is None else min(STOP_POLL_S, deadline - time.monotonic())
+        if left <= 0 or stop.wait(left):
+            return
 
 
 def build_parser() -> argparse.ArgumentParser:

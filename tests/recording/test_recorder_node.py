@@ -320,6 +320,36 @@ def test_sigint_closes_a_complete_file_with_every_payload(
         assert got[key] == payloads  # byte-identical, same order per topic
 
 
+def _tgkill(pid: int, tid: int, sig: int) -> None:
+    """Send ``sig`` to one thread of another process (the kernel's choice, made here)."""
+    import ctypes
+
+    libc = ctypes.CDLL(None, use_errno=True)
+    if libc.syscall(234 if os.uname().machine == "x86_64" else 131, pid, tid, sig) != 0:
+        raise OSError(ctypes.get_errno(), f"tgkill({pid}, {tid}) failed")
+
+
+def test_sigterm_taken_by_another_thread_still_closes_the_file(
+    recorder_bus: tuple[RecorderProcess, ZenohBus, StatusWatch],
+) -> None:
+    """A process's SIGTERM (the recorder's parent-death signal) may land on any thread,
+    such as one of Zenoh's. CPython runs the handler on the main thread only, so a main
+    thread blocked in a wait without a timeout never woke: the recorder recorded on
+    alone (it hung a killed-launcher test). Now it closes the file and exits 0."""
+    rec, bus, status = recorder_bus
+    publish_traffic(bus, status, 20)
+    threads = sorted(int(t) for t in os.listdir(f"/proc/{rec.proc.pid}/task"))
+    other = next(t for t in threads if t != rec.proc.pid)
+    _tgkill(rec.proc.pid, other, signal.SIGTERM)
+    try:
+        code = rec.proc.wait(10.0)
+    except subprocess.TimeoutExpired:
+        raise AssertionError("the recorder ignored a SIGTERM taken by another thread") from None
+    assert code == 0
+    info = inspect(rec.out)
+    assert info.complete, info.problem
+
+
 def test_sigkill_leaves_a_file_info_refuses_and_recover_repairs(
     recorder_bus: tuple[RecorderProcess, ZenohBus, StatusWatch],
     tmp_path: Path,
