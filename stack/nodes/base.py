@@ -20,10 +20,11 @@ to run the tick of the nearest slot at once: a trigger up to half a period early
 while a slot where the next trigger is expected (from the median interval of the
 last triggers) waits a quarter period for it, takes that slot, and the grid is pulled
 a fraction of the way towards the trigger (a phase lock, so a periodic trigger lands
-on its slots); a trigger within half a period after a tick waits for the next slot,
-so the loop never ticks twice in a row. The grid's first trigger (taken or deferred)
-gives it its phase at once, so the lock costs one or two triggers, not the ten a
-quarter-gain pull-in took. After that a lost or late trigger leaves the grid as it
+on its slots); a trigger within half a period (``trigger_gap``) after a tick waits for
+the next slot, so the loop never ticks twice in a row (an event-driven node such as
+the planner sets the gap to 0 and ticks on every trigger). The grid's first trigger
+(taken or deferred) gives it its phase at once, so the lock costs one or two triggers,
+not the ten a quarter-gain pull-in took. After that a lost or late trigger leaves the grid as it
 was; only a trigger far from any slot, or an overrun, re-bases it.
 
 Subscriptions store the newest sample in callback mode (on the bus's dispatcher
