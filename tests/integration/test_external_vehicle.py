@@ -12,7 +12,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from tests.procs import free_port
+from tests.helpers.procs import free_port
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -31,7 +31,7 @@ from stack.messages.topics import CMD_VEL, MISSION_STATUS, ODOM, SCAN
 from stack.transport.bus import Sample
 from stack.transport.config import TransportConfig
 from stack.transport.zenoh_bus import ZenohBus
-from tests.procs import free_port
+from tests.helpers.procs import free_port
 from tools.commands.sim import SimRun, run_scenario
 
 pytestmark = pytest.mark.integration

@@ -31,7 +31,7 @@ from stack.nodes.registry import get_node_type
 from stack.transport.bus import Sample
 from stack.transport.config import TransportConfig
 from stack.transport.zenoh_bus import ZenohBus
-from tests.procs import alive, free_port
+from tests.helpers.procs import alive, free_port
 
 pytestmark = pytest.mark.integration
 

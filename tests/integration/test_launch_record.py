@@ -15,7 +15,7 @@ from pathlib import Path
 from mcap.reader import make_reader
 
 from stack.messages.topics import TOPICS
-from tests.procs import alive, free_port, run_launch
+from tests.helpers.procs import alive, free_port, run_launch
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -73,7 +73,7 @@ def test_a_killed_launcher_leaves_no_recorder_and_a_closed_file(tmp_path: Path) 
     import signal
     import subprocess
 
-    from tests.procs import describe, started, wait_until
+    from tests.helpers.procs import describe, started, wait_until
     from tools.bench.bus import _children
 
     mcap_path = tmp_path / "run.mcap"

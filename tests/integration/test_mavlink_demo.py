@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from stack.maps.scenario import load_scenario
-from tests.procs import free_port, run_launch
+from tests.helpers.procs import free_port, run_launch
 from tools.commands.sim import run_scenario
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -44,7 +44,7 @@ from stack.transport.memory import InMemoryBus
 from stack.transport.zenoh_bus import ZenohBus
 from stack.vehicle.mavlink_link import LinkConfig, MavlinkLink
 from stack.vehicle.session import ArmingFailed, SessionConfig, SessionState, VehicleSession
-from tests.procs import wait_until
+from tests.helpers.procs import wait_until
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(60)]
 

@@ -19,7 +19,7 @@ import pytest
 from stack.nav.interfaces import Velocity
 from stack.vehicle.mavlink_link import LinkConfig, MavlinkLink
 from stack.vehicle.session import SessionConfig, SessionState, VehicleSession
-from tests.procs import wait_until
+from tests.helpers.procs import wait_until
 
 ROOT = Path(__file__).resolve().parents[2]
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="Linux ptys")

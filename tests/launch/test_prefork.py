@@ -18,7 +18,7 @@ import pytest
 from stack.launch.prefork import Prefork
 from stack.launch.spec import Respawn
 from stack.launch.supervisor import Event, ProcessSpec, Supervisor
-from tests.procs import alive, wait_until
+from tests.helpers.procs import alive, wait_until
 
 PY = sys.executable
 CHILD = "tests.launch.prefork_child"

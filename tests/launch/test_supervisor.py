@@ -15,7 +15,7 @@ import pytest
 
 from stack.launch.spec import Respawn
 from stack.launch.supervisor import Event, ProcessSpec, Supervisor
-from tests.procs import alive
+from tests.helpers.procs import alive
 
 PY = sys.executable
 

@@ -32,7 +32,7 @@ from stack.transport.bus import RawSample
 from stack.transport.config import TransportConfig
 from stack.transport.memory import InMemoryBus
 from stack.transport.zenoh_bus import ZenohBus
-from tests.procs import free_port
+from tests.helpers.procs import free_port
 
 ROOT = Path(__file__).resolve().parents[2]
 WALL = 1_700_000_000_000_000_000

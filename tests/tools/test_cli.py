@@ -148,7 +148,7 @@ def test_sigterm_to_a_bench_stops_the_graph_it_launched() -> None:
     import subprocess
     import sys
 
-    from tests.procs import alive, wait_until
+    from tests.helpers.procs import alive, wait_until
     from tools.bench.bus import _children
 
     bench = subprocess.Popen(

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.procs import free_port
+from tests.helpers.procs import free_port
 
 pytestmark = pytest.mark.integration
 ROOT = Path(__file__).resolve().parents[2]

@@ -21,7 +21,7 @@ from stack.transport.bus import RECORDER_PRESENCE_EXPR, RawSubscription, recorde
 from stack.transport.config import TransportConfig, transport_config_from_argv
 from stack.transport.memory import key_matches
 from stack.transport.zenoh_bus import ZenohBus
-from tests.procs import free_port
+from tests.helpers.procs import free_port
 
 N = 1000
 WALL = 1_700_000_000_000_000_000

@@ -36,7 +36,7 @@ from stack.nodes.vehicle_bridge import (
 )
 from stack.transport.memory import InMemoryBus
 from stack.vehicle import convert
-from tests.procs import wait_until
+from tests.helpers.procs import wait_until
 
 ROOT = Path(__file__).resolve().parents[2]
 pytestmark = pytest.mark.timeout(90)

@@ -27,7 +27,7 @@ from stack.vehicle.mavlink_link import (
     signing_key_from_text,
 )
 from stack.vehicle.session import ArmingFailed, SessionConfig, SessionState, VehicleSession
-from tests.procs import free_port, wait_until
+from tests.helpers.procs import free_port, wait_until
 
 ROOT = Path(__file__).resolve().parents[2]
 pytestmark = pytest.mark.timeout(60)
