@@ -244,16 +244,6 @@ class ScanClock:
         return self.t
 
 
-class LocalPlanner(Protocol):
-    """Nav2 controller interface: one command per call; obstacles only via the scan."""
-
-    def set_path(self, path_m: npt.NDArray[np.float64]) -> None: ...
-
-    def compute_command(self, pose: Pose2D, velocity: Velocity, scan: ScanData) -> Velocity: ...
-
-    def reset(self) -> None: ...
-
-
 def wrap_angle(a: float) -> float:
     """Angle wrapped to [-pi, pi)."""
     return (a + math.pi) % (2.0 * math.pi) - math.pi

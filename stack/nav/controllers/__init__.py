@@ -2,8 +2,8 @@
 
 Each module registers a :class:`ControllerSpec`; :func:`get_controller` looks one
 up, :func:`make_params` validates parameters and :func:`make_controller` builds a
-fresh controller. Every controller follows
-:class:`~stack.nav.interfaces.LocalPlanner` and also exposes ``state``, a
+fresh controller. Every controller follows :class:`Controller`: the local planner
+calls of :mod:`stack.nav.interfaces`, plus ``state``, a
 :class:`~stack.nav.controllers.checkers.ControllerState`, for the checkers.
 """
 
@@ -66,7 +66,8 @@ class ScanProjector:
 
 
 class Controller(Protocol):
-    """A LocalPlanner that reports its state after each command."""
+    """Nav2's controller interface (one command per call; obstacles only via the scan),
+    reporting its state after each command."""
 
     state: ControllerState
 

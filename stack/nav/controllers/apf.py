@@ -249,7 +249,7 @@ class ApfParams(FieldParams):
 
 
 class PotentialFieldController:
-    """A LocalPlanner steering along a potential field; subclasses give the repulsion."""
+    """A Controller steering along a potential field; subclasses give the repulsion."""
 
     name = "apf"
 
@@ -261,7 +261,7 @@ class PotentialFieldController:
         self.clock = ScanClock(self.params.control_period_s)
         self.reset()
 
-    # --- LocalPlanner ----------------------------------------------------------------------
+    # --- Controller ------------------------------------------------------------------------
     def set_path(self, path_m: npt.NDArray[np.float64]) -> None:
         path = np.asarray(path_m, dtype=np.float64).reshape(-1, 2)
         self.subgoals.set_path(path[-1:] if self.params.mode == "final_goal" else path)
