@@ -21,7 +21,7 @@ from stack.launch.supervisor import Event, ProcessSpec, Supervisor
 from tests.helpers.procs import alive, wait_until
 
 PY = sys.executable
-CHILD = "tests.launch.prefork_child"
+CHILD = "tests.helpers.prefork_child"
 ROOT = Path(__file__).resolve().parents[2]
 
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"),

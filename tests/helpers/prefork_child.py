@@ -1,4 +1,4 @@
-"""Run by tests/launch/test_prefork.py as ``python -m tests.launch.prefork_child MODE
+"""Run by tests/launch/test_prefork.py as ``python -m tests.helpers.prefork_child MODE
 CODE``: prints what it can see of its process as one JSON line, then exits with CODE
 (MODE ``sleep`` first sleeps until killed)."""
 
