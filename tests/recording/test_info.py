@@ -10,7 +10,7 @@ import pytest
 from stack.recording.info import format_info, inspect
 from stack.recording.reader import NeedsRecovery
 from stack.recording.writer import McapRecorder
-from tests.recording import T0_NS, TOPIC_SCHEMAS, record, schema_bytes, traffic
+from tests.helpers.recording import T0_NS, TOPIC_SCHEMAS, record, schema_bytes, traffic
 
 SCAN = "antfield/robot/scan"
 ODOM = "antfield/robot/odom"

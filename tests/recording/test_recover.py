@@ -25,7 +25,7 @@ from stack.recording.reader import (
     iter_messages,
 )
 from stack.recording.recover import recover
-from tests.recording import record, traffic
+from tests.helpers.recording import record, traffic
 
 REPO = Path(__file__).resolve().parents[2]
 

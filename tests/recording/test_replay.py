@@ -32,7 +32,7 @@ from stack.recording.replay import (
     schedule,
     timer_slack,
 )
-from tests.recording import T0_NS, Sent, record, traffic
+from tests.helpers.recording import T0_NS, Sent, record, traffic
 
 MS = 1_000_000
 

@@ -25,7 +25,7 @@ from stack.recording.writer import (
     SchemaChanged,
     TimeOffset,
 )
-from tests.recording import T0_NS, TOPIC_SCHEMAS, Sent, record, schema_bytes, traffic
+from tests.helpers.recording import T0_NS, TOPIC_SCHEMAS, Sent, record, schema_bytes, traffic
 
 MAP = "antfield/robot/map"
 SCAN = "antfield/robot/scan"

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from stack.recording import iter_messages
-from tests.recording import T0_NS, record, traffic
+from tests.helpers.recording import T0_NS, record, traffic
 from tests.recording.test_recorder_node import (
     RecorderProcess,
     StatusWatch,
