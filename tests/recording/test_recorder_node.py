@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import os
-import queue
 import signal
 import subprocess
 import sys
@@ -33,15 +32,16 @@ from stack.transport.config import TransportConfig
 from stack.transport.memory import InMemoryBus
 from stack.transport.zenoh_bus import ZenohBus
 from tests.helpers.procs import free_port
+from tests.helpers.recorder import (
+    WALL,
+    RecorderProcess,
+    StatusWatch,
+    laser_scan,
+    publish_traffic,
+    warm_up,
+)
 
 ROOT = Path(__file__).resolve().parents[2]
-WALL = 1_700_000_000_000_000_000
-
-
-def _scan(i: int) -> fg.LaserScan:
-    return fg.LaserScan(timestamp=fg.Time.from_ns(WALL + i), frame_id="map", pose=fg.Pose(),
-                        start_angle=-1.0, end_angle=1.0, ranges=(1.0 + i, 2.0, float("inf")))
-
 
 # --- in-memory bus ---------------------------------------------------------------------------
 
@@ -54,7 +54,7 @@ def test_payloads_stamps_schemas_and_invalid_counts(tmp_path: Path) -> None:
                             status_period_s=10.0)
     rec = open_recorder(bus, params, name="rec", argv=["--x"])
     rec.start()
-    bus.publish("scan", _scan(1))
+    bus.publish("scan", laser_scan(1))
     bus.publish("cmd_vel", af.VelocityCommand(stamp_ns=5, vx=0.25))  # simulated time
     bus.publish_raw(bus.key("odom"), b"{not json", "application/json;antfield.Odometry")
     bus.publish_raw("antfield/robot/custom", b'{"stamp_ns": 7}', "application/json")
@@ -62,7 +62,7 @@ def test_payloads_stamps_schemas_and_invalid_counts(tmp_path: Path) -> None:
     path = tmp_path / "rec.mcap"
     assert report.paths == [path] and inspect(path).complete
     got = {m.topic: m for m in iter_messages(path)}
-    assert got["antfield/robot/scan"].data == encode(_scan(1))
+    assert got["antfield/robot/scan"].data == encode(laser_scan(1))
     assert got["antfield/robot/scan"].publish_time_ns == WALL + 1
     assert got["antfield/robot/scan"].schema_name == "foxglove.LaserScan"
     cmd = got["antfield/robot/cmd_vel"]
@@ -86,7 +86,7 @@ def _bad_scans(n: int, every: int) -> list[RawSample]:
     enc = "application/json;foxglove.LaserScan"
     bad = json.dumps({"timestamp": {"sec": 1_700_000_000, "nsec": 0}, "ranges": "nope"})
     return [RawSample("antfield/r/scan", bad.encode() if i % every == every - 1
-                      else encode(_scan(i)), enc, None, WALL + i) for i in range(n)]
+                      else encode(laser_scan(i)), enc, None, WALL + i) for i in range(n)]
 
 
 def test_auto_validation_checks_everything_while_the_writer_keeps_up(tmp_path: Path) -> None:
@@ -120,7 +120,7 @@ def test_schema_bytes_are_the_registry_ones(tmp_path: Path) -> None:
     bus = InMemoryBus("r")
     rec = open_recorder(bus, RecorderParams(path=str(tmp_path / "s.mcap")))
     rec.start()
-    bus.publish("scan", _scan(0))
+    bus.publish("scan", laser_scan(0))
     rec.stop()
     with (tmp_path / "s.mcap").open("rb") as f:
         summary = make_reader(f).get_summary()
@@ -134,8 +134,8 @@ def test_a_full_queue_drops_and_counts_per_topic(tmp_path: Path) -> None:
     bus = InMemoryBus("r")
     writer = McapRecorder(tmp_path / "q.mcap")
     rec = Recorder(bus, writer, queue_size=3)
-    batch = [RawSample("antfield/r/scan", encode(_scan(i)), "application/json;foxglove.LaserScan",
-                       None, WALL + i) for i in range(5)]
+    batch = [RawSample("antfield/r/scan", encode(laser_scan(i)),
+                       "application/json;foxglove.LaserScan", None, WALL + i) for i in range(5)]
     batch.append(RawSample("antfield/r/goal", b"{}", "application/json;antfield.Goal", None, WALL))
     assert rec.record_batch(batch) == 3  # one drained batch longer than the queue bound
     rec.start()
@@ -159,7 +159,7 @@ def test_split_files_start_with_the_latched_map(tmp_path: Path) -> None:
                    data=b"\x00\x64\x00\x00")
     bus.publish("map", grid)
     for i in range(60):
-        bus.publish("scan", _scan(i))
+        bus.publish("scan", laser_scan(i))
     report = rec.stop()
     assert len(report.paths) >= 3
     for p in report.paths:
@@ -173,119 +173,11 @@ def test_split_files_start_with_the_latched_map(tmp_path: Path) -> None:
 
 def test_stamp_is_read_without_decoding() -> None:
     assert stamp_of_payload(b'{"stamp_ns":42,"frame_id":"map"}') == 42
-    assert stamp_of_payload(encode(_scan(3))) == WALL + 3
+    assert stamp_of_payload(encode(laser_scan(3))) == WALL + 3
     assert stamp_of_payload(b"garbage") is None
 
 
 # --- the process on loopback Zenoh -------------------------------------------------------------
-
-
-
-
-class RecorderProcess:
-    """``python -m stack.nodes.recorder`` listening on its own loopback port."""
-
-    def __init__(self, out: Path, *extra: str, timeout: float = 20.0) -> None:
-        self.port = free_port()
-        self.endpoint = f"tcp/127.0.0.1:{self.port}"
-        self.out = out
-        argv = [sys.executable, "-m", "stack.nodes.recorder", "-o", str(out), "--name", "rec",
-                "--listen", self.endpoint, "--cfg", "connect/endpoints:[]",
-                "--status-period", "0.05", "--exclude", "antfield/default/node/status", *extra]
-        self.proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE,
-                                     stderr=subprocess.PIPE, text=True)
-        self.lines: queue.Queue[str] = queue.Queue()
-        threading.Thread(target=self._read, daemon=True).start()
-        self.ready = self.next_line(timeout)
-        assert self.ready.startswith(READY_PREFIX), self.ready
-
-    def _read(self) -> None:
-        assert self.proc.stdout is not None
-        for line in self.proc.stdout:
-            self.lines.put(line.rstrip("\n"))
-
-    def next_line(self, timeout: float) -> str:
-        try:
-            return self.lines.get(timeout=timeout)
-        except queue.Empty as empty:
-            self.proc.kill()
-            err = self.proc.stderr.read() if self.proc.stderr else ""
-            raise AssertionError(
-                f"no line from the recorder in {timeout} s; stderr: {err}"
-            ) from empty
-
-    def bus(self, namespace: str) -> ZenohBus:
-        return ZenohBus(TransportConfig(connect=(self.endpoint,), listen=()), namespace)
-
-    def stop(self, sig: int = signal.SIGINT, timeout: float = 20.0) -> int:
-        os.kill(self.proc.pid, sig)
-        return self.proc.wait(timeout)
-
-    def rest(self, timeout: float = 5.0) -> list[str]:
-        out = []
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            try:
-                out.append(self.lines.get(timeout=0.1))
-            except queue.Empty:
-                if self.proc.poll() is not None and self.lines.empty():
-                    break
-        return out
-
-
-class StatusWatch:
-    """The recorder's node/status counters, seen from a peer."""
-
-    def __init__(self, bus: ZenohBus) -> None:
-        self.sub = bus.subscribe_raw("antfield/default/node/status")
-
-    def wait(self, key: str, n: int, timeout: float = 20.0) -> dict[str, int]:
-        deadline = time.monotonic() + timeout
-        last: dict[str, int] = {}
-        while time.monotonic() < deadline:
-            raw = self.sub.get(timeout=0.2)
-            if raw is None:
-                continue
-            last = json.loads(raw.payload)["counters"]
-            if last.get(f"written:{key}", 0) >= n:
-                return last
-        raise AssertionError(f"recorder did not write {n} on {key} in {timeout} s: {last}")
-
-
-def warm_up(
-    bus: ZenohBus, status: StatusWatch, key: str = "antfield/warmup/log", timeout: float = 20.0
-) -> None:
-    """Publish a log on ``key`` until the recorder has written one: the link is up
-    both ways (a new session learns of the recorder's subscriptions a few ms after it opens)."""
-    deadline = time.monotonic() + timeout
-    log = fg.Log(timestamp=fg.Time.from_ns(WALL), level=fg.LogLevel.INFO, message="w", name="t")
-    while time.monotonic() < deadline:
-        bus.publish_raw(key, encode(log), "application/json;foxglove.Log")
-        try:
-            status.wait(key, 1, timeout=0.3)
-            return
-        except AssertionError:
-            continue
-    raise AssertionError("the recorder never received the warm-up messages")
-
-
-def publish_traffic(bus: ZenohBus, status: StatusWatch, n: int) -> dict[str, list[bytes]]:
-    """Seeded messages on scan, odom, cmd_vel, in chunks the recorder confirms."""
-    sent: dict[str, list[bytes]] = {}
-    for chunk in range(n // 20):
-        for j in range(20):
-            i = chunk * 20 + j
-            topic, msg = [
-                ("scan", _scan(i)),
-                ("odom", af.Odometry(stamp_ns=WALL + i, pose=af.Pose2DMsg(x=i * 0.1, y=1.0))),
-                ("cmd_vel", af.VelocityCommand(stamp_ns=WALL + i, vx=i / 7)),
-            ][i % 3]
-            bus.publish(topic, msg)
-            sent.setdefault(bus.key(topic), []).append(encode(msg))
-        status.wait(bus.key("cmd_vel"), len(sent[bus.key("cmd_vel")]))
-        status.wait(bus.key("scan"), len(sent[bus.key("scan")]))
-        status.wait(bus.key("odom"), len(sent[bus.key("odom")]))
-    return sent
 
 
 @pytest.fixture

@@ -10,13 +10,13 @@ from pathlib import Path
 import pytest
 
 from stack.recording import iter_messages
-from tests.helpers.recording import T0_NS, record, traffic
-from tests.recording.test_recorder_node import (
+from tests.helpers.recorder import (
     RecorderProcess,
     StatusWatch,
     publish_traffic,
     warm_up,
 )
+from tests.helpers.recording import T0_NS, record, traffic
 from tools.cli import main
 
 
