@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import heapq
-import math
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +20,7 @@ from stack.maps.movingai import (
     save_movingai_map,
 )
 from stack.nav.grid import GridMap
+from tests.helpers.movingai import octile_strict
 
 ROOT = Path(__file__).resolve().parents[2]
 ARENA = ROOT / "scenarios" / "maps" / "movingai" / "arena.map"
@@ -113,31 +112,6 @@ def test_check_problems() -> None:
         check_problems(grid, [Problem((0, 0), (2, 3), 1, 0, "small.map", 5, 3)], "s.scen")
 
 
-def _octile_strict(occ: np.ndarray, start: tuple[int, int], goal: tuple[int, int]) -> float:
-    """Reference Dijkstra for the shipped .scen: sqrt2 diagonals, no corner cutting."""
-    rows, cols = occ.shape
-    best = {start: 0.0}
-    heap = [(0.0, start)]
-    while heap:
-        d, (r, c) = heapq.heappop(heap)
-        if (r, c) == goal:
-            return d
-        if d > best[(r, c)]:
-            continue
-        for dr in (-1, 0, 1):
-            for dc in (-1, 0, 1):
-                n = (r + dr, c + dc)
-                if n == (r, c) or not (0 <= n[0] < rows and 0 <= n[1] < cols) or occ[n]:
-                    continue
-                if dr and dc and (occ[r, c + dc] or occ[r + dr, c]):
-                    continue
-                nd = d + (math.sqrt(2) if dr and dc else 1.0)
-                if nd < best.get(n, math.inf):
-                    best[n] = nd
-                    heapq.heappush(heap, (nd, n))
-    return math.inf
-
-
 def test_shipped_arena_scen_is_optimal() -> None:
     grid = load_movingai_map(ARENA)
     problems = load_scen(ARENA.with_suffix(".map.scen"))
@@ -146,4 +120,4 @@ def test_shipped_arena_scen_is_optimal() -> None:
     for p in problems:
         assert p.map_name == "arena.map"
         assert p.bucket == int(p.optimal // 4)
-        assert _octile_strict(grid.occupancy, p.start, p.goal) == pytest.approx(p.optimal, abs=1e-6)
+        assert octile_strict(grid.occupancy, p.start, p.goal) == pytest.approx(p.optimal, abs=1e-6)

@@ -15,7 +15,7 @@ from stack.maps.ros import save_ros_map
 from stack.maps.scenario import load_scenario, parse_scenario, parse_scenario_spec
 from stack.nav.grid import GridMap
 from stack.nav.mapgen import connected
-from tests.maps.test_movingai import _octile_strict
+from tests.helpers.movingai import octile_strict
 
 ROOT = Path(__file__).resolve().parents[2]
 SHIPPED = ROOT / "scenarios" / "maps"
@@ -208,7 +208,7 @@ def test_random_maps_match_their_recorded_length(name: str) -> None:
     path = SHIPPED / f"{name}.yaml"
     recorded = float(re.search(r"here ([0-9.]+) m", path.read_text()).group(1))  # type: ignore[union-attr]
     sc = load_scenario(path)
-    assert _octile_strict(sc.grid.occupancy, sc.start, sc.goal) == pytest.approx(
+    assert octile_strict(sc.grid.occupancy, sc.start, sc.goal) == pytest.approx(
         recorded, abs=0.006
     )
 
