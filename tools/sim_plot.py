@@ -22,7 +22,7 @@ import numpy as np
 from matplotlib.animation import PillowWriter
 from matplotlib.patches import Circle, Rectangle
 
-from tools.commands.sim import SimRun
+from robot_sim.run import SimRun
 from tools.plotting import PLANNER_COLOURS, draw_grid
 
 TRAJ_COLOUR = "#9467bd"

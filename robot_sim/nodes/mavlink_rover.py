@@ -38,8 +38,7 @@ from stack.errors import AntfieldError, ConfigError
 from stack.maps.scenario import load_scenario
 from stack.messages.convert import pose_in_frame
 from stack.messages.topics import SIM_TRUTH
-from stack.nodes.base import Node, NodeParams, parse_params
-from stack.nodes.base import main as node_main
+from stack.nodes.base import Node, NodeParams, parse_params, run_node
 from stack.nodes.clock import NodeClock
 from stack.transport.bus import BaseBus
 from stack.vehicle.mavlink_link import (
@@ -210,6 +209,8 @@ class MavlinkRoverNode(Node[MavlinkRoverParams]):
 
     TYPE: ClassVar[str] = "mavlink_rover"
     PARAMS: ClassVar[type[NodeParams]] = MavlinkRoverParams
+    PUBLISHES = ("sim/truth", "node/status")
+    SUBSCRIBES = ()
 
     def __init__(
         self,
@@ -365,7 +366,7 @@ def main(argv: Sequence[str] | None = None, *, bus: BaseBus | None = None) -> in
         assert isinstance(node, MavlinkRoverNode)
         nodes.append(node)
 
-    code = node_main(MavlinkRoverNode, merged, bus=bus, on_ready=ready)
+    code = run_node(MavlinkRoverNode, merged, bus=bus, on_ready=ready)
     if code == 0 and nodes and nodes[0].fatal is not None:
         print(f"mavlink_rover: error: {nodes[0].fatal}", file=sys.stderr)
         return 1

@@ -37,6 +37,7 @@ import math
 import signal
 import sys
 import threading
+from collections.abc import Sequence
 from typing import Any, Literal
 
 import numpy as np
@@ -62,7 +63,7 @@ from stack.messages.topics import (
     encode,
 )
 from stack.nav.interfaces import Pose2D, ScanData
-from stack.nodes.base import Node, NodeParams, log, main
+from stack.nodes.base import Node, NodeParams, log, run_node
 from stack.nodes.clock import SimClockMaster
 from stack.transport.bus import BaseBus, Sample
 
@@ -94,6 +95,9 @@ class SensorSimNode(Node[SensorSimParams]):
 
     TYPE = "sensor_sim"
     PARAMS = SensorSimParams
+    PUBLISHES = ("map", "goal", "scan", "clock", "sim/collision", "sim/clearance", "scene",
+                 "node/status")
+    SUBSCRIBES = ("odom", "path", "clock/control", "sim/truth")
 
     def __init__(
         self,
@@ -308,7 +312,9 @@ class SensorSimNode(Node[SensorSimParams]):
         )
 
 
-def _run(argv: list[str] | None = None) -> int:
+def main(argv: Sequence[str] | None = None, *, bus: BaseBus | None = None) -> int:
+    """Run the node (``python -m`` and ``antfield node``); 2 on a configuration error."""
+
     def ready(node: Node[Any]) -> None:
         assert isinstance(node, SensorSimNode)
         node.start_clock_thread()
@@ -319,8 +325,8 @@ def _run(argv: list[str] | None = None) -> int:
             signal.signal(signal.SIGUSR1, on_signal)
             signal.signal(signal.SIGUSR2, on_signal)
 
-    return main(SensorSimNode, argv, on_ready=ready)
+    return run_node(SensorSimNode, argv, bus=bus, on_ready=ready)
 
 
 if __name__ == "__main__":
-    sys.exit(_run())
+    sys.exit(main())

@@ -19,10 +19,10 @@ import yaml
 from pydantic import ValidationError
 
 from stack.errors import ConfigError, UnknownName
+from stack.launch.registry import NODE_TYPES, NodeType, get_node_type
 from stack.launch.spec import NodeSpec, ResolvedLaunch
 from stack.launch.supervisor import ProcessSpec
 from stack.messages.topics import TOPICS
-from stack.nodes.registry import NODE_TYPES, NodeType, get_node_type
 
 
 @dataclass(frozen=True)

@@ -23,7 +23,7 @@ Schema (every level frozen, unknown keys refused)::
     inflate_m: 0.0                  # obstacle inflation radius (GridMap.inflated)
     start: [col, row]               # COL,ROW with row 0 at the top (MovingAI, images)
     goal: [col, row]
-    # simulation sections, typed in stack.maps.sim_sections (all optional):
+    # simulation sections, typed in robot_sim.sections (all optional):
     world: {moving: [...], added: [...], start_delay_jitter_s: 0}
     rover: {max_speed_m_s: 0.5, ...}          # robot_sim.rover.RoverLimits
     lidar: {beams: 360, fov_deg: 360, ...}
@@ -33,7 +33,7 @@ Schema (every level frozen, unknown keys refused)::
 
 Errors name the file and the field path (``map1.yaml: map.random.density: must be
 in [0, 1)``). Start and goal must be on the map and free after inflation, and no added
-obstacle or moving disc may cover them (see :mod:`stack.maps.sim_sections`).
+obstacle or moving disc may cover them (see :mod:`robot_sim.sections`).
 :func:`parse_scenario_spec` is pure; :func:`build_scenario` reads the map files a
 spec refers to; :func:`load_scenario` does both.
 """
@@ -57,11 +57,7 @@ from pydantic import (
     model_validator,
 )
 
-from stack.errors import AntfieldError, ConfigError, MapFormatError
-from stack.maps._validate import validation_error, yaml_error
-from stack.maps.movingai import load_movingai_map
-from stack.maps.ros import load_ros_map
-from stack.maps.sim_sections import (
+from robot_sim.sections import (
     ControllerSection,
     LidarSection,
     PlannerSection,
@@ -70,6 +66,10 @@ from stack.maps.sim_sections import (
     WorldSection,
     check_against_grid,
 )
+from stack.errors import AntfieldError, ConfigError, MapFormatError
+from stack.maps._validate import validation_error, yaml_error
+from stack.maps.movingai import load_movingai_map
+from stack.maps.ros import load_ros_map
 from stack.nav.grid import Cell, GridMap
 from stack.nav.mapgen import random_map
 
@@ -232,7 +232,7 @@ class ScenarioSpec(_Strict):
     start: ColRow
     goal: ColRow
 
-    # --- simulation sections (stack.maps.sim_sections); defaults when left out ----------
+    # --- simulation sections (robot_sim.sections); defaults when left out ----------
     world: WorldSection = Field(default_factory=WorldSection)
     rover: RoverLimits = Field(default_factory=RoverLimits)
     lidar: LidarSection = Field(default_factory=LidarSection)

@@ -57,7 +57,6 @@ from stack.messages import Message
 from stack.messages import antfield as af
 from stack.messages.topics import CLOCK, NODE_STATUS, Topic
 from stack.nodes.clock import NodeClock, SimClockFollower, WallClock
-from stack.nodes.registry import get_node_type
 from stack.transport.bus import BaseBus, Sample
 from stack.transport.config import add_transport_arguments, transport_config_from_args
 
@@ -88,11 +87,14 @@ class Latest(Generic[M]):
 
 
 class Node(ABC, Generic[P]):
-    """One node: subclass, set ``TYPE`` (the registry name) and ``PARAMS``, implement
+    """One node: subclass, declare ``TYPE`` (the launch registry's name), ``PARAMS``,
+    ``PUBLISHES`` and ``SUBSCRIBES`` (topic registry names, before remapping), implement
     :meth:`setup` (subscriptions) and :meth:`tick` (one period's work)."""
 
     TYPE: ClassVar[str]
     PARAMS: ClassVar[type[NodeParams]]
+    PUBLISHES: ClassVar[tuple[str, ...]] = ()
+    SUBSCRIBES: ClassVar[tuple[str, ...]] = ()
     status_period_s: float = 1.0
     direct_inputs: ClassVar[bool] = False
     """Run subscription handlers (``keep_latest``, the clock) on the node thread; for a
@@ -120,7 +122,6 @@ class Node(ABC, Generic[P]):
         self.bus = bus
         self.params = params
         self.name = name or self.TYPE
-        self.node_type = get_node_type(self.TYPE)
         self.use_sim_time = use_sim_time
         self.sim_clock: SimClockFollower | None = None
         if clock is None:
@@ -220,8 +221,8 @@ class Node(ABC, Generic[P]):
             state=self.state,
             message=self.message,
             pid=os.getpid(),
-            publishes=self.node_type.publishes,
-            subscribes=self.node_type.subscribes,
+            publishes=self.PUBLISHES,
+            subscribes=self.SUBSCRIBES,
             counters=counters,
         )
 
@@ -240,7 +241,7 @@ class Node(ABC, Generic[P]):
         are declared first: a Zenoh 1.x publisher declared just as its subscribers appear
         can lose its first samples (see ``Bus.advertise``). :func:`main` connects before
         :meth:`warm_up`, so routes form and latched answers arrive while it runs."""
-        self.bus.advertise(NODE_STATUS, *self.node_type.publishes)
+        self.bus.advertise(NODE_STATUS, *self.PUBLISHES)
         if self.sim_clock is not None:
             follower = self.sim_clock
 
@@ -424,20 +425,23 @@ def params_help(model: type[BaseModel]) -> str:
 
 
 def build_parser(node_cls: type[Node[Any]], prog: str | None = None) -> argparse.ArgumentParser:
-    nt = get_node_type(node_cls.TYPE)
     module = sys.modules.get(node_cls.__module__)
-    doc = ((module.__doc__ if module else None) or node_cls.__doc__ or nt.summary).strip()
+    spec = getattr(module, "__spec__", None)
+    module_name = spec.name if spec is not None else node_cls.__module__
+    doc = ((module.__doc__ if module else None) or node_cls.__doc__ or node_cls.TYPE).strip()
     epilog = (
-        f"publishes: {', '.join(nt.publishes)}\nsubscribes: {', '.join(nt.subscribes)}\n\n"
+        f"publishes: {', '.join(node_cls.PUBLISHES)}\n"
+        f"subscribes: {', '.join(node_cls.SUBSCRIBES)}\n\n"
         f"parameters (--params-json keys):\n{params_help(node_cls.PARAMS)}"
     )
     parser = argparse.ArgumentParser(
-        prog=prog or f"python -m {nt.module}",
+        prog=prog or f"python -m {module_name}",
         description=doc,
         epilog=epilog,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("--name", default=nt.name, help=f"node name (default {nt.name})")
+    name = node_cls.TYPE
+    parser.add_argument("--name", default=name, help=f"node name (default {name})")
     parser.add_argument(
         "--namespace", default="default", help="key layout antfield/<namespace>/<topic>"
     )
@@ -490,7 +494,7 @@ def parse_remaps(items: Sequence[str]) -> dict[str, str]:
     return out
 
 
-def main(
+def run_node(
     node_cls: type[Node[Any]],
     argv: Sequence[str] | None = None,
     *,

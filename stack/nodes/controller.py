@@ -29,6 +29,7 @@ import math
 import sys
 import time
 from collections import deque
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -37,9 +38,9 @@ import numpy.typing as npt
 from pydantic import Field, field_validator
 
 from robot_sim.rover import RoverLimits
+from robot_sim.sections import NO_PLANNER, controller_limits
 from stack.errors import AntfieldError, MapFormatError, NoValidCommand
 from stack.maps.scenario import parse_scenario_spec
-from stack.maps.sim_sections import NO_PLANNER, controller_limits
 from stack.messages import antfield as af
 from stack.messages.convert import command_from, path_points, pose_of, scan_data_of, velocity_of
 from stack.messages.topics import CMD_VEL, GOAL, MISSION_STATUS, ODOM, PATH, PATH_BLOCKED, SCAN
@@ -52,7 +53,7 @@ from stack.nav.controllers.checkers import (
 )
 from stack.nav.controllers.outcomes import RunFailure
 from stack.nav.interfaces import Pose2D, ScanData, Velocity
-from stack.nodes.base import Node, NodeParams, log, main
+from stack.nodes.base import Node, NodeParams, log, run_node
 from stack.transport.bus import BaseBus
 
 ZERO = Velocity()
@@ -152,7 +153,7 @@ def resolve_params(p: ControllerNodeParams) -> ControllerNodeParams:
 PARAMS_PREFIX = "params "
 """The controller node's ``node/status`` message while it has nothing else to say: this
 prefix and its resolved :class:`ControllerNodeParams` as JSON, so a recording names the
-exact parameters its commands were computed with (:mod:`stack.recording.redrive`)."""
+exact parameters its commands were computed with (:mod:`stack.nodes.redrive`)."""
 
 
 def params_message(params: ControllerNodeParams) -> str:
@@ -232,6 +233,8 @@ class ControllerNode(Node[ControllerNodeParams]):
 
     TYPE = "controller"
     PARAMS = ControllerNodeParams
+    PUBLISHES = ("cmd_vel", "mission/status", "path/blocked", "node/status")
+    SUBSCRIBES = ("path", "scan", "odom", "goal", "clock")
     direct_inputs = True
     trigger_hold = 0.25
 
@@ -467,5 +470,10 @@ class ControllerNode(Node[ControllerNodeParams]):
             self.publish(CMD_VEL, command_from(ZERO, max(self.now_ns(), 0)))
 
 
+def main(argv: Sequence[str] | None = None, *, bus: BaseBus | None = None) -> int:
+    """Run the node (``python -m`` and ``antfield node``); 2 on a configuration error."""
+    return run_node(ControllerNode, argv, bus=bus)
+
+
 if __name__ == "__main__":
-    sys.exit(main(ControllerNode))
+    sys.exit(main())

@@ -82,6 +82,16 @@ class FoxgloveBridgeParams(BaseModel):
     """How long the start-up query for each latched topic waits for an answer."""
 
 
+class FoxgloveBridgeNode:
+    """The bridge as the launch registry sees it: parameters and topics (it relays every
+    key of its namespace raw, so it declares none)."""
+
+    TYPE = "foxglove_bridge"
+    PARAMS = FoxgloveBridgeParams
+    PUBLISHES: tuple[str, ...] = ()
+    SUBSCRIBES: tuple[str, ...] = ()
+
+
 @dataclass
 class BridgeStats:
     """Per-key counters: forwarded to the server, dropped from a full queue, re-sent

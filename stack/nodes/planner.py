@@ -15,21 +15,22 @@ from __future__ import annotations
 import logging
 import math
 import sys
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 from pydantic import Field, field_validator
 
+from robot_sim.sections import NO_PLANNER
 from stack.errors import AntfieldError, ConfigError, PlanningError
 from stack.maps.scenario import load_scenario
-from stack.maps.sim_sections import NO_PLANNER
 from stack.messages import antfield as af
 from stack.messages.convert import grid_map_of, path_from, path_from_plan
 from stack.messages.topics import GOAL, MAP, ODOM, PATH, PATH_BLOCKED
 from stack.nav.grid import GridMap
 from stack.nav.interfaces import Deadline
 from stack.nav.planners import get_planner, make_params, run_planner
-from stack.nodes.base import Node, NodeParams, main
+from stack.nodes.base import Node, NodeParams, run_node
 from stack.transport.bus import BaseBus
 
 log = logging.getLogger("stack.nodes")
@@ -88,6 +89,8 @@ class PlannerNode(Node[PlannerNodeParams]):
 
     TYPE = "planner"
     PARAMS = PlannerNodeParams
+    PUBLISHES = ("path", "node/status")
+    SUBSCRIBES = ("map", "odom", "goal", "path/blocked", "clock")
     trigger_gap = 0.0  # event-driven: each input that can start a plan ticks at once
 
     def __init__(self, bus: BaseBus, params: PlannerNodeParams, **kw: Any) -> None:
@@ -198,5 +201,10 @@ class PlannerNode(Node[PlannerNodeParams]):
         return msg
 
 
+def main(argv: Sequence[str] | None = None, *, bus: BaseBus | None = None) -> int:
+    """Run the node (``python -m`` and ``antfield node``); 2 on a configuration error."""
+    return run_node(PlannerNode, argv, bus=bus)
+
+
 if __name__ == "__main__":
-    sys.exit(main(PlannerNode))
+    sys.exit(main())

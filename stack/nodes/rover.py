@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import sys
+from collections.abc import Sequence
 from typing import Any
 
 from pydantic import Field
@@ -23,7 +24,7 @@ from stack.messages import antfield as af
 from stack.messages.convert import frame_transform, odometry_from, velocity_of
 from stack.messages.topics import CMD_VEL, ODOM, TF
 from stack.nav.interfaces import Pose2D, Velocity
-from stack.nodes.base import Node, NodeParams, main
+from stack.nodes.base import Node, NodeParams, run_node
 from stack.transport.bus import BaseBus
 
 
@@ -66,6 +67,8 @@ class RoverNode(Node[RoverNodeParams]):
 
     TYPE = "rover"
     PARAMS = RoverNodeParams
+    PUBLISHES = ("odom", "tf", "node/status")
+    SUBSCRIBES = ("cmd_vel", "clock")
 
     def __init__(self, bus: BaseBus, params: RoverNodeParams, **kw: Any) -> None:
         super().__init__(bus, params, **kw)
@@ -132,5 +135,10 @@ class RoverNode(Node[RoverNodeParams]):
         return odometry_from(self.rover.pose, self.rover.velocity, max(self.now_ns(), 0))
 
 
+def main(argv: Sequence[str] | None = None, *, bus: BaseBus | None = None) -> int:
+    """Run the node (``python -m`` and ``antfield node``); 2 on a configuration error."""
+    return run_node(RoverNode, argv, bus=bus)
+
+
 if __name__ == "__main__":
-    sys.exit(main(RoverNode))
+    sys.exit(main())

@@ -63,8 +63,7 @@ from stack.messages.topics import (
     VEHICLE_STATUS,
 )
 from stack.nav.interfaces import Pose2D
-from stack.nodes.base import Node, NodeParams
-from stack.nodes.base import main as node_main
+from stack.nodes.base import Node, NodeParams, run_node
 from stack.nodes.clock import NodeClock
 from stack.transport.bus import BaseBus, Sample
 from stack.vehicle import convert
@@ -230,6 +229,8 @@ class VehicleBridgeNode(Node[VehicleBridgeParams]):
 
     TYPE: ClassVar[str] = "vehicle_bridge"
     PARAMS: ClassVar[type[NodeParams]] = VehicleBridgeParams
+    PUBLISHES = ("odom", "vehicle/status", "mavlink/raw", "log", "node/status")
+    SUBSCRIBES = ("cmd_vel", "goal", "path", "mission/status", "clock")
 
     def __init__(
         self,
@@ -617,7 +618,7 @@ def main(argv: Sequence[str] | None = None, *, bus: BaseBus | None = None,
         if on_ready is not None:
             on_ready(node)
 
-    code = node_main(VehicleBridgeNode, argv, bus=bus, on_ready=ready)
+    code = run_node(VehicleBridgeNode, argv, bus=bus, on_ready=ready)
     if code == 0 and nodes and nodes[0].fatal is not None:
         print(f"vehicle_bridge: error: {nodes[0].fatal}", file=sys.stderr)
         return 1

@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from robot_sim.run import SimRun, run_scenario
 from stack.maps.scenario import load_scenario
 from stack.messages import antfield as af
 from stack.messages.topics import CMD_VEL, MISSION_STATUS, ODOM, SCAN
@@ -32,7 +33,6 @@ from stack.transport.bus import Sample
 from stack.transport.config import TransportConfig
 from stack.transport.zenoh_bus import ZenohBus
 from tests.helpers.procs import free_port
-from tools.commands.sim import SimRun, run_scenario
 
 pytestmark = pytest.mark.integration
 

@@ -19,9 +19,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from robot_sim.run import run_scenario
 from stack.maps.scenario import load_scenario
 from tests.helpers.procs import free_port, run_launch
-from tools.commands.sim import run_scenario
 
 ROOT = Path(__file__).resolve().parents[2]
 DIRECT = "scenarios/launch/demo.yaml"

@@ -285,7 +285,7 @@ def test_the_warm_up_compiles_every_kernel_a_mission_calls() -> None:
         "warm_kernels()\n"
         "before = sigs()\n"
         "from stack.maps.scenario import load_scenario\n"
-        "from tools.commands.sim import run_scenario\n"
+        "from robot_sim.run import run_scenario\n"
         "run_scenario(load_scenario('scenarios/dynamic.yaml'), seed=1, max_time_s=30.0)\n"
         "after = sigs()\n"
         "print(sorted(k for k in after if after[k] > before.get(k, 0)))\n"

@@ -12,7 +12,7 @@ from stack.messages.convert import goal_from, grid_from, odometry_from
 from stack.messages.topics import GOAL, MAP, NODE_STATUS, ODOM, PATH, PATH_BLOCKED
 from stack.nav.grid import GridMap
 from stack.nav.interfaces import Pose2D, Velocity
-from stack.nodes.base import main, parse_params
+from stack.nodes.base import parse_params, run_node
 from stack.nodes.clock import ManualClock
 from stack.nodes.planner import PlannerNode, PlannerNodeParams
 from stack.transport.memory import InMemoryBus, MemoryNetwork
@@ -118,11 +118,11 @@ def test_garbage_payloads_are_counted_and_dropped(graph: Graph) -> None:
 def test_parameters_errors_name_node_and_field(capsys: pytest.CaptureFixture[str]) -> None:
     with pytest.raises(Exception, match="node planner: parameter timeout_s"):
         parse_params(PlannerNodeParams, json.dumps({"timeout_s": -1}), "planner")
-    code = main(PlannerNode, ["--params-json", '{"planner": "nope"}'], bus=InMemoryBus())
+    code = run_node(PlannerNode, ["--params-json", '{"planner": "nope"}'], bus=InMemoryBus())
     assert code == 2
     err = capsys.readouterr().err
     assert "node planner: parameter planner" in err and "astar" in err
-    assert main(PlannerNode, ["--params-json", '{"bogus": 1}'], bus=InMemoryBus()) == 2
+    assert run_node(PlannerNode, ["--params-json", '{"bogus": 1}'], bus=InMemoryBus()) == 2
     assert "unknown parameter" in capsys.readouterr().err
 
 

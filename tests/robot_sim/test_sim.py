@@ -203,8 +203,8 @@ def test_limits_are_respected(world: World, astar_path: np.ndarray) -> None:
 def test_iaco_iapf_reaches_on_map1_with_added_obstacles(name: str) -> None:
     """Regression (Table 3): IACO-IAPF stalled in the 1 m gap near (2.5, 3.5) on every
     seed; it must now reach with zero collisions, avoiding the added cells locally."""
+    from robot_sim.run import run_scenario
     from stack.maps.scenario import load_scenario
-    from tools.commands.sim import run_scenario
 
     run = run_scenario(load_scenario(f"scenarios/{name}.yaml"), seed=0)
     r = run.result
@@ -220,8 +220,8 @@ def test_iaco_iapf_passes_the_moving_discs_of_dynamic(seed: int) -> None:
     rover waiting for m4 on node (15.5, 17.5) ended as LocalMinimum (8). It now tracks
     the discs from the scan, yields along the force, and its waits pause the progress
     window (bounded)."""
+    from robot_sim.run import run_scenario
     from stack.maps.scenario import load_scenario
-    from tools.commands.sim import run_scenario
 
     r = run_scenario(load_scenario("scenarios/dynamic.yaml"), seed=seed).result
     assert r.outcome == "reached", r.message
@@ -232,8 +232,8 @@ def test_iaco_iapf_passes_the_moving_discs_of_dynamic(seed: int) -> None:
 def test_tracking_leaves_static_runs_unchanged() -> None:
     """No disc in a static world is taken for a moving one: static_1 drives exactly as
     with ``moving_obstacles: ignore`` (Table 3 unchanged)."""
+    from robot_sim.run import run_scenario
     from stack.maps.scenario import load_scenario
-    from tools.commands.sim import run_scenario
 
     sc = load_scenario("scenarios/static_1.yaml")
     a = run_scenario(sc, seed=0).result

@@ -26,12 +26,12 @@ from typing import Any
 import numpy as np
 
 from robot_sim.lidar import Lidar
+from robot_sim.run import run_scenario
 from robot_sim.world import World
 from stack.maps.scenario import load_scenario
 from stack.nav.controllers import make_controller
 from stack.nav.interfaces import Pose2D, ScanData, Velocity
 from stack.nav.planners import run_planner
-from tools.commands.sim import run_scenario
 
 DYNAMIC = "scenarios/dynamic.yaml"
 STATIC_0 = "scenarios/static_0.yaml"

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from stack.nodes.registry import NODE_TYPES
+from stack.launch.registry import NODE_TYPES
 from stack.transport.config import add_transport_arguments, transport_config_from_args
 from stack.transport.zenoh_bus import ZenohBus
 

@@ -25,13 +25,13 @@ from typing import Any
 from stack.errors import ConfigError, TransportError
 from stack.launch.graph import plan_graph, process_specs
 from stack.launch.prefork import Prefork, die_with_parent, set_nice
+from stack.launch.registry import NODE_TYPES
 from stack.launch.spec import RecordSpec, ResolvedLaunch, load_launch, parse_overrides
 from stack.launch.supervisor import Event, ProcessSpec, Supervisor
 from stack.messages import antfield as af
 from stack.messages import foxglove as fg
 from stack.messages.topics import ODOM, SIM_CLEARANCE, MessageError, decode, split_key
 from stack.nodes.ready import RECORDER_READY
-from stack.nodes.registry import NODE_TYPES
 from stack.transport.config import TransportConfig
 from stack.transport.zenoh_bus import ZenohBus
 from tools.cli import STARTED

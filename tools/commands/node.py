@@ -3,10 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import importlib
 from typing import Any
 
-from stack.nodes.registry import NODE_TYPES, get_node_type
+from stack.launch.registry import NODE_TYPES, run_node_type
 
 
 def register(sub: Any) -> None:
@@ -25,6 +24,4 @@ def register(sub: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    kind = get_node_type(args.type)
-    module = importlib.import_module(kind.module)
-    return int(module.main(list(args.node_args)))
+    return int(run_node_type(args.type, args.node_args))

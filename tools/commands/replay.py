@@ -26,7 +26,7 @@ from typing import Any
 
 from stack.errors import ConfigError
 from stack.messages.topics import DEFAULT_NAMESPACE, TOPICS
-from stack.recording.redrive import RedriveConfig, parse_stages, redrive
+from stack.nodes.redrive import RedriveConfig, parse_stages, redrive
 from stack.recording.replay import (
     Player,
     ReplayOptions,

@@ -14,8 +14,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from robot_sim.run import SimRun, run_scenario
 from stack.maps.scenario import load_scenario
-from tools.commands.sim import SimRun, run_scenario
 from tools.experiments.output import public, write_experiment
 
 SCENARIO = "scenarios/u_trap.yaml"

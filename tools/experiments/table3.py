@@ -17,9 +17,9 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from robot_sim.run import SimRun, run_scenario
 from stack.maps.scenario import Scenario, load_scenario
 from stack.nav.planners import get_planner
-from tools.commands.sim import SimRun, run_scenario
 from tools.experiments.output import public, write_experiment
 
 SCENARIOS = {

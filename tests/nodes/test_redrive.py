@@ -27,7 +27,7 @@ from stack.nav.controllers import make_controller
 from stack.nav.grid import GridMap
 from stack.nav.interfaces import Pose2D, ScanData, Velocity
 from stack.nav.planners import run_planner
-from stack.recording.redrive import RedriveConfig, redrive
+from stack.nodes.redrive import RedriveConfig, redrive
 from stack.recording.writer import McapRecorder
 from tools.cli import main
 

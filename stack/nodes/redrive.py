@@ -39,8 +39,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from robot_sim.sections import NO_PLANNER
 from stack.errors import AntfieldError, ConfigError, NoValidCommand, PlanningError
-from stack.maps.sim_sections import NO_PLANNER
 from stack.messages import antfield as af
 from stack.messages import foxglove as fg
 from stack.messages.convert import (
