@@ -4,7 +4,7 @@
 MAVLink message and ``tick(now, dt)`` once per simulation step; both return the
 pymavlink messages to send. The process runner (``robot_sim.nodes.mavlink_rover``) owns
 the socket, the clock and the signing. Kinematics come from :mod:`robot_sim.rover`;
-frames from :mod:`stack.vehicle.convert`. Behaviour follows ``MAVLINK_NOTES.md``:
+frames from :mod:`stack.vehicle.convert`. Behaviour follows docs/mavlink.md#the-simulated-rover:
 
 - HEARTBEAT at 1 Hz, type GROUND_ROVER (10), autopilot ARDUPILOTMEGA (3), ``base_mode``
   bit 128 = armed, ``custom_mode`` = Rover mode number.

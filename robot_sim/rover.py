@@ -17,8 +17,8 @@ One step of length dt:
    (series form for small phi), ``yaw' = wrap(yaw + wz dt)``.
 
 A constant command from a state already at that velocity therefore lands on the analytic
-straight line or circle for any dt. Defaults: ``max_speed_m_s = 0.5`` (SPEC_NOTES: the
-paper's travel times imply about 0.45 m/s); ``radius_m = 0.2``, below 0.5/sqrt(5) cell
+straight line or circle for any dt. Defaults: ``max_speed_m_s = 0.5`` (docs/method.md#rover-model:
+the paper's travel times imply about 0.45 m/s); ``radius_m = 0.2``, below 0.5/sqrt(5) cell
 (0.224 m at 1 m cells), the closest a strict-corner-rule move with |dx|, |dy| <= 2 comes
 to a grid vertex, so a disc following any such move of the global planners stays clear.
 """

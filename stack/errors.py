@@ -1,4 +1,4 @@
-"""One error hierarchy for the whole stack (STYLE.md, after Nav2's planner_exceptions).
+"""One error hierarchy for the whole stack (docs/architecture.md, after Nav2's planner_exceptions).
 
 Every failure a user can cause or a planner can meet is a typed exception with a
 message that says what, where and what to do. Command-line tools turn these into

@@ -1,4 +1,4 @@
-"""Occupancy grid maps and the corner rule (paper, "Environment modeling"; SPEC_NOTES, Grid model).
+"""Occupancy grid maps and the corner rule ("Environment modeling"; docs/method.md#grid-model).
 
 Cells are numpy ``(row, col)``, row 0 at the top as in MovingAI files and images.
 The paper numbers cells ``n = 1 .. Gx*Gy`` from the top-left, row by row, and puts
@@ -7,7 +7,8 @@ the centre of cell ``n`` at
     x_n = a (mod(n, Gx) - 0.5)            if mod(n, Gx) != 0, else a (Gx - 0.5)
     y_n = a (Gy - ceil(n / Gx) + 0.5)
 
-(SPEC_NOTES: ``ceil(n/Gx)``, the paper's ``ceil(n/Gy)`` holds only for square maps).
+(``ceil(n/Gx)``: the paper's ``ceil(n/Gy)`` holds only for square maps,
+docs/method.md#cell-numbering).
 World coordinates are x east, y north, in metres, offset by ``origin`` (the world
 position of the map's bottom-left corner, as in ROS ``map_server``).
 

@@ -80,7 +80,7 @@ def path_length_cells(cells: Sequence[Cell]) -> float:
 
 
 def turning_points(cells: Sequence[Cell]) -> int:
-    """Interior nodes where the heading changes (SPEC_NOTES, IACO)."""
+    """Interior nodes where the heading changes (docs/method.md#reported-statistics)."""
     if len(cells) < 3:
         return 0
     a = np.asarray(cells, dtype=np.int64)

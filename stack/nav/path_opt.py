@@ -1,11 +1,11 @@
-"""Path node optimisation (paper, "path node optimization strategy"; SPEC_NOTES, IACO).
+"""Path node optimisation (docs/method.md#path-node-optimisation).
 
 For consecutive nodes A-B-C the paper computes
 
     theta = arccos(AB . BC / (|AB| |BC|)) * 180 / pi
 
 and removes B when A, B, C are collinear; otherwise it removes B when segment A-C
-passes obstacle detection. ``greedy`` (default, as SPEC_NOTES reads it) repeats that
+passes obstacle detection. ``greedy`` (default, as that section reads the paper) repeats that
 sweep until no node is removed. ``visibility`` is an exact-er option: the shortest
 path from first to last node over the visibility graph of the path's own nodes
 (edges: corner-rule-legal segments), which the greedy sweep can miss because it

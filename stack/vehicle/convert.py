@@ -1,7 +1,8 @@
 """Frame conversions between MAVLink's local NED frame and the antfield map frame.
 
 PURE: no I/O, no pymavlink. This is the one tested place where frames meet
-(MAVLINK_NOTES: mixing frames is the most common reason a rover "ignores" setpoints).
+(docs/mavlink.md#frames-ned-and-enu: mixing frames is the most common reason a rover
+"ignores" setpoints).
 
 Frames
 ------

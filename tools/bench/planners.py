@@ -29,8 +29,8 @@ CASES: list[tuple[str, str, str | tuple[int, float, int], float, dict[str, Any]]
     ("aco map2 30x30 30%", "aco", "scenarios/maps/map2.yaml", 60.0, {}),
     ("aco goal-heuristic map2", "aco", "scenarios/maps/map2.yaml", 60.0,
      {"heuristic": "goal_distance"}),
-    # SPEC_NOTES' deadlock rule (a stuck ant stops) leaves no ant at the goal of a
-    # 256x256 map; the planner's backtracking option is the large-map setting.
+    # The deadlock rule of docs/method.md#deadlock (a stuck ant stops) leaves no ant at the
+    # goal of a 256x256 map; the planner's backtracking option is the large-map setting.
     ("iaco 256x256 20% backtrack", "iaco", (256, 0.20, 3), 2000.0,
      {"deadlock_backtrack": True}),
     ("astar 512x512 20%", "astar", (512, 0.20, 4), 300.0, {}),

@@ -30,9 +30,9 @@ STOCHASTIC: dict[str, tuple[str, dict[str, Any]]] = {
     "iaco_tac": ("iaco_tac", {}),
     "iaco": ("iaco", {}),
 }
-"""``aco`` is the classic ant system exactly as SPEC_NOTES defines it (eta = 1/d_ij);
-``aco_goal`` is the same with the goal-distance heuristic most grid-ACO codes use, so
-the comparison is also made against the stronger classic baseline."""
+"""``aco`` is the classic ant system exactly as docs/method.md#classic-aco defines it
+(eta = 1/d_ij); ``aco_goal`` is the same with the goal-distance heuristic most grid-ACO
+codes use, so the comparison is also made against the stronger classic baseline."""
 EXACT = ("astar", "dijkstra", "theta_star", "centre_visibility", "visibility")
 PAPER_PARAMS: dict[str, Any] = {
     "iterations": 100,

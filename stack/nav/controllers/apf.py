@@ -8,7 +8,7 @@ d = d(P, P_obs) <= d0:
 - repulsive: U_rep = 1/2 omega (1/d - 1/d0)^2, F_rep = -grad U_rep
   = omega (1/d - 1/d0) (1/d^2) along (P - P_obs)/d, summed over the points.
 
-Modes (SPEC_NOTES, Local baselines): ``final_goal`` (default) steers to the last
+Modes (docs/method.md#local-baselines): ``final_goal`` (default) steers to the last
 path node only, the classic APF that Table 2 expects to stall in a U trap;
 ``subgoals`` steers along the path nodes through
 :class:`~stack.nav.controllers.subgoals.SubgoalManager` (ACO-APF; escape

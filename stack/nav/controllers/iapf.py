@@ -1,4 +1,4 @@
-"""Improved artificial potential field with sub-goals (paper, "Our IAPF"; SPEC_NOTES, IAPF).
+"""Improved artificial potential field with sub-goals (paper, "Our IAPF"; docs/method.md#iapf).
 
 For robot position P, current sub-goal P_stp (a node of the global path, see
 :mod:`stack.nav.controllers.subgoals`), and every scan point P_obs with
@@ -12,7 +12,7 @@ d = d(P, P_obs) <= d0:
 F_rep1 + F_rep2 = -grad U_rep'. Because F_rep1 vanishes as d(P, P_stp) -> 0 while
 F_att does not, attraction dominates near the goal even with an obstacle beside it
 (target inaccessibility). Defaults: d0 = 1.2 m, L = 0.1 m, eta = 5, omega = 15,
-m = 2 (SPEC_NOTES). The controller is the potential-field controller of
+m = 2 (docs/method.md#iapf-parameters). The controller is the potential-field controller of
 :mod:`stack.nav.controllers.apf` with this repulsion; mode ``subgoals`` (default)
 with escape sub-goals on, ``final_goal`` uses the goal as the only sub-goal.
 

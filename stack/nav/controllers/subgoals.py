@@ -1,4 +1,4 @@
-"""Sub-goal manager for path-following local planners (SPEC_NOTES, IAPF).
+"""Sub-goal manager for path-following local planners (docs/method.md#sub-goals).
 
 The global path's nodes are the sub-goals P_stp of the improved repulsive
 potential U_rep'. The manager advances from node i to node i+1 when
@@ -25,7 +25,7 @@ Escapes. When the robot has not moved ``stall_distance_m`` within ``stall_time_s
 it inserts a temporary escape sub-goal (at most ``max_escapes`` per path).
 ``escape_source`` picks where it comes from:
 
-- ``path``: from the global path (SPEC_NOTES): among points sampled along the path
+- ``path``: from the global path (docs/method.md#escapes): among points sampled along the path
   within ``escape_lookahead_m`` of the robot's projection on it, each also offset
   sideways by multiples of ``escape_offset_m``, the visible, unblocked one farthest
   along the path (ties: smallest offset); held until reached or ``escape_hold_s``.

@@ -8,7 +8,7 @@ Transition rule (paper, P_ij^k):
 
 with ``eta_ij^beta`` factored as ``eta_cell[j] * eta_move[m] * turn[prev + 1, m]``
 (each already raised to beta by the caller). A negative ``eta_cell`` marks the goal:
-it gets the largest finite heuristic among the step's candidates (SPEC_NOTES).
+it gets the largest finite heuristic among the step's candidates (docs/method.md#heuristic).
 
 Evaporation ``tau <- (1 - rho) tau + delta`` scales every edge alike, so pheromone is
 kept as ``tau = scale * T`` and only the deposited entries of ``T^alpha`` are

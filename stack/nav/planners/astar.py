@@ -1,4 +1,4 @@
-"""A* and Dijkstra on the 8-neighbourhood (SPEC_NOTES, Baselines: exact, corner rule).
+"""A* and Dijkstra on the 8-neighbourhood (docs/method.md#a-star-and-dijkstra).
 
 Moves cost 1 (orthogonal) and sqrt2 (diagonal) times ``cell_m``; a diagonal is legal
 by the corner rule (strict: both orthogonal cells free; no_squeeze: one of them;

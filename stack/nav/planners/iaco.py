@@ -1,7 +1,7 @@
 """The paper's improved ant colony (IACO), each improvement switchable for ablation.
 
 On top of the ant system of :mod:`stack.nav.planners.aco` (tabu list, deadlocked ants
-deposit nothing, evaporation rho), with SPEC_NOTES' reading of each gap:
+deposit nothing, evaporation rho), with the reading of each gap in docs/method.md#iaco:
 
 1. ``extended_moves``: 24 neighbours, step lengths {1, sqrt2, 2, sqrt5, 2 sqrt2}. The
    8 unit moves are always offered; the 16 jump moves only when their direction lies
@@ -25,7 +25,7 @@ deposit nothing, evaporation rho), with SPEC_NOTES' reading of each gap:
    ant's path is node-optimised and the run keeps the shortest optimised path
    instead of optimising only the shortest raw path; ``convergence`` then records
    optimised lengths.
-   Option ``deadlock_backtrack`` (off by default; SPEC_NOTES' deadlock rule stops
+   Option ``deadlock_backtrack`` (off by default; the rule of docs/method.md#deadlock stops
    the ant): a stuck ant steps back instead, the dead end staying tabu. Large maps
    need it: on 256x256 at 20% no ant of the default colony reaches the goal.
 
@@ -103,7 +103,7 @@ def move_in_quadrant(move: Cell, quadrant: int, *, include_axes: bool = True) ->
 def move_set(
     start: Cell, goal: Cell, *, extended: bool, include_axes: bool
 ) -> tuple[tuple[Cell, ...], np.ndarray]:
-    """Moves (d_row, d_col) and the 0/1 mask of those offered (SPEC_NOTES, extended moves)."""
+    """Moves (d_row, d_col) and the 0/1 mask of those offered (docs/method.md#extended-moves)."""
     if not extended:
         return _ants.UNIT_MOVES, np.ones(len(_ants.UNIT_MOVES), dtype=np.uint8)
     quad = goal_quadrant(start, goal)

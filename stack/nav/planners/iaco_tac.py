@@ -1,7 +1,7 @@
 """IACO-TAC: ACO with a turning-angle-constrained heuristic and elitist deposit.
 
 The paper compares against "IACO-TAC" without defining it; this module is this
-project's reconstruction (SPEC_NOTES, Baselines), not a published algorithm:
+project's reconstruction (docs/method.md#iaco-tac), not a published algorithm:
 
 - ant system on the 8-neighbourhood with tabu list, evaporation rho, deadlocked
   ants depositing nothing, constant initial pheromone tau0;
