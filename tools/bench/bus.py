@@ -49,6 +49,7 @@ from typing import Any
 
 import numpy as np
 
+from tools.bench import _report as report
 from tools.bench._host import StealMeter
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -690,10 +691,12 @@ def register(sub: Any) -> None:
     p.add_argument("--only", default="raw,scan,graph",
                    help="comma-separated parts to run (raw always runs: it is the baseline)")
     p.add_argument("--json", action="store_true", help="one JSON object")
+    report.add_markdown_option(p, "bus")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    command = report.command_line(args)  # before the options below are normalised
     args.pings = max(20, min(int(args.pings), 3000))
     args.scans = max(20, min(int(args.scans), 600))
     args.graph_s = max(3.0, min(float(args.graph_s), 60.0))
@@ -707,28 +710,41 @@ def run(args: argparse.Namespace) -> int:
     result["elapsed_s"] = time.monotonic() - t0
     if args.json:
         print(json.dumps(result, default=float))
-        return 0 if ok else 1
-    print(f"{'measure':<32}{'value':>10}  {'goal':>10}{'baseline':>10}{'ratio':>8}  result")
+    table = report.Table(["measure", "value", "goal", "baseline", "ratio", "result"],
+                         [-32, 11, 9, 9, 8, -6])
     for r in rows:
-        unit = r["unit"]
-        goal = "—" if r["goal"] is None else f"< {r['goal']:.3g}"
-        verdict = "" if r["pass"] is None else ("PASS" if r["pass"] else "FAIL")
-        print(f"{r['what']:<32}{r['value']:>8.3f} {unit:<2}{goal:>10}{r['baseline']:>10.3f}"
-              f"{r['ratio']:>7.2f}x  {verdict}")
+        table.add(r["what"], f"{r['value']:.3f} {r['unit']}",
+                  "—" if r["goal"] is None else f"< {r['goal']:.3g}", f"{r['baseline']:.3f}",
+                  f"{r['ratio']:.2f}x",
+                  "" if r["pass"] is None else ("PASS" if r["pass"] else "FAIL"))
     raw, s2c, g = result["raw_rtt"], result["scan_to_cmd"], result["graph"]
-    print(f"raw: {raw['n']} pings of {raw['payload_bytes']} B, lost {raw['lost']}")
+    notes = [f"raw: {raw['n']} pings of {raw['payload_bytes']} B, lost {raw['lost']}"]
     if "n" in s2c:
-        print(f"scan->cmd: {s2c['n']} scans ({s2c['controller']}, realtime priority "
-              f"{s2c['realtime'] or 'none'}), missed {s2c['missed']}, host took "
-              f"{s2c['steal_percent']:.1f}% of the CPU, "
-              f"controller's own figures {s2c['controller_reported']}")
+        notes.append(f"scan->cmd: {s2c['n']} scans ({s2c['controller']}, realtime priority "
+                     f"{s2c['realtime'] or 'none'}), missed {s2c['missed']}, host took "
+                     f"{s2c['steal_percent']:.1f}% of the CPU, "
+                     f"controller's own figures {s2c['controller_reported']}")
     if "jitter" in g:
-        print(f"graph: jitter over {g['jitter']['n']} periods (gaps {g['jitter']['gaps']}), "
-              f"host took {g['steal_percent']:.1f}% of the CPU, "
-              f"bare loop {g['bare_loop_jitter']['n']}; nodes gone {g['nodes_gone_s']:.2f} s, "
-              f"launcher exit {g['launcher_exit']}; controller {g['controller_reported']}")
-    print(f"baselines: raw round trip; bare 20 Hz sleep loop; ping-pong child start and stop. "
-          f"{result['elapsed_s']:.0f} s. {'PASS' if ok else 'FAIL'}")
+        notes.append(f"graph: jitter over {g['jitter']['n']} periods (gaps "
+                     f"{g['jitter']['gaps']}), host took {g['steal_percent']:.1f}% of the CPU, "
+                     f"bare loop {g['bare_loop_jitter']['n']}; nodes gone "
+                     f"{g['nodes_gone_s']:.2f} s, launcher exit {g['launcher_exit']}; "
+                     f"controller {g['controller_reported']}")
+    notes.append(f"baselines: raw round trip; bare 20 Hz sleep loop; ping-pong child start "
+                 f"and stop. {result['elapsed_s']:.0f} s. {'PASS' if ok else 'FAIL'}")
+    if not args.json:
+        print(table.text())
+        print("\n".join(notes))
+    if args.markdown:
+        from stack.maps.scenario import load_scenario
+
+        spec = load_scenario(str(SCENARIO)).spec
+        seed = spec.sim.seed if spec is not None else 0
+        report.write(args, table.markdown() + "\n\n" + "\n".join(f"- {n}" for n in notes),
+                     command=command,
+                     seeds=f"scan -> cmd: the world and LiDAR of "
+                     f"`{SCENARIO.relative_to(ROOT)}` with its sim seed {seed}; the graph: "
+                     f"the seeds of `{Path(args.launch)}` and its scenario.")
     return 0 if ok else 1
 
 

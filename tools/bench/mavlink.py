@@ -29,6 +29,7 @@ from stack.nodes.vehicle_bridge import VehicleBridgeNode, VehicleBridgeParams
 from stack.transport.bus import BaseBus
 from stack.vehicle.mavlink_link import TYPE_MASK_VELOCITY, open_connection
 from stack.vehicle.session import SessionState
+from tools.bench import _report as report
 
 GOAL_P99_MS = 20.0
 BASE_SPEED = 0.1
@@ -177,6 +178,7 @@ def register(sub: Any) -> None:
     p.add_argument("--rate-hz", type=float, default=50.0, help="command rate (50 Hz)")
     p.add_argument("--bus", choices=("zenoh", "memory"), default="zenoh")
     p.add_argument("--json", action="store_true", help="one JSON object")
+    report.add_markdown_option(p, "mavlink")
     p.set_defaults(func=run)
 
 
@@ -188,14 +190,21 @@ def run(args: argparse.Namespace) -> int:
     out = {"bridge": bridge, "baseline_raw_pymavlink": base, "goal_p99_ms": GOAL_P99_MS,
            "ratio_p99": bridge["p99_ms"] / base["p99_ms"] if base["p99_ms"] else math.nan,
            "bus": args.bus, "pass": ok}
+    table = report.Table(["path", "n", "p50 ms", "p99 ms", "max ms", "lost"],
+                         [-36, 5, 9, 9, 9, 5])
+    for label, r in ((f"cmd_vel ({args.bus}) -> bridge -> vehicle", bridge),
+                     ("baseline: pymavlink -> vehicle", base)):
+        table.add(label, r["n"], f"{r['p50_ms']:.3f}", f"{r['p99_ms']:.3f}",
+                  f"{r['max_ms']:.3f}", r["lost"])
+    verdict = (f"p99 ratio to baseline {out['ratio_p99']:.1f}x; goal p99 < {GOAL_P99_MS:g} ms: "
+               f"{'PASS' if ok else 'FAIL'}")
     if args.json:
         print(json.dumps(out))
     else:
-        print(f"{'path':<34}{'n':>6}{'p50 ms':>10}{'p99 ms':>10}{'max ms':>10}{'lost':>6}")
-        for label, r in ((f"cmd_vel ({args.bus}) -> bridge -> vehicle", bridge),
-                         ("baseline: pymavlink -> vehicle", base)):
-            print(f"{label:<34}{r['n']:>6}{r['p50_ms']:>10.3f}{r['p99_ms']:>10.3f}"
-                  f"{r['max_ms']:>10.3f}{r['lost']:>6}")
-        print(f"p99 ratio to baseline {out['ratio_p99']:.1f}x; goal p99 < {GOAL_P99_MS:g} ms: "
-              f"{'PASS' if ok else 'FAIL'}")
+        print(table.text())
+        print(verdict)
+    report.write(args, f"{n} velocity commands at {args.rate_hz:g} Hz after 20 warm-up ones; "
+                 "latency from the publish call to the setpoint's arrival at the simulated "
+                 "rover.\n\n" + table.markdown() + "\n\n" + verdict + ".",
+                 seeds="none (nothing random: each command carries its own speed).")
     return 0 if ok else 1

@@ -19,6 +19,7 @@ from tqdm import tqdm
 from stack.errors import ConfigError, PlanningError
 from stack.maps.movingai import check_problems, load_movingai_map, load_scen
 from stack.nav.planners import get_planner, run_planner
+from tools.bench import _report as report
 
 
 def register(sub: Any) -> None:
@@ -36,6 +37,7 @@ def register(sub: Any) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of stochastic planners")
     p.add_argument("--limit", type=int, help="only the first N problems")
     p.add_argument("--json", action="store_true", help="one JSON line per problem and planner")
+    report.add_markdown_option(p, "movingai")
     p.set_defaults(func=run)
 
 
@@ -76,13 +78,19 @@ def run(args: argparse.Namespace) -> int:
                                       "optimal": prob.optimal, "elapsed_s": dt,
                                       "bucket": prob.bucket, "seed": args.seed + i}))
             summary.append((name, solved, ratios, times))
+    title = f"{map_path.name}: {len(problems)} problems, {grid.cols}x{grid.rows}"
+    table = report.Table(["planner", "solved", "mean ratio", "worst ratio", "median ms",
+                          "total s"], [-18, 8, 11, 12, 10, 8])
+    for name, solved, ratios, times in summary:
+        mean = statistics.fmean(ratios) if ratios else float("nan")
+        worst = max(ratios) if ratios else float("nan")
+        table.add(name, f"{solved}/{len(problems)}", f"{mean:.6f}", f"{worst:.6f}",
+                  f"{statistics.median(times) * 1e3:.2f}", f"{sum(times):.2f}")
     if not args.json:
-        print(f"{map_path.name}: {len(problems)} problems, {grid.cols}x{grid.rows}")
-        print(f"{'planner':<18} {'solved':>8} {'mean ratio':>11} {'worst ratio':>12} "
-              f"{'median ms':>10} {'total s':>8}")
-        for name, solved, ratios, times in summary:
-            mean = statistics.fmean(ratios) if ratios else float("nan")
-            worst = max(ratios) if ratios else float("nan")
-            print(f"{name:<18} {solved:>4}/{len(problems):<3} {mean:>11.6f} {worst:>12.6f} "
-                  f"{statistics.median(times) * 1e3:>10.2f} {sum(times):>8.2f}")
+        print(title)
+        print(table.text())
+    report.write(args, f"{title}; ratios to the `.scen` file's optimal lengths.\n\n"
+                 + table.markdown(),
+                 seeds=f"problem i (0..{len(problems) - 1}) uses seed {args.seed} + i "
+                 "(only stochastic planners draw from it).")
     return 0

@@ -9,6 +9,8 @@ from typing import Any
 
 from tqdm import tqdm
 
+from tools.bench import _report as report
+
 
 def register(sub: Any) -> None:
     p: argparse.ArgumentParser = sub.add_parser(
@@ -27,6 +29,7 @@ def register(sub: Any) -> None:
     p.add_argument("--seed", type=int, default=0, help="first seed (default 0)")
     p.add_argument("--out", type=Path, default=Path("out/paper"), help="output folder")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    report.add_markdown_option(p, "paper")
     p.set_defaults(func=run)
 
 
@@ -54,16 +57,20 @@ def run(args: argparse.Namespace) -> int:
                 bar.update()
 
             results = table1.run_table1(runs=args.runs, base_seed=args.seed, progress=tick)
-        files = table1.write_outputs(results, args.out)
-        print(table1.to_markdown(results))
-        print("wrote " + ", ".join(str(f) for f in files))
+        md1 = table1.to_markdown(results)
+        _report(md1, table1.write_outputs(results, args.out))
+        _section(args, "table1", md1, f"{args.seed}..{args.seed + args.runs - 1} for the "
+                 "stochastic planners, one per run; the exact planners take none.")
     if 2 in tables:
         from tools.experiments import table2
 
         with tqdm(total=len(table2.CONTROLLERS), desc="table 2", disable=args.quiet,
                   file=sys.stderr) as bar:
             results2 = table2.run_table2(seed=args.seed, progress=_ticker(bar))
-        _report(table2.to_markdown(results2), table2.write_outputs(results2, args.out))
+        md2 = table2.to_markdown(results2)
+        _report(md2, table2.write_outputs(results2, args.out))
+        _section(args, "table2", md2, f"{args.seed} for every controller (the run is "
+                 "deterministic).")
     if 3 in tables:
         from tools.experiments import table3
 
@@ -72,7 +79,10 @@ def run(args: argparse.Namespace) -> int:
             results3 = table3.run_table3(
                 runs=args.table3_runs, base_seed=args.seed, progress=_ticker(bar)
             )
-        _report(table3.to_markdown(results3), table3.write_outputs(results3, args.out))
+        md3 = table3.to_markdown(results3)
+        _report(md3, table3.write_outputs(results3, args.out))
+        _section(args, "table3", md3, f"{args.seed}..{args.seed + args.table3_runs - 1}, one "
+                 "per run of each stochastic method; the exact ones run once.")
     if dynamic:
         from tools.experiments import dynamic as dyn
 
@@ -80,7 +90,11 @@ def run(args: argparse.Namespace) -> int:
                   file=sys.stderr) as bar:
             results_d = dyn.run_dynamic(runs=args.runs, base_seed=args.seed,
                                         progress=_ticker(bar))
-        _report(dyn.to_markdown(results_d), dyn.write_outputs(results_d, args.out))
+        mdd = dyn.to_markdown(results_d)
+        _report(mdd, dyn.write_outputs(results_d, args.out))
+        _section(args, "dynamic", mdd, f"{args.seed}..{args.seed + args.runs - 1}, one per "
+                 "run of each method (the obstacle phases, the LiDAR noise and the ant "
+                 "planners).")
     return 0
 
 
@@ -92,6 +106,16 @@ def _ticker(bar: Any) -> Any:
         bar.update()
 
     return tick
+
+
+def _section(args: argparse.Namespace, table: str, markdown: str, seeds: str) -> None:
+    """Section ``paper-TABLE`` of ``--markdown FILE``: the table's Markdown, its first
+    heading as the section's title and the others one level down."""
+    lines = markdown.strip("\n").split("\n")
+    title = lines[0].lstrip("#").strip() if lines and lines[0].startswith("#") else table
+    body = [("#" + ln if ln.startswith("#") else ln) for ln in lines[1:]]
+    report.write(args, "\n".join(body), seeds=seeds, name=f"paper-{table}",
+                 title=f"bench paper: {title}")
 
 
 def _report(markdown: str, files: list[Path]) -> None:

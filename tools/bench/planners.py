@@ -20,6 +20,7 @@ from stack.maps.loader import load_map
 from stack.nav.grid import Cell, GridMap
 from stack.nav.mapgen import random_map
 from stack.nav.planners import run_planner
+from tools.bench import _report as report
 
 CASES: list[tuple[str, str, str | tuple[int, float, int], float, dict[str, Any]]] = [
     # (label, planner, scenario file or (size, density, map seed), goal in ms, parameters)
@@ -59,6 +60,7 @@ def register(sub: Any) -> None:
     p.add_argument("--runs", type=int, default=10, help="timed runs per case (default 10)")
     p.add_argument("--only", help="substring of the case labels to run")
     p.add_argument("--json", action="store_true", help="one JSON line per case")
+    report.add_markdown_option(p, "planners")
     p.set_defaults(func=run)
 
 
@@ -82,13 +84,17 @@ def _median_ms(fn: Any, runs: int) -> tuple[float, int]:
 
 def run(args: argparse.Namespace) -> int:
     failed = 0
+    table = report.Table(["case", "median ms", "goal ms", "/goal", "dijkstra ms", "/dijkstra",
+                          "result", "path found"], [-30, 10, 8, 6, 12, 10, -6, 10])
     if not args.json:
-        print(f"{'case':<30} {'median ms':>10} {'goal ms':>8} {'/goal':>6} "
-              f"{'dijkstra ms':>12} {'/dijkstra':>10}")
+        print(table.header())
+    map_seeds = []
     for label, planner, source, goal_ms, params in CASES:
         if args.only and args.only not in label:
             continue
         grid, start, goal = _problem(source)
+        if not isinstance(source, str):
+            map_seeds.append(f"{source[0]}x{source[0]} map seed {source[2]}")
         seeds = iter(range(7, 7 + args.runs + 1))
 
         def one(planner: str = planner, grid: GridMap = grid, start: Cell = start,
@@ -100,11 +106,16 @@ def run(args: argparse.Namespace) -> int:
             ms, solved = _median_ms(one, args.runs)
         except PlanningError as err:
             failed += 1
-            print(f"{label:<30} FAILED: {err}")
+            line = table.add(label, "—", f"{goal_ms:.0f}", "—", "—", "—", f"FAILED: {err}", "—")
+            if not args.json:
+                print(line)
             continue
         base, _ = _median_ms(partial(run_planner, "dijkstra", grid, start, goal), args.runs)
         ok = ms <= goal_ms
         failed += not ok
+        line = table.add(label, f"{ms:.2f}", f"{goal_ms:.0f}", f"{ms / goal_ms:.2f}",
+                         f"{base:.2f}", f"{ms / base:.2f}", "met" if ok else "MISSED",
+                         f"{solved}/{args.runs}")
         if args.json:
             print(json.dumps({"case": label, "planner": planner, "params": params,
                               "median_ms": ms,
@@ -112,7 +123,11 @@ def run(args: argparse.Namespace) -> int:
                               "plan_seeds": [7, 7 + args.runs], "runs": args.runs,
                               "solved": solved, "met": ok}))
         else:
-            print(f"{label:<30} {ms:>10.2f} {goal_ms:>8.0f} {ms / goal_ms:>6.2f} {base:>12.2f} "
-                  f"{ms / base:>10.2f}  {'met' if ok else 'MISSED'}"
-                  + (f"  (path found in {solved}/{args.runs})" if solved < args.runs else ""))
+            print(line)
+    report.write(args, f"Median wall time of one full plan over {args.runs} runs after a "
+                 "warm-up; the baseline is Dijkstra on the same map in the same run.\n\n"
+                 + table.markdown(),
+                 seeds=f"timed run i (1..{args.runs}) of each case uses plan seed 7 + i, the "
+                 "warm-up seed 7 (A* and Dijkstra use none)"
+                 + "".join(f"; {m}" for m in map_seeds) + ".")
     return 1 if failed else 0

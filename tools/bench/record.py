@@ -35,6 +35,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from tools.bench import _report as report
 from tools.bench._host import StealMeter
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -95,6 +96,7 @@ def register(sub: Any) -> None:
     p.add_argument("--replay-realtime", action="store_true",
                    help="play the replay phase as SCHED_FIFO (default: normal priority)")
     p.add_argument("--json", action="store_true", help="one JSON object")
+    report.add_markdown_option(p, "record")
     p.set_defaults(func=run)
 
 
@@ -348,6 +350,9 @@ def run(args: argparse.Namespace) -> int:
         "baseline": base, "recorder": rec, "replay": rep,
         "met": {"zero_loss": zero_loss, "rate": met_rate, "replay_p99_under_2ms": met_timing},
     }
+    verdict = (f"zero loss: {'met' if zero_loss else 'MISSED'}; rate: "
+               f"{'met' if met_rate else 'MISSED'}; replay p99 < 2 ms: "
+               f"{'met' if met_timing else 'MISSED'}")
     if args.json:
         print(json.dumps(result, separators=(",", ":")))
     else:
@@ -370,7 +375,42 @@ def run(args: argparse.Namespace) -> int:
               f"{rep['max_us']:.0f} us; at the subscriber ({rep['received']} received) p50 "
               f"{sub_['p50_us']:.0f} us, p99 {sub_['p99_us']:.0f} us, max "
               f"{sub_['max_us']:.0f} us")
-        print(f"  zero loss: {'met' if zero_loss else 'MISSED'}; rate: "
-              f"{'met' if met_rate else 'MISSED'}; replay p99 < 2 ms: "
-              f"{'met' if met_timing else 'MISSED'}")
+        print(f"  {verdict}")
+    _markdown(args, result, len(payloads[0]), verdict)
     return 0 if zero_loss and met_rate and met_timing else 1
+
+
+def _markdown(args: argparse.Namespace, result: dict[str, Any], size: int, verdict: str
+              ) -> None:
+    """The section of ``--markdown FILE``: the printed figures as two tables."""
+    base, rec, rep = result["baseline"], result["recorder"], result["replay"]
+    flow = report.Table(["phase", "sent", "received", "lost", "publish msg/s",
+                         "sustained msg/s", "CPU %", "notes"], [-1, 1, 1, 1, 1, 1, 1, -1])
+    flow.add("baseline: raw Zenoh subscriber", base["sent"], base["received"], base["lost"],
+             f"{base['publish_rate']:.0f}", "—", "—", "")
+    flow.add("recorder", rec["sent"], f"{rec['in_file']} in file",
+             f"{rec['dropped']} dropped (+{rec['bus_dropped']} bus queue)",
+             f"{rec['publish_rate']:.0f}", f"{rec['sustained_rate']:.0f}",
+             f"{rec['cpu_percent']:.0f}",
+             f"invalid {rec['invalid']}, drained {rec['drain_after_s']:.2f} s after the last "
+             f"message, file complete {rec['file_complete']}, "
+             f"{rec['file_bytes'] / 1e6:.1f} MB")
+    timing = report.Table(["replay timing error", "messages", "p50 us", "p99 us", "max us"],
+                          [-1, 1, 1, 1, 1])
+    sub_ = rep["subscriber"]
+    timing.add("player: publish returned - due", rep["messages"], f"{rep['p50_us']:.0f}",
+               f"{rep['p99_us']:.0f}", f"{rep['max_us']:.0f}")
+    timing.add("subscriber: arrival - due", rep["received"], f"{sub_['p50_us']:.0f}",
+               f"{sub_['p99_us']:.0f}", f"{sub_['max_us']:.0f}")
+    prio = "SCHED_FIFO" if rep["realtime"] else "normal priority"
+    body = (
+        f"{args.rate} msg/s x {size} B for {args.seconds:g} s per phase.\n\n"
+        + flow.markdown()
+        + f"\n\nReplay of {args.replay_seconds:g} s at 500 Hz, rate 1, {prio}; load "
+        f"{rep['load_1min']:.2f} before, {rep['steal_percent']:.1f}% CPU stolen by the host "
+        "meanwhile.\n\n"
+        + timing.markdown()
+        + f"\n\n{verdict}."
+    )
+    report.write(args, body, seeds="none (fixed payloads; the recorded replay's jitter is "
+                 "deterministic).")

@@ -32,6 +32,7 @@ from stack.maps.scenario import load_scenario
 from stack.nav.controllers import make_controller
 from stack.nav.interfaces import Pose2D, ScanData, Velocity
 from stack.nav.planners import run_planner
+from tools.bench import _report as report
 
 DYNAMIC = "scenarios/dynamic.yaml"
 STATIC_0 = "scenarios/static_0.yaml"
@@ -47,6 +48,7 @@ def register(sub: Any) -> None:
     p.add_argument("--repeats", type=int, default=300, help="timed calls per case (default 300)")
     p.add_argument("--runs", type=int, default=3, help="timed whole runs (default 3)")
     p.add_argument("--json", action="store_true", help="one JSON object")
+    report.add_markdown_option(p, "sim")
     p.set_defaults(func=run)
 
 
@@ -161,17 +163,27 @@ def run(args: argparse.Namespace) -> int:
         c["meets_goal"] = c["median_ms"] <= c["goal_ms"] and (
             c.get("real_time_factor", 1e9) >= c.get("goal_real_time_factor", 0.0)
         )
-    if args.json:
-        print(json.dumps({"cases": cases}))
-        return 0
-    print(f"{'case':<58} {'median ms':>10} {'goal ms':>8} {'ok':>4}  baseline")
+    table = report.Table(["case", "median ms", "goal ms", "ok", "baseline", "baseline ms",
+                          "ratio", "notes"], [-50, 10, 8, 4, -38, 11, 8, -1])
     for c in cases:
-        extra = ""
+        notes = ""
         if "real_time_factor" in c:
-            extra = (f"  real time x{c['real_time_factor']:.0f} (goal x"
+            notes = (f"real time x{c['real_time_factor']:.0f} (goal x"
                      f"{c['goal_real_time_factor']:.0f}), plan {c['global_plan_ms']:.0f} ms")
         ratio = c["median_ms"] / c["baseline_ms"] if c["baseline_ms"] else float("nan")
-        print(f"{c['case']:<58} {c['median_ms']:>10.4f} {c['goal_ms']:>8g} "
-              f"{'yes' if c['meets_goal'] else 'NO':>4}  {c['baseline']} "
-              f"{c['baseline_ms']:.4f} ms (x{ratio:.3g}){extra}")
+        table.add(c["case"], f"{c['median_ms']:.4f}", f"{c['goal_ms']:g}",
+                  "yes" if c["meets_goal"] else "NO", c["baseline"], f"{c['baseline_ms']:.4f}",
+                  f"x{ratio:.3g}", notes)
+    if args.json:
+        print(json.dumps({"cases": cases}))
+    else:
+        print(table.text())
+    sc = load_scenario(STATIC_0)
+    assert sc.spec is not None
+    report.write(args, f"Medians of {repeats} timed calls per scan and controller case (after "
+                 f"up to 10 warm-up calls; DWA and the ray march take a third as many) and of "
+                 f"{max(args.runs, 1)} whole runs, each beside its goal and a baseline measured "
+                 "in the same run.\n\n" + table.markdown(),
+                 seeds=f"the moving obstacles of `{DYNAMIC}` with world seed 0; whole runs with "
+                 f"`{STATIC_0}`'s sim seed {sc.spec.sim.seed}.")
     return 0

@@ -14,7 +14,9 @@ def register(sub: Any) -> None:
         "bench",
         help="run a benchmark suite (planners, paper tables, movingai, sim, bus, record, mavlink)",
         description="Benchmarks. Every suite seeds its runs, prints medians and ratios against a "
-        "baseline measured in the same run, and can write JSON.",
+        "baseline measured in the same run, and can write JSON (--json) and its own section of "
+        "a Markdown file with the command, seeds, commit, date and machine (--markdown "
+        "docs/benchmarks.md).",
     )
     suites = p.add_subparsers(dest="suite", metavar="SUITE", required=True)
     for name in _discover("tools.bench"):
