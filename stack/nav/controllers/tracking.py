@@ -82,9 +82,19 @@ from stack.nav.interfaces import Params, Pose2D, ScanData
 
 Points = npt.NDArray[np.float64]
 
-# Columns of a detection row and of a track row.
+# Columns of a detection row (:meth:`ObstacleTracker.detect`): centre, radius, fit RMS,
+# number of returns.
 DET_CX, DET_CY, DET_R, DET_RMS, DET_N = 0, 1, 2, 3, 4
+DET_COLS = 5
+# Columns of a track row (:attr:`ObstacleTracker.tracks`, :meth:`ObstacleTracker.moving`,
+# the tracks the speed choice takes): position, velocity, radius.
 TRK_X, TRK_Y, TRK_VX, TRK_VY, TRK_R = 0, 1, 2, 3, 4
+TRK_COLS = 5
+# A track's state row (the tracker's own array) continues a track row with the number
+# of fits, the calls since the last match, the time of the last observation and a live
+# flag (1.0, else 0.0). numba reads these module-level ints as compile-time constants.
+TRK_FITS, TRK_MISSES, TRK_T, TRK_ALIVE = 5, 6, 7, 8
+TRK_STATE_COLS = 9
 
 
 class TrackingParams(Params):
@@ -165,11 +175,11 @@ def _fit(
     mid = 0.5 * (ang[idx[0]] + ang[idx[n - 1]])
     if ang[idx[n - 1]] < ang[idx[0]]:  # across the seam
         mid += math.pi
-    out[k, 0] = rsx + (near + r) * math.cos(mid)
-    out[k, 1] = rsy + (near + r) * math.sin(mid)
-    out[k, 2] = r
-    out[k, 3] = rms
-    out[k, 4] = n
+    out[k, DET_CX] = rsx + (near + r) * math.cos(mid)
+    out[k, DET_CY] = rsy + (near + r) * math.sin(mid)
+    out[k, DET_R] = r
+    out[k, DET_RMS] = rms
+    out[k, DET_N] = n
     return k + 1
 
 
@@ -250,10 +260,10 @@ def _add_obs(
     ht[i, h], hx[i, h], hy[i, h] = t, x, y
     hh[i] = (h + 1) % w
     hn[i] = min(hn[i] + 1, w)
-    st[i, 5] += 1.0
-    st[i, 4] += (r - st[i, 4]) / min(st[i, 5], 20.0)
-    st[i, 6] = 0.0
-    st[i, 0], st[i, 1], st[i, 7] = x, y, t
+    st[i, TRK_FITS] += 1.0
+    st[i, TRK_R] += (r - st[i, TRK_R]) / min(st[i, TRK_FITS], 20.0)
+    st[i, TRK_MISSES] = 0.0
+    st[i, TRK_X], st[i, TRK_Y], st[i, TRK_T] = x, y, t
     n = hn[i]
     if n < 2:
         return
@@ -272,8 +282,8 @@ def _add_obs(
         sxt += d * (hx[i, j] - mx)
         syt += d * (hy[i, j] - my)
     if stt > 0.0:
-        st[i, 2] = sxt / stt
-        st[i, 3] = syt / stt
+        st[i, TRK_VX] = sxt / stt
+        st[i, TRK_VY] = syt / stt
 
 
 @numba.njit(cache=True, nogil=True)  # type: ignore[misc, unused-ignore]
@@ -309,8 +319,7 @@ def _track_kernel(
     hn: npt.NDArray[np.int64], hh: npt.NDArray[np.int64], st: Points, gate: float,
     max_misses: int, min_obs: int, refit_pts: int,
 ) -> None:
-    """One association step (module doc, 2). st columns: x, y, vx, vy, radius, fits,
-    misses, t_last, alive."""
+    """One association step (module doc, 2); st rows are track state rows (TRK_*)."""
     nt = st.shape[0]
     m = 0
     pd = np.empty(nt * max(nd, 1))
@@ -318,13 +327,13 @@ def _track_kernel(
     pj = np.empty(nt * max(nd, 1), dtype=np.int64)
     g2 = gate * gate
     for i in range(nt):
-        if st[i, 8] == 0.0:
+        if st[i, TRK_ALIVE] == 0.0:
             continue
-        dt = t - st[i, 7]
-        x = st[i, 0] + st[i, 2] * dt
-        y = st[i, 1] + st[i, 3] * dt
+        dt = t - st[i, TRK_T]
+        x = st[i, TRK_X] + st[i, TRK_VX] * dt
+        y = st[i, TRK_Y] + st[i, TRK_VY] * dt
         for j in range(nd):
-            d2 = (det[j, 0] - x) ** 2 + (det[j, 1] - y) ** 2
+            d2 = (det[j, DET_CX] - x) ** 2 + (det[j, DET_CY] - y) ** 2
             if d2 <= g2:
                 pd[m], pi[m], pj[m] = d2, i, j
                 m += 1
@@ -337,32 +346,35 @@ def _track_kernel(
             continue
         used_t[i] = True
         used_d[j] = True
-        _add_obs(i, t, det[j, 0], det[j, 1], det[j, 2], ht, hx, hy, hn, hh, st)
+        _add_obs(i, t, det[j, DET_CX], det[j, DET_CY], det[j, DET_R], ht, hx, hy, hn, hh, st)
     for i in range(nt):
-        if st[i, 8] == 0.0 or used_t[i]:
+        if st[i, TRK_ALIVE] == 0.0 or used_t[i]:
             continue
         done = False
         if hn[i] >= min_obs:
-            dt = t - st[i, 7]
-            ok, x, y = _refit_kernel(st[i, 0] + st[i, 2] * dt, st[i, 1] + st[i, 3] * dt,
-                                     st[i, 4], pts, refit_pts, gate)
+            dt = t - st[i, TRK_T]
+            ok, x, y = _refit_kernel(
+                st[i, TRK_X] + st[i, TRK_VX] * dt, st[i, TRK_Y] + st[i, TRK_VY] * dt,
+                st[i, TRK_R], pts, refit_pts, gate,
+            )
             if ok:
-                _add_obs(i, t, x, y, st[i, 4], ht, hx, hy, hn, hh, st)
+                _add_obs(i, t, x, y, st[i, TRK_R], ht, hx, hy, hn, hh, st)
                 done = True
         if not done:
-            st[i, 6] += 1.0
-            if st[i, 6] > max_misses:
-                st[i, 8] = 0.0
+            st[i, TRK_MISSES] += 1.0
+            if st[i, TRK_MISSES] > max_misses:
+                st[i, TRK_ALIVE] = 0.0
     for j in range(nd):
         if used_d[j]:
             continue
         for i in range(nt):
-            if st[i, 8] == 0.0:
+            if st[i, TRK_ALIVE] == 0.0:
                 st[i, :] = 0.0
-                st[i, 8] = 1.0
+                st[i, TRK_ALIVE] = 1.0
                 hn[i] = 0
                 hh[i] = 0
-                _add_obs(i, t, det[j, 0], det[j, 1], det[j, 2], ht, hx, hy, hn, hh, st)
+                _add_obs(i, t, det[j, DET_CX], det[j, DET_CY], det[j, DET_R], ht, hx, hy, hn,
+                         hh, st)
                 break
 
 
@@ -371,14 +383,15 @@ def _moving_kernel(st: Points, hn: npt.NDArray[np.int64], t: float, min_obs: int
                    v_min: float, out: Points) -> int:
     k = 0
     for i in range(st.shape[0]):
-        if st[i, 8] == 0.0 or hn[i] < min_obs:
+        if st[i, TRK_ALIVE] == 0.0 or hn[i] < min_obs:
             continue
-        if st[i, 2] * st[i, 2] + st[i, 3] * st[i, 3] < v_min * v_min:
+        vx, vy = st[i, TRK_VX], st[i, TRK_VY]
+        if vx * vx + vy * vy < v_min * v_min:
             continue
-        dt = t - st[i, 7]
-        out[k, 0] = st[i, 0] + st[i, 2] * dt
-        out[k, 1] = st[i, 1] + st[i, 3] * dt
-        out[k, 2], out[k, 3], out[k, 4] = st[i, 2], st[i, 3], st[i, 4]
+        dt = t - st[i, TRK_T]
+        out[k, TRK_X] = st[i, TRK_X] + vx * dt
+        out[k, TRK_Y] = st[i, TRK_Y] + vy * dt
+        out[k, TRK_VX], out[k, TRK_VY], out[k, TRK_R] = vx, vy, st[i, TRK_R]
         k += 1
     return k
 
@@ -389,8 +402,8 @@ class ObstacleTracker:
     def __init__(self, params: TrackingParams | None = None) -> None:
         self.params = params or TrackingParams()
         pr = self.params
-        self._out = np.zeros((pr.max_tracks, 5))
-        self._moving = np.zeros((pr.max_tracks, 5))
+        self._out = np.zeros((pr.max_tracks, DET_COLS))
+        self._moving = np.zeros((pr.max_tracks, TRK_COLS))
         self._key: tuple[int, float, float] | None = None
         self._ca: Points = np.zeros(0)
         self._sa: Points = np.zeros(0)
@@ -401,7 +414,7 @@ class ObstacleTracker:
         self._hy = np.zeros((pr.max_tracks, pr.window))
         self._hn = np.zeros(pr.max_tracks, dtype=np.int64)
         self._hh = np.zeros(pr.max_tracks, dtype=np.int64)
-        self._st = np.zeros((pr.max_tracks, 9))
+        self._st = np.zeros((pr.max_tracks, TRK_STATE_COLS))
         self.reset()
 
     def reset(self) -> None:
@@ -412,7 +425,8 @@ class ObstacleTracker:
         self.t = 0.0
 
     def detect(self, scan: ScanData, pose: Pose2D) -> Points:
-        """Disc candidates (K, 5): centre x, y, radius, fit RMS, returns (module doc, 1)."""
+        """Disc candidates (K, DET_COLS): centre x, y, radius, fit RMS, returns (module
+        doc, 1)."""
         pr = self.params
         pose = scan.sensor_pose(pose)
         r = np.asarray(scan.ranges, dtype=np.float64)
@@ -455,12 +469,12 @@ class ObstacleTracker:
 
     @property
     def tracks(self) -> Points:
-        """Every live track (K, 5) at its last observation: x, y, vx, vy, radius."""
-        alive = self._st[:, 8] != 0.0
-        return np.asarray(self._st[alive, :5], dtype=np.float64)
+        """Every live track (K, TRK_COLS) at its last observation: x, y, vx, vy, radius."""
+        alive = self._st[:, TRK_ALIVE] != 0.0
+        return np.asarray(self._st[alive, :TRK_COLS], dtype=np.float64)
 
     def moving(self) -> Points:
-        """Moving tracks (K, 5) at the last update's time: x, y, vx, vy, radius."""
+        """Moving tracks (K, TRK_COLS) at the last update's time: x, y, vx, vy, radius."""
         pr = self.params
         k = _moving_kernel(self._st, self._hn, self.t, pr.min_observations,
                            pr.moving_speed_mps, self._moving)
@@ -468,24 +482,40 @@ class ObstacleTracker:
 
 
 # --- speed choice ---------------------------------------------------------------------------
+# The speed choice's inputs travel to its kernel in two float64 vectors. ``rover``, per
+# call: the rover's pose (m, rad), the field's command (forward speed m/s, heading error
+# rad, yaw rate rad/s) and the measured forward speed (m/s).
+ROV_X, ROV_Y, ROV_YAW, ROV_V, ROV_ERR, ROV_WZ, ROV_V0 = 0, 1, 2, 3, 4, 5, 6
+ROV_LEN = 7
+# ``cfg``: the rover's limits (m/s, rad/s), its radius and the static contact distance
+# (radius plus ``contact_margin_m``, m), then the TrackingParams of the speed choice and
+# two flags, 1.0 on: static_check ``all``, leave_lane.
+(CFG_MAX_SPEED, CFG_MAX_YAW, CFG_ROBOT_R, CFG_CONTACT, CFG_HORIZON, CFG_STEP, CFG_MARGIN,
+ CFG_STOP_HORIZON, CFG_ACCEL, CFG_STATIC_ALL, CFG_LEAVE_LANE) = range(11)
+CFG_LEN = 11
+
+
 @numba.njit(cache=True, nogil=True)  # type: ignore[misc, unused-ignore]
 def _rollout(
-    px: float, py: float, yaw: float, err: float, v: float, turn: float, tracks: Points,
-    limit: Points, near: Points, nn: int, check_static: bool, robot_r: float, contact: float,
-    steps: int, step: float, extra: int, route: Points, arc: Points, v0: float, accel: float,
+    rover: Points, cfg: Points, err: float, v: float, turn: float, check_static: bool,
+    steps: int, extra: int, tracks: Points, limit: Points, near: Points, route: Points,
+    arc: Points,
 ) -> tuple[float, float]:
     """(time of the first violation or inf, minimum clearance) of one candidate: along
     the route polyline (arc: its cumulative lengths) when it has two or more vertices,
-    else turning toward the heading error err at the turn rate."""
+    else turning toward the heading error err at the turn rate. near: the scan points
+    within reach, checked when check_static."""
+    robot_r, contact = cfg[CFG_ROBOT_R], cfg[CFG_CONTACT]
+    step, accel = cfg[CFG_STEP], cfg[CFG_ACCEL]
     nt = tracks.shape[0]
-    x, y, h = px, py, yaw
+    x, y, h = rover[ROV_X], rover[ROV_Y], rover[ROV_YAW]
     turned = 0.0
     worst = math.inf
     first = math.inf
     aerr = abs(err)
     nr = route.shape[0]
     seg = 0
-    sp = v0
+    sp = rover[ROV_V0]
     dv = accel * step
     d = 0.0
     for s in range(1, steps + 1):
@@ -507,15 +537,15 @@ def _rollout(
             x += sp * step * math.cos(h)
             y += sp * step * math.sin(h)
         for k in range(nt):
-            ox = tracks[k, 0] + tracks[k, 2] * t
-            oy = tracks[k, 1] + tracks[k, 3] * t
-            gap = math.hypot(x - ox, y - oy) - robot_r - tracks[k, 4]
+            ox = tracks[k, TRK_X] + tracks[k, TRK_VX] * t
+            oy = tracks[k, TRK_Y] + tracks[k, TRK_VY] * t
+            gap = math.hypot(x - ox, y - oy) - robot_r - tracks[k, TRK_R]
             if gap < worst:
                 worst = gap
             if gap < limit[k]:
                 first = min(first, t)
         if check_static:
-            for j in range(nn):
+            for j in range(near.shape[0]):
                 if (x - near[j, 0]) ** 2 + (y - near[j, 1]) ** 2 < contact * contact:
                     first = min(first, t)
                     break
@@ -525,9 +555,9 @@ def _rollout(
     for s in range(1, extra + 1):
         t = t_end + s * step
         for k in range(nt):
-            ox = tracks[k, 0] + tracks[k, 2] * t
-            oy = tracks[k, 1] + tracks[k, 3] * t
-            gap = math.hypot(x - ox, y - oy) - robot_r - tracks[k, 4]
+            ox = tracks[k, TRK_X] + tracks[k, TRK_VX] * t
+            oy = tracks[k, TRK_Y] + tracks[k, TRK_VY] * t
+            gap = math.hypot(x - ox, y - oy) - robot_r - tracks[k, TRK_R]
             if gap < limit[k]:
                 return t, worst
     return math.inf, worst
@@ -535,13 +565,20 @@ def _rollout(
 
 @numba.njit(cache=True, nogil=True)  # type: ignore[misc, unused-ignore]
 def _speed_kernel(
-    px: float, py: float, yaw: float, v: float, err: float, wz: float, max_speed: float,
-    max_yaw: float, scales: Points, backoff: Points, evade: Points, tracks: Points,
-    obstacles: Points, robot_r: float, contact: float, horizon: float, step: float,
-    margin: float, static_all: bool, stop_horizon: float, near: Points, route: Points,
-    arc: Points, v0: float, accel: float, prev: int, use_threat: bool,
+    rover: Points, cfg: Points, prev: int, scales: Points, backoff: Points, evade: Points,
+    tracks: Points, obstacles: Points, route: Points, near: Points, arc: Points,
 ) -> tuple[float, float, float, bool, int]:
-    """Returns (speed, heading offset, min clearance, safe, candidate) (module doc, 3)."""
+    """Returns (speed, heading offset, min clearance, safe, candidate) (module doc, 3).
+
+    rover, cfg: the ROV_* and CFG_* vectors; prev: the candidate sent last, or -1;
+    scales, backoff, evade: candidates a, b and e; near (obstacles' length, 2) and arc
+    (route's length): scratch."""
+    px, py, yaw = rover[ROV_X], rover[ROV_Y], rover[ROV_YAW]
+    v, err, wz = rover[ROV_V], rover[ROV_ERR], rover[ROV_WZ]
+    max_speed, max_yaw = cfg[CFG_MAX_SPEED], cfg[CFG_MAX_YAW]
+    robot_r, contact, margin = cfg[CFG_ROBOT_R], cfg[CFG_CONTACT], cfg[CFG_MARGIN]
+    horizon, step, stop_horizon = cfg[CFG_HORIZON], cfg[CFG_STEP], cfg[CFG_STOP_HORIZON]
+    static_all = cfg[CFG_STATIC_ALL] != 0.0
     steps = max(1, min(int(math.ceil(horizon / step - 1e-9)), 1000))
     extra = max(0, min(int(math.ceil(stop_horizon / step - 1e-9)), 1000))
     if route.shape[0] >= 1:
@@ -552,7 +589,8 @@ def _speed_kernel(
     nt = tracks.shape[0]
     limit = np.empty(nt)
     for k in range(nt):
-        gap0 = math.hypot(px - tracks[k, 0], py - tracks[k, 1]) - robot_r - tracks[k, 4]
+        gap0 = (math.hypot(px - tracks[k, TRK_X], py - tracks[k, TRK_Y]) - robot_r
+                - tracks[k, TRK_R])
         limit[k] = min(margin, gap0 - 1e-3)
     reach = max_speed * horizon + contact
     nn = 0
@@ -564,19 +602,19 @@ def _speed_kernel(
     # away from the nearest moving disc's line of motion, forward or backing
     kn, dn = 0, math.inf
     for k in range(nt):
-        d = math.hypot(px - tracks[k, 0], py - tracks[k, 1])
+        d = math.hypot(px - tracks[k, TRK_X], py - tracks[k, TRK_Y])
         if d < dn:
             kn, dn = k, d
-    wx, wy = tracks[kn, 2], tracks[kn, 3]
+    wx, wy = tracks[kn, TRK_VX], tracks[kn, TRK_VY]
     wn = max(math.hypot(wx, wy), 1e-9)
     wx, wy = wx / wn, wy / wn
-    nx, ny = px - tracks[kn, 0], py - tracks[kn, 1]
+    nx, ny = px - tracks[kn, TRK_X], py - tracks[kn, TRK_Y]
     along = nx * wx + ny * wy
     nx, ny = nx - along * wx, ny - along * wy
     if math.hypot(nx, ny) < 1e-3:
         nx, ny = -wy, wx
     away = math.atan2(ny, nx)
-    n_threat = 2 if use_threat else 0
+    n_threat = 2 if cfg[CFG_LEAVE_LANE] != 0.0 else 0
     n_c = scales.shape[0] + backoff.shape[0] + n_threat + 1 + 2 * evade.shape[0]
     nowhere = route[:0]
     order = np.arange(n_c)
@@ -612,9 +650,8 @@ def _speed_kernel(
                 e = math.atan2(math.sin(err + off), math.cos(err + off))
                 follow = False
         on_route = follow and s >= 0.0 and route.shape[0] >= 2
-        first, worst = _rollout(px, py, yaw, e, s, turn, tracks, limit, near, nn, static,
-                                robot_r, contact, steps, step, extra,
-                                route if on_route else nowhere, arc, v0, accel)
+        first, worst = _rollout(rover, cfg, e, s, turn, static, steps, extra, tracks, limit,
+                                near[:nn], route if on_route else nowhere, arc)
         if first == math.inf:
             return s, off, worst, True, c
         if first > best_t or (first == best_t and worst > best_c):
@@ -648,6 +685,14 @@ class SpeedChooser:
         self._prev = -1
         self._none = np.zeros((0, 2))
         self._arc = np.zeros(8)
+        self._rover = np.zeros(ROV_LEN)
+        self._cfg = np.zeros(CFG_LEN)
+        cfg = self._cfg
+        cfg[CFG_HORIZON], cfg[CFG_STEP] = params.horizon_s, params.horizon_step_s
+        cfg[CFG_MARGIN], cfg[CFG_STOP_HORIZON] = params.margin_m, params.stop_horizon_s
+        cfg[CFG_ACCEL] = params.accel_mps2
+        cfg[CFG_STATIC_ALL] = 1.0 if params.static_check == "all" else 0.0
+        cfg[CFG_LEAVE_LANE] = 1.0 if params.leave_lane else 0.0
 
     def reset(self) -> None:
         """Forget the previous manoeuvre."""
@@ -671,13 +716,14 @@ class SpeedChooser:
         if self._near.shape[0] < obstacles.shape[0]:
             self._near = np.zeros((obstacles.shape[0], 2))
         obs = obstacles if obstacles.shape[0] else self._none
+        rv, cfg = self._rover, self._cfg
+        rv[ROV_X], rv[ROV_Y], rv[ROV_YAW] = pose.x, pose.y, pose.yaw
+        rv[ROV_V], rv[ROV_ERR], rv[ROV_WZ], rv[ROV_V0] = v, err, wz, v0
+        cfg[CFG_MAX_SPEED], cfg[CFG_MAX_YAW] = max_speed, max_yaw_rate
+        cfg[CFG_ROBOT_R], cfg[CFG_CONTACT] = robot_radius, robot_radius + pr.contact_margin_m
         speed, off, clear, safe, self._prev = _speed_kernel(
-            pose.x, pose.y, pose.yaw, v, err, wz, max_speed, max_yaw_rate, _SCALES,
-            self._backoff, self._evade, tracks, obs, robot_radius,
-            robot_radius + pr.contact_margin_m, pr.horizon_s, pr.horizon_step_s, pr.margin_m,
-            pr.static_check == "all", pr.stop_horizon_s, self._near, route,
-            self._arc[: route.shape[0]], v0,
-            pr.accel_mps2, self._prev if pr.keep_manoeuvre else -1, pr.leave_lane,
+            rv, cfg, self._prev if pr.keep_manoeuvre else -1, _SCALES, self._backoff,
+            self._evade, tracks, obs, route, self._near, self._arc[: route.shape[0]],
         )
         return SpeedChoice(float(speed), float(off), float(clear), bool(safe))
 
