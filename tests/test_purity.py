@@ -1,5 +1,7 @@
 """The algorithm modules are pure: importing them pulls in no transport, recording,
-vehicle or plotting library (STYLE.md: algorithms do no I/O)."""
+vehicle or plotting library (docs/architecture.md: algorithms do no I/O). The
+import-linter contracts (``.importlinter``) check the static imports; this checks what
+importing them really loads, dynamic imports included."""
 
 from __future__ import annotations
 
@@ -15,7 +17,7 @@ FORBIDDEN = ("zenoh", "mcap", "pymavlink", "matplotlib", "foxglove")
 
 def _pure_modules() -> list[str]:
     mods = ["robot_sim.world", "robot_sim.lidar", "robot_sim.rover", "robot_sim.sim",
-            "stack.vehicle.convert"]
+            "robot_sim.sections", "robot_sim.run", "stack.vehicle.convert"]
     nav = ROOT / "stack" / "nav"
     for info in pkgutil.walk_packages([str(nav)], prefix="stack.nav."):
         mods.append(info.name)

@@ -8,44 +8,18 @@ the same way. Typed antfield errors become one line on stderr and exit code 2.
 from __future__ import annotations
 
 import argparse
-import ast
 import importlib
-import importlib.util
 import os
-import pkgutil
 import signal
 import sys
 import threading
-import time
 from collections.abc import Sequence
-from pathlib import Path
 
 from stack import __version__
 from stack.errors import AntfieldError
+from tools.discovery import command_summary, discover
 
 EXIT_USAGE = 2
-STARTED = time.monotonic()
-"""When this process started the command (the launcher's time zero)."""
-
-
-def _discover(package: str) -> list[str]:
-    pkg = importlib.import_module(package)
-    return sorted(m.name for m in pkgutil.iter_modules(pkg.__path__) if not m.name.startswith("_"))
-
-
-def _summary(name: str) -> str | None:
-    """The ``help=`` of the ``add_parser`` call in ``tools/commands/NAME.py``'s
-    ``register``, read from the source without importing the module."""
-    spec = importlib.util.find_spec(f"tools.commands.{name}")
-    if spec is None or spec.origin is None:
-        return None
-    tree = ast.parse(Path(spec.origin).read_text(encoding="utf-8"))
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Call) and getattr(node.func, "attr", None) == "add_parser":
-            for kw in node.keywords:
-                if kw.arg == "help" and isinstance(kw.value, ast.Constant):
-                    return str(kw.value.value)
-    return None
 
 
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:
@@ -60,12 +34,12 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"antfield {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    names = _discover("tools.commands")
+    names = discover("tools.commands")
     if only in names:
         importlib.import_module(f"tools.commands.{only}").register(sub)
         return parser
     for name in names:
-        text = _summary(name)
+        text = command_summary(name)
         if text is None:
             importlib.import_module(f"tools.commands.{name}").register(sub)
         else:

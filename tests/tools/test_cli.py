@@ -104,13 +104,13 @@ def test_top_level_help_lists_every_command_with_its_own_help_without_importing_
     import subprocess
     import sys
 
-    from tools.cli import _discover, _summary
+    from tools.discovery import command_summary, discover
 
-    for name in _discover("tools.commands"):
+    for name in discover("tools.commands"):
         sub = argparse.ArgumentParser().add_subparsers()
         importlib.import_module(f"tools.commands.{name}").register(sub)
         (action,) = sub._choices_actions
-        assert _summary(name) == action.help, name
+        assert command_summary(name) == action.help, name
     probe = ("import sys; from tools.cli import main\n"
              "try:\n    main(['--help'])\nexcept SystemExit:\n    pass\n"
              "print(sorted(m for m in sys.modules if m.startswith(('tools.commands.', 'zenoh', "

@@ -6,7 +6,7 @@ import argparse
 import importlib
 from typing import Any
 
-from tools.cli import _discover
+from tools.discovery import discover
 
 
 def register(sub: Any) -> None:
@@ -19,5 +19,5 @@ def register(sub: Any) -> None:
         "docs/benchmarks.md).",
     )
     suites = p.add_subparsers(dest="suite", metavar="SUITE", required=True)
-    for name in _discover("tools.bench"):
+    for name in discover("tools.bench"):
         importlib.import_module(f"tools.bench.{name}").register(suites)

@@ -47,11 +47,14 @@ def register(sub: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     if not args.plan_only:
-        from tools.cli import main
+        from tools.commands import launch
 
         extra = [f"mavlink_port:={free_udp_port()}"] if args.launch == MAVLINK else []
-        return main(["launch", args.launch, f"seed:={args.seed}", *extra, "--out",
-                     str(args.out), "--timeout", "120"])
+        parser = argparse.ArgumentParser(prog="antfield")
+        launch.register(parser.add_subparsers())
+        return launch.run(parser.parse_args(["launch", args.launch, f"seed:={args.seed}",
+                                             *extra, "--out", str(args.out),
+                                             "--timeout", "120"]))
     return plan_demo(args)
 
 

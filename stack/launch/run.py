@@ -1,0 +1,265 @@
+"""Run a checked launch file as a process graph: hub, recorder, prefork, supervisor,
+mission watch, summary.
+
+:func:`run_graph` opens the graph's hub Zenoh session on a loopback port (every node
+connects to it and then to each other by gossip), starts the recorder first when the
+file has a ``record:`` section, forks the prefork template, starts every node under the
+:class:`~stack.launch.supervisor.Supervisor`, watches the mission status and stops the
+graph when the mission ends, on SIGINT/SIGTERM or at the timeout. It returns a typed
+:class:`GraphRun`; printing the summary and drawing it are the caller's.
+"""
+
+from __future__ import annotations
+
+import signal
+import socket
+import sys
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import IO, Any
+
+from stack.errors import ConfigError, TransportError
+from stack.launch.graph import plan_graph, process_specs
+from stack.launch.monitor import RunMonitor
+from stack.launch.prefork import Prefork
+from stack.launch.recorder_process import RecorderProcess
+from stack.launch.registry import NODE_TYPES
+from stack.launch.spec import RecordSpec, ResolvedLaunch
+from stack.launch.supervisor import Event, ProcessSpec, Supervisor
+from stack.messages import antfield as af
+from stack.messages import foxglove as fg
+from stack.transport.config import TransportConfig
+from stack.transport.zenoh_bus import ZenohBus
+
+DEFAULT_HUB_PORT = 7447
+"""The hub port `antfield topic` and `antfield graph` connect to by default."""
+EVENT_KIND = {"started": "start", "exited": "exit", "restarting": "restart",
+              "gave_up": "error", "stopping": "stop", "killed": "stop"}
+
+
+@dataclass(frozen=True)
+class GraphOptions:
+    """How to run a launch file (the ``antfield launch`` flags)."""
+
+    speed: float | None = None
+    timeout_s: float = 0.0
+    """Stop after this many wall seconds (0: no limit)."""
+    port: int = 0
+    """Hub port on 127.0.0.1; 0: 7447, or a free one when 7447 is taken."""
+    record_path: str | None = None
+    no_record: bool = False
+    prefork: bool = True
+    quiet: bool = False
+    started: float = field(default_factory=time.monotonic)
+    """``time.monotonic()`` of the launcher's start: launch -> first command is from it."""
+
+
+@dataclass(frozen=True)
+class GraphRun:
+    """A finished graph: why it stopped, what the launcher saw, the recording."""
+
+    launch: ResolvedLaunch
+    reason: str
+    restarts: dict[str, int]
+    monitor: RunMonitor
+    wall_time_s: float
+    recording: str | None
+    recorder_exit: int | None
+
+    @property
+    def status(self) -> af.MissionStatus | None:
+        return self.monitor.status
+
+    @property
+    def reached(self) -> bool:
+        return self.status is not None and self.status.outcome == "reached"
+
+    def summary(self) -> dict[str, Any]:
+        """The run summary (``summary.json``, ``--json``)."""
+        status, m = self.status, self.monitor
+        return {
+            "launch": str(self.launch.source),
+            "outcome": status.outcome if status else None,
+            "reason": self.reason,
+            "path_length_m": m.driven_length(),
+            "travel_time_s": status.elapsed_s if status else None,
+            "min_clearance_m": m.min_clearance,
+            "collisions": m.collisions,
+            "first_cmd_vel_s": m.first_cmd_s,
+            "wall_time_s": self.wall_time_s,
+            "restarts": self.restarts,
+            "global_paths": len(m.plans),
+            "invalid_payloads": dict(sorted(m.invalid.items())),
+            "messages": dict(sorted(m.counts.items())),
+            "recording": self.recording,
+            "args": dict(self.launch.args.items()),
+        }
+
+
+def reserve_port(preferred: int = 0) -> socket.socket:
+    """A socket bound (not listening) to ``preferred`` on 127.0.0.1 if it is free, else to
+    any free port: held until the hub's session opens there, so another launcher starting
+    meanwhile picks a different port instead of racing for this one."""
+    for port in (preferred, 0) if preferred else (0,):
+        s = socket.socket()
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            s.close()
+            continue
+        return s
+    raise OSError("no free loopback port")
+
+
+def node_modules(launch: ResolvedLaunch) -> list[str]:
+    """The modules of the file's nodes, for the prefork template (no imports here)."""
+    mods = [NODE_TYPES[n.type].module if n.type in NODE_TYPES else n.module
+            for n in launch.spec.nodes]
+    return [m for m in mods if m]
+
+
+def log_level(line: str, stream: str) -> fg.LogLevel:
+    """A node's output line as a foxglove.Log level (Python logging's prefixes)."""
+    head = line.split(" ", 1)[0].rstrip(":")
+    levels = {"DEBUG": fg.LogLevel.DEBUG, "INFO": fg.LogLevel.INFO,
+              "WARNING": fg.LogLevel.WARNING, "ERROR": fg.LogLevel.ERROR,
+              "CRITICAL": fg.LogLevel.FATAL}
+    if head in levels:
+        return levels[head]
+    return fg.LogLevel.WARNING if stream == "stderr" and "Traceback" in line else (
+        fg.LogLevel.INFO)
+
+
+def _hub(port_flag: int, say: Callable[[str], None]) -> tuple[socket.socket, str]:
+    reserved = reserve_port(port_flag or DEFAULT_HUB_PORT)
+    port = int(reserved.getsockname()[1])
+    if port_flag and port != port_flag:
+        reserved.close()
+        raise TransportError(f"--port {port_flag}: 127.0.0.1:{port_flag} is in use; choose "
+                             "another port, or leave --port out to take 7447 or a free one")
+    hub = f"tcp/127.0.0.1:{port}"
+    if not port_flag and port != DEFAULT_HUB_PORT:
+        say(f"hub {hub} (7447 is taken: give introspection tools --connect {hub})")
+    return reserved, hub
+
+
+def run_graph(launch: ResolvedLaunch, options: GraphOptions,
+              say: Callable[[str], None] = print) -> GraphRun:
+    """Start, supervise and stop the graph of ``launch`` (module doc). ``say`` gets the
+    launcher's own lines (hub, recording); node output goes to stdout unless quiet."""
+    reserved, hub = _hub(options.port, say)
+    transport = ["--connect", hub]
+    ns = launch.spec.namespace
+    record = launch.spec.record
+    if options.record_path:
+        record = (record or RecordSpec()).model_copy(update={"enabled": True})
+    recorder: RecorderProcess | None = None
+    if record is not None and record.enabled and not options.no_record:
+        # the recorder starts while the graph is checked: it takes longer than the check
+        recorder = RecorderProcess(launch, record, transport, options.record_path)
+    prefork: Prefork | None = None
+    bus: ZenohBus | None = None
+    try:
+        planned = plan_graph(launch, speed=options.speed)
+        # The check imported every node module: fork the template now, while this process
+        # has no other thread and no Zenoh session, so the nodes start with them imported.
+        reserved.close()  # before the fork: the template must not keep the port bound
+        if options.prefork:
+            prefork = Prefork(node_modules(launch), fork=threading.active_count() == 1)
+        bus = ZenohBus(TransportConfig(listen=(hub,), connect=()), namespace=ns)
+        if recorder is not None:
+            recorder.wait_ready(15.0)
+    except (ConfigError, TransportError):
+        reserved.close()
+        if recorder is not None:
+            recorder.discard()
+        if prefork is not None:
+            prefork.close()
+        if bus is not None:
+            bus.close()
+        raise
+    if recorder is not None:
+        say(f"recording to {recorder.path}")
+    monitor = RunMonitor(bus, ns, options.started)
+    live_bus = bus
+
+    def on_event(ev: Event) -> None:
+        live_bus.publish("launch/event", af.LaunchEvent(
+            stamp_ns=time.time_ns(), event=EVENT_KIND[ev.kind], node=ev.node, pid=ev.pid,
+            returncode=ev.returncode, detail=ev.detail))
+        text = f"{ev.node}: {ev.kind} {ev.detail}".rstrip()
+        level = fg.LogLevel.WARNING if ev.kind in ("exited", "gave_up", "killed") else (
+            fg.LogLevel.INFO)
+        live_bus.publish("log", fg.Log(timestamp=fg.Time.from_ns(time.time_ns()), level=level,
+                                       message=text, name="launch"))
+        if ev.kind != "started" or not options.quiet:
+            sup.write_line("launch", text)
+
+    def on_line(node: str, stream: str, line: str) -> None:
+        live_bus.publish("log", fg.Log(timestamp=fg.Time.from_ns(time.time_ns()),
+                                       level=log_level(line, stream), message=line, name=node))
+
+    # with a recorder, a node's first publication waits (<= 2 s) until the recorder's
+    # subscriptions reached it, so its first messages are recorded
+    wait = ["--wait-for-recorder", "2"] if recorder is not None else []
+    specs = process_specs(launch, planned, [*transport, *wait])
+    if launch.spec.foxglove and not any(n.type == "foxglove_bridge" for n in launch.spec.nodes):
+        specs.append(ProcessSpec(
+            name="foxglove_bridge",
+            argv=[sys.executable, "-m", "stack.nodes.foxglove_bridge", "--name",
+                  "foxglove_bridge", "--namespace", ns, "--params-json", "{}", *transport],
+        ))
+    out: IO[str] = sys.stdout if not options.quiet else open("/dev/null", "w")  # noqa: SIM115
+    sup = Supervisor(specs, on_event=on_event, on_line=on_line, out=out, prefork=prefork)
+    previous = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+
+    def on_signal(signum: int, frame: Any) -> None:
+        sup.request_stop(f"stopped by {signal.Signals(signum).name}", "signal")
+
+    for s in previous:
+        signal.signal(s, on_signal)
+    watcher = threading.Thread(target=_watch, args=(monitor, sup, options), daemon=True)
+    watcher.start()
+    t_stop = time.monotonic()
+    try:
+        outcome = sup.run()
+        t_stop = time.monotonic()
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
+        if prefork is not None:
+            prefork.close()
+        if recorder is not None:
+            recorder.stop()
+        bus.close()
+    if sys.stdout.isatty():
+        sys.stderr.write("\r\033[K")
+    return GraphRun(
+        launch=launch, reason=outcome.reason, restarts=dict(outcome.restarts), monitor=monitor,
+        wall_time_s=t_stop - options.started,
+        recording=recorder.path if recorder else None,
+        recorder_exit=recorder.proc.returncode if recorder else None,
+    )
+
+
+def _watch(monitor: RunMonitor, sup: Supervisor, options: GraphOptions) -> None:
+    """Print the live status line; stop the graph at the mission's end or the timeout."""
+    tty = sys.stdout.isatty()
+    last = 0.0
+    while not monitor.final.wait(0.25):
+        if options.timeout_s and time.monotonic() - options.started > options.timeout_s:
+            sup.request_stop(f"timed out after {options.timeout_s:g} s", "timeout")
+            return
+        if time.monotonic() - last > (0.5 if tty else 5.0):
+            last = time.monotonic()
+            line = monitor.status_line()
+            if tty:
+                sys.stderr.write(f"\r\033[K{line}")
+                sys.stderr.flush()
+            else:
+                sup.write_line("status", line)
+    s = monitor.status
+    assert s is not None
+    sup.request_stop(f"mission {s.outcome}" + (f": {s.reason}" if s.reason else ""), "mission")
