@@ -32,11 +32,11 @@ force points behind; else max(cos(error), 0) and turning in place), slowed to
 ``clearance_braking`` (default) the speed is also capped so the rover can stop,
 at ``brake_decel_mps2``, short of the nearest scan point in its swept corridor
 (``robot_radius_m`` wide each side) ahead, or behind when reversing:
-v <= sqrt(2 a (free - margin)). A unicycle turning in place for ~2 s in front of
-an obstacle driving at it is what made it collide with moving discs. The
-field alone has no notion of the rover's inertia or footprint. ``holonomic`` sends
-the force direction as (vx, vy) in the body frame instead. Time is the number of
-calls times ``control_period_s`` (the node owns the rate).
+v <= sqrt(2 a (free - margin)). The field alone has no notion of the rover's inertia
+or footprint, and a unicycle turning in place in front of an obstacle that drives at
+it is hit. ``holonomic`` sends the force direction as (vx, vy) in the body frame
+instead. Time is the number of calls times ``control_period_s`` (the node owns the
+rate).
 
 The controller reports :class:`~stack.nav.controllers.checkers.ControllerState`;
 ``stalled`` is true when the net force is below ``stall_force_ratio`` of the

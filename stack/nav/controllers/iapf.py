@@ -18,10 +18,10 @@ with escape sub-goals on, ``final_goal`` uses the goal as the only sub-goal.
 
 Which point is P_stp (``subgoal_point``, a documented deviation):
 
-- ``node``: the path node itself, as the paper writes. IACO's optimised legs are
-  up to ~10 m long, and F_rep1 grows with d_stp^m, so far from a node the
-  repulsion of a 1 m gap's edges is ~100 times the attraction and the rover stalls
-  in front of any narrow passage.
+- ``node``: the path node itself, as the paper writes. IACO's optimised legs span
+  many metres, and F_rep1 grows with d_stp^m while F_att grows only with d_stp, so
+  far from a node the repulsion of a narrow gap's edges outweighs the attraction
+  and the rover stalls in front of any narrow passage.
 - ``lookahead`` (default): the look-ahead point on the segment toward the current
   node, ``lookahead_m`` ahead of the robot's projection
   (:meth:`~stack.nav.controllers.subgoals.SubgoalManager.lookahead`), so d_stp <=
@@ -33,7 +33,8 @@ Default ``lookahead_m`` = 0.5 m (5 L): with it F_rep2 outweighs F_rep1's backwar
 push from the two edges of a 1 m gap (whose lateral parts cancel), so the rover
 passes gaps the global plan leads through. Scan points enter per obstacle
 (``repulsion_points``, see the apf module; ``predict_s`` there shifts approaching
-points nearer, off by default: it measured 9/30 against 18/30 on dynamic).
+points nearer, off by default: it does worse on the dynamic scenario, whose moving
+obstacles are the ``yield`` step's below).
 
 Moving obstacles (``moving_obstacles``, this project's "force to command" step; the
 paper leaves it open):
@@ -49,9 +50,8 @@ paper leaves it open):
   A unicycle only (``holonomic`` sends the field's command unchanged).
 - ``ignore``: the field's command as it is (moving discs are scan points like any).
 
-Measured on ``bench paper --dynamic`` (30 seeds): ``ignore`` 18/30 without collision
-(12 collisions, 3 LocalMinimum, 1 Timeout), ``yield`` 29/30 (147/150 over seeds
-0-149); static_0/1/3 and u_trap drive bit for bit as with ``ignore``.
+``yield`` changes a command only while a track is moving, so a run among static
+obstacles drives as with ``ignore``.
 """
 
 from __future__ import annotations

@@ -13,11 +13,10 @@ followed here, between calls:
    toward the robot), and its angular width (returns times the beam increment) is
    between ``width_ratio_min`` and ``width_ratio_max`` times the width
    2 asin(r / (d + r)) a disc of the fit's radius r at the nearest range d subtends.
-   A cell's straight faces and corners fail these tests (measured on map1: 3 of 1800
-   static clusters pass, 94% of the discs' do, at 0.01 m range noise; static_0/1/3
-   drive bit for bit as with tracking off). The candidate's centre is taken on the
-   ray through the middle of its arc, at the nearest return's range plus the radius
-   (less noisy on a short arc than the fit's centre).
+   The tests are chosen so that a cell's straight faces and corners fail them. The
+   candidate's centre is taken on the ray through the middle of its arc, at the
+   nearest return's range plus the radius (less noisy on a short arc than the fit's
+   centre).
 2. Association (:class:`ObstacleTracker`, compiled): each candidate goes to the
    nearest track whose constant-velocity prediction lies within ``gate_m`` (greedy,
    nearest pairs first), else starts a track (at most ``max_tracks``). A track keeps
@@ -43,8 +42,8 @@ followed here, between calls:
    With ``keep_manoeuvre`` the candidate sent last (of b-e) is tried right after a,
    so the rover does not flip between manoeuvres. Each is rolled out over
    ``horizon_s`` in steps of ``horizon_step_s``, its speed ramping from the measured
-   one at ``accel_mps2`` (2 m/s^2, twice the rover's limit: the rover's own 1 m/s^2
-   measured 85/90 against 88/90 on dynamic). a and d follow the route the field
+   one at ``accel_mps2`` (default 2 m/s^2, twice the rover's limit: an optimistic
+   ramp, chosen on the dynamic benchmark). a and d follow the route the field
    leads along (``rollout`` ``route``: robot, look-ahead point or escape sub-goal,
    then the path's next nodes; ``heading``: straight on, turning at the commanded yaw
    rate), the others turn toward their heading at the maximum yaw rate. The
@@ -53,7 +52,7 @@ followed here, between calls:
    candidate is safe when its clearance to every disc (centre distance minus both
    radii) stays at least ``margin_m`` (for a disc already nearer: does not shrink)
    and, for b, c and e (``static_check`` ``backing_and_evasions``; ``all`` also checks
-   a and d, which the field guards already; measured worse), no scan point comes
+   a and d, which the field guards already), no scan point comes
    within ``robot_radius + contact_margin_m``. The first safe candidate is sent; when
    none is safe, the one whose first violation comes latest (time to collision;
    ties: the larger minimum clearance).
