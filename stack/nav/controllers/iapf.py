@@ -122,7 +122,6 @@ class IapfController(PotentialFieldController):
         super().reset()
         self.tracker.reset()
         self._choose.reset()
-        self.last_min_clearance = math.inf
         self._v0 = 0.0
 
     def compute_command(self, pose: Pose2D, velocity: Velocity, scan: ScanData) -> Velocity:
@@ -155,7 +154,6 @@ class IapfController(PotentialFieldController):
             return cmd
         tracks = self.tracker.moving()
         if tracks.shape[0] == 0:
-            self.last_min_clearance = math.inf
             return cmd
         pr = self.params
         err = wrap_angle(math.atan2(float(force[1]), float(force[0])) - pose.yaw)
@@ -163,7 +161,6 @@ class IapfController(PotentialFieldController):
             pose, cmd.vx, err, cmd.wz, pr.max_speed_mps, pr.max_yaw_rate_rps, tracks,
             obstacles, pr.robot_radius_m, self._route(pose), self._v0,
         )
-        self.last_min_clearance = choice.clearance_m
         same = choice.offset_rad == 0.0 and abs(choice.speed_mps - cmd.vx) <= 1e-9
         if same and choice.safe:
             return cmd
