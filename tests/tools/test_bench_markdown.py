@@ -69,10 +69,12 @@ def test_a_rerun_replaces_only_its_own_section(tmp_path: Path) -> None:
 
 def test_new_sections_go_in_suite_order(tmp_path: Path) -> None:
     path = tmp_path / "benchmarks.md"
-    for name in ("mavlink", "planners", "sim", "paper-table2", "paper-table1", "bus"):
+    for name in ("mavlink", "planners", "sim", "paper-dynamic", "paper-table2", "bus",
+                 "paper-table1", "sim-extra", "zzz"):
         report.write_section(path, name, _section(name, name))
     order = re.findall(r"<!-- bench:([\w.-]+) -->", path.read_text())
-    assert order == ["planners", "paper-table1", "paper-table2", "sim", "bus", "mavlink"]
+    assert order == ["planners", "paper-table1", "paper-table2", "paper-dynamic", "sim",
+                     "sim-extra", "bus", "mavlink", "zzz"]
 
 
 def test_broken_markers_are_refused_not_overwritten(tmp_path: Path) -> None:

@@ -25,8 +25,9 @@ from typing import Any
 from stack.errors import ConfigError
 
 ROOT = Path(__file__).resolve().parents[2]
-ORDER = ("planners", "paper", "movingai", "sim", "bus", "record", "mavlink")
-"""Suite order of the sections; ``paper-table1`` sorts under ``paper``."""
+ORDER = ("planners", "paper-table1", "paper-table2", "paper-table3", "paper-dynamic",
+         "movingai", "sim", "bus", "record", "mavlink")
+"""Order of the sections in the file; another ``SUITE-X`` sorts after ``SUITE``'s."""
 
 HEADER = """\
 # Benchmarks
@@ -41,11 +42,12 @@ _NAME = r"[A-Za-z0-9_.-]+"
 _OPEN = re.compile(rf"<!-- bench:({_NAME}) -->")
 
 
-def add_markdown_option(p: argparse.ArgumentParser, suite: str) -> None:
-    """The ``--markdown FILE`` option of suite ``suite``."""
+def add_markdown_option(p: argparse.ArgumentParser, suite: str, sections: str = "") -> None:
+    """The ``--markdown FILE`` option of suite ``suite`` (``sections``: the help's name
+    for them when the suite writes several)."""
     p.add_argument("--markdown", type=Path, metavar="FILE",
                    help=f"write (or replace) this suite's section of FILE, e.g. "
-                        f"docs/benchmarks.md (markers <!-- bench:{suite} -->)")
+                        f"docs/benchmarks.md (markers <!-- bench:{sections or suite} -->)")
     p.set_defaults(bench_suite=suite, bench_parser=p)
 
 
@@ -174,9 +176,12 @@ def command_line(args: argparse.Namespace) -> str:
 # --- sections ----------------------------------------------------------------------------------
 
 
-def _order(name: str) -> tuple[int, str]:
+def _order(name: str) -> tuple[int, int, str]:
+    if name in ORDER:
+        return (ORDER.index(name), 0, name)
     base = name.split("-", 1)[0]
-    return (ORDER.index(base) if base in ORDER else len(ORDER), name)
+    known = [i for i, n in enumerate(ORDER) if n.split("-", 1)[0] == base]
+    return (max(known), 1, name) if known else (len(ORDER), 0, name)
 
 
 def render_section(name: str, title: str, body: str, *, command: str, seeds: str,

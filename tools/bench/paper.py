@@ -29,7 +29,7 @@ def register(sub: Any) -> None:
     p.add_argument("--seed", type=int, default=0, help="first seed (default 0)")
     p.add_argument("--out", type=Path, default=Path("out/paper"), help="output folder")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    report.add_markdown_option(p, "paper")
+    report.add_markdown_option(p, "paper", "paper-table1 ... paper-dynamic")
     p.set_defaults(func=run)
 
 
