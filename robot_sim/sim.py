@@ -1,11 +1,12 @@
 """The one-process simulation loop: world, LiDAR, controller and rover at a fixed step (pure).
 
-Each step at time t = k dt: check the goal; scan the world; ask the controller for
-a command; integrate the rover over dt with :func:`robot_sim.rover.step_state`;
-test the straight move for contact with :meth:`robot_sim.world.World.first_contact`
-(skipped when the clearance at the step's start exceeds what the robot and the
-fastest obstacle can close in dt, clearance being 1-Lipschitz); feed the progress
-checker. The run ends as
+Each step at time t = k dt, driven by the same :class:`~stack.nav.controllers.drive.Driver`
+as the controller node: the progress and goal checks at the pose reached; then, unless
+the robot is in contact or the time is up, a scan of the world and the controller's
+command; integrate the rover over dt with :func:`robot_sim.rover.step_state`; test the
+straight move for contact with :meth:`robot_sim.world.World.first_contact` (skipped when
+the clearance at the step's start exceeds what the robot and the fastest obstacle can
+close in dt, clearance being 1-Lipschitz). The run ends as
 
 - ``reached``: within the goal tolerance of ``goal_xy``;
 - ``Collision``: the first contact, when ``on_collision="stop"`` (default: the robot
@@ -37,14 +38,10 @@ import numpy.typing as npt
 from robot_sim.lidar import Lidar
 from robot_sim.rover import RoverLimits, RoverState, step_state
 from robot_sim.world import CollisionEvent, World
-from stack.errors import ConfigError, NoValidCommand
+from stack.errors import ConfigError
 from stack.nav.controllers import Controller
-from stack.nav.controllers.checkers import (
-    GoalChecker,
-    GoalCheckerParams,
-    ProgressChecker,
-    ProgressCheckerParams,
-)
+from stack.nav.controllers.checkers import GoalCheckerParams, ProgressCheckerParams
+from stack.nav.controllers.drive import Driver
 from stack.nav.controllers.outcomes import Collision, RunFailure, Timeout
 from stack.nav.interfaces import Pose2D, Velocity
 
@@ -132,10 +129,8 @@ def simulate(
             f"simulate: controller control_period_s={period} must equal the step dt={dt}"
         )
     sensor = _fresh_lidar(lidar, seed)
-    goal_checker = GoalChecker(goal)
-    progress_checker = ProgressChecker(progress)
-    controller.set_path(_route(start_pose, goal_xy, global_path_m))
-    controller.reset()
+    driver = Driver(controller, _route(start_pose, goal_xy, global_path_m), goal=goal,
+                    progress=progress)
 
     max_steps = math.ceil(max_time_s / dt - 1e-9)
     radius = limits.radius_m
@@ -158,8 +153,12 @@ def simulate(
     steps = 0
     for k in range(max_steps + 1):
         pose, t = state.pose, k * dt
-        if goal_checker.reached(pose.x, pose.y, goal_xy):
-            outcome = "reached"
+        final = driver.check(pose, state.t)
+        if final is not None:
+            if isinstance(final.failure, RunFailure):
+                failure = final.failure
+            else:
+                outcome = "reached"
             break
         if in_contact and on_collision == "stop":
             failure = Collision(f"collision with {collisions[-1].what}", (pose.x, pose.y), t)
@@ -167,14 +166,12 @@ def simulate(
         if k == max_steps:
             failure = Timeout(f"goal not reached within {max_time_s:g} s", (pose.x, pose.y), t)
             break
-        scan = sensor.scan(world, pose, t)
-        try:
-            cmd = controller.compute_command(pose, state.velocity, scan)
-        except NoValidCommand as err:
-            outcome, message = "NoValidCommand", str(err)
+        tick = driver.command(pose, state.velocity, sensor.scan(world, pose, t))
+        if not tick.driving:
+            outcome, message = "NoValidCommand", str(tick.failure)
             end = (pose.x, pose.y, t)
             break
-        new = step_state(state, cmd, dt, limits)
+        new = step_state(state, tick.command, dt, limits)
         step_len = math.hypot(new.pose.x - pose.x, new.pose.y - pose.y)
         hit = None
         if clearance <= step_len + closing * dt + 1e-3:
@@ -188,14 +185,6 @@ def simulate(
         state = new
         steps = k + 1
         traj[steps] = (new.t, new.pose.x, new.pose.y, new.pose.yaw)
-        try:
-            st = controller.state
-            progress_checker.check(
-                new.pose.x, new.pose.y, new.t, st.stalled, getattr(st, "waiting", False)
-            )
-        except RunFailure as err:
-            failure = err
-            break
     if failure is not None:
         outcome, message = type(failure).__name__, str(failure)
         end = (failure.where[0], failure.where[1], failure.when)

@@ -4,11 +4,11 @@ Hosts any registered local planner (:func:`stack.nav.controllers.make_controller
 built fresh for every new path as :func:`robot_sim.sim.simulate` builds one per run:
 ``control_period_s`` is the node's period, the speed and acceleration limits come
 from ``rover`` and ``mode`` is ``subgoals`` unless the path is the planner-less
-straight line. Each tick, as one step of the one-process loop: the goal check
-(:class:`~stack.nav.controllers.checkers.GoalChecker`, the goal message's tolerance
-unless ``goal_tolerance_m`` is set), then ``compute_command`` on the newest scan and
-odometry, then the progress check
-(:class:`~stack.nav.controllers.checkers.ProgressChecker`). With ``sync_to_scan`` a new
+straight line. Each tick is one tick of the same
+:class:`~stack.nav.controllers.drive.Driver` the one-process loop drives with: the
+progress check on the pose the last command reached, the goal check (the goal message's
+tolerance unless ``goal_tolerance_m`` is set), then ``compute_command`` on the newest
+scan and odometry; times are seconds since the mission started driving. With ``sync_to_scan`` a new
 scan ticks at once, taking the nearest slot of the node's fixed-rate grid, which locks
 onto the scans' phase, and a slot where a scan is expected waits up to a quarter
 period for it (:meth:`stack.nodes.base.Node.spin`). So a command answers a scan within one
@@ -39,19 +39,14 @@ from pydantic import Field, field_validator
 
 from robot_sim.rover import RoverLimits
 from robot_sim.sections import NO_PLANNER, controller_limits
-from stack.errors import AntfieldError, MapFormatError, NoValidCommand
+from stack.errors import AntfieldError, MapFormatError
 from stack.maps.scenario import parse_scenario_spec
 from stack.messages import antfield as af
 from stack.messages.convert import command_from, path_points, pose_of, scan_data_of, velocity_of
 from stack.messages.topics import CMD_VEL, GOAL, MISSION_STATUS, ODOM, PATH, PATH_BLOCKED, SCAN
 from stack.nav.controllers import Controller, get_controller, make_controller
-from stack.nav.controllers.checkers import (
-    GoalChecker,
-    GoalCheckerParams,
-    ProgressChecker,
-    ProgressCheckerParams,
-)
-from stack.nav.controllers.outcomes import RunFailure
+from stack.nav.controllers.checkers import GoalCheckerParams, ProgressCheckerParams
+from stack.nav.controllers.drive import Driver, DriveTick
 from stack.nav.interfaces import Pose2D, ScanData, Velocity
 from stack.nodes.base import Node, NodeParams, log, run_node
 from stack.transport.bus import BaseBus
@@ -167,14 +162,12 @@ def params_of_message(message: str) -> ControllerNodeParams | None:
     return ControllerNodeParams.model_validate_json(message[len(PARAMS_PREFIX):])
 
 
-def build_controller(
-    params: ControllerNodeParams, *, straight: bool = False
-) -> tuple[Controller, ProgressChecker]:
-    """The node's local planner and progress checker for one path, from resolved params
-    (:func:`resolve_params`): ``control_period_s`` is ``1 / rate_hz``, the speed and
-    acceleration limits come from ``rover``, ``mode`` is ``subgoals`` unless the path is
-    the planner-less straight line (``straight``); explicit ``params`` win. Pure: the
-    node and the offline re-drive build theirs with this one function."""
+def build_controller(params: ControllerNodeParams, *, straight: bool = False) -> Controller:
+    """The node's local planner for one path, from resolved params (:func:`resolve_params`):
+    ``control_period_s`` is ``1 / rate_hz``, the speed and acceleration limits come from
+    ``rover``, ``mode`` is ``subgoals`` unless the path is the planner-less straight line
+    (``straight``); explicit ``params`` win. Pure: the node and the offline re-drive build
+    theirs with this one function."""
     fields = get_controller(params.controller).params.model_fields
     merged: dict[str, Any] = {"control_period_s": 1.0 / params.rate_hz}
     if params.rover is not None:
@@ -183,7 +176,19 @@ def build_controller(
         merged["mode"] = "subgoals"
     merged = {k: v for k, v in merged.items() if k in fields}
     merged.update(params.params)
-    return make_controller(params.controller, merged), ProgressChecker(params.progress)
+    return make_controller(params.controller, merged)
+
+
+def build_driver(params: ControllerNodeParams, path: af.GlobalPath, goal: af.Goal) -> Driver:
+    """The :class:`~stack.nav.controllers.drive.Driver` of one path: a fresh controller
+    (:func:`build_controller`) on the path's points with the goal appended, the goal's
+    tolerance unless ``goal_tolerance_m`` is set, the node's progress checker."""
+    return Driver(
+        build_controller(params, straight=path.planner == NO_PLANNER),
+        route_of(path, goal),
+        goal=GoalCheckerParams(tolerance_m=params.goal_tolerance_m or goal.tolerance_m),
+        progress=params.progress,
+    )
 
 
 def route_of(path: af.GlobalPath, goal: af.Goal) -> npt.NDArray[np.float64]:
@@ -195,37 +200,14 @@ def route_of(path: af.GlobalPath, goal: af.Goal) -> npt.NDArray[np.float64]:
     return pts
 
 
-class GoalReached(Exception):
-    """:func:`drive_step`: the robot is within the goal tolerance (command zero)."""
-
-
-def drive_step(
-    params: ControllerNodeParams,
-    controller: Controller,
-    progress: ProgressChecker,
-    route: npt.NDArray[np.float64],
-    goal: af.Goal | None,
-    odom: af.Odometry,
-    scan: Any,
-    now_ns: int,
-) -> Velocity:
-    """One driving tick, as one step of the one-process loop: the goal check, the command
-    on ``scan`` and ``odom``, then the progress check with the controller's ``stalled``
-    and ``waiting`` (as :func:`robot_sim.sim.simulate` passes them). Raises
-    :class:`GoalReached`, ``NoValidCommand`` or a ``RunFailure`` (NoProgress,
-    LocalMinimum); the node commands zero on each."""
-    pose = pose_of(odom)
-    goal_xy = (float(route[-1, 0]), float(route[-1, 1]))
-    tol = params.goal_tolerance_m or (goal.tolerance_m if goal else 0.25)
-    if GoalChecker(GoalCheckerParams(tolerance_m=tol)).reached(pose.x, pose.y, goal_xy):
-        raise GoalReached
+def drive_tick(params: ControllerNodeParams, driver: Driver, odom: af.Odometry, scan: Any,
+               mission_t_s: float) -> DriveTick:
+    """One tick of ``driver`` on the newest odometry and scan messages at ``mission_t_s``
+    (seconds since the mission started driving): what the node and the re-drive run."""
     data = scan_data_of(
         scan, range_max=params.scan_range_max_m, range_min=params.scan_range_min_m
     )
-    cmd = controller.compute_command(pose, velocity_of(odom), data)
-    st = controller.state
-    progress.check(pose.x, pose.y, now_ns / 1e9, st.stalled, getattr(st, "waiting", False))
-    return cmd
+    return driver.tick(pose_of(odom), velocity_of(odom), data, mission_t_s)
 
 
 class ControllerNode(Node[ControllerNodeParams]):
@@ -251,7 +233,7 @@ class ControllerNode(Node[ControllerNodeParams]):
         self.reason = ""
         self.goal_key: tuple[int, float, float] | None = None
         self.replans = 0
-        self.progress = ProgressChecker(self.params.progress)
+        self.driver: Driver | None = None
         self.last_cmd = ZERO
         self._status_due = 0
         self._mission_start_ns: int | None = None
@@ -272,7 +254,7 @@ class ControllerNode(Node[ControllerNodeParams]):
 
     def make_local_planner(self, *, straight: bool) -> Controller:
         """A fresh local planner with the node's period and the rover's limits."""
-        return build_controller(self.params, straight=straight)[0]
+        return build_controller(self.params, straight=straight)
 
     def warm_up(self) -> None:
         """Two commands of a throwaway local planner on a made-up path and scan: its
@@ -323,13 +305,9 @@ class ControllerNode(Node[ControllerNodeParams]):
         if pkey == self.path_key or self.mission == "reached":
             return
         self.path_key = pkey
-        pts = route_of(path, goal)
-        self.route = pts
-        self.controller, self.progress = build_controller(
-            self.params, straight=path.planner == NO_PLANNER
-        )
-        self.controller.set_path(pts)
-        self.controller.reset()
+        self.driver = build_driver(self.params, path, goal)
+        self.route = self.driver.route
+        self.controller = self.driver.controller
         self.outcome, self.reason = None, ""
         self._set_mission("driving")
 
@@ -349,7 +327,7 @@ class ControllerNode(Node[ControllerNodeParams]):
                 af.PathBlocked(stamp_ns=now_ns, plan_id=self.path.msg.plan_id, at=(x, y),
                                reason=f"{type(err).__name__}: {err}"),
             )
-            self.controller = None
+            self.controller = self.driver = None
             self._set_mission("planning", f"replan {self.replans}: {type(err).__name__}")
             return
         self._set_mission("failed", f"{type(err).__name__}: {err}")
@@ -411,15 +389,15 @@ class ControllerNode(Node[ControllerNodeParams]):
         assert self.controller is not None and self.route is not None
         if self._mission_start_ns is None:
             self._mission_start_ns = now_ns
-        try:
-            return drive_step(self.params, self.controller, self.progress, self.route,
-                              self.goal.msg, odom, scan, now_ns)
-        except GoalReached:
+        assert self.driver is not None
+        done = drive_tick(self.params, self.driver, odom, scan,
+                          (now_ns - self._mission_start_ns) / 1e9)
+        if done.outcome == "reached":
             self._set_mission("reached", "within the goal tolerance")
-        except (NoValidCommand, RunFailure) as err:
+        elif done.failure is not None:
             pose = pose_of(odom)
-            self._fail_or_replan(err, pose.x, pose.y, now_ns)
-        return ZERO
+            self._fail_or_replan(done.failure, pose.x, pose.y, now_ns)
+        return done.command
 
     def _publish_mission(self, now_ns: int) -> None:
         self._status_due = max(1, round(self.params.rate_hz / self.params.status_rate_hz))

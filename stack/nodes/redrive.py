@@ -15,8 +15,8 @@ each is one place below):
   latest ``goal``, both turned into cells with ``GridMap.cell_at`` of the latest ``map``
   (inflated by ``inflate_m``). The planner name and seed are the path's ``planner`` and
   ``seed`` fields; parameters come from :class:`RedriveConfig`.
-- controller: built and stepped by the node's own :func:`stack.nodes.controller.build_controller`
-  and :func:`~stack.nodes.controller.drive_step` from the parameters the node put in its
+- controller: built and stepped by the node's own :func:`stack.nodes.controller.build_driver`
+  and :func:`~stack.nodes.controller.drive_tick` from the parameters the node put in its
   ``node/status`` message (``config`` only overrides; recordings without them fall back to
   ``config`` and the node's defaults). A new path of the current goal builds a fresh
   controller, as the node's tick does; goal reached, NoValidCommand and NoProgress mean a
@@ -39,8 +39,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from robot_sim.sections import NO_PLANNER
-from stack.errors import AntfieldError, ConfigError, NoValidCommand, PlanningError
+from stack.errors import AntfieldError, ConfigError, PlanningError
 from stack.messages import antfield as af
 from stack.messages import foxglove as fg
 from stack.messages.convert import (
@@ -49,19 +48,15 @@ from stack.messages.convert import (
     velocity_of,
 )
 from stack.messages.topics import MessageError, decode
-from stack.nav.controllers import Controller
-from stack.nav.controllers.checkers import ProgressChecker
-from stack.nav.controllers.outcomes import RunFailure
+from stack.nav.controllers.drive import Driver
 from stack.nav.grid import GridMap
 from stack.nav.interfaces import Velocity
 from stack.nav.planners import run_planner
 from stack.nodes.controller import (
     ControllerNodeParams,
-    GoalReached,
-    build_controller,
-    drive_step,
+    build_driver,
+    drive_tick,
     params_of_message,
-    route_of,
 )
 from stack.recording.reader import RecordedMessage, iter_messages
 
@@ -295,9 +290,8 @@ def redrive_controller(
         controller=config.controller or FALLBACK_CONTROLLER,
         params=dict(config.controller_params))
     timeout_ns = round(p.input_timeout_s * 1e9)
-    ctrl: Controller | None = None
-    progress: ProgressChecker | None = None
-    route: npt.NDArray[np.float64] | None = None
+    driver: Driver | None = None
+    start_ns: int | None = None
     path: af.GlobalPath | None = None
     goal: af.Goal | None = None
     scans: deque[_In] = deque(maxlen=64)
@@ -332,17 +326,14 @@ def redrive_controller(
             # the node's _new_inputs, at the tick
             if goal is not None and (goal.goal_id, goal.x, goal.y) != goal_key:
                 goal_key = (goal.goal_id, goal.x, goal.y)
-                replans, ctrl, path_key, mission = 0, None, None, "planning"
+                replans, driver, path_key, mission = 0, None, None, "planning"
             if (path is not None and goal is not None and path.goal_id == goal.goal_id
                     and (path.goal_id, path.plan_id, path.stamp_ns) != path_key
                     and mission != "reached"):
                 path_key = (path.goal_id, path.plan_id, path.stamp_ns)
-                route = route_of(path, goal)
-                ctrl, progress = build_controller(p, straight=path.planner == NO_PLANNER)
-                ctrl.set_path(route)
-                ctrl.reset()
+                driver = build_driver(p, path, goal)
                 mission = "driving"
-            if mission != "driving" or ctrl is None or progress is None or route is None:
+            if mission != "driving" or driver is None:
                 report.skipped += 1  # stop commands, and any before the node drove
                 continue
             now_ns = msg.stamp_ns
@@ -350,15 +341,15 @@ def redrive_controller(
                     or now_ns - _stamp(scan) > timeout_ns):
                 computed = Velocity()  # the node's stale-input zero
             else:
-                try:
-                    computed = drive_step(p, ctrl, progress, route, goal, odom.msg, scan.msg,
-                                          now_ns)
-                except GoalReached:
-                    mission, computed = "reached", Velocity()
-                except (NoValidCommand, RunFailure):
-                    computed = Velocity()
+                if start_ns is None:
+                    start_ns = now_ns
+                done = drive_tick(p, driver, odom.msg, scan.msg, (now_ns - start_ns) / 1e9)
+                computed = done.command
+                if done.outcome == "reached":
+                    mission = "reached"
+                elif done.failure is not None:
                     if replans < p.max_replans:
-                        replans, ctrl, mission = replans + 1, None, "planning"
+                        replans, driver, mission = replans + 1, None, "planning"
                     else:
                         mission = "failed"
             recorded = velocity_of(msg)
