@@ -19,7 +19,7 @@ import yaml
 from pydantic import ValidationError
 
 from stack.errors import ConfigError, UnknownName
-from stack.launch.registry import NODE_TYPES, NodeType, get_node_type
+from stack.launch.registry import NodeType, get_node_type
 from stack.launch.spec import NodeSpec, ResolvedLaunch
 from stack.launch.supervisor import ProcessSpec
 from stack.messages.topics import TOPICS
@@ -175,7 +175,3 @@ def process_specs(
         )
         for n in planned
     ]
-
-
-def known_node_types() -> list[str]:
-    return sorted(NODE_TYPES)

@@ -24,13 +24,14 @@ from __future__ import annotations
 
 import json
 import re
+from collections.abc import Iterable
 from dataclasses import dataclass
 from enum import IntEnum, StrEnum
 from typing import Any, Generic, NamedTuple, TypeVar, overload
 
 from pydantic import ValidationError
 
-from stack.errors import TransportError, UnknownName
+from stack.errors import ConfigError, TransportError, UnknownName
 from stack.messages import Message
 from stack.messages import antfield as af
 from stack.messages import foxglove as fg
@@ -344,3 +345,19 @@ def decode(topic: str | Topic[Any], payload: bytes | bytearray | memoryview) -> 
         ) from err
     except (ValueError, UnicodeDecodeError) as err:
         raise MessageError(t.name, f"undecodable {t.schema_name} payload: {err}") from err
+
+
+def parse_remaps(items: Iterable[str]) -> dict[str, str]:
+    """``old:=new`` pairs (topic names or full keys) -> dict, the one remap syntax of the
+    nodes (``--remap``), the launch files and replay; ConfigError for anything else."""
+    out: dict[str, str] = {}
+    for item in items:
+        old, sep, new = item.partition(":=")
+        old, new = old.strip(), new.strip()
+        if not sep or not old or not new:
+            raise ConfigError(f"--remap {item!r}: expected old:=new, e.g. scan:=scan_replayed")
+        for side in (old, new):
+            if side.startswith("/") or side.endswith("/") or "//" in side or "*" in side:
+                raise ConfigError(f"--remap {item!r}: {side!r} is not a topic name or key")
+        out[old] = new
+    return out

@@ -55,7 +55,7 @@ from pydantic import BaseModel, ConfigDict, ValidationError
 from stack.errors import AntfieldError, ConfigError
 from stack.messages import Message
 from stack.messages import antfield as af
-from stack.messages.topics import CLOCK, NODE_STATUS, Topic
+from stack.messages.topics import CLOCK, NODE_STATUS, Topic, parse_remaps
 from stack.nodes.clock import NodeClock, SimClockFollower, WallClock
 from stack.transport.bus import BaseBus, Sample
 from stack.transport.config import add_transport_arguments, transport_config_from_args
@@ -482,16 +482,6 @@ def parse_params(model: type[P], text: str, node: str) -> P:
             f"node {node}: parameter {where}: {msg}{more} "
             f"(known: {', '.join(model.model_fields)})"
         ) from None
-
-
-def parse_remaps(items: Sequence[str]) -> dict[str, str]:
-    out = {}
-    for item in items:
-        src, sep, dst = item.partition(":=")
-        if not sep or not src or not dst:
-            raise ConfigError(f"--remap {item!r}: expected FROM:=TO, e.g. path:=global_path")
-        out[src] = dst
-    return out
 
 
 def run_node(

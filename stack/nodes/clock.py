@@ -190,9 +190,6 @@ class ManualClock:
         self.t_ns = t_ns
         self.running = running
 
-    def set_s(self, t_s: float) -> None:
-        self.t_ns = round(t_s * 1e9)
-
     def advance_s(self, dt_s: float) -> None:
         self.t_ns += round(dt_s * 1e9)
 

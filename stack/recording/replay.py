@@ -44,7 +44,6 @@ from stack.messages import antfield as af
 from stack.messages.topics import (
     JSON_ENCODING,
     KEY_ROOT,
-    TOPICS,
     encode,
     key_for,
 )
@@ -148,21 +147,6 @@ class TopicSelector:
             elif parts is not None and parts[1] == t and self.namespace in (None, parts[0]):
                 return True
         return any(p.fullmatch(c) for p in self._regex for c in candidates)
-
-
-def parse_remaps(items: Iterable[str]) -> dict[str, str]:
-    """``old:=new`` pairs (names or full keys) -> dict; ConfigError for anything else."""
-    out: dict[str, str] = {}
-    for item in items:
-        old, sep, new = item.partition(":=")
-        old, new = old.strip(), new.strip()
-        if not sep or not old or not new:
-            raise ConfigError(f"--remap {item!r}: expected old:=new, e.g. scan:=scan_replayed")
-        for side in (old, new):
-            if side.startswith("/") or side.endswith("/") or "//" in side or "*" in side:
-                raise ConfigError(f"--remap {item!r}: {side!r} is not a topic name or key")
-        out[old] = new
-    return out
 
 
 def remap_key(key: str, remaps: Mapping[str, str]) -> str:
@@ -914,8 +898,3 @@ def replayed_keys(
     if options.clock:
         out.add(key_for(options.clock_namespace, CLOCK_TOPIC))
     return sorted(out)
-
-
-def known_topic_names() -> list[str]:
-    """Registered topic names (for help texts)."""
-    return sorted(TOPICS)

@@ -827,12 +827,6 @@ class MavlinkLink:
             timeout_s=timeout_s, retries=retries,
         )
 
-    def send_velocity_ned(self, vn: float, ve: float, vd: float = 0.0) -> None:
-        """Velocity only in MAV_FRAME_LOCAL_NED (:func:`velocity_ned_message`): Rover
-        drives forward toward the NED direction at its length. Fire and forget."""
-        self.send(velocity_ned_message(vn, ve, vd, self.time_boot_ms(), self._target()))
-        self._setpoints += 1
-
     def send_velocity_body(self, setpoint: BodyNedSetpoint) -> None:
         """Velocity + yaw rate in MAV_FRAME_BODY_NED (:func:`velocity_body_message`):
         Rover turns at the rate and drives forward, or reverses when ``setpoint.vx`` is

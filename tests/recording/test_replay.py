@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 
 from stack.errors import ConfigError, RecordingError
+from stack.messages.topics import parse_remaps
 from stack.recording.reader import RecordedMessage
 from stack.recording.replay import (
     GC_GAP_NS,
@@ -24,7 +25,6 @@ from stack.recording.replay import (
     TopicSelector,
     Window,
     collect_in_gap,
-    parse_remaps,
     plan_replay,
     quiet_gc,
     remap_key,

@@ -25,14 +25,13 @@ from collections.abc import Iterator
 from typing import Any
 
 from stack.errors import ConfigError
-from stack.messages.topics import DEFAULT_NAMESPACE, TOPICS
+from stack.messages.topics import DEFAULT_NAMESPACE, TOPICS, parse_remaps
 from stack.nodes.redrive import RedriveConfig, parse_stages, redrive
 from stack.recording.replay import (
     Player,
     ReplayOptions,
     TopicSelector,
     clock_payload,
-    parse_remaps,
     plan_replay,
     replayed_keys,
 )
