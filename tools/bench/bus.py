@@ -740,11 +740,13 @@ def run(args: argparse.Namespace) -> int:
 
         spec = load_scenario(str(SCENARIO)).spec
         seed = spec.sim.seed if spec is not None else 0
+        launch = Path(args.launch).resolve()
+        shown = launch.relative_to(ROOT) if launch.is_relative_to(ROOT) else launch
         report.write(args, table.markdown() + "\n\n" + "\n".join(f"- {n}" for n in notes),
                      command=command,
                      seeds=f"scan -> cmd: the world and LiDAR of "
                      f"`{SCENARIO.relative_to(ROOT)}` with its sim seed {seed}; the graph: "
-                     f"the seeds of `{Path(args.launch)}` and its scenario.")
+                     f"the seeds of `{shown}` and its scenario.")
     return 0 if ok else 1
 
 
