@@ -14,18 +14,11 @@ state change (with the bus's drop and decode counters and its own), and calls
 :meth:`Node.tick` at ``rate_hz`` of node time: wall time, or with ``use_sim_time`` the
 clock topic (:mod:`stack.nodes.clock`), so a paused clock pauses the loop.
 
-Ticks run on a fixed grid of slots one period apart in node time. A node may call
-:meth:`Node.trigger` from a subscription callback (the controller does on every scan)
-to run the tick of the nearest slot at once: a trigger up to half a period early, or
-while a slot where the next trigger is expected (from the median interval of the
-last triggers) waits a quarter period for it, takes that slot, and the grid is pulled
-a fraction of the way towards the trigger (a phase lock, so a periodic trigger lands
-on its slots); a trigger within half a period (``trigger_gap``) after a tick waits for
-the next slot, so the loop never ticks twice in a row (an event-driven node such as
-the planner sets the gap to 0 and ticks on every trigger). The grid's first trigger
-(taken or deferred) gives it its phase at once, so the lock costs one or two triggers,
-not the ten a quarter-gain pull-in took. After that a lost or late trigger leaves the grid as it
-was; only a trigger far from any slot, or an overrun, re-bases it.
+When to tick is the node's scheduler's decision (:meth:`Node.make_scheduler`, see
+:mod:`stack.nodes.scheduling`): by default a fixed grid of slots one period apart in
+node time, where a :meth:`Node.trigger` from a subscription callback (the planner's on
+a new map or goal) ticks at once; the controller's scheduler instead locks its grid
+onto the scans.
 
 Subscriptions store the newest sample in callback mode (on the bus's dispatcher
 thread), or with ``direct_inputs`` on the node thread itself (the transport only
@@ -45,11 +38,9 @@ import sys
 import threading
 import time
 from abc import ABC, abstractmethod
-from collections import deque
 from collections.abc import Callable, Sequence
 from typing import Any, ClassVar, Generic, TypeVar
 
-import numpy as np
 from pydantic import BaseModel, ConfigDict, ValidationError
 
 from stack.errors import AntfieldError, ConfigError
@@ -57,6 +48,7 @@ from stack.messages import Message
 from stack.messages import antfield as af
 from stack.messages.topics import CLOCK, NODE_STATUS, Topic, parse_remaps
 from stack.nodes.clock import NodeClock, SimClockFollower, WallClock
+from stack.nodes.scheduling import FixedRate, Scheduler
 from stack.transport.bus import BaseBus, Sample
 from stack.transport.config import add_transport_arguments, transport_config_from_args
 
@@ -99,13 +91,6 @@ class Node(ABC, Generic[P]):
     direct_inputs: ClassVar[bool] = False
     """Run subscription handlers (``keep_latest``, the clock) on the node thread; for a
     node whose ticks are short, so its inputs are never held up for long."""
-    phase_gain: ClassVar[float] = 0.25
-    """Fraction of a trigger's offset from its slot that moves the grid."""
-    trigger_hold: ClassVar[float] = 0.0
-    """Fraction of a period a slot waits for a trigger expected near it (0: none)."""
-    trigger_gap: ClassVar[float] = 0.5
-    """Fraction of a period after a tick before a trigger ticks at once; one sooner is
-    left to the next slot (a sensor-synced loop). 0: every trigger ticks at once."""
     status_slack_s: ClassVar[float] = 0.01
     """Periodic node/status waits for this much wall time before the next tick (so
     building it never delays a tick), or for two status periods at most."""
@@ -137,9 +122,6 @@ class Node(ABC, Generic[P]):
         self._stop = threading.Event()
         self._wake = threading.Event()
         self._triggered = False
-        self._trigger_ns: deque[int] = deque(maxlen=9)
-        self._trigger_interval_ns = 0
-        self._phase_locked = False
         self._token: Any = None
         self._last_status = -float("inf")
         self._started = False
@@ -167,10 +149,11 @@ class Node(ABC, Generic[P]):
         first tick; :func:`main` calls it between :meth:`connect` and :meth:`announce`.
         Must not consume seeded randomness or publish."""
 
-    def due_ns(self, next_ns: int) -> int:
-        """When the timer tick scheduled at ``next_ns`` should run; a node expecting a
-        trigger just after it may postpone it (the controller waits for the next scan)."""
-        return next_ns
+    def make_scheduler(self, period_ns: int) -> Scheduler:
+        """The scheduler deciding when :meth:`spin` ticks, one period ``period_ns`` of
+        node time: :class:`~stack.nodes.scheduling.FixedRate` (a trigger ticks at once)
+        unless the node needs another; its counters go to the node's."""
+        return FixedRate(period_ns, self.counters)
 
     # --- helpers for subclasses -------------------------------------------------------------
     def now_ns(self) -> int:
@@ -271,12 +254,10 @@ class Node(ABC, Generic[P]):
         return self._stop.is_set()
 
     def spin(self, *, max_wall_s: float | None = None) -> None:
-        """The fixed-rate loop until :meth:`request_stop` (or ``max_wall_s``)."""
-        period_ns = round(1e9 / self.rate_hz)
-        next_ns: int | None = None
-        last_ns: int | None = None
-        last_triggered = False
-        out_of_phase = 0
+        """The loop until :meth:`request_stop` (or ``max_wall_s``): ticks when the
+        scheduler of :meth:`make_scheduler` says, node/status in the slack between."""
+        sched = self.make_scheduler(round(1e9 / self.rate_hz))
+        fresh = True  # the next pass starts a grid: the first one, or after a pause
         end = None if max_wall_s is None else time.monotonic() + max_wall_s
         while not self._stop.is_set():
             self.bus.run_pending()
@@ -286,45 +267,26 @@ class Node(ABC, Generic[P]):
             if not self.clock.running:
                 if status_due:
                     self.publish_status()
-                next_ns = last_ns = None
+                fresh = True
                 self._wake.wait(0.05)
                 self._wake.clear()
                 continue
             now = self.clock.now_ns()
-            if next_ns is None or last_ns is None or now < last_ns:
-                self._triggered = False
-                self._phase_locked = False
+            if fresh or now < sched.last_ns:
+                fresh, self._triggered = False, False
+                sched.reset(now)
                 self._run_tick(now)
-                next_ns, last_ns, last_triggered = now + period_ns, now, True
                 continue
             if self._triggered:
                 self._triggered = False
-                self._note_trigger(now)
-                if now - last_ns >= period_ns * self.trigger_gap:
+                if sched.on_trigger(now):
                     self._run_tick(now)
-                    next_ns = self._after_trigger(now, next_ns, period_ns)
-                    last_ns, last_triggered, out_of_phase = now, True, 0
+                    sched.after_tick(now, triggered=True)
                     continue
-                # Too soon after a tick: the next slot reads its data. Twice in a row just
-                # after a timer tick (not one late trigger), the grid is out of phase with
-                # the triggers: move it so the next slot is one period after this trigger.
-                self.count("triggers_deferred")
-                if not self._phase_locked:
-                    next_ns = now + period_ns  # no phase yet: the next slot is this one's
-                elif not last_triggered:
-                    out_of_phase += 1
-                    if out_of_phase >= 2:
-                        self.count("rephased")
-                        next_ns, out_of_phase = now + period_ns, 0
-                    last_triggered = True
-            due = max(self.due_ns(next_ns), self._held_ns(next_ns, last_ns, period_ns))
+            due = sched.next_due()
             if now >= due:
                 self._run_tick(now)
-                last_ns, last_triggered = now, False
-                next_ns += period_ns
-                if next_ns <= now:
-                    self.count("overruns")
-                    next_ns = now + period_ns
+                sched.after_tick(now, triggered=False)
                 continue
             wait = min(self.clock.wall_s_until(due), self.status_period_s, 0.1)
             if status_due and (wait >= self.status_slack_s or time.monotonic() - self._last_status
@@ -333,41 +295,6 @@ class Node(ABC, Generic[P]):
                 continue
             if self._wake.wait(wait):
                 self._wake.clear()
-
-    def _note_trigger(self, now_ns: int) -> None:
-        """Keep the trigger's time and the median interval of the last ones (once per
-        trigger here, not on every pass of the loop)."""
-        times = self._trigger_ns
-        times.append(now_ns)
-        if len(times) >= 3:
-            self._trigger_interval_ns = int(np.median(np.diff(np.fromiter(times, np.int64))))
-
-    def _held_ns(self, slot_ns: int, last_ns: int, period_ns: int) -> int:
-        """When the slot at ``slot_ns`` runs without a trigger: a quarter period (the
-        ``trigger_hold``) late if the next trigger is expected within that of it and
-        none came since the last tick, so a slightly late trigger still takes its slot."""
-        times = self._trigger_ns
-        if len(times) < 3 or times[-1] >= last_ns:
-            return slot_ns
-        interval = self._trigger_interval_ns
-        hold = round(period_ns * self.trigger_hold)
-        if abs(times[-1] + interval - slot_ns) <= hold:
-            return slot_ns + hold
-        return slot_ns
-
-    def _after_trigger(self, now: int, slot_ns: int, period_ns: int) -> int:
-        """The slot after a triggered tick at ``now`` that took ``slot_ns``: one period on,
-        pulled towards the trigger by ``phase_gain``; re-based on the grid's first trigger
-        (the start's grid has an arbitrary phase: pulling it in at ``phase_gain`` took ten
-        scans, each a period off by milliseconds) and when a trigger was more than a
-        quarter period off (a trigger that changed its phase)."""
-        offset = now - slot_ns
-        if not self._phase_locked or abs(offset) > period_ns // 4:
-            if self._phase_locked:
-                self.count("rephased")
-            self._phase_locked = True
-            return now + period_ns
-        return slot_ns + period_ns + round(offset * self.phase_gain)
 
     def _run_tick(self, now_ns: int) -> None:
         try:

@@ -49,6 +49,7 @@ from stack.nav.controllers.checkers import GoalCheckerParams, ProgressCheckerPar
 from stack.nav.controllers.drive import Driver, DriveTick
 from stack.nav.interfaces import Pose2D, ScanData, Velocity
 from stack.nodes.base import Node, NodeParams, log, run_node
+from stack.nodes.scheduling import PhaseLocked, Scheduler
 from stack.transport.bus import BaseBus
 
 ZERO = Velocity()
@@ -218,7 +219,11 @@ class ControllerNode(Node[ControllerNodeParams]):
     PUBLISHES = ("cmd_vel", "mission/status", "path/blocked", "node/status")
     SUBSCRIBES = ("path", "scan", "odom", "goal", "clock")
     direct_inputs = True
-    trigger_hold = 0.25
+
+    def make_scheduler(self, period_ns: int) -> Scheduler:
+        """A grid locked onto the scans: each scan ticks within one compute time of its
+        arrival, and the commands keep a regular period."""
+        return PhaseLocked(period_ns, self.counters, gap=0.5, hold=0.25, gain=0.25)
 
     def __init__(self, bus: BaseBus, params: ControllerNodeParams, **kw: Any) -> None:
         super().__init__(bus, resolve_params(params), **kw)

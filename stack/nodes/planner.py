@@ -91,7 +91,6 @@ class PlannerNode(Node[PlannerNodeParams]):
     PARAMS = PlannerNodeParams
     PUBLISHES = ("path", "node/status")
     SUBSCRIBES = ("map", "odom", "goal", "path/blocked", "clock")
-    trigger_gap = 0.0  # event-driven: each input that can start a plan ticks at once
 
     def __init__(self, bus: BaseBus, params: PlannerNodeParams, **kw: Any) -> None:
         super().__init__(bus, params, **kw)

@@ -26,6 +26,7 @@ from stack.nav.interfaces import Pose2D, Velocity
 from stack.nodes.base import Node
 from stack.nodes.clock import ManualClock
 from stack.nodes.controller import ControllerNode, ControllerNodeParams
+from stack.nodes.scheduling import PhaseLocked, Scheduler
 from stack.transport.memory import InMemoryBus, MemoryNetwork
 
 RATE = 10.0
@@ -198,7 +199,9 @@ class _ScriptedClock:
 class _GridNode(Node[ControllerNodeParams]):
     TYPE = "controller"
     PARAMS = ControllerNodeParams
-    trigger_hold = 0.25
+
+    def make_scheduler(self, period_ns: int) -> Scheduler:
+        return PhaseLocked(period_ns, self.counters)  # the controller's
 
     def __init__(self, clock: _ScriptedClock, end_ns: int) -> None:
         super().__init__(InMemoryBus(), ControllerNodeParams(), clock=clock)
