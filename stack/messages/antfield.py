@@ -109,6 +109,18 @@ class NodeStatus(Stamped):
     counters: dict[str, int] = Field(default_factory=dict)
 
 
+class NodeParameters(Stamped):
+    """A node's resolved parameters, published once when it starts (latched): what a
+    recording needs to re-drive the node exactly, as data rather than text."""
+
+    SCHEMA_NAME = "antfield.NodeParameters"
+
+    frame_id: str = ""
+    node: str
+    node_type: str
+    params: dict[str, Any] = Field(default_factory=dict)
+
+
 MissionState = Literal["idle", "planning", "driving", "reached", "failed", "aborted"]
 
 

@@ -138,6 +138,14 @@ PATH = Topic("path", af.GlobalPath, latched=True, description="current global pl
 GOAL = Topic("goal", af.Goal, latched=True, priority=Priority.INTERACTIVE_HIGH)
 MISSION_STATUS = Topic("mission/status", af.MissionStatus, latched=True, optional=True)
 NODE_STATUS = Topic("node/status", af.NodeStatus, optional=True, priority=Priority.DATA_LOW)
+NODE_PARAMS = Topic(
+    "node/params",
+    af.NodeParameters,
+    latched=True,
+    optional=True,
+    priority=Priority.DATA_LOW,
+    description="each node's resolved parameters, once at start (every node publishes it)",
+)
 CLOCK = Topic(
     "clock",
     af.Clock,
@@ -195,6 +203,7 @@ TOPICS: dict[str, Topic[Any]] = {
         GOAL,
         MISSION_STATUS,
         NODE_STATUS,
+        NODE_PARAMS,
         CLOCK,
         CLOCK_CONTROL,
         SIM_COLLISION,

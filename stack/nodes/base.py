@@ -46,7 +46,7 @@ from pydantic import BaseModel, ConfigDict, ValidationError
 from stack.errors import AntfieldError, ConfigError
 from stack.messages import Message
 from stack.messages import antfield as af
-from stack.messages.topics import CLOCK, NODE_STATUS, Topic, parse_remaps
+from stack.messages.topics import CLOCK, NODE_PARAMS, NODE_STATUS, Topic, parse_remaps
 from stack.nodes.clock import NodeClock, SimClockFollower, WallClock
 from stack.nodes.scheduling import FixedRate, Scheduler
 from stack.transport.bus import BaseBus, Sample
@@ -224,7 +224,7 @@ class Node(ABC, Generic[P]):
         are declared first: a Zenoh 1.x publisher declared just as its subscribers appear
         can lose its first samples (see ``Bus.advertise``). :func:`main` connects before
         :meth:`warm_up`, so routes form and latched answers arrive while it runs."""
-        self.bus.advertise(NODE_STATUS, *self.PUBLISHES)
+        self.bus.advertise(NODE_STATUS, NODE_PARAMS, *self.PUBLISHES)
         if self.sim_clock is not None:
             follower = self.sim_clock
 
@@ -238,11 +238,16 @@ class Node(ABC, Generic[P]):
         self.setup()
 
     def announce(self) -> None:
-        """Declare the liveliness token and publish the first status: the node is up."""
+        """Declare the liveliness token, publish the resolved parameters (``node/params``,
+        latched: a recording holds them as data) and the first status: the node is up."""
         self._token = self.bus.declare_node(self.name)
         self._started = True
         self.set_state("running" if self.state == "starting" else self.state, self.message)
         self.publish_status()
+        self.publish(NODE_PARAMS, af.NodeParameters(
+            stamp_ns=max(self.clock.now_ns(), 0), node=self.name, node_type=self.TYPE,
+            params=self.params.model_dump(mode="json"),
+        ))
 
     def request_stop(self) -> None:
         """Ask the loop to end (safe from signal handlers and other threads)."""

@@ -146,23 +146,6 @@ def resolve_params(p: ControllerNodeParams) -> ControllerNodeParams:
     return p.model_copy(update=update)
 
 
-PARAMS_PREFIX = "params "
-"""The controller node's ``node/status`` message while it has nothing else to say: this
-prefix and its resolved :class:`ControllerNodeParams` as JSON, so a recording names the
-exact parameters its commands were computed with (:mod:`stack.nodes.redrive`)."""
-
-
-def params_message(params: ControllerNodeParams) -> str:
-    return PARAMS_PREFIX + params.model_dump_json()
-
-
-def params_of_message(message: str) -> ControllerNodeParams | None:
-    """The parameters in a controller node's status message, None when it has none."""
-    if not message.startswith(PARAMS_PREFIX):
-        return None
-    return ControllerNodeParams.model_validate_json(message[len(PARAMS_PREFIX):])
-
-
 def build_controller(params: ControllerNodeParams, *, straight: bool = False) -> Controller:
     """The node's local planner for one path, from resolved params (:func:`resolve_params`):
     ``control_period_s`` is ``1 / rate_hz``, the speed and acceleration limits come from
@@ -227,7 +210,6 @@ class ControllerNode(Node[ControllerNodeParams]):
 
     def __init__(self, bus: BaseBus, params: ControllerNodeParams, **kw: Any) -> None:
         super().__init__(bus, resolve_params(params), **kw)
-        self.message = params_message(self.params)
         self.period_s = 1.0 / self.params.rate_hz
         self.make_local_planner(straight=False)  # fail at start on bad parameters
         self.controller: Controller | None = None

@@ -17,7 +17,7 @@ each is one place below):
   ``seed`` fields; parameters come from :class:`RedriveConfig`.
 - controller: built and stepped by the node's own :func:`stack.nodes.controller.build_driver`
   and :func:`~stack.nodes.controller.drive_tick` from the parameters the node put in its
-  ``node/status`` message (``config`` only overrides; recordings without them fall back to
+  ``node/params`` message (``config`` only overrides; recordings without them fall back to
   ``config`` and the node's defaults). A new path of the current goal builds a fresh
   controller, as the node's tick does; goal reached, NoValidCommand and NoProgress mean a
   zero command and end the drive (or wait for a replan). Each ``cmd_vel`` was computed
@@ -47,16 +47,16 @@ from stack.messages.convert import (
     path_points,
     velocity_of,
 )
-from stack.messages.topics import MessageError, decode
+from stack.messages.topics import NODE_PARAMS, MessageError, decode
 from stack.nav.controllers.drive import Driver
 from stack.nav.grid import GridMap
 from stack.nav.interfaces import Velocity
 from stack.nav.planners import run_planner
 from stack.nodes.controller import (
+    ControllerNode,
     ControllerNodeParams,
     build_driver,
     drive_tick,
-    params_of_message,
 )
 from stack.recording.reader import RecordedMessage, iter_messages
 
@@ -69,7 +69,7 @@ _TOPICS = ("map", "odom", "goal", "scan", "path", "path/blocked", "cmd_vel", "mi
 @dataclass(frozen=True)
 class RedriveConfig:
     controller: str | None = None
-    """None: the controller the recording's controller node named in its ``node/status``
+    """None: the controller the recording's controller node named in its ``node/params``
     (with its parameters), :data:`FALLBACK_CONTROLLER` when the recording names none. A
     name replaces a recorded controller of another name together with its parameters (the
     recorded ones are for a different algorithm); naming the recorded one keeps them."""
@@ -245,15 +245,16 @@ def _route(path: af.GlobalPath, goal: af.Goal | None) -> npt.NDArray[np.float64]
 def controller_node_params(
     paths: Sequence[Path], namespace: str, config: RedriveConfig, notes: list[str]
 ) -> ControllerNodeParams:
-    """The controller node's resolved parameters as its ``node/status`` recorded them, with
-    ``config.node_params`` and ``config.controller_params`` on top; without a recorded
-    status, the node's defaults with ``config``'s controller, parameters and LiDAR range."""
+    """The controller node's resolved parameters as it published them on ``node/params``,
+    with ``config.node_params`` and ``config.controller_params`` on top; without recorded
+    parameters, the node's defaults with ``config``'s controller, parameters and LiDAR
+    range."""
     recorded: ControllerNodeParams | None = None
-    for rec in iter_messages(paths, topics=[f"antfield/{namespace}/node/status"]):
+    for rec in iter_messages(paths, topics=[f"antfield/{namespace}/{NODE_PARAMS.name}"]):
         try:
-            status = decode("node/status", rec.data)
-            if isinstance(status, af.NodeStatus):
-                recorded = params_of_message(status.message)
+            msg = decode(NODE_PARAMS, rec.data)
+            if msg.node_type == ControllerNode.TYPE:
+                recorded = ControllerNodeParams.model_validate(msg.params)
         except (MessageError, ValueError):
             continue
         if recorded is not None:

@@ -92,6 +92,10 @@ def _samples() -> dict[str, Message]:
             stamp_ns=T0, node="planner", state="running", pid=42, publishes=("path",),
             subscribes=("map", "odom", "goal"), counters={"decode_errors": 0},
         ),
+        "node/params": af.NodeParameters(
+            stamp_ns=T0, node="controller", node_type="controller",
+            params={"rate_hz": 20.0, "controller": "iapf", "params": {"d0_m": 1.0}},
+        ),
         "clock": af.Clock(stamp_ns=T0, sim_time_ns=5_000_000_000, rate=4.0),
         "clock/control": af.ClockControl(stamp_ns=T0, action="speed", speed=2.0),
         "sim/collision": af.CollisionEvent(stamp_ns=T0, x=1, y=2, obstacle="moving:3"),

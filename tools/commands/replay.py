@@ -75,7 +75,7 @@ def register(sub: Any) -> None:
                    help="planner,controller: re-drive these offline instead of publishing")
     g.add_argument("--controller", metavar="NAME",
                    help="default: the controller and parameters the recording's controller "
-                        "node reported in its node/status, iapf when it reported none; a "
+                        "node published on node/params, iapf when it reported none; a "
                         "different name replaces the recorded controller and drops its "
                         "parameters")
     g.add_argument("--controller-params", default="{}", metavar="JSON",
