@@ -352,13 +352,11 @@ class MonotonicClock:
     CPU (``sleep(0)``) unless ``yield_spin`` is off.
 
     The sleep is precise once the thread's timer slack is small (:func:`timer_slack`, which
-    :class:`Player` applies): Linux otherwise lets a timed wait end up to 50 us late, plus
-    the wake-up itself, so a 300 us spin covers an idle machine with room to spare. A longer
-    one did not help a normal-priority player under load (500 Hz on 2 shared cores at load
-    3-5, five paired runs: median p99 1.3 ms with a 1 ms spin, 1.2 ms with 300 us) and
-    costs CPU the other processes need: a 1 ms spin at 500 Hz is half a core. What is left
-    of a bad p99 there is the host: stalls of ~20 ms that hit a SCHED_FIFO loop doing
-    nothing but sleep as well, while /proc/stat counts 20-40 % of the CPU as stolen."""
+    :class:`Player` applies): Linux otherwise lets a timed wait end up to its default slack
+    of 50 us late, plus the wake-up itself, so the spin covers slack and wake-up. A spin is
+    CPU taken from the other processes of the graph for every item, so it is kept just
+    long enough for that; what it cannot cover is time the host itself takes from the
+    guest (``bench record`` reports it beside the replay's timing error)."""
 
     def __init__(self, spin_ns: int = 300_000, *, yield_spin: bool = True) -> None:
         self.spin_ns = spin_ns
@@ -412,8 +410,8 @@ def quiet_gc() -> Iterator[None]:
     frozen (left out of later collections), and the collector is off, so it cannot stop
     the publishing thread (or the read-ahead thread holding the GIL) in the middle of a
     burst; :meth:`Player.run` collects what playing makes in the gaps between items
-    instead. A full collection of a replay process's ~70,000 objects takes 20-45 ms,
-    after freezing microseconds. Restored afterwards."""
+    instead. Freezing leaves the start-up objects out of every later collection, so a full
+    collection then walks only what playing made. Restored afterwards."""
     enabled = gc.isenabled()
     gc.collect()
     gc.freeze()
@@ -428,9 +426,9 @@ def quiet_gc() -> Iterator[None]:
 
 GC_GAP_NS = 5_000_000
 """A gap to the next item at least this long is used for a young-generation collection,
-when one is due (measured 0.5-2.3 ms in a replay process right after the read-ahead has
-refilled: too long for the 2 ms gaps of a 500 Hz stream, which then collects nothing until
-it ends; its garbage is freed by reference counting, only cycles wait);
+when one is due: a collection right after the read-ahead has refilled can take
+milliseconds, longer than the gaps of a fast stream, which then collects nothing until it
+ends (its garbage is freed by reference counting; only cycles wait);
 ``FULL_GC_GAP_NS`` for a full one."""
 FULL_GC_GAP_NS = 50_000_000
 
