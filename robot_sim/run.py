@@ -29,7 +29,7 @@ import numpy as np
 import numpy.typing as npt
 from pydantic import ValidationError
 
-from robot_sim.sections import NO_PLANNER, ControllerSection, controller_limits
+from robot_sim.sections import NO_PLANNER, ControllerSection, local_planner_params
 from robot_sim.sim import SimResult, simulate
 from robot_sim.world import World
 from stack.errors import ConfigError
@@ -145,11 +145,10 @@ def run_scenario(
         raise ConfigError(
             f"controller {lname!r}: " + "; ".join(str(e["msg"]) for e in err.errors())
         ) from None
-    defaults: dict[str, Any] = {"control_period_s": spec.sim.dt_s}
-    defaults.update(controller_limits(spec.rover))
-    if plan is not None:
-        defaults["mode"] = "subgoals"
-    controller = get_controller(lname).factory(section.make_params(**defaults))
+    controller = get_controller(lname).factory(local_planner_params(
+        lname, section.params, period_s=spec.sim.dt_s, rover=spec.rover,
+        subgoals=plan is not None,
+    ))
 
     nxt = route[1] if len(route) > 1 else np.asarray(goal_xy)
     yaw = spec.sim.start_yaw_rad

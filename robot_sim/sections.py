@@ -29,6 +29,7 @@ the map, start and goal not covered) are in :func:`check_against_grid`.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
@@ -194,14 +195,6 @@ class ControllerSection(_Strict):
                 ) from None
         return v
 
-    def make_params(self, **defaults: Any) -> Params:
-        """Validated parameters: ``defaults`` (only keys the model has) under ``params``."""
-        from stack.nav.controllers import get_controller, make_params
-
-        fields = get_controller(self.name).params.model_fields
-        merged = {k: v for k, v in defaults.items() if k in fields}
-        merged.update(self.params)
-        return make_params(self.name, merged)
 
 
 class PlannerSection(_Strict):
@@ -262,6 +255,32 @@ def controller_limits(rover: RoverLimits) -> dict[str, Any]:
     one-process simulation and the controller node (a controller whose model lacks
     one of them ignores it)."""
     return {param: getattr(rover, field) for field, param in ROVER_TO_CONTROLLER.items()}
+
+
+def local_planner_params(
+    name: str,
+    params: Mapping[str, Any],
+    *,
+    period_s: float,
+    rover: RoverLimits | None,
+    subgoals: bool,
+) -> Params:
+    """The parameters of a run's local planner ``name``: ``params`` over the defaults the
+    run implies: ``control_period_s`` (the simulation step, or the node's period), the
+    rover's limits (:func:`controller_limits`) and ``mode: subgoals`` when it follows a
+    global path. Defaults the planner's model lacks are left out. The one rule of the
+    one-process simulation and the controller node."""
+    from stack.nav.controllers import get_controller, make_params
+
+    fields = get_controller(name).params.model_fields
+    merged: dict[str, Any] = {"control_period_s": period_s}
+    if rover is not None:
+        merged.update(controller_limits(rover))
+    if subgoals:
+        merged["mode"] = "subgoals"
+    merged = {k: v for k, v in merged.items() if k in fields}
+    merged.update(params)
+    return make_params(name, merged)
 
 
 class SimSection(_Strict):

@@ -38,7 +38,7 @@ import numpy.typing as npt
 from pydantic import Field, field_validator
 
 from robot_sim.rover import RoverLimits
-from robot_sim.sections import NO_PLANNER, controller_limits
+from robot_sim.sections import NO_PLANNER, local_planner_params
 from stack.errors import AntfieldError, MapFormatError
 from stack.maps.scenario import parse_scenario_spec
 from stack.messages import antfield as af
@@ -152,15 +152,10 @@ def build_controller(params: ControllerNodeParams, *, straight: bool = False) ->
     ``rover``, ``mode`` is ``subgoals`` unless the path is the planner-less straight line
     (``straight``); explicit ``params`` win. Pure: the node and the offline re-drive build
     theirs with this one function."""
-    fields = get_controller(params.controller).params.model_fields
-    merged: dict[str, Any] = {"control_period_s": 1.0 / params.rate_hz}
-    if params.rover is not None:
-        merged.update(controller_limits(params.rover))
-    if "mode" in fields and not straight:
-        merged["mode"] = "subgoals"
-    merged = {k: v for k, v in merged.items() if k in fields}
-    merged.update(params.params)
-    return make_controller(params.controller, merged)
+    return make_controller(params.controller, local_planner_params(
+        params.controller, params.params, period_s=1.0 / params.rate_hz, rover=params.rover,
+        subgoals=not straight,
+    ))
 
 
 def build_driver(params: ControllerNodeParams, path: af.GlobalPath, goal: af.Goal) -> Driver:
