@@ -94,6 +94,27 @@ class Node(ABC, Generic[P]):
     status_slack_s: ClassVar[float] = 0.01
     """Periodic node/status waits for this much wall time before the next tick (so
     building it never delays a tick), or for two status periods at most."""
+    topic_flags: ClassVar[bool] = True
+    """Whether the command line has ``--use-sim-time`` and ``--remap`` (the recorder, which
+    records keys as they came and stamps receive wall time, has neither)."""
+    every_namespace: ClassVar[bool] = False
+    """Without ``--namespace`` the node spans every namespace (the recorder, the Foxglove
+    bridge): ``args.namespace`` is then None, and its bus (token, node/status) is in
+    ``default``."""
+
+    @classmethod
+    def add_arguments(cls, parser: argparse.ArgumentParser) -> None:
+        """Add the node type's own flags to the common ones (none by default)."""
+
+    @classmethod
+    def params_from_args(cls, args: argparse.Namespace) -> NodeParams:
+        """The parameters from the parsed command line: ``--params-json`` (a node with
+        flags of its own folds them in here)."""
+        return parse_params(cls.PARAMS, args.params_json, args.name)
+
+    def configure(self, args: argparse.Namespace) -> None:
+        """Read the node type's own flags that are not parameters; :func:`run_node`
+        calls it after construction, before :meth:`connect`."""
 
     def __init__(
         self,
@@ -375,22 +396,27 @@ def build_parser(node_cls: type[Node[Any]], prog: str | None = None) -> argparse
     name = node_cls.TYPE
     parser.add_argument("--name", default=name, help=f"node name (default {name})")
     parser.add_argument(
-        "--namespace", default="default", help="key layout antfield/<namespace>/<topic>"
+        "--namespace",
+        default=None if node_cls.every_namespace else "default",
+        help="key layout antfield/<namespace>/<topic>"
+        + (" (default: every namespace)" if node_cls.every_namespace else ""),
     )
     parser.add_argument(
         "--params-json", default="{}", metavar="JSON", help="parameters as one JSON object"
     )
-    parser.add_argument(
-        "--use-sim-time", action="store_true", help="run on the clock topic, not wall time"
-    )
-    parser.add_argument(
-        "--remap",
-        action="append",
-        default=[],
-        metavar="FROM:=TO",
-        help="publish/subscribe topic FROM under the name TO (repeatable)",
-    )
+    if node_cls.topic_flags:
+        parser.add_argument(
+            "--use-sim-time", action="store_true", help="run on the clock topic, not wall time"
+        )
+        parser.add_argument(
+            "--remap",
+            action="append",
+            default=[],
+            metavar="FROM:=TO",
+            help="publish/subscribe topic FROM under the name TO (repeatable)",
+        )
     parser.add_argument("--log-level", default="INFO", help="Python logging level")
+    node_cls.add_arguments(parser)
     add_transport_arguments(parser)
     return parser
 
@@ -422,22 +448,29 @@ def run_node(
     *,
     bus: BaseBus | None = None,
     on_ready: Callable[[Node[Any]], None] | None = None,
+    args: argparse.Namespace | None = None,
 ) -> int:
-    """Run a node from the command line; 0 after a clean stop, 2 on a configuration error."""
+    """Run a node from the command line (or from ``args`` already parsed by a parser
+    with the flags of :func:`build_parser`, e.g. a subcommand's); 0 after a clean stop,
+    2 on a configuration error."""
     parser = build_parser(node_cls)
-    args = parser.parse_args(argv)
+    if args is None:
+        args = parser.parse_args(argv)
     logging.basicConfig(
         level=getattr(logging, str(args.log_level).upper(), logging.INFO),
         format=f"%(levelname)s {args.name}: %(message)s",
     )
     try:
-        params = parse_params(node_cls.PARAMS, args.params_json, args.name)
-        remaps = parse_remaps(args.remap)
+        params = node_cls.params_from_args(args)
+        remaps = parse_remaps(getattr(args, "remap", []))
         if bus is None:
             from stack.transport.zenoh_bus import ZenohBus
 
-            bus = ZenohBus(transport_config_from_args(args), args.namespace, remaps=remaps)
-        node = node_cls(bus, params, name=args.name, use_sim_time=args.use_sim_time)
+            namespace = args.namespace or "default"
+            bus = ZenohBus(transport_config_from_args(args), namespace, remaps=remaps)
+        node = node_cls(bus, params, name=args.name,
+                        use_sim_time=getattr(args, "use_sim_time", False))
+        node.configure(args)
     except AntfieldError as err:
         print(f"{parser.prog}: error: {err}", file=sys.stderr)
         if bus is not None:
