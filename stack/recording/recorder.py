@@ -1,0 +1,535 @@
+"""The recording engine: raw bus samples into MCAP, pure of the bus and of Zenoh.
+
+A :class:`Recorder` is handed batches of :class:`Received` samples (key, payload bytes,
+encoding, receive time; the bus's raw samples have exactly these fields) through
+:meth:`Recorder.record_batch`, and writes them with a :class:`McapRecorder`. Where the
+samples come from (the recorder node's raw subscriptions, a test's list) is not its
+business; :mod:`stack.nodes.recorder` is the process around it.
+
+- Selection: a :class:`~stack.recording.replay.TopicSelector` (``topics``, ``regex``,
+  ``exclude``) and an ``ignore`` predicate (the node's readiness probes), decided once
+  per key. At most ``queue_size`` selected samples of a batch are taken; the rest are
+  dropped and counted against their topic (nothing ever blocks).
+- ``log_time`` = receive time (wall-clock epoch ns); ``publish_time`` = the message's
+  ``stamp_ns`` when the payload decodes, else the receive time. Simulated stamps (before
+  2000) are shifted onto the recording's wall-clock start.
+- Channels: one per key, schema encoding ``jsonschema``, message encoding ``json``, the
+  registry's schema names (Foxglove's well-known ones) and JSON schemas
+  (:func:`channel_for`).
+- Validation: a decoded payload that is not a valid message of its topic is counted as
+  invalid and not written. ``validate: auto`` (default) decodes every message while the
+  writer keeps up (a batch of at most ``AUTO_ALL_BELOW`` samples) and, in a larger batch
+  (the bus outpaces decoding), the first 20 of every key and then one in 100, as
+  ``sample`` always does; ``all`` decodes every one, ``none`` only reads the stamp. What
+  is written without a decode is counted per topic as ``unchecked``.
+- Metadata (:func:`open_recording`): ``antfield.version`` (version, git revision, host,
+  argv), ``antfield.selection``, the parameters; the launch file, scenario and parameter
+  files as attachments. Per-topic written/dropped/invalid counts go into
+  ``antfield.stats`` of every file (:class:`RecorderReport` at the end).
+- Split by ``max_size_mb`` / ``max_duration_s``; latched topics are re-written at the start
+  of every file.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import platform
+import re
+import socket
+import subprocess
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from datetime import datetime
+from pathlib import Path
+from typing import Any, Literal, Protocol
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from stack import __version__
+from stack.errors import AntfieldError, ConfigError
+from stack.messages import Message
+from stack.messages.topics import (
+    DEFAULT_NAMESPACE,
+    JSON_ENCODING,
+    MODELS,
+    TOPICS,
+    MessageError,
+    Topic,
+    decode,
+    json_schema_bytes,
+    schema_name_of_encoding,
+    split_key,
+)
+from stack.recording.replay import TopicSelector
+from stack.recording.writer import (
+    MIN_WALL_CLOCK_NS,
+    Compression,
+    McapRecorder,
+    SchemaChanged,
+    TopicStats,
+)
+
+log = logging.getLogger("stack.recording.recorder")
+
+VERSION_METADATA = "antfield.version"
+SELECTION_METADATA = "antfield.selection"
+PARAMS_METADATA = "antfield.params"
+DROPS_METADATA = "antfield.recorder"
+DEFAULT_QUEUE = 200_000
+VALIDATE_FIRST = 20
+"""``validate: sample`` decodes the first VALIDATE_FIRST messages of every key, then one in
+VALIDATE_EVERY; the others only have their stamp read from the bytes."""
+VALIDATE_EVERY = 100
+AUTO_ALL_BELOW = 500
+"""``validate: auto`` decodes every sample of a batch of at most this many (at the demo's
+few hundred messages a second a batch holds a handful; at 20,000 a second it samples)."""
+_U64 = 1 << 64
+
+Validate = Literal["auto", "all", "sample", "none"]
+"""How much the recorder decodes (:class:`RecordingOptions`)."""
+
+_WALL_STAMP = re.compile(rb'"timestamp":\{"sec":(\d+),"nsec":(\d+)\}')
+_STAMP_NS = re.compile(rb'"stamp_ns":(\d+)')
+
+
+class Received(Protocol):
+    """One sample as it came off the bus: what the engine records. The bus's raw samples
+    (``stack.transport``'s ``RawSample``) have these fields; so has :class:`ReceivedSample`."""
+
+    @property
+    def key(self) -> str: ...
+    @property
+    def payload(self) -> bytes: ...
+    @property
+    def encoding(self) -> str: ...
+    @property
+    def received_ns(self) -> int:
+        """Local wall-clock epoch ns on arrival: the message's log time."""
+        ...
+
+
+@dataclass(frozen=True, slots=True)
+class ReceivedSample:
+    """A :class:`Received` built by hand (tests, tools)."""
+
+    key: str
+    payload: bytes
+    encoding: str
+    received_ns: int
+
+
+class RecordingOptions(BaseModel):
+    """What and how to record: the engine's part of the recorder node's parameters."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    path: str = "runs/{name}-{time}.mcap"
+    """Output file; ``{name}``, ``{namespace}`` and ``{time}`` (YYYYmmdd-HHMMSS) expand."""
+    topics: list[str] = []
+    regex: list[str] = []
+    exclude: list[str] = []
+    max_size_mb: float | None = Field(None, gt=0)
+    max_duration_s: float | None = Field(None, gt=0)
+    compression: Compression = Compression.ZSTD
+    chunk_size_kb: int = Field(1024, gt=0)
+    queue_size: int = Field(DEFAULT_QUEUE, gt=0)
+    """Samples held between the bus and the writer before new ones are dropped."""
+    validate_payloads: Validate = Field("auto", alias="validate")
+    """``all``: decode every payload, write only valid ones; ``auto`` (default): all while
+    the writer keeps up, ``sample`` when the bus outpaces it; ``sample``: the first
+    messages of every key and then one in 100 (the 20,000 msg/s hot path); ``none``: only
+    read the stamp."""
+    overwrite: bool = False
+    launch_file: str | None = None
+    scenario: str | None = None
+    params_files: list[str] = []
+
+
+# --- the topic table -------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Channel:
+    """How one (key, encoding) is written."""
+
+    schema_name: str
+    schema_data: bytes
+    message_encoding: str
+    topic: Topic[Any] | None
+    latched: bool
+
+
+def _registered(key: str) -> Topic[Any] | None:
+    try:
+        return TOPICS.get(split_key(key)[1])
+    except AntfieldError:
+        return None
+
+
+def channel_for(key: str, encoding: str) -> Channel:
+    """Schema and model for a key: the encoding's schema name wins (a remapped key keeps its
+    type), else the registry's entry for the key's topic name; unknown: no schema."""
+    registered = _registered(key)
+    schema = schema_name_of_encoding(encoding)
+    topic: Topic[Any] | None = None
+    if schema is not None and registered is not None and registered.schema_name == schema:
+        topic = registered
+    elif schema is not None and schema in MODELS:
+        topic = next(t for t in TOPICS.values() if t.schema_name == schema)
+    elif schema is None and registered is not None and encoding.startswith(JSON_ENCODING):
+        topic = registered
+    if topic is not None:
+        return Channel(topic.schema_name, json_schema_bytes(topic), "json", topic,
+                       registered is not None and registered.latched)
+    is_json = encoding.split(";", 1)[0] == JSON_ENCODING
+    return Channel(schema or "", b"", "json" if is_json else encoding or "", None, False)
+
+
+def stamp_of_payload(payload: bytes) -> int | None:
+    """The message stamp from the first 200 bytes without decoding (``stamp_ns`` of
+    antfield's messages or Foxglove's ``timestamp``), or None."""
+    m = _STAMP_NS.search(payload, 0, 200)
+    if m is not None:
+        return int(m.group(1))
+    w = _WALL_STAMP.search(payload, 0, 200)
+    if w is not None:
+        return int(w.group(1)) * 1_000_000_000 + int(w.group(2))
+    return None
+
+
+def _stamp_of_message(msg: Message) -> int | None:
+    stamp = getattr(msg, "stamp_ns", None)
+    return stamp if isinstance(stamp, int) else None
+
+
+# --- the engine ------------------------------------------------------------------------------
+
+
+@dataclass
+class RecorderReport:
+    paths: list[Path]
+    stats: dict[str, TopicStats]
+    bus_dropped: int
+    elapsed_s: float
+
+    @property
+    def written(self) -> int:
+        return sum(s.written for s in self.stats.values())
+
+    @property
+    def dropped(self) -> int:
+        return sum(s.dropped for s in self.stats.values()) + self.bus_dropped
+
+    @property
+    def invalid(self) -> int:
+        return sum(s.invalid for s in self.stats.values())
+
+    def lines(self) -> list[str]:
+        out = [
+            f"recorded {self.written} messages in {self.elapsed_s:.1f} s to "
+            f"{', '.join(str(p) for p in self.paths)}; dropped {self.dropped}, "
+            f"invalid {self.invalid}"
+        ]
+        width = max((len(t) for t in self.stats), default=0)
+        for topic, s in sorted(self.stats.items()):
+            out.append(f"  {topic:<{width}}  written {s.written}  dropped {s.dropped}  "
+                       f"invalid {s.invalid}"
+                       + (f"  unchecked {s.unchecked}" if s.unchecked else ""))
+        if self.bus_dropped:
+            out.append(f"  (bus queue, topic unknown)  dropped {self.bus_dropped}")
+        return out
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "paths": [str(p) for p in self.paths],
+            "written": self.written,
+            "dropped": self.dropped,
+            "invalid": self.invalid,
+            "bus_dropped": self.bus_dropped,
+            "elapsed_s": self.elapsed_s,
+            "topics": {t: s.as_dict() for t, s in sorted(self.stats.items())},
+        }
+
+
+class Recorder:
+    """Batches of received samples -> :class:`McapRecorder`.
+
+    :meth:`record_batch` selects, admits at most ``queue_size`` samples of the batch (the
+    rest are dropped and counted per topic, as a full bounded queue would), stamps and
+    validates them, and writes the batch under one writer lock. Call it from one thread
+    (the node's writer thread); :meth:`counters` may be read from any. :meth:`finish`
+    closes the file and returns the report.
+    """
+
+    def __init__(
+        self,
+        writer: McapRecorder,
+        selector: TopicSelector | None = None,
+        *,
+        queue_size: int = DEFAULT_QUEUE,
+        validate: bool | Validate = "auto",
+        ignore: Callable[[str], bool] | None = None,
+    ) -> None:
+        if queue_size < 1:
+            raise ConfigError(f"recorder queue size must be at least 1, got {queue_size}")
+        self.writer = writer
+        self.selector = selector or TopicSelector()
+        if validate is True:
+            validate = "all"
+        elif validate is False:
+            validate = "none"
+        self.validate: Validate = validate
+        self.queue_size = queue_size
+        self._ignore = ignore
+        self._sampling = validate == "sample"
+        self._channels: dict[tuple[str, str], Channel | None] = {}
+        self._selected: dict[str, bool] = {}
+        self._seen: dict[str, int] = {}
+        self._sim_offset: int | None = None
+        self._t0 = time.monotonic()
+        self._report: RecorderReport | None = None
+        self._count_lock = threading.Lock()
+        self._received = 0
+
+    @property
+    def key_exprs(self) -> list[str]:
+        """The key expressions to subscribe to (then filtered per key)."""
+        return self.selector.key_exprs()
+
+    @property
+    def paths(self) -> list[Path]:
+        return self.writer.paths
+
+    def counters(self) -> dict[str, int]:
+        """received (samples selected), written, dropped, invalid, and ``written:<key>``
+        per key."""
+        stats = self.writer.stats()
+        with self._count_lock:
+            received = self._received
+        out = {
+            "received": received,
+            "written": sum(s.written for s in stats.values()),
+            "dropped": sum(s.dropped for s in stats.values()),
+            "invalid": sum(s.invalid for s in stats.values()),
+        }
+        out.update({f"written:{k}": s.written for k, s in sorted(stats.items())})
+        return out
+
+    def record_batch(self, batch: Sequence[Received]) -> int:
+        """Write one batch, in order: samples the selection leaves out (or ``ignore``
+        names) are skipped; past the first ``queue_size`` selected samples the rest are
+        dropped and counted per topic. Returns how many were written."""
+        selected = self._selected
+        ignore = self._ignore
+        if self.validate == "auto":
+            self._sampling = len(batch) > AUTO_ALL_BELOW
+        out: list[tuple[str, bytes, int, int]] = []
+        dropped: dict[str, int] = {}
+        admitted = 0
+        for raw in batch:
+            key = raw.key
+            take = selected.get(key)
+            if take is None:
+                take = selected[key] = (
+                    not (ignore is not None and ignore(key)) and self.selector.matches(key)
+                )
+                if len(selected) > 100_000:  # keys are few; bound the cache anyway
+                    selected.clear()
+            if not take:
+                continue
+            if admitted >= self.queue_size:
+                dropped[key] = dropped.get(key, 0) + 1
+                continue
+            admitted += 1
+            item = self._prepare(raw)
+            if item is not None:
+                out.append(item)
+        with self._count_lock:
+            self._received += admitted + sum(dropped.values())
+        for key, n in dropped.items():
+            self.writer.count_dropped(key, n)
+        return self.writer.write_batch(out) if out else 0
+
+    def _channel(self, raw: Received) -> Channel | None:
+        """The key's channel, declared with the writer; None if the key was first seen with
+        another type (its samples are counted invalid)."""
+        ident = (raw.key, raw.encoding)
+        if ident in self._channels:
+            return self._channels[ident]
+        ch: Channel | None = channel_for(raw.key, raw.encoding)
+        assert ch is not None
+        if ch.latched:
+            self.writer.add_latched(raw.key)
+        try:
+            self.writer.declare_topic(raw.key, ch.schema_name, ch.schema_data,
+                                      ch.message_encoding)
+        except SchemaChanged:
+            # the key was first seen with another encoding; keep the first, count this one
+            log.warning("%s: type changed to %s; not recorded", raw.key, raw.encoding)
+            ch = None
+        self._channels[ident] = ch
+        return ch
+
+    def _prepare(self, raw: Received) -> tuple[str, bytes, int, int] | None:
+        ch = self._channel(raw)
+        if ch is None:
+            self.writer.count_invalid(raw.key)
+            return None
+        stamp: int | None = None
+        if ch.topic is not None and self._should_validate(raw.key):
+            try:
+                stamp = _stamp_of_message(decode(ch.topic, raw.payload))
+            except MessageError:
+                self.writer.count_invalid(raw.key)
+                return None
+        else:
+            stamp = stamp_of_payload(raw.payload)
+            if ch.topic is not None:
+                self.writer.count_unchecked(raw.key)
+        publish = raw.received_ns if stamp is None else self._wall(stamp)
+        return raw.key, raw.payload, raw.received_ns, publish
+
+    def _should_validate(self, key: str) -> bool:
+        if self.validate == "none":
+            return False
+        n = self._seen.get(key, 0)
+        self._seen[key] = n + 1
+        if self.validate == "all" or not self._sampling:
+            return True
+        return n < VALIDATE_FIRST or n % VALIDATE_EVERY == 0
+
+    def _wall(self, stamp: int) -> int:
+        if stamp >= MIN_WALL_CLOCK_NS:
+            return stamp if stamp < _U64 else MIN_WALL_CLOCK_NS
+        if self._sim_offset is None:
+            self._sim_offset = self.writer.wall_start_ns - stamp
+        return max(0, stamp + self._sim_offset)
+
+    def finish(self, bus_dropped: int = 0) -> RecorderReport:
+        """Finish the file; ``bus_dropped`` (samples the feeding queues lost, topic
+        unknown) goes into its metadata and the report. Idempotent."""
+        if self._report is not None:
+            return self._report
+        try:
+            if bus_dropped:
+                self.writer.add_metadata(DROPS_METADATA, {"bus_queue_dropped": str(bus_dropped)})
+        finally:
+            self.writer.finish()
+        self._report = RecorderReport(
+            self.writer.paths, self.writer.stats(), bus_dropped, time.monotonic() - self._t0
+        )
+        return self._report
+
+
+# --- metadata -------------------------------------------------------------------------------
+
+
+def git_revision(cwd: Path | None = None) -> tuple[str, bool | None]:
+    """The git commit of the source tree and whether it has local changes ("unknown")."""
+    where = cwd or Path(__file__).resolve().parents[2]
+    try:
+        rev = subprocess.run(["git", "rev-parse", "HEAD"], cwd=where, capture_output=True,
+                             text=True, timeout=2.0, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                               cwd=where, capture_output=True, text=True, timeout=2.0,
+                               check=True).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return "unknown", None
+    return rev or "unknown", bool(dirty)
+
+
+def version_metadata(argv: Sequence[str] = (), node: str = "recorder") -> dict[str, str]:
+    rev, dirty = git_revision()
+    try:
+        from importlib.metadata import version
+
+        zenoh_version = version("eclipse-zenoh")
+        mcap_version = version("mcap")
+    except Exception:
+        zenoh_version = mcap_version = "unknown"
+    return {
+        "antfield_version": __version__,
+        "git_revision": rev,
+        "git_dirty": "unknown" if dirty is None else str(dirty).lower(),
+        "python": platform.python_version(),
+        "zenoh": zenoh_version,
+        "mcap": mcap_version,
+        "host": socket.gethostname(),
+        "node": node,
+        "pid": str(os.getpid()),
+        "argv": json.dumps(list(argv)),
+    }
+
+
+_MEDIA = {".yaml": "application/yaml", ".yml": "application/yaml", ".json": "application/json",
+          ".map": "text/plain", ".scen": "text/plain", ".pgm": "image/x-portable-graymap"}
+
+
+def attach_files(writer: McapRecorder, files: Sequence[tuple[str, str]]) -> None:
+    """Attach ``(role, path)`` files; ConfigError names a missing one."""
+    for role, name in files:
+        path = Path(name)
+        try:
+            data = path.read_bytes()
+        except OSError as err:
+            raise ConfigError(f"{role} {path}: cannot read: {err.strerror or err}") from err
+        writer.add_attachment(f"{role}/{path.name}",
+                              _MEDIA.get(path.suffix.lower(), "application/octet-stream"), data)
+
+
+def expand_path(template: str, name: str, namespace: str | None) -> Path:
+    now = datetime.now().strftime("%Y%m%d-%H%M%S")
+    try:
+        return Path(template.format(name=name, namespace=namespace or DEFAULT_NAMESPACE, time=now))
+    except (KeyError, IndexError, ValueError) as err:
+        raise ConfigError(
+            f"record path {template!r}: only {{name}}, {{namespace}} and {{time}} expand ({err})"
+        ) from err
+
+
+def open_recording(
+    options: RecordingOptions,
+    *,
+    name: str = "recorder",
+    namespace: str | None = None,
+    argv: Sequence[str] = (),
+    ignore: Callable[[str], bool] | None = None,
+) -> Recorder:
+    """A :class:`Recorder` for ``options`` (file created, metadata written): relative
+    ``topics`` resolve in ``namespace`` (None: any). The whole ``options`` (a subclass's
+    fields too: the node's parameters) go into ``antfield.params``."""
+    selector = TopicSelector.of(options.topics, options.regex, options.exclude, namespace)
+    path = expand_path(options.path, name, namespace)
+    writer = McapRecorder(
+        path,
+        compression=options.compression,
+        chunk_size_bytes=options.chunk_size_kb * 1024,
+        max_size_bytes=round(options.max_size_mb * 1024 * 1024) if options.max_size_mb else None,
+        max_duration_ns=round(options.max_duration_s * 1e9) if options.max_duration_s else None,
+        profile="",
+        overwrite=options.overwrite,
+    )
+    try:
+        writer.add_metadata(VERSION_METADATA, version_metadata(argv, name))
+        writer.add_metadata(SELECTION_METADATA, {
+            "key_exprs": json.dumps(selector.key_exprs()),
+            "topics": json.dumps(options.topics),
+            "regex": json.dumps(options.regex),
+            "exclude": json.dumps(options.exclude),
+            "namespace": namespace or "*",
+            "validate": options.validate_payloads,
+        })
+        writer.add_metadata(PARAMS_METADATA, {"recorder": options.model_dump_json(by_alias=True)})
+        files = [("launch", options.launch_file)] if options.launch_file else []
+        files += [("scenario", options.scenario)] if options.scenario else []
+        files += [("params", p) for p in options.params_files]
+        attach_files(writer, files)
+    except BaseException:
+        writer.finish()
+        raise
+    return Recorder(writer, selector, queue_size=options.queue_size,
+                    validate=options.validate_payloads, ignore=ignore)
