@@ -65,7 +65,8 @@ from stack.messages.topics import (
 from stack.nav.interfaces import Pose2D, ScanData
 from stack.nodes.base import Node, NodeParams, log, run_node
 from stack.nodes.clock import SimClockMaster
-from stack.transport.bus import BaseBus, Sample
+from stack.transport.bus import BaseBus
+from stack.transport.samples import Sample
 
 
 class SensorSimParams(NodeParams):

@@ -49,8 +49,9 @@ from stack.messages import antfield as af
 from stack.messages.topics import CLOCK, NODE_PARAMS, NODE_STATUS, Topic, parse_remaps
 from stack.nodes.clock import NodeClock, SimClockFollower, WallClock
 from stack.nodes.scheduling import FixedRate, Scheduler
-from stack.transport.bus import BaseBus, Sample
+from stack.transport.bus import BaseBus
 from stack.transport.config import add_transport_arguments, transport_config_from_args
+from stack.transport.samples import Sample
 
 log = logging.getLogger("stack.nodes")
 

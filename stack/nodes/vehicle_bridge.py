@@ -65,7 +65,8 @@ from stack.messages.topics import (
 from stack.nav.interfaces import Pose2D
 from stack.nodes.base import Node, NodeParams, run_node
 from stack.nodes.clock import NodeClock
-from stack.transport.bus import BaseBus, Sample
+from stack.transport.bus import BaseBus
+from stack.transport.samples import Sample
 from stack.vehicle import convert
 from stack.vehicle.mavlink_link import (
     LinkConfig,

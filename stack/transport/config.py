@@ -10,6 +10,12 @@ a session takes 0.5 s to open), connection retries start after 50 ms, the link l
 is 1 s (a hung peer is noticed within a second; a killed one at once, by its closed
 socket), and samples are timestamped.
 
+``timestamping/enabled`` is true in every configuration built here, a ``--zenoh-config``
+file's included: the bus stamps every publication with the session's HLC, and the
+``zenoh.ext`` advanced publishers' caches need it (Zenoh's own default is off for peers
+and clients; a file that leaves it unset, or per mode as in Zenoh's template, gets
+``true``). A file or ``--cfg`` that sets it to ``false`` is a ConfigError.
+
 One flag away:
 
 - ``--mode client --connect tcp/ROUTER:7447`` joins a graph through a standard
@@ -44,10 +50,11 @@ HUB_ENDPOINT = "tcp/127.0.0.1:7447"
 """Where peers connect by default, and where the launcher (or a router) listens."""
 EPHEMERAL_ENDPOINT = "tcp/127.0.0.1:0"
 
+TIMESTAMPING = "timestamping/enabled"
 _DEFAULTS: tuple[tuple[str, str], ...] = (
     ("scouting/multicast/enabled", "false"),
     ("scouting/delay", "0"),
-    ("timestamping/enabled", "true"),
+    (TIMESTAMPING, "true"),
     ("connect/retry", "{period_init_ms: 50, period_max_ms: 1000, period_increase_factor: 2}"),
     ("transport/link/tx/lease", "1000"),
 )
@@ -122,7 +129,21 @@ def build_zenoh_config(tc: TransportConfig) -> Any:
         except zenoh.ZError:
             # A bare word such as `--cfg mode:client` is meant as a string.
             _insert(conf, key, json.dumps(value), f"--cfg {item}")
+    _ensure_timestamping(conf, tc)
     return conf
+
+
+def _ensure_timestamping(conf: Any, tc: TransportConfig) -> None:
+    """``timestamping/enabled: true`` unless a file or a flag said false."""
+    enabled = json.loads(conf.get_json(TIMESTAMPING))
+    if enabled is False:
+        where = f"--zenoh-config {tc.zenoh_config}" if tc.zenoh_config is not None else "--cfg"
+        raise ConfigError(
+            f"{where}: {TIMESTAMPING} is false; the bus needs timestamped samples "
+            "(latched topics' publisher caches): remove the setting or set it to true"
+        )
+    if enabled is not True:
+        _insert(conf, TIMESTAMPING, "true", "default")
 
 
 def parse_cfg(item: str) -> tuple[str, str]:

@@ -1,16 +1,33 @@
-"""The bus over an Eclipse Zenoh session (``eclipse-zenoh`` 1.x).
+"""The bus over an Eclipse Zenoh session (``eclipse-zenoh`` 1.x, with ``zenoh.ext``).
 
-Each topic gets one declared publisher with the registry's QoS (congestion control,
-priority, express, reliability) and an encoding ``application/json;<schema>``. Every
-publication carries a session timestamp (HLC, epoch nanoseconds). Latched topics are
-answered by a queryable on their key; late joiners query with target ALL and no
-consolidation and keep the newest answer. Node liveliness is a Zenoh liveliness token.
+Each key gets one ``zenoh.ext`` AdvancedPublisher with the registry's QoS (congestion
+control, priority, express, reliability), an encoding ``application/json;<schema>`` and
+sample-miss detection: every publication carries the publisher's id and a sequence
+number, besides the session timestamp (HLC, epoch nanoseconds; ``timestamping`` is on in
+every configuration :mod:`stack.transport.config` builds). A latched key's publisher also
+has a cache of :data:`~stack.transport.latching.LATCH_DEPTH` sample and publisher
+detection (a liveliness token).
 
-Zenoh callbacks only copy bytes into a subscription's queue (see
-:mod:`stack.transport.bus`); nothing here blocks or raises inside a callback.
+Every typed subscription is an AdvancedSubscriber with a sample-miss listener (the
+missed counts of :meth:`~stack.transport.bus.BaseBus.missed`); one that asks for history
+(a latched topic) also takes every publisher cache's sample when it is declared, and
+again from each publisher that appears later (late-publisher detection), so a session
+that just opened gets the map and path once it learns their publishers, with no polling.
+The subscriber de-duplicates a cached sample that also came live. A sample published
+before the subscription was declared is marked ``latched``.
+
+Raw subscriptions (``antfield/**`` of the recorder and the bridges) are plain Zenoh
+subscribers that count gaps in each publisher's sequence numbers themselves: an
+AdvancedSubscriber also drops every sample without a sequence number that is not newer
+than the last one from the same session (timestamp ordering per source), which on a
+wildcard loses samples of plain publishers reordered across priorities (measured: 4417 of
+5000 on a low-priority key beside a real-time one).
+
+Zenoh callbacks only copy bytes into a subscription's queue (see :mod:`stack.transport`);
+nothing here blocks or raises inside a callback. Node liveliness is a liveliness token.
 
 With ``TransportConfig.wait_for_recorder_s`` the session declares, as it opens, a
-publisher on its :func:`~stack.transport.bus.recorder_presence_key` with a matching
+publisher on its :func:`~stack.transport.presence.recorder_presence_key` with a matching
 listener, and its first publication (whichever topic, whichever thread) waits until that
 publisher matches a recorder's presence subscription, at most ``wait_for_recorder_s``
 after the session opened; later publications never wait. A peer sends all its
@@ -23,21 +40,29 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import queue
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Generator
+from dataclasses import replace
 from typing import Any
 
 import zenoh
+import zenoh.ext
 
 from stack.errors import TransportError
 from stack.messages.topics import DEFAULT_NAMESPACE, Congestion, Priority, Reliability, Topic
-from stack.transport.bus import BaseBus, RawSample, recorder_presence_key
+from stack.transport.bus import BaseBus
 from stack.transport.config import TransportConfig
+from stack.transport.inbox import Inbox
+from stack.transport.latching import LATCH_DEPTH, SourceSequencer
+from stack.transport.presence import RecorderGate, recorder_presence_key
+from stack.transport.samples import RawSample
 
 log = logging.getLogger("stack.transport")
 
 _Z: Any = zenoh  # the stubs leave many calls unannotated; the wrapper below is typed instead
+_ZX: Any = zenoh.ext
 
 _CONGESTION: dict[Congestion, Any] = {
     Congestion.BLOCK: _Z.CongestionControl.BLOCK,
@@ -51,61 +76,51 @@ _PRIORITY: dict[Priority, Any] = {p: getattr(_Z.Priority, p.name) for p in Prior
 _PUT = _Z.SampleKind.PUT
 
 
-def _raw_of(sample: Any, latched: bool = False) -> RawSample:
+def _raw_of(sample: Any, older_than_ns: int | None = None) -> RawSample:
+    """The RawSample of a Zenoh sample; ``latched`` when its timestamp is before
+    ``older_than_ns`` (published before the subscription asked)."""
     ts = sample.timestamp
+    ts_ns = ts.get_time_as_ntp64().as_nanos() if ts is not None else None
     return RawSample(
         key=str(sample.key_expr),
         payload=sample.payload.to_bytes(),
         encoding=str(sample.encoding),
-        timestamp_ns=ts.get_time_as_ntp64().as_nanos() if ts is not None else None,
+        timestamp_ns=ts_ns,
         received_ns=time.time_ns(),
-        latched=latched,
+        latched=older_than_ns is not None and ts_ns is not None and ts_ns < older_than_ns,
     )
 
 
-class _RecorderGate:
-    """Tells whether a recorder is known to a session: a publisher on the session's
-    presence key (never used to publish) whose matching listener sets an event."""
+def _history() -> Any:
+    return _ZX.HistoryConfig(detect_late_publishers=True, max_samples=LATCH_DEPTH)
 
-    def __init__(self, session: Any, key: str, timeout_s: float) -> None:
-        self.key = key
-        self.timeout_s = timeout_s
-        self.deadline = time.monotonic() + timeout_s
-        self._matched = threading.Event()
-        self._pub: Any = session.declare_publisher(key)
-        self._listener: Any = self._pub.declare_matching_listener(self._on_status)
-        if self._pub.matching_status.matching:  # matched before the listener existed
-            self._matched.set()
 
-    def _on_status(self, status: Any) -> None:  # a Zenoh thread: only set the event
-        if status.matching:
-            self._matched.set()
+class _Publisher:
+    """An AdvancedPublisher and the lock that keeps its sequence numbers in wire order."""
 
-    def wait(self) -> tuple[bool, float]:
-        """(matched, seconds waited here), waiting no later than the deadline."""
-        t0 = time.monotonic()
-        matched = self._matched.wait(max(self.deadline - t0, 0.0))
-        return matched, time.monotonic() - t0
+    __slots__ = ("closed", "latched", "lock", "pub")
 
-    def close(self) -> None:
-        listener, pub, self._listener, self._pub = self._listener, self._pub, None, None
-        for entity in (listener, pub):
-            if entity is not None:
-                with contextlib.suppress(zenoh.ZError):
-                    entity.undeclare()
+    def __init__(self, pub: Any, latched: bool) -> None:
+        self.pub = pub
+        self.latched = latched
+        self.lock = threading.Lock()
+        self.closed = False
+
+    def undeclare(self) -> None:
+        with self.lock:
+            self.closed = True
+            with contextlib.suppress(zenoh.ZError):
+                self.pub.undeclare()
 
 
 class ZenohBus(BaseBus):
     """A bus on its own Zenoh session. ``config`` is a TransportConfig (default: peer on
-    loopback, see :mod:`stack.transport.config`) or a ready ``zenoh.Config``.
+    loopback, see :mod:`stack.transport.config`) or a ready ``zenoh.Config`` (which must
+    enable ``timestamping``).
 
     ``open_s`` is how long opening the session took; ``recorder_wait_s`` how long the
     first publication waited for a recorder (None until then, or when not asked to).
     """
-
-    # A session that just opened may query before it has learnt the queryables of its
-    # peers (the query then completes with no answer): ask again, for up to ~2 s.
-    _latched_retry_s = (0.02, 0.05, 0.1, 0.2, 0.4, 0.8)
 
     def __init__(
         self,
@@ -137,15 +152,16 @@ class ZenohBus(BaseBus):
                 where = f" ({tc.mode or 'peer'}; connect {list(connect)}, listen {list(listen)})"
             raise TransportError(f"could not open a Zenoh session{where}: {err}") from err
         self.open_s = time.perf_counter() - t0
-        self._publishers: dict[str, Any] = {}
+        self._publishers: dict[str, _Publisher] = {}
+        self._probes: dict[str, Any] = {}
         self._pub_lock = threading.Lock()
         self.recorder_wait_s: float | None = None
-        self._gate: _RecorderGate | None = None
+        self._gate: RecorderGate | None = None
         self._gate_lock = threading.Lock()
         if tc is not None and tc.wait_for_recorder_s > 0:
             key = recorder_presence_key(self.namespace, self.zid)
             try:
-                self._gate = _RecorderGate(self._session, key, tc.wait_for_recorder_s)
+                self._gate = RecorderGate(self._session, key, tc.wait_for_recorder_s)
             except zenoh.ZError as err:
                 self._session.close()
                 raise TransportError(f"{key}: could not declare the presence probe: {err}") from err
@@ -159,48 +175,69 @@ class ZenohBus(BaseBus):
         """Zenoh ids of the peers this session is connected to."""
         return [str(z) for z in self._session.info.peers_zid()]
 
-    def routers(self) -> list[str]:
-        return [str(z) for z in self._session.info.routers_zid()]
-
-    # --- transport primitives ---------------------------------------------------------------
+    # --- publishing -------------------------------------------------------------------------
     def _t_stamp(self) -> tuple[int, Any]:
         ts = self._session.new_timestamp()
         return int(ts.get_time_as_ntp64().as_nanos()), ts
 
-    def _publisher(self, key: str, topic: Topic[Any] | None) -> Any:
+    def _publisher(self, key: str, topic: Topic[Any] | None, latch: bool) -> _Publisher:
+        """The key's publisher; a latched one replaces one declared without a cache."""
         with self._pub_lock:
-            pub = self._publishers.get(key)
-            if pub is None:
-                kw: dict[str, Any] = {}
-                if topic is not None:
-                    kw = {
-                        "encoding": _Z.Encoding(topic.encoding),
-                        "congestion_control": _CONGESTION[topic.congestion],
-                        "priority": _PRIORITY[topic.priority],
-                        "express": topic.express,
-                        "reliability": _RELIABILITY[topic.reliability],
-                    }
-                else:  # unknown key (replay of a remapped recording): must arrive
-                    kw = {"congestion_control": _Z.CongestionControl.BLOCK}
-                pub = self._publishers[key] = self._session.declare_publisher(key, **kw)
-            return pub
+            old = self._publishers.get(key)
+            if old is not None and (old.latched or not latch):
+                return old
+            kw: dict[str, Any]
+            if topic is not None:
+                kw = {
+                    "encoding": _Z.Encoding(topic.encoding),
+                    "congestion_control": _CONGESTION[topic.congestion],
+                    "priority": _PRIORITY[topic.priority],
+                    "express": topic.express,
+                    "reliability": _RELIABILITY[topic.reliability],
+                }
+            else:  # unknown key (replay of a remapped recording): must arrive
+                kw = {"congestion_control": _Z.CongestionControl.BLOCK}
+            if latch:
+                kw["cache"] = _ZX.CacheConfig(LATCH_DEPTH)
+                kw["publisher_detection"] = True
+            try:
+                adv = _ZX.declare_advanced_publisher(
+                    self._session, key, sample_miss_detection=_ZX.MissDetectionConfig(), **kw
+                )
+            except zenoh.ZError as err:
+                raise TransportError(f"{key}: could not declare the publisher: {err}") from err
+            pub = self._publishers[key] = _Publisher(adv, latch)
+        if old is not None:
+            old.undeclare()
+        return pub
 
-    def _t_advertise(self, key: str, topic: Topic[Any]) -> None:
-        self._publisher(key, topic)
+    def _t_advertise(self, key: str, topic: Topic[Any], latch: bool) -> None:
+        self._publisher(key, topic, latch)
 
     def _t_put(
-        self, key: str, payload: bytes, encoding: str, topic: Topic[Any] | None, stamp: Any
+        self,
+        key: str,
+        payload: bytes,
+        encoding: str,
+        topic: Topic[Any] | None,
+        stamp: Any,
+        latch: bool,
     ) -> None:
         if self._gate is not None:
             self._pass_gate()
-        pub = self._publisher(key, topic)
-        try:
-            if topic is not None and encoding == topic.encoding:
-                pub.put(payload, timestamp=stamp)
-            else:
-                pub.put(payload, encoding=_Z.Encoding(encoding), timestamp=stamp)
-        except zenoh.ZError as err:
-            raise TransportError(f"{key}: publish failed: {err}") from err
+        while True:
+            p = self._publisher(key, topic, latch)
+            with p.lock:  # sequence numbers leave in the order they were drawn
+                if p.closed:
+                    continue  # replaced by a latched one meanwhile
+                try:
+                    if topic is not None and encoding == topic.encoding:
+                        p.pub.put(payload, timestamp=stamp)
+                    else:
+                        p.pub.put(payload, encoding=_Z.Encoding(encoding), timestamp=stamp)
+                except zenoh.ZError as err:
+                    raise TransportError(f"{key}: publish failed: {err}") from err
+                return
 
     def _pass_gate(self) -> None:
         """The first publication waits (bounded) for a recorder; concurrent first
@@ -222,13 +259,46 @@ class ZenohBus(BaseBus):
                 gate.timeout_s, gate.key,
             )
 
-    def _t_subscribe(
-        self, key_expr: str, on_raw: Callable[[RawSample], None]
-    ) -> Callable[[], None]:
+    # --- subscribing ------------------------------------------------------------------------
+    def _t_subscribe(self, key: str, inbox: Inbox[Any], history: bool) -> Callable[[], None]:
+        declared_ns = self._t_stamp()[0] if history else None
+
         def on_sample(sample: Any) -> None:
             try:
                 if sample.kind == _PUT:
-                    on_raw(_raw_of(sample))
+                    inbox.push(_raw_of(sample, declared_ns))
+            except Exception:  # never raise into Zenoh
+                log.exception("%s: dropping a sample that could not be queued", key)
+
+        def on_miss(miss: Any) -> None:
+            try:
+                inbox.count_missed(key, int(miss.nb))
+            except Exception:
+                log.exception("%s: could not count a missed sample", key)
+
+        try:
+            sub = _ZX.declare_advanced_subscriber(
+                self._session, key, on_sample, history=_history() if history else None
+            )
+            listener = sub.sample_miss_listener(on_miss)
+        except zenoh.ZError as err:
+            raise TransportError(f"{key}: subscribe failed: {err}") from err
+        return self._undeclarer(listener, sub)
+
+    def _t_subscribe_raw(self, key_expr: str, inbox: Inbox[Any]) -> Callable[[], None]:
+        seq = SourceSequencer()
+
+        def on_sample(sample: Any) -> None:
+            try:
+                if sample.kind != _PUT:
+                    return
+                raw = _raw_of(sample)
+                info = sample.source_info
+                if info is not None:  # an advanced publisher's: count the gaps
+                    _, missed = seq.observe(str(info.source_id), info.source_sn)
+                    if missed:
+                        inbox.count_missed(raw.key, missed)
+                inbox.push(raw)
             except Exception:  # never raise into Zenoh
                 log.exception("%s: dropping a sample that could not be queued", key_expr)
 
@@ -238,50 +308,40 @@ class ZenohBus(BaseBus):
             raise TransportError(f"{key_expr}: subscribe failed: {err}") from err
         return self._undeclarer(sub)
 
-    def _t_serve_latched(self, key: str) -> Callable[[], None]:
-        def on_query(query: Any) -> None:
+    def _t_latched(self, key: str, timeout: float) -> Generator[RawSample, None, None]:
+        """A short-lived AdvancedSubscriber with history: what publisher caches (and, if it
+        comes first, a live publication) give within ``timeout``."""
+        answers: queue.SimpleQueue[RawSample] = queue.SimpleQueue()
+
+        def on_sample(sample: Any) -> None:
             try:
-                entry = self._latched.get(key)
-                if entry is not None:
-                    query.reply(
-                        key,
-                        entry.raw.payload,
-                        encoding=_Z.Encoding(entry.raw.encoding),
-                        timestamp=entry.stamp,
-                    )
+                if sample.kind == _PUT:
+                    answers.put(replace(_raw_of(sample), latched=True))
             except Exception:
-                log.exception("%s: could not answer a late-joiner query", key)
+                log.exception("%s: dropping a latched answer", key)
 
-        q = self._session.declare_queryable(key, on_query, complete=True)
-        return self._undeclarer(q)
-
-    def _t_query(
-        self,
-        key_expr: str,
-        timeout: float,
-        on_reply: Callable[[RawSample], None],
-        on_done: Callable[[], None],
-    ) -> None:
-        def on_zreply(reply: Any) -> None:
-            try:
-                sample = reply.ok
-                if sample is not None:
-                    on_reply(_raw_of(sample, latched=True))
-            except Exception:
-                log.exception("%s: dropping a query reply", key_expr)
-
-        handler = _Z.handlers.Callback(on_zreply, on_done)
         try:
-            self._session.get(
-                key_expr,
-                handler,
-                target=_Z.QueryTarget.ALL,
-                consolidation=_Z.ConsolidationMode.NONE,
-                timeout=timeout,
-            )
+            sub = _ZX.declare_advanced_subscriber(self._session, key, on_sample,
+                                                  history=_history())
         except zenoh.ZError as err:
-            raise TransportError(f"{key_expr}: query failed: {err}") from err
+            raise TransportError(f"{key}: latched query failed: {err}") from err
+        deadline = time.monotonic() + timeout
+        try:
+            while (left := deadline - time.monotonic()) > 0:
+                try:
+                    batch = [answers.get(timeout=left)]
+                except queue.Empty:
+                    return
+                while not answers.empty():
+                    batch.append(answers.get_nowait())
+                batch.sort(key=lambda r: r.timestamp_ns or 0, reverse=True)
+                yield from batch
+        finally:
+            if not self._session.is_closed():
+                with contextlib.suppress(zenoh.ZError):
+                    sub.undeclare()
 
+    # --- liveliness -------------------------------------------------------------------------
     def _t_token(self, key: str) -> Callable[[], None]:
         token = self._session.liveliness().declare_token(key)
         return self._undeclarer(token)
@@ -305,43 +365,53 @@ class ZenohBus(BaseBus):
                 keys.append(str(reply.ok.key_expr))
         return keys
 
+    # --- matching ---------------------------------------------------------------------------
     def _t_wait_matching(self, key: str, topic: Topic[Any], timeout: float) -> bool:
-        pub = self._publisher(key, topic)
+        # AdvancedPublisher has no matching status in zenoh-python 1.10: a plain publisher
+        # on the same key (never used to publish) tells the same thing.
+        with self._pub_lock:
+            probe = self._probes.get(key)
+            if probe is None:
+                probe = self._probes[key] = self._session.declare_publisher(key)
         matched = threading.Event()
 
         def on_status(status: Any) -> None:
             if status.matching:
                 matched.set()
 
-        listener = pub.declare_matching_listener(on_status)
+        listener = probe.declare_matching_listener(on_status)
         try:
             # matching_status is a MatchingStatus object (always truthy), not a bool
-            if pub.matching_status.matching:
+            if probe.matching_status.matching:
                 return True
             return matched.wait(timeout)
         finally:
             listener.undeclare()
 
+    # --- lifecycle --------------------------------------------------------------------------
     def _t_close(self) -> None:
         gate, self._gate = self._gate, None
         if gate is not None:
             gate.close()
         with self._pub_lock:
             pubs = list(self._publishers.values())
+            probes = list(self._probes.values())
             self._publishers.clear()
+            self._probes.clear()
         for pub in pubs:
-            try:
-                pub.undeclare()
-            except zenoh.ZError:
-                pass
+            pub.undeclare()
+        for probe in probes:
+            with contextlib.suppress(zenoh.ZError):
+                probe.undeclare()
         try:
             self._session.close()
         except zenoh.ZError as err:  # pragma: no cover - closing twice or a dead runtime
             log.debug("closing the Zenoh session: %s", err)
 
-    def _undeclarer(self, entity: Any) -> Callable[[], None]:
+    def _undeclarer(self, *entities: Any) -> Callable[[], None]:
         def undeclare() -> None:
             if not self._session.is_closed():
-                entity.undeclare()
+                for entity in entities:
+                    entity.undeclare()
 
         return undeclare

@@ -29,8 +29,8 @@ from robot_sim.run import SimRun, run_scenario
 from stack.maps.scenario import load_scenario
 from stack.messages import antfield as af
 from stack.messages.topics import CMD_VEL, MISSION_STATUS, ODOM, SCAN
-from stack.transport.bus import Sample
 from stack.transport.config import TransportConfig
+from stack.transport.samples import Sample
 from stack.transport.zenoh_bus import ZenohBus
 from tests.helpers.procs import free_port
 

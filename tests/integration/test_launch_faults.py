@@ -28,8 +28,8 @@ import pytest
 from stack.messages import antfield as af
 from stack.messages.topics import LAUNCH_EVENT, MISSION_STATUS, NODE_STATUS, ODOM, TOPICS
 from stack.launch.registry import get_node_type
-from stack.transport.bus import Sample
 from stack.transport.config import TransportConfig
+from stack.transport.samples import Sample
 from stack.transport.zenoh_bus import ZenohBus
 from tests.helpers.procs import alive, free_port
 

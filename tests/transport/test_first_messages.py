@@ -17,9 +17,10 @@ import pytest
 
 from stack.messages import foxglove as fg
 from stack.messages import topics as tp
-from stack.transport.bus import RECORDER_PRESENCE_EXPR, RawSubscription, recorder_presence_key
 from stack.transport.config import TransportConfig, transport_config_from_argv
 from stack.transport.memory import key_matches
+from stack.transport.presence import RECORDER_PRESENCE_EXPR, recorder_presence_key
+from stack.transport.subscriptions import RawSubscription
 from stack.transport.zenoh_bus import ZenohBus
 from tests.helpers.procs import free_port
 

@@ -17,8 +17,10 @@ from stack.messages.antfield import Odometry
 from stack.messages.foxglove import Grid
 from stack.nav.grid import GridMap
 from stack.nav.interfaces import Pose2D, Velocity
-from stack.transport.bus import Bus, NodeEvent, Sample
+from stack.transport.liveliness import NodeEvent
 from stack.transport.memory import InMemoryBus, MemoryNetwork, key_matches
+from stack.transport.protocol import Bus
+from stack.transport.samples import Sample
 
 T0 = 1_700_000_000_000_000_000
 
@@ -162,6 +164,45 @@ def test_declare_latched_on_any_topic(net: MemoryNetwork) -> None:
     pub.declare_latched(tp.ODOM, odom(7.0))
     got = InMemoryBus(network=net).get_latched(tp.ODOM)
     assert got is not None and got.msg.pose.x == 7.0
+
+
+def test_lost_samples_are_counted_as_missed(net: MemoryNetwork) -> None:
+    """``MemoryNetwork.lose`` drops publications on the way, as a congested link does: a
+    subscription that had the publisher's previous sample sees the gap in its sequence
+    numbers at the next one (typed and raw alike); one that had nothing of it yet cannot
+    tell. Samples a slow reader drops are ``dropped``, not missed."""
+    pub = InMemoryBus(network=net)
+    sub_bus = InMemoryBus(network=net)
+    key = pub.key(tp.ODOM)
+    typed = sub_bus.subscribe(tp.ODOM)
+    raw = sub_bus.subscribe_raw(key)
+    pub.publish(tp.ODOM, odom(0.0))
+    net.lose(key, 3)
+    for i in range(1, 4):
+        pub.publish(tp.ODOM, odom(float(i)))  # lost
+    late = InMemoryBus(network=net).subscribe(tp.ODOM)  # joins during the loss
+    pub.publish(tp.ODOM, odom(4.0))
+    assert [s.msg.pose.x for s in typed.drain()] == [0.0, 4.0]
+    assert [r.key for r in raw.drain()] == [key, key]
+    assert sub_bus.stats["odom"].missed == 3 and sub_bus.stats[f"raw:{key}"].missed == 3
+    assert sub_bus.missed() == {key: 6}  # both subscriptions missed the same three
+    assert [s.msg.pose.x for s in late.drain()] == [4.0]
+    slow = InMemoryBus(network=net)
+    slow.subscribe(tp.ODOM, queue_size=1)
+    for i in range(3):
+        pub.publish(tp.ODOM, odom(float(i)))
+    assert slow.stats["odom"].dropped == 2 and slow.missed() == {}
+
+
+def test_missed_counts_reach_the_stats_snapshot(net: MemoryNetwork) -> None:
+    """What a node reports in its node/status counters (``<topic>.missed``)."""
+    pub, sub_bus = InMemoryBus(network=net), InMemoryBus(network=net)
+    sub_bus.subscribe(tp.ODOM)
+    pub.publish(tp.ODOM, odom(0.0))
+    net.lose(pub.key(tp.ODOM))
+    pub.publish(tp.ODOM, odom(1.0))
+    pub.publish(tp.ODOM, odom(2.0))
+    assert sub_bus.stats.snapshot()["odom"]["missed"] == 1
 
 
 def test_liveliness(net: MemoryNetwork) -> None:

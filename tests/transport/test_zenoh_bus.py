@@ -21,19 +21,24 @@ from typing import Any
 
 import numpy as np
 import pytest
+import zenoh
+import zenoh.ext
 
 from stack.errors import ConfigError, TransportError
 from stack.messages import Message, convert
 from stack.messages import topics as tp
 from stack.nav.grid import GridMap
-from stack.nav.interfaces import Pose2D, Velocity
-from stack.transport.bus import NodeEvent, Subscription
+from stack.nav.interfaces import Pose2D, ScanData, Velocity
+from stack.transport import zenoh_bus
 from stack.transport.config import (
     HUB_ENDPOINT,
     TransportConfig,
     parse_cfg,
     transport_config_from_argv,
 )
+from stack.transport.liveliness import NodeEvent
+from stack.transport.samples import RawSample
+from stack.transport.subscriptions import RawSubscription, Subscription
 from stack.transport.zenoh_bus import ZenohBus
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -58,6 +63,14 @@ def hub() -> Iterator[tuple[str, ZenohBus]]:
 
 def peer(ep: str) -> ZenohBus:
     return ZenohBus(TransportConfig(connect=(ep,)), "t")
+
+
+def _raw_within(sub: RawSubscription, timeout: float) -> list[RawSample]:
+    """What arrives on ``sub`` until nothing more comes for ``timeout`` s."""
+    out = []
+    while (raw := sub.get(timeout)) is not None:
+        out.append(raw)
+    return out
 
 
 def deliver(pub: ZenohBus, topic: tp.Topic[Any], msg: Message, sub: Subscription[Any]) -> Any:
@@ -127,7 +140,7 @@ def test_direct_mode_runs_handlers_on_the_node_thread(hub: tuple[str, ZenohBus])
                 wake.clear()
                 b.run_pending()
         assert seen and {name for _, name in seen} == {threading.current_thread().name}
-        assert b._dispatcher._thread is None  # no dispatcher thread was ever needed
+        assert not b.dispatcher.started  # no dispatcher thread was ever needed
 
 
 def test_callback_mode_and_latency(hub: tuple[str, ZenohBus]) -> None:
@@ -164,6 +177,99 @@ def test_latched_late_joiner(hub: tuple[str, ZenohBus]) -> None:
         first = sub.get(5.0)
         assert first is not None and first.msg == grid
         assert b.get_latched(tp.PATH, timeout=0.2) is None
+
+
+def test_late_joiner_gets_latched_through_advanced_subscriber(hub: tuple[str, ZenohBus]) -> None:
+    """The bus's latched publisher is a ``zenoh.ext`` AdvancedPublisher with a cache and
+    publisher detection, and its latched subscription an AdvancedSubscriber with history:
+    each interoperates with the plain ``zenoh.ext`` API in a session that joined late."""
+    ep, a = hub
+    grid = convert.grid_from(GridMap(np.eye(4, dtype=bool)), T0)
+    a.publish(tp.MAP, grid)
+    got: list[bytes] = []
+    arrived = threading.Event()
+
+    def on_sample(sample: Any) -> None:
+        got.append(sample.payload.to_bytes())
+        arrived.set()
+
+    with peer(ep) as b:  # only for its session: a plain advanced subscriber on it
+        zsub = zenoh.ext.declare_advanced_subscriber(
+            b._session, a.key(tp.MAP), on_sample,
+            history=zenoh.ext.HistoryConfig(detect_late_publishers=True, max_samples=1),
+        )
+        assert arrived.wait(5.0) and got == [tp.encode(grid)]
+        zsub.undeclare()
+    with peer(ep) as c:  # a plain advanced publisher with a cache; the bus joins late
+        zpub = zenoh.ext.declare_advanced_publisher(
+            c._session, a.key(tp.PATH), cache=zenoh.ext.CacheConfig(1), publisher_detection=True,
+            sample_miss_detection=zenoh.ext.MissDetectionConfig(),
+        )
+        path = convert.path_from([(0, 0), (1, 1)], T0, planner="astar")
+        zpub.put(tp.encode(path), encoding=tp.encoding_for(tp.PATH))
+        with peer(ep) as late:
+            first = late.subscribe(tp.PATH).get(5.0)
+            assert first is not None and first.msg == path and first.raw.latched
+        zpub.undeclare()
+
+
+def test_missed_samples_of_a_congested_subscriber_are_counted(
+    hub: tuple[str, ZenohBus], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The subscriber session's Zenoh callback is held while the publisher sends large
+    scans (congestion DROP): the link backs up and the publisher drops samples. Once the
+    callback is released, the next sample shows the gap in the publisher's sequence
+    numbers: the typed subscription (an AdvancedSubscriber's sample-miss listener) and the
+    raw one (the bus's own count) each count it, and every sample published after the
+    first is either received or missed."""
+    ep, a = hub
+    with peer(ep) as b:
+        key = a.key(tp.SCAN)
+        typed = b.subscribe(tp.SCAN, queue_size=4)
+        raw = b.subscribe_raw(key, queue_size=4)
+        assert a.wait_for_subscribers(tp.SCAN, 5.0)
+        scan = convert.scan_from(ScanData(np.ones(4, dtype=np.float32), -1.0, 0.5, 10.0), T0)
+        a.publish(tp.SCAN, scan)
+        assert typed.wait(5.0) and raw.wait(5.0)  # both know the publisher now
+        held, release = threading.Event(), threading.Event()
+        real_raw_of = zenoh_bus._raw_of
+
+        def held_raw_of(sample: Any, *args: Any) -> Any:
+            if not held.is_set():
+                held.set()
+                release.wait(10.0)
+            return real_raw_of(sample, *args)
+
+        monkeypatch.setattr(zenoh_bus, "_raw_of", held_raw_of)
+        a.publish(tp.SCAN, scan)
+        assert held.wait(5.0)
+        big, n_big = b"x" * 200_000, 800
+        for _ in range(n_big):
+            a.publish_raw(key, big, tp.encoding_for(tp.SCAN))
+        release.set()
+        # the backlog drains: small probes (dropped too while the link is still full)
+        # until one comes through, then a final scan that nothing is queued behind
+        probe = tp.encode(scan)
+        n_probes, deadline = 0, time.monotonic() + 20.0
+        while True:
+            assert time.monotonic() < deadline, "the link never drained"
+            a.publish_raw(key, probe, tp.encoding_for(tp.SCAN))
+            n_probes += 1
+            if any(r.payload == probe for r in _raw_within(raw, 0.1)):
+                break
+        final = convert.scan_from(ScanData(np.zeros(4, dtype=np.float32), -1.0, 0.5, 10.0), T0 + 1)
+        a.publish(tp.SCAN, final)
+        while (r := raw.get(5.0)) is None or r.payload != tp.encode(final):
+            assert r is not None, "the final scan never arrived (raw)"
+        while (s := typed.latest(5.0)) is None or s.msg != final:
+            assert s is not None, "the final scan never arrived (typed)"
+        after_first = 1 + n_big + n_probes + 1  # the held one, the big ones, probes, final
+        for name in ("scan", f"raw:{key}"):
+            st = b.stats[name]
+            assert st.missed > 0, f"{name}: nothing dropped; publish more or larger scans"
+            assert st.received + st.missed == 1 + after_first, name
+        assert b.stats["scan"].missed == b.stats[f"raw:{key}"].missed
+        assert b.missed() == {key: 2 * b.stats["scan"].missed}
 
 
 def test_garbage_counted_and_next_message_arrives(hub: tuple[str, ZenohBus]) -> None:
@@ -209,7 +315,8 @@ CHILD = """
 import sys, time
 from stack.messages import convert
 from stack.messages.topics import ODOM
-from stack.nav.interfaces import Pose2D, Velocity
+from stack.nav.interfaces import Pose2D, ScanData, Velocity
+from stack.transport import zenoh_bus
 from stack.transport.config import TransportConfig
 from stack.transport.zenoh_bus import ZenohBus
 bus = ZenohBus(TransportConfig(connect=(sys.argv[1],)), "t")
@@ -302,6 +409,22 @@ def test_json5_config_file(tmp_path: Path) -> None:
     bad.write_text("{ mode: ")
     with pytest.raises(ConfigError, match="not a valid Zenoh JSON5"):
         TransportConfig(zenoh_config=bad).to_zenoh()
+
+
+def test_timestamping_is_on_in_every_config(tmp_path: Path) -> None:
+    """The advanced publishers' caches and the samples' timestamps need it; Zenoh's own
+    default (and its template's per-mode value) is off for peers."""
+    path = tmp_path / "z.json5"
+    for body in ("{ mode: 'peer' }",
+                 "{ timestamping: { enabled: { router: true, peer: false, client: false } } }"):
+        path.write_text(body)
+        conf = TransportConfig(zenoh_config=path, connect=()).to_zenoh()
+        assert json.loads(conf.get_json("timestamping/enabled")) is True
+    path.write_text("{ timestamping: { enabled: false } }")
+    with pytest.raises(ConfigError, match="timestamping/enabled is false"):
+        TransportConfig(zenoh_config=path).to_zenoh()
+    with pytest.raises(ConfigError, match="timestamping/enabled is false"):
+        TransportConfig(cfg=("timestamping/enabled:false",)).to_zenoh()
 
 
 def test_client_without_router_is_a_transport_error() -> None:

@@ -274,8 +274,8 @@ def bench_scan_to_cmd(
     from stack.messages.topics import CMD_VEL, GOAL, NODE_STATUS, ODOM, PATH, SCAN
     from stack.nav.interfaces import Pose2D, Velocity
     from stack.nav.planners import run_planner
-    from stack.transport.bus import RawSample, Sample
     from stack.transport.config import TransportConfig
+    from stack.transport.samples import RawSample, Sample
     from stack.transport.zenoh_bus import ZenohBus
 
     sc = load_scenario(str(SCENARIO))
@@ -427,8 +427,9 @@ def bench_graph(
     from stack.launch.spec import load_launch
     from stack.messages import antfield as af
     from stack.messages.topics import CLOCK, CMD_VEL, GOAL, MAP, NODE_STATUS, ODOM, PATH, SCAN
-    from stack.transport.bus import NodeEvent, RawSample, Sample
     from stack.transport.config import TransportConfig
+    from stack.transport.liveliness import NodeEvent
+    from stack.transport.samples import RawSample, Sample
     from stack.transport.zenoh_bus import ZenohBus
 
     ns = load_launch(launch_file, {"speed": "1"}).spec.namespace
