@@ -6,7 +6,7 @@ advertises one Foxglove channel per key, named by the full key like the recorder
 channels (``antfield/demo/scan``), so the layout in ``scenarios/foxglove/`` works
 live and on recordings alike (the layout names the demo's namespace, ``demo``; for
 another, :func:`layout_for` rewrites it). Schemas are the recorder's
-(:func:`stack.nodes.recorder.channel_for`): schema encoding ``jsonschema``, the
+(:func:`stack.recording.recorder.channel_for`): schema encoding ``jsonschema``, the
 registry's schema name and JSON schema, message encoding ``json``. Payload bytes are
 forwarded exactly as they came off the bus; ``log_time`` is the receive time.
 
@@ -22,11 +22,15 @@ subscriber of that channel (a repeated map is harmless).
 Latched values published before the bridge started are asked for once at start (the
 bus's late-joiner query) for the bridge's namespace.
 
-Readiness: once serving and subscribed, one line on stdout::
+The process is a node (:class:`FoxgloveBridgeNode`, run by
+:func:`stack.nodes.base.run_node`): without ``--namespace`` it relays every namespace
+(its own token and node/status are in ``default``); its node/status counts what it
+forwarded, dropped, re-sent and refused. Readiness: once serving and subscribed (token
+and first node/status), one line on stdout::
 
     antfield-foxglove ready pid=1234 url=ws://127.0.0.1:8765 keys=antfield/**
 
-SIGINT or SIGTERM stops the server; exit 0.
+SIGINT or SIGTERM (or ``--for S``) stops the server and prints what was relayed; exit 0.
 """
 
 from __future__ import annotations
@@ -47,13 +51,18 @@ from typing import Any
 
 import foxglove
 from foxglove.websocket import ChannelView, Client, ServerListener, WebSocketServer
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import Field
 
-from stack.errors import AntfieldError, ConfigError, TransportError
-from stack.messages.topics import DEFAULT_NAMESPACE, KEY_ROOT, TOPICS, check_namespace
+from stack.errors import AntfieldError, TransportError
+from stack.messages import antfield as af
+from stack.messages.topics import KEY_ROOT, TOPICS, check_namespace
+from stack.nodes.base import Node, NodeParams, parse_params, run_node
 from stack.nodes.ready import FOXGLOVE_READY
-from stack.nodes.recorder import channel_for, install_stop_signals, wait_for_stop
-from stack.transport.bus import Bus, RawSample, RawSubscription
+from stack.recording.recorder import channel_for
+from stack.transport.bus import BaseBus
+from stack.transport.protocol import Bus
+from stack.transport.samples import RawSample
+from stack.transport.subscriptions import RawSubscription
 
 log = logging.getLogger("stack.nodes.foxglove_bridge")
 
@@ -65,10 +74,8 @@ LAYOUT_FILE = "scenarios/foxglove/antfield.json"
 SCHEMA_ENCODING = "jsonschema"
 
 
-class FoxgloveBridgeParams(BaseModel):
+class FoxgloveBridgeParams(NodeParams):
     """Parameters of the bridge node (``params:`` of a launch file's ``foxglove_bridge``)."""
-
-    model_config = ConfigDict(frozen=True, extra="forbid")
 
     port: int = Field(DEFAULT_PORT, ge=0, le=65535)
     """TCP port on 127.0.0.1; 0 picks a free one (printed in the ready line)."""
@@ -80,16 +87,6 @@ class FoxgloveBridgeParams(BaseModel):
     """Messages buffered per client by the server before it drops the oldest."""
     latched_timeout_s: float = Field(1.0, gt=0)
     """How long the start-up query for each latched topic waits for an answer."""
-
-
-class FoxgloveBridgeNode:
-    """The bridge as the launch registry sees it: parameters and topics (it relays every
-    key of its namespace raw, so it declares none)."""
-
-    TYPE = "foxglove_bridge"
-    PARAMS = FoxgloveBridgeParams
-    PUBLISHES: tuple[str, ...] = ()
-    SUBSCRIBES: tuple[str, ...] = ()
 
 
 @dataclass
@@ -421,7 +418,7 @@ def how_to_open(url: str, app_url: str | None = None,
 
 
 def add_bridge_arguments(parser: argparse.ArgumentParser) -> None:
-    """The flags shared by this node and ``antfield view``."""
+    """The bridge's own flags: ``--port`` and ``--queue-size`` override ``--params-json``."""
     parser.add_argument("--port", type=int, default=None,
                         help=f"TCP port on {HOST} (default {DEFAULT_PORT}; 0 = any free port)")
     parser.add_argument("--queue-size", type=int, default=None,
@@ -430,83 +427,133 @@ def add_bridge_arguments(parser: argparse.ArgumentParser) -> None:
                         help="stop after this many seconds")
 
 
-def params_from_args(args: argparse.Namespace, base: dict[str, Any] | None = None
+def params_from_args(args: argparse.Namespace, name: str = "foxglove_bridge"
                      ) -> FoxgloveBridgeParams:
-    data: dict[str, Any] = dict(base or {})
+    """FoxgloveBridgeParams from ``--params-json`` with ``--port``/``--queue-size`` on top."""
+    params = parse_params(FoxgloveBridgeParams, args.params_json, name)
     flags = {"port": args.port, "queue_size": args.queue_size}
-    data.update({k: v for k, v in flags.items() if v is not None})
-    try:
-        return FoxgloveBridgeParams.model_validate(data)
-    except ValidationError as err:
-        problems = "; ".join(
-            f"{'.'.join(str(p) for p in e['loc']) or '(root)'}: {e['msg']}" for e in err.errors()
-        )
-        raise ConfigError(f"foxglove bridge parameters: {problems}") from None
+    given = {k: v for k, v in flags.items() if v is not None}
+    if not given:
+        return params
+    data = {**params.model_dump(exclude_unset=True), **given}
+    return parse_params(FoxgloveBridgeParams, json.dumps(data), name)
 
 
-def _load_params_json(text: str) -> dict[str, Any]:
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as err:
-        raise ConfigError(f"--params-json: not JSON: {err}") from err
-    if not isinstance(data, dict):
-        raise ConfigError("--params-json: expected a JSON object")
-    return data
+class FoxgloveBridgeNode(Node[FoxgloveBridgeParams]):
+    """The bridge as a node: it owns a :class:`FoxgloveBridge` (started in :meth:`setup`,
+    stopped in :meth:`on_stop`) and reports its counters in node/status. It relays every
+    key of its namespace (or of all) raw, so it declares no topics."""
+
+    TYPE = "foxglove_bridge"
+    PARAMS = FoxgloveBridgeParams
+    PUBLISHES = ()
+    SUBSCRIBES = ()
+    every_namespace = True
+
+    def __init__(
+        self,
+        bus: BaseBus,
+        params: FoxgloveBridgeParams,
+        *,
+        name: str | None = None,
+        use_sim_time: bool = False,
+        namespace: str | None = None,
+    ) -> None:
+        super().__init__(bus, params, name=name, use_sim_time=use_sim_time)
+        self.namespace = namespace
+        """The namespace relayed; None: every namespace."""
+        self.for_s: float | None = None
+        self.bridge: FoxgloveBridge | None = None
+        self.stats: BridgeStats | None = None
+        """What was relayed, once stopped."""
+        self.url = ""
+        self._deadline: float | None = None
+
+    @classmethod
+    def add_arguments(cls, parser: argparse.ArgumentParser) -> None:
+        add_bridge_arguments(parser)
+
+    @classmethod
+    def params_from_args(cls, args: argparse.Namespace) -> FoxgloveBridgeParams:
+        return params_from_args(args, args.name)
+
+    def configure(self, args: argparse.Namespace) -> None:
+        self.namespace = args.namespace
+        self.for_s = args.for_s
+
+    @property
+    def rate_hz(self) -> float:
+        return 10.0  # the loop only watches --for; the relay thread forwards
+
+    def setup(self) -> None:
+        self.bridge = FoxgloveBridge(self.bus, self.params, namespace=self.namespace)
+        self.bridge.start()
+        self.url = self.bridge.url
+
+    def announce(self) -> None:
+        super().announce()
+        if self.for_s is not None:
+            self._deadline = time.monotonic() + self.for_s
+
+    def tick(self, now_ns: int) -> None:
+        if self._deadline is not None and time.monotonic() >= self._deadline:
+            self.request_stop()
+
+    def ready_line(self) -> str:
+        """What the launcher and ``antfield view`` print once serving (:data:`READY_PREFIX`)."""
+        assert self.bridge is not None
+        return (f"{READY_PREFIX} pid={os.getpid()} url={self.url} "
+                f"keys={self.bridge.key_expr}")
+
+    def status(self) -> af.NodeStatus:
+        status = super().status()
+        bridge = self.bridge
+        if bridge is None:
+            return status
+        stats = bridge.stats
+        counters = {
+            **status.counters,
+            "forwarded": sum(stats.forwarded.values()),
+            "dropped": sum(stats.dropped.values()),
+            "resent": sum(stats.resent.values()),
+            "refused": sum(stats.refused.values()),
+            "channels": len(bridge.channels()),
+        }
+        return status.model_copy(update={"counters": counters,
+                                         "message": self.message or self.url,
+                                         "subscribes": (bridge.key_expr,)})
+
+    def on_stop(self) -> None:
+        if self.bridge is not None:
+            self.stats = self.bridge.stop()
 
 
-def build_parser() -> argparse.ArgumentParser:
-    from stack.transport.config import add_transport_arguments
+def run(
+    args: argparse.Namespace | None = None,
+    *,
+    argv: Sequence[str] | None = None,
+    bus: BaseBus | None = None,
+    guide: bool = False,
+) -> int:
+    """Run the bridge node from ``argv`` (or from ``args`` parsed by ``antfield view``):
+    the ready line (after how to open the URL, with ``guide``), then what was relayed."""
+    nodes: list[FoxgloveBridgeNode] = []
 
-    p = argparse.ArgumentParser(prog="python -m stack.nodes.foxglove_bridge",
-                                description="Relay the bus to a Foxglove WebSocket server on "
-                                f"{HOST} until SIGINT/SIGTERM.")
-    p.add_argument("--name", default="foxglove_bridge", help="node name (liveliness)")
-    p.add_argument("--namespace", default=None,
-                   help="relay only antfield/NS/** (default: every namespace)")
-    p.add_argument("--params-json", default="{}", help="FoxgloveBridgeParams as JSON")
-    p.add_argument("--use-sim-time", action="store_true",
-                   help="accepted for uniformity; messages keep their own stamps")
-    p.add_argument("--remap", action="append", default=[], help="accepted and ignored")
-    add_bridge_arguments(p)
-    add_transport_arguments(p)
-    return p
+    def ready(node: Node[Any]) -> None:
+        assert isinstance(node, FoxgloveBridgeNode) and node.bridge is not None
+        nodes.append(node)
+        if guide:
+            layout: Path | str = LAYOUT_FILE
+            with contextlib.suppress(OSError):
+                layout = layout_file_for(node.namespace)
+            for line in how_to_open(node.bridge.url, node.bridge.app_url(), layout):
+                print(line, flush=True)
+        print(node.ready_line(), flush=True)
 
-
-
-def view_main(args: argparse.Namespace, *, guide: bool = False) -> int:
-    """Shared body of the node and of ``antfield view``; AntfieldError on bad input.
-    ``guide`` prints how to open the URL in the Foxglove app."""
-    from stack.transport.config import transport_config_from_args
-    from stack.transport.zenoh_bus import ZenohBus
-
-    params = params_from_args(args, _load_params_json(args.params_json))
-    namespace = args.namespace
-    if namespace is not None:
-        check_namespace(namespace)
-    stop = threading.Event()
-    install_stop_signals(stop)
-    tc = transport_config_from_args(args)
-    with ZenohBus(tc, namespace or DEFAULT_NAMESPACE,
-                  raw_queue_size=max(params.queue_size, 1000)) as bus:
-        bridge = FoxgloveBridge(bus, params, namespace=namespace)
-        bridge.start()
-        token = None
-        try:
-            with contextlib.suppress(AntfieldError):
-                token = bus.declare_node(args.name)
-            if guide:
-                layout: Path | str = LAYOUT_FILE
-                with contextlib.suppress(OSError):
-                    layout = layout_file_for(namespace)
-                for line in how_to_open(bridge.url, bridge.app_url(), layout):
-                    print(line, flush=True)
-            print(f"{READY_PREFIX} pid={os.getpid()} url={bridge.url} keys={bridge.key_expr}",
-                  flush=True)
-            wait_for_stop(stop, args.for_s)
-        finally:
-            stats = bridge.stop()
-            if token is not None:
-                token.close()
+    code = run_node(FoxgloveBridgeNode, argv, bus=bus, on_ready=ready, args=args)
+    if code != 0 or not nodes or nodes[0].stats is None:
+        return code
+    stats = nodes[0].stats
     total = sum(stats.forwarded.values())
     dropped = sum(stats.dropped.values())
     print(f"relayed {total} messages on {len(stats.forwarded)} keys; dropped {dropped}",
@@ -514,14 +561,8 @@ def view_main(args: argparse.Namespace, *, guide: bool = False) -> int:
     return 0
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    logging.basicConfig(level=logging.WARNING, format="%(name)s: %(levelname)s: %(message)s")
-    args = build_parser().parse_args(list(sys.argv[1:] if argv is None else argv))
-    try:
-        return view_main(args)
-    except AntfieldError as err:
-        print(f"foxglove_bridge: error: {err}", file=sys.stderr, flush=True)
-        return 2
+def main(argv: Sequence[str] | None = None, *, bus: BaseBus | None = None) -> int:
+    return run(argv=argv, bus=bus)
 
 
 if __name__ == "__main__":

@@ -41,8 +41,9 @@ from stack.nodes.foxglove_bridge import (
     HOST,
     READY_PREFIX,
     FoxgloveBridge,
+    FoxgloveBridgeNode,
     FoxgloveBridgeParams,
-    view_main,
+    main,
 )
 from stack.transport.config import TransportConfig
 from stack.transport.memory import InMemoryBus, MemoryNetwork
@@ -302,7 +303,7 @@ def test_full_queue_drops_the_oldest_and_counts_it() -> None:
 
 
 def bus_raw(key: str, i: int) -> Any:
-    from stack.transport.bus import RawSample
+    from stack.transport.samples import RawSample
 
     return RawSample(key, str(i).encode(), tp.encoding_for("scan"), None, time.time_ns())
 
@@ -355,15 +356,41 @@ def test_the_node_process_prints_its_url_and_stops_on_sigint(
             proc.wait(5.0)
 
 
-def test_view_main_refuses_a_bad_namespace() -> None:
-    import argparse
+def test_the_node_refuses_a_bad_namespace(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["--namespace", "a/b", "--for", "0", "--name", "x"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "namespace" in err and len(err.splitlines()) == 1 and "Traceback" not in err
 
-    from stack.errors import AntfieldError
 
-    args = argparse.Namespace(params_json="{}", port=None, queue_size=None, namespace="a/b",
-                              for_s=0.0, name="x")
-    with pytest.raises(AntfieldError, match="namespace"):
-        view_main(args)
+def test_the_node_relays_every_namespace_unless_given_one(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """Without --namespace the node relays antfield/** (its own token and status in
+    default); with one, only antfield/NS/**. Run in-process on an in-memory bus."""
+    handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        for argv, expr in (([], "antfield/**"), (["--namespace", NS], f"antfield/{NS}/**")):
+            bus = InMemoryBus(NS if argv else "default")
+            assert main([*argv, "--port", "0", "--for", "0.2",
+                         "--params-json", '{"latched_timeout_s": 0.05}'], bus=bus) == 0
+            assert bus.closed
+            out = capsys.readouterr().out.splitlines()
+            ready = [line for line in out if line.startswith(READY_PREFIX)]
+            assert len(ready) == 1 and ready[0].endswith(f" keys={expr}"), out
+            assert out[-1].startswith("relayed "), out
+    finally:
+        for sig, handler in handlers.items():
+            signal.signal(sig, handler)
+
+
+def test_port_and_queue_size_flags_fold_into_the_parameters() -> None:
+    from stack.nodes.base import build_parser
+
+    args = build_parser(FoxgloveBridgeNode).parse_args(
+        ["--port", "0", "--queue-size", "7", "--params-json", '{"port": 1, "server_name": "x"}'])
+    assert FoxgloveBridgeNode.params_from_args(args) == FoxgloveBridgeParams(
+        port=0, queue_size=7, server_name="x")
+    assert args.namespace is None  # every namespace
 
 
 def test_a_port_in_use_is_one_transport_error() -> None:

@@ -8,29 +8,34 @@ Same flags as ``python -m stack.nodes.foxglove_bridge`` (which the launcher star
 from __future__ import annotations
 
 import argparse
+import textwrap
 from typing import Any
 
-from stack.nodes.foxglove_bridge import DEFAULT_PORT, HOST, add_bridge_arguments, view_main
-from stack.transport.config import add_transport_arguments
+from stack.nodes.base import build_parser
+from stack.nodes.foxglove_bridge import DEFAULT_PORT, HOST, FoxgloveBridgeNode
+from stack.nodes.foxglove_bridge import run as run_bridge
+
+DESCRIPTION = (
+    f"Start a Foxglove WebSocket server on {HOST} (port {DEFAULT_PORT} by default) that relays "
+    "every message under antfield/** (or antfield/NS/**) with the recordings' schemas. Open "
+    "the printed ws:// URL in the Foxglove app and import the layout "
+    "scenarios/foxglove/antfield.json."
+)
 
 
 def register(sub: Any) -> None:
+    node = build_parser(FoxgloveBridgeNode, prog="antfield view")
     p: argparse.ArgumentParser = sub.add_parser(
         "view",
+        parents=[node],
+        add_help=False,
         help="show the bus live in Foxglove (WebSocket server on 127.0.0.1)",
-        description=f"Start a Foxglove WebSocket server on {HOST} (port {DEFAULT_PORT} by "
-        "default) that relays every message under antfield/** (or antfield/NS/**) with the "
-        "recordings' schemas. Open the printed ws:// URL in the Foxglove app and import the "
-        "layout scenarios/foxglove/antfield.json.",
+        description=textwrap.fill(DESCRIPTION, 79),
+        epilog=node.epilog,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--name", default="foxglove_bridge", help="node name for liveliness")
-    p.add_argument("--namespace", default=None,
-                   help="relay only this namespace (default: every namespace)")
-    p.add_argument("--params-json", default="{}", help="bridge parameters as JSON")
-    add_bridge_arguments(p)
-    add_transport_arguments(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    return view_main(args, guide=True)
+    return run_bridge(args, guide=True)
