@@ -17,17 +17,17 @@ import pytest
 from stack.messages import antfield as af
 from stack.messages import foxglove as fg
 from stack.messages.topics import encode, json_schema_bytes
-from stack.nodes.recorder import (
-    READY_PREFIX,
+from stack.nodes.recorder import READY_PREFIX, RecorderNode, RecorderParams, main
+from stack.recording import inspect, iter_messages, read_stats
+from stack.recording.recorder import (
+    AUTO_ALL_BELOW,
     VERSION_METADATA,
+    ReceivedSample,
     Recorder,
-    RecorderParams,
-    open_recorder,
+    RecorderReport,
     stamp_of_payload,
 )
-from stack.recording import inspect, iter_messages, read_stats
 from stack.recording.writer import McapRecorder
-from stack.transport.bus import RawSample
 from stack.transport.config import TransportConfig
 from stack.transport.memory import InMemoryBus
 from stack.transport.zenoh_bus import ZenohBus
@@ -46,19 +46,34 @@ ROOT = Path(__file__).resolve().parents[2]
 # --- in-memory bus ---------------------------------------------------------------------------
 
 
+def started(bus: InMemoryBus, params: RecorderParams, *, name: str = "recorder",
+            argv: list[str] | None = None) -> RecorderNode:
+    """A recorder node on ``bus``, subscribed, announced and past its readiness probe."""
+    node = RecorderNode(bus, params, name=name, argv=argv)
+    node.start()
+    assert node.probe_ok
+    return node
+
+
+def stopped(node: RecorderNode) -> RecorderReport:
+    """Stop the node as SIGINT would: the file finished, its report."""
+    node.close()
+    assert node.fatal is None and node.report is not None
+    return node.report
+
+
 def test_payloads_stamps_schemas_and_invalid_counts(tmp_path: Path) -> None:
     scenario = tmp_path / "scenario.yaml"
     scenario.write_text("name: test\n")
     bus = InMemoryBus("robot")
     params = RecorderParams(path=str(tmp_path / "{name}.mcap"), scenario=str(scenario),
                             status_period_s=10.0)
-    rec = open_recorder(bus, params, name="rec", argv=["--x"])
-    rec.start()
+    rec = started(bus, params, name="rec", argv=["--x"])
     bus.publish("scan", laser_scan(1))
     bus.publish("cmd_vel", af.VelocityCommand(stamp_ns=5, vx=0.25))  # simulated time
     bus.publish_raw(bus.key("odom"), b"{not json", "application/json;antfield.Odometry")
     bus.publish_raw("antfield/robot/custom", b'{"stamp_ns": 7}', "application/json")
-    report = rec.stop()
+    report = stopped(rec)
     path = tmp_path / "rec.mcap"
     assert report.paths == [path] and inspect(path).complete
     got = {m.topic: m for m in iter_messages(path)}
@@ -67,7 +82,8 @@ def test_payloads_stamps_schemas_and_invalid_counts(tmp_path: Path) -> None:
     assert got["antfield/robot/scan"].schema_name == "foxglove.LaserScan"
     cmd = got["antfield/robot/cmd_vel"]
     assert cmd.schema_name == "antfield.VelocityCommand"
-    assert cmd.publish_time_ns >= rec.writer.wall_start_ns  # sim stamp moved to wall clock
+    assert rec.engine is not None
+    assert cmd.publish_time_ns >= rec.engine.writer.wall_start_ns  # sim stamp moved to wall clock
     assert got["antfield/robot/custom"].schema_name == ""
     assert "antfield/robot/odom" not in got
     assert report.stats["antfield/robot/odom"].invalid == 1
@@ -81,22 +97,19 @@ def test_payloads_stamps_schemas_and_invalid_counts(tmp_path: Path) -> None:
     bus.close()
 
 
-def _bad_scans(n: int, every: int) -> list[RawSample]:
+def _bad_scans(n: int, every: int) -> list[ReceivedSample]:
     """n scans, every ``every``-th one with a payload that is JSON but not a scan."""
     enc = "application/json;foxglove.LaserScan"
     bad = json.dumps({"timestamp": {"sec": 1_700_000_000, "nsec": 0}, "ranges": "nope"})
-    return [RawSample("antfield/r/scan", bad.encode() if i % every == every - 1
-                      else encode(laser_scan(i)), enc, None, WALL + i) for i in range(n)]
+    return [ReceivedSample("antfield/r/scan", bad.encode() if i % every == every - 1
+                           else encode(laser_scan(i)), enc, WALL + i) for i in range(n)]
 
 
 def test_auto_validation_checks_everything_while_the_writer_keeps_up(tmp_path: Path) -> None:
     """At the demo's rates (small batches) every payload is decoded: a bad one past the
     sampled first 20 is still caught. In a batch larger than AUTO_ALL_BELOW the recorder
     samples, and says how many it wrote unchecked."""
-    from stack.nodes.recorder import AUTO_ALL_BELOW
-
-    bus = InMemoryBus("r")
-    rec = Recorder(bus, McapRecorder(tmp_path / "v.mcap"))
+    rec = Recorder(McapRecorder(tmp_path / "v.mcap"))
     assert rec.validate == "auto"
     for i in range(0, 100, 10):  # ten small batches: 100 scans, 5 bad ones past the 20th
         rec.record_batch(_bad_scans(100, 20)[i:i + 10])
@@ -107,21 +120,18 @@ def test_auto_validation_checks_everything_while_the_writer_keeps_up(tmp_path: P
     stats = rec.writer.stats()["antfield/r/scan"]
     assert stats.unchecked > 0.9 * n
     assert stats.written + stats.invalid == 100 + n
-    rec.start()
-    report = rec.stop()
+    report = rec.finish()
     assert read_stats(tmp_path / "v.mcap")["antfield/r/scan"]["unchecked"] == stats.unchecked
     assert any("unchecked" in line for line in report.lines())
-    bus.close()
 
 
 def test_schema_bytes_are_the_registry_ones(tmp_path: Path) -> None:
     from mcap.reader import make_reader
 
     bus = InMemoryBus("r")
-    rec = open_recorder(bus, RecorderParams(path=str(tmp_path / "s.mcap")))
-    rec.start()
+    rec = started(bus, RecorderParams(path=str(tmp_path / "s.mcap")))
     bus.publish("scan", laser_scan(0))
-    rec.stop()
+    stopped(rec)
     with (tmp_path / "s.mcap").open("rb") as f:
         summary = make_reader(f).get_summary()
     assert summary is not None
@@ -131,27 +141,23 @@ def test_schema_bytes_are_the_registry_ones(tmp_path: Path) -> None:
 
 
 def test_a_full_queue_drops_and_counts_per_topic(tmp_path: Path) -> None:
-    bus = InMemoryBus("r")
     writer = McapRecorder(tmp_path / "q.mcap")
-    rec = Recorder(bus, writer, queue_size=3)
-    batch = [RawSample("antfield/r/scan", encode(laser_scan(i)),
-                       "application/json;foxglove.LaserScan", None, WALL + i) for i in range(5)]
-    batch.append(RawSample("antfield/r/goal", b"{}", "application/json;antfield.Goal", None, WALL))
+    rec = Recorder(writer, queue_size=3)
+    batch = [ReceivedSample("antfield/r/scan", encode(laser_scan(i)),
+                            "application/json;foxglove.LaserScan", WALL + i) for i in range(5)]
+    batch.append(ReceivedSample("antfield/r/goal", b"{}", "application/json;antfield.Goal", WALL))
     assert rec.record_batch(batch) == 3  # one drained batch longer than the queue bound
-    rec.start()
-    report = rec.stop()
+    report = rec.finish()
     assert report.stats["antfield/r/scan"].written == 3
     assert report.stats["antfield/r/scan"].dropped == 2
     assert report.stats["antfield/r/goal"].dropped == 1
     assert read_stats(tmp_path / "q.mcap")["antfield/r/scan"]["dropped"] == 2
-    bus.close()
 
 
 def test_split_files_start_with_the_latched_map(tmp_path: Path) -> None:
     bus = InMemoryBus("r")
-    rec = open_recorder(bus, RecorderParams(path=str(tmp_path / "s.mcap"), max_size_mb=0.002,
-                                            chunk_size_kb=1))
-    rec.start()
+    rec = started(bus, RecorderParams(path=str(tmp_path / "s.mcap"), max_size_mb=0.002,
+                                      chunk_size_kb=1, exclude=["node/.*"]))
     grid = fg.Grid(timestamp=fg.Time.from_ns(WALL), frame_id="map", pose=fg.Pose(),
                    column_count=2, cell_size=fg.Vector2(x=1.0, y=1.0), row_stride=2,
                    cell_stride=1, fields=(fg.PackedElementField(name="occ", offset=0,
@@ -160,7 +166,7 @@ def test_split_files_start_with_the_latched_map(tmp_path: Path) -> None:
     bus.publish("map", grid)
     for i in range(60):
         bus.publish("scan", laser_scan(i))
-    report = rec.stop()
+    report = stopped(rec)
     assert len(report.paths) >= 3
     for p in report.paths:
         first = next(iter_messages(p))
@@ -175,6 +181,45 @@ def test_stamp_is_read_without_decoding() -> None:
     assert stamp_of_payload(b'{"stamp_ns":42,"frame_id":"map"}') == 42
     assert stamp_of_payload(encode(laser_scan(3))) == WALL + 3
     assert stamp_of_payload(b"garbage") is None
+
+
+def test_the_node_reports_its_counters_and_probes_are_not_recorded(tmp_path: Path) -> None:
+    bus = InMemoryBus("r")
+    rec = started(bus, RecorderParams(path=str(tmp_path / "c.mcap")), name="rec")
+    bus.publish("scan", laser_scan(0))
+    bus.publish_raw("antfield/r/_recorder_probe/other", b"{}", "application/json")
+    deadline = time.monotonic() + 5.0
+    while rec.status().counters.get("written:antfield/r/scan", 0) < 1:
+        assert time.monotonic() < deadline, rec.status().counters
+        time.sleep(0.01)
+    status = rec.status()
+    assert status.node == "rec" and status.state == "running"
+    assert status.subscribes == ("antfield/**",)
+    assert {"received", "written", "dropped", "invalid", "queued"} <= set(status.counters)
+    report = stopped(rec)
+    assert not any("_recorder_probe" in key for key in report.stats)
+    assert not any("_recorder_probe" in m.topic for m in iter_messages(report.paths))
+
+
+def test_the_engine_imports_no_transport() -> None:
+    """stack.recording sits below the transport: the engine takes samples, not a bus."""
+    code = ("import sys, stack.recording.recorder\n"
+            "print(sorted(m for m in sys.modules if m.split('.')[0] == 'zenoh'"
+            " or m.startswith(('stack.transport', 'stack.nodes'))))")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
+                         text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]"
+
+
+def test_flags_that_meant_nothing_are_gone(capsys: pytest.CaptureFixture[str]) -> None:
+    """The recorder stamps receive wall time and records keys as they came: no
+    --use-sim-time, no --remap (they were accepted and ignored)."""
+    for flag in (["--use-sim-time"], ["--remap", "scan:=x"]):
+        with pytest.raises(SystemExit) as exc:
+            main(flag)
+        assert exc.value.code == 2
+        assert "unrecognized arguments" in capsys.readouterr().err
 
 
 # --- the process on loopback Zenoh -------------------------------------------------------------
