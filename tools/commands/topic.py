@@ -101,7 +101,8 @@ def _hz(bus: ZenohBus, args: argparse.Namespace, name: str) -> int:
         return 1
     gaps = [(b - a) / 1e9 for a, b in itertools.pairwise(times)]
     mean = statistics.fmean(gaps)
+    missed = bus.missed().get(bus.key(name), 0)
     print(f"{name}: {1 / mean:.2f} Hz over {len(times)} messages; period min "
           f"{min(gaps) * 1e3:.1f} ms max {max(gaps) * 1e3:.1f} ms std "
-          f"{statistics.pstdev(gaps) * 1e3:.2f} ms")
+          f"{statistics.pstdev(gaps) * 1e3:.2f} ms; missed {missed}")
     return 0
