@@ -467,7 +467,7 @@ class FoxgloveBridgeNode(Node[FoxgloveBridgeParams]):
         self.stats: BridgeStats | None = None
         """What was relayed, once stopped."""
         self.url = ""
-        self._deadline: float | None = None
+        self._for_timer: threading.Timer | None = None
 
     @classmethod
     def add_arguments(cls, parser: argparse.ArgumentParser) -> None:
@@ -483,7 +483,7 @@ class FoxgloveBridgeNode(Node[FoxgloveBridgeParams]):
 
     @property
     def rate_hz(self) -> float:
-        return 10.0  # the loop only watches --for; the relay thread forwards
+        return 1.0  # the loop only publishes node/status; the relay thread forwards
 
     def setup(self) -> None:
         self.bridge = FoxgloveBridge(self.bus, self.params, namespace=self.namespace)
@@ -492,12 +492,13 @@ class FoxgloveBridgeNode(Node[FoxgloveBridgeParams]):
 
     def announce(self) -> None:
         super().announce()
-        if self.for_s is not None:
-            self._deadline = time.monotonic() + self.for_s
+        if self.for_s is not None:  # wall time, whatever the node clock does
+            self._for_timer = threading.Timer(self.for_s, self.request_stop)
+            self._for_timer.daemon = True
+            self._for_timer.start()
 
     def tick(self, now_ns: int) -> None:
-        if self._deadline is not None and time.monotonic() >= self._deadline:
-            self.request_stop()
+        del now_ns  # nothing to do on the node's loop
 
     def ready_line(self) -> str:
         """What the launcher and ``antfield view`` print once serving (:data:`READY_PREFIX`)."""
@@ -524,6 +525,8 @@ class FoxgloveBridgeNode(Node[FoxgloveBridgeParams]):
                                          "subscribes": (bridge.key_expr,)})
 
     def on_stop(self) -> None:
+        if self._for_timer is not None:
+            self._for_timer.cancel()
         if self.bridge is not None:
             self.stats = self.bridge.stop()
 

@@ -238,7 +238,7 @@ class RecorderNode(Node[RecorderParams]):
         self._thread: threading.Thread | None = None
         self._stopping = threading.Event()
         self._error: BaseException | None = None
-        self._deadline: float | None = None
+        self._for_timer: threading.Timer | None = None
 
     # --- the command line -------------------------------------------------------------------
     @classmethod
@@ -262,7 +262,7 @@ class RecorderNode(Node[RecorderParams]):
     # --- the node ---------------------------------------------------------------------------
     @property
     def rate_hz(self) -> float:
-        return 10.0  # the loop only watches --for; the writer thread records
+        return 1.0  # the loop only publishes node/status; the writer thread records
 
     def setup(self) -> None:
         if not self.params.enabled:
@@ -304,8 +304,10 @@ class RecorderNode(Node[RecorderParams]):
             self.probe_ok = confirm_ready(self.probe_key, self._probed, publish, timeout)
         if not self.probe_ok:
             log.warning("no readiness probe came back in %.1f s; announcing anyway", timeout)
-        if self.for_s is not None:
-            self._deadline = time.monotonic() + self.for_s
+        if self.for_s is not None:  # wall time, whatever the node clock does
+            self._for_timer = threading.Timer(self.for_s, self.request_stop)
+            self._for_timer.daemon = True
+            self._for_timer.start()
 
     def _probe_transport(self) -> TransportConfig | None:
         """A separate session only for a Zenoh bus opened from the command line."""
@@ -324,8 +326,7 @@ class RecorderNode(Node[RecorderParams]):
                 f"probe={'ok' if self.probe_ok else 'timeout'}")
 
     def tick(self, now_ns: int) -> None:
-        if self._deadline is not None and time.monotonic() >= self._deadline:
-            self.request_stop()
+        del now_ns  # nothing to do on the node's loop
 
     def status(self) -> af.NodeStatus:
         status = super().status()
@@ -390,6 +391,8 @@ class RecorderNode(Node[RecorderParams]):
     def on_stop(self) -> None:
         """Write what is waiting, unsubscribe, finish the file (:attr:`report`); a writer
         failure is kept in :attr:`fatal`."""
+        if self._for_timer is not None:
+            self._for_timer.cancel()
         if self.engine is None:
             return
         self._stopping.set()
