@@ -315,8 +315,7 @@ CHILD = """
 import sys, time
 from stack.messages import convert
 from stack.messages.topics import ODOM
-from stack.nav.interfaces import Pose2D, ScanData, Velocity
-from stack.transport import zenoh_bus
+from stack.nav.interfaces import Pose2D, Velocity
 from stack.transport.config import TransportConfig
 from stack.transport.zenoh_bus import ZenohBus
 bus = ZenohBus(TransportConfig(connect=(sys.argv[1],)), "t")
