@@ -25,9 +25,9 @@ from typing import Any
 
 import pytest
 
+from stack.launch.registry import get_node_type
 from stack.messages import antfield as af
 from stack.messages.topics import LAUNCH_EVENT, MISSION_STATUS, NODE_STATUS, ODOM, TOPICS
-from stack.launch.registry import get_node_type
 from stack.transport.config import TransportConfig
 from stack.transport.samples import Sample
 from stack.transport.zenoh_bus import ZenohBus
