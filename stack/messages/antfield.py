@@ -235,6 +235,34 @@ class VehicleStatus(Stamped):
     counters: dict[str, int] = Field(default_factory=dict)
 
 
+SteeringKind = Literal["ackermann", "skid", "unicycle"]
+
+
+class VehicleLimits(Stamped):
+    """What the vehicle can do, as the vehicle itself says (latched, from its parameters).
+
+    ``steering`` is how it turns: ``ackermann`` (car-like: it cannot turn without forward
+    or backward speed, and not tighter than ``min_turn_radius_m``), ``skid`` (skid or
+    differential steering: it can pivot in place) or ``unicycle`` (an ideal
+    differential drive). A limit of None is one the vehicle did not report.
+    ``source`` names where the numbers came from (``vehicle`` parameters, a ``scenario``
+    file, or ``default``); ``params`` keeps the raw vehicle parameters they were read
+    from (name -> value), so a recording shows exactly what the vehicle said."""
+
+    SCHEMA_NAME = "antfield.VehicleLimits"
+
+    frame_id: str = "base_link"
+    steering: SteeringKind
+    can_pivot: bool
+    max_speed_m_s: float | None = Field(default=None, gt=0.0)
+    cruise_speed_m_s: float | None = Field(default=None, gt=0.0)
+    max_accel_m_s2: float | None = Field(default=None, gt=0.0)
+    max_yaw_rate_rad_s: float | None = Field(default=None, gt=0.0)
+    min_turn_radius_m: float | None = Field(default=None, ge=0.0)
+    source: Literal["vehicle", "scenario", "default"] = "default"
+    params: dict[str, float] = Field(default_factory=dict)
+
+
 class MavlinkRaw(Stamped):
     """One raw MAVLink frame as it crossed the link (bytes are base64 in JSON)."""
 

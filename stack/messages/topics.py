@@ -183,6 +183,14 @@ SCENE = Topic(
 TF = Topic("tf", fg.FrameTransform, congestion=_DROP, optional=True)
 LOG = Topic("log", fg.Log, priority=Priority.DATA_LOW, optional=True)
 VEHICLE_STATUS = Topic("vehicle/status", af.VehicleStatus, optional=True)
+VEHICLE_LIMITS = Topic(
+    "vehicle/limits",
+    af.VehicleLimits,
+    latched=True,
+    optional=True,
+    description="what the vehicle can do (steering kind, speed, turn radius), from its "
+    "parameters",
+)
 MAVLINK_RAW = Topic(
     "mavlink/raw",
     af.MavlinkRaw,
@@ -214,6 +222,7 @@ TOPICS: dict[str, Topic[Any]] = {
         TF,
         LOG,
         VEHICLE_STATUS,
+        VEHICLE_LIMITS,
         MAVLINK_RAW,
         LAUNCH_EVENT,
     )

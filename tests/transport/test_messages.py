@@ -92,6 +92,10 @@ def _samples() -> dict[str, Message]:
             stamp_ns=T0, node="planner", state="running", pid=42, publishes=("path",),
             subscribes=("map", "odom", "goal"), counters={"decode_errors": 0},
         ),
+        "vehicle/limits": af.VehicleLimits(
+            stamp_ns=T0, steering="ackermann", can_pivot=False, max_speed_m_s=2.0,
+            min_turn_radius_m=0.9, source="vehicle", params={"FRAME_CLASS": 1.0},
+        ),
         "node/params": af.NodeParameters(
             stamp_ns=T0, node="controller", node_type="controller",
             params={"rate_hz": 20.0, "controller": "iapf", "params": {"d0_m": 1.0}},
