@@ -223,12 +223,3 @@ def _shift(a: BoolGrid, dr: int, dc: int) -> BoolGrid:
     out[dst_r, dst_c] = a[src_r, src_c]
     return out
 
-
-def __getattr__(name: str) -> object:
-    """``segment_free_kernel`` lives in :mod:`stack.nav.segment`, imported on first use so
-    that modules needing only the map (nodes, controllers) do not pay numba's import."""
-    if name == "segment_free_kernel":
-        from stack.nav.segment import segment_free_kernel
-
-        return segment_free_kernel
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -216,7 +216,6 @@ class ControllerNode(Node[ControllerNodeParams]):
         self.goal_key: tuple[int, float, float] | None = None
         self.replans = 0
         self.driver: Driver | None = None
-        self.last_cmd = ZERO
         self._status_due = 0
         self._mission_start_ns: int | None = None
         self._last_tick_wall: float | None = None
@@ -353,7 +352,6 @@ class ControllerNode(Node[ControllerNodeParams]):
             else:
                 cmd = self._drive(odom.msg, scan.msg, now_ns)
         if cmd is not None:
-            self.last_cmd = cmd
             used = cmd is not ZERO and odom is not None and scan is not None
             self.publish(CMD_VEL, command_from(
                 cmd, now_ns,

@@ -142,7 +142,6 @@ class VehicleSession:
         self._stream_stop = threading.Event()
         self._shutdown_lock = threading.Lock()
         self.warnings: list[str] = []
-        self.last_send_t: float | None = None
         link.add_link_listener(self._on_link)
 
     # -- state ---------------------------------------------------------------------------
@@ -298,7 +297,6 @@ class VehicleSession:
         setpoint = self.current_setpoint()
         with contextlib.suppress(OSError, VehicleError):
             self.link.send_velocity_body(setpoint)
-            self.last_send_t = self._clock()
 
     def _start_streamer(self) -> None:
         if self._streamer is not None and self._streamer.is_alive():

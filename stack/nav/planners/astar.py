@@ -2,7 +2,7 @@
 
 Moves cost 1 (orthogonal) and sqrt2 (diagonal) times ``cell_m``; a diagonal is legal
 by the corner rule (strict: both orthogonal cells free; no_squeeze: one of them;
-cut_corners: always, as :func:`stack.nav.grid.segment_free_kernel` decides for
+cut_corners: always, as :func:`stack.nav.segment.segment_free_kernel` decides for
 adjacent centres). A* uses the octile heuristic, Dijkstra none; both return an
 optimal path. Tie-breaking, fixed: smaller f, then larger g, then earlier
 insertion; neighbours are generated N, NE, E, SE, S, SW, W, NW. The cancel token is

@@ -3,7 +3,7 @@
 Not in the paper; docs/method.md#any-angle-references lists it with the visibility
 bound as a reference for every length. Expansion follows the 8-neighbourhood with
 diagonals legal by the corner rule; when the parent of the expanded node sees a neighbour
-(:func:`stack.nav.grid.segment_free_kernel` under the same rule) the neighbour is
+(:func:`stack.nav.segment.segment_free_kernel` under the same rule) the neighbour is
 relaxed from the parent ("path 2"), else from the node. Euclidean heuristic. The
 path's vertices are cell centres joined by segments legal under the rule; it is
 not guaranteed shortest. Tie-breaking as in :mod:`stack.nav.planners._search`;
