@@ -38,6 +38,7 @@ from stack.nav.controllers import get_controller
 from stack.nav.controllers.checkers import GoalCheckerParams
 from stack.nav.interfaces import PlanResult, Pose2D
 from stack.nav.planners import get_planner, run_planner
+from stack.nav.trajectory import count_loops
 
 
 @dataclass(frozen=True)
@@ -64,6 +65,12 @@ class SimRun:
         return f"{self.global_planner.upper()}-{self.local_planner.upper()}"
 
     @property
+    def loops(self) -> int:
+        """Self-crossings of the driven path around more than 1.5 m of it
+        (:func:`stack.nav.trajectory.count_loops`)."""
+        return count_loops(self.result.trajectory[:, 1:3])
+
+    @property
     def final_distance_m(self) -> float:
         x, y = self.result.trajectory[-1, 1:3]
         return math.hypot(self.goal_xy[0] - x, self.goal_xy[1] - y)
@@ -81,6 +88,7 @@ class SimRun:
             "path_length_m": r.path_length_m,
             "travel_time_s": r.travel_time_s,
             "min_clearance_m": r.min_clearance_m,
+            "loops": self.loops,
             "collisions": len(r.collisions),
             "collision_events": [
                 {"t": c.t, "x": c.x, "y": c.y, "what": c.what} for c in r.collisions

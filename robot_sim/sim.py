@@ -50,7 +50,8 @@ OnCollision = Literal["stop", "continue"]
 
 @dataclass(frozen=True)
 class SimResult:
-    """One simulated run. ``trajectory`` is (steps + 1, 4): t, x, y, yaw per step."""
+    """One simulated run. ``trajectory`` is (steps + 1, 6): t, x, y, yaw and the body
+    velocity v (forward, m/s) and w (yaw rate, rad/s) the rover had at each step."""
 
     outcome: str
     path_length_m: float
@@ -136,8 +137,8 @@ def simulate(
     radius = limits.radius_m
     closing = limits.max_speed_m_s * math.sqrt(2.0) + world.max_obstacle_speed_m_s
     state = RoverState(start_pose, Velocity(), 0.0)
-    traj = np.empty((max_steps + 1, 4))
-    traj[0] = (0.0, start_pose.x, start_pose.y, start_pose.yaw)
+    traj = np.empty((max_steps + 1, 6))
+    traj[0] = (0.0, start_pose.x, start_pose.y, start_pose.yaw, 0.0, 0.0)
     collisions: list[CollisionEvent] = []
     length = 0.0
     clearance = world.clearance(start_pose, radius, 0.0)
@@ -184,7 +185,8 @@ def simulate(
         length += step_len
         state = new
         steps = k + 1
-        traj[steps] = (new.t, new.pose.x, new.pose.y, new.pose.yaw)
+        traj[steps] = (new.t, new.pose.x, new.pose.y, new.pose.yaw, new.velocity.vx,
+                       new.velocity.wz)
     if failure is not None:
         outcome, message = type(failure).__name__, str(failure)
         end = (failure.where[0], failure.where[1], failure.when)

@@ -8,6 +8,7 @@ request.
 from __future__ import annotations
 
 import argparse
+import csv
 import math
 from pathlib import Path
 from typing import Any
@@ -30,11 +31,21 @@ def summary_line(run: SimRun) -> str:
     text = (
         f"{head}; drove {r.path_length_m:.2f} m in {r.travel_time_s:.1f} s, min clearance "
         f"{r.min_clearance_m:.3f} m, {len(r.collisions)} collisions, {r.steps} steps, "
-        f"{r.elapsed_s:.2f} s wall ({rtf:.0f}x real time)"
+        f"{r.elapsed_s:.2f} s wall ({rtf:.0f}x real time), {run.loops} loops"
     )
     if not r.reached:
         text += f"; {r.message or r.outcome}"
     return text
+
+
+def write_trajectory_csv(path: Path, run: SimRun) -> None:
+    """The run's trajectory, one row per step: ``t,x,y,yaw,v,w``."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("w", newline="", encoding="utf-8") as f:
+        out = csv.writer(f)
+        out.writerow(["t", "x", "y", "yaw", "v", "w"])
+        for row in run.result.trajectory:
+            out.writerow([f"{row[0]:.3f}", *(f"{v:.6f}" for v in row[1:])])
 
 
 def register(sub: Any) -> None:
@@ -58,6 +69,9 @@ def register(sub: Any) -> None:
                    help="controller parameter, repeatable (e.g. --set goal_distance_exponent=1)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--plot", metavar="PNG", type=Path, help="draw the run to PNG")
+    p.add_argument("--trajectory", metavar="CSV", type=Path,
+                   help="write the driven trajectory as CSV with the header t,x,y,yaw,v,w "
+                   "(s, m, m, rad, m/s, rad/s; one row per step)")
     p.add_argument("--gif", metavar="GIF", type=Path, help="animate the run to GIF")
     p.add_argument("--gif-frames", type=int, default=100, metavar="N",
                    help="at most N GIF frames, every k-th step (default 100)")
@@ -76,6 +90,9 @@ def run(args: argparse.Namespace) -> int:
         controller_params=parse_sets(args.set),
     )
     written = []
+    if args.trajectory:
+        write_trajectory_csv(args.trajectory, result)
+        written.append(args.trajectory)
     if args.plot or args.gif:
         from tools.sim_plot import save_run_gif, save_run_png
 

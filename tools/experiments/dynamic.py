@@ -80,18 +80,20 @@ def to_markdown(results: dict[str, Any]) -> str:
         f"Scenario `{results['scenario']}`, {results['runs']} seeded runs per method (seeds "
         f"{results['base_seed']}..{results['base_seed'] + results['runs'] - 1}: obstacle "
         "timing, LiDAR noise, ant colony). Success = reached with no collision; length and "
-        "time are means over successes.",
+        "time are means over successes. A loop is a self-crossing of the driven path around "
+        "more than 1.5 m of it (`stack.nav.trajectory`).",
         "",
-        "| Algorithm | Success rate | Runs with collisions | Collisions | Length (m) | Time (s) "
-        "| Min clearance (m) | Paper | Versus the paper |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| Algorithm | Success rate | Runs with collisions | Collisions | Runs with loops | Loops "
+        "| Length (m) | Time (s) | Min clearance (m) | Paper | Versus the paper |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, row in results["rows"].items():
         paper = row["paper"]
         ptxt = "fails" if paper is None else f"{paper[0]:.2f} m / {paper[1]:.2f} s"
         lines.append(
             f"| {name} | {row['successes']}/{row['runs']} ({100 * row['success_rate']:.0f}%) | "
-            f"{row['runs_with_collisions']} | {row['collisions']} | {_fmt(row['mean_length_m'])} "
+            f"{row['runs_with_collisions']} | {row['collisions']} | {row['runs_with_loops']} | "
+            f"{row['loops']} | {_fmt(row['mean_length_m'])} "
             f"| {_fmt(row['mean_time_s'])} | {row['min_clearance_m']:.3f} | {ptxt} | "
             f"{row['verdict']} |"
         )

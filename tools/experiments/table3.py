@@ -83,6 +83,8 @@ def aggregate(runs: Sequence[SimRun]) -> dict[str, Any]:
         "outcomes": outcomes,
         "runs_with_collisions": sum(1 for r in runs if r.result.collisions),
         "collisions": sum(len(r.result.collisions) for r in runs),
+        "runs_with_loops": sum(1 for r in runs if r.loops),
+        "loops": sum(r.loops for r in runs),
         "mean_length_m": mean(lengths),
         "best_length_m": min(lengths) if lengths else None,
         "mean_time_s": mean([r.result.travel_time_s for r in ok]),
