@@ -1,0 +1,126 @@
+"""Shape a desired (v, w) command into one the vehicle can follow (pure;
+docs/method.md#feasible-commands).
+
+The local planners command a unicycle: any forward speed ``v`` with any yaw rate ``w``,
+including ``v = 0`` (a turn in place). A car-like (Ackermann) vehicle follows the
+bicycle model: it turns about a point on its rear axle line, at the curvature its
+steering sets, so
+
+    w = v / R,   R >= R_min   (the vehicle's minimum turn radius)
+
+and it cannot turn at all without forward or backward speed. For a vehicle that cannot
+pivot, :func:`shape_command` maps the desired command to the nearest one that obeys
+that law:
+
+1. the speed and yaw rate are clipped to the vehicle's own maxima (when it gave any);
+2. a straight command (``w = 0``, a stop included) is left as it is;
+3. with ``|v| >= creep``: ``|w| <= |v| / R_min`` (the turn is made as tight as the
+   vehicle can, never tighter);
+4. with ``|v| < creep`` (a turn asked with little or no speed): drive at ``creep`` in
+   the direction that makes progress, forward unless the controller asked to reverse
+   (``v < 0``), with ``|w| <= creep / R_min``. The sign of ``w`` is kept: backing up,
+   the vehicle steers the other way to turn the same way.
+
+A lateral speed (``vy``, holonomic commands) is dropped: a car does not move sideways.
+A vehicle that can pivot gets the command back unchanged (the same object).
+
+:func:`cap_yaw_rate` applies rule 3 alone (it never raises the speed): a controller that
+shaped its command and then slowed it for an obstacle (braking, yielding) re-applies the
+radius with it, so a slower command turns less instead of turning in place.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+from pydantic import Field
+
+from stack.nav.interfaces import Params, Velocity
+
+Steering = Literal["ackermann", "skid", "unicycle"]
+
+EPS_YAW_RATE = 1e-9
+"""A yaw rate at or below this (rad/s) is a straight command."""
+
+
+class SteeringLimits(Params):
+    """How the vehicle can turn: the numbers of a ``VehicleLimits`` message that the
+    feasibility rule needs (module doc). The defaults are an ideal differential drive
+    (it pivots): commands pass unchanged."""
+
+    steering: Steering = "unicycle"
+    can_pivot: bool = True
+    min_turn_radius_m: float = Field(default=0.0, ge=0.0, description="R_min")
+    max_speed_mps: float | None = Field(default=None, gt=0.0)
+    max_yaw_rate_rps: float | None = Field(default=None, gt=0.0)
+    creep_speed_mps: float = Field(
+        default=0.2, gt=0.0, description="the speed a turn asked with less is driven at"
+    )
+
+    @property
+    def shapes(self) -> bool:
+        """True when the rule changes anything: the vehicle cannot pivot."""
+        return not self.can_pivot
+
+
+def yaw_rate_limit(speed_mps: float, limits: SteeringLimits) -> float:
+    """The largest |w| the vehicle can turn at with forward speed ``speed_mps``:
+    ``|v| / R_min`` for a vehicle that cannot pivot (infinite when R_min is 0), capped by
+    its maximum yaw rate; the maximum yaw rate alone (or infinity) for one that can."""
+    cap = limits.max_yaw_rate_rps if limits.max_yaw_rate_rps is not None else math.inf
+    if limits.can_pivot or limits.min_turn_radius_m <= 0.0:
+        return cap
+    return min(cap, abs(speed_mps) / limits.min_turn_radius_m)
+
+
+def _clip(x: float, bound: float) -> float:
+    return max(-bound, min(bound, x))
+
+
+def shape_command(cmd: Velocity, limits: SteeringLimits) -> Velocity:
+    """The command the vehicle can follow nearest to ``cmd`` (module doc, rules 1-4);
+    ``cmd`` itself when the vehicle can pivot."""
+    if limits.can_pivot:
+        return cmd
+    vx, wz = cmd.vx, cmd.wz
+    if limits.max_speed_mps is not None:
+        vx = _clip(vx, limits.max_speed_mps)
+    if limits.max_yaw_rate_rps is not None:
+        wz = _clip(wz, limits.max_yaw_rate_rps)
+    if abs(wz) <= EPS_YAW_RATE:
+        wz = 0.0
+    elif abs(vx) < limits.creep_speed_mps:
+        creep = limits.creep_speed_mps
+        if limits.max_speed_mps is not None:
+            creep = min(creep, limits.max_speed_mps)
+        vx = -creep if vx < 0.0 else creep
+        wz = _clip(wz, yaw_rate_limit(vx, limits))
+    else:
+        wz = _clip(wz, yaw_rate_limit(vx, limits))
+    if (vx, 0.0, wz) == (cmd.vx, cmd.vy, cmd.wz):
+        return cmd
+    return Velocity(vx=vx, vy=0.0, wz=wz)
+
+
+def cap_yaw_rate(cmd: Velocity, limits: SteeringLimits) -> Velocity:
+    """Rule 3 alone: ``|w| <= |v| / R_min`` and no lateral speed, for a vehicle that
+    cannot pivot; the speed is never raised. ``cmd`` itself when nothing changes."""
+    if limits.can_pivot:
+        return cmd
+    wz = _clip(cmd.wz, yaw_rate_limit(cmd.vx, limits))
+    if wz == cmd.wz and cmd.vy == 0.0:
+        return cmd
+    return Velocity(vx=cmd.vx, vy=0.0, wz=wz)
+
+
+def is_feasible(cmd: Velocity, limits: SteeringLimits, *, tol: float = 1e-9) -> bool:
+    """True when the vehicle can follow ``cmd`` as it is: it pivots, or the command is
+    straight, or ``|w| <= |v| / R_min`` (and the maxima, when given, hold)."""
+    if limits.max_speed_mps is not None and abs(cmd.vx) > limits.max_speed_mps + tol:
+        return False
+    if limits.max_yaw_rate_rps is not None and abs(cmd.wz) > limits.max_yaw_rate_rps + tol:
+        return False
+    if limits.can_pivot:
+        return True
+    return abs(cmd.vy) <= tol and abs(cmd.wz) <= yaw_rate_limit(cmd.vx, limits) + tol
