@@ -22,7 +22,13 @@ only how soon a pause or a new speed reaches the graph (at 100 Hz, six subscribe
 decoding it cost about a tenth of the demo graph's CPU). ``paused`` starts
 it paused; a ``clock/control`` request (``antfield clock pause|resume|speed X``)
 pauses, resumes or changes the speed of a running node, as do SIGUSR1 (pause) and
-SIGUSR2 (resume).
+SIGUSR2 (resume). With ``follow_clock`` it is a follower instead, like every node with
+``use_sim_time``: another node is the master (the vehicle bridge with ``clock_master``
+publishes the vehicle's own time, so the graph runs at the rate of a SITL started with
+``--speedup``), and clock requests are ignored.
+
+A collision event carries the vehicle's speed at the contact: the odometry's twist, or,
+for a simulated rover's true pose, its change over the last scan period.
 
 The moving obstacles keep their start positions until the first global path is
 published (``world_start: path``) and move on the clock from then: the one-process run
@@ -89,6 +95,11 @@ class SensorSimParams(NodeParams):
         default="path",
         description="moving obstacles start on the first global path (path) or at 0 (clock)",
     )
+    follow_clock: bool = Field(
+        default=False,
+        description="follow the clock topic instead of being the clock master (another node "
+        "is the master: the vehicle bridge on the vehicle's time with clock_master)",
+    )
 
 
 class SensorSimNode(Node[SensorSimParams]):
@@ -109,9 +120,11 @@ class SensorSimNode(Node[SensorSimParams]):
         **kw: Any,
     ) -> None:
         kw.pop("use_sim_time", None)
-        master = clock or SimClockMaster(params.speed, paused=params.paused)
-        super().__init__(bus, params, clock=master, **kw)
-        self.master = master
+        master = None if params.follow_clock else clock or SimClockMaster(
+            params.speed, paused=params.paused)
+        super().__init__(bus, params, clock=master, use_sim_time=params.follow_clock, **kw)
+        self.master: SimClockMaster | None = master
+        """The graph's clock; None when the node follows another master's clock."""
         self.scenario: Scenario = load_scenario(params.scenario)
         spec = self.scenario.spec
         assert spec is not None
@@ -122,6 +135,7 @@ class SensorSimNode(Node[SensorSimParams]):
         self.goal_xy = self.scenario.grid.centre(self.scenario.goal)
         self.goal_tolerance_m = spec.sim.goal_tolerance_m
         self._prev: tuple[Pose2D, float] | None = None
+        self._prev_pose: tuple[Pose2D, int] | None = None
         self._in_contact = False
         self._ticks = 0
         self.collisions: list[af.CollisionEvent] = []
@@ -185,6 +199,10 @@ class SensorSimNode(Node[SensorSimParams]):
     def _on_control(self, sample: Sample[af.ClockControl]) -> None:
         msg = sample.msg
         self.count(f"clock_control_{msg.action}")
+        if self.master is None:
+            log.warning("%s: clock %s ignored: this node follows the clock, it is not the "
+                        "master", self.name, msg.action)
+            return
         if msg.action == "speed":
             self.request_clock(speed=msg.speed)
         else:
@@ -202,6 +220,10 @@ class SensorSimNode(Node[SensorSimParams]):
     def start_clock_thread(self) -> None:
         """Publish the clock at ``clock_rate_hz`` of wall time until the node stops."""
 
+        master = self.master
+        if master is None:  # another node is the clock master
+            return
+
         def loop() -> None:
             period = 1.0 / self.params.clock_rate_hz
             while not self._stop.is_set():
@@ -211,7 +233,7 @@ class SensorSimNode(Node[SensorSimParams]):
                     break
                 speed, self.speed_request = self.speed_request, None
                 if speed is not None:
-                    self.master.set_speed(speed)
+                    master.set_speed(speed)
                     log.info("%s: clock speed %g", self.name, speed)
                 request, self.pause_request = self.pause_request, None
                 if request is True:
@@ -225,14 +247,19 @@ class SensorSimNode(Node[SensorSimParams]):
         self._clock_thread.start()
 
     def publish_clock(self) -> None:
-        self.publish(CLOCK, self.master.message())
+        if self.master is not None:
+            self.publish(CLOCK, self.master.message())
 
     def pause(self) -> None:
+        if self.master is None:
+            return
         self.master.pause()
         self.publish_clock()
         self.set_state("running", "paused")
 
     def resume(self) -> None:
+        if self.master is None:
+            return
         self.master.resume()
         self.publish_clock()
         self.set_state("running", "")
@@ -272,13 +299,25 @@ class SensorSimNode(Node[SensorSimParams]):
         # cast from the true pose; the message names the pose the graph had for the
         # vehicle then (odometry at the scan's time), as a TF lookup at its stamp would
         self.publish(SCAN, scan_from(scan, now_ns, sensor_pose=believed))
-        self._check_contact(pose, t, now_ns)
+        self._check_contact(pose, t, now_ns, self.vehicle_speed(pose, pose is not believed, now_ns))
         self._ticks += 1
         rate = self.params.scene_rate_hz
         if rate > 0 and self._ticks % max(1, round(self.params.scan_rate_hz / rate)) == 0:
             self.publish_scene(pose, t, now_ns)
 
-    def _check_contact(self, pose: Pose2D, t: float, now_ns: int) -> None:
+    def vehicle_speed(self, pose: Pose2D, true_pose: bool, now_ns: int) -> float:
+        """The vehicle's speed now (m/s): the odometry's twist when the pose is the
+        odometry's, else (a simulated rover's ``sim/truth``, which has no twist) the
+        distance the true pose moved since the last tick over the node time between."""
+        prev, self._prev_pose = self._prev_pose, (pose, now_ns)
+        odom = self.odom.msg
+        if not true_pose and odom is not None:
+            return math.hypot(odom.twist.vx, odom.twist.vy)
+        if prev is None or now_ns <= prev[1]:
+            return 0.0
+        return math.hypot(pose.x - prev[0].x, pose.y - prev[0].y) / ((now_ns - prev[1]) / 1e9)
+
+    def _check_contact(self, pose: Pose2D, t: float, now_ns: int, speed_mps: float = 0.0) -> None:
         prev = self._prev if self._prev is not None else (pose, t)
         hit = self.world.first_contact(prev[0], pose, min(prev[1], t), t, self.radius_m)
         clearance, what = self.world.nearest(pose, self.radius_m, t)
@@ -287,7 +326,7 @@ class SensorSimNode(Node[SensorSimParams]):
         if hit is not None and not self._in_contact:
             event = af.CollisionEvent(
                 stamp_ns=now_ns - round((t - hit.t) * 1e9), x=hit.x, y=hit.y, obstacle=hit.what,
-                speed_mps=0.0,
+                speed_mps=speed_mps,
             )
             self.collisions.append(event)
             self.count("collisions")

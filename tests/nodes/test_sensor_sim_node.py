@@ -111,6 +111,56 @@ def test_contact_is_one_collision_event_and_clearance_follows(graph: Graph) -> N
     assert node.counters["collisions"] == 1
 
 
+def test_a_collision_reports_the_speed_at_the_contact(graph: Graph) -> None:
+    """The odometry's twist when the pose is the odometry's; the true pose's change over
+    the last tick for a simulated rover's sim/truth (it has no twist)."""
+    from stack.messages.convert import pose_in_frame
+
+    node, test = graph
+    hits = test.subscribe(SIM_COLLISION, queue_size=10)
+    sc = load_scenario(SCENARIO)
+    r, c = np.argwhere(sc.grid.occupancy)[0]
+    wx, wy = sc.grid.centre((int(r), int(c)))
+    free = (2.5, 9.5)
+    for k, (xy, vx) in enumerate([(free, 0.3), ((wx, wy), 0.42)]):
+        test.publish(ODOM, odometry_from(Pose2D(*xy), Velocity(vx=vx, vy=0.1), 0))
+        node.tick(k * 100_000_000)
+    (event,) = hits.drain()
+    assert event.msg.speed_mps == pytest.approx(math.hypot(0.42, 0.1))
+    node.resume()  # sim/truth counts while fresh on the node's clock
+    t0 = node.now_ns()
+    for k, xy in enumerate([free, (wx - 0.05, wy), free, (wx, wy)]):
+        test.publish(SIM_TRUTH, pose_in_frame(Pose2D(*xy), 1))
+        node.tick(t0 + k * 100_000_000)
+    events = hits.drain()
+    assert events, "the true pose went into the wall"
+    step = math.hypot(wx - free[0], wy - free[1])
+    assert events[-1].msg.speed_mps == pytest.approx(step / 0.1, rel=1e-6)
+
+
+def test_a_clock_follower_sensor_sim_runs_on_another_masters_clock() -> None:
+    """``follow_clock``: the vehicle bridge (or another node) is the clock master; the
+    sensor simulator publishes no clock and runs on the clock topic's time."""
+    net = MemoryNetwork()
+    node = SensorSimNode(InMemoryBus(network=net),
+                         SensorSimParams(scenario=SCENARIO, follow_clock=True))
+    test = InMemoryBus(network=net)
+    seen: list[af.Clock] = []
+    test.subscribe(CLOCK, lambda s: seen.append(s.msg))
+    node.start()
+    node.start_clock_thread()
+    assert node.master is None and not node.clock.running
+    test.publish(CLOCK, af.Clock(stamp_ns=time.time_ns(), sim_time_ns=7_000_000_000,
+                                 rate=5.0))
+    node.bus.run_pending()
+    assert node.clock.running and 7e9 <= node.now_ns() < 8e9
+    test.publish(CLOCK_CONTROL, af.ClockControl(stamp_ns=1, action="pause"))
+    node.bus.run_pending()
+    time.sleep(0.1)
+    assert [c.sim_time_ns for c in seen] == [7_000_000_000], "it publishes no clock"
+    node.request_stop()
+
+
 def test_scene_draws_robot_and_no_scan_without_odometry(graph: Graph) -> None:
     node, test = graph
     scenes = test.subscribe(SCENE)
