@@ -14,6 +14,7 @@ import signal
 import sys
 import threading
 from collections.abc import Sequence
+from typing import NoReturn
 
 from stack import __version__
 from stack.errors import AntfieldError
@@ -22,12 +23,20 @@ from tools.discovery import command_summary, discover
 EXIT_USAGE = 2
 
 
+class CommandParser(argparse.ArgumentParser):
+    """argparse, with a usage mistake as one line (what, where, and where to read more)
+    and exit code 2; subcommands' parsers are of this class too."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see `{self.prog} --help`)\n")
+
+
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     """The whole parser, or with ``only`` just that subcommand's (so ``antfield plan``
     does not import the bus, the recorder and the MAVLink stack). Without a known
     subcommand (``antfield --help``) the others are listed from their source, not
     imported."""
-    parser = argparse.ArgumentParser(
+    parser = CommandParser(
         prog="antfield",
         description="Plan and drive a ground rover: IACO/IAPF navigation, a Zenoh process "
         "graph, MCAP recording and a MAVLink bridge.",
@@ -55,7 +64,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     first = next((a for a in argv if not a.startswith("-")), None)
     parser = build_parser(only=first)
-    args, extra = parser.parse_known_args(argv)
+    try:
+        args, extra = parser.parse_known_args(argv)
+    except SystemExit as done:  # --help, --version, or a usage mistake already said
+        return int(done.code or 0) if not isinstance(done.code, str) else EXIT_USAGE
     # ``name:=value`` overrides may follow options (``launch F --quiet speed:=2``), as
     # ``ros2 launch`` takes them; argparse stops collecting a positional at the first option
     late = [a for a in extra if ":=" in a and not a.startswith("-")]
@@ -63,7 +75,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         args.overrides += late
         extra = [a for a in extra if a not in late]
     if extra:
-        parser.error(f"unrecognized arguments: {' '.join(extra)}")
+        print(f"antfield: error: unrecognized arguments: {' '.join(extra)} (see `antfield "
+              f"{args.command} --help`)", file=sys.stderr)
+        return EXIT_USAGE
     if threading.current_thread() is threading.main_thread():
         # SIGTERM unwinds like Ctrl-C, so a command's finally blocks stop what it started
         # (a bench's launcher, a replay's session); commands that supervise install their own

@@ -18,10 +18,11 @@ from typing import Any
 import yaml
 from pydantic import ValidationError
 
-from stack.errors import ConfigError, UnknownName
+from stack.errors import AntfieldError, ConfigError, UnknownName
 from stack.launch.registry import NodeType, get_node_type
 from stack.launch.spec import NodeSpec, ResolvedLaunch
 from stack.launch.supervisor import ProcessSpec
+from stack.maps.scenario import load_scenario
 from stack.messages.topics import TOPICS
 
 
@@ -76,6 +77,7 @@ def _load_params_file(spec: NodeSpec, source: Path, i: int) -> dict[str, Any]:
 def plan_graph(launch: ResolvedLaunch, *, speed: float | None = None) -> list[PlannedNode]:
     """Validate every node of the launch file; raises ConfigError naming file and field."""
     planned: list[PlannedNode] = []
+    checked: set[str] = set()
     for i, spec in enumerate(launch.spec.nodes):
         source = launch.node_sources.get(spec.name, launch.source)
         node_type: NodeType | None = None
@@ -102,9 +104,24 @@ def plan_graph(launch: ResolvedLaunch, *, speed: float | None = None) -> list[Pl
                     f"(node type {node_type.name} takes: {', '.join(model.model_fields)})"
                 ) from None
             _check_algorithm_params(node_type.name, params, source, i, spec.name)
+            _check_scenario(params, source, i, spec.name, checked)
         planned.append(PlannedNode(spec, node_type, params, source, i))
     _check_topics(planned)
     return planned
+
+
+def _check_scenario(params: dict[str, Any], source: Path, i: int, name: str,
+                    checked: set[str]) -> None:
+    """A node's ``scenario`` file exists and is a valid scenario (with its map), checked
+    once per file: a mistyped path fails the check, not the node after it started."""
+    scenario = params.get("scenario")
+    if not scenario or str(scenario) in checked:
+        return
+    try:
+        load_scenario(str(scenario))
+    except AntfieldError as err:
+        raise ConfigError(f"{source}: nodes[{i}] ({name}).params.scenario: {err}") from None
+    checked.add(str(scenario))
 
 
 def _check_algorithm_params(

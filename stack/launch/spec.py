@@ -254,6 +254,9 @@ def _read_yaml(path: Path) -> dict[str, Any]:
         raise ConfigError(f"{path}: no such launch file") from None
     except OSError as err:
         raise ConfigError(f"{path}: cannot read: {err}") from err
+    except UnicodeDecodeError as err:
+        raise ConfigError(f"{path}: not a launch file: byte {err.start} is not UTF-8 text "
+                          "(a launch file is YAML)") from None
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as err:
@@ -314,6 +317,9 @@ def load_launch(
         nodes.extend(sub.spec.nodes)
         files.extend(sub.files)
         node_sources.update(sub.node_sources)
+    if not nodes and _depth == 0:
+        raise ConfigError(f"{p}: no nodes: a launch file lists its nodes under 'nodes:' "
+                          "(or includes a file that does)")
     names = [n.name for n in nodes]
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:

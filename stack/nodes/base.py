@@ -32,6 +32,7 @@ import argparse
 import gc
 import json
 import logging
+import math
 import os
 import signal
 import sys
@@ -146,6 +147,7 @@ class Node(ABC, Generic[P]):
         self._triggered = False
         self._token: Any = None
         self._last_status = -float("inf")
+        self._stop_timer: threading.Timer | None = None
         self._started = False
 
     # --- what a node implements -------------------------------------------------------------
@@ -271,6 +273,15 @@ class Node(ABC, Generic[P]):
             params=self.params.model_dump(mode="json"),
         ))
 
+    def stop_after(self, seconds: float | None) -> None:
+        """Stop after ``seconds`` of wall time, whatever the node clock does (``--for``)."""
+        if seconds is None:
+            return
+        timer = threading.Timer(seconds, self.request_stop)
+        timer.daemon = True
+        timer.start()
+        self._stop_timer = timer
+
     def request_stop(self) -> None:
         """Ask the loop to end (safe from signal handlers and other threads)."""
         self._stop.set()
@@ -340,6 +351,8 @@ class Node(ABC, Generic[P]):
         """Stop: :meth:`on_stop`, a final ``stopped`` status, undeclare, close the bus."""
         if self.bus.closed:
             return
+        if self._stop_timer is not None:
+            self._stop_timer.cancel()
         try:
             self.on_stop()
             self.state, self.message = "stopped", ""
@@ -359,6 +372,17 @@ class Node(ABC, Generic[P]):
 
 
 # --- the command line -------------------------------------------------------------------------
+
+
+def seconds(text: str) -> float:
+    """An argparse type: a duration in seconds, finite and > 0 (``--for S``)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected seconds, got {text!r}") from None
+    if not math.isfinite(value) or value <= 0:
+        raise argparse.ArgumentTypeError(f"must be > 0 s, got {text}")
+    return value
 
 
 def params_help(model: type[BaseModel]) -> str:

@@ -56,7 +56,7 @@ from pydantic import Field
 from stack.errors import AntfieldError, TransportError
 from stack.messages import antfield as af
 from stack.messages.topics import KEY_ROOT, TOPICS, check_namespace
-from stack.nodes.base import Node, NodeParams, parse_params, run_node
+from stack.nodes.base import Node, NodeParams, parse_params, run_node, seconds
 from stack.nodes.ready import FOXGLOVE_READY
 from stack.recording.recorder import channel_for
 from stack.transport.bus import BaseBus
@@ -423,7 +423,7 @@ def add_bridge_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"TCP port on {HOST} (default {DEFAULT_PORT}; 0 = any free port)")
     parser.add_argument("--queue-size", type=int, default=None,
                         help="samples held before the oldest is dropped (default 10000)")
-    parser.add_argument("--for", dest="for_s", type=float, metavar="S",
+    parser.add_argument("--for", dest="for_s", type=seconds, metavar="S",
                         help="stop after this many seconds")
 
 
@@ -467,7 +467,6 @@ class FoxgloveBridgeNode(Node[FoxgloveBridgeParams]):
         self.stats: BridgeStats | None = None
         """What was relayed, once stopped."""
         self.url = ""
-        self._for_timer: threading.Timer | None = None
 
     @classmethod
     def add_arguments(cls, parser: argparse.ArgumentParser) -> None:
@@ -492,10 +491,7 @@ class FoxgloveBridgeNode(Node[FoxgloveBridgeParams]):
 
     def announce(self) -> None:
         super().announce()
-        if self.for_s is not None:  # wall time, whatever the node clock does
-            self._for_timer = threading.Timer(self.for_s, self.request_stop)
-            self._for_timer.daemon = True
-            self._for_timer.start()
+        self.stop_after(self.for_s)
 
     def tick(self, now_ns: int) -> None:
         del now_ns  # nothing to do on the node's loop
@@ -525,8 +521,6 @@ class FoxgloveBridgeNode(Node[FoxgloveBridgeParams]):
                                          "subscribes": (bridge.key_expr,)})
 
     def on_stop(self) -> None:
-        if self._for_timer is not None:
-            self._for_timer.cancel()
         if self.bridge is not None:
             self.stats = self.bridge.stop()
 

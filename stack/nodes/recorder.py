@@ -49,7 +49,7 @@ from pydantic import Field
 from stack.errors import AntfieldError
 from stack.messages import antfield as af
 from stack.messages.topics import JSON_ENCODING, KEY_ROOT
-from stack.nodes.base import Node, NodeParams, parse_params, run_node
+from stack.nodes.base import Node, NodeParams, parse_params, run_node, seconds
 from stack.nodes.ready import RECORDER_READY
 from stack.recording.recorder import (
     DEFAULT_QUEUE,
@@ -238,12 +238,11 @@ class RecorderNode(Node[RecorderParams]):
         self._thread: threading.Thread | None = None
         self._stopping = threading.Event()
         self._error: BaseException | None = None
-        self._for_timer: threading.Timer | None = None
 
     # --- the command line -------------------------------------------------------------------
     @classmethod
     def add_arguments(cls, parser: argparse.ArgumentParser) -> None:
-        parser.add_argument("--for", dest="for_s", type=float, metavar="S",
+        parser.add_argument("--for", dest="for_s", type=seconds, metavar="S",
                             help="stop after this many seconds")
         parser.add_argument("--json", action="store_true",
                             help="print the final report as one JSON line")
@@ -304,10 +303,7 @@ class RecorderNode(Node[RecorderParams]):
             self.probe_ok = confirm_ready(self.probe_key, self._probed, publish, timeout)
         if not self.probe_ok:
             log.warning("no readiness probe came back in %.1f s; announcing anyway", timeout)
-        if self.for_s is not None:  # wall time, whatever the node clock does
-            self._for_timer = threading.Timer(self.for_s, self.request_stop)
-            self._for_timer.daemon = True
-            self._for_timer.start()
+        self.stop_after(self.for_s)
 
     def _probe_transport(self) -> TransportConfig | None:
         """A separate session only for a Zenoh bus opened from the command line."""
@@ -391,8 +387,6 @@ class RecorderNode(Node[RecorderParams]):
     def on_stop(self) -> None:
         """Write what is waiting, unsubscribe, finish the file (:attr:`report`); a writer
         failure is kept in :attr:`fatal`."""
-        if self._for_timer is not None:
-            self._for_timer.cancel()
         if self.engine is None:
             return
         self._stopping.set()

@@ -15,7 +15,9 @@ from stack.errors import ConfigError
 from stack.launch.graph import PlannedNode, plan_graph, process_specs
 from stack.launch.spec import load_launch
 
-SENSOR = "  - {name: sensor_sim, type: sensor_sim, params: {scenario: s.yaml}%s}\n"
+ROOT = Path(__file__).resolve().parents[2]
+SENSOR = ("  - {name: sensor_sim, type: sensor_sim, params: {scenario: "
+          + str(ROOT / "scenarios/static_0.yaml") + "}%s}\n")
 ROVER = "  - {name: rover, type: rover%s}\n"
 PLANNER = "  - {name: planner, type: planner%s}\n"
 CONTROLLER = "  - {name: controller, type: controller%s}\n"

@@ -357,7 +357,7 @@ def test_the_node_process_prints_its_url_and_stops_on_sigint(
 
 
 def test_the_node_refuses_a_bad_namespace(capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["--namespace", "a/b", "--for", "0", "--name", "x"]) == 2
+    assert main(["--namespace", "a/b", "--for", "1", "--name", "x"]) == 2
     err = capsys.readouterr().err.strip()
     assert "namespace" in err and len(err.splitlines()) == 1 and "Traceback" not in err
 

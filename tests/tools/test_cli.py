@@ -134,10 +134,9 @@ def test_launch_overrides_may_follow_options_and_unknown_ones_are_still_refused(
     assert any(ln.strip().startswith("controller_priority:=0 ") for ln in lines), lines
     columns = {len(re.match(r"\s*\S+\s+", ln).group()) for ln in lines[1:]}  # type: ignore[union-attr]
     assert len(columns) == 1, "descriptions start in one column"
-    with pytest.raises(SystemExit) as stop:
-        main(["launch", demo, "--show-args", "bogus"])
-    assert stop.value.code == 2
-    assert "unrecognized arguments: bogus" in capsys.readouterr().err
+    assert main(["launch", demo, "--show-args", "bogus"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "unrecognized arguments: bogus" in err and len(err.splitlines()) == 1
 
 
 def test_sigterm_to_a_bench_stops_the_graph_it_launched() -> None:

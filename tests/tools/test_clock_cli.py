@@ -48,7 +48,7 @@ def test_pause_speed_and_resume_reach_the_clock_master() -> None:
         faster = _clock(hub, "speed", "5")
         assert faster.returncode == 0 and "running at 5x" in faster.stdout, faster.stdout
         bad = _clock(hub, "speed", "0")
-        assert bad.returncode == 2 and "factor must be in (0, 1000]" in bad.stdout
+        assert bad.returncode == 2 and "factor: must be > 0, got 0" in bad.stderr
     finally:
         os.killpg(sim.pid, signal.SIGINT)
         try:

@@ -10,6 +10,7 @@ from typing import Any
 
 from stack.recording import iter_messages
 from stack.recording.replay import TopicSelector, recording_span
+from tools.argtypes import non_negative_int, positive_int
 
 
 def register(sub: Any) -> None:
@@ -24,9 +25,11 @@ def register(sub: Any) -> None:
     p.add_argument("--topics", nargs="+", metavar="TOPIC", help="names or keys to print")
     p.add_argument("--regex", nargs="+", metavar="RE", help="keys matching these")
     p.add_argument("--exclude", nargs="+", metavar="RE", help="leave out keys matching these")
-    p.add_argument("--start-time", type=int, metavar="NS", help="first log time (ns, inclusive)")
-    p.add_argument("--end-time", type=int, metavar="NS", help="last log time (ns, exclusive)")
-    p.add_argument("--limit", type=int, help="stop after this many messages")
+    p.add_argument("--start-time", type=non_negative_int, metavar="NS",
+                   help="first log time (ns, inclusive)")
+    p.add_argument("--end-time", type=non_negative_int, metavar="NS",
+                   help="last log time (ns, exclusive)")
+    p.add_argument("--limit", type=positive_int, help="stop after this many messages")
     p.add_argument("--json", action="store_true", help="JSON lines")
     p.set_defaults(func=run)
 

@@ -10,6 +10,7 @@ from stack.messages import antfield as af
 from stack.messages.topics import CLOCK, CLOCK_CONTROL
 from stack.transport.config import add_transport_arguments, transport_config_from_args
 from stack.transport.zenoh_bus import ZenohBus
+from tools.argtypes import positive_float
 
 
 def register(sub: Any) -> None:
@@ -28,9 +29,9 @@ def register(sub: Any) -> None:
                        ("speed", "set the real-time factor")):
         v = verbs.add_parser(name, help=text, description=text)
         if name == "speed":
-            v.add_argument("factor", type=float, help="real-time factor, > 0 (e.g. 4)")
+            v.add_argument("factor", type=positive_float, help="real-time factor, > 0 (e.g. 4)")
         v.add_argument("--namespace", "-n", default="main", help="graph namespace (default main)")
-        v.add_argument("--timeout", type=float, default=3.0,
+        v.add_argument("--timeout", type=positive_float, default=3.0,
                        help="seconds to wait for the master (default 3)")
         add_transport_arguments(v)
         v.set_defaults(func=run)

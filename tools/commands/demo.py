@@ -18,6 +18,7 @@ from typing import Any
 
 from stack.maps.loader import load_map
 from stack.nav.planners import run_planner
+from tools.argtypes import non_negative_int
 
 MAVLINK = "scenarios/launch/demo_mavlink.yaml"
 """The main demo: the graph drives the simulated rover through the MAVLink bridge."""
@@ -41,7 +42,8 @@ def register(sub: Any) -> None:
     which.add_argument("--launch", default=MAVLINK,
                        help=f"launch file to run (default {MAVLINK})")
     p.add_argument("--out", type=Path, default=Path("out/demo"), help="output folder")
-    p.add_argument("--seed", type=int, default=0, help="seed of the planners and world (default 0)")
+    p.add_argument("--seed", type=non_negative_int, default=0,
+                   help="seed of the planners and world (default 0)")
     p.set_defaults(func=run, launch=MAVLINK)
 
 

@@ -8,6 +8,7 @@ from typing import Any
 from stack.launch.registry import NODE_TYPES
 from stack.transport.config import add_transport_arguments, transport_config_from_args
 from stack.transport.zenoh_bus import ZenohBus
+from tools.argtypes import positive_float
 
 
 def register(sub: Any) -> None:
@@ -18,7 +19,8 @@ def register(sub: Any) -> None:
         "and print each with the topics its node type publishes and subscribes to.",
     )
     p.add_argument("--namespace", "-n", help="only this namespace (default: all)")
-    p.add_argument("--timeout", type=float, default=1.0, help="seconds to wait for answers")
+    p.add_argument("--timeout", type=positive_float, default=1.0,
+                   help="seconds to wait for answers")
     add_transport_arguments(p)
     p.set_defaults(func=run)
 

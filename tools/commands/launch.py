@@ -15,6 +15,7 @@ from typing import Any
 from stack.launch.graph import plan_graph
 from stack.launch.run import GraphOptions, GraphRun, run_graph
 from stack.launch.spec import ResolvedLaunch, load_launch, parse_overrides
+from tools.argtypes import non_negative_float, port, positive_float
 from tools.discovery import STARTED
 
 
@@ -32,10 +33,10 @@ def register(sub: Any) -> None:
     p.add_argument("overrides", nargs="*", metavar="name:=value", help="argument overrides")
     p.add_argument("--show-args", action="store_true", help="list the declared arguments")
     p.add_argument("--check", action="store_true", help="check the file and exit")
-    p.add_argument("--speed", type=float, help="real-time factor of the simulation clock")
-    p.add_argument("--timeout", type=float, default=0.0,
+    p.add_argument("--speed", type=positive_float, help="real-time factor of the simulation clock")
+    p.add_argument("--timeout", type=non_negative_float, default=0.0,
                    help="stop after this many wall seconds (0 = no limit)")
-    p.add_argument("--port", type=int, default=0,
+    p.add_argument("--port", type=port, default=0,
                    help="hub port on 127.0.0.1 (default 7447, the port `antfield topic` and "
                    "`antfield graph` connect to, or a free one when 7447 is taken)")
     p.add_argument("--out", type=Path, default=Path("out/launch"),

@@ -11,6 +11,7 @@ from stack.errors import ConfigError
 from stack.maps.loader import load_map
 from stack.nav.grid import GridMap
 from stack.nav.planners import get_planner, planners, run_planner
+from tools.argtypes import non_negative_int
 from tools.common import cell_text, parse_cell, parse_sets, plan_json, print_json
 
 
@@ -29,7 +30,8 @@ def register(sub: Any) -> None:
     p.add_argument("--planner", default="iaco", help="planner name (default: iaco)")
     p.add_argument("--start", help="start cell COL,ROW (default: the scenario's)")
     p.add_argument("--goal", help="goal cell COL,ROW (default: the scenario's)")
-    p.add_argument("--seed", type=int, default=0, help="seed of a stochastic planner (default 0)")
+    p.add_argument("--seed", type=non_negative_int, default=0,
+                   help="seed of a stochastic planner (default 0)")
     p.add_argument(
         "--set", action="append", metavar="KEY=VALUE", help="planner parameter, repeatable"
     )

@@ -36,6 +36,7 @@ from stack.recording.replay import (
     replayed_keys,
 )
 from stack.transport.config import add_transport_arguments, transport_config_from_args
+from tools.argtypes import non_negative_float, positive_float, positive_int
 
 
 def register(sub: Any) -> None:
@@ -46,12 +47,13 @@ def register(sub: Any) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("files", nargs="+", help="MCAP files (merged by log time)")
-    p.add_argument("--rate", type=float, default=1.0, help="speed factor (0: as fast as possible)")
+    p.add_argument("--rate", type=non_negative_float, default=1.0,
+                   help="speed factor (0: as fast as possible)")
     p.add_argument("--loop", action="store_true", help="start again at the end")
-    p.add_argument("--loops", type=int, help="with --loop: stop after this many passes")
-    p.add_argument("--start-offset", type=float, default=0.0, metavar="S",
+    p.add_argument("--loops", type=positive_int, help="with --loop: stop after this many passes")
+    p.add_argument("--start-offset", type=non_negative_float, default=0.0, metavar="S",
                    help="skip the first S seconds (latched topics are published first)")
-    p.add_argument("--duration", type=float, metavar="S", help="play only S seconds")
+    p.add_argument("--duration", type=positive_float, metavar="S", help="play only S seconds")
     p.add_argument("--topics", nargs="+", metavar="TOPIC", help="names or keys to replay")
     p.add_argument("--regex", nargs="+", metavar="RE", help="keys matching these")
     p.add_argument("--exclude", nargs="+", metavar="RE", help="leave out keys matching these")
@@ -59,11 +61,11 @@ def register(sub: Any) -> None:
                    help="publish OLD (name or key) on NEW (repeatable)")
     p.add_argument("--clock", action="store_true",
                    help="publish the recording's time on clock (recorded clock left out)")
-    p.add_argument("--clock-hz", type=float, default=100.0, help="clock ticks per second")
+    p.add_argument("--clock-hz", type=positive_float, default=100.0, help="clock ticks per second")
     p.add_argument("--namespace", default=DEFAULT_NAMESPACE,
                    help="namespace of the --clock topic (default default)")
     p.add_argument("--paused", action="store_true", help="start paused (space, right arrow)")
-    p.add_argument("--wait-subscribers", type=float, default=2.0, metavar="S",
+    p.add_argument("--wait-subscribers", type=non_negative_float, default=2.0, metavar="S",
                    help="wait up to S s for a subscriber of a replayed topic in --namespace "
                         "before publishing, so the first messages are not lost (default 2; "
                         "0: publish at once)")
@@ -85,9 +87,9 @@ def register(sub: Any) -> None:
     g.add_argument("--range-max", type=float, default=float("inf"), metavar="M",
                    help="LiDAR range limit, used only when the recording has no controller "
                         "parameters (recorded ones carry it)")
-    g.add_argument("--inflate", type=float, default=0.0, metavar="M",
+    g.add_argument("--inflate", type=non_negative_float, default=0.0, metavar="M",
                    help="map inflation the planner node used")
-    g.add_argument("--tolerance", type=float, default=0.0,
+    g.add_argument("--tolerance", type=non_negative_float, default=0.0,
                    help="largest difference still identical (default 0: bit-identical)")
     g.add_argument("--redrive-namespace", metavar="NS",
                    help="namespace of the navigation topics (default: the only one)")

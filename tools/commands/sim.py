@@ -18,6 +18,7 @@ from stack.errors import ConfigError
 from stack.maps.scenario import load_scenario
 from stack.nav.controllers import controllers
 from stack.nav.planners import planners
+from tools.argtypes import at_least, non_negative_int
 from tools.common import parse_sets, print_json
 
 
@@ -64,7 +65,8 @@ def register(sub: Any) -> None:
                    help="global planner, or none (default: the scenario's planner)")
     p.add_argument("--local", dest="local_planner", metavar="NAME",
                    help="local planner (default: the scenario's controller)")
-    p.add_argument("--seed", type=int, help="seed of planner, LiDAR and obstacle timing")
+    p.add_argument("--seed", type=non_negative_int,
+                   help="seed of planner, LiDAR and obstacle timing")
     p.add_argument("--set", action="append", metavar="KEY=VALUE",
                    help="controller parameter, repeatable (e.g. --set goal_distance_exponent=1)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -73,7 +75,7 @@ def register(sub: Any) -> None:
                    help="write the driven trajectory as CSV with the header t,x,y,yaw,v,w "
                    "(s, m, m, rad, m/s, rad/s; one row per step)")
     p.add_argument("--gif", metavar="GIF", type=Path, help="animate the run to GIF")
-    p.add_argument("--gif-frames", type=int, default=100, metavar="N",
+    p.add_argument("--gif-frames", type=at_least(2, int), default=100, metavar="N",
                    help="at most N GIF frames, every k-th step (default 100)")
     p.set_defaults(func=run)
 

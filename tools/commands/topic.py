@@ -14,6 +14,7 @@ from stack.errors import TransportError
 from stack.messages.topics import TOPICS, get_topic, split_key
 from stack.transport.config import add_transport_arguments, transport_config_from_args
 from stack.transport.zenoh_bus import ZenohBus
+from tools.argtypes import non_negative_float, non_negative_int
 
 
 def register(sub: Any) -> None:
@@ -33,8 +34,10 @@ def register(sub: Any) -> None:
             v.add_argument("topic", help=f"topic name, one of: {', '.join(sorted(TOPICS))}")
         if name == "echo":
             v.add_argument("--once", action="store_true", help="print one message and exit")
-            v.add_argument("--count", type=int, default=0, help="stop after N messages")
-        v.add_argument("--duration", type=float, default=2.0 if name != "echo" else 0.0,
+            v.add_argument("--count", type=non_negative_int, default=0,
+                           help="stop after N messages")
+        v.add_argument("--duration", type=non_negative_float,
+                       default=2.0 if name != "echo" else 0.0,
                        help="seconds to listen (list/hz default 2; echo default: until Ctrl-C)")
         add_transport_arguments(v)
         v.set_defaults(func=run)
