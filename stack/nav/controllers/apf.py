@@ -38,6 +38,15 @@ it is hit. ``holonomic`` sends the force direction as (vx, vy) in the body frame
 instead. Time is the number of calls times ``control_period_s`` (the node owns the
 rate).
 
+A vehicle that cannot pivot (``vehicle``: a car-like rover's
+:class:`~stack.nav.controllers.feasible.SteeringLimits`, set by the controller node from
+the vehicle's own parameters) gets the command shaped before the yield step and the
+braking (docs/method.md#feasible-commands): a turn asked with little or no speed is
+driven as a creep on the tightest circle ``|w| <= |v| / R_min``, backing up first when
+the final goal is inside that circle (a three-point turn); after braking or yielding the
+yaw rate is capped to the slower speed again, so a stopped car waits straight instead
+of being told to turn in place. The default (an ideal unicycle) changes nothing.
+
 The controller reports :class:`~stack.nav.controllers.checkers.ControllerState`;
 ``stalled`` is true when the net force is below ``stall_force_ratio`` of the
 attraction, or the unit forces of the last ``oscillation_window`` calls average
@@ -56,6 +65,7 @@ from pydantic import Field
 
 from stack.nav.controllers import ControllerSpec, ScanProjector, register
 from stack.nav.controllers.checkers import ControllerState
+from stack.nav.controllers.feasible import SteeringLimits, cap_yaw_rate, shape_command
 from stack.nav.controllers.subgoals import SubgoalManager, SubgoalParams
 from stack.nav.interfaces import Params, Pose2D, ScanClock, ScanData, Velocity, wrap_angle
 
@@ -239,6 +249,7 @@ class FieldParams(Params):
     oscillation_window: int = Field(default=50, ge=2, le=1000)
     oscillation_threshold: float = Field(default=0.5, ge=0.0, le=1.0)
     subgoals: SubgoalParams = Field(default_factory=SubgoalParams)
+    vehicle: SteeringLimits = Field(default_factory=SteeringLimits)
 
 
 class ApfParams(FieldParams):
@@ -276,6 +287,8 @@ class PotentialFieldController:
         self.state = ControllerState()
         self.last_force: Points = np.zeros(2)
         self.last_field_target: Points = np.full(2, np.nan)
+        self.last_shaped = False
+        """Whether the feasibility rule (``vehicle``) changed the last command."""
         self._history: list[tuple[Points, Points]] = []
 
     def compute_command(self, pose: Pose2D, velocity: Velocity, scan: ScanData) -> Velocity:
@@ -302,8 +315,30 @@ class PotentialFieldController:
         )
         end = self.subgoals.goal
         cmd = self._command(pose, force, math.hypot(end[0] - pose.x, end[1] - pose.y))
+        cmd = self._feasible(pose, cmd)
         cmd = self._adjust(pose, cmd, force, obstacles)
-        return self._brake(pose, cmd, obstacles) if pr.clearance_braking else cmd
+        cmd = self._brake(pose, cmd, obstacles) if pr.clearance_braking else cmd
+        if pr.vehicle.shapes:  # slowed for an obstacle: turn less, never in place
+            capped = cap_yaw_rate(cmd, pr.vehicle)
+            self.last_shaped = self.last_shaped or capped is not cmd
+            cmd = capped
+        return cmd
+
+    def _feasible(self, pose: Pose2D, cmd: Velocity) -> Velocity:
+        """The unicycle command as the vehicle can follow it (``vehicle``; feasible
+        module): unchanged for a vehicle that pivots; for one that cannot, a turn in place
+        becomes a creep on the tightest circle, and a turn toward a final goal inside
+        that circle backs up first (a three-point turn)."""
+        self.last_shaped = False
+        limits = self.params.vehicle
+        if not limits.shapes:
+            return cmd
+        end = self.subgoals.goal
+        dx, dy = float(end[0]) - pose.x, float(end[1]) - pose.y
+        c, s = math.cos(pose.yaw), math.sin(pose.yaw)
+        out = shape_command(cmd, limits, goal=(c * dx + s * dy, c * dy - s * dx))
+        self.last_shaped = out is not cmd
+        return out
 
     def _observe(self, pose: Pose2D, scan: ScanData, t: float, obstacles: Points) -> None:
         """Hook before the field: a subclass may follow obstacles across scans."""

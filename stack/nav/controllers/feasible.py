@@ -19,7 +19,15 @@ that law:
 4. with ``|v| < creep`` (a turn asked with little or no speed): drive at ``creep`` in
    the direction that makes progress, forward unless the controller asked to reverse
    (``v < 0``), with ``|w| <= creep / R_min``. The sign of ``w`` is kept: backing up,
-   the vehicle steers the other way to turn the same way.
+   the vehicle steers the other way to turn the same way;
+5. three-point turns (``three_point_turns``): when the caller gives the point the
+   vehicle must reach (``goal``, body frame; the final goal) and it lies inside the
+   tightest circle on its side (centre ``(0, +-R_min)``) by more than
+   ``reach_margin_m``, no arc of radius >= R_min, forward or backward, passes within
+   that margin of it: a car turning toward it circles it for ever. The command then
+   backs up at ``creep``, yaw rate toward the goal: the vehicle moves onto the circle on
+   the other side, away from the goal, while its heading turns toward it, until the
+   goal is outside the circle and a forward arc reaches it.
 
 A lateral speed (``vy``, holonomic commands) is dropped: a car does not move sideways.
 A vehicle that can pivot gets the command back unchanged (the same object).
@@ -57,6 +65,14 @@ class SteeringLimits(Params):
     creep_speed_mps: float = Field(
         default=0.2, gt=0.0, description="the speed a turn asked with less is driven at"
     )
+    three_point_turns: bool = Field(
+        default=True, description="back up, turning toward it, from a goal inside the "
+        "turning circle (rule 5)"
+    )
+    reach_margin_m: float = Field(
+        default=0.25, ge=0.0, description="an arc passing this close to the goal reaches it "
+        "(the goal tolerance)"
+    )
 
     @property
     def shapes(self) -> bool:
@@ -78,9 +94,23 @@ def _clip(x: float, bound: float) -> float:
     return max(-bound, min(bound, x))
 
 
-def shape_command(cmd: Velocity, limits: SteeringLimits) -> Velocity:
-    """The command the vehicle can follow nearest to ``cmd`` (module doc, rules 1-4);
-    ``cmd`` itself when the vehicle can pivot."""
+def inside_turning_circle(
+    point: tuple[float, float], radius_m: float, margin_m: float = 0.0
+) -> bool:
+    """True when the body-frame ``point`` lies inside the circle of radius ``radius_m``
+    tangent to the heading at the vehicle on the point's side (centre ``(0, +-R)``) by
+    more than ``margin_m``. Every arc of radius >= R, forward or backward, stays further
+    than ``margin_m`` from such a point."""
+    tx, ty = point
+    return math.hypot(tx, abs(ty) - radius_m) < radius_m - margin_m
+
+
+def shape_command(
+    cmd: Velocity, limits: SteeringLimits, goal: tuple[float, float] | None = None
+) -> Velocity:
+    """The command the vehicle can follow nearest to ``cmd`` (module doc, rules 1-5);
+    ``cmd`` itself when the vehicle can pivot. ``goal``: the point the vehicle must reach,
+    in the body frame (x forward, y left), for rule 5."""
     if limits.can_pivot:
         return cmd
     vx, wz = cmd.vx, cmd.wz
@@ -95,8 +125,15 @@ def shape_command(cmd: Velocity, limits: SteeringLimits) -> Velocity:
         if limits.max_speed_mps is not None:
             creep = min(creep, limits.max_speed_mps)
         vx = -creep if vx < 0.0 else creep
-        wz = _clip(wz, yaw_rate_limit(vx, limits))
-    else:
+    if wz and goal is not None and vx > 0.0 and limits.three_point_turns and (
+        limits.min_turn_radius_m > 0.0
+        and inside_turning_circle(goal, limits.min_turn_radius_m, limits.reach_margin_m)
+    ):
+        vx = -limits.creep_speed_mps
+        if limits.max_speed_mps is not None:
+            vx = max(vx, -limits.max_speed_mps)
+        wz = math.copysign(wz, goal[1])
+    if wz:
         wz = _clip(wz, yaw_rate_limit(vx, limits))
     if (vx, 0.0, wz) == (cmd.vx, cmd.vy, cmd.wz):
         return cmd

@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 from stack.nav.controllers.feasible import (
     SteeringLimits,
     cap_yaw_rate,
+    inside_turning_circle,
     is_feasible,
     shape_command,
     yaw_rate_limit,
@@ -44,6 +45,26 @@ def test_a_slow_reverse_turn_creeps_backwards_and_keeps_the_turn_direction() -> 
     assert out.wz == pytest.approx(0.2 / 0.9)  # still turns left: steers right, backing up
 
 
+def test_a_goal_inside_the_turning_circle_is_reached_by_a_three_point_turn() -> None:
+    # 0.5 m to the left: 0.4 m from the left circle's centre, inside its 0.9 m radius by
+    # 0.5 m, more than the 0.25 m margin: no arc of radius 0.9 m passes within 0.25 m of it
+    assert inside_turning_circle((0.0, 0.5), 0.9, 0.25)
+    assert not inside_turning_circle((0.0, 0.5), 0.9, 0.55)
+    assert not inside_turning_circle((0.0, 2.0), 0.9)
+    assert not inside_turning_circle((1.0, 0.5), 0.9)  # far enough ahead: an arc gets there
+    assert not inside_turning_circle((-2.0, 0.1), 0.9)  # behind: a U-turn gets there
+    for turn in (Velocity(0.0, 0.0, 1.5), Velocity(0.4, 0.0, 1.5)):
+        out = shape_command(turn, CAR, goal=(0.0, 0.5))
+        assert (out.vx, out.wz) == pytest.approx((-0.2, 0.2 / 0.9))  # backs up, turning left
+        assert shape_command(out, CAR, goal=(0.0, 0.5)) == out
+    out = shape_command(Velocity(0.0, 0.0, 1.5), CAR, goal=(0.0, -0.5))
+    assert (out.vx, out.wz) == pytest.approx((-0.2, -0.2 / 0.9))  # toward the goal: right
+    assert shape_command(Velocity(0.0, 0.0, 1.5), CAR, goal=(0.0, 2.0)).vx == pytest.approx(0.2)
+    no_reverse = CAR.model_copy(update={"three_point_turns": False})
+    assert shape_command(Velocity(0.0, 0.0, 1.5), no_reverse, goal=(0.0, 0.5)).vx == (
+        pytest.approx(0.2))
+
+
 def test_a_fast_turn_is_capped_by_the_radius() -> None:
     out = shape_command(Velocity(0.45, 0.0, 1.5), CAR)
     assert out.vx == 0.45
@@ -68,7 +89,8 @@ def test_cap_never_raises_the_speed() -> None:
     braked = Velocity(0.0, 0.0, 1.2)  # a shaped creep the brake stopped
     assert cap_yaw_rate(braked, CAR) == Velocity(0.0, 0.0, 0.0)
     slow = Velocity(0.09, 0.0, 0.5)
-    assert cap_yaw_rate(slow, CAR) == Velocity(0.09, 0.0, pytest.approx(0.1))
+    out = cap_yaw_rate(slow, CAR)
+    assert (out.vx, out.vy, out.wz) == pytest.approx((0.09, 0.0, 0.1))
 
 
 def test_yaw_rate_limit() -> None:
