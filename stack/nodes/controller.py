@@ -15,6 +15,15 @@ period for it (:meth:`stack.nodes.base.Node.spin`). So a command answers a scan 
 compute time and the period stays regular. Inputs are handled on the node thread
 (``direct_inputs``): the scan goes from the Zenoh callback to the tick in one hand-off.
 
+``vehicle/limits`` (latched, optional: the vehicle bridge publishes it from the
+vehicle's parameters; the direct rover graph has none and drives exactly as without
+it): when the vehicle cannot pivot (a car-like rover), every command is shaped into one
+it can follow (:mod:`stack.nav.controllers.feasible`, docs/method.md#feasible-commands).
+A local planner whose parameters take the limits (``vehicle``: APF, IAPF) is built with
+them and shapes its own commands before braking; any other (DWA), or one built before
+the limits arrived, has its commands shaped by the node. ``cmd_shaped`` in node/status
+counts the commands the rule changed.
+
 ``mission/status`` carries the state (idle, planning, driving, reached, failed), the
 distance remaining along the path and the outcome. On reached or failure the node
 commands zero at its rate. A stall (LocalMinimum, NoProgress) or NoValidCommand first
@@ -43,10 +52,20 @@ from stack.errors import AntfieldError, MapFormatError
 from stack.maps.scenario import parse_scenario_spec
 from stack.messages import antfield as af
 from stack.messages.convert import command_from, path_points, pose_of, scan_data_of, velocity_of
-from stack.messages.topics import CMD_VEL, GOAL, MISSION_STATUS, ODOM, PATH, PATH_BLOCKED, SCAN
+from stack.messages.topics import (
+    CMD_VEL,
+    GOAL,
+    MISSION_STATUS,
+    ODOM,
+    PATH,
+    PATH_BLOCKED,
+    SCAN,
+    VEHICLE_LIMITS,
+)
 from stack.nav.controllers import Controller, get_controller, make_controller
 from stack.nav.controllers.checkers import GoalCheckerParams, ProgressCheckerParams
 from stack.nav.controllers.drive import Driver, DriveTick
+from stack.nav.controllers.feasible import SteeringLimits, cap_yaw_rate, shape_command
 from stack.nav.interfaces import Pose2D, ScanData, Velocity
 from stack.nodes.base import Node, NodeParams, log, run_node
 from stack.nodes.scheduling import PhaseLocked, Scheduler
@@ -99,6 +118,12 @@ class ControllerNodeParams(NodeParams):
     input_timeout_s: float = Field(default=0.5, gt=0.0, description="stale scan/odom (node s)")
     max_replans: int = Field(default=0, ge=0, description="path/blocked requests per goal")
     status_rate_hz: float = Field(default=5.0, gt=0.0, description="mission/status rate")
+    creep_speed_m_s: float = Field(
+        default=0.2, gt=0.0, description="a vehicle that cannot pivot drives a turn asked "
+        "with less speed at this speed (vehicle/limits)")
+    three_point_turns: bool = Field(
+        default=True, description="a vehicle that cannot pivot backs up toward a point "
+        "inside its turning circle (vehicle/limits)")
     scenario: str | None = Field(
         default=None,
         description="scenario YAML: controller, params, rover, LiDAR range and goal tolerance "
@@ -146,26 +171,59 @@ def resolve_params(p: ControllerNodeParams) -> ControllerNodeParams:
     return p.model_copy(update=update)
 
 
-def build_controller(params: ControllerNodeParams, *, straight: bool = False) -> Controller:
+def steering_limits(params: ControllerNodeParams, msg: af.VehicleLimits) -> SteeringLimits:
+    """What the feasibility rule needs of a ``vehicle/limits`` message, with the node's
+    creep speed and three-point-turn setting."""
+    return SteeringLimits(
+        steering=msg.steering,
+        can_pivot=msg.can_pivot,
+        min_turn_radius_m=msg.min_turn_radius_m or 0.0,
+        max_speed_mps=msg.max_speed_m_s,
+        max_yaw_rate_rps=msg.max_yaw_rate_rad_s,
+        creep_speed_mps=params.creep_speed_m_s,
+        three_point_turns=params.three_point_turns,
+    )
+
+
+def takes_vehicle_limits(params: ControllerNodeParams) -> bool:
+    """Whether the local planner shapes its own commands (its parameters take
+    ``vehicle``) and none were given explicitly."""
+    fields = get_controller(params.controller).params.model_fields
+    return "vehicle" in fields and "vehicle" not in params.params
+
+
+def build_controller(
+    params: ControllerNodeParams, *, straight: bool = False,
+    vehicle: SteeringLimits | None = None,
+) -> Controller:
     """The node's local planner for one path, from resolved params (:func:`resolve_params`):
     ``control_period_s`` is ``1 / rate_hz``, the speed and acceleration limits come from
     ``rover``, ``mode`` is ``subgoals`` unless the path is the planner-less straight line
-    (``straight``); explicit ``params`` win. Pure: the node and the offline re-drive build
-    theirs with this one function."""
+    (``straight``); explicit ``params`` win. ``vehicle``: the limits of a vehicle that
+    cannot pivot, for a planner that takes them (:func:`takes_vehicle_limits`). Pure: the
+    node and the offline re-drive build theirs with this one function."""
+    given = params.params
+    if vehicle is not None and vehicle.shapes and takes_vehicle_limits(params):
+        given = {**given, "vehicle": vehicle}
     return make_controller(params.controller, local_planner_params(
-        params.controller, params.params, period_s=1.0 / params.rate_hz, rover=params.rover,
+        params.controller, given, period_s=1.0 / params.rate_hz, rover=params.rover,
         subgoals=not straight,
     ))
 
 
-def build_driver(params: ControllerNodeParams, path: af.GlobalPath, goal: af.Goal) -> Driver:
+def build_driver(params: ControllerNodeParams, path: af.GlobalPath, goal: af.Goal, *,
+                 vehicle: SteeringLimits | None = None) -> Driver:
     """The :class:`~stack.nav.controllers.drive.Driver` of one path: a fresh controller
-    (:func:`build_controller`) on the path's points with the goal appended, the goal's
-    tolerance unless ``goal_tolerance_m`` is set, the node's progress checker."""
+    (:func:`build_controller`, with ``vehicle``'s limits) on the path's points with the goal
+    appended, the goal's tolerance unless ``goal_tolerance_m`` is set, the node's progress
+    checker."""
+    tolerance = params.goal_tolerance_m or goal.tolerance_m
+    if vehicle is not None:  # a forward arc passing within the tolerance reaches the goal
+        vehicle = vehicle.model_copy(update={"reach_margin_m": tolerance})
     return Driver(
-        build_controller(params, straight=path.planner == NO_PLANNER),
+        build_controller(params, straight=path.planner == NO_PLANNER, vehicle=vehicle),
         route_of(path, goal),
-        goal=GoalCheckerParams(tolerance_m=params.goal_tolerance_m or goal.tolerance_m),
+        goal=GoalCheckerParams(tolerance_m=tolerance),
         progress=params.progress,
     )
 
@@ -195,7 +253,7 @@ class ControllerNode(Node[ControllerNodeParams]):
     TYPE = "controller"
     PARAMS = ControllerNodeParams
     PUBLISHES = ("cmd_vel", "mission/status", "path/blocked", "node/status")
-    SUBSCRIBES = ("path", "scan", "odom", "goal", "clock")
+    SUBSCRIBES = ("path", "scan", "odom", "goal", "vehicle/limits", "clock")
     direct_inputs = True
 
     def make_scheduler(self, period_ns: int) -> Scheduler:
@@ -216,6 +274,10 @@ class ControllerNode(Node[ControllerNodeParams]):
         self.goal_key: tuple[int, float, float] | None = None
         self.replans = 0
         self.driver: Driver | None = None
+        self.steering: SteeringLimits | None = None
+        """The vehicle's limits from ``vehicle/limits``, when it cannot pivot."""
+        self._driver_shapes = False
+        """Whether the current driver's local planner was built with :attr:`steering`."""
         self._status_due = 0
         self._mission_start_ns: int | None = None
         self._last_tick_wall: float | None = None
@@ -262,6 +324,19 @@ class ControllerNode(Node[ControllerNodeParams]):
         self.goal = self.keep_latest(GOAL)
         self.odom = self.keep_latest(ODOM)
         self.scan = self.keep_latest(SCAN, on_sample=self._on_scan)
+        self.limits = self.keep_latest(VEHICLE_LIMITS, on_sample=self._on_limits)
+
+    def _on_limits(self, sample: Any) -> None:
+        msg: af.VehicleLimits = sample.msg
+        self.count("vehicle_limits")
+        steering = steering_limits(self.params, msg)
+        self.steering = steering if steering.shapes else None
+        if self.steering is None:
+            log.info("vehicle limits (%s): %s, pivots: commands as the planner gives them",
+                     msg.source, msg.steering)
+        else:
+            log.info("vehicle limits (%s): %s, cannot pivot, turn radius %.2f m: commands "
+                     "shaped", msg.source, msg.steering, steering.min_turn_radius_m)
 
     def _on_scan(self, sample: Any) -> None:
         if self.params.sync_to_scan:
@@ -286,7 +361,8 @@ class ControllerNode(Node[ControllerNodeParams]):
         if pkey == self.path_key or self.mission == "reached":
             return
         self.path_key = pkey
-        self.driver = build_driver(self.params, path, goal)
+        self.driver = build_driver(self.params, path, goal, vehicle=self.steering)
+        self._driver_shapes = self.steering is not None and takes_vehicle_limits(self.params)
         self.route = self.driver.route
         self.controller = self.driver.controller
         self.outcome, self.reason = None, ""
@@ -377,7 +453,23 @@ class ControllerNode(Node[ControllerNodeParams]):
         elif done.failure is not None:
             pose = pose_of(odom)
             self._fail_or_replan(done.failure, pose.x, pose.y, now_ns)
-        return done.command
+        return self._feasible(done.command)
+
+    def _feasible(self, cmd: Velocity) -> Velocity:
+        """``cmd`` as a vehicle that cannot pivot can follow it (module doc): the local
+        planner shaped it already when it was built with the limits, else the node does."""
+        steering = self.steering
+        if steering is None or cmd is ZERO:
+            return cmd
+        if self._driver_shapes:
+            out = cap_yaw_rate(cmd, steering)  # a no-op on the planner's own shaping
+            shaped = out is not cmd or bool(getattr(self.controller, "last_shaped", False))
+        else:
+            out = shape_command(cmd, steering)
+            shaped = out is not cmd
+        if shaped:
+            self.count("cmd_shaped")
+        return out
 
     def _publish_mission(self, now_ns: int) -> None:
         self._status_due = max(1, round(self.params.rate_hz / self.params.status_rate_hz))
