@@ -1,6 +1,9 @@
-"""Turn pydantic and YAML errors into one error line naming file and field path or line."""
+"""Turn pydantic and YAML errors into one error line naming file and field path or line,
+and hold every map to one size limit before it is allocated."""
 
 from __future__ import annotations
+
+import os
 
 import yaml
 from pydantic import ValidationError
@@ -41,3 +44,36 @@ def yaml_error(source: object, err: yaml.YAMLError) -> MapFormatError:
     elif context:
         problem = f"{problem} ({context})"
     return MapFormatError(source, f"invalid YAML: {problem}", line)
+
+
+MAX_MAP_CELLS = 4096 * 4096
+"""Largest map (rows x cols) read or generated unless ``ANTFIELD_MAX_MAP_CELLS`` says
+otherwise: what the planners handle on a 24 GiB machine with room for the rest of the
+graph. A larger map is refused before anything is allocated for it."""
+MAX_MAP_CELLS_ENV = "ANTFIELD_MAX_MAP_CELLS"
+
+
+def max_map_cells() -> int:
+    """The limit in force: ``ANTFIELD_MAX_MAP_CELLS`` when set, else :data:`MAX_MAP_CELLS`."""
+    text = os.environ.get(MAX_MAP_CELLS_ENV)
+    if text is None or not text.strip():
+        return MAX_MAP_CELLS
+    try:
+        value = int(text)
+    except ValueError:
+        raise ConfigError(
+            f"{MAX_MAP_CELLS_ENV}={text!r}: expected a whole number of cells"
+        ) from None
+    if value < 1:
+        raise ConfigError(f"{MAX_MAP_CELLS_ENV}={text!r}: must be >= 1")
+    return value
+
+
+def check_map_size(rows: int, cols: int) -> None:
+    """ValueError (for a validator) or nothing: ``rows x cols`` is within the limit."""
+    limit = max_map_cells()
+    if rows * cols > limit:
+        raise ValueError(
+            f"{rows}x{cols} = {rows * cols:,} cells is over the limit of {limit:,} cells; "
+            f"a larger map needs {MAX_MAP_CELLS_ENV} set (and the memory for it)"
+        )

@@ -1,7 +1,9 @@
 """One entry point for every map file: ``load_map(path) -> LoadedMap``.
 
 Dispatch by suffix: ``.map`` is a MovingAI map; ``.yaml`` / ``.yml`` with an
-``image:`` key is a ROS map_server map; any other ``.yaml`` is an antfield scenario.
+``image:`` key is a ROS map_server map; a ``.yaml`` with map_server's keys but no
+``image:`` is a ROS map missing its image (said so, not read as a broken scenario); any
+other ``.yaml`` is an antfield scenario.
 Only scenarios carry a start and goal; the others give ``None``.
 """
 
@@ -17,6 +19,8 @@ from stack.maps.scenario import Scenario, build_scenario, load_yaml, spec_from_d
 from stack.nav.grid import Cell, GridMap
 
 SUFFIXES = (".map", ".yaml", ".yml")
+ROS_KEYS = frozenset({"resolution", "origin", "occupied_thresh", "free_thresh", "negate"})
+"""Keys of a map_server ``map.yaml`` that a scenario file never has."""
 
 
 @dataclass(frozen=True)
@@ -50,5 +54,9 @@ def load_map(path: str | Path) -> LoadedMap:
     data = load_yaml(text, p)
     if isinstance(data, dict) and "image" in data:
         return LoadedMap(load_ros_map(p), None, None, p)
+    if isinstance(data, dict) and ROS_KEYS & set(data) and not {"name", "map"} & set(data):
+        found = ", ".join(sorted(ROS_KEYS & set(data)))
+        raise MapFormatError(p, f"a ROS map_server map.yaml ({found}) needs 'image:', the "
+                             "path of its .pgm or .png, relative to this file")
     scenario = build_scenario(spec_from_dict(data, p), p)
     return LoadedMap(scenario.grid, scenario.start, scenario.goal, p, scenario)

@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from stack.errors import MapFormatError
+from stack.maps._validate import check_map_size
 from stack.nav.grid import Cell, GridMap
 
 FREE_CHARS = frozenset(".GS")
@@ -99,6 +100,10 @@ def parse_movingai_map(
         if key not in header:
             raise MapFormatError(source, f"header has no {key!r} line", i)
     height, width = int(header["height"]), int(header["width"])
+    try:
+        check_map_size(height, width)
+    except ValueError as err:
+        raise MapFormatError(source, str(err), i) from None
     occ = np.zeros((height, width), dtype=bool)
     for row in range(height):
         lineno = i + row + 1

@@ -32,7 +32,7 @@ from PIL import Image, UnidentifiedImageError
 from pydantic import BaseModel, ConfigDict, ValidationError, field_validator, model_validator
 
 from stack.errors import ConfigError, MapFormatError
-from stack.maps._validate import validation_error, yaml_error
+from stack.maps._validate import check_map_size, validation_error, yaml_error
 from stack.nav.grid import GridMap
 
 FREE_PIXEL = 254
@@ -148,6 +148,10 @@ def grid_from_image_bytes(
     """A GridMap from a validated ``map.yaml`` and the bytes of its image (pure)."""
     try:
         with Image.open(io.BytesIO(image)) as img:
+            try:
+                check_map_size(img.height, img.width)  # from the header, before decoding
+            except ValueError as err:
+                raise MapFormatError(source, f"image {meta.image!r}: {err}") from None
             img.load()
             mode = img.mode
             if mode not in ("1", "P", "L", "LA", "RGB", "RGBA"):

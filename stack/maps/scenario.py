@@ -67,7 +67,7 @@ from robot_sim.sections import (
     check_against_grid,
 )
 from stack.errors import AntfieldError, ConfigError, MapFormatError
-from stack.maps._validate import validation_error, yaml_error
+from stack.maps._validate import check_map_size, validation_error, yaml_error
 from stack.maps.movingai import load_movingai_map
 from stack.maps.ros import load_ros_map
 from stack.nav.grid import Cell, GridMap
@@ -99,6 +99,11 @@ class RandomSource(_Strict):
         if v < 1:
             raise ValueError(f"must be >= 1, got {v}")
         return v
+
+    @model_validator(mode="after")
+    def _size(self) -> RandomSource:
+        check_map_size(self.rows, self.cols)
+        return self
 
     @field_validator("density")
     @classmethod
@@ -164,6 +169,7 @@ class CellsSource(_Strict):
         elif self.rows < 1 or self.cols < 1:
             raise ValueError(f"rows and cols must be >= 1, got {self.rows}x{self.cols}")
         rows, cols = self.shape
+        check_map_size(rows, cols)
         for n, (c, r) in enumerate(self.obstacles):
             if not (0 <= c < cols and 0 <= r < rows):
                 raise ValueError(f"obstacles[{n}] [{c}, {r}] is outside the {cols}x{rows} map")
