@@ -31,6 +31,7 @@ from stack.launch.supervisor import Event, ProcessSpec, Supervisor
 from stack.messages import antfield as af
 from stack.messages import foxglove as fg
 from stack.transport.config import TransportConfig
+from stack.transport.hubs import register_hub, unregister_hub
 from stack.transport.zenoh_bus import ZenohBus
 
 DEFAULT_HUB_PORT = 7447
@@ -104,6 +105,9 @@ def reserve_port(preferred: int = 0) -> socket.socket:
     meanwhile picks a different port instead of racing for this one."""
     for port in (preferred, 0) if preferred else (0,):
         s = socket.socket()
+        # a port left in TIME_WAIT by a killed launcher is free to listen on again (Zenoh's
+        # listener sets SO_REUSEADDR too); one with a live listener still refuses the bind
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             s.bind(("127.0.0.1", port))
         except OSError:
@@ -141,7 +145,8 @@ def _hub(port_flag: int, say: Callable[[str], None]) -> tuple[socket.socket, str
                              "another port, or leave --port out to take 7447 or a free one")
     hub = f"tcp/127.0.0.1:{port}"
     if not port_flag and port != DEFAULT_HUB_PORT:
-        say(f"hub {hub} (7447 is taken: give introspection tools --connect {hub})")
+        say(f"hub {hub} (7447 is taken; antfield topic, graph and clock find this hub "
+            "by themselves)")
     return reserved, hub
 
 
@@ -182,6 +187,7 @@ def run_graph(launch: ResolvedLaunch, options: GraphOptions,
         raise
     if recorder is not None:
         say(f"recording to {recorder.path}")
+    hub_file = register_hub(hub, ns)
     monitor = RunMonitor(bus, ns, options.started)
     live_bus = bus
 
@@ -234,6 +240,7 @@ def run_graph(launch: ResolvedLaunch, options: GraphOptions,
         if recorder is not None:
             recorder.stop()
         bus.close()
+        unregister_hub(hub_file)
     if sys.stdout.isatty():
         sys.stderr.write("\r\033[K")
     return GraphRun(

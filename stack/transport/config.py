@@ -43,6 +43,7 @@ import zenoh
 from pydantic import BaseModel, ConfigDict, Field
 
 from stack.errors import ConfigError
+from stack.transport.hubs import running_hubs
 
 Mode = Literal["peer", "client", "router"]
 MODES: tuple[Mode, ...] = ("peer", "client", "router")
@@ -215,10 +216,18 @@ def _seconds(text: str) -> float:
 
 
 def transport_config_from_args(args: argparse.Namespace) -> TransportConfig:
-    """The TransportConfig of parsed ``add_transport_arguments`` flags."""
+    """The TransportConfig of parsed ``add_transport_arguments`` flags. Without
+    ``--connect`` (and without a Zenoh config file), a peer or client connects to the
+    default hub and to every running launcher's hub (:mod:`stack.transport.hubs`), so a
+    tool finds a graph whose hub had to move off 7447."""
+    connect: tuple[str, ...] | None = tuple(args.connect) if args.connect else None
+    if connect is None and args.zenoh_config is None and args.mode != "router":
+        found = tuple(h.endpoint for h in running_hubs() if h.endpoint != HUB_ENDPOINT)
+        if found:
+            connect = (HUB_ENDPOINT, *found)
     return TransportConfig(
         mode=args.mode,
-        connect=tuple(args.connect) if args.connect else None,
+        connect=connect,
         listen=tuple(args.listen) if args.listen else None,
         zenoh_config=args.zenoh_config,
         cfg=tuple(args.cfg or ()),

@@ -359,11 +359,23 @@ class ZenohBus(BaseBus):
         return self._undeclarer(sub)
 
     def _t_list_tokens(self, key_expr: str, timeout: float) -> list[str]:
-        keys = []
-        for reply in self._session.liveliness().get(key_expr, timeout=timeout):
-            if reply.ok is not None:
-                keys.append(str(reply.ok.key_expr))
-        return keys
+        # A liveliness subscriber with history, held for the whole timeout: a query made
+        # the moment the session opened finds nothing while its links are still forming,
+        # the subscriber also hears the tokens whose routes form during the window.
+        alive: dict[str, bool] = {}
+        lock = threading.Lock()
+
+        def on_sample(sample: Any) -> None:
+            with lock:
+                alive[str(sample.key_expr)] = sample.kind == _PUT
+
+        sub = self._session.liveliness().declare_subscriber(key_expr, on_sample, history=True)
+        try:
+            time.sleep(timeout)
+        finally:
+            sub.undeclare()
+        with lock:
+            return [k for k, up in alive.items() if up]
 
     # --- matching ---------------------------------------------------------------------------
     def _t_wait_matching(self, key: str, topic: Topic[Any], timeout: float) -> bool:
