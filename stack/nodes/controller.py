@@ -40,7 +40,7 @@ import time
 from collections import deque
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -122,8 +122,12 @@ class ControllerNodeParams(NodeParams):
         default=0.2, gt=0.0, description="a vehicle that cannot pivot drives a turn asked "
         "with less speed at this speed (vehicle/limits)")
     three_point_turns: bool = Field(
-        default=True, description="a vehicle that cannot pivot backs up toward a point "
-        "inside its turning circle (vehicle/limits)")
+        default=True, description="a vehicle that cannot pivot backs up from a goal inside "
+        "its turning circle (vehicle/limits)")
+    yaw_rate_cap: Literal["radius", "asked"] = Field(
+        default="radius", description="a vehicle that cannot pivot: radius = |w| <= |v| / "
+        "R_min; asked = the yaw rate as the planner asked (an autopilot that under-steers "
+        "at low speed, as ArduPilot Rover does: stack/nav/controllers/feasible.py)")
     scenario: str | None = Field(
         default=None,
         description="scenario YAML: controller, params, rover, LiDAR range and goal tolerance "
@@ -182,6 +186,7 @@ def steering_limits(params: ControllerNodeParams, msg: af.VehicleLimits) -> Stee
         max_yaw_rate_rps=msg.max_yaw_rate_rad_s,
         creep_speed_mps=params.creep_speed_m_s,
         three_point_turns=params.three_point_turns,
+        yaw_rate_cap=params.yaw_rate_cap,
     )
 
 

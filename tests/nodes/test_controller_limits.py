@@ -171,3 +171,11 @@ def test_limits_that_arrive_while_driving_apply_at_once() -> None:
     steering = SteeringLimits(can_pivot=False, min_turn_radius_m=R_MIN)
     assert all(is_feasible(c, steering) for c in loop.sent)
     assert loop.sent[-1].vx == pytest.approx(0.2) or loop.sent[-1].vx == pytest.approx(-0.2)
+
+
+def test_asked_yaw_rates_still_creep_and_reach_the_goal() -> None:
+    loop = CarLoop(CAR, yaw_rate_cap="asked")
+    loop.drive(600)
+    assert loop.node.mission == "reached", (loop.node.reason, loop.pose)
+    assert all(c.vx != 0.0 for c in loop.sent if c.wz != 0.0)  # never a turn standing still
+    assert any(abs(c.wz) > abs(c.vx) / R_MIN + 0.1 for c in loop.sent)  # full-lock setpoints

@@ -29,6 +29,15 @@ that law:
    the other side, away from the goal, while its heading turns toward it, until the
    goal is outside the circle and a forward arc reaches it.
 
+``yaw_rate_cap="asked"`` keeps rules 1, 2, 4 and 5 (the speed a turn needs) but sends
+the yaw rate as the controller asked it (within the vehicle's maximum) instead of
+capping it at ``|v| / R_min``: for an autopilot whose yaw rate controller under-steers
+a car at low speed, so that asking for more than the car can do is what makes it steer
+at full lock. ArduPilot Rover is one (its steering is ``FF * w + P * error + I`` with
+the feed-forward tuned at cruise speed): on the stock ``rover`` SITL a setpoint of
+exactly ``v / R_min`` at 0.2 m/s turned the car on a 4.8 m circle, 2 rad/s at the same
+speed on a 1.05 m one (its TURN_RADIUS is 0.9 m).
+
 A lateral speed (``vy``, holonomic commands) is dropped: a car does not move sideways.
 A vehicle that can pivot gets the command back unchanged (the same object).
 
@@ -73,6 +82,10 @@ class SteeringLimits(Params):
         default=0.25, ge=0.0, description="an arc passing this close to the goal reaches it "
         "(the goal tolerance)"
     )
+    yaw_rate_cap: Literal["radius", "asked"] = Field(
+        default="radius", description="radius: |w| <= |v| / R_min; asked: the yaw rate as "
+        "asked, for an autopilot that under-steers at low speed (module doc)"
+    )
 
     @property
     def shapes(self) -> bool:
@@ -88,6 +101,16 @@ def yaw_rate_limit(speed_mps: float, limits: SteeringLimits) -> float:
     if limits.can_pivot or limits.min_turn_radius_m <= 0.0:
         return cap
     return min(cap, abs(speed_mps) / limits.min_turn_radius_m)
+
+
+def _yaw_cap(speed_mps: float, limits: SteeringLimits) -> float:
+    """The cap the rule applies: :func:`yaw_rate_limit`, or with ``yaw_rate_cap="asked"``
+    the maximum yaw rate alone while the vehicle moves (none at all standing still)."""
+    if limits.yaw_rate_cap == "asked" and not limits.can_pivot:
+        if speed_mps == 0.0:
+            return 0.0
+        return limits.max_yaw_rate_rps if limits.max_yaw_rate_rps is not None else math.inf
+    return yaw_rate_limit(speed_mps, limits)
 
 
 def _clip(x: float, bound: float) -> float:
@@ -134,18 +157,19 @@ def shape_command(
             vx = max(vx, -limits.max_speed_mps)
         wz = math.copysign(wz, goal[1])
     if wz:
-        wz = _clip(wz, yaw_rate_limit(vx, limits))
+        wz = _clip(wz, _yaw_cap(vx, limits))
     if (vx, 0.0, wz) == (cmd.vx, cmd.vy, cmd.wz):
         return cmd
     return Velocity(vx=vx, vy=0.0, wz=wz)
 
 
 def cap_yaw_rate(cmd: Velocity, limits: SteeringLimits) -> Velocity:
-    """Rule 3 alone: ``|w| <= |v| / R_min`` and no lateral speed, for a vehicle that
-    cannot pivot; the speed is never raised. ``cmd`` itself when nothing changes."""
+    """Rule 3 alone: ``|w| <= |v| / R_min`` (with ``yaw_rate_cap="asked"``: no turn while
+    standing still) and no lateral speed, for a vehicle that cannot pivot; the speed is
+    never raised. ``cmd`` itself when nothing changes."""
     if limits.can_pivot:
         return cmd
-    wz = _clip(cmd.wz, yaw_rate_limit(cmd.vx, limits))
+    wz = _clip(cmd.wz, _yaw_cap(cmd.vx, limits))
     if wz == cmd.wz and cmd.vy == 0.0:
         return cmd
     return Velocity(vx=cmd.vx, vy=0.0, wz=wz)
@@ -153,7 +177,8 @@ def cap_yaw_rate(cmd: Velocity, limits: SteeringLimits) -> Velocity:
 
 def is_feasible(cmd: Velocity, limits: SteeringLimits, *, tol: float = 1e-9) -> bool:
     """True when the vehicle can follow ``cmd`` as it is: it pivots, or the command is
-    straight, or ``|w| <= |v| / R_min`` (and the maxima, when given, hold)."""
+    straight, or ``|w| <= |v| / R_min`` (and the maxima, when given, hold). The bicycle
+    model's test, whatever ``yaw_rate_cap`` says."""
     if limits.max_speed_mps is not None and abs(cmd.vx) > limits.max_speed_mps + tol:
         return False
     if limits.max_yaw_rate_rps is not None and abs(cmd.wz) > limits.max_yaw_rate_rps + tol:

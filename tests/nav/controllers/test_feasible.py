@@ -93,6 +93,19 @@ def test_cap_never_raises_the_speed() -> None:
     assert (out.vx, out.vy, out.wz) == pytest.approx((0.09, 0.0, 0.1))
 
 
+def test_asked_yaw_rates_keep_the_speed_rules_for_an_autopilot_that_under_steers() -> None:
+    asked = CAR.model_copy(update={"yaw_rate_cap": "asked"})
+    out = shape_command(Velocity(0.0, 0.0, 1.5), asked)
+    assert (out.vx, out.wz) == pytest.approx((0.2, 1.5))  # creeps, full-lock setpoint
+    assert not is_feasible(out, asked)  # more than the bicycle model gives: on purpose
+    out = shape_command(Velocity(0.0, 0.0, 1.5), asked, goal=(0.0, 0.5))
+    assert (out.vx, out.wz) == pytest.approx((-0.2, 1.5))
+    fast = Velocity(0.45, 0.0, 1.5)
+    assert shape_command(fast, asked) is fast
+    assert shape_command(Velocity(0.4, 0.0, 3.0), asked).wz == pytest.approx(math.radians(120))
+    assert cap_yaw_rate(Velocity(0.0, 0.0, 1.2), asked) == Velocity(0.0, 0.0, 0.0)
+
+
 def test_yaw_rate_limit() -> None:
     assert yaw_rate_limit(0.45, CAR) == pytest.approx(0.5)
     assert yaw_rate_limit(-0.45, CAR) == pytest.approx(0.5)
