@@ -6,11 +6,17 @@ import json
 import math
 import subprocess
 import sys
+import threading
+import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 
 from stack.messages import antfield as af
+from stack.messages.topics import VEHICLE_LIMITS
+from stack.nodes.vehicle_bridge import VehicleBridgeNode, VehicleBridgeParams
+from stack.transport.memory import InMemoryBus
 from stack.vehicle.limits import (
     PARAM_NAMES,
     default_limits,
@@ -19,8 +25,11 @@ from stack.vehicle.limits import (
     has_skid_steering,
     limits_from_params,
 )
+from stack.vehicle.mavlink_link import LinkConfig, MavlinkLink, ParamsMissing
+from tests.helpers.procs import wait_until
 
 ROOT = Path(__file__).resolve().parents[2]
+pytestmark = pytest.mark.timeout(60)
 
 # ArduPilot's stock SITL defaults, as the `rover` SITL (Ackermann model, rover.parm)
 # answered PARAM_REQUEST_READ: the firmware's own defaults plus the parm file's
@@ -109,3 +118,124 @@ def test_the_module_is_pure() -> None:
                          text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert json.loads(out.stdout.strip().splitlines()[-1]) == []
+
+
+# --- reading them over MAVLink: MavlinkLink.read_params and the bridge's vehicle/limits ----
+
+
+class ParamVehicle:
+    """A MAVLink peer that sends HEARTBEAT and answers PARAM_REQUEST_READ by name from
+    ``params``, as ArduPilot does (silence for a name it does not have)."""
+
+    def __init__(self, port: int, params: dict[str, float]) -> None:
+        from pymavlink import mavutil
+
+        self.params = params
+        self.requests = 0
+        self.conn = mavutil.mavlink_connection(
+            f"udpout:127.0.0.1:{port}", source_system=1, source_component=1,
+            dialect="ardupilotmega")
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        from pymavlink.dialects.v20 import ardupilotmega as mav
+
+        next_hb = 0.0
+        while not self.stop.is_set():
+            if time.monotonic() >= next_hb:
+                self.conn.mav.heartbeat_send(mav.MAV_TYPE_GROUND_ROVER,
+                                             mav.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, 3)
+                next_hb = time.monotonic() + 0.2
+            m = self.conn.recv_match(type="PARAM_REQUEST_READ", blocking=True, timeout=0.05)
+            if m is None:
+                continue
+            self.requests += 1
+            name = m.param_id if isinstance(m.param_id, str) else m.param_id.decode()
+            name = name.split("\x00", 1)[0]
+            if name in self.params:
+                self.conn.mav.param_value_send(name.encode(), self.params[name],
+                                               mav.MAV_PARAM_TYPE_REAL32, 1000, 0)
+
+    def close(self) -> None:
+        self.stop.set()
+        self.thread.join(timeout=5)
+        self.conn.close()
+
+
+@pytest.fixture
+def link() -> Iterator[MavlinkLink]:
+    with MavlinkLink(LinkConfig(url="udpin:127.0.0.1:0", command_timeout_s=0.3)) as lk:
+        yield lk
+
+
+def test_read_params_by_name(link: MavlinkLink) -> None:
+    port = link.local_port
+    assert port is not None
+    vehicle = ParamVehicle(port, STOCK_ROVER)
+    try:
+        link.wait_heartbeat(5.0)
+        t0 = time.monotonic()
+        values = link.read_params(PARAM_NAMES, 5.0)
+        assert time.monotonic() - t0 < 3.0
+        assert values == pytest.approx(STOCK_ROVER)
+        assert limits_from_params(values).steering == "ackermann"
+    finally:
+        vehicle.close()
+
+
+def test_params_the_vehicle_lacks_are_named_and_the_rest_kept(link: MavlinkLink) -> None:
+    port = link.local_port
+    assert port is not None
+    vehicle = ParamVehicle(port, {"TURN_RADIUS": 0.9})
+    try:
+        link.wait_heartbeat(5.0)
+        t0 = time.monotonic()
+        with pytest.raises(ParamsMissing) as err:
+            link.read_params(["TURN_RADIUS", "NO_SUCH_PARAM"], 1.0)
+        assert 0.9 <= time.monotonic() - t0 < 1.5  # bounded by the timeout
+        assert err.value.missing == ("NO_SUCH_PARAM",)
+        assert err.value.values == pytest.approx({"TURN_RADIUS": 0.9})
+        assert "NO_SUCH_PARAM" in str(err.value)
+        assert vehicle.requests >= 3  # the unanswered name was asked again
+    finally:
+        vehicle.close()
+
+
+def _bridge_limits(vehicle_params: dict[str, float] | None) -> af.VehicleLimits:
+    """What a vehicle bridge publishes on vehicle/limits against a peer answering
+    ``vehicle_params`` (None: a peer that only sends HEARTBEAT)."""
+    bus = InMemoryBus("t", synchronous=False)
+    probe = InMemoryBus("t", network=bus.network, synchronous=False)
+    got: list[af.VehicleLimits] = []
+    probe.subscribe(VEHICLE_LIMITS, lambda s: got.append(s.msg))
+    node = VehicleBridgeNode(bus, VehicleBridgeParams(
+        url="udpin:127.0.0.1:0", connect_timeout_s=5.0, params_timeout_s=1.0,
+        estimate_timeout_s=30.0))
+    node.start()
+    port = node.link.local_port
+    assert port is not None
+    vehicle = ParamVehicle(port, vehicle_params or {})
+    thread = threading.Thread(target=node.spin, daemon=True)
+    thread.start()
+    try:
+        wait_until(lambda: bool(got), 10.0)
+        return got[0]
+    finally:
+        node.request_stop()
+        thread.join(timeout=10)
+        node.close()
+        vehicle.close()
+        probe.close()
+
+
+def test_the_bridge_publishes_the_vehicles_limits() -> None:
+    lim = _bridge_limits(STOCK_SKID)
+    assert (lim.source, lim.steering, lim.can_pivot) == ("vehicle", "skid", True)
+    assert lim.params["SERVO1_FUNCTION"] == 73.0
+
+
+def test_a_silent_vehicle_gets_the_default_limits() -> None:
+    lim = _bridge_limits(None)
+    assert (lim.source, lim.steering, lim.can_pivot) == ("default", "unicycle", True)
