@@ -233,6 +233,12 @@ class VehicleStatus(Stamped):
     last_statustext: str = ""
     rejected_commands: tuple[RejectedCommand, ...] = ()
     counters: dict[str, int] = Field(default_factory=dict)
+    odom_rate_hz: float | None = Field(default=None, ge=0.0)
+    """LOCAL_POSITION_NED (odometry) received per second of the vehicle's own time, over
+    the last seconds; None before two have come."""
+    odom_rate_granted_hz: float | None = Field(default=None, ge=0.0)
+    """The LOCAL_POSITION_NED rate the vehicle accepted (after falling back from a
+    refused one); None when it accepted none."""
 
 
 SteeringKind = Literal["ackermann", "skid", "unicycle"]

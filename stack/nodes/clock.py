@@ -11,6 +11,10 @@ A node reads time from one :class:`NodeClock`:
   message was stamped at, for at most ``max_extrapolation_s`` of wall time (a master
   that went silent freezes the follower instead of letting it run on). A paused
   message stops it; before the first message it is not started.
+- :class:`VehicleClock`: a vehicle's own clock (the vehicle bridge with
+  ``clock_master``): its boot time, as the ``time_boot_ms`` of its messages says,
+  advanced between them at the rate measured; what the bridge publishes on ``clock``
+  then lets the whole graph run at the rate of a SITL started with ``--speedup``.
 - :class:`ManualClock`: set by hand, for tests.
 
 ``wall_s_until(t_ns)`` converts a node-time deadline into the wall seconds a loop
@@ -23,6 +27,7 @@ from __future__ import annotations
 import math
 import threading
 import time
+from collections import deque
 from typing import Protocol
 
 from stack.errors import ConfigError
@@ -181,6 +186,93 @@ class SimClockFollower:
         if last is None or last.paused or last.rate <= 0:
             return math.inf
         return max(0.0, (t_ns - self.now_ns()) / 1e9 / last.rate)
+
+
+class VehicleClock:
+    """Node time on a vehicle's clock.
+
+    :meth:`observe` takes each ``time_boot_ms`` the vehicle sends (ATTITUDE,
+    LOCAL_POSITION_NED, SYSTEM_TIME, ...) with the wall time it arrived. Node time is the
+    newest vehicle time advanced at ``rate``, the vehicle seconds per wall second
+    measured over the last ``window_s`` (1 until a quarter window is measured). It is
+    not running before the first observation; after that it keeps running, also while
+    the vehicle is silent, so a node on it goes on reporting a lost link. Node time
+    never goes back: when the vehicle speaks again after more than ``stale_s``, or
+    after a reboot, node time goes on from where it is and the vehicle's time is
+    offset to match. :meth:`message` is the clock to publish, None while the vehicle
+    is silent (followers then stop after their own extrapolation bound)."""
+
+    def __init__(self, *, window_s: float = 2.0, stale_s: float = 1.0) -> None:
+        self.window_ns = int(window_s * 1e9)
+        self.stale_ns = int(stale_s * 1e9)
+        self._lock = threading.Lock()
+        self._samples: deque[tuple[int, int]] = deque()
+        """(monotonic ns, vehicle ns) since the last re-anchoring, over the window."""
+        self._offset_ns = 0
+        self._rate = 1.0
+        self._floor_ns = 0
+        self._started = False
+        self.reanchors = 0
+
+    def observe(self, time_boot_ms: int, mono_ns: int | None = None) -> None:
+        """The vehicle said ``time_boot_ms`` (at ``mono_ns``, ``time.monotonic_ns()``)."""
+        wall = time.monotonic_ns() if mono_ns is None else mono_ns
+        v = int(time_boot_ms) * 1_000_000
+        with self._lock:
+            if self._samples:
+                w_last, v_last = self._samples[-1]
+                if v < v_last - 1_000_000_000 or wall - w_last > self.stale_ns:
+                    self._floor_ns = max(self._floor_ns, self._extrapolate(wall))
+                    self._offset_ns = self._floor_ns - v
+                    self._samples.clear()
+                    self.reanchors += 1
+                elif v <= v_last:
+                    return  # the same instant again, or a message overtaken on the way
+            self._started = True
+            self._samples.append((wall, v))
+            while len(self._samples) > 2 and wall - self._samples[0][0] > self.window_ns:
+                self._samples.popleft()
+            w0, v0 = self._samples[0]
+            if wall - w0 >= self.window_ns // 4:
+                self._rate = min(max((v - v0) / (wall - w0), 0.01), 1000.0)
+
+    def _extrapolate(self, wall: int) -> int:
+        if not self._samples:
+            return self._floor_ns
+        w, v = self._samples[-1]
+        return v + self._offset_ns + int((wall - w) * self._rate)
+
+    @property
+    def rate(self) -> float:
+        """Vehicle seconds per wall second, as measured."""
+        return self._rate
+
+    @property
+    def running(self) -> bool:
+        return self._started
+
+    def fresh(self) -> bool:
+        """The vehicle spoke within ``stale_s``."""
+        with self._lock:
+            return bool(self._samples) and (
+                time.monotonic_ns() - self._samples[-1][0] <= self.stale_ns)
+
+    def now_ns(self) -> int:
+        with self._lock:
+            self._floor_ns = max(self._floor_ns, self._extrapolate(time.monotonic_ns()))
+            return self._floor_ns
+
+    def wall_s_until(self, t_ns: int) -> float:
+        if not self._started:
+            return math.inf
+        return max(0.0, (t_ns - self.now_ns()) / 1e9 / self._rate)
+
+    def message(self) -> af.Clock | None:
+        """The clock message to publish now, None before the first observation and while
+        the vehicle is silent."""
+        if not self.fresh():
+            return None
+        return af.Clock(stamp_ns=time.time_ns(), sim_time_ns=self.now_ns(), rate=self._rate)
 
 
 class ManualClock:

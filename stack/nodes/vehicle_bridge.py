@@ -15,7 +15,14 @@
   halved the rate (a 20 Hz stream into a 20 Hz loop gave 10 Hz odometry) and aged every
   pose by up to a period, and a backlog the receive thread works through after the
   process was starved collapses into one publication of the newest pose. The rate is
-  ``telemetry_rate_hz`` (SET_MESSAGE_INTERVAL, in the vehicle's time).
+  ``telemetry_rate_hz`` (SET_MESSAGE_INTERVAL, in the vehicle's time), or the fastest
+  below it the vehicle grants; the rate received is measured on the vehicle's clock,
+  reported in ``vehicle/status`` (``odom_rate_hz``, ``odom_rate_granted_hz``) and logged
+  when it is far below what was asked.
+- ``clock_master: true``: the node runs on the vehicle's own time (the ``time_boot_ms``
+  of its messages, :class:`~stack.nodes.clock.VehicleClock`) and publishes it on
+  ``clock``, so a graph with ``use_sim_time`` (and the sensor simulator's
+  ``follow_clock``) runs at the rate of a SITL started with ``--speedup``.
 - ``vehicle/status``: link, session state, mode, armed, heartbeat age, battery; every
   STATUSTEXT and every rejected command (with the vehicle's reason) also goes to ``log``
   and the node status message; raw frames in both directions go to ``mavlink/raw``.
@@ -53,6 +60,7 @@ from stack.messages import antfield as af
 from stack.messages import foxglove as fg
 from stack.messages.convert import odometry_from, velocity_of
 from stack.messages.topics import (
+    CLOCK,
     CMD_VEL,
     GOAL,
     LOG,
@@ -64,7 +72,7 @@ from stack.messages.topics import (
 )
 from stack.nav.interfaces import Pose2D
 from stack.nodes.base import Node, NodeParams, run_node
-from stack.nodes.clock import NodeClock
+from stack.nodes.clock import NodeClock, VehicleClock
 from stack.transport.bus import BaseBus
 from stack.transport.samples import Sample
 from stack.vehicle import convert
@@ -137,7 +145,18 @@ class VehicleBridgeParams(NodeParams):
     link_timeout_s: float = Field(3.0, gt=0, description="no HEARTBEAT for this long: link lost")
     connect_timeout_s: float = Field(10.0, gt=0)
     estimate_timeout_s: float = Field(30.0, gt=0)
-    arm_timeout_s: float = Field(15.0, gt=0)
+    arm_timeout_s: float = Field(
+        90.0, gt=0, description="retry arming this long (the vehicle's time when it runs "
+        "faster than wall time): ArduPilot arms only once its EKF uses GPS, ~41 s after boot")
+    clock_master: bool = Field(
+        False, description="publish the vehicle's own time (time_boot_ms) on clock and run "
+        "on it: the graph (use_sim_time, sensor_sim follow_clock) then runs at the rate of "
+        "a SITL started with --speedup")
+    clock_rate_hz: float = Field(20.0, gt=0, description="clock messages per wall second "
+                                 "(clock_master)")
+    odom_rate_warn_ratio: float = Field(
+        0.5, ge=0, le=1, description="log when odometry arrives at less than this part of "
+        "the rate asked (vehicle time)")
     publish_raw: bool = Field(True, description="raw frames on mavlink/raw")
     hold_on_mission_end: bool = True
     odom_before_armed: bool = Field(
@@ -230,7 +249,7 @@ class VehicleBridgeNode(Node[VehicleBridgeParams]):
 
     TYPE: ClassVar[str] = "vehicle_bridge"
     PARAMS: ClassVar[type[NodeParams]] = VehicleBridgeParams
-    PUBLISHES = ("odom", "vehicle/status", "mavlink/raw", "log", "node/status")
+    PUBLISHES = ("odom", "vehicle/status", "mavlink/raw", "log", "node/status", "clock")
     SUBSCRIBES = ("cmd_vel", "goal", "path", "mission/status", "clock")
 
     def __init__(
@@ -242,6 +261,10 @@ class VehicleBridgeNode(Node[VehicleBridgeParams]):
         use_sim_time: bool = False,
         clock: NodeClock | None = None,
     ) -> None:
+        self.vehicle_clock: VehicleClock | None = None
+        """With ``clock_master``: the node's clock, the vehicle's time, published on clock."""
+        if params.clock_master and clock is None:
+            self.vehicle_clock = clock = VehicleClock()
         super().__init__(bus, params, name=name, use_sim_time=use_sim_time, clock=clock)
         self.origin = params.resolve_origin()
         self.counters["odom"] = 0  # counted on the receive thread: the key exists up front
@@ -276,6 +299,9 @@ class VehicleBridgeNode(Node[VehicleBridgeParams]):
         self._path: af.GlobalPath | None = None
         self._path_event = threading.Event()
         self._uploaded_plan: tuple[int, int] | None = None
+        self._seen_warnings = 0
+        self._odom_rate_low = False
+        self._clock_thread: threading.Thread | None = None
 
     @property
     def rate_hz(self) -> float:
@@ -303,6 +329,10 @@ class VehicleBridgeNode(Node[VehicleBridgeParams]):
         self._worker.start()
         self._odom_thread = threading.Thread(target=self._odom_loop, name="odom", daemon=True)
         self._odom_thread.start()
+        if self.vehicle_clock is not None:
+            self._clock_thread = threading.Thread(target=self._clock_loop, name="clock",
+                                                  daemon=True)
+            self._clock_thread.start()
         self._jobs.put(("start", None))
         self.set_state("starting", f"connecting to {p.url}")
 
@@ -322,6 +352,8 @@ class VehicleBridgeNode(Node[VehicleBridgeParams]):
 
     def _on_mavlink(self, msg: Any) -> None:
         t = msg.get_type()
+        if self.vehicle_clock is not None and (boot_ms := getattr(msg, "time_boot_ms", None)):
+            self.vehicle_clock.observe(int(boot_ms))
         if t == "LOCAL_POSITION_NED":
             self._new_position.set()
         elif t == "HEARTBEAT":
@@ -464,6 +496,36 @@ class VehicleBridgeNode(Node[VehicleBridgeParams]):
             self._last_status_t = time.monotonic()
             self.publish(VEHICLE_STATUS, self.vehicle_status(now_ns))
         self._update_counters()
+        self._check_odom_rate()
+
+    def _clock_loop(self) -> None:
+        """``clock_master``: the vehicle's time on ``clock`` at ``clock_rate_hz`` of wall
+        time, while the vehicle speaks (its ``time_boot_ms``, see VehicleClock)."""
+        assert self.vehicle_clock is not None
+        period = 1.0 / self.params.clock_rate_hz
+        while not self._stop.wait(period):
+            msg = self.vehicle_clock.message()
+            if msg is not None and not self.bus.closed:
+                with contextlib.suppress(AntfieldError):
+                    self.publish(CLOCK, msg)
+
+    def _check_odom_rate(self) -> None:
+        """Log once when odometry comes far slower than asked, measured on the vehicle's
+        clock over a few seconds (a refused rate leaves ArduPilot's stream at 1 Hz)."""
+        s = self.session
+        asked = self.params.telemetry_rate_hz
+        rate = s.odom_rate_hz()
+        if rate is None or s.odom_meter.span_s() < 0.8 * s.odom_meter.window_s or \
+                s.state in (SessionState.IDLE, SessionState.CONNECTING,
+                            SessionState.CONFIGURING):
+            return
+        low = rate < self.params.odom_rate_warn_ratio * asked
+        if low and not self._odom_rate_low:
+            granted = s.granted_rates.get("LOCAL_POSITION_NED")
+            said = "none granted" if granted is None else f"{granted:g} Hz granted"
+            self._log(fg.LogLevel.WARNING, f"odometry at {rate:.1f} Hz of vehicle time, far "
+                      f"below the {asked:g} Hz asked ({said})")
+        self._odom_rate_low = low
 
     def _odom_loop(self) -> None:
         while not self.stopping:
@@ -509,6 +571,10 @@ class VehicleBridgeNode(Node[VehicleBridgeParams]):
                 self._seen_rejected_t = rc.t
                 self.count("rejected_commands")
                 self._log(fg.LogLevel.WARNING, describe_rejected(rc), now_ns)
+        warnings = self.session.warnings  # e.g. a refused rate and the one granted instead
+        for text in warnings[self._seen_warnings:]:
+            self._log(fg.LogLevel.WARNING, text, now_ns)
+        self._seen_warnings = len(warnings)
 
     def _update_counters(self) -> None:
         s = self.link.stats()
@@ -552,6 +618,8 @@ class VehicleBridgeNode(Node[VehicleBridgeParams]):
             link=link,
             last_statustext="" if snap.last_statustext is None else snap.last_statustext.text,
             rejected_commands=rejected,
+            odom_rate_hz=self.session.odom_rate_hz(),
+            odom_rate_granted_hz=self.session.granted_rates.get("LOCAL_POSITION_NED"),
             counters={
                 "rx_messages": s.rx_messages, "tx_messages": s.tx_messages,
                 "bad_frames": s.bad_frames, "unknown_messages": s.unknown_messages,

@@ -50,6 +50,7 @@ TYPE_MASK_VELOCITY_YAW_RATE = 1479
 direction in every frame, so send it in MAV_FRAME_BODY_NED (vx = forward speed)."""
 TYPE_MASK_POSITION = 3576
 ARM_FORCE_MAGIC = 21196.0
+RESULT_UNSUPPORTED = mavlink2.MAV_RESULT_UNSUPPORTED
 
 MSG_ID: dict[str, int] = {
     "HEARTBEAT": mavlink2.MAVLINK_MSG_ID_HEARTBEAT,
@@ -302,6 +303,78 @@ def _text(raw: Any) -> str:
     return str(raw).split("\x00", 1)[0]
 
 
+STATUSTEXT_CHUNK = 50
+"""Characters in one STATUSTEXT. A longer text goes out in chunks that share a nonzero
+``id`` and count up in ``chunk_seq``; the last chunk is shorter (NUL-terminated)."""
+SEVERITY_WARNING = mavlink2.MAV_SEVERITY_WARNING
+REASON_WINDOW_S = 0.2
+"""How long a refused command waits after its ACK for the STATUSTEXT explaining it."""
+REASON_QUIET_S = 0.05
+"""... ending this long after the last text (ArduPilot sends one per failed check)."""
+
+
+class StatusTextJoiner:
+    """Joins multi-part STATUSTEXTs (MAVLink 2 ``id`` and ``chunk_seq``).
+
+    A text with ``id`` 0 is whole. Chunks with the same nonzero ``id`` form one text,
+    complete at its first chunk shorter than :data:`STATUSTEXT_CHUNK` characters, or
+    ``max_age_s`` after its last chunk when no such chunk comes (a text whose length is
+    a multiple of 50, or a lost chunk). A joined text is stamped with its last chunk's
+    time, so texts are in the order they were completed."""
+
+    def __init__(self, max_age_s: float = 0.5) -> None:
+        self.max_age_s = max_age_s
+        self._parts: dict[int, tuple[int, dict[int, str], float]] = {}
+
+    def feed(self, msg: Any, now: float) -> list[StatusText]:
+        """The texts ``msg`` (a STATUSTEXT) completes, and any it makes overdue."""
+        out = self.flush(now)
+        text = _text(msg.text)
+        text_id = int(getattr(msg, "id", 0) or 0)
+        if text_id == 0:
+            out.append(StatusText(int(msg.severity), text, now))
+            return out
+        severity, chunks, _ = self._parts.get(text_id, (int(msg.severity), {}, now))
+        chunks[int(getattr(msg, "chunk_seq", 0) or 0)] = text
+        if len(text) < STATUSTEXT_CHUNK:
+            self._parts.pop(text_id, None)
+            out.append(StatusText(severity, "".join(chunks[k] for k in sorted(chunks)), now))
+        else:
+            self._parts[text_id] = (severity, chunks, now)
+        return out
+
+    def flush(self, now: float, *, everything: bool = False) -> list[StatusText]:
+        """Texts whose last chunk is ``max_age_s`` old (all of them with ``everything``)."""
+        out = []
+        for text_id, (severity, chunks, last) in list(self._parts.items()):
+            if everything or now - last >= self.max_age_s:
+                del self._parts[text_id]
+                out.append(StatusText(severity, "".join(chunks[k] for k in sorted(chunks)),
+                                      last))
+        return out
+
+
+def refusal_reason(before: Sequence[StatusText], after: Sequence[StatusText]) -> str | None:
+    """The vehicle's explanation of a refused command, from the STATUSTEXTs that arrived
+    after the command was sent: ``before`` its COMMAND_ACK and ``after`` it.
+
+    ArduPilot queues the explanation while it handles the command and sends it just after
+    the ACK (one line per failed check: "Arm: Gyros inconsistent", ...); a few refusals
+    explain themselves just before the ACK ("Requested rate for message ID 32 too fast.
+    Increase SCHED_LOOP_RATE"). So: every text after the ACK, joined with "; ", else the
+    last one before it; warnings and worse win over information texts in both."""
+
+    def serious(texts: Sequence[StatusText]) -> Sequence[StatusText]:
+        worse = [t for t in texts if t.severity <= SEVERITY_WARNING]
+        return worse or texts
+
+    if after:
+        return "; ".join(dict.fromkeys(t.text for t in serious(after)))
+    if before:
+        return serious(before)[-1].text
+    return None
+
+
 # --- connection ------------------------------------------------------------------------
 
 
@@ -442,6 +515,7 @@ class MavlinkLink:
         self._latest: dict[str, Any] = {}
         self._latest_t: dict[str, float] = {}
         self._statustexts: deque[StatusText] = deque(maxlen=32)
+        self._joiner = StatusTextJoiner()
         self._rejected: deque[RejectedCommand] = deque(maxlen=32)
         self._target_system = config.target_system
         self._last_hb: float | None = None
@@ -456,6 +530,8 @@ class MavlinkLink:
         self._setpoints = 0
         self._link_losses = 0
         self._boot = clock()
+        self._vehicle_ms: int | None = None
+        self._vehicle_ms_t = 0.0
 
     # -- lifetime ------------------------------------------------------------------------
 
@@ -549,6 +625,8 @@ class MavlinkLink:
                 self._send_gcs_heartbeat()
                 next_hb = now + 1.0 / self.config.gcs_heartbeat_hz
             self._check_link(now)
+            with self._state_lock:
+                self._statustexts.extend(self._joiner.flush(now))
             wait = max(0.0, min(0.05, next_hb - now))
             try:
                 if fd is not None:
@@ -607,7 +685,11 @@ class MavlinkLink:
             self._latest[t] = msg
             self._latest_t[t] = now
             if t == "STATUSTEXT":
-                self._statustexts.append(StatusText(int(msg.severity), _text(msg.text), now))
+                self._statustexts.extend(self._joiner.feed(msg, now))
+            boot_ms = getattr(msg, "time_boot_ms", None)
+            if boot_ms is not None and (self._vehicle_ms is None or boot_ms > self._vehicle_ms
+                                        or boot_ms < self._vehicle_ms - 10_000):
+                self._vehicle_ms, self._vehicle_ms_t = int(boot_ms), now
             subs = [s for s in self._subs if t in s.types]
         for s in subs:
             s.q.put(msg)
@@ -650,6 +732,14 @@ class MavlinkLink:
 
     def time_boot_ms(self) -> int:
         return int((self._clock() - self._boot) * 1000) & 0xFFFFFFFF
+
+    def vehicle_time_s(self) -> float | None:
+        """The vehicle's own clock now, in seconds since its boot: the newest
+        ``time_boot_ms`` its messages carried (ATTITUDE, SYSTEM_TIME, ...), which counts
+        simulated time on a SITL run faster than real time; None before the first one.
+        It is not extrapolated: it stands still while the vehicle is silent."""
+        with self._state_lock:
+            return None if self._vehicle_ms is None else self._vehicle_ms / 1000.0
 
     def _send_gcs_heartbeat(self) -> None:
         with contextlib.suppress(OSError, VehicleError):
@@ -724,13 +814,18 @@ class MavlinkLink:
         """Send COMMAND_LONG and wait for its COMMAND_ACK; returns MAV_RESULT_ACCEPTED.
 
         Retries (with the confirmation counter incremented) when no ACK arrives; raises
-        CommandRejected with the vehicle's STATUSTEXT reason or CommandTimeout.
+        CommandRejected with the vehicle's STATUSTEXT reason (:func:`refusal_reason` of
+        the texts after the command went out, those just after the ACK first) or
+        CommandTimeout.
         """
         op = operation or command_name(command)
         p = [float(x) for x in params] + [0.0] * (7 - len(params))
         tmo = self.config.command_timeout_s if timeout_s is None else timeout_s
         tries = self.config.command_retries if retries is None else retries
-        texts: list[str] = []
+        # only texts that arrive after the command went out explain it (joined here in
+        # arrival order, so "before" and "after" the ACK are exact)
+        joiner = StatusTextJoiner()
+        before: list[StatusText] = []
         with self.subscribe({"COMMAND_ACK", "STATUSTEXT"}) as q:
             for attempt in range(tries):
                 ts, tc = self._target()
@@ -745,7 +840,7 @@ class MavlinkLink:
                     except queue.Empty:
                         break
                     if m.get_type() == "STATUSTEXT":
-                        texts.append(_text(m.text))
+                        before.extend(joiner.feed(m, self._clock()))
                         continue
                     if m.command != command:
                         continue
@@ -755,7 +850,7 @@ class MavlinkLink:
                         continue
                     if result == mavlink2.MAV_RESULT_ACCEPTED:
                         return result
-                    reason = texts[-1] if texts else self._late_statustext(q)
+                    reason = refusal_reason(before, self._texts_after_ack(q, joiner))
                     with self._state_lock:
                         self._rejected.append(
                             RejectedCommand(
@@ -766,17 +861,24 @@ class MavlinkLink:
                     raise CommandRejected(op, command, result, reason)
         raise CommandTimeout(op, command, tries, tmo)
 
-    def _late_statustext(self, q: queue.SimpleQueue[Any], wait_s: float = 0.05) -> str | None:
-        """A STATUSTEXT arriving just after a denial still explains it."""
-        deadline = self._clock() + wait_s
-        while (left := deadline - self._clock()) > 0:
+    def _texts_after_ack(
+        self, q: queue.SimpleQueue[Any], joiner: StatusTextJoiner,
+        window_s: float = REASON_WINDOW_S, quiet_s: float = REASON_QUIET_S,
+    ) -> list[StatusText]:
+        """The STATUSTEXTs that follow a refusal's ACK: for at most ``window_s``, ending
+        ``quiet_s`` after the last one (a refusal may explain itself in several lines)."""
+        out: list[StatusText] = []
+        end = self._clock() + window_s
+        while (left := end - self._clock()) > 0:
             try:
                 m = q.get(timeout=left)
             except queue.Empty:
-                return None
+                break
             if m.get_type() == "STATUSTEXT":
-                return _text(m.text)
-        return None
+                out.extend(joiner.feed(m, self._clock()))
+                if out:
+                    end = min(end, self._clock() + quiet_s)
+        return out + joiner.flush(self._clock(), everything=True)
 
     def set_mode(
         self, mode: int | str, *, timeout_s: float | None = None, retries: int | None = None

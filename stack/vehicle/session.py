@@ -3,12 +3,14 @@
 Start-up (``VehicleSession.start``), each step bounded:
 
 1. wait for a HEARTBEAT (LinkTimeout names the URL),
-2. request telemetry rates (SET_MESSAGE_INTERVAL) and AUTOPILOT_VERSION,
+2. request telemetry rates (SET_MESSAGE_INTERVAL; a refused rate is asked again lower,
+   down to the fastest the vehicle grants) and AUTOPILOT_VERSION,
 3. wait for a position estimate (GPS_GLOBAL_ORIGIN or LOCAL_POSITION_NED; the origin is
    requested with REQUEST_MESSAGE, since ArduPilot sends it only once),
 4. switch to GUIDED, then
-5. arm, retrying with exponential backoff up to ``arm_timeout_s``; a refusal raises
-   :class:`ArmingFailed` with the vehicle's STATUSTEXT reasons.
+5. arm, retrying with exponential backoff up to ``arm_timeout_s`` (90 s, counted on the
+   vehicle's clock when it runs faster than wall time: :class:`Stopwatch`); a refusal
+   raises :class:`ArmingFailed` with the vehicle's STATUSTEXT reasons.
 
 While ACTIVE a streamer thread sends the last velocity command as a velocity + yaw rate
 setpoint in MAV_FRAME_BODY_NED at ``setpoint_rate_hz`` (zero once the command is older
@@ -31,8 +33,10 @@ import contextlib
 import queue
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from enum import StrEnum
+from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -40,6 +44,7 @@ from stack.errors import VehicleError
 from stack.nav.interfaces import Pose2D, Velocity
 from stack.vehicle import convert
 from stack.vehicle.mavlink_link import (
+    RESULT_UNSUPPORTED,
     CommandRejected,
     CommandTimeout,
     LinkTimeout,
@@ -70,9 +75,14 @@ class SessionConfig(BaseModel):
 
     heartbeat_timeout_s: float = Field(10.0, gt=0)
     estimate_timeout_s: float = Field(30.0, gt=0)
-    arm_timeout_s: float = Field(15.0, gt=0)
+    arm_timeout_s: float = Field(90.0, gt=0)
+    """How long arming is retried: a fresh ArduPilot refuses until its EKF uses GPS,
+    about 41 s after boot. Counted on the vehicle's clock when that runs faster than
+    wall time (a SITL at ``--speedup 5`` gets 90 s of its own time, 18 s of wall time)."""
     arm_backoff_initial_s: float = Field(0.5, gt=0)
     arm_backoff_max_s: float = Field(4.0, gt=0)
+    min_rate_hz: float = Field(1.0, gt=0)
+    """A refused message rate is asked again at 0.8 times the rate, down to this."""
     mode: str = "GUIDED"
     telemetry_rates_hz: dict[str, float] = Field(
         default_factory=lambda: {
@@ -88,6 +98,67 @@ class SessionConfig(BaseModel):
     """How long HOLD and disarm each wait for their COMMAND_ACK before a resend."""
     shutdown_budget_s: float = Field(0.8, gt=0)
     """Bound on the whole HOLD + disarm: within a launcher's 1 s SIGINT window."""
+
+
+class RateMeter:
+    """The rate of a message stream on the vehicle's clock: messages per second of their
+    ``time_boot_ms`` over the last ``window_s`` of it, so a SITL at ``--speedup 5``
+    streaming 40 Hz of its time measures 40 Hz, not 200."""
+
+    def __init__(self, window_s: float = 3.0) -> None:
+        self.window_s = window_s
+        self._t: deque[float] = deque()
+        self._lock = threading.Lock()
+
+    def add(self, t_s: float) -> None:
+        """One message stamped ``t_s`` seconds of vehicle time."""
+        with self._lock:
+            if self._t and t_s < self._t[-1] - self.window_s:  # the vehicle rebooted
+                self._t.clear()
+            elif self._t and t_s <= self._t[-1]:
+                return
+            self._t.append(t_s)
+            while self._t[-1] - self._t[0] > self.window_s:
+                self._t.popleft()
+
+    def rate_hz(self, now_s: float | None = None) -> float | None:
+        """Messages per vehicle second, None before two; 0 when none came for a window
+        (``now_s``: the vehicle's clock now)."""
+        with self._lock:
+            if now_s is not None and self._t and now_s - self._t[-1] > self.window_s:
+                return 0.0
+            if len(self._t) < 2 or self._t[-1] <= self._t[0]:
+                return None
+            return (len(self._t) - 1) / (self._t[-1] - self._t[0])
+
+    def span_s(self) -> float:
+        """Vehicle seconds the measurement covers."""
+        with self._lock:
+            return self._t[-1] - self._t[0] if len(self._t) > 1 else 0.0
+
+
+class Stopwatch:
+    """Seconds since it was made, on the vehicle's clock or the session's, whichever went
+    further: a vehicle faster than real time (SITL with ``--speedup``) is given its own
+    time to get ready, and a silent or slow one still runs out on wall time. A vehicle
+    time first known (or restarting) after the start counts on from the wall time
+    elapsed until then."""
+
+    def __init__(self, clock: Callable[[], float], vehicle: Callable[[], float | None]) -> None:
+        self._clock = clock
+        self._vehicle = vehicle
+        self._t0 = clock()
+        self._v0 = vehicle()
+        self._last = 0.0
+
+    def elapsed(self) -> float:
+        wall = self._clock() - self._t0
+        v = self._vehicle()
+        if v is not None and (self._v0 is None or v < self._v0 + self._last - 1.0):
+            self._v0 = v - max(wall, self._last)
+        self._last = max(self._last, wall if v is None or self._v0 is None
+                         else max(wall, v - self._v0))
+        return self._last
 
 
 class ArmingFailed(VehicleError):
@@ -142,7 +213,12 @@ class VehicleSession:
         self._stream_stop = threading.Event()
         self._shutdown_lock = threading.Lock()
         self.warnings: list[str] = []
+        self.granted_rates: dict[str, float] = {}
+        """The message rates (Hz, vehicle time) the vehicle accepted, by message name."""
+        self.odom_meter = RateMeter()
+        """LOCAL_POSITION_NED as received, on the vehicle's clock."""
         link.add_link_listener(self._on_link)
+        link.add_listener(self._on_message)
 
     # -- state ---------------------------------------------------------------------------
 
@@ -164,6 +240,14 @@ class VehicleSession:
             self._set(SessionState.LINK_LOST)
         elif ok and st == SessionState.LINK_LOST:
             self._set(SessionState.LINK_RECOVERED)
+
+    def _on_message(self, msg: Any) -> None:
+        if msg.get_type() == "LOCAL_POSITION_NED":
+            self.odom_meter.add(int(msg.time_boot_ms) / 1000.0)
+
+    def odom_rate_hz(self) -> float | None:
+        """LOCAL_POSITION_NED per second of vehicle time, as received (:class:`RateMeter`)."""
+        return self.odom_meter.rate_hz(self.link.vehicle_time_s())
 
     def cancel(self) -> None:
         """Abort a running :meth:`start` at its next wait."""
@@ -200,12 +284,41 @@ class VehicleSession:
     def _configure(self) -> None:
         self._set(SessionState.CONFIGURING)
         for name, hz in self.config.telemetry_rates_hz.items():
-            try:
-                self.link.set_message_interval(name, hz)
-            except (CommandRejected, CommandTimeout) as err:
-                self.warnings.append(str(err))
+            self.request_rate(name, hz)
         with contextlib.suppress(CommandRejected, CommandTimeout):
             self.link.request_message("AUTOPILOT_VERSION")
+
+    def request_rate(self, name: str, hz: float) -> float | None:
+        """Ask for message ``name`` at ``hz``; the rate granted, or None.
+
+        A vehicle may refuse a rate it cannot stream: ArduPilot denies more than 0.8 times
+        its loop rate (40 Hz at the default SCHED_LOOP_RATE 50) and then keeps the
+        stream at its old rate, 1 Hz by default. So a refused rate is asked again at 0.8
+        times the last one, down to ``min_rate_hz``; what was refused and what was
+        granted goes to :attr:`warnings`."""
+        rate = hz
+        refused: CommandRejected | None = None
+        while True:
+            try:
+                self.link.set_message_interval(name, rate)
+                break
+            except CommandTimeout as err:
+                self.warnings.append(str(err))
+                return None
+            except CommandRejected as err:
+                refused = refused or err
+                lower = round(rate * 0.8, 1)
+                if hz <= 0 or err.result == RESULT_UNSUPPORTED or lower < self.config.min_rate_hz:
+                    tail = "" if rate == hz else f"; refused down to {rate:g} Hz"
+                    self.warnings.append(f"{refused}{tail}")
+                    return None
+                rate = lower
+        if refused is not None:
+            said = f" ({refused.reason})" if refused.reason else ""
+            self.warnings.append(f"{name}: the vehicle refused {hz:g} Hz{said}; it granted "
+                                 f"{rate:g} Hz")
+        self.granted_rates[name] = rate
+        return rate
 
     def _has_estimate(self) -> bool:
         return (
@@ -247,9 +360,18 @@ class VehicleSession:
         if self._state not in (SessionState.STOPPING, SessionState.STOPPED):
             self._set(SessionState.FAILED)
 
+    def _stopwatch(self) -> Stopwatch:
+        return Stopwatch(self._clock, self.link.vehicle_time_s)
+
+    def _wait(self, seconds: float) -> None:
+        """Sleep ``seconds`` as a :class:`Stopwatch` counts them, or until cancelled."""
+        watch = self._stopwatch()
+        while (left := seconds - watch.elapsed()) > 0 and not self._cancel.is_set():
+            self._cancel.wait(min(left, 0.05))
+
     def _arm_with_retries(self) -> None:
         c = self.config
-        t0 = self._clock()
+        watch = self._stopwatch()
         delay = c.arm_backoff_initial_s
         reasons: list[str] = []
         attempts = 0
@@ -262,10 +384,10 @@ class VehicleSession:
                 reasons.append(err.reason or result_name(err.result))
             except CommandTimeout as err:
                 reasons.append(str(err))
-            elapsed = self._clock() - t0
+            elapsed = watch.elapsed()
             if elapsed + delay > c.arm_timeout_s or self._cancel.is_set():
                 raise ArmingFailed(self.link.url, attempts, elapsed, reasons)
-            self._cancel.wait(delay)
+            self._wait(delay)
             delay = min(delay * 2.0, c.arm_backoff_max_s)
 
     # -- commands and streaming -----------------------------------------------------------
