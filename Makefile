@@ -3,6 +3,12 @@ PYTHON ?= python3.11
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+# ArduPilot Rover SITL for the tests that drive the real autopilot (docs/mavlink.md,
+# "Building SITL"): ARDUPILOT_SITL when set, else an ArduPilot build in ~/ardupilot,
+# else an ardupilot/ardurover in a folder beside this checkout. Without one those tests
+# are skipped.
+ARDUPILOT_SITL ?= $(firstword $(wildcard $(HOME)/ardupilot/build/sitl/bin/ardurover ../*/ardupilot/ardurover))
+export ARDUPILOT_SITL
 
 .PHONY: demo test lint typecheck imports unit install clean
 
