@@ -3,8 +3,14 @@
 :class:`RoverAutopilot` is driven by two calls: ``handle(msg, now)`` for every decoded
 MAVLink message and ``tick(now, dt)`` once per simulation step; both return the
 pymavlink messages to send. The process runner (``robot_sim.nodes.mavlink_rover``) owns
-the socket, the clock and the signing. Kinematics come from :mod:`robot_sim.rover`;
-frames from :mod:`stack.vehicle.convert`. Behaviour follows docs/mavlink.md#the-simulated-rover:
+the socket, the clock and the signing. How the vehicle moves is its ``frame``: the
+default ``unicycle`` moves with the kinematics of :mod:`robot_sim.rover` (the demo's
+rover); ``rover`` (a car: Ackermann steering) and ``rover-skid`` (skid steering: it
+pivots) answer their setpoints as ArduPilot Rover SITL's models of the same names were
+measured to (:class:`ArduRoverDynamics`, docs/mavlink.md#measured-response), with
+ArduPilot's parameters, by their names, choosing the steering and tuning the response.
+Frames come from :mod:`stack.vehicle.convert`. Behaviour follows
+docs/mavlink.md#the-simulated-rover:
 
 - HEARTBEAT at 1 Hz, type GROUND_ROVER (10), autopilot ARDUPILOTMEGA (3), ``base_mode``
   bit 128 = armed, ``custom_mode`` = Rover mode number.
@@ -25,21 +31,29 @@ frames from :mod:`stack.vehicle.convert`. Behaviour follows docs/mavlink.md#the-
   GPS_GLOBAL_ORIGIN and the telemetry messages.
 - Mission protocol upload (MISSION_COUNT -> MISSION_REQUEST -> MISSION_ITEM_INT ->
   MISSION_ACK) and download; AUTO drives the NAV_WAYPOINT items (item 0 is home).
+- PARAM_REQUEST_READ (by name or index), PARAM_REQUEST_LIST and PARAM_SET answered with
+  PARAM_VALUE from the frame's parameter table (:func:`frame_params`); the unicycle has
+  no table unless ``params`` gives one, and unknown names get no answer, as from
+  ArduPilot.
 """
 
 from __future__ import annotations
 
 import math
+from collections import deque
+from collections.abc import Mapping
 from dataclasses import dataclass
 from enum import IntEnum
-from typing import Any
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from robot_sim.rover import RoverLimits, RoverState, step_state
+from stack.errors import ConfigError
 from stack.nav.interfaces import Pose2D, Velocity, wrap_angle
 from stack.vehicle import convert
+from stack.vehicle.limits import has_skid_steering
 
 Msg = Any
 """A pymavlink message object (pymavlink ships no type information)."""
@@ -113,6 +127,311 @@ TEXT_TIMEOUT = "target not received last 3secs, stopping"
 TEXT_NO_ESTIMATE = "PreArm: AHRS: waiting for position estimate"
 
 
+# -- ArduPilot Rover's response (the "rover" and "rover-skid" frames) ---------------------
+
+FRAMES = ("unicycle", "rover", "rover-skid")
+"""``unicycle``: the rate-limited kinematics of :mod:`robot_sim.rover` (:class:`RoverLimits`),
+the demo's vehicle. ``rover`` / ``rover-skid``: ArduPilot Rover's GUIDED response as its
+SITL models of the same names give it (:class:`ArduRoverDynamics`), with the stock
+defaults files' values (:data:`STOCK_PARAMS`)."""
+Frame = Literal["unicycle", "rover", "rover-skid"]
+
+ARDUPILOT_DEFAULTS: dict[str, float] = {
+    "FRAME_CLASS": 1.0, "FRAME_TYPE": 0.0, "PILOT_STEER_TYPE": 0.0,
+    "CRUISE_SPEED": 2.0, "CRUISE_THROTTLE": 50.0, "SPEED_MAX": 0.0, "WP_SPEED": 2.0,
+    "WP_RADIUS": 2.0, "WP_PIVOT_ANGLE": 60.0, "WP_PIVOT_RATE": 60.0, "TURN_RADIUS": 0.9,
+    "ATC_ACCEL_MAX": 1.0, "ATC_DECEL_MAX": 0.0, "ATC_BRAKE": 1.0, "ATC_STOP_SPEED": 0.1,
+    "ATC_SPEED_P": 0.2, "ATC_SPEED_I": 0.2, "ATC_SPEED_IMAX": 1.0, "ATC_SPEED_FF": 0.0,
+    "ATC_SPEED_FLTE": 10.0,
+    "ATC_STR_RAT_P": 0.2, "ATC_STR_RAT_I": 0.2, "ATC_STR_RAT_IMAX": 1.0,
+    "ATC_STR_RAT_FF": 0.2, "ATC_STR_RAT_FLTE": 10.0, "ATC_STR_RAT_MAX": 120.0,
+    "ATC_STR_ACC_MAX": 120.0, "ATC_STR_ANG_P": 2.0, "ATC_TURN_MAX_G": 0.6,
+    "MOT_SPD_SCA_BASE": 1.0, "SCHED_LOOP_RATE": 50.0,
+    **{f"SERVO{i}_FUNCTION": 0.0 for i in range(1, 17)},
+    "SERVO1_FUNCTION": 26.0, "SERVO3_FUNCTION": 70.0,
+}
+"""The firmware defaults (ArduPilot Rover 4.7, as its SITL reports them) of the parameters
+the model reads or the bridge asks for."""
+
+STOCK_PARAMS: dict[str, dict[str, float]] = {
+    "rover": {"ATC_SPEED_P": 0.1, "ATC_STR_RAT_FF": 0.75, "CRUISE_SPEED": 5.0,
+              "CRUISE_THROTTLE": 30.0, "WP_SPEED": 5.0, "WP_RADIUS": 3.0},
+    "rover-skid": {"ATC_SPEED_P": 0.1, "ATC_STR_RAT_FF": 0.2, "CRUISE_SPEED": 3.0,
+                   "CRUISE_THROTTLE": 75.0, "WP_SPEED": 3.0, "WP_RADIUS": 3.0,
+                   "SERVO1_FUNCTION": 73.0, "SERVO3_FUNCTION": 74.0},
+}
+"""What ArduPilot's stock SITL defaults files set among those parameters: ``rover.parm``
+for ``rover``, ``rover.parm`` then ``rover-skid.parm`` for ``rover-skid`` (throttle-left
+and throttle-right outputs: skid steering)."""
+
+
+class RoverPhysics(BaseModel):
+    """The vehicle under the autopilot, as ArduPilot's SITL simulates it (``SIM_Rover``):
+    throttle ``u`` in [-1, 1] drives the speed toward ``u * max_speed`` at
+    ``max_accel * (u * max_speed - v) / max_speed`` (a first-order lag with time constant
+    ``max_speed / max_accel``). A car (``skid = False``) turns at ``2 v / d`` on a circle
+    of diameter ``d = turning_circle * sin(max_wheel_turn) / sin(s * max_wheel_turn)`` for
+    steering ``s`` in [-1, 1] (so not at all standing still, and on a circle of
+    ``turning_circle`` at full steering); a skid-steered one at ``skid_turn_rate`` times
+    the difference of its left and right motor outputs ``u + s`` and ``u - s``. Yaw rates
+    are capped at ``max_yaw_rate``."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    skid: bool = False
+    max_speed_m_s: float = Field(20.0, gt=0)
+    max_accel_m_s2: float = Field(10.0, gt=0)
+    turning_circle_m: float = Field(1.8, gt=0)
+    max_wheel_turn_deg: float = Field(35.0, gt=0, lt=90)
+    skid_turn_rate_deg_s: float = Field(140.0, gt=0)
+    max_yaw_rate_deg_s: float = Field(360.0, gt=0)
+
+
+SITL_PHYSICS: dict[str, RoverPhysics] = {
+    "rover": RoverPhysics(),
+    "rover-skid": RoverPhysics(skid=True, max_speed_m_s=4.0, max_accel_m_s2=14.0),
+}
+"""SITL's ``rover`` (a car) and ``rover-skid`` (a 6 V Wild Thumper with skid steering)."""
+
+SETPOINT_LATENCY_S = 0.06
+"""Measured: SITL answers a setpoint change 60 ms (three 50 Hz loops) after it was sent,
+on top of its controllers' own lag (docs/mavlink.md#measured-response)."""
+
+_UNLIMITED = RoverLimits(max_speed_m_s=math.inf, max_accel_m_s2=math.inf,
+                         max_yaw_rate_rad_s=math.inf, max_yaw_accel_rad_s2=math.inf)
+GRAVITY_M_S2 = 9.80665
+
+
+def frame_params(frame: Frame, overrides: Mapping[str, float] | None = None) -> dict[str, float]:
+    """The parameter table of a frame: the firmware defaults, the stock defaults files' values,
+    then ``overrides``. The unicycle has none of its own: only ``overrides``."""
+    table: dict[str, float] = {}
+    if frame != "unicycle":
+        table.update(ARDUPILOT_DEFAULTS)
+        table.update(STOCK_PARAMS[frame])
+    table.update({str(k): float(v) for k, v in (overrides or {}).items()})
+    return table
+
+
+def read_parm(text: str) -> dict[str, float]:
+    """Parameters from the text of an ArduPilot ``.parm`` / defaults file (``NAME VALUE`` or
+    ``NAME,VALUE`` a line; ``#`` starts a comment)."""
+    out: dict[str, float] = {}
+    for n, raw in enumerate(text.splitlines(), 1):
+        line = raw.split("#", 1)[0].replace(",", " ").split()
+        if not line:
+            continue
+        if len(line) < 2:
+            raise ConfigError(f"parameter file line {n}: want NAME VALUE, got {raw.strip()!r}")
+        try:
+            out[line[0].upper()] = float(line[1])
+        except ValueError:
+            raise ConfigError(f"parameter file line {n}: {line[1]!r} is not a number") from None
+    return out
+
+
+def _clip(v: float, lo: float, hi: float) -> float:
+    return lo if v < lo else hi if v > hi else v
+
+
+def _param_name(raw: Any) -> str:
+    if isinstance(raw, bytes | bytearray):
+        raw = bytes(raw).decode("ascii", "replace")
+    return str(raw).split("\x00", 1)[0].strip().upper()
+
+
+class ArduRoverDynamics:
+    """ArduPilot Rover's GUIDED speed and turn-rate control on SITL's rover physics (pure).
+
+    Each ``step(state, command, dt)`` runs the autopilot loop at ``SCHED_LOOP_RATE``
+    (50 Hz) and the physics at ten substeps a loop; ``command`` is the target
+    ``(speed m/s, NED yaw rate rad/s clockwise)``, applied :data:`SETPOINT_LATENCY_S`
+    after it is given, or None for motors off (disarmed). The loop, after
+    ``AR_AttitudeControl`` and ``AP_MotorsUGV``, with the parameters by their ArduPilot
+    names (read live from ``params``, so a PARAM_SET takes effect):
+
+    - speed: the target is ramped at ``ATC_ACCEL_MAX`` (``ATC_DECEL_MAX`` slowing down,
+      0 = the same); throttle = the cruise feed-forward ``CRUISE_THROTTLE / CRUISE_SPEED *
+      v_target`` + ``ATC_SPEED_P`` e + ``ATC_SPEED_I`` integral, the error ``e`` low-passed
+      at ``ATC_SPEED_FLTE``. A zero target below ``ATC_STOP_SPEED`` cuts the throttle.
+    - yaw rate: the target is ramped at ``ATC_STR_ACC_MAX``, clipped to ``ATC_STR_RAT_MAX``
+      and to ``ATC_TURN_MAX_G`` g / speed; steering = ``ATC_STR_RAT_FF`` target +
+      ``ATC_STR_RAT_P`` e + ``ATC_STR_RAT_I`` integral (error low-passed at
+      ``ATC_STR_RAT_FLTE``), within [-1, 1]. A car's integrator is held below
+      ``MOT_SPD_SCA_BASE`` (so it reaches only part of the rate at low speed), its
+      steering is scaled by ``MOT_SPD_SCA_BASE / speed`` above it and reversed when
+      backing up.
+    - skid steering when some ``SERVOn_FUNCTION`` is throttle-left (73) and another
+      throttle-right (74) (:func:`stack.vehicle.limits.has_skid_steering`), else a car.
+    """
+
+    def __init__(self, params: Mapping[str, float], physics: RoverPhysics, *,
+                 latency_s: float = SETPOINT_LATENCY_S, substeps: int = 10) -> None:
+        self.params = params
+        self.physics = physics
+        self.latency_s = latency_s
+        self.substeps = substeps
+        self.t = 0.0
+        self.throttle = 0.0
+        self.steering = 0.0
+        self._pending: deque[tuple[float, float, float]] = deque()
+        self._target: tuple[float, float] = (0.0, 0.0)
+        self._active = False
+        self._reset()
+
+    def param(self, name: str) -> float:
+        v = self.params.get(name)
+        return float(ARDUPILOT_DEFAULTS[name] if v is None else v)
+
+    @property
+    def skid_steering(self) -> bool:
+        return has_skid_steering(self.params)
+
+    def _reset(self) -> None:
+        self._speed_target = 0.0
+        self._speed_err = 0.0
+        self._speed_i = 0.0
+        self._rate_target = 0.0
+        self._rate_err = 0.0
+        self._rate_i = 0.0
+
+    def heading_rate(self, error_rad: float) -> float:
+        """The NED turn rate ArduPilot asks for to turn through ``error_rad``
+        (``get_turn_rate_from_heading``: ``ATC_STR_ANG_P`` x error, at most what
+        ``ATC_STR_ACC_MAX`` can stop in time and ``ATC_STR_RAT_MAX``)."""
+        rate = self.param("ATC_STR_ANG_P") * error_rad
+        acc = math.radians(self.param("ATC_STR_ACC_MAX"))
+        if acc > 0:
+            cap = math.sqrt(2.0 * abs(error_rad) * acc)
+            rate = _clip(rate, -cap, cap)
+        rmax = math.radians(self.param("ATC_STR_RAT_MAX"))
+        return _clip(rate, -rmax, rmax) if rmax > 0 else rate
+
+    def step(self, state: RoverState, command: tuple[float, float] | None,
+             dt: float) -> RoverState:
+        """The state ``dt`` later (module doc); ``state.velocity`` is the body twist."""
+        loop = 1.0 / max(self.param("SCHED_LOOP_RATE"), 1.0)
+        n = max(1, math.ceil(dt / loop - 1e-9))
+        h = dt / n
+        for _ in range(n):
+            self.t += h
+            if command is None:
+                self._pending.clear()
+                self._target = (0.0, 0.0)
+                self.throttle = self.steering = 0.0
+                self._active = False
+                self._reset()
+            else:
+                self._pending.append((self.t + self.latency_s, *command))
+                while self._pending and self._pending[0][0] <= self.t + 1e-9:
+                    _, speed, rate = self._pending.popleft()
+                    self._target = (speed, rate)
+                self._control(state, h)
+            for _ in range(self.substeps):
+                state = self._physics(state, h / self.substeps)
+        return state
+
+    def _control(self, state: RoverState, dt: float) -> None:
+        p = self.param
+        v = state.velocity.vx
+        rate = -state.velocity.wz  # NED, clockwise
+        speed, rate_cmd = self._target
+        if not self._active:
+            self._active = True
+            self._reset()
+            self._speed_target = v
+            self._rate_target = rate
+        # speed
+        accel = p("ATC_ACCEL_MAX")
+        decel = p("ATC_DECEL_MAX") or accel
+        cur = self._speed_target
+        if accel > 0:
+            slowing = (cur > 0 and speed < cur) or (cur < 0 and speed > cur)
+            step = (decel if slowing else accel) * dt
+            self._speed_target = _clip(speed, cur - step, cur + step)
+        else:
+            self._speed_target = speed
+        target = self._speed_target
+        if speed == 0.0 and abs(target) < 1e-9 and abs(v) <= p("ATC_STOP_SPEED"):
+            self.throttle = 0.0
+            self._speed_target = self._speed_err = self._speed_i = 0.0
+        else:
+            self._speed_err += self._alpha(p("ATC_SPEED_FLTE"), dt) * (
+                (target - v) - self._speed_err)
+            e = self._speed_err
+            base = 0.0
+            cruise, cruise_thr = p("CRUISE_SPEED"), p("CRUISE_THROTTLE") / 100.0
+            if cruise > 0 and cruise_thr > 0:
+                base = target * cruise_thr / cruise
+            out = base + p("ATC_SPEED_FF") * target + p("ATC_SPEED_P") * e
+            i = _clip(self._speed_i + p("ATC_SPEED_I") * e * dt, -p("ATC_SPEED_IMAX"),
+                      p("ATC_SPEED_IMAX"))
+            if abs(out + i) < 1.0 or abs(i) < abs(self._speed_i):
+                self._speed_i = i
+            thr = _clip(out + self._speed_i, -1.0, 1.0)
+            if p("ATC_BRAKE") < 0.5 and ((target >= 0 and thr < 0) or (target <= 0 and thr > 0)):
+                thr = 0.0
+            self.throttle = thr
+        # turn rate
+        cur = self._rate_target
+        acc = math.radians(p("ATC_STR_ACC_MAX")) * dt
+        desired = _clip(rate_cmd, cur - acc, cur + acc) if acc > 0 else rate_cmd
+        rmax = math.radians(p("ATC_STR_RAT_MAX"))
+        if rmax > 0:
+            desired = _clip(desired, -rmax, rmax)
+        gmax = p("ATC_TURN_MAX_G")
+        if gmax > 0:
+            cap = max(gmax * GRAVITY_M_S2 / max(abs(v), 1e-6), math.radians(1.0))
+            desired = _clip(desired, -cap, cap)
+        self._rate_target = desired
+        self._rate_err += self._alpha(p("ATC_STR_RAT_FLTE"), dt) * (
+            (desired - rate) - self._rate_err)
+        e = self._rate_err
+        skid = self.skid_steering
+        base_speed = p("MOT_SPD_SCA_BASE")
+        out = p("ATC_STR_RAT_FF") * desired + p("ATC_STR_RAT_P") * e
+        held = not skid and base_speed > 0 and abs(v) <= base_speed
+        if not held:
+            i = _clip(self._rate_i + p("ATC_STR_RAT_I") * e * dt, -p("ATC_STR_RAT_IMAX"),
+                      p("ATC_STR_RAT_IMAX"))
+            if abs(out + i) < 1.0 or abs(i) < abs(self._rate_i):
+                self._rate_i = i
+        steering = _clip(out + self._rate_i, -1.0, 1.0)
+        if not skid:
+            if base_speed > 0 and abs(v) > base_speed:
+                steering *= base_speed / abs(v)
+            if v < 0:
+                steering = -steering
+        self.steering = steering
+
+    @staticmethod
+    def _alpha(cutoff_hz: float, dt: float) -> float:
+        if cutoff_hz <= 0:
+            return 1.0
+        return dt / (dt + 1.0 / (2.0 * math.pi * cutoff_hz))
+
+    def _physics(self, state: RoverState, dt: float) -> RoverState:
+        ph = self.physics
+        v = state.velocity.vx
+        if ph.skid:
+            left = _clip(self.throttle + self.steering, -1.0, 1.0)
+            right = _clip(self.throttle - self.steering, -1.0, 1.0)
+            throttle = 0.5 * (left + right)
+            rate_deg = (left - right) * ph.skid_turn_rate_deg_s
+        else:
+            throttle, s = self.throttle, self.steering
+            if abs(s) < 1e-6 or abs(v) < 1e-6:
+                rate_deg = 0.0
+            else:
+                wheel = math.radians(ph.max_wheel_turn_deg)
+                diameter = ph.turning_circle_m * math.sin(wheel) / math.sin(s * wheel)
+                rate_deg = math.degrees(2.0 * v / diameter)
+        rate = math.radians(_clip(rate_deg, -ph.max_yaw_rate_deg_s, ph.max_yaw_rate_deg_s))
+        vmax = ph.max_speed_m_s
+        v_new = v + ph.max_accel_m_s2 * (throttle * vmax - v) / vmax * dt
+        return step_state(state, Velocity(v_new, 0.0, -rate), dt, _UNLIMITED)
+
+
 class AutopilotConfig(BaseModel):
     """Identity, start-up, geometry and behaviour of the simulated autopilot."""
 
@@ -130,6 +449,19 @@ class AutopilotConfig(BaseModel):
     origin_lon_deg: float = 149.165230
     origin_alt_m: float = 584.0
     limits: RoverLimits = RoverLimits()
+    """The unicycle's kinematics (``frame`` unicycle only)."""
+    frame: Frame = "unicycle"
+    """How the vehicle answers its setpoints (:data:`FRAMES`): ``unicycle`` (``limits``, the
+    default), ``rover`` or ``rover-skid`` (ArduPilot SITL's measured response)."""
+    params: dict[str, float] = Field(default_factory=dict)
+    """ArduPilot parameters over the frame's own table (:func:`frame_params`): they choose the
+    steering (servo functions 73 + 74: skid) and tune the response; the vehicle answers
+    PARAM_REQUEST_READ / PARAM_REQUEST_LIST from the table and takes PARAM_SET."""
+    physics: RoverPhysics | None = None
+    """The simulated vehicle under a rover frame (default: SITL's, skid or car as the
+    parameters steer)."""
+    setpoint_latency_s: float = Field(SETPOINT_LATENCY_S, ge=0)
+    """A rover frame's delay from a setpoint to its effect."""
     setpoint_timeout_s: float = Field(3.0, gt=0)
     cruise_speed_m_s: float = Field(0.5, gt=0)
     wp_radius_m: float = Field(0.5, gt=0)
@@ -201,6 +533,14 @@ class RoverAutopilot:
         self.state = RoverState(Pose2D(sx, sy, syaw), Velocity(), 0.0)
         ox, oy, oyaw = c.origin if c.origin is not None else (sx, sy, 0.0)
         self.origin = Pose2D(ox, oy, oyaw)
+        self.params = frame_params(c.frame, c.params)
+        self.param_names = sorted(self.params)
+        self.dynamics: ArduRoverDynamics | None = None
+        if c.frame != "unicycle":
+            physics = c.physics or SITL_PHYSICS[
+                "rover-skid" if has_skid_steering(self.params) else "rover"]
+            self.dynamics = ArduRoverDynamics(self.params, physics,
+                                              latency_s=c.setpoint_latency_s)
         self.mode = RoverMode.INITIALISING
         self.armed = False
         self.has_estimate = False
@@ -269,6 +609,8 @@ class RoverAutopilot:
             return [*out, self._ack(msg, mav.MAVLINK_MSG_ID_SET_MODE, result)]
         if t == "SET_POSITION_TARGET_LOCAL_NED":
             return self._setpoint(msg, now)
+        if t.startswith("PARAM_"):
+            return self._param(msg, t)
         if t.startswith("MISSION_"):
             return self._mission(msg, t, now)
         return []
@@ -284,7 +626,11 @@ class RoverAutopilot:
         self._check_upload_timeout(now, out)
         if dt > 0:
             cmd = self._drive_command(out)
-            self.state = step_state(self.state, cmd, dt, self.config.limits)
+            if self.dynamics is None:
+                self.state = step_state(self.state, cmd, dt, self.config.limits)
+            else:  # motors off while disarmed; else speed and NED (clockwise) yaw rate
+                target = (cmd.vx, -cmd.wz) if self.armed else None
+                self.state = self.dynamics.step(self.state, target, dt)
         if now >= self._next_hb:
             out.append(self._heartbeat())
             self._next_hb = now + 1.0 / self.config.heartbeat_hz
@@ -495,6 +841,8 @@ class RoverAutopilot:
             return Velocity()
         _, _, psi = self.local()
         err = wrap_angle(math.atan2(ve, vn) - psi)
+        if self.dynamics is not None:  # ArduPilot's heading control, at full speed
+            return Velocity(speed, 0.0, -self.dynamics.heading_rate(err))
         rate_ned = self.config.heading_gain * err
         forward = speed * max(0.0, math.cos(err))
         return Velocity(forward, 0.0, -rate_ned)
@@ -574,6 +922,35 @@ class RoverAutopilot:
         self.mission_current += 1
         if self.mission_current < len(self.mission):
             out.append(self._mission_current())
+
+    # -- parameters ----------------------------------------------------------------------
+
+    def _param(self, msg: Msg, t: str) -> list[Msg]:
+        """PARAM_REQUEST_READ (by name, or by index when ``param_index`` >= 0),
+        PARAM_REQUEST_LIST and PARAM_SET, answered with PARAM_VALUE; unknown names get no
+        answer, as from ArduPilot."""
+        if t == "PARAM_REQUEST_LIST":
+            return [self._param_value(name) for name in self.param_names]
+        name = _param_name(getattr(msg, "param_id", ""))
+        if t == "PARAM_REQUEST_READ":
+            index = int(msg.param_index)
+            if index >= 0:
+                if index >= len(self.param_names):
+                    return []
+                name = self.param_names[index]
+            return [self._param_value(name)] if name in self.params else []
+        if t == "PARAM_SET" and name in self.params:
+            value = float(msg.param_value)
+            if math.isfinite(value):
+                self.params[name] = value
+            return [self._param_value(name)]
+        return []
+
+    def _param_value(self, name: str) -> Msg:
+        return mav.MAVLink_param_value_message(
+            name.encode()[:16], self.params[name], mav.MAV_PARAM_TYPE_REAL32,
+            len(self.param_names), self.param_names.index(name),
+        )
 
     # -- mission protocol ----------------------------------------------------------------
 
