@@ -2,7 +2,10 @@
 # simulated rover. The vehicle bridge connects to vehicle_url, places the vehicle's
 # local (EKF) origin at the map pose `origin` (default: the scenario's start, yaw 0 =
 # map +y is north), and the sensor simulator takes the vehicle's pose from the
-# bridge's odometry. Wall time: a real vehicle cannot run faster than real time.
+# bridge's odometry. Wall time by default: a real vehicle cannot run faster than real
+# time. vehicle_clock:=true runs the whole graph on the vehicle's own clock instead (the
+# bridge publishes it on clock, the sensor simulator follows it): ArduPilot's SITL started
+# with --speedup N then runs the graph N times faster than wall time, as a valid run.
 #   antfield launch scenarios/launch/external_vehicle.yaml vehicle_url:=udpin:127.0.0.1:14550 origin:=X,Y,YAW
 name: external_vehicle
 description: "planner + controller + simulated sensors driving an external MAVLink vehicle"
@@ -13,13 +16,20 @@ args:
   target_system: {default: 1, description: "MAVLink system id of the vehicle (0 = first heard)"}
   signing_key: {default: "", description: "MAVLink 2 signing key (64 hex digits or a passphrase); empty: unsigned"}
   mission: {default: false, description: "true: upload the path and run AUTO"}
+  arm_timeout_s:
+    default: 90
+    description: "how long arming is retried, in the vehicle's time when it runs faster than real time (ArduPilot arms once its EKF uses GPS, ~41 s after boot)"
+  vehicle_clock:
+    default: false
+    description: "true: the graph runs on the vehicle's clock (a SITL at --speedup N runs it N times faster); false: wall time"
+  telemetry_rate_hz: {default: 20, description: "odometry rate asked of the vehicle (its time; ArduPilot grants at most 40 Hz at SCHED_LOOP_RATE 50)"}
 namespace: vehicle
-use_sim_time: false
+use_sim_time: $(arg vehicle_clock)
 speed: 1
 nodes:
   - name: sensor_sim
     type: sensor_sim
-    params: {scenario: $(arg scenario), speed: 1}
+    params: {scenario: $(arg scenario), speed: 1, follow_clock: $(arg vehicle_clock)}
     required: true
   - name: vehicle_bridge
     type: vehicle_bridge
@@ -31,6 +41,9 @@ nodes:
       signing_key: $(arg signing_key)
       mission: $(arg mission)
       connect_timeout_s: 30
+      arm_timeout_s: $(arg arm_timeout_s)
+      clock_master: $(arg vehicle_clock)
+      telemetry_rate_hz: $(arg telemetry_rate_hz)
     required: true
   - name: planner
     type: planner

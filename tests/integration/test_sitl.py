@@ -5,8 +5,11 @@ written down in docs/mavlink.md#sitl-timings-and-limits."""
 
 from __future__ import annotations
 
+import json
+import sys
 import threading
 import time
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -15,14 +18,16 @@ from stack.messages import antfield as af
 from stack.messages.topics import CLOCK, LOG, VEHICLE_STATUS
 from stack.nodes.clock import SimClockFollower
 from stack.nodes.vehicle_bridge import VehicleBridgeNode, VehicleBridgeParams
+from stack.recording.reader import iter_messages
 from stack.transport.memory import InMemoryBus
 from stack.vehicle.mavlink_link import CommandRejected, LinkConfig, MavlinkLink
 from stack.vehicle.session import SessionConfig, SessionState, VehicleSession
-from tests.helpers.procs import wait_until
+from tests.helpers.procs import free_port, run_launch, wait_until
 from tests.helpers.sitl import start_sitl
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(120)]
 
+ROOT = Path(__file__).resolve().parents[2]
 RATE_REASON = "Requested rate for message ID 32 too fast. Increase SCHED_LOOP_RATE"
 
 
@@ -102,3 +107,39 @@ def test_sitl_drives_the_graph_clock_at_its_speedup() -> None:
             spin.join(timeout=10)
             node.close()
             probe.close()
+
+
+def sim_per_wall(stamps: list[tuple[int, int]]) -> float:
+    """Node-time seconds per wall second between the first fifth and the end of a run
+    of (wall log time, node-time stamp) pairs."""
+    (w0, s0), (w1, s1) = stamps[len(stamps) // 5], stamps[-1]
+    return (s1 - s0) / (w1 - w0)
+
+
+def test_sitl_external_vehicle_graph_runs_on_the_vehicles_clock(tmp_path: Path) -> None:
+    """``external_vehicle.yaml vehicle_clock:=true`` against SITL at speedup 5: the whole
+    graph runs on the vehicle's clock, the bridge its master: the recorded clock and the
+    sensor simulator's scans (10 Hz of node time) advance 5 times as fast as wall time,
+    and the bridge arms and the controller drives (whether the mission succeeds on
+    ArduPilot is not asked here)."""
+    mcap = tmp_path / "run.mcap"
+    with start_sitl("rover-skid", speedup=5) as sitl:
+        _code, stdout, stderr = run_launch(
+            [sys.executable, "-m", "tools.cli", "launch",
+             "scenarios/launch/external_vehicle.yaml", f"vehicle_url:={sitl.url}",
+             "vehicle_clock:=true", "--port", str(free_port()), "--json", "--quiet",
+             "--out", str(tmp_path), "--record", str(mcap), "--timeout", "15"],
+            timeout_s=60, cwd=ROOT)
+    summary = json.loads(stdout.strip().splitlines()[-1])
+    assert summary["first_cmd_vel_s"] is not None, (summary["reason"], stderr[-1500:])
+    stamps: dict[str, list[tuple[int, int]]] = {"clock": [], "scan": []}
+    for m in iter_messages(mcap):
+        topic = m.topic.rsplit("/", 1)[-1]
+        if topic in stamps:
+            d = json.loads(m.data)
+            stamp = d["sim_time_ns"] if topic == "clock" else (
+                d["timestamp"]["sec"] * 10**9 + d["timestamp"]["nsec"])
+            stamps[topic].append((m.log_time_ns, stamp))
+    assert len(stamps["scan"]) > 50, summary
+    for topic, pairs in stamps.items():
+        assert 4.5 < sim_per_wall(pairs) < 5.5, (topic, sim_per_wall(pairs))
