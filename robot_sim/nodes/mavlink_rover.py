@@ -27,12 +27,13 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
 from pydantic import Field, field_validator
 
-from robot_sim.mavlink_rover import AutopilotConfig, RoverAutopilot
+from robot_sim.mavlink_rover import AutopilotConfig, Frame, RoverAutopilot, read_parm
 from robot_sim.rover import RoverLimits, RoverState
 from stack.errors import AntfieldError, ConfigError
 from stack.maps.scenario import load_scenario
@@ -163,6 +164,12 @@ class MavlinkRoverParams(NodeParams):
     seed: int | None = None
     signing_key: str | None = None
     arm_refusal: str | None = Field(None, description="refuse every arm with this reason")
+    frame: Frame = Field("unicycle", description="unicycle (the scenario's rover limits), "
+                         "or ArduPilot SITL's rover (Ackermann) or rover-skid response")
+    parm: str | None = Field(None, description="ArduPilot parameter files, comma-separated "
+                             "(as SITL's --defaults), over the frame's own values")
+    vehicle_params: dict[str, float] = Field(
+        default_factory=dict, description="ArduPilot parameters NAME: value, over --parm")
     publish_truth: bool = Field(True, description="true pose on sim/truth (simulation only)")
     truth_rate_hz: float = Field(20.0, gt=0)
     speed: float = Field(1.0, gt=0, description="real-time factor of the rover's own clock")
@@ -190,7 +197,22 @@ class MavlinkRoverParams(NodeParams):
             origin=self.origin,
             arm_refusal=self.arm_refusal,
             limits=limits,
+            frame=self.frame,
+            params=self.ardupilot_params(),
         )
+
+    def ardupilot_params(self) -> dict[str, float]:
+        """The ``--parm`` files' parameters, in order, then ``vehicle_params``."""
+        out: dict[str, float] = {}
+        for name in (self.parm or "").split(","):
+            if name.strip():
+                try:
+                    text = Path(name.strip()).read_text(encoding="utf-8")
+                except OSError as err:
+                    raise ConfigError(f"--parm {name.strip()}: {err.strerror}") from None
+                out.update(read_parm(text))
+        out.update(self.vehicle_params)
+        return out
 
     def key(self) -> bytes | None:
         return None if not self.signing_key else signing_key_from_text(self.signing_key)
@@ -284,6 +306,8 @@ _FLAGS: tuple[tuple[str, str, Callable[[str], Any]], ...] = (
     ("--position-noise-m", "position_noise_m", float),
     ("--arm-refusal", "arm_refusal", str),
     ("--speed", "speed", float),
+    ("--frame", "frame", str),
+    ("--parm", "parm", str),
 )
 
 
