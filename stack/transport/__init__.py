@@ -20,9 +20,15 @@ that reads the subscription:
   hand-off fewer than callback mode (the scan -> command path), for cheap handlers on
   a thread that is never busy for long.
 
-A payload that fails validation is counted in ``bus.stats[topic].decode_errors`` and
-dropped with a rate-limited warning on the ``stack.transport`` logger; it never raises
-into the node. A latched topic's publisher keeps its newest sample (``Topic.latched``,
+A payload that fails validation is counted in ``bus.stats[topic].decode_errors``, one
+over its topic's ``max_payload_bytes`` in ``too_large`` before any parsing (a typed
+Zenoh subscription checks before it copies the payload), and either is dropped with a
+rate-limited warning on the ``stack.transport`` logger; it never raises into the node.
+A bad payload costs time bounded by its topic's limit on whichever thread decodes it, its
+error text is bounded, and a warning due on a real-time thread is written by a
+background thread at normal scheduling (:mod:`stack.transport.ratelimit`).
+
+A latched topic's publisher keeps its newest sample (``Topic.latched``,
 or ``bus.declare_latched``) and a subscription to a latched topic gets it first,
 so a late joiner has the current map or path without waiting for the next one; samples
 lost on the way are counted per key (``bus.missed()``, and ``missed`` in ``bus.stats``):
@@ -36,7 +42,7 @@ The modules, one job each:
 - ``bus``: ``BaseBus``, the behaviour both buses share over their transport primitives;
 - ``samples``: ``RawSample``, ``Sample``, the decoding step;
 - ``stats``: ``TopicStats``, ``BusStats`` (per-topic counters, missed samples per key);
-- ``ratelimit``: ``RateLimiter``, rate-limited warnings;
+- ``ratelimit``: ``RateLimiter``, rate-limited warnings, never written on a real-time thread;
 - ``dispatch``: the dispatcher (where callbacks run) and the one delivery path;
 - ``inbox``: the bounded queue behind every subscription;
 - ``subscriptions``: ``Subscription``, ``RawSubscription`` and their handler types;

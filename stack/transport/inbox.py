@@ -70,6 +70,13 @@ class Inbox(ABC, Generic[T]):
         """The item a reader gets for ``raw`` (None: skip it, already counted)."""
 
     # --- transport side ---------------------------------------------------------------------
+    def admit(self, key: str, size: int) -> bool:
+        """Whether a payload of ``size`` B on ``key`` is worth copying in: a transport asks
+        before it copies (a typed subscription refuses, and counts, one over its topic's
+        limit)."""
+        del key, size
+        return True
+
     def push(self, raw: RawSample) -> None:
         schedule = False
         with self._cond:

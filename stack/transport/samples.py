@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Generic, TypeVar
+from typing import Any, Generic, TypeVar
 
 from stack.messages import Message
 from stack.messages.topics import MessageError, Topic, decode
@@ -56,21 +56,39 @@ class Sample(Generic[M]):
 
 class Decoder:
     """Decodes for readers: a valid payload is counted as ``decoded``; an invalid one is
-    counted in ``decode_errors``, warned about (rate-limited) and dropped, never raised."""
+    counted in ``decode_errors``, one over its topic's ``max_payload_bytes`` in
+    ``too_large`` (before any parsing); either is warned about (rate-limited, never
+    written on a real-time thread) and dropped, never raised. A bad payload costs time
+    bounded by the topic's limit, whichever thread decodes it (the dispatcher, or a
+    node's own in queue and direct mode), and its error text is bounded too."""
 
     def __init__(self, stats: BusStats, warn: RateLimiter) -> None:
         self._stats = stats
         self._warn = warn
 
+    def too_large(self, topic: Topic[Any], key: str, size: int) -> None:
+        """Count and warn about a payload of ``size`` B over the topic's limit (the decoding
+        step, or a transport that checks the size before copying the payload)."""
+        limit = topic.max_payload_bytes
+        self._stats.add(topic.name, "too_large", error=f"{size} B over the limit of {limit} B")
+        self._warn.warn(
+            f"{topic.name}/too_large",
+            "%s: dropped a payload of %d B unread: over the topic's limit of %d B",
+            key, size, limit,
+        )
+
     def decode(self, topic: Topic[M], raw: RawSample) -> Sample[M] | None:
+        size = len(raw.payload)
+        if size > topic.max_payload_bytes:
+            self.too_large(topic, raw.key, size)
+            return None
         try:
             msg = decode(topic, raw.payload)
         except MessageError as err:
-            text = str(err)
+            text = str(err)  # bounded: decode() summarises
             self._stats.add(topic.name, "decode_errors", error=text)
-            self._warn.warn(
-                topic.name, f"{raw.key}: dropped an invalid payload ({len(raw.payload)} B): {text}"
-            )
+            self._warn.warn(topic.name, "%s: dropped an invalid payload (%d B): %s",
+                            raw.key, size, text)
             return None
         self._stats.add(topic.name, "decoded")
         return Sample(topic, msg, raw)

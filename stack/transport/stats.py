@@ -15,6 +15,9 @@ class TopicStats:
     received: int = 0
     decoded: int = 0
     decode_errors: int = 0
+    """Payloads that are not a valid message of the topic (counted, dropped)."""
+    too_large: int = 0
+    """Payloads over the topic's ``max_payload_bytes``, dropped before any parsing."""
     dropped: int = 0
     """Samples lost because a subscription queue was full (the reader is too slow)."""
     superseded: int = 0

@@ -37,6 +37,16 @@ class Subscription(Inbox[Sample[M]], Generic[M]):
         self.topic = topic
         self._decoder = decoder
 
+    def admit(self, key: str, size: int) -> bool:
+        """A payload over the topic's ``max_payload_bytes`` is counted as received and
+        ``too_large`` and never copied or queued."""
+        if size <= self.topic.max_payload_bytes:
+            return True
+        if not self._closed:
+            self._stats.add(self.stats_name, "received")
+            self._decoder.too_large(self.topic, key, size)
+        return False
+
     def prepare(self, raw: RawSample) -> Sample[M] | None:
         return self._decoder.decode(self.topic, raw)
 

@@ -24,7 +24,9 @@ wildcard loses samples of plain publishers reordered across priorities (measured
 5000 on a low-priority key beside a real-time one).
 
 Zenoh callbacks only copy bytes into a subscription's queue (see :mod:`stack.transport`);
-nothing here blocks or raises inside a callback. Node liveliness is a liveliness token.
+a typed subscription's callback first checks the payload's size against its topic's
+``max_payload_bytes`` and counts a larger one as ``too_large`` without copying it.
+Nothing here blocks or raises inside a callback. Node liveliness is a liveliness token.
 
 With ``TransportConfig.wait_for_recorder_s`` the session declares, as it opens, a
 publisher on its :func:`~stack.transport.presence.recorder_presence_key` with a matching
@@ -264,8 +266,8 @@ class ZenohBus(BaseBus):
         declared_ns = self._t_stamp()[0] if history else None
 
         def on_sample(sample: Any) -> None:
-            try:
-                if sample.kind == _PUT:
+            try:  # the size is checked before the payload is copied out of Zenoh
+                if sample.kind == _PUT and inbox.admit(key, len(sample.payload)):
                     inbox.push(_raw_of(sample, declared_ns))
             except Exception:  # never raise into Zenoh
                 log.exception("%s: dropping a sample that could not be queued", key)
