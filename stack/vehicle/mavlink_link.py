@@ -311,6 +311,8 @@ REASON_WINDOW_S = 0.2
 """How long a refused command waits after its ACK for the STATUSTEXT explaining it."""
 REASON_QUIET_S = 0.05
 """... ending this long after the last text (ArduPilot sends one per failed check)."""
+REASON_NEAR_S = 0.05
+"""An information-level STATUSTEXT explains a refusal only this close to its ACK."""
 
 
 class StatusTextJoiner:
@@ -354,24 +356,30 @@ class StatusTextJoiner:
         return out
 
 
-def refusal_reason(before: Sequence[StatusText], after: Sequence[StatusText]) -> str | None:
+def refusal_reason(
+    before: Sequence[StatusText], after: Sequence[StatusText], t_ack: float,
+    near_s: float = REASON_NEAR_S,
+) -> str | None:
     """The vehicle's explanation of a refused command, from the STATUSTEXTs that arrived
-    after the command was sent: ``before`` its COMMAND_ACK and ``after`` it.
+    after the command was sent: ``before`` its COMMAND_ACK (received at ``t_ack``) and
+    ``after`` it.
 
     ArduPilot queues the explanation while it handles the command and sends it just after
-    the ACK (one line per failed check: "Arm: Gyros inconsistent", ...); a few refusals
-    explain themselves just before the ACK ("Requested rate for message ID 32 too fast.
-    Increase SCHED_LOOP_RATE"). So: every text after the ACK, joined with "; ", else the
-    last one before it; warnings and worse win over information texts in both."""
+    the ACK, one line per failed check ("Arm: Gyros inconsistent", severity critical);
+    a few refusals explain themselves just before the ACK, in the same burst ("Requested
+    rate for message ID 32 too fast. Increase SCHED_LOOP_RATE", severity info). Other
+    texts go on arriving meanwhile ("AHRS: DCM active", "EKF3 IMU0 origin set"). So: the
+    warnings (and worse) after the ACK, joined with "; ", else the last warning before
+    it; an information text counts only within ``near_s`` of the ACK."""
 
-    def serious(texts: Sequence[StatusText]) -> Sequence[StatusText]:
+    def pick(texts: Sequence[StatusText]) -> list[StatusText]:
         worse = [t for t in texts if t.severity <= SEVERITY_WARNING]
-        return worse or texts
+        return worse or [t for t in texts if abs(t.t - t_ack) <= near_s]
 
-    if after:
-        return "; ".join(dict.fromkeys(t.text for t in serious(after)))
-    if before:
-        return serious(before)[-1].text
+    if chosen := pick(after):
+        return "; ".join(dict.fromkeys(t.text for t in chosen))
+    if chosen := pick(before):
+        return chosen[-1].text
     return None
 
 
@@ -850,7 +858,8 @@ class MavlinkLink:
                         continue
                     if result == mavlink2.MAV_RESULT_ACCEPTED:
                         return result
-                    reason = refusal_reason(before, self._texts_after_ack(q, joiner))
+                    t_ack = self._clock()
+                    reason = refusal_reason(before, self._texts_after_ack(q, joiner), t_ack)
                     with self._state_lock:
                         self._rejected.append(
                             RejectedCommand(

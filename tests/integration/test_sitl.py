@@ -6,6 +6,7 @@ written down in docs/mavlink.md#sitl-timings-and-limits."""
 from __future__ import annotations
 
 import json
+import subprocess
 import sys
 import threading
 import time
@@ -107,6 +108,21 @@ def test_sitl_drives_the_graph_clock_at_its_speedup() -> None:
             spin.join(timeout=10)
             node.close()
             probe.close()
+
+
+def test_sitl_bench_mavlink_measures_the_real_vehicle() -> None:
+    """``antfield bench mavlink --url``: the bridge drives SITL through the bench's relay,
+    and the result names ArduPilot Rover as the vehicle measured."""
+    with start_sitl("rover-skid", speedup=10) as sitl:
+        out = subprocess.run(
+            [sys.executable, "-m", "tools.cli", "bench", "mavlink", "--url", sitl.url,
+             "-n", "50", "--bus", "memory", "--json"],
+            cwd=ROOT, capture_output=True, text=True, timeout=90)
+    assert out.returncode == 0, out.stderr[-1500:]
+    result = json.loads(out.stdout.strip().splitlines()[-1])
+    assert result["vehicle"].startswith("ArduPilot Rover"), result["vehicle"]
+    assert sitl.url in result["vehicle"]
+    assert result["bridge"]["n"] == 50 and result["bridge"]["lost"] == 0
 
 
 def sim_per_wall(stamps: list[tuple[int, int]]) -> float:

@@ -165,16 +165,21 @@ def test_statustext_chunks_with_one_id_are_one_text() -> None:
 
 
 def test_the_reason_is_what_follows_the_ack_warnings_first() -> None:
-    def st(text: str, severity: int = 2) -> StatusText:
-        return StatusText(severity, text, 0.0)
+    def st(text: str, severity: int = 2, t: float = 1.01) -> StatusText:
+        return StatusText(severity, text, t)
 
-    assert refusal_reason([st("AHRS: DCM active", 6)], [st("Arm: Gyros inconsistent"),
-                          st("Arm: Compass not healthy")]) == (
+    dcm = st("AHRS: DCM active", 6, t=0.99)
+    assert refusal_reason([dcm], [st("Arm: Gyros inconsistent"),
+                                  st("Arm: Compass not healthy")], 1.0) == (
         "Arm: Gyros inconsistent; Arm: Compass not healthy")
     assert refusal_reason([], [st("EKF3 IMU0 tilt alignment complete", 6),
-                               st("Arm: Gyros inconsistent")]) == "Arm: Gyros inconsistent"
-    assert refusal_reason([st("Requested rate too fast", 6)], []) == "Requested rate too fast"
-    assert refusal_reason([], []) is None
+                               st("Arm: Gyros inconsistent")], 1.0) == "Arm: Gyros inconsistent"
+    rate = st("Requested rate too fast", 6, t=0.999)  # in the same burst as the ACK
+    assert refusal_reason([rate], [], 1.0) == "Requested rate too fast"
+    # an information text that merely happens to arrive around the refusal is no reason
+    assert refusal_reason([st("AHRS: DCM active", 6, t=0.5)], [], 1.0) is None
+    assert refusal_reason([], [st("EKF3 IMU0 origin set", 6, t=1.15)], 1.0) is None
+    assert refusal_reason([], [], 1.0) is None
 
 
 def test_rate_meter_counts_the_vehicles_time() -> None:

@@ -7,13 +7,24 @@ SET_POSITION_TARGET_LOCAL_NED arrives. Every command carries a unique speed, so 
 first setpoint with that speed is its arrival (the streamer's re-sends are ignored).
 The baseline, measured in the same run, is raw pymavlink send -> receive on loopback
 into the same rover receive path, with no bus and no bridge.
+
+``--url URL`` measures a real vehicle instead (ArduPilot's SITL, or a rover on a
+radio): the bridge drives it through a relay in this process that forwards every
+datagram both ways and notes when each setpoint passes on its way to the vehicle, so
+the latency is the same bus -> bridge -> wire path, while the bridge runs the real
+vehicle's session (its rates, its arming: up to ``arm_timeout_s``, 90 s, for a fresh
+ArduPilot). The vehicle must be disarmed and free to drive slowly forward (0.1-0.4 m/s
+for the length of the run); the bridge ends with HOLD and disarm. The output names the
+vehicle measured (its HEARTBEAT and AUTOPILOT_VERSION) and the odometry rate received.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
+import select
 import socket
 import statistics
 import threading
@@ -27,7 +38,13 @@ from stack.messages import antfield as af
 from stack.messages.topics import CMD_VEL
 from stack.nodes.vehicle_bridge import VehicleBridgeNode, VehicleBridgeParams
 from stack.transport.bus import BaseBus
-from stack.vehicle.mavlink_link import TYPE_MASK_VELOCITY, open_connection
+from stack.vehicle.mavlink_link import (
+    TYPE_MASK_VELOCITY,
+    FrameParser,
+    MavlinkLink,
+    open_connection,
+    read_available,
+)
 from stack.vehicle.session import SessionState
 from tools.bench import _report as report
 
@@ -85,8 +102,66 @@ def _latencies(sent: dict[int, int], arrivals: dict[int, int]) -> tuple[list[flo
     return lat, len(sent) - len(lat)
 
 
-def bench_bridge(n: int, rate_hz: float, bus_kind: str) -> dict[str, Any]:
-    """Commands on the bus -> setpoints at the rover, through the bridge node."""
+class _Relay:
+    """Forwards datagrams between the bridge (``udpout`` to its port) and a real vehicle
+    (``url``), noting the arrival time of each new setpoint speed bound for the vehicle."""
+
+    def __init__(self, url: str, bridge_port: int) -> None:
+        self.vehicle = open_connection(url)
+        self.bridge = open_connection(f"udpout:127.0.0.1:{bridge_port}")
+        self.parser = FrameParser(self.bridge.mav, datagram=True)
+        self.arrivals: dict[int, int] = {}
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, name="relay", daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        fds = {self.vehicle.fd: (self.vehicle, self.bridge),
+               self.bridge.fd: (self.bridge, self.vehicle)}
+        while not self.stop.is_set():
+            ready, _, _ = select.select(list(fds), [], [], 0.05)
+            for fd in ready:
+                src, dst = fds[fd]
+                with contextlib.suppress(OSError):
+                    while data := read_available(src):
+                        if src is self.bridge:
+                            self._note(data)
+                        dst.write(data)
+
+    def _note(self, data: bytes) -> None:
+        t = time.monotonic_ns()
+        for msg in self.parser.feed(data):
+            if msg.get_type() == "SET_POSITION_TARGET_LOCAL_NED":
+                k = round((math.hypot(msg.vx, msg.vy) - BASE_SPEED) / STEP)
+                self.arrivals.setdefault(k, t)
+
+    def close(self) -> None:
+        self.stop.set()
+        self.thread.join(timeout=2)
+        self.vehicle.close()
+        self.bridge.close()
+
+
+def describe_vehicle(link: MavlinkLink, url: str) -> str:
+    """The vehicle at ``url`` as it announces itself over ``link``: autopilot, type,
+    firmware version, system id."""
+    hb = link.latest("HEARTBEAT")
+    if hb is None:
+        return f"{url}: no HEARTBEAT"
+    autopilot = {3: "ArduPilot", 12: "PX4"}.get(int(hb.autopilot), f"autopilot {hb.autopilot}")
+    kind = {10: "Rover"}.get(int(hb.type), f"type {hb.type}")
+    version = ""
+    av = link.latest("AUTOPILOT_VERSION")
+    if av is not None and int(av.flight_sw_version):
+        v = int(av.flight_sw_version)
+        version = f" {v >> 24 & 0xFF}.{v >> 16 & 0xFF}.{v >> 8 & 0xFF}"
+    return f"{autopilot} {kind}{version} (system {link.target_system}) at {url}"
+
+
+def bench_bridge(n: int, rate_hz: float, bus_kind: str, url: str | None = None,
+                 active_timeout_s: float = 120.0) -> dict[str, Any]:
+    """Commands on the bus -> setpoints at the vehicle, through the bridge node: the
+    simulated rover in this process, or the real vehicle at ``url`` through a relay."""
     node_bus, pub_bus = _buses(bus_kind)
     params = VehicleBridgeParams(url="udpin:127.0.0.1:0", publish_raw=True,
                                  command_timeout_s=1.0)
@@ -95,14 +170,23 @@ def bench_bridge(n: int, rate_hz: float, bus_kind: str) -> dict[str, Any]:
     spin = threading.Thread(target=node.spin, daemon=True)
     spin.start()
     port = node.link.local_port
-    rover = _Recorder(AutopilotConfig(estimate_delay_s=0.2, start=(0.0, 0.0, math.pi / 2),
-                                      initial_mode=4))
+    assert port is not None
     stop = threading.Event()
-    rt = threading.Thread(target=run_rover, args=(rover, f"udpout:127.0.0.1:{port}"),
-                          kwargs={"stop": stop}, daemon=True)
-    rt.start()
+    relay: _Relay | None = None
+    rt: threading.Thread | None = None
+    if url is None:
+        rover = _Recorder(AutopilotConfig(estimate_delay_s=0.2, start=(0.0, 0.0, math.pi / 2),
+                                          initial_mode=4))
+        arrivals = rover.arrivals
+        rt = threading.Thread(target=run_rover, args=(rover, f"udpout:127.0.0.1:{port}"),
+                              kwargs={"stop": stop}, daemon=True)
+        rt.start()
+    else:
+        relay = _Relay(url, port)
+        arrivals = relay.arrivals
+    vehicle = "simulated rover (robot_sim.mavlink_rover, in this process)"
     try:
-        deadline = time.monotonic() + 20
+        deadline = time.monotonic() + (20 if url is None else active_timeout_s)
         while node.session.state != SessionState.ACTIVE:
             if time.monotonic() > deadline or node.fatal is not None:
                 raise AntfieldError(f"bench mavlink: bridge did not become active "
@@ -113,11 +197,13 @@ def bench_bridge(n: int, rate_hz: float, bus_kind: str) -> dict[str, Any]:
         if not pub_bus.wait_for_subscribers(CMD_VEL, 5.0):
             raise AntfieldError("bench mavlink: the bridge's cmd_vel subscription did not "
                                 "reach the publishing session within 5 s")
+        if url is not None:
+            vehicle = describe_vehicle(node.link, url)
         sent: dict[int, int] = {}
         period = 1.0 / rate_hz
         for i in range(n + 20):
             k = i % 3000
-            rover.arrivals.pop(k, None)
+            arrivals.pop(k, None)
             t = time.monotonic_ns()
             pub_bus.publish(CMD_VEL, af.VelocityCommand(stamp_ns=time.time_ns(),
                                                         vx=BASE_SPEED + k * STEP))
@@ -125,15 +211,19 @@ def bench_bridge(n: int, rate_hz: float, bus_kind: str) -> dict[str, Any]:
                 sent[k] = t
             time.sleep(period)
         time.sleep(0.2)
-        lat, lost = _latencies(sent, rover.arrivals)
-    finally:
-        stop.set()
+        lat, lost = _latencies(sent, arrivals)
+        odom_rate = node.session.odom_rate_hz()
+    finally:  # the vehicle last: the bridge ends with HOLD and disarm
         node.request_stop()
         spin.join(timeout=10)
         node.close()
         pub_bus.close()
-        rt.join(timeout=3)
-    return {**_percentiles(lat), "lost": lost}
+        stop.set()
+        if rt is not None:
+            rt.join(timeout=3)
+        if relay is not None:
+            relay.close()
+    return {**_percentiles(lat), "lost": lost, "vehicle": vehicle, "odom_rate_hz": odom_rate}
 
 
 def bench_raw(n: int, rate_hz: float) -> dict[str, Any]:
@@ -177,6 +267,10 @@ def register(sub: Any) -> None:
     p.add_argument("--commands", "-n", type=int, default=500, help="timed commands (500)")
     p.add_argument("--rate-hz", type=float, default=50.0, help="command rate (50 Hz)")
     p.add_argument("--bus", choices=("zenoh", "memory"), default="zenoh")
+    p.add_argument("--url", help="measure the real vehicle at this pymavlink URL (e.g. "
+                   "udpin:127.0.0.1:14550 for ArduPilot's SITL) instead of the simulated one")
+    p.add_argument("--active-timeout", type=float, default=120.0, metavar="S",
+                   help="wall seconds for a real vehicle to arm (120)")
     p.add_argument("--json", action="store_true", help="one JSON object")
     report.add_markdown_option(p, "mavlink")
     p.set_defaults(func=run)
@@ -185,11 +279,14 @@ def register(sub: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     n = max(1, min(int(args.commands), 2900))
     base = bench_raw(n, args.rate_hz)
-    bridge = bench_bridge(n, args.rate_hz, args.bus)
+    bridge = bench_bridge(n, args.rate_hz, args.bus, args.url, args.active_timeout)
     ok = bridge["p99_ms"] < GOAL_P99_MS and bridge["lost"] == 0
     out = {"bridge": bridge, "baseline_raw_pymavlink": base, "goal_p99_ms": GOAL_P99_MS,
            "ratio_p99": bridge["p99_ms"] / base["p99_ms"] if base["p99_ms"] else math.nan,
-           "bus": args.bus, "pass": ok}
+           "bus": args.bus, "vehicle": bridge["vehicle"], "pass": ok}
+    rate = bridge["odom_rate_hz"]
+    measured = (f"vehicle measured: {bridge['vehicle']}; odometry received at "
+                + ("no rate" if rate is None else f"{rate:.1f} Hz of its time"))
     table = report.Table(["path", "n", "p50 ms", "p99 ms", "max ms", "lost"],
                          [-36, 5, 9, 9, 9, 5])
     for label, r in ((f"cmd_vel ({args.bus}) -> bridge -> vehicle", bridge),
@@ -201,10 +298,13 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(out))
     else:
+        print(measured)
         print(table.text())
         print(verdict)
+    arrival = ("the simulated rover" if args.url is None else
+               "a relay in this process on its way to the vehicle")
     report.write(args, f"{n} velocity commands at {args.rate_hz:g} Hz after 20 warm-up ones; "
-                 "latency from the publish call to the setpoint's arrival at the simulated "
-                 "rover.\n\n" + table.markdown() + "\n\n" + verdict + ".",
+                 f"latency from the publish call to the setpoint's arrival at {arrival}; "
+                 f"{measured}.\n\n" + table.markdown() + "\n\n" + verdict + ".",
                  seeds="none (nothing random: each command carries its own speed).")
     return 0 if ok else 1
