@@ -286,6 +286,27 @@ def test_garbage_counted_and_next_message_arrives(hub: tuple[str, ZenohBus]) -> 
         assert b.stats["goal"].decode_errors == 2
 
 
+def test_a_too_large_payload_is_counted_before_it_is_copied(hub: tuple[str, ZenohBus]) -> None:
+    """The subscription's Zenoh callback checks the size first: the 36 MB path that froze
+    the demo is counted as too_large, never queued, and the next path arrives."""
+    ep, a = hub
+    with peer(ep) as b:
+        sub = b.subscribe(tp.PATH, latched=False)
+        everything = b.subscribe_raw(a.key(tp.PATH))
+        first = convert.path_from([(0, 0), (1, 1)], T0, planner="p")
+        deliver(a, tp.PATH, first, sub)
+        received = b.stats["path"].received
+        a.publish_raw(a.key(tp.PATH), b"[" * (36 * 1024 * 1024), tp.encoding_for(tp.PATH))
+        a.publish(tp.PATH, convert.path_from([(0, 0), (2, 2)], T0, planner="p", plan_id=7))
+        got = sub.get(10.0)
+        assert got is not None and got.msg.plan_id == 7
+        st = b.stats["path"]
+        assert (st.too_large, st.decode_errors, st.received - received) == (1, 0, 2)
+        assert sub.pending == 0
+        sizes = [len(r.payload) for r in _raw_within(everything, 1.0)]
+        assert 36 * 1024 * 1024 in sizes  # a raw subscription (the recorder) still gets it
+
+
 def test_liveliness_token_appears_and_vanishes_on_close(hub: tuple[str, ZenohBus]) -> None:
     ep, a = hub
     events: list[NodeEvent] = []
