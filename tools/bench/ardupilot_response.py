@@ -565,7 +565,7 @@ def plot(frame: Frame, sitl: dict[str, Trace], sim: dict[str, Trace], path: Path
                  f"(dashed), GUIDED setpoints at 10 Hz", fontsize=11)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=80)
+    fig.savefig(path, dpi=70)
     plt.close(fig)
 
 
@@ -617,6 +617,10 @@ def register(sub: Any) -> None:
     p.set_defaults(func=run)
 
 
+def _cell(v: float) -> str:
+    return "n/a" if math.isnan(v) else f"{v:.3g}"
+
+
 def run(args: argparse.Namespace) -> int:
     names = args.sequence or list(SEQUENCES)
     log = None if args.quiet else sys.stderr
@@ -646,7 +650,7 @@ def run(args: argparse.Namespace) -> int:
         for n in names:
             for (what, a, unit), (_, b, _) in zip(figures(n, traces[n]), figures(n, sims[n]),
                                                   strict=True):
-                print(table.add(frame, what, f"{a:.3g}", f"{b:.3g}", unit))
+                print(table.add(frame, what, _cell(a), _cell(b), unit))
                 out[frame]["figures"].append({"figure": what, "sitl": a, "sim": b, "unit": unit})
         if "mixed_20s" in traces:
             gap = compare(traces["mixed_20s"], sims["mixed_20s"])
