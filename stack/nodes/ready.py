@@ -8,4 +8,6 @@ apart from the processes so that reading them costs the launcher no imports.
 from __future__ import annotations
 
 RECORDER_READY = "antfield-recorder ready"
+RECORDER_FILE = "antfield-recorder file"
+"""The recorder opened another file (a split): ``antfield-recorder file path=PATH``."""
 FOXGLOVE_READY = "antfield-foxglove ready"

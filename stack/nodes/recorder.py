@@ -24,11 +24,25 @@ from a separate client session (to its fixed listen endpoint, else to the hub or
 connects to) until one comes back through its own subscription (probes are never
 recorded), and only then prints one line to stdout::
 
-    antfield-recorder ready pid=1234 path=runs/demo.mcap keys=antfield/** probe=ok
+    antfield-recorder ready pid=1234 path=runs/demo.mcap base=runs/demo.mcap keys=antfield/**
+    probe=ok
+
+(one line; ``base``: what split files are named after, ``runs/demo_001.mcap``, ...).
+
+Every further file (a split) is announced on stdout as ``antfield-recorder file path=PATH``.
+With ``metadata_stdin`` (the launcher sets it) each stdin line
+``{"metadata": NAME, "data": {KEY: VALUE}}`` adds a metadata record to the open file and
+every later one: how the launcher writes a restart's gap into the next file.
 
 SIGINT or SIGTERM (or ``--for S``) closes the file (complete, indexed) and prints the
 per-topic counts; exit 0. The recorder always stamps receive wall time and records keys
 as they came, so it takes neither ``--use-sim-time`` nor ``--remap``.
+
+A full disk (any failed write to the file) stops the recorder at once: the file is cut
+back to its last whole record and closed with its summary, and one line on stderr,
+``recorder: error: recording failed: PATH: cannot write: ... after N bytes; ...``; exit
+:data:`EXIT_RECORDING_FAILED` (3: the launcher does not restart it onto the same disk).
+Any other failure of the writer exits 2.
 """
 
 from __future__ import annotations
@@ -50,7 +64,7 @@ from stack.errors import AntfieldError
 from stack.messages import antfield as af
 from stack.messages.topics import JSON_ENCODING, KEY_ROOT
 from stack.nodes.base import Node, NodeParams, parse_params, run_node, seconds
-from stack.nodes.ready import RECORDER_READY
+from stack.nodes.ready import RECORDER_FILE, RECORDER_READY
 from stack.recording.recorder import (
     DEFAULT_QUEUE,
     Recorder,
@@ -58,7 +72,7 @@ from stack.recording.recorder import (
     RecordingOptions,
     open_recording,
 )
-from stack.recording.writer import Compression
+from stack.recording.writer import Compression, StorageFailed
 from stack.transport.bus import BaseBus
 from stack.transport.config import TransportConfig, parse_cfg, transport_config_from_args
 from stack.transport.memory import key_matches
@@ -71,6 +85,8 @@ log = logging.getLogger("stack.nodes.recorder")
 READY_PREFIX = RECORDER_READY
 PROBE_CHUNK = "_recorder_probe"
 """Keys ``antfield/<ns>/_recorder_probe/<name>`` carry readiness probes; never recorded."""
+EXIT_RECORDING_FAILED = 3
+"""The recorder's exit code when writing the recording failed (a full disk)."""
 
 
 class RecorderParams(RecordingOptions, NodeParams):
@@ -81,6 +97,9 @@ class RecorderParams(RecordingOptions, NodeParams):
     """How long to wait for the readiness probe before announcing anyway (with a warning)."""
     status_period_s: float = Field(1.0, gt=0)
     """How often the recorder publishes its ``node/status`` (counters received/written/...)."""
+    metadata_stdin: bool = False
+    """Add the metadata records read from stdin, one JSON object a line
+    (``{"metadata": NAME, "data": {...}}``): the launcher writes a restart's gap this way."""
 
 
 def probe_key(namespace: str, name: str) -> str:
@@ -238,6 +257,9 @@ class RecorderNode(Node[RecorderParams]):
         self._thread: threading.Thread | None = None
         self._stopping = threading.Event()
         self._error: BaseException | None = None
+        self.storage_failed = False
+        """The recording failed for its storage (a full disk): exit 3, not 2."""
+        self._files = 0
 
     # --- the command line -------------------------------------------------------------------
     @classmethod
@@ -267,9 +289,14 @@ class RecorderNode(Node[RecorderParams]):
         if not self.params.enabled:
             self.request_stop()
             return
-        self.engine = engine = open_recording(self.params, name=self.name,
-                                              namespace=self.namespace, argv=self.argv,
-                                              ignore=is_probe_key)
+        try:
+            self.engine = engine = open_recording(self.params, name=self.name,
+                                                  namespace=self.namespace, argv=self.argv,
+                                                  ignore=is_probe_key, on_file=self._on_file)
+        except StorageFailed as err:
+            self.storage_failed, self.fatal = True, f"recording failed: {err}"
+            self.request_stop()
+            return
         exprs = engine.key_exprs
         if not any(key_matches(e, self.probe_key) for e in exprs):
             exprs = [*exprs, self.probe_key]
@@ -280,6 +307,34 @@ class RecorderNode(Node[RecorderParams]):
         self._presence = self.bus.subscribe_raw(RECORDER_PRESENCE_EXPR, queue_size=1)
         self._thread = threading.Thread(target=self._run, name="recorder-writer", daemon=True)
         self._thread.start()
+        if self.params.metadata_stdin:
+            threading.Thread(target=self._read_metadata, args=(sys.stdin,),
+                             name="recorder-metadata", daemon=True).start()
+
+    def _on_file(self, path: object) -> None:
+        """Every file after the first (whose path is in the ready line): one stdout line."""
+        self._files += 1
+        if self._files > 1:
+            print(f"{RECORDER_FILE} path={path}", flush=True)
+
+    def _read_metadata(self, stream: Any) -> None:
+        """Metadata records from ``stream`` (stdin), one JSON object a line, until EOF."""
+        for line in stream:
+            if not line.strip():
+                continue
+            try:
+                item = json.loads(line)
+                name = str(item["metadata"])
+                data = {str(k): str(v) for k, v in dict(item["data"]).items()}
+            except (ValueError, KeyError, TypeError):
+                log.warning("stdin: not a metadata line: %.80s", line.strip())
+                continue
+            try:
+                assert self.engine is not None
+                self.engine.add_metadata(name, data)
+            except AntfieldError as err:
+                log.warning("metadata %s not written: %s", name, err)
+                return
 
     def announce(self) -> None:
         """Token and first node/status, then the readiness probes (the ready line is
@@ -318,7 +373,7 @@ class RecorderNode(Node[RecorderParams]):
         assert self.engine is not None
         paths = ",".join(str(p) for p in self.engine.paths)
         return (f"{READY_PREFIX} pid={os.getpid()} path={paths} "
-                f"keys={','.join(self.engine.key_exprs)} "
+                f"base={self.engine.writer.base} keys={','.join(self.engine.key_exprs)} "
                 f"probe={'ok' if self.probe_ok else 'timeout'}")
 
     def tick(self, now_ns: int) -> None:
@@ -380,9 +435,14 @@ class RecorderNode(Node[RecorderParams]):
                     self._stopping.wait(self.linger_s)
                 self._record(self._drain())
             self._record(self._drain())
+        except AntfieldError as err:  # a full disk: one line at the stop, now
+            self._error = err
+            self.set_state("error", str(err))
+            self.request_stop()
         except BaseException as err:  # reported at the stop; the process exits 2
             self._error = err
             log.exception("recorder writer failed")
+            self.request_stop()
 
     def on_stop(self) -> None:
         """Write what is waiting, unsubscribe, finish the file (:attr:`report`); a writer
@@ -399,9 +459,14 @@ class RecorderNode(Node[RecorderParams]):
             sub.close()
         try:
             self.report = self.engine.finish(bus_dropped)
+        except StorageFailed as err:
+            self.storage_failed, self.fatal = True, f"recording failed: {err}"
         except AntfieldError as err:
             self.fatal = str(err)
-        if self._error is not None:
+        self.report = self.engine.report
+        if isinstance(self._error, StorageFailed):
+            self.storage_failed, self.fatal = True, f"recording failed: {self._error}"
+        elif self._error is not None:
             self.fatal = f"recorder writer failed: {self._error}"
 
 
@@ -415,12 +480,15 @@ def run(
     bus: BaseBus | None = None,
 ) -> int:
     """Run the recorder from ``argv`` (or from ``args`` parsed by ``antfield record``):
-    the ready line, then the report at the end; 2 on bad input or a failed writer."""
+    the ready line, then the report at the end; 2 on bad input or a failed writer, 3
+    (:data:`EXIT_RECORDING_FAILED`) when the recording failed (a full disk)."""
     nodes: list[RecorderNode] = []
 
     def ready(node: Node[Any]) -> None:
         assert isinstance(node, RecorderNode)
         nodes.append(node)
+        if node.fatal is not None:
+            return  # the file could not even start: the error line follows
         if node.engine is None:
             print("recorder disabled (enabled: false)", flush=True)
         else:
@@ -432,7 +500,7 @@ def run(
     node = nodes[0]
     if node.fatal is not None:
         print(f"recorder: error: {node.fatal}", file=sys.stderr, flush=True)
-        return 2
+        return EXIT_RECORDING_FAILED if node.storage_failed else 2
     if node.report is not None:
         if node.report_json:
             print(json.dumps(node.report.as_dict(), separators=(",", ":")), flush=True)

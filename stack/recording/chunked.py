@@ -13,6 +13,14 @@ attachments, chunk indexes, statistics, summary, summary offsets, footer) goes t
 mcap's own record classes, so the file layout is the one mcap's reader and ``mcap`` CLI
 expect (validated by the tests with mcap's reader and by ``antfield info``/``recover``).
 
+A failed write leaves the file ending at most in the middle of one record. The writer
+keeps a mark after every whole record group it wrote (header, schema, channel, metadata,
+attachment, a chunk with its message indexes): :meth:`ChunkedMcapWriter.rollback` cuts the
+file back to that mark and forgets what came after, so :meth:`~ChunkedMcapWriter.finish`
+can still give it a summary (a full disk: :class:`stack.recording.writer.McapRecorder`).
+The stream should be unbuffered (``open(path, "wb", buffering=0)``): a buffered one
+would try the failed bytes again on every later call.
+
 Not thread-safe: :class:`stack.recording.writer.McapRecorder` serialises access.
 """
 
@@ -24,6 +32,7 @@ import zlib
 from array import array
 from collections import defaultdict
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import IO
 
 import lz4.frame
@@ -60,6 +69,36 @@ _LITTLE = sys.byteorder == "little"
 COMPRESSIONS = ("zstd", "lz4", "")
 
 
+def _swapped(entries: array[int]) -> bytes:
+    copy = array("Q", entries)
+    copy.byteswap()
+    return copy.tobytes()
+
+
+@dataclass(frozen=True)
+class _Mark:
+    """What the file holds after its last whole record group (see :meth:`rollback`)."""
+
+    offset: int
+    schemas: int
+    channels: int
+    chunk_indexes: int
+    attachment_indexes: int
+    metadata_indexes: int
+    definitions: int
+    stats: Statistics
+
+
+def _copy_stats(s: Statistics) -> Statistics:
+    return Statistics(
+        message_count=s.message_count, schema_count=s.schema_count,
+        channel_count=s.channel_count, attachment_count=s.attachment_count,
+        metadata_count=s.metadata_count, chunk_count=s.chunk_count,
+        message_start_time=s.message_start_time, message_end_time=s.message_end_time,
+        channel_message_counts=defaultdict(int, s.channel_message_counts),
+    )
+
+
 def _compressor(compression: str) -> Callable[[bytes], bytes]:
     if compression == "zstd":
         return zstandard.ZstdCompressor(level=3).compress
@@ -92,12 +131,15 @@ class ChunkedMcapWriter:
             channel_message_counts=defaultdict(int),
         )
         self._offset = 0
+        self._definitions = 0
+        """Bytes of the schema and channel records (the summary repeats them)."""
         # the chunk in progress
         self._buf = bytearray()
         self._index: dict[int, array[int]] = {}
         self._count = 0
         self._start = 0
         self._end = 0
+        self._mark = self._take_mark()
 
     # -- the file ---------------------------------------------------------------------------
 
@@ -110,9 +152,63 @@ class ChunkedMcapWriter:
         """Bytes written to the stream so far (the chunk in progress not included)."""
         return self._offset
 
+    @property
+    def message_count(self) -> int:
+        """Messages in the file's closed chunks."""
+        return int(self._stats.message_count)
+
+    @property
+    def committed(self) -> int:
+        """The file's length at its last whole record group (where :meth:`rollback` cuts)."""
+        return self._mark.offset
+
     def _out(self, data: bytes | bytearray) -> None:
-        self._stream.write(data)
-        self._offset += len(data)
+        view = memoryview(data)
+        while view:  # an unbuffered stream may take part of it (a full disk, a signal)
+            n = self._stream.write(view)
+            if n is None:
+                raise BlockingIOError("the stream took nothing")
+            self._offset += n
+            view = view[n:]
+
+    def _take_mark(self) -> _Mark:
+        return _Mark(self._offset, len(self._schemas), len(self._channels),
+                     len(self._chunk_indexes), len(self._attachment_indexes),
+                     len(self._metadata_indexes), self._definitions, _copy_stats(self._stats))
+
+    def _commit(self) -> None:
+        self._mark = self._take_mark()
+
+    def rollback(self) -> dict[int, int]:
+        """Cut the file back to its last whole record group and forget everything after it,
+        the chunk in progress included: :meth:`finish` can then write a summary that
+        matches the file. Returns the messages dropped, per channel id. OSError if the
+        stream cannot be cut."""
+        m = self._mark
+        lost: dict[int, int] = {ch: len(entries) // 2 for ch, entries in self._index.items()}
+        self._buf, self._index, self._count = bytearray(), {}, 0
+        self._schemas = {k: v for k, v in self._schemas.items() if k <= m.schemas}
+        self._channels = {k: v for k, v in self._channels.items() if k <= m.channels}
+        del self._chunk_indexes[m.chunk_indexes:]
+        del self._attachment_indexes[m.attachment_indexes:]
+        del self._metadata_indexes[m.metadata_indexes:]
+        self._definitions = m.definitions
+        self._stats = _copy_stats(m.stats)
+        self._offset = m.offset
+        self._stream.seek(m.offset)
+        self._stream.truncate(m.offset)
+        return {ch: n for ch, n in lost.items() if n}
+
+    def summary_bound(self) -> int:
+        """At most how many bytes :meth:`finish` writes now (a bound, for space reserved
+        ahead of a full disk)."""
+        n_ch = len(self._channels)
+        return (self._definitions
+                + len(self._chunk_indexes) * (96 + 10 * n_ch)
+                + sum(80 + len(a.name) + len(a.media_type) for a in self._attachment_indexes)
+                + sum(40 + len(m.name) for m in self._metadata_indexes)
+                + 96 + 10 * n_ch  # statistics
+                + 6 * 26 + 64)  # summary offsets, data end, footer, magic
 
     def _records(self, *records: Header | Schema | Channel | DataEnd | Footer) -> None:
         builder = RecordBuilder()
@@ -123,6 +219,7 @@ class ChunkedMcapWriter:
     def start(self, profile: str, library: str) -> None:
         self._out(MAGIC)
         self._records(Header(profile=profile, library=library))
+        self._commit()
 
     def register_schema(self, name: str, encoding: str, data: bytes) -> int:
         """A new schema id; the record goes outside the chunks and into the chunk in progress."""
@@ -130,8 +227,11 @@ class ChunkedMcapWriter:
         schema = Schema(id=schema_id, name=name, encoding=encoding, data=data)
         self._schemas[schema_id] = schema
         self._stats.schema_count += 1
+        start = self._offset
         self._records(schema)
+        self._definitions += self._offset - start
         self._in_chunk(schema)
+        self._commit()
         return schema_id
 
     def register_channel(
@@ -143,8 +243,11 @@ class ChunkedMcapWriter:
                           schema_id=schema_id, metadata=dict(metadata))
         self._channels[channel_id] = channel
         self._stats.channel_count += 1
+        start = self._offset
         self._records(channel)
+        self._definitions += self._offset - start
         self._in_chunk(channel)
+        self._commit()
         return channel_id
 
     def _in_chunk(self, record: Schema | Channel) -> None:
@@ -161,6 +264,7 @@ class ChunkedMcapWriter:
         )
         self._stats.metadata_count += 1
         self._out(record)
+        self._commit()
 
     def add_attachment(
         self, *, create_time: int, log_time: int, name: str, media_type: str, data: bytes
@@ -175,6 +279,7 @@ class ChunkedMcapWriter:
         ))
         self._stats.attachment_count += 1
         self._out(record)
+        self._commit()
 
     # -- messages ---------------------------------------------------------------------------
 
@@ -222,14 +327,16 @@ class ChunkedMcapWriter:
         self._out(data)
         index_start = self._offset
         offsets: dict[int, int] = {}
+        indexes = bytearray()
+        for channel_id, entries in self._index.items():
+            body = entries.tobytes() if _LITTLE else _swapped(entries)
+            offsets[channel_id] = index_start + len(indexes)
+            indexes += _INDEX_HEAD.pack(int(Opcode.MESSAGE_INDEX), 2 + 4 + len(body),
+                                        channel_id, len(body))
+            indexes += body
+        self._out(indexes)
         counts = self._stats.channel_message_counts
         for channel_id, entries in self._index.items():
-            if not _LITTLE:
-                entries.byteswap()
-            body = entries.tobytes()
-            offsets[channel_id] = self._offset
-            self._out(_INDEX_HEAD.pack(int(Opcode.MESSAGE_INDEX), 2 + 4 + len(body),
-                                       channel_id, len(body)) + body)
             counts[channel_id] += len(entries) // 2
         self._chunk_indexes.append(ChunkIndex(
             message_start_time=self._start, message_end_time=self._end,
@@ -249,6 +356,7 @@ class ChunkedMcapWriter:
         self._buf = bytearray()
         self._index = {}
         self._count = 0
+        self._commit()
 
     def flush(self) -> None:
         """Close the chunk in progress and flush the stream."""

@@ -27,11 +27,16 @@ business; :mod:`stack.nodes.recorder` is the process around it.
   files as attachments. Per-topic written/dropped/invalid counts go into
   ``antfield.stats`` of every file (:class:`RecorderReport` at the end).
 - Split by ``max_size_mb`` / ``max_duration_s``; latched topics are re-written at the start
-  of every file.
+  of every file. ``first_part`` and ``recording_id`` continue a series: a recorder the
+  launcher restarted writes the next split index of the same recording.
+- A full disk: :class:`~stack.recording.writer.StorageFailed` from :meth:`Recorder.record_batch`
+  (the file closed readable, the error naming it and the bytes written), again from
+  :meth:`Recorder.finish`, which still leaves :attr:`Recorder.report`.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import os
@@ -70,6 +75,7 @@ from stack.recording.writer import (
     Compression,
     McapRecorder,
     SchemaChanged,
+    StorageFailed,
     TopicStats,
 )
 
@@ -147,6 +153,12 @@ class RecordingOptions(BaseModel):
     launch_file: str | None = None
     scenario: str | None = None
     params_files: list[str] = []
+    recording_id: str | None = Field(None, pattern=r"^[0-9A-Za-z_.-]{1,64}$")
+    """The series' id in every file's ``antfield.recording`` (default: a new one); a
+    restarted recorder keeps the one of the files before."""
+    first_part: int = Field(0, ge=0)
+    """Split index of the first file: above 0, the files are ``NAME_{first_part:03d}.mcap``
+    and on even without splitting (a recorder restarted into the next split file)."""
 
 
 # --- the topic table -------------------------------------------------------------------------
@@ -304,6 +316,20 @@ class Recorder:
     def paths(self) -> list[Path]:
         return self.writer.paths
 
+    @property
+    def failed(self) -> StorageFailed | None:
+        """Why the recording stopped writing (a full disk), or None."""
+        return self.writer.failed
+
+    @property
+    def report(self) -> RecorderReport | None:
+        """The report, once :meth:`finish` ran (even when it raised)."""
+        return self._report
+
+    def add_metadata(self, name: str, data: dict[str, str]) -> None:
+        """One more metadata record, in the open file and every later split file."""
+        self.writer.add_metadata(name, data)
+
     def counters(self) -> dict[str, int]:
         """received (samples selected), written, dropped, invalid, and ``written:<key>``
         per key."""
@@ -415,13 +441,14 @@ class Recorder:
         if self._report is not None:
             return self._report
         try:
-            if bus_dropped:
+            if bus_dropped and self.writer.failed is None:
                 self.writer.add_metadata(DROPS_METADATA, {"bus_queue_dropped": str(bus_dropped)})
         finally:
-            self.writer.finish()
-        self._report = RecorderReport(
-            self.writer.paths, self.writer.stats(), bus_dropped, time.monotonic() - self._t0
-        )
+            try:
+                self.writer.finish()
+            finally:
+                self._report = RecorderReport(self.writer.paths, self.writer.stats(),
+                                              bus_dropped, time.monotonic() - self._t0)
         return self._report
 
 
@@ -498,10 +525,12 @@ def open_recording(
     namespace: str | None = None,
     argv: Sequence[str] = (),
     ignore: Callable[[str], bool] | None = None,
+    on_file: Callable[[Path], None] | None = None,
 ) -> Recorder:
     """A :class:`Recorder` for ``options`` (file created, metadata written): relative
     ``topics`` resolve in ``namespace`` (None: any). The whole ``options`` (a subclass's
-    fields too: the node's parameters) go into ``antfield.params``."""
+    fields too: the node's parameters) go into ``antfield.params``. ``on_file`` is called
+    with every file opened, the first one included."""
     selector = TopicSelector.of(options.topics, options.regex, options.exclude, namespace)
     path = expand_path(options.path, name, namespace)
     writer = McapRecorder(
@@ -512,6 +541,9 @@ def open_recording(
         max_duration_ns=round(options.max_duration_s * 1e9) if options.max_duration_s else None,
         profile="",
         overwrite=options.overwrite,
+        recording_id=options.recording_id,
+        first_part=options.first_part,
+        on_file=on_file,
     )
     try:
         writer.add_metadata(VERSION_METADATA, version_metadata(argv, name))
@@ -529,7 +561,8 @@ def open_recording(
         files += [("params", p) for p in options.params_files]
         attach_files(writer, files)
     except BaseException:
-        writer.finish()
+        with contextlib.suppress(StorageFailed):  # raised already, or the disk filled now
+            writer.finish()
         raise
     return Recorder(writer, selector, queue_size=options.queue_size,
                     validate=options.validate_payloads, ignore=ignore)

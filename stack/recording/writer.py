@@ -17,13 +17,24 @@ channel definitions of the others with it.
 Splitting by size or duration writes ``name_000.mcap``, ``name_001.mcap``, ...; each new file
 starts with the last message of every latched topic (same sequence number, marked by the
 channel metadata ``antfield.latched``) and repeats the metadata and attachments added so far.
+``first_part`` continues a series (a recorder restarted by the launcher writes its next
+split index, even without splitting).
+
+A full disk (any failed write): the file is cut back to its last whole record, given its
+summary and closed, so it stays readable, and :class:`StorageFailed` names the file, the
+bytes written and the messages kept; every later call raises it again. Room for the
+summary is held ahead in an anonymous file on the same file system (``O_TMPFILE``, gone
+with the process), released for the summary when the disk is full. The messages of the
+chunk cut off are counted as dropped.
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import os
+import tempfile
 import threading
 import time
 import uuid
@@ -62,6 +73,55 @@ class RecorderFinished(RecordingError):
     """A message, metadata or attachment was offered after ``finish()``."""
 
 
+class StorageFailed(RecordingFileError):
+    """A write to the recording failed (a full disk, an I/O error). The file was cut back
+    to its last whole record and closed, with its summary when there was room for one
+    (``readable``); ``bytes_written`` is its length, ``messages`` the messages it holds."""
+
+    def __init__(self, path: object, message: str, *, bytes_written: int, messages: int,
+                 readable: bool) -> None:
+        self.bytes_written = bytes_written
+        self.messages = messages
+        self.readable = readable
+        super().__init__(path, message)
+
+
+class _Reserve:
+    """Bytes held on the recording's file system for the summary of a file the disk fills
+    up: an anonymous file (``O_TMPFILE`` where there is one: it goes with the process,
+    even a killed one), grown with :func:`os.posix_fallocate` and closed to free it."""
+
+    STEP = 64 * 1024
+
+    def __init__(self, folder: Path) -> None:
+        self.size = 0
+        try:
+            self._file: IO[bytes] | None = tempfile.TemporaryFile(dir=folder)  # noqa: SIM115
+        except OSError:
+            self._file = None  # no room even for that, or no such file system: no reserve
+
+    def ensure(self, n: int) -> None:
+        """Hold at least ``n`` bytes; OSError(ENOSPC) when the file system has no room."""
+        if self._file is None or n <= self.size:
+            return
+        size = -(-n // self.STEP) * self.STEP
+        try:
+            os.posix_fallocate(self._file.fileno(), 0, size)
+        except OSError as err:
+            if err.errno in (errno.ENOSPC, errno.EDQUOT):
+                raise
+            self.release()  # not supported here: the summary takes its chances
+            return
+        self.size = size
+
+    def release(self) -> None:
+        if self._file is not None:
+            with contextlib.suppress(OSError):
+                self._file.close()
+            self._file = None
+            self.size = 0
+
+
 class Compression(StrEnum):
     ZSTD = "zstd"
     LZ4 = "lz4"
@@ -69,6 +129,12 @@ class Compression(StrEnum):
 
 
 _MCAP_COMPRESSION = {Compression.ZSTD: "zstd", Compression.LZ4: "lz4", Compression.NONE: ""}
+
+
+def open_output(path: Path) -> IO[bytes]:
+    """The file a part is written to: unbuffered, so a write the disk refused is not tried
+    again by a later flush (tests put a smaller disk here)."""
+    return path.open("wb", buffering=0)
 
 
 def antfield_library() -> str:
@@ -152,6 +218,10 @@ class _Part:
         self.schemas: dict[tuple[str, bytes], int] = {}
         self.start_log_ns: int | None = None
         self.oldest_pending_mono: int | None = None
+        self.started = False
+        """The header and the series' metadata are written."""
+        self.stats_written = False
+        self.closed = False
 
 
 class McapRecorder:
@@ -177,6 +247,9 @@ class McapRecorder:
         overwrite: bool = False,
         fsync: bool = False,
         background_flush: bool = True,
+        first_part: int = 0,
+        on_file: Callable[[Path], None] | None = None,
+        reserve: bool = True,
     ) -> None:
         try:
             self._compression = Compression(compression)
@@ -194,6 +267,8 @@ class McapRecorder:
             raise RecordingError(f"max_size_bytes must be positive, got {max_size_bytes}")
         if max_duration_ns is not None and max_duration_ns <= 0:
             raise RecordingError(f"max_duration_ns must be positive, got {max_duration_ns}")
+        if first_part < 0:
+            raise RecordingError(f"first_part must be >= 0, got {first_part}")
         self._base = Path(path)
         self._split = max_size_bytes is not None or max_duration_ns is not None
         self._chunk_size = chunk_size_bytes
@@ -206,6 +281,10 @@ class McapRecorder:
         self.recording_id = recording_id or uuid.uuid4().hex
         self._overwrite = overwrite
         self._fsync = fsync
+        self._first_part = first_part
+        self._on_file = on_file
+        self._reserve: _Reserve | None = None
+        self._use_reserve = reserve
         self.wall_start_ns = time.time_ns()
 
         self._lock = threading.RLock()
@@ -217,7 +296,7 @@ class McapRecorder:
         self._attachments: list[_Attachment] = []
         self._paths: list[Path] = []
         self._finished = False
-        self._error: BaseException | None = None
+        self._failed: StorageFailed | None = None
         self._part: _Part = self._open_part()
 
         self._stop = threading.Event()
@@ -248,6 +327,16 @@ class McapRecorder:
         """Every file written so far, in order (the last one is open until finish)."""
         with self._lock:
             return list(self._paths)
+
+    @property
+    def base(self) -> Path:
+        """The path the split files are named after."""
+        return self._base
+
+    @property
+    def failed(self) -> StorageFailed | None:
+        """Why the recording stopped writing (a full disk), or None."""
+        return self._failed
 
     def declare_topic(
         self, topic: str, schema_name: str, schema_data: bytes, message_encoding: str
@@ -335,18 +424,18 @@ class McapRecorder:
                     channel_id = self._register(part, topic)
                 sequence = (sequences.get(topic, 0) % (_U32 - 1)) + 1
                 sequences[topic] = sequence
-                add(channel_id, log_ns, data, publish_ns, sequence)
-                if part.start_log_ns is None:
-                    part.start_log_ns = log_ns
                 if topic != last_topic:
                     stats = stats_of.get(topic) or self._stats_for(topic)
                     last_topic = topic
-                stats.written += 1
+                stats.written += 1  # before the add: a chunk cut by a full disk un-counts it
+                add(channel_id, log_ns, data, publish_ns, sequence)
+                if part.start_log_ns is None:
+                    part.start_log_ns = log_ns
                 if topic in latched_topics:
                     self._latched[topic] = _Latched(log_ns, publish_ns, bytes(data), sequence)
                 n += 1
         except OSError as err:
-            raise self._write_error(part, err) from err
+            raise self._fail(part, err) from err
         self._maybe_flush(part)
         return n
 
@@ -420,21 +509,22 @@ class McapRecorder:
         if self._flusher is not None:
             self._flusher.join()
         with self._lock:
-            self._close_part(self._part)
-            if self._error is not None:
-                raise RecordingFileError(
-                    self._part.path, f"background flush failed: {self._error}"
-                ) from self._error
+            try:
+                if self._failed is None:
+                    self._close_part(self._part)
+            finally:
+                if self._reserve is not None:
+                    self._reserve.release()
+            if self._failed is not None:
+                raise self._failed
 
     # -- internals --------------------------------------------------------------------------
 
     def _check_open(self) -> None:
+        if self._failed is not None:
+            raise self._failed
         if self._finished:
             raise RecorderFinished(f"{self._base}: recorder is finished")
-        if self._error is not None:
-            raise RecordingFileError(
-                self._part.path, f"background flush failed: {self._error}"
-            ) from self._error
 
     def _stats_for(self, topic: str) -> TopicStats:
         stats = self._stats.get(topic)
@@ -443,19 +533,35 @@ class McapRecorder:
         return stats
 
     def _part_path(self, index: int) -> Path:
-        if not self._split:
+        if not self._split and not self._first_part:
             return self._base
-        return self._base.with_name(f"{self._base.stem}_{index:03d}{self._base.suffix}")
+        return self._base.with_name(
+            f"{self._base.stem}_{self._first_part + index:03d}{self._base.suffix}"
+        )
 
     def _open_part(self) -> _Part:
         path = self._part_path(len(self._paths))
+        problem, cause = "", None
         if path.exists() and not self._overwrite:
-            raise RecordingFileError(path, "exists already, not overwriting")
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            stream = path.open("wb")
-        except OSError as err:
-            raise RecordingFileError(path, f"cannot create: {err.strerror or err}") from err
+            problem = "exists already, not overwriting"
+        else:
+            try:
+                path.parent.mkdir(parents=True, exist_ok=True)
+                stream = open_output(path)
+            except OSError as err:
+                problem, cause = f"cannot create: {err.strerror or err}", err
+        if problem:
+            full = cause is not None and cause.errno in (errno.ENOSPC, errno.EDQUOT)
+            if not self._paths and not full:
+                raise RecordingFileError(path, problem) from cause  # a bad path, up front
+            # the next split file: the recording stops here, the files before are complete
+            before = f"; the files before it are complete: {self._paths[-1]}" if (
+                self._paths) else ""
+            self._failed = StorageFailed(path, problem + before, bytes_written=0, messages=0,
+                                         readable=False)
+            raise self._failed from cause
+        if self._reserve is None and self._use_reserve:
+            self._reserve = _Reserve(path.parent)
         writer = ChunkedMcapWriter(
             stream, chunk_size=self._chunk_size,
             compression=_MCAP_COMPRESSION[self._compression],
@@ -469,18 +575,22 @@ class McapRecorder:
                 RECORDING_METADATA,
                 {
                     "recording_id": self.recording_id,
-                    "part": str(len(self._paths) - 1),
+                    "part": str(self._first_part + len(self._paths) - 1),
                     "wall_start_ns": str(self.wall_start_ns),
                     "library": self._library,
                 },
             )
             for name, data in self._metadata:
                 writer.add_metadata(name, data)
-            stream.flush()
+            for a in self._attachments:
+                writer.add_attachment(create_time=a.create_time_ns, log_time=a.log_time_ns,
+                                      name=a.name, media_type=a.media_type, data=a.data)
+            self._hold_reserve(part)
 
         self._guard(part, start)
-        for attachment in self._attachments:
-            self._write_attachment(part, attachment)
+        part.started = True
+        if self._on_file is not None:
+            self._on_file(path)
         return part
 
     def _register(self, part: _Part, topic: str) -> int:
@@ -515,7 +625,7 @@ class McapRecorder:
                 channel_id = self._register(part, topic)
             part.writer.add_message(channel_id, log_ns, data, publish_ns, sequence)
         except OSError as err:
-            raise self._write_error(part, err) from err
+            raise self._fail(part, err) from err
         if part.start_log_ns is None:
             part.start_log_ns = log_ns
         if part.oldest_pending_mono is None:
@@ -563,46 +673,102 @@ class McapRecorder:
             part.writer.flush()
             if self._fsync:
                 os.fsync(part.stream.fileno())
+            self._hold_reserve(part)
 
         self._guard(part, do)
         part.oldest_pending_mono = None
+
+    def _hold_reserve(self, part: _Part) -> None:
+        """Grow the reserve to what the summary of ``part`` needs now (OSError(ENOSPC):
+        the disk is full, and the summary still fits in what is held)."""
+        if self._reserve is not None:
+            stats = sum(len(t) + 120 for t in self._stats)
+            self._reserve.ensure(part.writer.summary_bound() + stats + 4096)
 
     def _flush_loop(self) -> None:
         period_s = self._flush_interval_ns / 4e9
         while not self._stop.wait(period_s):
             with self._lock:
-                if self._finished:
+                if self._finished or self._failed is not None:
                     return
                 try:
                     self._maybe_flush(self._part)
-                except RecordingError as err:
-                    self._error = err
-                    return
+                except RecordingError:
+                    return  # kept in self._failed: the next call raises it
+
+    def _stats_record(self) -> dict[str, str]:
+        return {t: json.dumps(s.as_dict()) for t, s in sorted(self._stats.items())}
 
     def _close_part(self, part: _Part) -> None:
-        stats = {t: json.dumps(s.as_dict()) for t, s in sorted(self._stats.items())}
-
         def do() -> None:
-            part.writer.add_metadata(STATS_METADATA, stats)
+            part.writer.add_metadata(STATS_METADATA, self._stats_record())
+            part.stats_written = True
             part.writer.finish()
-            part.stream.flush()
             if self._fsync:
                 os.fsync(part.stream.fileno())
 
         try:
             self._guard(part, do)
         finally:
-            part.stream.close()
+            part.closed = True
+            with contextlib.suppress(OSError):
+                part.stream.close()
 
     def _guard(self, part: _Part, action: Callable[[], None]) -> None:
         try:
             action()
         except OSError as err:
-            raise self._write_error(part, err) from err
+            raise self._fail(part, err) from err
 
-    @staticmethod
-    def _write_error(part: _Part, err: OSError) -> RecordingFileError:
-        offset = None
-        with contextlib.suppress(OSError, ValueError):
-            offset = part.stream.tell()
-        return RecordingFileError(part.path, f"cannot write: {err.strerror or err}", offset)
+    def _fail(self, part: _Part, err: OSError) -> StorageFailed:
+        """A write to ``part`` failed: cut it back to its last whole record, write its
+        summary in the room the reserve held, close it; the error every later call raises."""
+        if self._failed is not None:
+            return self._failed
+        reason = err.strerror or str(err)
+        if self._reserve is not None:
+            self._reserve.release()
+        if not part.started:  # not even the header and metadata: nothing worth keeping
+            with contextlib.suppress(OSError):
+                part.stream.close()
+            with contextlib.suppress(OSError):
+                part.path.unlink()
+            part.closed = True
+            if part.path in self._paths:
+                self._paths.remove(part.path)
+            before = f"; the files before it are complete: {self._paths[-1]}" if (
+                self._paths) else ""
+            self._failed = StorageFailed(
+                part.path, f"cannot start the file: {reason}; removed it{before}",
+                bytes_written=0, messages=0, readable=False)
+            return self._failed
+        readable = False
+        try:
+            lost = part.writer.rollback()
+            topics = {cid: topic for topic, cid in part.channels.items()}
+            for cid, n in lost.items():
+                stats = self._stats_for(topics.get(cid, "?"))
+                n = min(n, stats.written)
+                stats.written -= n
+                stats.dropped += n
+            if not part.stats_written:
+                part.writer.add_metadata(STATS_METADATA, self._stats_record())
+            part.writer.finish()
+            if self._fsync:
+                os.fsync(part.stream.fileno())
+            readable = True
+        except OSError:
+            with contextlib.suppress(OSError):
+                part.writer.rollback()
+        finally:
+            part.closed = True
+            with contextlib.suppress(OSError):
+                part.stream.close()
+        size = part.writer.tell()
+        kept = part.writer.message_count
+        end = (f"closed it with its summary ({kept:,} messages): readable" if readable else
+               f"it ends at its last whole record: run `antfield recover {part.path}`")
+        self._failed = StorageFailed(
+            part.path, f"cannot write: {reason} after {size:,} bytes; {end}",
+            bytes_written=size, messages=kept, readable=readable)
+        return self._failed
