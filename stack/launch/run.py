@@ -7,6 +7,11 @@ file has a ``record:`` section, forks the prefork template, starts every node un
 :class:`~stack.launch.supervisor.Supervisor`, watches the mission status and stops the
 graph when the mission ends, on SIGINT/SIGTERM or at the timeout. It returns a typed
 :class:`GraphRun`; printing the summary and drawing it are the caller's.
+
+The recorder is supervised too (:class:`~stack.launch.recorder_process.GraphRecorder`):
+its death is a ``launch/event`` and a line on stderr at once, then a restart into the
+next split file, or the graph's stop with ``record: {required: true}``. A recording that
+failed is :attr:`GraphRun.recording_failed` (the launcher exits non-zero).
 """
 
 from __future__ import annotations
@@ -24,7 +29,7 @@ from stack.errors import ConfigError, TransportError
 from stack.launch.graph import plan_graph, process_specs
 from stack.launch.monitor import RunMonitor
 from stack.launch.prefork import Prefork
-from stack.launch.recorder_process import RecorderProcess
+from stack.launch.recorder_process import GraphRecorder, RecordingSummary
 from stack.launch.registry import NODE_TYPES
 from stack.launch.spec import RecordSpec, ResolvedLaunch
 from stack.launch.supervisor import Event, ProcessSpec, Supervisor
@@ -66,8 +71,8 @@ class GraphRun:
     restarts: dict[str, int]
     monitor: RunMonitor
     wall_time_s: float
-    recording: str | None
-    recorder_exit: int | None
+    recording: RecordingSummary | None
+    """Files, restarts, gaps and failure of the recording (None: nothing recorded)."""
 
     @property
     def status(self) -> af.MissionStatus | None:
@@ -76,6 +81,11 @@ class GraphRun:
     @property
     def reached(self) -> bool:
         return self.status is not None and self.status.outcome == "reached"
+
+    @property
+    def recording_failed(self) -> str | None:
+        """Why the recording failed (a full disk, the recorder dead for good), or None."""
+        return self.recording.failed if self.recording is not None else None
 
     def summary(self) -> dict[str, Any]:
         """The run summary (``summary.json``, ``--json``)."""
@@ -94,7 +104,7 @@ class GraphRun:
             "global_paths": len(m.plans),
             "invalid_payloads": dict(sorted(m.invalid.items())),
             "messages": dict(sorted(m.counts.items())),
-            "recording": self.recording,
+            "recording": self.recording.as_dict() if self.recording is not None else None,
             "args": dict(self.launch.args.items()),
         }
 
@@ -150,20 +160,28 @@ def _hub(port_flag: int, say: Callable[[str], None]) -> tuple[socket.socket, str
     return reserved, hub
 
 
+def _warn(line: str) -> None:
+    """A launcher line on stderr, over the live status line on a terminal."""
+    sys.stderr.write(("\r\033[K" if sys.stderr.isatty() else "") + line + "\n")
+    sys.stderr.flush()
+
+
 def run_graph(launch: ResolvedLaunch, options: GraphOptions,
-              say: Callable[[str], None] = print) -> GraphRun:
+              say: Callable[[str], None] = print,
+              warn: Callable[[str], None] = _warn) -> GraphRun:
     """Start, supervise and stop the graph of ``launch`` (module doc). ``say`` gets the
-    launcher's own lines (hub, recording); node output goes to stdout unless quiet."""
+    launcher's own lines (hub, recording); ``warn`` what went wrong with the recorder, at
+    once, even when quiet; node output goes to stdout unless quiet."""
     reserved, hub = _hub(options.port, say)
     transport = ["--connect", hub]
     ns = launch.spec.namespace
     record = launch.spec.record
     if options.record_path:
         record = (record or RecordSpec()).model_copy(update={"enabled": True})
-    recorder: RecorderProcess | None = None
+    recorder: GraphRecorder | None = None
     if record is not None and record.enabled and not options.no_record:
         # the recorder starts while the graph is checked: it takes longer than the check
-        recorder = RecorderProcess(launch, record, transport, options.record_path)
+        recorder = GraphRecorder(launch, record, transport, options.record_path)
     prefork: Prefork | None = None
     bus: ZenohBus | None = None
     try:
@@ -191,7 +209,7 @@ def run_graph(launch: ResolvedLaunch, options: GraphOptions,
     monitor = RunMonitor(bus, ns, options.started)
     live_bus = bus
 
-    def on_event(ev: Event) -> None:
+    def publish_event(ev: Event) -> str:
         live_bus.publish("launch/event", af.LaunchEvent(
             stamp_ns=time.time_ns(), event=EVENT_KIND[ev.kind], node=ev.node, pid=ev.pid,
             returncode=ev.returncode, detail=ev.detail))
@@ -200,8 +218,16 @@ def run_graph(launch: ResolvedLaunch, options: GraphOptions,
             fg.LogLevel.INFO)
         live_bus.publish("log", fg.Log(timestamp=fg.Time.from_ns(time.time_ns()), level=level,
                                        message=text, name="launch"))
+        return text
+
+    def on_event(ev: Event) -> None:
+        text = publish_event(ev)
         if ev.kind != "started" or not options.quiet:
             sup.write_line("launch", text)
+
+    def on_recorder_event(ev: Event) -> None:
+        text = publish_event(ev)
+        warn(f"[launch] {ev.detail}" if ev.kind == "gave_up" else f"[launch] {text}")
 
     def on_line(node: str, stream: str, line: str) -> None:
         live_bus.publish("log", fg.Log(timestamp=fg.Time.from_ns(time.time_ns()),
@@ -226,6 +252,9 @@ def run_graph(launch: ResolvedLaunch, options: GraphOptions,
 
     for s in previous:
         signal.signal(s, on_signal)
+    if recorder is not None:
+        recorder.watch(counts=lambda: monitor.counts, on_event=on_recorder_event,
+                       stop_graph=lambda why: sup.request_stop(why, "recorder"))
     watcher = threading.Thread(target=_watch, args=(monitor, sup, options), daemon=True)
     watcher.start()
     t_stop = time.monotonic()
@@ -246,8 +275,7 @@ def run_graph(launch: ResolvedLaunch, options: GraphOptions,
     return GraphRun(
         launch=launch, reason=outcome.reason, restarts=dict(outcome.restarts), monitor=monitor,
         wall_time_s=t_stop - options.started,
-        recording=recorder.path if recorder else None,
-        recorder_exit=recorder.proc.returncode if recorder else None,
+        recording=recorder.summary() if recorder else None,
     )
 
 

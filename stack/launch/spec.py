@@ -24,7 +24,8 @@ Shape (every key checked; unknown keys are errors naming the file and field)::
         optional_inputs: [goal]
         nice: 0                      # niceness, as nice(1)
         realtime: 0                  # SCHED_FIFO priority 1-98 (0: normal scheduling)
-    record: {enabled: true, path: runs/demo.mcap, topics: [], exclude: []}
+    record: {enabled: true, path: runs/demo.mcap, topics: [], exclude: [],
+             required: false, respawn: {policy: on-failure, max_restarts: 5}}
     foxglove: false
 
 Substitutions, as in ROS 2 launch: ``$(arg NAME)``, ``$(env NAME default)`` and
@@ -89,7 +90,11 @@ class ZenohSpec(_Strict):
 
 
 class RecordSpec(_Strict):
-    """What the recorder writes (the recording issue consumes this section)."""
+    """What the recorder writes, and what the launcher does when it dies: the recorder is
+    supervised like a node. On its death the launcher says so at once and restarts it by
+    ``respawn`` into the next split file of the same recording (the gap goes into that
+    file's metadata and the run summary); with ``required`` the graph stops instead. A
+    recording that failed (a full disk, restarts used up) makes the launcher exit non-zero."""
 
     enabled: bool = True
     path: str = "runs/{name}-{time}.mcap"
@@ -103,6 +108,12 @@ class RecordSpec(_Strict):
     by it drains its links later, and reliable (BLOCK) topics then hold up their
     publishers; at nice 5 the demo's controller jitter p99 went from 2.5-3.0 ms to
     6.3-10.4 ms."""
+    required: bool = False
+    """Stop the graph when the recorder dies or its recording fails (instead of restarting
+    it and going on without the gap)."""
+    respawn: Respawn = Respawn(policy="on-failure", max_restarts=5, delay_s=0.0)
+    """When a recorder that died is started again, into the next split file. Not after a
+    full disk (exit 3: it would fail again), nor with ``required``."""
 
 
 class NodeSpec(_Strict):

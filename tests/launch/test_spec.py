@@ -92,6 +92,22 @@ def test_respawn_backoff_is_capped() -> None:
     assert [r.delay_for(i) for i in range(4)] == [0.5, 1.0, 2.0, 3.0]
 
 
+def test_the_recorder_restarts_by_default_and_required_or_respawn_are_checked(
+    tmp_path: Path,
+) -> None:
+    record = load_launch(_write(tmp_path, "r.yaml", BASE + "record: {path: r.mcap}\n")).spec.record
+    assert record is not None and not record.required
+    assert record.respawn.policy == "on-failure" and record.respawn.max_restarts == 5
+    assert record.respawn.delay_for(0) == 0.0
+    strict = _write(tmp_path, "s.yaml",
+                    BASE + "record: {required: true, respawn: {policy: never}}\n")
+    record = load_launch(strict).spec.record
+    assert record is not None and record.required and record.respawn.policy == "never"
+    bad = _write(tmp_path, "b.yaml", BASE + "record: {respawn: {policy: sometimes}}\n")
+    with pytest.raises(ConfigError, match=r"b\.yaml: record\.respawn\.policy: "):
+        load_launch(bad)
+
+
 def test_realtime_priority_out_of_range_names_the_node_and_field(tmp_path: Path) -> None:
     p = tmp_path / "bad.yaml"
     p.write_text("name: x\nnodes:\n  - {name: planner, type: planner, realtime: 99}\n")

@@ -2,13 +2,15 @@
 
 A thin shell over :func:`stack.launch.run.run_graph`: parse the flags, run the graph,
 print the summary, write it as JSON and draw the run. Exit code 0 when the mission
-reached its goal, 1 when it failed or stopped otherwise.
+reached its goal, 1 when it failed or stopped otherwise, or when the recording failed
+(``recording failed: ...`` on stderr; a restarted recorder's gaps are in the summary).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -95,10 +97,20 @@ def run(args: argparse.Namespace) -> int:
               f"wall time {summary['wall_time_s']:.1f} s; global paths "
               f"{summary['global_paths']}; restarts {restarts}")
         print("  messages: " + ", ".join(f"{k} {v}" for k, v in summary["messages"].items()))
-        if done.recording is not None:
-            print(f"  recorded {done.recording} (exit {done.recorder_exit}); "
-                  f"see `antfield info {done.recording}`")
+        rec = done.recording
+        if rec is not None:
+            files = ", ".join(rec.files) or "no file"
+            print(f"  recorded {files} (recorder {rec.exit if rec.exit is not None else '-'}); "
+                  f"see `antfield info {rec.files[0] if rec.files else rec.path}`")
+            for gap in rec.gaps:
+                print(f"  recording gap {gap.restart}: {gap.gap_s:.2f} s, {gap.missed_total} "
+                      f"messages not recorded, then {gap.file}")
+            for f in rec.needs_recovery:
+                print(f"  {f} has no summary: run `antfield recover {f}`")
         print(f"  wrote {args.out / 'summary.json'} and {png}")
+    if done.recording_failed is not None:
+        print(f"recording failed: {done.recording_failed}", file=sys.stderr, flush=True)
+        return 1
     return 0 if done.reached else 1
 
 
