@@ -283,6 +283,7 @@ class ControllerNode(Node[ControllerNodeParams]):
         """The vehicle's limits from ``vehicle/limits``, when it cannot pivot."""
         self._driver_shapes = False
         """Whether the current driver's local planner was built with :attr:`steering`."""
+        self._last_vx = 0.0
         self._status_due = 0
         self._mission_start_ns: int | None = None
         self._last_tick_wall: float | None = None
@@ -470,8 +471,9 @@ class ControllerNode(Node[ControllerNodeParams]):
             out = cap_yaw_rate(cmd, steering)  # a no-op on the planner's own shaping
             shaped = out is not cmd or bool(getattr(self.controller, "last_shaped", False))
         else:
-            out = shape_command(cmd, steering)
+            out = shape_command(cmd, steering, last_vx=self._last_vx)
             shaped = out is not cmd
+        self._last_vx = out.vx
         if shaped:
             self.count("cmd_shaped")
         return out

@@ -289,6 +289,7 @@ class PotentialFieldController:
         self.last_field_target: Points = np.full(2, np.nan)
         self.last_shaped = False
         """Whether the feasibility rule (``vehicle``) changed the last command."""
+        self._last_vx = 0.0
         self._history: list[tuple[Points, Points]] = []
 
     def compute_command(self, pose: Pose2D, velocity: Velocity, scan: ScanData) -> Velocity:
@@ -336,8 +337,10 @@ class PotentialFieldController:
         end = self.subgoals.goal
         dx, dy = float(end[0]) - pose.x, float(end[1]) - pose.y
         c, s = math.cos(pose.yaw), math.sin(pose.yaw)
-        out = shape_command(cmd, limits, goal=(c * dx + s * dy, c * dy - s * dx))
+        out = shape_command(cmd, limits, goal=(c * dx + s * dy, c * dy - s * dx),
+                            last_vx=self._last_vx)
         self.last_shaped = out is not cmd
+        self._last_vx = out.vx
         return out
 
     def _observe(self, pose: Pose2D, scan: ScanData, t: float, obstacles: Points) -> None:

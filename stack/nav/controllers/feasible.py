@@ -19,7 +19,10 @@ that law:
 4. with ``|v| < creep`` (a turn asked with little or no speed): drive at ``creep`` in
    the direction that makes progress, forward unless the controller asked to reverse
    (``v < 0``), with ``|w| <= creep / R_min``. The sign of ``w`` is kept: backing up,
-   the vehicle steers the other way to turn the same way;
+   the vehicle steers the other way to turn the same way. Hysteresis: with
+   ``|v| < creep / 2`` the direction is the previous command's (``last_vx``), so a
+   planner whose speed wavers about zero (a force about square to the heading) does not
+   make the vehicle shuttle back and forth;
 5. three-point turns (``three_point_turns``): when the caller gives the point the
    vehicle must reach (``goal``, body frame; the final goal) and it lies inside the
    tightest circle on its side (centre ``(0, +-R_min)``) by more than
@@ -129,11 +132,13 @@ def inside_turning_circle(
 
 
 def shape_command(
-    cmd: Velocity, limits: SteeringLimits, goal: tuple[float, float] | None = None
+    cmd: Velocity, limits: SteeringLimits, goal: tuple[float, float] | None = None,
+    last_vx: float = 0.0,
 ) -> Velocity:
     """The command the vehicle can follow nearest to ``cmd`` (module doc, rules 1-5);
     ``cmd`` itself when the vehicle can pivot. ``goal``: the point the vehicle must reach,
-    in the body frame (x forward, y left), for rule 5."""
+    in the body frame (x forward, y left), for rule 5; ``last_vx``: the forward speed of
+    the previous shaped command, for rule 4's hysteresis."""
     if limits.can_pivot:
         return cmd
     vx, wz = cmd.vx, cmd.wz
@@ -147,7 +152,8 @@ def shape_command(
         creep = limits.creep_speed_mps
         if limits.max_speed_mps is not None:
             creep = min(creep, limits.max_speed_mps)
-        vx = -creep if vx < 0.0 else creep
+        backward = vx < 0.0 if abs(vx) >= 0.5 * creep else last_vx < 0.0
+        vx = -creep if backward else creep
     if wz and goal is not None and vx > 0.0 and limits.three_point_turns and (
         limits.min_turn_radius_m > 0.0
         and inside_turning_circle(goal, limits.min_turn_radius_m, limits.reach_margin_m)

@@ -40,7 +40,7 @@ def test_a_turn_in_place_becomes_a_forward_creep_on_the_tightest_circle() -> Non
 
 
 def test_a_slow_reverse_turn_creeps_backwards_and_keeps_the_turn_direction() -> None:
-    out = shape_command(Velocity(-0.05, 0.0, 1.0), CAR)
+    out = shape_command(Velocity(-0.15, 0.0, 1.0), CAR)
     assert out.vx == pytest.approx(-0.2)
     assert out.wz == pytest.approx(0.2 / 0.9)  # still turns left: steers right, backing up
 
@@ -63,6 +63,14 @@ def test_a_goal_inside_the_turning_circle_is_reached_by_a_three_point_turn() -> 
     no_reverse = CAR.model_copy(update={"three_point_turns": False})
     assert shape_command(Velocity(0.0, 0.0, 1.5), no_reverse, goal=(0.0, 0.5)).vx == (
         pytest.approx(0.2))
+
+
+def test_a_speed_wavering_about_zero_keeps_the_creep_direction() -> None:
+    for vx in (0.05, -0.05, 0.0):
+        assert shape_command(Velocity(vx, 0.0, 1.0), CAR, last_vx=-0.2).vx == -0.2
+        assert shape_command(Velocity(vx, 0.0, 1.0), CAR, last_vx=0.2).vx == 0.2
+    assert shape_command(Velocity(-0.15, 0.0, 1.0), CAR, last_vx=0.2).vx == -0.2  # clear
+    assert shape_command(Velocity(0.15, 0.0, 1.0), CAR, last_vx=-0.2).vx == 0.2
 
 
 def test_a_fast_turn_is_capped_by_the_radius() -> None:
@@ -126,5 +134,5 @@ def test_every_shaped_command_is_feasible_and_shaping_it_again_changes_nothing(
     if abs(out.wz) > 0.0:  # a turn is made with at least the creep speed
         assert abs(out.vx) >= CAR.creep_speed_mps - 1e-12
         assert math.copysign(1.0, out.wz) == math.copysign(1.0, wz)
-    if vx < 0.0 and wz != 0.0:
+    if vx <= -0.5 * CAR.creep_speed_mps and abs(wz) > 1e-9:
         assert out.vx < 0.0  # asked to reverse: it reverses
