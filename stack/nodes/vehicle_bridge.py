@@ -68,6 +68,7 @@ from stack.messages.topics import (
     MISSION_STATUS,
     ODOM,
     PATH,
+    VEHICLE_LIMITS,
     VEHICLE_STATUS,
 )
 from stack.nav.interfaces import Pose2D
@@ -76,10 +77,12 @@ from stack.nodes.clock import NodeClock, VehicleClock
 from stack.transport.bus import BaseBus
 from stack.transport.samples import Sample
 from stack.vehicle import convert
+from stack.vehicle.limits import PARAM_NAMES, describe, limits_from_params
 from stack.vehicle.mavlink_link import (
     LinkConfig,
     MavlinkLink,
     MissionItem,
+    ParamsMissing,
     RejectedCommand,
     signing_key_from_text,
 )
@@ -144,6 +147,8 @@ class VehicleBridgeParams(NodeParams):
                                      "command is this old (node time; wall time as a backstop)")
     link_timeout_s: float = Field(3.0, gt=0, description="no HEARTBEAT for this long: link lost")
     connect_timeout_s: float = Field(10.0, gt=0)
+    params_timeout_s: float = Field(3.0, gt=0, description="bound on reading the vehicle's "
+                                    "parameters for vehicle/limits")
     estimate_timeout_s: float = Field(30.0, gt=0)
     arm_timeout_s: float = Field(
         90.0, gt=0, description="retry arming this long (the vehicle's time when it runs "
@@ -249,7 +254,8 @@ class VehicleBridgeNode(Node[VehicleBridgeParams]):
 
     TYPE: ClassVar[str] = "vehicle_bridge"
     PARAMS: ClassVar[type[NodeParams]] = VehicleBridgeParams
-    PUBLISHES = ("odom", "vehicle/status", "mavlink/raw", "log", "node/status", "clock")
+    PUBLISHES = ("odom", "vehicle/status", "vehicle/limits", "mavlink/raw", "log",
+                 "node/status", "clock")
     SUBSCRIBES = ("cmd_vel", "goal", "path", "mission/status", "clock")
 
     def __init__(
@@ -334,7 +340,27 @@ class VehicleBridgeNode(Node[VehicleBridgeParams]):
                                                   daemon=True)
             self._clock_thread.start()
         self._jobs.put(("start", None))
+        threading.Thread(target=self._publish_limits, name="vehicle-params", daemon=True).start()
         self.set_state("starting", f"connecting to {p.url}")
+
+    def _publish_limits(self) -> None:
+        """The vehicle's parameters (PARAM_REQUEST_READ, answered before it can arm) as
+        ``vehicle/limits``, latched, once; the default limits when it does not answer."""
+        values: dict[str, float] = {}
+        with contextlib.suppress(VehicleError):  # never heard: the session says so
+            self.link.wait_heartbeat(self.params.connect_timeout_s)
+            try:
+                values = self.link.read_params(PARAM_NAMES, self.params.params_timeout_s)
+            except ParamsMissing as err:
+                values = err.values
+                if values:
+                    self._log(fg.LogLevel.INFO, f"vehicle parameters not reported: "
+                              f"{', '.join(err.missing)}")
+        limits = limits_from_params(values, max(self.clock.now_ns(), 0))
+        self._log(fg.LogLevel.INFO if values else fg.LogLevel.WARNING, "vehicle limits: "
+                  f"{describe(limits)}" + ("" if values else ": no parameters answered"))
+        with contextlib.suppress(AntfieldError):
+            self.publish(VEHICLE_LIMITS, limits)
 
     # --- callbacks (other threads: never block) ---------------------------------------------
     def _poke(self) -> None:

@@ -1069,3 +1069,50 @@ class MavlinkLink:
                 rejected_commands=tuple(self._rejected),
                 stats=stats,
             )
+
+    def read_params(self, names: Iterable[str], timeout_s: float) -> dict[str, float]:
+        """The vehicle's parameters ``names`` (name -> value), by PARAM_REQUEST_READ by
+        name and the PARAM_VALUE answers, within ``timeout_s`` in all. Requests go out ten
+        at a time (ArduPilot drops the answers to a long burst) and the unanswered ones are
+        asked again each ``command_timeout_s``. ArduPilot does not answer a name it does
+        not have: :class:`ParamsMissing` names the ones still unanswered at the deadline
+        and carries the values that did arrive."""
+        wanted = list(dict.fromkeys(names))
+        got: dict[str, float] = {}
+        deadline = self._clock() + timeout_s
+        with self.subscribe({"PARAM_VALUE"}) as q:
+            while (left := deadline - self._clock()) > 0:
+                batch = [n for n in wanted if n not in got][:10]
+                if not batch:
+                    return got
+                ts, tc = self._target()
+                for name in batch:
+                    self.send(mavlink2.MAVLink_param_request_read_message(
+                        ts, tc, name.encode("ascii"), -1))
+                until = self._clock() + min(self.config.command_timeout_s, left)
+                while any(n not in got for n in batch) and (wait := until - self._clock()) > 0:
+                    try:
+                        m = q.get(timeout=wait)
+                    except queue.Empty:
+                        break
+                    name = _text(m.param_id)
+                    if name in wanted:
+                        got[name] = float(m.param_value)
+        missing = [n for n in wanted if n not in got]
+        if missing:
+            raise ParamsMissing(self.url, missing, got, timeout_s)
+        return got
+
+
+class ParamsMissing(LinkTimeout):
+    """Parameters the vehicle did not report within the bound (:meth:`MavlinkLink.read_params`);
+    ``values`` holds the ones it did."""
+
+    def __init__(self, url: str, missing: Sequence[str], values: dict[str, float],
+                 timeout_s: float) -> None:
+        self.missing = tuple(missing)
+        self.values = dict(values)
+        super().__init__(
+            f"{url}: no PARAM_VALUE for {', '.join(self.missing)} within {timeout_s:g} s "
+            f"({len(self.values)} of {len(self.values) + len(self.missing)} parameters read)"
+        )
