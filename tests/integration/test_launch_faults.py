@@ -27,7 +27,16 @@ import pytest
 
 from stack.launch.registry import get_node_type
 from stack.messages import antfield as af
-from stack.messages.topics import LAUNCH_EVENT, MISSION_STATUS, NODE_STATUS, ODOM, TOPICS
+from stack.messages.topics import (
+    CMD_VEL,
+    LAUNCH_EVENT,
+    MISSION_STATUS,
+    NODE_STATUS,
+    ODOM,
+    PATH,
+    TOPICS,
+    Congestion,
+)
 from stack.transport.config import TransportConfig
 from stack.transport.samples import Sample
 from stack.transport.zenoh_bus import ZenohBus
@@ -42,6 +51,19 @@ NAMESPACE = "demo"  # the demo launch file's
 NODES = ("sensor_sim", "rover", "planner", "controller")
 FAST_RETRY = "connect/retry:{period_init_ms: 20, period_max_ms: 100, period_increase_factor: 1}"
 GARBAGE = (b"", b"\x00\xff\xfe garbage \x80", b"{}", b'{"stamp_ns": "soon"}', b"[1, 2, 3]")
+MALFORMED = (*GARBAGE, b"null", b'{"stamp_ns": 1, "frame_id": 7}', b"[" * 5000,
+             b'{"timestamp": {"sec": -1}, "points": [["a", "b"]], "ranges": ["x"]}')
+JUNK_PER_TOPIC = 1000
+HUGE = 36 * 1024 * 1024
+"""The 36 MB path that froze cmd_vel, scan and clock for 19.8 s (issue 14)."""
+
+
+def bad_path(size: int) -> bytes:
+    """A path of ``size`` B whose every point is wrong: before payload limits and fail-fast
+    validation, 36 MB of it took a minute to refuse (two errors a point, each listed)."""
+    head, point = b'{"stamp_ns":1,"planner":"x","length_m":1,"points":[', b'["a","b"],'
+    n = (size - len(head) - 20) // len(point)
+    return head + point * n + b'["a","b"]]}'
 
 
 
@@ -255,6 +277,97 @@ def test_garbage_on_every_registry_topic_is_counted_and_survived(
     os.kill(run.proc.pid, signal.SIGINT)  # the launcher's own monitor counted its share
     _, summary = run.wait_exit(15.0)
     assert summary["invalid_payloads"] == {"odom": len(GARBAGE), "sim/clearance": len(GARBAGE)}
+
+
+def test_a_36_mb_path_and_junk_on_every_topic_never_stall_the_controller(
+    launch: Callable[..., Launch],
+) -> None:
+    """Mid-mission: one payload over its topic's limit on every topic (the 36 MB one on
+    path, and a malformed path just within the limit), then 1,000 malformed messages on
+    every topic, interleaved over a few seconds.
+    Commands keep coming (largest gap under 100 ms, as the controller stamped them), the
+    mission is reached, nobody restarts, and each node's status says what it dropped:
+    too_large before parsing, decode_errors after, dropped/missed where a queue or the
+    link lost it."""
+    run = launch()
+    pids = _all_up(run)
+    cmd_at: list[int] = []
+    # when the controller published each command (its session's timestamp), not when this
+    # process, unprivileged and busy publishing junk, got around to reading it
+    run.bus.subscribe(CMD_VEL, lambda s: cmd_at.append(s.timestamp_ns or s.received_ns),
+                      queue_size=10_000)
+    run.wait_for("the rover driving 2 m", lambda: run.driven_m() >= 2.0, 30.0)
+    with run.cond:
+        before = {n: dict(run.status[n].counters) for n in NODES}
+    keys = {name: run.bus.key(topic) for name, topic in TOPICS.items()}
+    huge, within = bad_path(HUGE), bad_path(PATH.max_payload_bytes)
+    attack_at = time.monotonic_ns()
+    run.bus.publish_raw(keys["path"], huge, PATH.encoding)
+    run.bus.publish_raw(keys["path"], within, PATH.encoding)  # parsed, one error
+    for name, topic in TOPICS.items():
+        if name != "path":
+            run.bus.publish_raw(keys[name], b" " * (topic.max_payload_bytes + 1), topic.encoding)
+    for i in range(JUNK_PER_TOPIC):
+        for name, topic in TOPICS.items():
+            run.bus.publish_raw(keys[name], MALFORMED[i % len(MALFORMED)], topic.encoding)
+        time.sleep(0.002)
+    attack_end = time.monotonic()
+    attack_s = (time.monotonic_ns() - attack_at) / 1e9
+
+    def fresh() -> bool:
+        return all(run.status_at.get(n, 0.0) > attack_end + 0.5 for n in NODES)
+
+    run.wait_for("every node's status after the attack", fresh, 10.0)
+    checked_at = time.monotonic_ns()
+    with run.cond:
+        after = {n: dict(run.status[n].counters) for n in NODES}
+    run.wait_for("the mission outcome", lambda: run.outcome is not None, 60.0)
+    assert run.outcome is not None and run.outcome.outcome == "reached", run.outcome
+    assert run.node_pids() == pids, "a node was restarted"
+
+    # the controller's commands, from the attack until the status check, and as long before
+    t0, t1 = cmd_at_wall(attack_at), cmd_at_wall(checked_at)
+    during = [t for t in cmd_at if t0 <= t <= t1]
+    calm = [t for t in cmd_at if 2 * t0 - t1 <= t < t0]
+    assert len(during) > 10, f"{len(during)} commands during the attack"
+    gaps = sorted(((b - a) / 1e6, (a - t0) / 1e9) for a, b in itertools.pairwise(during))
+    worst = gaps[-1][0]
+    print("\nlargest gaps (ms, at s after the attack began):",
+          [f"{g:.0f}@{at:.2f}" for g, at in gaps[-5:]])
+    calm_worst = max(((b - a) / 1e6 for a, b in itertools.pairwise(calm)), default=0.0)
+
+    def delta(node: str, counter: str) -> int:
+        return after[node].get(counter, 0) - before[node].get(counter, 0)
+
+    unaccounted = []
+    for node in NODES:
+        for t in get_node_type(node).subscribes:
+            errors, large = delta(node, f"{t}.decode_errors"), delta(node, f"{t}.too_large")
+            lost = delta(node, f"{t}.dropped") + delta(node, f"{t}.missed")
+            if errors == 0 or errors + large + lost < JUNK_PER_TOPIC + 1:
+                unaccounted.append(f"{node}.{t}: {errors} invalid, {large} too large, "
+                                   f"{lost} dropped or missed")
+            limit = TOPICS[t].max_payload_bytes
+            too_large = 1 + sum(len(MALFORMED[i % len(MALFORMED)]) > limit
+                                for i in range(JUNK_PER_TOPIC))
+            if TOPICS[t].congestion is Congestion.BLOCK and large != too_large:
+                unaccounted.append(f"{node}.{t}: {large} too large, expected {too_large}")
+    print(f"\nattack {attack_s:.1f} s; {len(during)} commands from it to the status check, "
+          f"largest gap {worst:.1f} ms (before it: {calm_worst:.1f} ms); controller: " + ", ".join(
+              f"{k}={delta('controller', k)}" for k in sorted(after["controller"])
+              if k.split(".")[-1] in ("too_large", "decode_errors") and
+              delta("controller", k)))
+    for node in ("sensor_sim", "controller"):
+        assert delta(node, "path.too_large") == 1, (node, after[node])
+    assert not unaccounted, unaccounted
+    assert worst < 100.0, f"largest gap between commands {worst:.0f} ms"
+    code, summary = run.wait_exit(15.0)
+    assert code == 0, (code, summary.get("reason"), run.tail())
+
+
+def cmd_at_wall(monotonic_ns: int) -> int:
+    """The epoch time (what Zenoh timestamps are) of a ``time.monotonic_ns()`` reading."""
+    return time.time_ns() - (time.monotonic_ns() - monotonic_ns)
 
 
 def test_a_required_node_exiting_stops_the_graph_with_the_reason(
