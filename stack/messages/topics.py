@@ -148,7 +148,8 @@ _BLOCK, _DROP = Congestion.BLOCK, Congestion.DROP
 # float's longest JSON form (24 characters, ``-2.2250738585072014e-308``).
 SMALL_PAYLOAD = 4 * KiB
 """A fixed set of numbers at their longest float and names of up to 64 characters
-(pose, twist, clock, goal, a transform, one MAVLink 2 frame of 280 B in base64)."""
+(pose, twist, clock, goal, a transform, one MAVLink 2 frame of 280 B in base64), with
+room for longer names: refusing a payload this size costs microseconds."""
 TEXT_PAYLOAD = 16 * KiB
 """As :data:`SMALL_PAYLOAD`, plus a free-text reason of a few lines."""
 LISTING_PAYLOAD = 64 * KiB
