@@ -21,7 +21,7 @@ equal lengths compare equal (the reward-penalty cases test ``L_k = L_b``).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numba
@@ -31,7 +31,14 @@ from pydantic import Field
 
 from stack.errors import NoPathFound
 from stack.nav.grid import Cell, CornerRule, GridMap
-from stack.nav.interfaces import CancelToken, Params, PlanResult, check_cancel, make_result
+from stack.nav.interfaces import (
+    CancelToken,
+    Params,
+    PlanResult,
+    check_cancel,
+    make_result,
+    path_length_cells,
+)
 from stack.nav.path_opt import OptimiseMethod, optimise_nodes
 from stack.nav.segment import segment_free_kernel
 
@@ -49,6 +56,11 @@ class ColonyParams(Params):
     corner_rule: CornerRule = "strict"
     node_optimisation: bool = False
     optimisation_method: OptimiseMethod = "greedy"
+    corridor_radius: int = Field(2, ge=0, description="optimisation_method=corridor: cells "
+                                 "(Chebyshev) either side of the path the search may use")
+    corridor_passes: int = Field(2, ge=1, description="optimisation_method=corridor: at most "
+                                 "this many passes, each around the previous result")
+
 
 SQRT2 = math.sqrt(2.0)
 SQRT5 = math.sqrt(5.0)
@@ -464,12 +476,34 @@ def colony_result(
     optimise: OptimiseMethod | None,
     rng: np.random.Generator | None,
     kernel_seed: int,
+    corridor_radius: int = 2,
+    corridor_passes: int = 2,
+    candidates: Sequence[tuple[str, Sequence[Cell]]] = (),
 ) -> PlanResult:
     """PlanResult of a colony run: optimised (when asked) or raw best path, the raw ant
-    path in ``raw_cells``, seeds recorded."""
-    cells = (
-        optimise_nodes(grid, outcome.cells, rule, optimise) if optimise else outcome.cells
-    )
+    path in ``raw_cells``, seeds recorded.
+
+    ``candidates``: (source, legal cell path) pairs beside the ants' best path, optimised
+    the same way; the shortest of all is reported (the ants' on ties) and
+    ``extra["final_source"]`` says whose it is (``"ants"`` or the source's name)."""
+
+    def opt(cells: Sequence[Cell]) -> tuple[Cell, ...]:
+        if not optimise:
+            return tuple(cells)
+        return optimise_nodes(grid, cells, rule, optimise, corridor_radius=corridor_radius,
+                              corridor_passes=corridor_passes)
+
+    cells = opt(outcome.cells)
+    source = "ants"
+    lengths = {"ants": path_length_cells(cells) * grid.cell_m}
+    for name, path in candidates:
+        other = opt(path)
+        lengths[name] = path_length_cells(other) * grid.cell_m
+        if lengths[name] < lengths[source] - 1e-9:
+            cells, source = other, name
+    extra: dict[str, object] = {}
+    if candidates:
+        extra = {"final_source": source, "candidate_lengths_m": lengths}
     return make_result(
         planner,
         grid,
@@ -484,6 +518,7 @@ def colony_result(
             "kernel_seed": kernel_seed,
             "arrivals": outcome.arrivals,
             "node_optimisation": optimise or "none",
+            **extra,
         },
     )
 

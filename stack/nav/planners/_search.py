@@ -389,11 +389,14 @@ def visgraph_chunk(
     pos: I64,
     st: I64,
     budget: int,
+    bound: float,
 ) -> int:
     """A* with Euclidean h over the complete visibility graph of points (px, py) in
     doubled coordinates, visibility tested lazily and only for edges that would
     improve g. mode 0: points are cell centres, segment_free_kernel under rule;
-    mode 1: arbitrary points, open_segment_free."""
+    mode 1: arbitrary points, open_segment_free. ``bound`` (cells; inf for none): an
+    edge whose end would get f >= bound is not tested, so only paths shorter than
+    bound are found (EXHAUSTED when there is none)."""
     n = px.shape[0]
     gx = px[goal]
     gy = py[goal]
@@ -416,6 +419,9 @@ def visgraph_chunk(
             ng = gu + 0.5 * math.hypot(px[v] - ux, py[v] - uy)
             if ng >= g[v]:
                 continue
+            fv = ng + 0.5 * math.hypot(px[v] - gx, py[v] - gy)
+            if fv >= bound:
+                continue
             if mode == 0:
                 ok = segment_free_kernel(
                     blocked, (uy - 1) // 2, (ux - 1) // 2, (py[v] - 1) // 2, (px[v] - 1) // 2, rule
@@ -424,7 +430,7 @@ def visgraph_chunk(
                 ok = open_segment_free(blocked, ux, uy, px[v], py[v])
             if ok:
                 g[v] = ng
-                f[v] = ng + 0.5 * math.hypot(px[v] - gx, py[v] - gy)
+                f[v] = fv
                 parent[v] = u
                 heap_update(heap, pos, st, v, f, g, seq)
     return EXHAUSTED

@@ -75,7 +75,8 @@ def plan(
     return _ants.colony_result(
         NAME, grid, outcome, t0, rule,
         optimise=params.optimisation_method if params.node_optimisation else None,
-        rng=rng, kernel_seed=kseed,
+        rng=rng, kernel_seed=kseed, corridor_radius=params.corridor_radius,
+        corridor_passes=params.corridor_passes,
     )
 
 

@@ -25,9 +25,16 @@ deposit nothing, evaporation rho), with the reading of each gap in docs/method.m
    ant's path is node-optimised and the run keeps the shortest optimised path
    instead of optimising only the shortest raw path; ``convergence`` then records
    optimised lengths.
-   Option ``deadlock_backtrack`` (off by default; the rule of docs/method.md#deadlock stops
-   the ant): a stuck ant steps back instead, the dead end staying tabu. Large maps
-   need it: on 256x256 at 20% no ant of the default colony reaches the goal.
+   Option ``deadlock_backtrack`` (the rule of docs/method.md#deadlock stops the ant): a
+   stuck ant steps back instead, the dead end staying tabu. Large maps need it: on
+   256x256 at 20% no ant of the paper's colony reaches the goal.
+
+Registry name ``iaco_paper`` is the paper as written (greedy sweep, stuck ants stop,
+nothing but the ants' path); ``iaco`` takes the same parameters. Options beyond the
+paper: ``optimisation_method="corridor"`` (an exact centre-visibility search inside a
+corridor around the path, :func:`stack.nav.path_opt.corridor_optimise`) and
+``astar_candidate`` (the A* path, optimised the same way, competes with the ants'
+path; the shorter is reported, ``extra["final_source"]`` says whose).
 
 Pheromone is per directed edge (cell, move index).
 """
@@ -52,12 +59,15 @@ from stack.nav.interfaces import (
 )
 from stack.nav.path_opt import OptimiseMethod, optimise_nodes
 from stack.nav.planners import _ants, register
+from stack.nav.planners.astar import GridSearchParams, astar
 
 NAME = "iaco"
+PAPER_NAME = "iaco_paper"
 
 
 class IacoParams(_ants.ColonyParams):
-    """IACO parameters: the paper's table values and one switch per improvement."""
+    """IACO parameters: the paper's table values, one switch per improvement, and the
+    three decisions beyond the paper on by default (docs/method.md#iaco-as-shipped)."""
 
     pheromone_c: float = Field(1.0, gt=0, description="c in tau_ij(0) = c + 1/d(i,j)")
     extended_moves: bool = True
@@ -67,8 +77,20 @@ class IacoParams(_ants.ColonyParams):
     reward_penalty: bool = True
     adaptive_heuristic: bool = True
     node_optimisation: bool = True
+    optimisation_method: OptimiseMethod = "greedy"
     select_optimised: bool = False
     deadlock_backtrack: bool = False
+    astar_candidate: bool = Field(False, description="with node_optimisation: the A* path, "
+                                  "optimised the same way, competes with the ants' best; the "
+                                  "shorter is reported")
+
+
+class IacoPaperParams(IacoParams):
+    """The paper as written: greedy node sweep, stuck ants stop, the ants' path only."""
+
+    optimisation_method: OptimiseMethod = "greedy"
+    deadlock_backtrack: bool = False
+    astar_candidate: bool = False
 
 
 def goal_quadrant(start: Cell, goal: Cell) -> int:
@@ -127,10 +149,12 @@ def adaptive_sigma(k_c: int, k_max: int) -> float:
 
 
 def _optimised_length(
-    grid: GridMap, rule: CornerRule, method: OptimiseMethod
+    grid: GridMap, rule: CornerRule, p: IacoParams
 ) -> Callable[[tuple[Cell, ...]], float]:
     def score(cells: tuple[Cell, ...]) -> float:
-        return path_length_cells(optimise_nodes(grid, cells, rule, method)) * grid.cell_m
+        opt = optimise_nodes(grid, cells, rule, p.optimisation_method,
+                             corridor_radius=p.corridor_radius, corridor_passes=p.corridor_passes)
+        return path_length_cells(opt) * grid.cell_m
 
     return score
 
@@ -144,13 +168,37 @@ def plan(
     rng: np.random.Generator | None,
     cancel: CancelToken | None,
 ) -> PlanResult:
-    """One IACO run from start to goal."""
+    """One IACO run from start to goal (registry name ``iaco``)."""
+    return _plan(NAME, grid, start, goal, params, rng, cancel)
+
+
+def plan_paper(
+    grid: GridMap,
+    start: Cell,
+    goal: Cell,
+    *,
+    params: IacoParams,
+    rng: np.random.Generator | None,
+    cancel: CancelToken | None,
+) -> PlanResult:
+    """One IACO run with the paper's defaults (registry name ``iaco_paper``)."""
+    return _plan(PAPER_NAME, grid, start, goal, params, rng, cancel)
+
+
+def _plan(
+    name: str,
+    grid: GridMap,
+    start: Cell,
+    goal: Cell,
+    p: IacoParams,
+    rng: np.random.Generator | None,
+    cancel: CancelToken | None,
+) -> PlanResult:
     t0 = time.perf_counter()
     check_endpoints(grid, start, goal)
-    p = params
     rule = p.corner_rule
     if start == goal:
-        return _ants.trivial_result(NAME, grid, start, t0, rule, rng)
+        return _ants.trivial_result(name, grid, start, t0, rule, rng)
     kseed = _ants.kernel_seed_from(rng)
     moves, allowed = move_set(
         start, goal, extended=p.extended_moves, include_axes=p.quadrant_includes_axes
@@ -188,20 +236,25 @@ def plan(
         eta_move = (1.0 / step) ** p.beta
 
     outcome = _ants.run_colony(
-        grid, start, goal, planner=NAME, nbr=nbr, terms=terms, tau0=tau0,
+        grid, start, goal, planner=name, nbr=nbr, terms=terms, tau0=tau0,
         eta_cell=eta_cell, eta_move=eta_move, turn=_ants.unit_turn_table(len(moves)),
         iterations=p.iterations, ants=p.ants, alpha=p.alpha, rho=p.rho, q=p.q,
         deposit_mode=_ants.DEPOSIT_REWARD_PENALTY if p.reward_penalty
         else _ants.DEPOSIT_ANT_SYSTEM,
         elite_weight=0.0, kernel_seed=kseed, cancel=cancel,
-        rescore=_optimised_length(grid, rule, p.optimisation_method)
+        rescore=_optimised_length(grid, rule, p)
         if p.node_optimisation and p.select_optimised else None,
         backtrack=p.deadlock_backtrack,
     )
+    candidates: list[tuple[str, tuple[Cell, ...]]] = []
+    if p.astar_candidate and p.node_optimisation:
+        exact = astar(grid, start, goal, params=GridSearchParams(corner_rule=rule), cancel=cancel)
+        candidates.append(("astar", exact.cells))
     return _ants.colony_result(
-        NAME, grid, outcome, t0, rule,
+        name, grid, outcome, t0, rule,
         optimise=p.optimisation_method if p.node_optimisation else None,
-        rng=rng, kernel_seed=kseed,
+        rng=rng, kernel_seed=kseed, corridor_radius=p.corridor_radius,
+        corridor_passes=p.corridor_passes, candidates=candidates,
     )
 
 
@@ -211,7 +264,17 @@ SPEC = register(
         params=IacoParams,
         fn=plan,
         stochastic=True,
-        summary="the paper's improved ACO: jump moves, distance pheromone init, "
-        "reward-penalty deposit, adaptive heuristic, node optimisation",
+        summary="the paper's improved ACO with backtracking ants, a corridor "
+        "centre-visibility node optimisation and the A* path as a competing candidate",
+    )
+)
+PAPER_SPEC = register(
+    PlannerSpec(
+        name=PAPER_NAME,
+        params=IacoPaperParams,
+        fn=plan_paper,
+        stochastic=True,
+        summary="the paper's improved ACO as written: jump moves, distance pheromone init, "
+        "reward-penalty deposit, adaptive heuristic, greedy node optimisation",
     )
 )

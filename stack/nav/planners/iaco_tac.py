@@ -83,7 +83,8 @@ def plan(
     return _ants.colony_result(
         NAME, grid, outcome, t0, rule,
         optimise=p.optimisation_method if p.node_optimisation else None,
-        rng=rng, kernel_seed=kseed,
+        rng=rng, kernel_seed=kseed, corridor_radius=p.corridor_radius,
+        corridor_passes=p.corridor_passes,
     )
 
 

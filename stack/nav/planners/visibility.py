@@ -112,6 +112,7 @@ def _run(
                 state.pos,
                 state.st,
                 b,
+                math.inf,
             )
         )
 
