@@ -507,11 +507,11 @@ def _fail_fast_schema(node: Any, models: set[type]) -> Any:
 
 def _build_validator(model: type[Message]) -> SchemaValidator:
     """The model's validator with fail-fast sequences: the same messages, but a payload
-    with a million bad points stops at the first (measured: 6,000,000 errors of a 30 MB
-    path took 15 s to collect and a minute to list). pydantic-core reuses a complete
-    model's own validator for every ``model`` schema (its "prebuilt" shortcut), which would
-    undo the copy, so the models are marked incomplete while it is built. Falls back to
-    the model's own validator if the schema cannot be rebuilt."""
+    with a million bad points stops at the first, where pydantic would collect (and
+    then list) two errors a point. pydantic-core reuses a complete model's own validator
+    for every ``model`` schema (its "prebuilt" shortcut), which would undo the copy, so
+    the models are marked incomplete while it is built. Falls back to the model's own
+    validator if the schema cannot be rebuilt."""
     models: set[type] = set()
     try:
         schema = _fail_fast_schema(model.__pydantic_core_schema__, models)
@@ -522,7 +522,10 @@ def _build_validator(model: type[Message]) -> SchemaValidator:
             return SchemaValidator(schema, schema.get("config"))
         finally:
             for m, was in saved.items():
-                type.__setattr__(m, "__pydantic_complete__", was)
+                if was is None:
+                    type.__delattr__(m, "__pydantic_complete__")
+                else:
+                    type.__setattr__(m, "__pydantic_complete__", was)
     except Exception:  # a pydantic whose schemas look different: correct, only slower
         return model.__pydantic_validator__  # type: ignore[return-value]
 
@@ -575,6 +578,7 @@ def decode(topic: str | Topic[Any], payload: bytes | bytearray | memoryview) -> 
 
 for _model in MODELS.values():  # built at import, not on a node's first message
     _validator(_model)
+del _model
 
 
 def parse_remaps(items: Iterable[str]) -> dict[str, str]:
