@@ -1,0 +1,244 @@
+"""``antfield bench families``: planners on seeded map families they were not tuned on.
+
+Families (:data:`stack.nav.mapgen.FAMILIES`): random obstacles at 10, 20, 30 and 40%,
+rooms, mazes and warehouse aisles, each at 32x32 and 128x128. Per family and size,
+``--maps`` seeded maps carry ``--pairs`` seeded start/goal pairs between them, far
+apart and connected (:func:`stack.nav.mapgen.far_pairs`). Every length is divided by
+the exact best path through cell centres (``centre_visibility``) on the same problem,
+under the same corner rule for every planner. Goal for ``iaco`` (issue 13 §5): mean
+at most 1.01, worst at most 1.03, solved everywhere, never longer than A*.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+from dataclasses import dataclass, field
+from typing import Any
+
+from tqdm import tqdm
+
+from stack.errors import ConfigError, PlanningError
+from stack.nav.grid import CORNER_RULES, Cell, GridMap
+from stack.nav.interfaces import PlanResult
+from stack.nav.mapgen import FAMILIES, family_map, far_pairs
+from stack.nav.planners import get_planner, run_planner
+from tools.bench import _report as report
+
+REFERENCE = "centre_visibility"
+PLANNERS = ("astar", "theta_star", "iaco", "iaco_paper")
+GOAL_PLANNER = "iaco"
+GOAL_MEAN = 1.01
+GOAL_WORST = 1.03
+TOL = 1e-9
+
+
+@dataclass(frozen=True)
+class Problem:
+    """One start/goal pair on one generated map, with the seeds that made it."""
+
+    family: str
+    size: int
+    index: int
+    map_seed: int
+    pair: int
+    grid: GridMap
+    start: Cell
+    goal: Cell
+
+
+def problems(family: str, size: int, pairs: int, maps: int, base_seed: int) -> list[Problem]:
+    """``pairs`` problems over ``maps`` maps (map j seeded ``base_seed + j``, its pairs
+    drawn by ``far_pairs(grid, n_j, seed=base_seed + j)``, the first maps taking one
+    more pair when ``pairs`` does not divide evenly)."""
+    maps = max(1, min(maps, pairs))
+    out: list[Problem] = []
+    for j in range(maps):
+        count = pairs // maps + (j < pairs % maps)
+        seed = base_seed + j
+        grid = family_map(family, size, seed)
+        for k, (s, g) in enumerate(far_pairs(grid, count, seed)):
+            out.append(Problem(family, size, len(out), seed, k, grid, s, g))
+    return out
+
+
+@dataclass
+class Tally:
+    """One planner's results over the problems of one family and size."""
+
+    ratios: list[float] = field(default_factory=list)
+    times: list[float] = field(default_factory=list)
+    failures: int = 0
+    longer_than_astar: int = 0
+    from_ants: int = 0
+
+    def mean_worst(self, n: int) -> str:
+        if not self.ratios:
+            return f"— (0/{n})"
+        text = f"{statistics.fmean(self.ratios):.4f} / {max(self.ratios):.4f}"
+        return text if len(self.ratios) == n else f"{text} ({len(self.ratios)}/{n})"
+
+
+def _plan(name: str, p: Problem, params: dict[str, Any], seed: int) -> PlanResult | None:
+    try:
+        return run_planner(name, p.grid, p.start, p.goal, params=params, seed=seed)
+    except PlanningError:
+        return None
+
+
+def register(sub: Any) -> None:
+    p: argparse.ArgumentParser = sub.add_parser(
+        "families",
+        help="planners on seeded map families (random, rooms, mazes, warehouses) against "
+        "the exact centre-visibility length",
+        description="Generate seeded maps of every family at every size, draw far, connected "
+        "start/goal pairs on them, run every planner and print per family and size the mean "
+        "and worst ratio of each planner's length to centre_visibility (the exact best path "
+        "through cell centres) under one corner rule, and how often each is longer than A*. "
+        f"Exit status 1 when {GOAL_PLANNER} misses its goal (mean <= {GOAL_MEAN}, worst <= "
+        f"{GOAL_WORST}, never longer than A*, every problem solved) on some family.",
+    )
+    p.add_argument("--families", default=",".join(FAMILIES),
+                   help=f"comma-separated (default all: {', '.join(FAMILIES)})")
+    p.add_argument("--sizes", default="32,128", help="map sizes, comma-separated (default 32,128)")
+    p.add_argument("--pairs", type=int, default=20, help="start/goal pairs per family and size "
+                   "(default 20)")
+    p.add_argument("--maps", type=int, default=4, help="maps the pairs are spread over "
+                   "(default 4)")
+    p.add_argument("--planners", default=",".join(PLANNERS),
+                   help=f"comma-separated (default {','.join(PLANNERS)})")
+    p.add_argument("--corner-rule", default="strict", choices=CORNER_RULES,
+                   help="for every planner and the reference (default strict)")
+    p.add_argument("--seed", type=int, default=0, help="first map seed; problem i of a family "
+                   "plans with seed SEED + i (default 0)")
+    p.add_argument("--json", action="store_true", help="one JSON line per problem and planner")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    report.add_markdown_option(p, "families")
+    p.set_defaults(func=run)
+
+
+def _list(text: str) -> list[str]:
+    return [x.strip() for x in text.split(",") if x.strip()]
+
+
+def run(args: argparse.Namespace) -> int:
+    families = _list(args.families)
+    for f in families:
+        if f not in FAMILIES:
+            raise ConfigError(f"unknown family {f!r}; use one of {', '.join(FAMILIES)}")
+    try:
+        sizes = [int(s) for s in _list(args.sizes)]
+    except ValueError:
+        raise ConfigError(f"--sizes: integers, comma-separated, got {args.sizes!r}") from None
+    if args.pairs < 1 or args.maps < 1 or any(s < 8 for s in sizes):
+        raise ConfigError("--pairs and --maps must be at least 1, every size at least 8")
+    names = _list(args.planners)
+    for n in names:
+        get_planner(n)
+    rule = args.corner_rule
+    params = {"corner_rule": rule}
+    stochastic = {n for n in names if get_planner(n).stochastic}
+
+    headers = ["family", "size", "pairs"]
+    widths = [-10, 5, 6]
+    for n in names:
+        headers.append(f"{n} mean / worst")
+        widths.append(max(len(headers[-1]), 16))
+        if n != "astar" and "astar" in names:
+            headers.append(f"{n} >A*")
+            widths.append(len(headers[-1]))
+        if n in stochastic:
+            headers.append(f"{n} ms")
+            widths.append(len(headers[-1]))
+    track_goal = GOAL_PLANNER in names and "astar" in names
+    if track_goal:
+        headers += [f"{GOAL_PLANNER} from ants", "goal"]
+        widths += [len(headers[-2]), -6]
+    table = report.Table(headers, widths)
+    if not args.json:
+        print(f"lengths / {REFERENCE}, corner rule {rule}")
+        print(table.header(), flush=True)
+
+    missed = 0
+    seeds_text: list[str] = []
+    todo = [(f, s) for s in sizes for f in families]
+    with tqdm(total=len(todo) * args.pairs, disable=args.quiet or args.json, file=sys.stderr,
+              desc="families") as bar:
+        for family, size in todo:
+            probs = problems(family, size, args.pairs, args.maps, args.seed)
+            seeds_text.append(f"{family} {size}: maps {args.seed}..{probs[-1].map_seed}")
+            tally = {n: Tally() for n in names}
+            for prob in probs:
+                bar.set_postfix_str(f"{family} {size} #{prob.index}", refresh=False)
+                plan_seed = args.seed + prob.index
+                ref = run_planner(REFERENCE, prob.grid, prob.start, prob.goal, params=params)
+                results = {n: _plan(n, prob, params, plan_seed) for n in names}
+                a = results.get("astar")
+                for n, r in results.items():
+                    c = tally[n]
+                    if r is None:
+                        c.failures += 1
+                    else:
+                        c.ratios.append(r.length_m / ref.length_m)
+                        c.times.append(r.elapsed_s)
+                        if a is not None and r.length_m > a.length_m + TOL:
+                            c.longer_than_astar += 1
+                        if r.extra.get("final_source", "ants") == "ants":
+                            c.from_ants += 1
+                    if args.json:
+                        print(json.dumps({
+                            "family": family, "size": size, "index": prob.index,
+                            "map": prob.grid.name, "map_seed": prob.map_seed,
+                            "pair_seed": [prob.map_seed, prob.pair],
+                            "start": [prob.start[1], prob.start[0]],
+                            "goal": [prob.goal[1], prob.goal[0]], "planner": n,
+                            "plan_seed": plan_seed if n in stochastic else None,
+                            "corner_rule": rule,
+                            "length_m": None if r is None else r.length_m,
+                            "reference_m": ref.length_m,
+                            "ratio": None if r is None else r.length_m / ref.length_m,
+                            "elapsed_s": None if r is None else r.elapsed_s,
+                            "final_source": None if r is None else r.extra.get("final_source"),
+                        }))
+                bar.update()
+            n_p = len(probs)
+            row: list[str] = [family, str(size), str(n_p)]
+            for n in names:
+                c = tally[n]
+                row.append(c.mean_worst(n_p))
+                if n != "astar" and "astar" in names:
+                    row.append(f"{c.longer_than_astar}/{n_p}")
+                if n in stochastic:
+                    row.append(f"{statistics.median(c.times) * 1e3:.0f}" if c.times else "—")
+            if track_goal:
+                g = tally[GOAL_PLANNER]
+                ok = (not g.failures and statistics.fmean(g.ratios) <= GOAL_MEAN + TOL
+                      and max(g.ratios) <= GOAL_WORST + TOL and g.longer_than_astar == 0)
+                missed += not ok
+                row += [f"{g.from_ants}/{n_p}", "met" if ok else "MISSED"]
+            line = table.add(*row)
+            if not args.json:
+                tqdm.write(line, file=sys.stdout)
+    sizes_txt = ", ".join(f"{s}x{s}" for s in sizes)
+    body = (
+        f"Seeded map families at {sizes_txt}, {args.pairs} start/goal pairs per family and "
+        f"size over {args.maps} maps; start and goal connected and at least half the map "
+        f"diagonal apart. Each cell is the mean / worst ratio of the planner's length to "
+        f"`{REFERENCE}` (the exact shortest path through free cell centres), corner rule "
+        f"`{rule}` for every planner. `>A*`: problems where the planner's path is longer "
+        f"than A*'s. `{GOAL_PLANNER} from ants`: problems where the reported path is the "
+        f"ants' own (not the competing A* candidate, docs/method.md#iaco-as-shipped). Goal "
+        f"for `{GOAL_PLANNER}`: mean <= {GOAL_MEAN}, worst <= {GOAL_WORST}, never longer "
+        f"than A*, every problem solved. Times are medians of one plan in ms.\n\n"
+        + table.markdown()
+    )
+    report.write(args, body, seeds=(
+        f"map j (0..{args.maps - 1}) of every family and size is generated with seed "
+        f"{args.seed} + j and carries pairs drawn by `far_pairs(grid, n, seed={args.seed} + j)`; "
+        f"problem i (0..{args.pairs - 1}) of a family plans with seed {args.seed} + i "
+        f"(only the ant planners draw from it). Generators: `stack.nav.mapgen.family_map`."
+    ))
+    return 1 if missed else 0
+
