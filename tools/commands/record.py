@@ -3,6 +3,11 @@
 Same flags as ``python -m stack.nodes.recorder`` (which the launcher starts for a
 ``record:`` section): ``-o``, ``--topics``, ``--regex``, ``--exclude``, ``--max-size``,
 ``--max-duration``, ``--compression``, ``--for``, ``--json`` and the transport flags.
+
+A full disk stops it at once with one line on stderr (``recorder: error: recording failed:
+PATH: cannot write: No space left on device after N bytes; closed it with its summary (M
+messages): readable``) and exit 3; the file is cut back to its last whole record and
+closed with its summary, so ``antfield info`` reads it.
 """
 
 from __future__ import annotations
