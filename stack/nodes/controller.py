@@ -18,7 +18,12 @@ compute time and the period stays regular. Inputs are handled on the node thread
 ``vehicle/limits`` (latched, optional: the vehicle bridge publishes it from the
 vehicle's parameters; the direct rover graph has none and drives exactly as without
 it): when the vehicle cannot pivot (a car-like rover), every command is shaped into one
-it can follow (:mod:`stack.nav.controllers.feasible`, docs/method.md#feasible-commands).
+it can follow (:mod:`stack.nav.controllers.feasible`, docs/method.md#feasible-commands):
+a turn gets at least the creep speed, a goal inside the turning circle a three-point
+turn, and with ``yaw_rate_cap: radius`` the yaw rate is capped at ``|v| / R_min``. The
+default, ``asked``, leaves the yaw rate as the planner asked: against ArduPilot Rover's
+stock SITL car the cap made its low-speed rate controller steer far less than full lock
+(wide turns, collisions), the asked rate drove the dynamic scenario without.
 A local planner whose parameters take the limits (``vehicle``: APF, IAPF) is built with
 them and shapes its own commands before braking; any other (DWA), or one built before
 the limits arrived, has its commands shaped by the node. ``cmd_shaped`` in node/status
@@ -125,9 +130,10 @@ class ControllerNodeParams(NodeParams):
         default=True, description="a vehicle that cannot pivot backs up from a goal inside "
         "its turning circle (vehicle/limits)")
     yaw_rate_cap: Literal["radius", "asked"] = Field(
-        default="radius", description="a vehicle that cannot pivot: radius = |w| <= |v| / "
-        "R_min; asked = the yaw rate as the planner asked (an autopilot that under-steers "
-        "at low speed, as ArduPilot Rover does: stack/nav/controllers/feasible.py)")
+        default="asked", description="a vehicle that cannot pivot: asked = the creep and "
+        "three-point rules, the yaw rate as the planner asked (ArduPilot Rover under-steers "
+        "a car at low speed: stack/nav/controllers/feasible.py); radius = also |w| <= |v| / "
+        "R_min (the bicycle model)")
     scenario: str | None = Field(
         default=None,
         description="scenario YAML: controller, params, rover, LiDAR range and goal tolerance "

@@ -108,7 +108,7 @@ class CarLoop:
 
 
 def test_a_car_reaches_a_goal_behind_it_with_the_limits() -> None:
-    loop = CarLoop(CAR)
+    loop = CarLoop(CAR, yaw_rate_cap="radius")  # the bicycle model's rule in full
     loop.drive(600)
     assert loop.node.mission == "reached", (loop.node.reason, loop.pose)
     steering = SteeringLimits(can_pivot=False, min_turn_radius_m=R_MIN,
@@ -139,8 +139,8 @@ def test_the_planner_is_built_with_the_limits_and_a_pivoting_vehicle_changes_not
     car = CarLoop(CAR)
     car.drive(1)
     vehicle = car.node.controller.params.vehicle  # type: ignore[union-attr]
-    assert (vehicle.can_pivot, vehicle.min_turn_radius_m, vehicle.creep_speed_mps) == (
-        False, R_MIN, 0.2)
+    assert (vehicle.can_pivot, vehicle.min_turn_radius_m, vehicle.creep_speed_mps,
+            vehicle.yaw_rate_cap) == (False, R_MIN, 0.2, "asked")
     skid, none = CarLoop(SKID), CarLoop(None)
     skid.drive(40)
     none.drive(40)
@@ -150,7 +150,7 @@ def test_the_planner_is_built_with_the_limits_and_a_pivoting_vehicle_changes_not
 
 
 def test_a_planner_without_the_parameter_has_its_commands_shaped_by_the_node() -> None:
-    loop = CarLoop(CAR, controller="dwa", params={})
+    loop = CarLoop(CAR, controller="dwa", params={}, yaw_rate_cap="radius")
     loop.drive(60)
     steering = SteeringLimits(can_pivot=False, min_turn_radius_m=R_MIN,
                               max_yaw_rate_rps=math.radians(120.0))
@@ -159,7 +159,7 @@ def test_a_planner_without_the_parameter_has_its_commands_shaped_by_the_node() -
 
 
 def test_limits_that_arrive_while_driving_apply_at_once() -> None:
-    loop = CarLoop(None)
+    loop = CarLoop(None, yaw_rate_cap="radius")
     loop.publish_goal()
     for _ in range(3):
         loop.step()
@@ -174,7 +174,7 @@ def test_limits_that_arrive_while_driving_apply_at_once() -> None:
 
 
 def test_asked_yaw_rates_still_creep_and_reach_the_goal() -> None:
-    loop = CarLoop(CAR, yaw_rate_cap="asked")
+    loop = CarLoop(CAR)  # the node's default
     loop.drive(600)
     assert loop.node.mission == "reached", (loop.node.reason, loop.pose)
     assert all(c.vx != 0.0 for c in loop.sent if c.wz != 0.0)  # never a turn standing still
