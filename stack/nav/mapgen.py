@@ -346,3 +346,35 @@ def warehouse_map(
     if across:
         occ = occ.T.copy()
     return GridMap(occ, cell_m, name=f"warehouse{rows}x{cols}-s{seed}")
+
+
+MAP_TRIES = 10
+
+
+def family_problems(
+    family: str, size: int, pairs: int, maps: int, base_seed: int, *,
+    min_fraction: float = 0.5,
+) -> list[tuple[int, int, GridMap, Cell, Cell]]:
+    """``pairs`` seeded problems (map seed, pair index, map, start, goal) over ``maps``
+    maps of a family, the first maps taking one more pair when ``pairs`` does not divide
+    evenly. Map j is ``family_map(family, size, s)`` with pairs ``far_pairs(map, n_j, s)``
+    for the first s in ``base_seed + j + t * maps`` (t = 0, 1, ...) whose map holds far,
+    connected pairs (a dense random map may not), at most :data:`MAP_TRIES` tries."""
+    maps = max(1, min(maps, pairs))
+    out: list[tuple[int, int, GridMap, Cell, Cell]] = []
+    for j in range(maps):
+        count = pairs // maps + (j < pairs % maps)
+        for t in range(MAP_TRIES):
+            seed = base_seed + j + t * maps
+            grid = family_map(family, size, seed)
+            try:
+                drawn = far_pairs(grid, count, seed, min_fraction=min_fraction)
+            except ConfigError:
+                continue
+            out += [(seed, k, grid, s, g) for k, (s, g) in enumerate(drawn)]
+            break
+        else:
+            raise ConfigError(f"{family} {size}x{size}: no map among {MAP_TRIES} seeds from "
+                              f"{base_seed + j} holds {count} far, connected pairs")
+    return out
+

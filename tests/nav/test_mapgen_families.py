@@ -15,6 +15,7 @@ from stack.nav.mapgen import (
     components,
     connected,
     family_map,
+    family_problems,
     far_pairs,
     largest_component,
     maze_map,
@@ -98,3 +99,16 @@ def test_unknown_family_and_unpairable_map_are_config_errors() -> None:
     tiny = GridMap(np.array([[False, False]]))
     with pytest.raises(ConfigError):
         far_pairs(tiny, 1, 0, min_fraction=2.0, max_attempts=5)
+
+
+def test_family_problems_replace_a_map_without_far_pairs_and_record_its_seed() -> None:
+    probs = family_problems("random40", 32, 4, 2, 11)
+    seeds = [p[0] for p in probs]
+    assert len(probs) == 4 and seeds == sorted(seeds)
+    assert set(seeds) <= {11 + j + 2 * t for j in range(2) for t in range(10)}
+    for seed, k, grid, s, g in probs:
+        assert np.array_equal(grid.occupancy, family_map("random40", 32, seed).occupancy)
+        assert far_pairs(grid, k + 1, seed)[k] == (s, g)
+    again = family_problems("random40", 32, 4, 2, 11)
+    assert [p[:2] + p[3:] for p in again] == [p[:2] + p[3:] for p in probs]
+    assert 12 not in seeds  # seed 12's map holds no far, connected pair: replaced by 14

@@ -23,7 +23,7 @@ from tqdm import tqdm
 from stack.errors import ConfigError, PlanningError
 from stack.nav.grid import CORNER_RULES, Cell, GridMap
 from stack.nav.interfaces import PlanResult
-from stack.nav.mapgen import FAMILIES, family_map, far_pairs
+from stack.nav.mapgen import FAMILIES, family_problems
 from stack.nav.planners import get_planner, run_planner
 from tools.bench import _report as report
 
@@ -50,18 +50,11 @@ class Problem:
 
 
 def problems(family: str, size: int, pairs: int, maps: int, base_seed: int) -> list[Problem]:
-    """``pairs`` problems over ``maps`` maps (map j seeded ``base_seed + j``, its pairs
-    drawn by ``far_pairs(grid, n_j, seed=base_seed + j)``, the first maps taking one
-    more pair when ``pairs`` does not divide evenly)."""
-    maps = max(1, min(maps, pairs))
-    out: list[Problem] = []
-    for j in range(maps):
-        count = pairs // maps + (j < pairs % maps)
-        seed = base_seed + j
-        grid = family_map(family, size, seed)
-        for k, (s, g) in enumerate(far_pairs(grid, count, seed)):
-            out.append(Problem(family, size, len(out), seed, k, grid, s, g))
-    return out
+    """``pairs`` problems over ``maps`` maps (:func:`stack.nav.mapgen.family_problems`:
+    map j seeded ``base_seed + j``, or ``+ maps``, ``+ 2 maps``, ... when that map holds
+    no far, connected pairs; its pairs drawn with the map's seed)."""
+    return [Problem(family, size, i, seed, k, grid, s, g) for i, (seed, k, grid, s, g)
+            in enumerate(family_problems(family, size, pairs, maps, base_seed))]
 
 
 @dataclass
@@ -168,7 +161,10 @@ def run(args: argparse.Namespace) -> int:
               desc="families") as bar:
         for family, size in todo:
             probs = problems(family, size, args.pairs, args.maps, args.seed)
-            seeds_text.append(f"{family} {size}: maps {args.seed}..{probs[-1].map_seed}")
+            used = sorted({p.map_seed for p in probs})
+            if used != list(range(args.seed, args.seed + len(used))):
+                seeds_text.append(f"{family} {size}x{size} used map seeds "
+                                  + ", ".join(map(str, used)))
             tally = {n: Tally() for n in names}
             for prob in probs:
                 bar.set_postfix_str(f"{family} {size} #{prob.index}", refresh=False)
@@ -236,9 +232,12 @@ def run(args: argparse.Namespace) -> int:
     )
     report.write(args, body, seeds=(
         f"map j (0..{args.maps - 1}) of every family and size is generated with seed "
-        f"{args.seed} + j and carries pairs drawn by `far_pairs(grid, n, seed={args.seed} + j)`; "
-        f"problem i (0..{args.pairs - 1}) of a family plans with seed {args.seed} + i "
-        f"(only the ant planners draw from it). Generators: `stack.nav.mapgen.family_map`."
+        f"{args.seed} + j (the next of {args.seed} + j + t {args.maps} when that map holds "
+        f"no far, connected pairs) and carries pairs drawn by `far_pairs(grid, n, seed)` with "
+        f"the map's seed; problem i (0..{args.pairs - 1}) of a family plans with seed "
+        f"{args.seed} + i (only the ant planners draw from it). Generators: "
+        f"`stack.nav.mapgen.family_problems`."
+        + ("" if not seeds_text else " Replaced maps: " + "; ".join(seeds_text) + ".")
     ))
     return 1 if missed else 0
 
