@@ -293,6 +293,30 @@ class LaunchEvent(Stamped):
     detail: str = ""
 
 
+REJECTED_HEAD_BYTES = 64
+"""Payload bytes a :class:`RejectedSample` keeps: enough to tell what was sent (the first
+keys of a JSON document of another type, a binary magic), never the payload itself."""
+REJECTED_TEXT_CHARS = 256
+"""Characters of a rejected sample's key and encoding, at most (longer ones are cut)."""
+
+
+class RejectedSample(Stamped):
+    """A sample the recorder did not write to its key's channel, and why: over the topic's
+    ``max_payload_bytes`` (``counted_as`` ``too_large``), an encoding that is not the
+    topic's, or not a valid message (``invalid``). ``stamp_ns`` is when it was received
+    (wall clock); ``head`` is at most its first :data:`REJECTED_HEAD_BYTES` bytes."""
+
+    SCHEMA_NAME = "antfield.RejectedSample"
+
+    frame_id: str = ""
+    key: str = Field(max_length=REJECTED_TEXT_CHARS)
+    encoding: str = Field(max_length=REJECTED_TEXT_CHARS)
+    size_bytes: int = Field(ge=0)
+    counted_as: Literal["invalid", "too_large"]
+    reason: str = Field(max_length=2 * REJECTED_TEXT_CHARS)
+    head: Base64Bytes = Field(default=b"", max_length=REJECTED_HEAD_BYTES)
+
+
 ANTFIELD_MODELS: tuple[type[Stamped], ...] = (
     Odometry,
     VelocityCommand,
@@ -307,6 +331,7 @@ ANTFIELD_MODELS: tuple[type[Stamped], ...] = (
     VehicleStatus,
     MavlinkRaw,
     LaunchEvent,
+    RejectedSample,
 )
 
 

@@ -316,6 +316,15 @@ MAVLINK_RAW = Topic(
 LAUNCH_EVENT = Topic(
     "launch/event", af.LaunchEvent, optional=True, max_payload_bytes=LISTING_PAYLOAD
 )
+RECORDER_REJECTED = Topic(
+    "recorder/rejected",
+    af.RejectedSample,
+    priority=Priority.DATA_LOW,
+    optional=True,
+    description="samples the recorder refused to write to their key's channel, with the "
+    "reason (written into the recording by the recorder, not published)",
+    max_payload_bytes=TEXT_PAYLOAD,  # key, encoding and reason cut to a few hundred chars
+)
 
 TOPICS: dict[str, Topic[Any]] = {
     t.name: t
@@ -342,6 +351,7 @@ TOPICS: dict[str, Topic[Any]] = {
         VEHICLE_LIMITS,
         MAVLINK_RAW,
         LAUNCH_EVENT,
+        RECORDER_REJECTED,
     )
 }
 """Every topic by name."""

@@ -124,6 +124,11 @@ def _samples() -> dict[str, Message]:
             stamp_ns=T0, direction="from_vehicle", data=b"\xfd\x09\x00\xff\xfe", msg_id=0
         ),
         "launch/event": af.LaunchEvent(stamp_ns=T0, event="restart", node="controller", pid=7),
+        "recorder/rejected": af.RejectedSample(
+            stamp_ns=T0, key="antfield/default/odom", encoding="application/octet-stream",
+            size_bytes=9, counted_as="invalid", reason="odom:not-json",
+            head=b"\x00junk{\xff",
+        ),
     }
 
 

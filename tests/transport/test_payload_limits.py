@@ -153,6 +153,12 @@ LARGEST: dict[str, Callable[[], Message]] = {
     "launch/event": lambda: af.LaunchEvent(stamp_ns=BIG, frame_id=NAME, event="exit",
                                            node=NAME, pid=BIG, returncode=-BIG,
                                            detail=_text(16000)),
+    # key, encoding and reason at their longest, every character a control character (the
+    # longest JSON escape, 6 bytes), and the head of the payload
+    "recorder/rejected": lambda: af.RejectedSample(
+        stamp_ns=BIG, frame_id=NAME, key="\x01" * af.REJECTED_TEXT_CHARS,
+        encoding="\x01" * af.REJECTED_TEXT_CHARS, size_bytes=BIG, counted_as="too_large",
+        reason="\x01" * (2 * af.REJECTED_TEXT_CHARS), head=bytes(af.REJECTED_HEAD_BYTES)),
 }
 
 
