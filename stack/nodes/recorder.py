@@ -9,6 +9,9 @@ the ``queue_size`` bound, validation, stamps, channels, metadata, splitting). Th
 subscriptions hold up to twice ``queue_size``; what they drop is counted as the bus
 queue's. Without ``--namespace`` the recorder takes every namespace (relative
 ``--topics`` names match in any); its own token and node/status are in ``default``.
+Samples it does not write to their key's channel (over the topic's size limit, another
+encoding than the topic's, invalid) are counted and listed in the file's one diagnostics
+channel, ``antfield/<namespace or default>/recorder/rejected``.
 
 Presence: after its recording subscriptions, the recorder subscribes to
 ``antfield/*/@recorder/*`` (nothing is published there, and no other subscription matches
@@ -18,11 +21,12 @@ so its first messages (the map, its first node/status) are recorded too.
 
 Readiness: once subscribed, the recorder declares its liveliness token
 (``antfield/<ns>/@node/<name>``) and publishes its first node/status (counters
-received/written/dropped/invalid/queued and ``written:<key>``, then every
-``status_period_s``), publishes probes on ``antfield/<ns>/_recorder_probe/<name>``
-from a separate client session (to its fixed listen endpoint, else to the hub or router it
-connects to) until one comes back through its own subscription (probes are never
-recorded), and only then prints one line to stdout::
+received/written/dropped/invalid/too_large/queued, ``written:<key>`` and, where not 0,
+``invalid:<key>`` and ``too_large:<key>``, then every ``status_period_s``), publishes
+probes on ``antfield/<ns>/_recorder_probe/<name>`` from a separate client session (to its
+fixed listen endpoint, else to the hub or router it connects to) until one comes back
+through its own subscription (probes are never recorded), and only then prints one line
+to stdout::
 
     antfield-recorder ready pid=1234 path=runs/demo.mcap base=runs/demo.mcap keys=antfield/**
     probe=ok
@@ -391,8 +395,9 @@ class RecorderNode(Node[RecorderParams]):
         })
 
     def recording_counters(self) -> dict[str, int]:
-        """The engine's counters (received, written, dropped, invalid, ``written:<key>``)
-        with the bus queues' drops in ``dropped``, what waits in them as ``queued``, and
+        """The engine's counters (received, written, dropped, invalid, too_large,
+        ``written:<key>``, ``invalid:<key>``, ``too_large:<key>``) with the bus queues'
+        drops in ``dropped``, what waits in them as ``queued``, and
         ``missed:<key>`` for samples lost on the way (``bus.missed()``)."""
         assert self.engine is not None
         out = self.engine.counters()

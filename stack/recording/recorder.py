@@ -13,19 +13,28 @@ business; :mod:`stack.nodes.recorder` is the process around it.
 - ``log_time`` = receive time (wall-clock epoch ns); ``publish_time`` = the message's
   ``stamp_ns`` when the payload decodes, else the receive time. Simulated stamps (before
   2000) are shifted onto the recording's wall-clock start.
-- Channels: one per key, schema encoding ``jsonschema``, message encoding ``json``, the
-  registry's schema names (Foxglove's well-known ones) and JSON schemas
-  (:func:`channel_for`).
-- Validation: a decoded payload that is not a valid message of its topic is counted as
-  invalid and not written. ``validate: auto`` (default) decodes every message while the
+- Channels: one per key, declared on the key's first sample whatever that sample is. A
+  key whose topic is in the registry gets the registry's schema (name, JSON schema,
+  message encoding ``json``: :func:`registry_channel`), never one derived from a
+  sample's encoding, so junk arriving first cannot make it schemaless. A key outside the
+  registry gets its channel from its first sample's encoding (:func:`channel_for`: a
+  remapped key keeps its type; other JSON has no schema; other bytes keep their
+  encoding), and later samples of another encoding are refused.
+- Refused samples, never written to their key's channel: over the topic's
+  ``max_payload_bytes`` (checked for every sample, whatever ``validate`` says: counted as
+  ``too_large``), of an encoding not the topic's, or decoded and not a valid message of
+  the topic (both counted as ``invalid``). Each is listed in one diagnostics channel,
+  ``recorder/rejected`` (:class:`~stack.messages.antfield.RejectedSample`: key, encoding,
+  size, reason and at most the first 64 bytes of the payload, to tell what was sent).
+- Validation: ``validate: auto`` (default) decodes every message while the
   writer keeps up (a batch of at most ``AUTO_ALL_BELOW`` samples) and, in a larger batch
   (the bus outpaces decoding), the first 20 of every key and then one in 100, as
   ``sample`` always does; ``all`` decodes every one, ``none`` only reads the stamp. What
   is written without a decode is counted per topic as ``unchecked``.
 - Metadata (:func:`open_recording`): ``antfield.version`` (version, git revision, host,
   argv), ``antfield.selection``, the parameters; the launch file, scenario and parameter
-  files as attachments. Per-topic written/dropped/invalid counts go into
-  ``antfield.stats`` of every file (:class:`RecorderReport` at the end).
+  files as attachments. Per-topic written/dropped/invalid/too_large/unchecked counts go
+  into ``antfield.stats`` of every file (:class:`RecorderReport` at the end).
 - Split by ``max_size_mb`` / ``max_duration_s``; latched topics are re-written at the start
   of every file. ``first_part`` and ``recording_id`` continue a series: a recorder the
   launcher restarted writes the next split index of the same recording.
@@ -57,15 +66,20 @@ from pydantic import BaseModel, ConfigDict, Field
 from stack import __version__
 from stack.errors import AntfieldError, ConfigError
 from stack.messages import Message
+from stack.messages import antfield as af
 from stack.messages.topics import (
     DEFAULT_NAMESPACE,
     JSON_ENCODING,
     MODELS,
+    RECORDER_REJECTED,
     TOPICS,
     MessageError,
+    PayloadTooLarge,
     Topic,
     decode,
+    encode,
     json_schema_bytes,
+    key_for,
     schema_name_of_encoding,
     split_key,
 )
@@ -166,7 +180,7 @@ class RecordingOptions(BaseModel):
 
 @dataclass(frozen=True)
 class Channel:
-    """How one (key, encoding) is written."""
+    """How one key is written."""
 
     schema_name: str
     schema_data: bytes
@@ -182,9 +196,17 @@ def _registered(key: str) -> Topic[Any] | None:
         return None
 
 
+def registry_channel(topic: Topic[Any]) -> Channel:
+    """The channel of a key whose topic is in the registry: the registry's schema, whatever
+    its samples' encodings say (what the recorder declares)."""
+    return Channel(topic.schema_name, json_schema_bytes(topic), "json", topic, topic.latched)
+
+
 def channel_for(key: str, encoding: str) -> Channel:
-    """Schema and model for a key: the encoding's schema name wins (a remapped key keeps its
-    type), else the registry's entry for the key's topic name; unknown: no schema."""
+    """Schema and model for a key and one sample's encoding: the encoding's schema name wins
+    (a remapped key keeps its type), else the registry's entry for the key's topic name;
+    unknown: no schema. (The recorder uses it only for keys outside the registry; see
+    :func:`registry_channel`.)"""
     registered = _registered(key)
     schema = schema_name_of_encoding(encoding)
     topic: Topic[Any] | None = None
@@ -218,6 +240,21 @@ def _stamp_of_message(msg: Message) -> int | None:
     return stamp if isinstance(stamp, int) else None
 
 
+def _clip(text: str, limit: int) -> str:
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+@dataclass(frozen=True, slots=True)
+class _KeyChannel:
+    """The channel a key was declared with, on its first sample."""
+
+    channel: Channel
+    registered: bool
+    """The key's topic is in the registry: only the topic's own encoding is written."""
+    encoding: str
+    """The first sample's encoding (what a key outside the registry got its channel from)."""
+
+
 # --- the engine ------------------------------------------------------------------------------
 
 
@@ -240,16 +277,22 @@ class RecorderReport:
     def invalid(self) -> int:
         return sum(s.invalid for s in self.stats.values())
 
+    @property
+    def too_large(self) -> int:
+        return sum(s.too_large for s in self.stats.values())
+
     def lines(self) -> list[str]:
         out = [
             f"recorded {self.written} messages in {self.elapsed_s:.1f} s to "
             f"{', '.join(str(p) for p in self.paths)}; dropped {self.dropped}, "
-            f"invalid {self.invalid}"
+            f"invalid {self.invalid}" + (f", too large {self.too_large}" if self.too_large
+                                         else "")
         ]
         width = max((len(t) for t in self.stats), default=0)
         for topic, s in sorted(self.stats.items()):
             out.append(f"  {topic:<{width}}  written {s.written}  dropped {s.dropped}  "
                        f"invalid {s.invalid}"
+                       + (f"  too_large {s.too_large}" if s.too_large else "")
                        + (f"  unchecked {s.unchecked}" if s.unchecked else ""))
         if self.bus_dropped:
             out.append(f"  (bus queue, topic unknown)  dropped {self.bus_dropped}")
@@ -261,6 +304,7 @@ class RecorderReport:
             "written": self.written,
             "dropped": self.dropped,
             "invalid": self.invalid,
+            "too_large": self.too_large,
             "bus_dropped": self.bus_dropped,
             "elapsed_s": self.elapsed_s,
             "topics": {t: s.as_dict() for t, s in sorted(self.stats.items())},
@@ -285,6 +329,7 @@ class Recorder:
         queue_size: int = DEFAULT_QUEUE,
         validate: bool | Validate = "auto",
         ignore: Callable[[str], bool] | None = None,
+        rejected_key: str | None = None,
     ) -> None:
         if queue_size < 1:
             raise ConfigError(f"recorder queue size must be at least 1, got {queue_size}")
@@ -298,7 +343,12 @@ class Recorder:
         self.queue_size = queue_size
         self._ignore = ignore
         self._sampling = validate == "sample"
-        self._channels: dict[tuple[str, str], Channel | None] = {}
+        self.rejected_key = rejected_key or key_for(DEFAULT_NAMESPACE, RECORDER_REJECTED)
+        """The diagnostics channel's key: one :class:`~stack.messages.antfield.RejectedSample`
+        for every sample not written to its key's channel."""
+        self._rejected_declared = False
+        self._channels: dict[str, _KeyChannel | None] = {}
+        self._refusals: dict[tuple[str, str], str | None] = {}
         self._selected: dict[str, bool] = {}
         self._seen: dict[str, int] = {}
         self._sim_offset: int | None = None
@@ -331,8 +381,10 @@ class Recorder:
         self.writer.add_metadata(name, data)
 
     def counters(self) -> dict[str, int]:
-        """received (samples selected), written, dropped, invalid, and ``written:<key>``
-        per key."""
+        """received (samples selected), written, dropped, invalid, too_large, and per key
+        ``written:<key>``, with ``invalid:<key>`` and ``too_large:<key>`` where not 0.
+        ``written`` counts every message in the file, the diagnostics channel's listings of
+        refused samples too (``written:`` its key)."""
         stats = self.writer.stats()
         with self._count_lock:
             received = self._received
@@ -341,8 +393,14 @@ class Recorder:
             "written": sum(s.written for s in stats.values()),
             "dropped": sum(s.dropped for s in stats.values()),
             "invalid": sum(s.invalid for s in stats.values()),
+            "too_large": sum(s.too_large for s in stats.values()),
         }
-        out.update({f"written:{k}": s.written for k, s in sorted(stats.items())})
+        for k, s in sorted(stats.items()):
+            out[f"written:{k}"] = s.written
+            if s.invalid:
+                out[f"invalid:{k}"] = s.invalid
+            if s.too_large:
+                out[f"too_large:{k}"] = s.too_large
         return out
 
     def record_batch(self, batch: Sequence[Received]) -> int:
@@ -371,53 +429,108 @@ class Recorder:
                 dropped[key] = dropped.get(key, 0) + 1
                 continue
             admitted += 1
-            item = self._prepare(raw)
-            if item is not None:
-                out.append(item)
+            self._prepare(raw, out)
         with self._count_lock:
             self._received += admitted + sum(dropped.values())
         for key, n in dropped.items():
             self.writer.count_dropped(key, n)
         return self.writer.write_batch(out) if out else 0
 
-    def _channel(self, raw: Received) -> Channel | None:
-        """The key's channel, declared with the writer; None if the key was first seen with
-        another type (its samples are counted invalid)."""
-        ident = (raw.key, raw.encoding)
-        if ident in self._channels:
-            return self._channels[ident]
-        ch: Channel | None = channel_for(raw.key, raw.encoding)
-        assert ch is not None
+    def _channel(self, raw: Received) -> _KeyChannel | None:
+        """The key's channel, declared with the writer on the key's first sample whatever
+        that sample is: a registered topic's from the registry, another key's from the
+        first sample's encoding. None if the writer has the key with another type."""
+        key = raw.key
+        if key in self._channels:
+            return self._channels[key]
+        topic = _registered(key)
+        ch = registry_channel(topic) if topic is not None else channel_for(key, raw.encoding)
+        kc: _KeyChannel | None = _KeyChannel(ch, topic is not None, raw.encoding)
         if ch.latched:
-            self.writer.add_latched(raw.key)
+            self.writer.add_latched(key)
         try:
-            self.writer.declare_topic(raw.key, ch.schema_name, ch.schema_data,
-                                      ch.message_encoding)
+            self.writer.declare_topic(key, ch.schema_name, ch.schema_data, ch.message_encoding)
         except SchemaChanged:
-            # the key was first seen with another encoding; keep the first, count this one
-            log.warning("%s: type changed to %s; not recorded", raw.key, raw.encoding)
-            ch = None
-        self._channels[ident] = ch
-        return ch
+            log.warning("%s: already recorded with another schema; not recorded", key)
+            kc = None
+        self._channels[key] = kc
+        return kc
 
-    def _prepare(self, raw: Received) -> tuple[str, bytes, int, int] | None:
-        ch = self._channel(raw)
-        if ch is None:
-            self.writer.count_invalid(raw.key)
-            return None
+    def _refusal(self, kc: _KeyChannel, key: str, encoding: str) -> str | None:
+        """Why a sample of this encoding is not written to the key's channel, or None."""
+        ident = (key, encoding)
+        if ident in self._refusals:
+            return self._refusals[ident]
+        ch = kc.channel
+        why: str | None = None
+        if kc.registered:
+            assert ch.topic is not None
+            if encoding != ch.topic.encoding:
+                why = (f"encoding {_clip(encoding, 80)!r} is not the topic's "
+                       f"{ch.topic.encoding!r}")
+        elif channel_for(key, encoding) != ch:
+            why = (f"encoding {_clip(encoding, 80)!r} is not the one the key's channel was "
+                   f"made from, {_clip(kc.encoding, 80)!r}")
+        if len(self._refusals) > 10_000:  # junk can carry any encoding; bound the cache
+            self._refusals.clear()
+        self._refusals[ident] = why
+        return why
+
+    def _prepare(self, raw: Received, out: list[tuple[str, bytes, int, int]]) -> None:
+        """Append the sample to ``out`` if it is written to its key's channel; else count it
+        (``too_large`` or ``invalid``) and append its RejectedSample for the diagnostics
+        channel."""
+        kc = self._channel(raw)
+        if kc is None:
+            self._reject(raw, "invalid", "the file records the key with another schema", out)
+            return
+        topic = kc.channel.topic
+        if topic is not None and len(raw.payload) > topic.max_payload_bytes:
+            why = str(PayloadTooLarge(topic.name, len(raw.payload), topic.max_payload_bytes))
+            self._reject(raw, "too_large", why, out)
+            return
+        refusal = self._refusal(kc, raw.key, raw.encoding)
+        if refusal is not None:
+            self._reject(raw, "invalid", refusal, out)
+            return
         stamp: int | None = None
-        if ch.topic is not None and self._should_validate(raw.key):
+        if topic is not None and self._should_validate(raw.key):
             try:
-                stamp = _stamp_of_message(decode(ch.topic, raw.payload))
-            except MessageError:
-                self.writer.count_invalid(raw.key)
-                return None
+                stamp = _stamp_of_message(decode(topic, raw.payload))
+            except MessageError as err:
+                self._reject(raw, "invalid", str(err), out)
+                return
         else:
             stamp = stamp_of_payload(raw.payload)
-            if ch.topic is not None:
+            if topic is not None:
                 self.writer.count_unchecked(raw.key)
         publish = raw.received_ns if stamp is None else self._wall(stamp)
-        return raw.key, raw.payload, raw.received_ns, publish
+        out.append((raw.key, raw.payload, raw.received_ns, publish))
+
+    def _reject(self, raw: Received, counted_as: Literal["invalid", "too_large"], reason: str,
+                out: list[tuple[str, bytes, int, int]]) -> None:
+        """Count a refused sample against its key and list it in the diagnostics channel:
+        its key, encoding, size, reason and at most its first REJECTED_HEAD_BYTES bytes."""
+        if counted_as == "too_large":
+            self.writer.count_too_large(raw.key)
+        else:
+            self.writer.count_invalid(raw.key)
+        if not self._rejected_declared:
+            ch = registry_channel(RECORDER_REJECTED)
+            self.writer.declare_topic(self.rejected_key, ch.schema_name, ch.schema_data,
+                                      ch.message_encoding)
+            self._rejected_declared = True
+        received = max(0, raw.received_ns)
+        msg = af.RejectedSample(
+            stamp_ns=received,
+            key=_clip(raw.key, af.REJECTED_TEXT_CHARS),
+            encoding=_clip(raw.encoding, af.REJECTED_TEXT_CHARS),
+            size_bytes=len(raw.payload),
+            counted_as=counted_as,
+            reason=_clip(reason, 2 * af.REJECTED_TEXT_CHARS),
+            head=bytes(raw.payload[: af.REJECTED_HEAD_BYTES]),
+        )
+        out.append((self.rejected_key, encode(msg, RECORDER_REJECTED), received, received))
 
     def _should_validate(self, key: str) -> bool:
         if self.validate == "none":
@@ -565,4 +678,5 @@ def open_recording(
             writer.finish()
         raise
     return Recorder(writer, selector, queue_size=options.queue_size,
-                    validate=options.validate_payloads, ignore=ignore)
+                    validate=options.validate_payloads, ignore=ignore,
+                    rejected_key=key_for(namespace or DEFAULT_NAMESPACE, RECORDER_REJECTED))

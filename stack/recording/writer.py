@@ -170,17 +170,19 @@ class TimeOffset:
 
 @dataclass
 class TopicStats:
-    """Per-topic counters: messages written, dropped before writing, failed validation, and
-    written without a full decode (``unchecked``: only their stamp was read)."""
+    """Per-topic counters: messages written, dropped before writing, failed validation,
+    written without a full decode (``unchecked``: only their stamp was read), and refused
+    unread for their size (``too_large``: over the topic's ``max_payload_bytes``)."""
 
     written: int = 0
     dropped: int = 0
     invalid: int = 0
     unchecked: int = 0
+    too_large: int = 0
 
     def as_dict(self) -> dict[str, int]:
         return {"written": self.written, "dropped": self.dropped, "invalid": self.invalid,
-                "unchecked": self.unchecked}
+                "unchecked": self.unchecked, "too_large": self.too_large}
 
 
 @dataclass(frozen=True)
@@ -460,10 +462,15 @@ class McapRecorder:
         with self._lock:
             self._stats_for(topic).unchecked += n
 
+    def count_too_large(self, topic: str, n: int = 1) -> None:
+        """Count messages of ``topic`` not written for being over the topic's size limit."""
+        with self._lock:
+            self._stats_for(topic).too_large += n
+
     def stats(self) -> dict[str, TopicStats]:
         """A copy of the per-topic counters since the recorder started (all files)."""
         with self._lock:
-            return {t: TopicStats(s.written, s.dropped, s.invalid, s.unchecked)
+            return {t: TopicStats(s.written, s.dropped, s.invalid, s.unchecked, s.too_large)
                     for t, s in self._stats.items()}
 
     def add_metadata(self, name: str, data: Mapping[str, str]) -> None:
