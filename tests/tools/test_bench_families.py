@@ -31,8 +31,9 @@ def test_problems_spread_over_the_maps_with_their_seeds() -> None:
 def test_the_table_the_json_and_the_section(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    md = tmp_path / "benchmarks.md"
-    code = main([*ARGS, "--markdown", str(md)])
+    md, png = tmp_path / "benchmarks.md", tmp_path / "families.png"
+    code = main([*ARGS, "--markdown", str(md), "--plot", str(png)])
+    assert png.read_bytes()[:4] == b"\x89PNG"
     out = capsys.readouterr().out.splitlines()
     rows = [ln.split() for ln in out if ln.startswith(("random20", "maze"))]
     assert [r[:3] for r in rows] == [["random20", "16", "3"], ["maze", "16", "3"]]
@@ -43,6 +44,7 @@ def test_the_table_the_json_and_the_section(
     assert "| iaco from ants | goal |" in sec
     assert re.search(r"\| maze \| 16 \| 3 \| \d\.\d{4} / \d\.\d{4} \|", sec)
     assert "Seeds: map j (0..1) of every family and size is generated with seed 0 + j" in sec
+    assert "Command: `antfield bench families " in sec and "--sizes 16" in sec
 
     assert main([*ARGS, "--json", "--seed", "4"]) in (0, 1)
     lines = [json.loads(ln) for ln in capsys.readouterr().out.splitlines()]

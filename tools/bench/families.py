@@ -16,6 +16,7 @@ import json
 import statistics
 import sys
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 from tqdm import tqdm
@@ -108,6 +109,8 @@ def register(sub: Any) -> None:
                    "plans with seed SEED + i (default 0)")
     p.add_argument("--json", action="store_true", help="one JSON line per problem and planner")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--plot", type=Path, metavar="PNG", help="draw problem 0 of every family at "
+                   "the first size with every planner's path and the reference")
     report.add_markdown_option(p, "families")
     p.set_defaults(func=run)
 
@@ -156,6 +159,7 @@ def run(args: argparse.Namespace) -> int:
 
     missed = 0
     seeds_text: list[str] = []
+    panels: list[tuple[str, Problem, dict[str, PlanResult]]] = []
     todo = [(f, s) for s in sizes for f in families]
     with tqdm(total=len(todo) * args.pairs, disable=args.quiet or args.json, file=sys.stderr,
               desc="families") as bar:
@@ -171,6 +175,10 @@ def run(args: argparse.Namespace) -> int:
                 plan_seed = args.seed + prob.index
                 ref = run_planner(REFERENCE, prob.grid, prob.start, prob.goal, params=params)
                 results = {n: _plan(n, prob, params, plan_seed) for n in names}
+                if args.plot and prob.index == 0 and size == sizes[0]:
+                    shown = {n: r for n, r in results.items() if r is not None}
+                    panels.append((f"{family} {size}x{size}, map seed {prob.map_seed}", prob,
+                                   {**shown, REFERENCE: ref}))
                 a = results.get("astar")
                 for n, r in results.items():
                     c = tally[n]
@@ -217,6 +225,8 @@ def run(args: argparse.Namespace) -> int:
             line = table.add(*row)
             if not args.json:
                 tqdm.write(line, file=sys.stdout)
+    if args.plot:
+        _plot(args.plot, panels)
     sizes_txt = ", ".join(f"{s}x{s}" for s in sizes)
     body = (
         f"Seeded map families at {sizes_txt}, {args.pairs} start/goal pairs per family and "
@@ -240,4 +250,36 @@ def run(args: argparse.Namespace) -> int:
         + ("" if not seeds_text else " Replaced maps: " + "; ".join(seeds_text) + ".")
     ))
     return 1 if missed else 0
+
+
+EXTRA_COLOURS = {"iaco_paper": "#ff7f0e"}
+
+
+def _plot(path: Path, panels: list[tuple[str, Problem, dict[str, PlanResult]]]) -> None:
+    """Problem 0 of each family: the map, every planner's path and the reference."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from tools.plotting import PLANNER_COLOURS, draw_endpoints, draw_grid, draw_path
+
+    cols = min(4, len(panels))
+    rows = -(-len(panels) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(5.2 * cols, 5.4 * rows), squeeze=False)
+    for ax in axes.flat[len(panels):]:
+        ax.axis("off")
+    for ax, (title, prob, results) in zip(axes.flat, panels, strict=False):
+        draw_grid(ax, prob.grid)
+        for name, r in results.items():
+            colour = PLANNER_COLOURS.get(name) or EXTRA_COLOURS.get(name)
+            draw_path(ax, r, name, color=colour, alpha=0.6 if name == REFERENCE else 0.9)
+        draw_endpoints(ax, prob.grid, prob.start, prob.goal)
+        ax.legend(loc="upper left", fontsize=7, framealpha=0.9)
+        ax.set_title(title, fontsize=10)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    print(f"antfield bench families: wrote {path}", file=sys.stderr)
 
