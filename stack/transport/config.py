@@ -217,14 +217,16 @@ def _seconds(text: str) -> float:
 
 def transport_config_from_args(args: argparse.Namespace) -> TransportConfig:
     """The TransportConfig of parsed ``add_transport_arguments`` flags. Without
-    ``--connect`` (and without a Zenoh config file), a peer or client connects to the
-    default hub and to every running launcher's hub (:mod:`stack.transport.hubs`), so a
-    tool finds a graph whose hub had to move off 7447."""
+    ``--connect`` (and without a Zenoh config file) a peer or client connects to the
+    default hub, or, when the only running launcher's hub is elsewhere
+    (:mod:`stack.transport.hubs`: 7447 was taken), to that one, so a tool finds the
+    graph. Never to several: a session linked to two hubs would join their graphs
+    into one (peers gossip each other's endpoints)."""
     connect: tuple[str, ...] | None = tuple(args.connect) if args.connect else None
     if connect is None and args.zenoh_config is None and args.mode != "router":
-        found = tuple(h.endpoint for h in running_hubs() if h.endpoint != HUB_ENDPOINT)
-        if found:
-            connect = (HUB_ENDPOINT, *found)
+        hubs = {h.endpoint for h in running_hubs()}
+        if len(hubs) == 1 and HUB_ENDPOINT not in hubs:
+            connect = tuple(hubs)
     return TransportConfig(
         mode=args.mode,
         connect=connect,

@@ -6,7 +6,9 @@ and ``antfield graph``. Each launcher writes one small JSON file
 ``hub-<pid>.json`` (endpoint, namespace, pid) into a per-user runtime folder
 (``$XDG_RUNTIME_DIR/antfield``, else ``/tmp/antfield-<uid>``, mode 0700) while its hub
 is open and removes it when it stops. :func:`running_hubs` lists the files whose launcher
-is still alive (a file left by a SIGKILLed launcher is removed on sight).
+is still alive (a file left by a SIGKILLed launcher is removed on sight). A tool uses a
+hub from here only when it is the only one running
+(:func:`stack.transport.config.transport_config_from_args`).
 """
 
 from __future__ import annotations

@@ -66,8 +66,9 @@ def test_a_port_with_a_live_listener_is_not_taken() -> None:
         busy.close()
 
 
-def test_tools_connect_to_every_running_hub(tmp_path: Path,
-                                            monkeypatch: pytest.MonkeyPatch) -> None:
+def test_tools_connect_to_the_only_running_hub_and_never_to_two(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     monkeypatch.setenv(HUBS_ENV, str(tmp_path))
     assert transport_config_from_argv([]).connect is None
     mine = register_hub("tcp/127.0.0.1:5555", "demo")
@@ -76,7 +77,14 @@ def test_tools_connect_to_every_running_hub(tmp_path: Path,
                                 "pid": 999_999}))
     assert [h.endpoint for h in running_hubs()] == ["tcp/127.0.0.1:5555"]
     assert not dead.exists()
-    assert transport_config_from_argv([]).connect == (HUB_ENDPOINT, "tcp/127.0.0.1:5555")
+    assert transport_config_from_argv([]).connect == ("tcp/127.0.0.1:5555",)
+    # a second graph: connecting to both would join them into one, so the default stays
+    other = tmp_path / "hub-1.json"
+    other.write_text(json.dumps({"endpoint": "tcp/127.0.0.1:7777", "namespace": "y",
+                                 "pid": 1}))  # pid 1 is alive
+    assert transport_config_from_argv([]).connect is None
+    assert transport_config_from_argv([]).endpoints()[0] == (HUB_ENDPOINT,)
+    other.unlink()
     # an explicit --connect wins
     assert transport_config_from_argv(["--connect", "tcp/127.0.0.1:1"]).connect == (
         "tcp/127.0.0.1:1",)
