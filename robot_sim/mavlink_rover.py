@@ -129,12 +129,11 @@ TEXT_NO_ESTIMATE = "PreArm: AHRS: waiting for position estimate"
 
 # -- ArduPilot Rover's response (the "rover" and "rover-skid" frames) ---------------------
 
-FRAMES = ("unicycle", "rover", "rover-skid")
+Frame = Literal["unicycle", "rover", "rover-skid"]
 """``unicycle``: the rate-limited kinematics of :mod:`robot_sim.rover` (:class:`RoverLimits`),
 the demo's vehicle. ``rover`` / ``rover-skid``: ArduPilot Rover's GUIDED response as its
 SITL models of the same names give it (:class:`ArduRoverDynamics`), with the stock
 defaults files' values (:data:`STOCK_PARAMS`)."""
-Frame = Literal["unicycle", "rover", "rover-skid"]
 
 ARDUPILOT_DEFAULTS: dict[str, float] = {
     "FRAME_CLASS": 1.0, "FRAME_TYPE": 0.0, "PILOT_STEER_TYPE": 0.0,
@@ -451,7 +450,7 @@ class AutopilotConfig(BaseModel):
     limits: RoverLimits = RoverLimits()
     """The unicycle's kinematics (``frame`` unicycle only)."""
     frame: Frame = "unicycle"
-    """How the vehicle answers its setpoints (:data:`FRAMES`): ``unicycle`` (``limits``, the
+    """How the vehicle answers its setpoints (:data:`Frame`): ``unicycle`` (``limits``, the
     default), ``rover`` or ``rover-skid`` (ArduPilot SITL's measured response)."""
     params: dict[str, float] = Field(default_factory=dict)
     """ArduPilot parameters over the frame's own table (:func:`frame_params`): they choose the
