@@ -18,8 +18,11 @@ It is the graph's clock master: simulated time starts at 0 when the node starts 
 runs at ``speed`` x wall time (:class:`stack.nodes.clock.SimClockMaster`); the clock
 is published at ``clock_rate_hz`` of wall time, also while paused: 20 Hz, since every
 follower extrapolates between messages from the master's wall stamp, so the rate sets
-only how soon a pause or a new speed reaches the graph (at 100 Hz, six subscribers
-decoding it cost about a tenth of the demo graph's CPU). ``paused`` starts
+only how soon a pause or a new speed reaches the graph, and every message costs each
+follower a decode. The clock never jumps: after a stall longer than
+``clock_max_step_s`` of wall time (the process was stopped, the host took the CPU) it
+advances one such step and resumes from there, reporting the skipped wall time in
+node/status (``clock_stalls``, ``clock_skipped_ms``). ``paused`` starts
 it paused; a ``clock/control`` request (``antfield clock pause|resume|speed X``)
 pauses, resumes or changes the speed of a running node, as do SIGUSR1 (pause) and
 SIGUSR2 (resume). With ``follow_clock`` it is a follower instead, like every node with
@@ -83,6 +86,12 @@ class SensorSimParams(NodeParams):
     paused: bool = Field(default=False, description="start with the clock paused")
     scan_rate_hz: float = Field(default=10.0, gt=0.0, le=1000.0, description="simulated Hz")
     clock_rate_hz: float = Field(default=20.0, gt=0.0, le=2000.0, description="wall Hz")
+    clock_max_step_s: float = Field(
+        default=0.25, gt=0.0, le=60.0,
+        description="wall seconds the clock advances at most between two reads: after a "
+        "stall (a stopped process, a loaded host) simulated time resumes where it stopped; "
+        "the skipped wall time is counted (clock_skipped_ms, clock_stalls)",
+    )
     scene_rate_hz: float = Field(default=5.0, ge=0.0, description="simulated Hz, 0: none")
     seed: int | None = Field(default=None, ge=0, description="default: the scenario's sim.seed")
     pose_source: Literal["auto", "truth", "odom"] = Field(
@@ -121,7 +130,7 @@ class SensorSimNode(Node[SensorSimParams]):
     ) -> None:
         kw.pop("use_sim_time", None)
         master = None if params.follow_clock else clock or SimClockMaster(
-            params.speed, paused=params.paused)
+            params.speed, paused=params.paused, max_step_s=params.clock_max_step_s)
         super().__init__(bus, params, clock=master, use_sim_time=params.follow_clock, **kw)
         self.master: SimClockMaster | None = master
         """The graph's clock; None when the node follows another master's clock."""
@@ -245,6 +254,12 @@ class SensorSimNode(Node[SensorSimParams]):
 
         self._clock_thread = threading.Thread(target=loop, name="clock", daemon=True)
         self._clock_thread.start()
+
+    def status(self) -> af.NodeStatus:
+        if self.master is not None:
+            self.counters["clock_stalls"] = self.master.stalls
+            self.counters["clock_skipped_ms"] = self.master.skipped_wall_ns // 1_000_000
+        return super().status()
 
     def publish_clock(self) -> None:
         if self.master is not None:

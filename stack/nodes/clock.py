@@ -28,6 +28,7 @@ import math
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from typing import Protocol
 
 from stack.errors import ConfigError
@@ -59,16 +60,41 @@ class WallClock:
 
 
 class SimClockMaster:
-    """Simulated time from 0 at ``speed`` x wall time; pause, resume and change speed."""
+    """Simulated time from 0 at ``speed`` x wall time; pause, resume and change speed.
 
-    def __init__(self, speed: float = 1.0, *, paused: bool = False, start_ns: int = 0) -> None:
+    With ``max_step_s`` the clock never jumps: when more wall time than that passed since
+    it was last read (the process was stopped, or the host took the CPU), it advances by
+    ``max_step_s`` x ``speed`` only and drops the rest, so simulated time resumes where
+    it stopped instead of leaping ahead with everything that moves on it. The dropped
+    wall time and the number of such stalls are kept (``skipped_wall_ns``, ``stalls``)
+    for node/status. The clock is read at least at its publishing rate, so only a real
+    stall is longer than a few publishing periods."""
+
+    def __init__(
+        self,
+        speed: float = 1.0,
+        *,
+        paused: bool = False,
+        start_ns: int = 0,
+        max_step_s: float | None = None,
+        wall_ns: Callable[[], int] = time.monotonic_ns,
+    ) -> None:
         if not (math.isfinite(speed) and speed > 0):
             raise ConfigError(f"clock speed must be a positive real-time factor, got {speed}")
+        if max_step_s is not None and not (math.isfinite(max_step_s) and max_step_s > 0):
+            raise ConfigError(f"clock max_step_s must be > 0 s, got {max_step_s}")
         self._lock = threading.Lock()
+        self._wall = wall_ns
         self._speed = float(speed)
         self._base_sim = int(start_ns)
-        self._base_wall = time.monotonic_ns()
+        self._base_wall = self._wall()
+        self._last_wall = self._base_wall
+        self._max_step_ns = None if max_step_s is None else round(max_step_s * 1e9)
         self._paused = paused
+        self.skipped_wall_ns = 0
+        """Wall time dropped over stalls (ns)."""
+        self.stalls = 0
+        """How often more than ``max_step_s`` of wall time passed between two reads."""
 
     @property
     def speed(self) -> float:
@@ -84,15 +110,23 @@ class SimClockMaster:
 
     def now_ns(self) -> int:
         with self._lock:
-            return self._now_locked(time.monotonic_ns())
+            return self._now_locked(self._wall())
 
     def _now_locked(self, wall: int) -> int:
         if self._paused:
             return self._base_sim
+        if self._max_step_ns is not None:
+            gap = wall - self._last_wall
+            if gap > self._max_step_ns:  # a stall: keep one step of it, drop the rest
+                skip = gap - self._max_step_ns
+                self._base_wall += skip
+                self.skipped_wall_ns += skip
+                self.stalls += 1
+            self._last_wall = max(self._last_wall, wall)
         return self._base_sim + int((wall - self._base_wall) * self._speed)
 
     def _rebase(self) -> None:
-        wall = time.monotonic_ns()
+        wall = self._wall()
         self._base_sim = self._now_locked(wall)
         self._base_wall = wall
 
@@ -103,7 +137,7 @@ class SimClockMaster:
 
     def resume(self) -> None:
         with self._lock:
-            self._base_wall = time.monotonic_ns()
+            self._base_wall = self._last_wall = self._wall()
             self._paused = False
 
     def set_speed(self, speed: float) -> None:
@@ -117,13 +151,13 @@ class SimClockMaster:
         with self._lock:
             if self._paused:
                 return math.inf
-            return max(0.0, (t_ns - self._now_locked(time.monotonic_ns())) / 1e9 / self._speed)
+            return max(0.0, (t_ns - self._now_locked(self._wall())) / 1e9 / self._speed)
 
     def message(self) -> af.Clock:
         """The clock message to publish now (``stamp_ns`` is epoch wall time)."""
         with self._lock:
             wall_epoch = time.time_ns()
-            sim = self._now_locked(time.monotonic_ns())
+            sim = self._now_locked(self._wall())
             return af.Clock(
                 stamp_ns=wall_epoch, sim_time_ns=sim, rate=self._speed, paused=self._paused
             )
