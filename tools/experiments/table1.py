@@ -28,11 +28,17 @@ STOCHASTIC: dict[str, tuple[str, dict[str, Any]]] = {
     "aco": ("aco", {}),
     "aco_goal": ("aco", {"heuristic": "goal_distance"}),
     "iaco_tac": ("iaco_tac", {}),
+    "iaco_paper": ("iaco_paper", {}),
     "iaco": ("iaco", {}),
 }
 """``aco`` is the classic ant system exactly as docs/method.md#classic-aco defines it
 (eta = 1/d_ij); ``aco_goal`` is the same with the goal-distance heuristic most grid-ACO
-codes use, so the comparison is also made against the stronger classic baseline."""
+codes use, so the comparison is also made against the stronger classic baseline.
+``iaco_paper`` is IACO as the paper writes it, ``iaco`` the shipped default with the
+decisions of docs/method.md#iaco-as-shipped; the paper's IACO row is printed beside
+both."""
+PAPER_ROW = {"iaco_paper": "iaco"}
+"""Row label -> the paper's row it is compared with, where the names differ."""
 EXACT = ("astar", "dijkstra", "theta_star", "centre_visibility", "visibility")
 PAPER_PARAMS: dict[str, Any] = {
     "iterations": 100,
@@ -168,13 +174,20 @@ def _map_summary(
         ok = s["avg_length_m"] is not None
         s["avg_over_visibility"] = s["avg_length_m"] / vis if ok else None
         s["avg_over_centre_visibility"] = s["avg_length_m"] / cvis if ok else None
-    iaco, astar = summaries["iaco"], summaries["astar"]
-    checks = {
-        "iaco_avg_within_2pct_of_centre_visibility": iaco["avg_length_m"] <= 1.02 * cvis,
-        "iaco_avg_below_astar": iaco["avg_length_m"] < astar["min_length_m"],
-        "iaco_std_at_most_1pct": iaco["std_length_m"] <= 0.01 * iaco["avg_length_m"],
-        "iaco_turns_at_most_astar": iaco["avg_turning_points"] <= astar["avg_turning_points"],
-    }
+    astar = summaries["astar"]
+    checks: dict[str, bool] = {}
+    for label in ("iaco", "iaco_paper"):
+        iaco = summaries[label]
+        if iaco["avg_length_m"] is None:
+            checks[f"{label}_solved"] = False
+            continue
+        checks |= {
+            f"{label}_avg_within_2pct_of_centre_visibility": iaco["avg_length_m"] <= 1.02 * cvis,
+            f"{label}_avg_below_astar": iaco["avg_length_m"] < astar["min_length_m"],
+            f"{label}_std_at_most_1pct": iaco["std_length_m"] <= 0.01 * iaco["avg_length_m"],
+            f"{label}_turns_at_most_astar":
+                iaco["avg_turning_points"] <= astar["avg_turning_points"],
+        }
     paper_ratio = {
         "length": _reduction(PAPER_TABLE[(map_name, "iaco")][0], PAPER_TABLE[(map_name, "aco")][0]),
         "turning_points": _reduction(
@@ -184,15 +197,19 @@ def _map_summary(
             PAPER_TABLE[(map_name, "iaco")][4] or 0.0, PAPER_TABLE[(map_name, "aco")][4] or 1.0
         ),
     }
-    measured = {
-        base: {
-            "length": _reduction(iaco["min_length_m"], aco["min_length_m"]),
-            "turning_points": _reduction(iaco["avg_turning_points"], aco["avg_turning_points"]),
-            "iterations": _reduction(iaco["avg_iterations"], aco["avg_iterations"]),
-            "aco_solved": f"{aco['runs']}/{aco['runs'] + len(aco['failures'])}",
+
+    def measured(iaco: dict[str, Any]) -> dict[str, Any]:
+        return {
+            base: {
+                "length": _reduction(iaco["min_length_m"], aco["min_length_m"]),
+                "turning_points": _reduction(iaco["avg_turning_points"],
+                                             aco["avg_turning_points"]),
+                "iterations": _reduction(iaco["avg_iterations"], aco["avg_iterations"]),
+                "aco_solved": f"{aco['runs']}/{aco['runs'] + len(aco['failures'])}",
+            }
+            for base, aco in ((b, summaries[b]) for b in ("aco", "aco_goal"))
         }
-        for base, aco in ((b, summaries[b]) for b in ("aco", "aco_goal"))
-    }
+
     return {
         "file": path,
         "grid": {"rows": grid.rows, "cols": grid.cols, "density": grid.density, "name": grid.name},
@@ -201,7 +218,8 @@ def _map_summary(
         "corner_rule": rows["astar"].best.corner_rule if rows["astar"].best else "strict",
         "planners": summaries,
         "iaco_vs_aco_reduction_pct": {
-            "measured": measured,
+            "measured": measured(summaries["iaco"]),
+            "measured_paper_variant": measured(summaries["iaco_paper"]),
             "paper_table": paper_ratio,
             "paper_claim": PAPER_CLAIMS,
         },
@@ -241,7 +259,7 @@ def to_markdown(results: dict[str, Any]) -> str:
             "|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         for name, s in m["planners"].items():
-            paper = PAPER_TABLE.get((map_name, name))
+            paper = PAPER_TABLE.get((map_name, PAPER_ROW.get(name, name)))
             shown = (paper[0], paper[1], paper[3], paper[4]) if paper else ()
             ptxt = " / ".join("—" if v is None else f"{v:g}" for v in shown) if paper else "—"
             solved = f"{s['runs']}/{s['runs'] + len(s['failures'])}"
@@ -254,17 +272,19 @@ def to_markdown(results: dict[str, Any]) -> str:
             )
         red = m["iaco_vs_aco_reduction_pct"]
         lines.append("")
-        for base, got in red["measured"].items():
-            lines.append(
-                f"IACO against {base} (solved {got['aco_solved']}), reduction in %: "
-                + "; ".join(
-                    f"{k} measured {_f(got[k], '.1f')} (paper's table "
-                    f"{_f(red['paper_table'][k], '.1f')}, paper's claim "
-                    f"{red['paper_claim'][k]:.2f})"
-                    for k in ("length", "turning_points", "iterations")
+        for which, key in (("IACO", "measured"), ("IACO as in the paper (iaco_paper)",
+                                                  "measured_paper_variant")):
+            for base, got in red[key].items():
+                lines.append(
+                    f"{which} against {base} (solved {got['aco_solved']}), reduction in %: "
+                    + "; ".join(
+                        f"{k} measured {_f(got[k], '.1f')} (paper's table "
+                        f"{_f(red['paper_table'][k], '.1f')}, paper's claim "
+                        f"{red['paper_claim'][k]:.2f})"
+                        for k in ("length", "turning_points", "iterations")
+                    )
+                    + "  "
                 )
-                + "  "
-            )
         lines += [
             "",
             "Checks: "
@@ -301,7 +321,7 @@ def write_outputs(results: dict[str, Any], out_dir: Path) -> list[Path]:
     for name, m in results["maps"].items():
         grid, start, goal = m["_grid"]
         rows: dict[str, Row] = m["_rows"]
-        shown = ("aco", "aco_goal", "iaco_tac", "astar", "iaco", "visibility")
+        shown = ("aco", "aco_goal", "iaco_tac", "astar", "iaco_paper", "iaco", "visibility")
         best = {label: rows[label].best for label in shown}
         panels.append((name, grid, start, goal, {k: v for k, v in best.items() if v is not None}))
         curves[name] = {p: rows[p].curves for p in STOCHASTIC}

@@ -29,12 +29,15 @@ deposit nothing, evaporation rho), with the reading of each gap in docs/method.m
    stuck ant steps back instead, the dead end staying tabu. Large maps need it: on
    256x256 at 20% no ant of the paper's colony reaches the goal.
 
-Registry name ``iaco_paper`` is the paper as written (greedy sweep, stuck ants stop,
-nothing but the ants' path); ``iaco`` takes the same parameters. Options beyond the
-paper: ``optimisation_method="corridor"`` (an exact centre-visibility search inside a
-corridor around the path, :func:`stack.nav.path_opt.corridor_optimise`) and
-``astar_candidate`` (the A* path, optimised the same way, competes with the ants'
-path; the shorter is reported, ``extra["final_source"]`` says whose).
+Two registry names (docs/method.md#iaco-as-shipped): ``iaco_paper`` is the paper as
+written (greedy sweep, stuck ants stop, nothing but the ants' path), and ``iaco``, the
+default, adds three decisions beyond the paper so that it holds on maps it was not
+tuned on: ``deadlock_backtrack=true``, ``optimisation_method="corridor"`` (an exact
+centre-visibility search inside a corridor around the path,
+:func:`stack.nav.path_opt.corridor_optimise`) and ``astar_candidate=true`` (the A*
+path, optimised the same way, competes with the ants' path; the shorter is reported,
+``extra["final_source"]`` says whose). Both take every parameter; only the defaults
+differ.
 
 Pheromone is per directed edge (cell, move index).
 """
@@ -77,10 +80,10 @@ class IacoParams(_ants.ColonyParams):
     reward_penalty: bool = True
     adaptive_heuristic: bool = True
     node_optimisation: bool = True
-    optimisation_method: OptimiseMethod = "greedy"
+    optimisation_method: OptimiseMethod = "corridor"
     select_optimised: bool = False
-    deadlock_backtrack: bool = False
-    astar_candidate: bool = Field(False, description="with node_optimisation: the A* path, "
+    deadlock_backtrack: bool = True
+    astar_candidate: bool = Field(True, description="with node_optimisation: the A* path, "
                                   "optimised the same way, competes with the ants' best; the "
                                   "shorter is reported")
 

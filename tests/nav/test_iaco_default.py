@@ -1,0 +1,74 @@
+"""IACO's shipped default against the paper's variant (docs/method.md#iaco-as-shipped): on
+small generated maps of every family, with fixed seeds, the default is never longer than
+A* and within the bench's bound of centre_visibility; iaco_paper is iaco with the three
+decisions turned off."""
+
+from __future__ import annotations
+
+import statistics
+
+import pytest
+
+from stack.nav.interfaces import path_length_cells
+from stack.nav.mapgen import FAMILIES, family_map, family_problems, far_pairs
+from stack.nav.planners import get_planner, run_planner
+from stack.nav.planners.iaco import IacoPaperParams, IacoParams
+
+WORST, MEAN = 1.03, 1.01
+OFF = {"deadlock_backtrack": False, "optimisation_method": "greedy", "astar_candidate": False}
+
+
+@pytest.mark.parametrize("family", FAMILIES)
+def test_default_is_never_longer_than_astar_and_near_centre_visibility(family: str) -> None:
+    ratios = []
+    for i, (_, _, grid, start, goal) in enumerate(family_problems(family, 32, 4, 2, 11)):
+        r = run_planner("iaco", grid, start, goal, seed=100 + i)
+        a = run_planner("astar", grid, start, goal)
+        cv = run_planner("centre_visibility", grid, start, goal)
+        assert grid.path_free(list(r.cells), "strict")
+        assert (r.cells[0], r.cells[-1]) == (start, goal)
+        assert r.length_m <= a.length_m + 1e-9, (grid.name, start, goal)
+        assert r.length_m >= cv.length_m - 1e-9
+        ratios.append(r.length_m / cv.length_m)
+        lengths = r.extra["candidate_lengths_m"]
+        assert r.length_m == pytest.approx(min(lengths.values()), abs=1e-9)
+        assert r.extra["final_source"] in ("ants", "astar")
+        assert r.raw_length_m is not None and lengths["ants"] <= r.raw_length_m + 1e-9
+    assert max(ratios) <= WORST and statistics.fmean(ratios) <= MEAN
+
+
+def test_iaco_paper_is_iaco_with_the_three_decisions_off() -> None:
+    assert {k: getattr(IacoPaperParams(), k) for k in OFF} == OFF
+    assert IacoParams().deadlock_backtrack and IacoParams().astar_candidate
+    assert IacoParams().optimisation_method == "corridor"
+    same = set(IacoParams.model_fields) - set(OFF)
+    assert all(getattr(IacoParams(), k) == getattr(IacoPaperParams(), k) for k in same)
+    grid = family_map("random20", 24, 3)
+    (start, goal), = far_pairs(grid, 1, 3)
+    paper = run_planner("iaco_paper", grid, start, goal, seed=4)
+    off = run_planner("iaco", grid, start, goal, params=OFF, seed=4)
+    assert paper.planner == "iaco_paper" and off.planner == "iaco"
+    assert paper.cells == off.cells and paper.convergence == off.convergence
+    assert "final_source" not in paper.extra
+    assert get_planner("iaco_paper").stochastic
+
+
+def test_the_ants_win_ties_and_the_options_work_on_either_name() -> None:
+    grid = family_map("random10", 24, 2)
+    (start, goal), = far_pairs(grid, 1, 2)
+    r = run_planner("iaco_paper", grid, start, goal, seed=1,
+                    params={"astar_candidate": True, "optimisation_method": "corridor"})
+    lengths = r.extra["candidate_lengths_m"]
+    if abs(lengths["ants"] - lengths["astar"]) <= 1e-9:
+        assert r.extra["final_source"] == "ants"
+    a = run_planner("astar", grid, start, goal)
+    assert r.length_m <= a.length_m + 1e-9
+    assert r.length_m <= path_length_cells(r.raw_cells) * grid.cell_m + 1e-9
+
+
+def test_large_maps_need_no_backtracking_option_any_more() -> None:
+    grid = family_map("maze", 64, 0)
+    (start, goal), = far_pairs(grid, 1, 0)
+    r = run_planner("iaco", grid, start, goal, params={"iterations": 10, "ants": 10}, seed=0)
+    a = run_planner("astar", grid, start, goal)
+    assert r.length_m <= a.length_m + 1e-9 and r.extra["arrivals"] > 0
