@@ -149,9 +149,12 @@ def corridor_mask(blocked: npt.NDArray[np.uint8], p: IntArr, radius: int) -> npt
     return out
 
 
-def _corridor_pass(grid: GridMap, pts: list[Cell], code: int, radius: int) -> list[Cell]:
+def _corridor_pass(
+    grid: GridMap, pts: list[Cell], code: int, radius: int, bound: float
+) -> list[Cell]:
     """One exact centre-visibility search over the corridor around pts for a path shorter
-    than pts (edges that cannot lead to one are not tested); pts when there is none."""
+    than ``bound`` cells (edges that cannot lead to one are not tested); pts when there is
+    none."""
     start, goal = pts[0], pts[-1]
     mask = corridor_mask(grid.blocked_u8, np.asarray(pts, dtype=np.int64), radius).astype(bool)
     mask[start] = mask[goal] = False
@@ -163,7 +166,7 @@ def _corridor_pass(grid: GridMap, pts: list[Cell], code: int, radius: int) -> li
     state.seed(0, math.hypot(goal[0] - start[0], goal[1] - start[1]))
     status = visgraph_chunk(grid.blocked_u8, px, py, 1, 0, code, state.g, state.f, state.seq,
                             state.parent, state.closed, state.heap, state.pos, state.st,
-                            2**62, path_length_cells(pts) - 1e-9)
+                            2**62, bound)
     if status != FOUND:  # no path shorter than pts in the corridor
         return pts
     return [(int(rr[i]), int(cc[i])) for i in state.chain(1)]
@@ -171,9 +174,13 @@ def _corridor_pass(grid: GridMap, pts: list[Cell], code: int, radius: int) -> li
 
 def corridor_optimise(
     grid: GridMap, cells: Sequence[Cell], rule: CornerRule = "strict", *, radius: int = 2,
-    passes: int = 2,
+    passes: int = 2, bound: float | None = None,
 ) -> tuple[Cell, ...]:
-    """The ``corridor`` method of :func:`optimise_nodes` (module docstring)."""
+    """The ``corridor`` method of :func:`optimise_nodes` (module docstring).
+
+    ``bound`` (cells): look only for paths shorter than this; when the corridor holds
+    none the result is the greedy sweep's (a caller comparing paths passes the length
+    to beat, and the search stops early)."""
     pts = [(int(r), int(c)) for r, c in cells]
     if len(pts) < 2 or pts[0] == pts[-1]:
         return tuple(pts[:1])
@@ -181,7 +188,8 @@ def corridor_optimise(
     best = greedy_collapse(grid, pts, code)
     best_len = path_length_cells(best)
     for _ in range(passes):
-        new = _corridor_pass(grid, best, code, radius)
+        limit = best_len - 1e-9 if bound is None else min(best_len - 1e-9, bound)
+        new = _corridor_pass(grid, best, code, radius, limit)
         new_len = path_length_cells(new)
         if not new_len < best_len - 1e-9:
             break
@@ -205,6 +213,7 @@ def optimise_nodes(
     *,
     corridor_radius: int = 2,
     corridor_passes: int = 2,
+    corridor_bound: float | None = None,
 ) -> tuple[Cell, ...]:
     """Drop redundant nodes of a legal cell path; endpoints are kept.
 
@@ -221,7 +230,7 @@ def optimise_nodes(
     code = rule_code(rule)
     if method == "corridor":
         return corridor_optimise(grid, pts, rule, radius=corridor_radius,
-                                 passes=corridor_passes)
+                                 passes=corridor_passes, bound=corridor_bound)
     if method == "greedy":
         idx = greedy_kernel(grid.blocked_u8, p, code)
     elif method == "visibility":

@@ -239,7 +239,8 @@ def test_ablation_switches_change_behaviour() -> None:
 
 def test_select_optimised_option() -> None:
     grid = _map1(3)
-    p = {**SMALL, "select_optimised": True, "optimisation_method": "visibility"}
+    p = {**SMALL, "select_optimised": True, "optimisation_method": "visibility",
+         "exact_candidate": "none"}  # convergence records the ants alone
     r = run_planner("iaco", grid, (19, 0), (0, 19), params=p, seed=2)
     assert r.convergence[-1] == pytest.approx(r.length_m)
     assert grid.path_free(r.cells)

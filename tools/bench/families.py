@@ -235,7 +235,7 @@ def run(args: argparse.Namespace) -> int:
         f"`{REFERENCE}` (the exact shortest path through free cell centres), corner rule "
         f"`{rule}` for every planner. `>A*`: problems where the planner's path is longer "
         f"than A*'s. `{GOAL_PLANNER} from ants`: problems where the reported path is the "
-        f"ants' own (not the competing A* candidate, docs/method.md#iaco-as-shipped). Goal "
+        f"ants' own, not the competing exact search's (docs/method.md#iaco-as-shipped). Goal "
         f"for `{GOAL_PLANNER}`: mean <= {GOAL_MEAN}, worst <= {GOAL_WORST}, never longer "
         f"than A*, every problem solved. Times are medians of one plan in ms.\n\n"
         + table.markdown()

@@ -485,19 +485,23 @@ def colony_result(
 
     ``candidates``: (source, legal cell path) pairs beside the ants' best path, optimised
     the same way; the shortest of all is reported (the ants' on ties) and
-    ``extra["final_source"]`` says whose it is (``"ants"`` or the source's name)."""
+    ``extra["final_source"]`` says whose it is (``"ants"`` or the source's name). The
+    candidates are optimised first; a corridor optimisation of the ants' path then looks
+    only for paths at most as long as the best of them, so ``candidate_lengths_m["ants"]``
+    is the greedy sweep's length when the ants cannot win."""
 
-    def opt(cells: Sequence[Cell]) -> tuple[Cell, ...]:
+    def opt(cells: Sequence[Cell], bound: float | None = None) -> tuple[Cell, ...]:
         if not optimise:
             return tuple(cells)
         return optimise_nodes(grid, cells, rule, optimise, corridor_radius=corridor_radius,
-                              corridor_passes=corridor_passes)
+                              corridor_passes=corridor_passes, corridor_bound=bound)
 
-    cells = opt(outcome.cells)
+    others = [(name, opt(path)) for name, path in candidates]
+    to_beat = min((path_length_cells(o) for _, o in others), default=None)
+    cells = opt(outcome.cells, None if to_beat is None else to_beat + 1e-9)
     source = "ants"
     lengths = {"ants": path_length_cells(cells) * grid.cell_m}
-    for name, path in candidates:
-        other = opt(path)
+    for name, other in others:
         lengths[name] = path_length_cells(other) * grid.cell_m
         if lengths[name] < lengths[source] - 1e-9:
             cells, source = other, name

@@ -314,6 +314,59 @@ def grid_astar_chunk(
 
 
 @numba.njit(cache=True, nogil=True)  # type: ignore[misc,unused-ignore]
+def moves_astar_chunk(
+    blocked: U8,
+    goal: int,
+    rule: int,
+    mdr: I64,
+    mdc: I64,
+    g: F64,
+    f: F64,
+    seq: I64,
+    parent: I64,
+    closed: U8,
+    heap: I64,
+    pos: I64,
+    st: I64,
+    budget: int,
+) -> int:
+    """A* over the moves (mdr[k], mdc[k]), each costing its Euclidean length and legal
+    when segment_free_kernel passes it under rule; Euclidean h (consistent, so exact)."""
+    rows, cols = blocked.shape
+    gr = goal // cols
+    gc = goal % cols
+    nm = mdr.shape[0]
+    done = 0
+    while st[0] > 0:
+        if done >= budget:
+            return RUNNING
+        u = heap_pop(heap, pos, st, f, g, seq)
+        closed[u] = 1
+        st[2] += 1
+        done += 1
+        if u == goal:
+            return FOUND
+        r = u // cols
+        c = u % cols
+        gu = g[u]
+        for k in range(nm):
+            nr = r + mdr[k]
+            nc = c + mdc[k]
+            if nr < 0 or nc < 0 or nr >= rows or nc >= cols or blocked[nr, nc]:
+                continue
+            v = nr * cols + nc
+            if closed[v]:
+                continue
+            ng = gu + math.hypot(mdr[k], mdc[k])
+            if ng < g[v] and segment_free_kernel(blocked, r, c, nr, nc, rule):
+                g[v] = ng
+                f[v] = ng + math.hypot(nr - gr, nc - gc)
+                parent[v] = u
+                heap_update(heap, pos, st, v, f, g, seq)
+    return EXHAUSTED
+
+
+@numba.njit(cache=True, nogil=True)  # type: ignore[misc,unused-ignore]
 def theta_chunk(
     blocked: U8,
     goal: int,

@@ -34,9 +34,10 @@ written (greedy sweep, stuck ants stop, nothing but the ants' path), and ``iaco`
 default, adds three decisions beyond the paper so that it holds on maps it was not
 tuned on: ``deadlock_backtrack=true``, ``optimisation_method="corridor"`` (an exact
 centre-visibility search inside a corridor around the path,
-:func:`stack.nav.path_opt.corridor_optimise`) and ``astar_candidate=true`` (the A*
-path, optimised the same way, competes with the ants' path; the shorter is reported,
-``extra["final_source"]`` says whose). Both take every parameter; only the defaults
+:func:`stack.nav.path_opt.corridor_optimise`) and ``exact_candidate="astar32"`` (the
+shortest path over the 32-neighbourhood, never longer than A*'s, optimised the same way,
+competes with the ants' path; the shorter is reported, ``extra["final_source"]`` says
+whose). Both take every parameter; only the defaults
 differ.
 
 Pheromone is per directed edge (cell, move index).
@@ -62,7 +63,9 @@ from stack.nav.interfaces import (
 )
 from stack.nav.path_opt import OptimiseMethod, optimise_nodes
 from stack.nav.planners import _ants, register
-from stack.nav.planners.astar import GridSearchParams, astar
+from stack.nav.planners.astar import GridSearchParams, astar, neighbourhood_astar
+
+ExactCandidate = Literal["none", "astar", "astar16", "astar32"]
 
 NAME = "iaco"
 PAPER_NAME = "iaco_paper"
@@ -83,9 +86,10 @@ class IacoParams(_ants.ColonyParams):
     optimisation_method: OptimiseMethod = "corridor"
     select_optimised: bool = False
     deadlock_backtrack: bool = True
-    astar_candidate: bool = Field(True, description="with node_optimisation: the A* path, "
-                                  "optimised the same way, competes with the ants' best; the "
-                                  "shorter is reported")
+    exact_candidate: ExactCandidate = Field(
+        "astar32", description="with node_optimisation: the path of this exact search (A* on "
+        "the 8-, 16- or 32-neighbourhood), optimised the same way, competes with the ants' "
+        "best; the shorter is reported")
 
 
 class IacoPaperParams(IacoParams):
@@ -93,7 +97,7 @@ class IacoPaperParams(IacoParams):
 
     optimisation_method: OptimiseMethod = "greedy"
     deadlock_backtrack: bool = False
-    astar_candidate: bool = False
+    exact_candidate: ExactCandidate = "none"
 
 
 def goal_quadrant(start: Cell, goal: Cell) -> int:
@@ -250,9 +254,14 @@ def _plan(
         backtrack=p.deadlock_backtrack,
     )
     candidates: list[tuple[str, tuple[Cell, ...]]] = []
-    if p.astar_candidate and p.node_optimisation:
-        exact = astar(grid, start, goal, params=GridSearchParams(corner_rule=rule), cancel=cancel)
-        candidates.append(("astar", exact.cells))
+    if p.exact_candidate != "none" and p.node_optimisation:
+        if p.exact_candidate == "astar":
+            exact = astar(grid, start, goal, params=GridSearchParams(corner_rule=rule),
+                          cancel=cancel)
+        else:
+            exact = neighbourhood_astar(grid, start, goal, moves=int(p.exact_candidate[5:]),
+                                        corner_rule=rule, cancel=cancel)
+        candidates.append((p.exact_candidate, exact.cells))
     return _ants.colony_result(
         name, grid, outcome, t0, rule,
         optimise=p.optimisation_method if p.node_optimisation else None,
