@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed
 # "Building SITL"): ARDUPILOT_SITL when set, else an ArduPilot build in ~/ardupilot,
 # else an ardupilot/ardurover in a folder beside this checkout. Without one those tests
 # are skipped.
-ARDUPILOT_SITL ?= $(firstword $(wildcard $(HOME)/ardupilot/build/sitl/bin/ardurover ../*/ardupilot/ardurover))
+ARDUPILOT_SITL ?= $(abspath $(firstword $(wildcard $(HOME)/ardupilot/build/sitl/bin/ardurover ../*/ardupilot/ardurover)))
 export ARDUPILOT_SITL
 
 .PHONY: demo test lint typecheck imports unit install clean

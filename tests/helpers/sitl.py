@@ -57,7 +57,7 @@ def sitl_binary() -> Path | None:
     name = os.environ.get(SITL_ENV, "").strip()
     if not name:
         return None
-    path = Path(name).expanduser()
+    path = Path(name).expanduser().resolve()  # SITL runs in a scratch directory
     return path if path.is_file() and os.access(path, os.X_OK) else None
 
 
