@@ -1,7 +1,7 @@
-"""IACO's shipped default against the paper's variant (docs/method.md#iaco-as-shipped): on
-small generated maps of every family, with fixed seeds, the default is never longer than
-A* and within the bench's bound of centre_visibility; iaco_paper is iaco with the three
-decisions turned off."""
+"""IACO with the three decisions beyond the paper (``iaco_general``,
+docs/method.md#iaco-as-shipped): on small generated maps of every family, with fixed
+seeds, it is never longer than A* and within the bench's bound of centre_visibility;
+``iaco`` and ``iaco_paper`` are it with the three decisions turned off."""
 
 from __future__ import annotations
 
@@ -13,17 +13,17 @@ import pytest
 from stack.nav.interfaces import path_length_cells
 from stack.nav.mapgen import FAMILIES, family_map, family_problems, far_pairs
 from stack.nav.planners import get_planner, run_planner
-from stack.nav.planners.iaco import IacoPaperParams, IacoParams
+from stack.nav.planners.iaco import IacoGeneralParams, IacoPaperParams, IacoParams
 
 WORST, MEAN = 1.03, 1.01
 OFF = {"deadlock_backtrack": False, "optimisation_method": "greedy", "exact_candidate": "none"}
 
 
 @pytest.mark.parametrize("family", FAMILIES)
-def test_default_is_never_longer_than_astar_and_near_centre_visibility(family: str) -> None:
+def test_general_is_never_longer_than_astar_and_near_centre_visibility(family: str) -> None:
     ratios = []
     for i, (_, _, grid, start, goal) in enumerate(family_problems(family, 32, 4, 2, 11)):
-        r = run_planner("iaco", grid, start, goal, seed=100 + i)
+        r = run_planner("iaco_general", grid, start, goal, seed=100 + i)
         a = run_planner("astar", grid, start, goal)
         cv = run_planner("centre_visibility", grid, start, goal)
         assert grid.path_free(list(r.cells), "strict")
@@ -38,17 +38,19 @@ def test_default_is_never_longer_than_astar_and_near_centre_visibility(family: s
     assert max(ratios) <= WORST and statistics.fmean(ratios) <= MEAN
 
 
-def test_iaco_paper_is_iaco_with_the_three_decisions_off() -> None:
+def test_iaco_and_iaco_paper_are_iaco_general_with_the_three_decisions_off() -> None:
     assert {k: getattr(IacoPaperParams(), k) for k in OFF} == OFF
-    assert IacoParams().deadlock_backtrack and IacoParams().exact_candidate == "astar32"
-    assert IacoParams().optimisation_method == "corridor"
+    assert {k: getattr(IacoParams(), k) for k in OFF} == OFF
+    general = IacoGeneralParams()
+    assert general.deadlock_backtrack and general.exact_candidate == "astar32"
+    assert general.optimisation_method == "corridor"
     same = set(IacoParams.model_fields) - set(OFF)
-    assert all(getattr(IacoParams(), k) == getattr(IacoPaperParams(), k) for k in same)
+    assert all(getattr(general, k) == getattr(IacoPaperParams(), k) for k in same)
     grid = family_map("random20", 24, 3)
     (start, goal), = far_pairs(grid, 1, 3)
     paper = run_planner("iaco_paper", grid, start, goal, seed=4)
-    off = run_planner("iaco", grid, start, goal, params=OFF, seed=4)
-    assert paper.planner == "iaco_paper" and off.planner == "iaco"
+    off = run_planner("iaco_general", grid, start, goal, params=OFF, seed=4)
+    assert paper.planner == "iaco_paper" and off.planner == "iaco_general"
     assert paper.cells == off.cells and paper.convergence == off.convergence
     assert "final_source" not in paper.extra
     assert get_planner("iaco_paper").stochastic
@@ -94,6 +96,7 @@ def test_larger_neighbourhoods_are_exact_legal_and_never_longer_than_astar(
 def test_large_maps_need_no_backtracking_option_any_more() -> None:
     grid = family_map("maze", 64, 0)
     (start, goal), = far_pairs(grid, 1, 0)
-    r = run_planner("iaco", grid, start, goal, params={"iterations": 10, "ants": 10}, seed=0)
+    r = run_planner("iaco_general", grid, start, goal, params={"iterations": 10, "ants": 10},
+                    seed=0)
     a = run_planner("astar", grid, start, goal)
     assert r.length_m <= a.length_m + 1e-9 and r.extra["arrivals"] > 0

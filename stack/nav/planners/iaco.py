@@ -29,16 +29,15 @@ deposit nothing, evaporation rho), with the reading of each gap in docs/method.m
    stuck ant steps back instead, the dead end staying tabu. Large maps need it: on
    256x256 at 20% no ant of the paper's colony reaches the goal.
 
-Two registry names (docs/method.md#iaco-as-shipped): ``iaco_paper`` is the paper as
-written (greedy sweep, stuck ants stop, nothing but the ants' path), and ``iaco``, the
-default, adds three decisions beyond the paper so that it holds on maps it was not
-tuned on: ``deadlock_backtrack=true``, ``optimisation_method="corridor"`` (an exact
+Three registry names (docs/method.md#iaco-as-shipped): ``iaco`` and ``iaco_paper`` are
+the paper as written (greedy sweep, stuck ants stop, nothing but the ants' path), and
+``iaco_general`` adds three decisions beyond the paper so that it holds on maps it was
+not tuned on: ``deadlock_backtrack=true``, ``optimisation_method="corridor"`` (an exact
 centre-visibility search inside a corridor around the path,
 :func:`stack.nav.path_opt.corridor_optimise`) and ``exact_candidate="astar32"`` (the
 shortest path over the 32-neighbourhood, never longer than A*'s, optimised the same way,
 competes with the ants' path; the shorter is reported, ``extra["final_source"]`` says
-whose). Both take every parameter; only the defaults
-differ.
+whose). All take every parameter; only the defaults differ.
 
 Pheromone is per directed edge (cell, move index).
 """
@@ -69,11 +68,12 @@ ExactCandidate = Literal["none", "astar", "astar16", "astar32"]
 
 NAME = "iaco"
 PAPER_NAME = "iaco_paper"
+GENERAL_NAME = "iaco_general"
 
 
 class IacoParams(_ants.ColonyParams):
     """IACO parameters: the paper's table values, one switch per improvement, and the
-    three decisions beyond the paper on by default (docs/method.md#iaco-as-shipped)."""
+    three decisions beyond the paper, off (docs/method.md#iaco-as-shipped)."""
 
     pheromone_c: float = Field(1.0, gt=0, description="c in tau_ij(0) = c + 1/d(i,j)")
     extended_moves: bool = True
@@ -83,11 +83,11 @@ class IacoParams(_ants.ColonyParams):
     reward_penalty: bool = True
     adaptive_heuristic: bool = True
     node_optimisation: bool = True
-    optimisation_method: OptimiseMethod = "corridor"
+    optimisation_method: OptimiseMethod = "greedy"
     select_optimised: bool = False
-    deadlock_backtrack: bool = True
+    deadlock_backtrack: bool = False
     exact_candidate: ExactCandidate = Field(
-        "astar32", description="with node_optimisation: the path of this exact search (A* on "
+        "none", description="with node_optimisation: the path of this exact search (A* on "
         "the 8-, 16- or 32-neighbourhood), optimised the same way, competes with the ants' "
         "best; the shorter is reported")
 
@@ -95,9 +95,13 @@ class IacoParams(_ants.ColonyParams):
 class IacoPaperParams(IacoParams):
     """The paper as written: greedy node sweep, stuck ants stop, the ants' path only."""
 
-    optimisation_method: OptimiseMethod = "greedy"
-    deadlock_backtrack: bool = False
-    exact_candidate: ExactCandidate = "none"
+
+class IacoGeneralParams(IacoParams):
+    """The three decisions beyond the paper on (docs/method.md#iaco-as-shipped)."""
+
+    optimisation_method: OptimiseMethod = "corridor"
+    deadlock_backtrack: bool = True
+    exact_candidate: ExactCandidate = "astar32"
 
 
 def goal_quadrant(start: Cell, goal: Cell) -> int:
@@ -192,6 +196,19 @@ def plan_paper(
     return _plan(PAPER_NAME, grid, start, goal, params, rng, cancel)
 
 
+def plan_general(
+    grid: GridMap,
+    start: Cell,
+    goal: Cell,
+    *,
+    params: IacoParams,
+    rng: np.random.Generator | None,
+    cancel: CancelToken | None,
+) -> PlanResult:
+    """One IACO run with the three decisions beyond the paper (``iaco_general``)."""
+    return _plan(GENERAL_NAME, grid, start, goal, params, rng, cancel)
+
+
 def _plan(
     name: str,
     grid: GridMap,
@@ -276,8 +293,18 @@ SPEC = register(
         params=IacoParams,
         fn=plan,
         stochastic=True,
-        summary="the paper's improved ACO with backtracking ants, a corridor "
-        "centre-visibility node optimisation and the A* path as a competing candidate",
+        summary="the paper's improved ACO: jump moves, distance pheromone init, "
+        "reward-penalty deposit, adaptive heuristic, greedy node optimisation",
+    )
+)
+GENERAL_SPEC = register(
+    PlannerSpec(
+        name=GENERAL_NAME,
+        params=IacoGeneralParams,
+        fn=plan_general,
+        stochastic=True,
+        summary="IACO with backtracking ants, a corridor centre-visibility node "
+        "optimisation and the 32-neighbourhood A* path as a competing candidate",
     )
 )
 PAPER_SPEC = register(
