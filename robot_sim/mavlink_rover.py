@@ -766,9 +766,6 @@ class RoverAutopilot:
         self._next_due[msg_id] = now
         return int(mav.MAV_RESULT_ACCEPTED)
 
-    def message_interval_s(self, msg_id: int) -> float | None:
-        return self._intervals.get(msg_id)
-
     # -- setpoints -----------------------------------------------------------------------
 
     def _setpoint(self, msg: Msg, now: float) -> list[Msg]:
