@@ -35,6 +35,7 @@ MAP1 = str(ROOT / "scenarios/maps/map1.yaml")
         (["record", "--for", "-1", "-o", "x.mcap"], "argument --for: must be > 0 s"),
         (["replay", "x.mcap", "--rate", "-2"], "argument --rate: must be >= 0"),
         (["clock", "speed", "0"], "must be > 0"),
+        (["plan", MAP1, "--planner", "iaco", "--set", "ants=1000000000"], "ants"),
     ],
 )
 def test_a_bad_number_is_one_line_and_exit_2(

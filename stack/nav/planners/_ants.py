@@ -47,8 +47,9 @@ class ColonyParams(Params):
     """What every ant planner shares: the paper's Table 1 values, the corner rule and
     the node optimisation."""
 
-    iterations: int = Field(100, ge=1, description="K, maximum iterations")
-    ants: int = Field(50, ge=1, description="M, ants per iteration")
+    iterations: int = Field(100, ge=1, le=100_000, description="K, maximum iterations")
+    ants: int = Field(50, ge=1, le=10_000, description="M, ants per iteration (the colony's "
+                      "walk arrays grow with it: bounded so a typo cannot exhaust memory)")
     q: float = Field(1.0, gt=0, description="Q, deposit constant")
     alpha: float = Field(0.9, ge=0, description="pheromone exponent")
     beta: float = Field(9.0, ge=0, description="heuristic exponent")
