@@ -264,11 +264,13 @@ def test_unregistered_and_changed_encodings_on_an_in_memory_bus() -> None:
         assert v.pump(lambda: key in v.channels)
         assert v.channels[key]["encoding"] == "json"  # plain JSON, no registry schema
         sub = v.subscribe(key)
-        deadline = time.monotonic() + 5.0
-        while not v.payloads(sub) and time.monotonic() < deadline:
+        deadline = time.monotonic() + 10.0
+        # the first sample may reach the viewer late (it was published before the
+        # subscription): publish the second until it arrives
+        while b'{"a":2}' not in v.payloads(sub) and time.monotonic() < deadline:
             pub.publish_raw(key, b'{"a":2}', "application/json")
-            v.pump(lambda: bool(v.payloads(sub)), timeout=0.1)
-        assert v.payloads(sub)[-1] == b'{"a":2}'
+            v.pump(lambda: b'{"a":2}' in v.payloads(sub), timeout=0.1)
+        assert b'{"a":2}' in v.payloads(sub)
         # the same key with another encoding is refused, binary payloads are never advertised
         pub.publish_raw(key, b"\x00\x01", "application/octet-stream")
         pub.publish_raw(f"antfield/{NS}/blob", b"\x00\x01", "application/octet-stream")
