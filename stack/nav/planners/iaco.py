@@ -55,6 +55,7 @@ from pydantic import Field
 from stack.nav.grid import Cell, CornerRule, GridMap, rule_code
 from stack.nav.interfaces import (
     CancelToken,
+    GlobalPlanner,
     PlannerSpec,
     PlanResult,
     check_endpoints,
@@ -170,43 +171,23 @@ def _optimised_length(
     return score
 
 
-def plan(
-    grid: GridMap,
-    start: Cell,
-    goal: Cell,
-    *,
-    params: IacoParams,
-    rng: np.random.Generator | None,
-    cancel: CancelToken | None,
-) -> PlanResult:
-    """One IACO run from start to goal (registry name ``iaco``)."""
-    return _plan(NAME, grid, start, goal, params, rng, cancel)
+def _entry(name: str) -> GlobalPlanner:
+    """The registry's plan function of ``name``: one IACO run, reported under that name
+    (the three names differ only in their parameter defaults)."""
 
+    def plan(
+        grid: GridMap,
+        start: Cell,
+        goal: Cell,
+        *,
+        params: IacoParams,
+        rng: np.random.Generator | None,
+        cancel: CancelToken | None,
+    ) -> PlanResult:
+        return _plan(name, grid, start, goal, params, rng, cancel)
 
-def plan_paper(
-    grid: GridMap,
-    start: Cell,
-    goal: Cell,
-    *,
-    params: IacoParams,
-    rng: np.random.Generator | None,
-    cancel: CancelToken | None,
-) -> PlanResult:
-    """One IACO run with the paper's defaults (registry name ``iaco_paper``)."""
-    return _plan(PAPER_NAME, grid, start, goal, params, rng, cancel)
-
-
-def plan_general(
-    grid: GridMap,
-    start: Cell,
-    goal: Cell,
-    *,
-    params: IacoParams,
-    rng: np.random.Generator | None,
-    cancel: CancelToken | None,
-) -> PlanResult:
-    """One IACO run with the three decisions beyond the paper (``iaco_general``)."""
-    return _plan(GENERAL_NAME, grid, start, goal, params, rng, cancel)
+    plan.__doc__ = f"One IACO run from start to goal (registry name ``{name}``)."
+    return plan
 
 
 def _plan(
@@ -291,7 +272,7 @@ SPEC = register(
     PlannerSpec(
         name=NAME,
         params=IacoParams,
-        fn=plan,
+        fn=_entry(NAME),
         stochastic=True,
         summary="the paper's improved ACO: jump moves, distance pheromone init, "
         "reward-penalty deposit, adaptive heuristic, greedy node optimisation",
@@ -301,7 +282,7 @@ GENERAL_SPEC = register(
     PlannerSpec(
         name=GENERAL_NAME,
         params=IacoGeneralParams,
-        fn=plan_general,
+        fn=_entry(GENERAL_NAME),
         stochastic=True,
         summary="IACO with backtracking ants, a corridor centre-visibility node "
         "optimisation and the 32-neighbourhood A* path as a competing candidate",
@@ -311,7 +292,7 @@ PAPER_SPEC = register(
     PlannerSpec(
         name=PAPER_NAME,
         params=IacoPaperParams,
-        fn=plan_paper,
+        fn=_entry(PAPER_NAME),
         stochastic=True,
         summary="the paper's improved ACO as written: jump moves, distance pheromone init, "
         "reward-penalty deposit, adaptive heuristic, greedy node optimisation",
