@@ -44,6 +44,20 @@ it inserts a temporary escape sub-goal (at most ``max_escapes`` per path).
 - ``auto`` (default): ``path`` for a path with interior nodes, else ``scan``; a
   ``path`` escape that finds no candidate falls back to ``scan``.
 
+Trap escapes (docs/method.md#trap-escapes; ``trap``, ``memory``): every scan also goes
+into a bounded :class:`~stack.nav.controllers.scan_memory.ScanMemory`. Every
+``trap.replan_period_s``, unless the straight way to the node is clear of it, the
+shortest route on the memory (unseen cells free, :func:`~stack.nav.controllers.escape.
+plan_escape`) is searched; when it is a long detour (more than ``trap.detour_ratio``
+times the straight distance and ``trap.detour_min_m`` longer) the rover is in a trap it
+has seen closed, and the route's farthest visible point becomes the escape sub-goal,
+refreshed at every search, before any stall. It ends when the route is nearly straight
+(``trap.leave_ratio``) and the straight segment is clear for ``trap.leave_clear_m``.
+``trap.trigger`` ``auto`` watches only on a path without interior nodes (with a global
+path the plan leads round the map's traps, and moving discs in the memory would turn
+the detour test into loops round them). After a stall, the memory's route is tried
+before boundary following.
+
 While the controller waits for a moving obstacle (``update(..., hold=True)``) the
 stall clock stands still, for at most ``max_hold_s`` per stall anchor, so a short
 deliberate wait inserts no escape while a robot held longer (a disc shuttling in
@@ -63,6 +77,8 @@ import numpy.typing as npt
 from pydantic import Field
 
 from stack.errors import NoValidCommand
+from stack.nav.controllers.escape import EscapeParams, EscapePlan, plan_escape
+from stack.nav.controllers.scan_memory import MemoryParams, ScanMemory
 from stack.nav.interfaces import Params
 
 Points = npt.NDArray[np.float64]
@@ -96,6 +112,8 @@ class SubgoalParams(Params):
     leave_margin_m: float = Field(default=0.3, ge=0.0)
     leave_clear_m: float = Field(default=3.0, gt=0.0)
     max_hold_s: float = Field(default=15.0, ge=0.0)
+    memory: MemoryParams = Field(default_factory=MemoryParams)
+    trap: EscapeParams = Field(default_factory=EscapeParams)
 
 
 def segment_clear(a: Points, b: Points, obstacles: Points, clearance: float) -> bool:
@@ -163,6 +181,7 @@ class SubgoalManager:
         self.params = params or SubgoalParams()
         self._path: Points = np.zeros((0, 2))
         self._arc: Points = np.zeros(0)
+        self.memory = ScanMemory(self.params.memory)
         self.reset()
 
     def reset(self) -> None:
@@ -180,6 +199,11 @@ class SubgoalManager:
         self.following = False
         self._side = 1.0
         self._d_stuck = math.inf
+        self.memory.reset()
+        self.replanning = False
+        self._next_plan_t = -math.inf
+        self._replan_until = -math.inf
+        self._replan_kept_until = -math.inf
 
     def set_path(self, path_m: npt.ArrayLike) -> None:
         """Nodes (N, 2) in world metres, start first; resets the manager."""
@@ -215,9 +239,11 @@ class SubgoalManager:
         if len(self._path) == 0:
             raise NoValidCommand("no path set: call set_path first")
         sp = self.params
+        if self._remembers:
+            self.memory.update(p, obstacles)
         if self.following:
             self._follow(p, t, obstacles)
-        elif self.escape_point is not None and (
+        elif self.escape_point is not None and not self.replanning and (
             math.hypot(*(self.escape_point - p)) <= sp.switch_radius_m or t >= self._escape_until
         ):
             self._end_escape(p)
@@ -227,8 +253,65 @@ class SubgoalManager:
             self._held += credit
             self._anchor = (self._anchor[0], self._anchor[1], self._anchor[2] + credit)
         self._last_t = t
+        if self._remembers and not self.following:
+            self._replan(p, t, hold)
         self._watch_stall(p, t, obstacles)
         return self.target
+
+    @property
+    def _remembers(self) -> bool:
+        return self.params.escape and self.params.trap.enabled
+
+    @property
+    def _watches_traps(self) -> bool:
+        """Whether a trap seen in the memory starts an escape before any stall
+        (``trap.trigger``; ``auto``: only on a path without interior nodes)."""
+        trigger = self.params.trap.trigger
+        return trigger == "always" or (trigger == "auto" and len(self._path) <= 2)
+
+    # --- trap escapes planned on the scan memory (escape module) -----------------------------
+    def plan(self, p: Points) -> EscapePlan | None:
+        """The escape plan from p to the current node on the scan memory (escape module)."""
+        mem = self.memory
+        return plan_escape(mem.occupied(), mem.corner, mem.params.cell_m, p,
+                           self._path[self.index], self.params.trap)
+
+    def _replan(self, p: Points, t: float, hold: bool) -> None:
+        """Every ``trap.replan_period_s``: start an escape when the memory shows a trap
+        (the route to the node is a long detour), refresh its point, or end it."""
+        tp = self.params.trap
+        if t < self._next_plan_t or (self.escape_point is not None and not self.replanning):
+            return
+        if not self.replanning and (hold or not self._watches_traps):
+            return
+        self._next_plan_t = t + tp.replan_period_s
+        if not self.replanning and segment_clear(
+            p, self._path[self.index], self.memory.occupied_points(), tp.inflate_m
+        ):
+            return  # the straight way is open: no trap, and no search
+        plan = self.plan(p)
+        if self.replanning:
+            done = plan is None or t >= self._replan_until or (
+                t >= self._replan_kept_until and plan.ratio <= tp.leave_ratio
+                and plan.straight_clear
+            )
+            if done:
+                self._end_escape(p)
+            elif plan is not None:
+                self.escape_point = plan.waypoint
+            return
+        trapped = plan is not None and plan.ratio > tp.detour_ratio and (
+            plan.detour_m > tp.detour_min_m
+        )
+        if trapped and plan is not None and self.escapes < self.params.max_escapes:
+            self._start_replan(plan, t, keep_s=0.0)
+
+    def _start_replan(self, plan: EscapePlan, t: float, keep_s: float) -> None:
+        self.replanning = True
+        self.escape_point = plan.waypoint
+        self._replan_until = t + self.params.trap.max_escape_s
+        self._replan_kept_until = t + keep_s
+        self.escapes += 1
 
     def lookahead(self, p: Points, distance: float) -> Points:
         """The look-ahead point (module doc): ``distance`` beyond p's projection on the
@@ -249,6 +332,7 @@ class SubgoalManager:
     def _end_escape(self, p: Points) -> None:
         self.escape_point = None
         self.following = False
+        self.replanning = False
         self.segment_start = np.array(p, dtype=np.float64)
 
     def _blocked(self, p: Points, node: Points, obstacles: Points) -> bool:
@@ -306,9 +390,13 @@ class SubgoalManager:
             self._anchor = (x, y, t)
             self._held = 0.0
             return
-        if t - self._anchor[2] < sp.stall_time_s or self.escape_point is not None:
+        if t - self._anchor[2] < sp.stall_time_s or (
+            self.escape_point is not None and not self.replanning
+        ):
             return
         self._anchor = (x, y, t)
+        if self.replanning:  # stalled on the memory's route: let the escapes below try
+            self._end_escape(p)
         if not sp.escape or self.escapes >= sp.max_escapes:
             return
         source = sp.escape_source
@@ -320,7 +408,11 @@ class SubgoalManager:
             self._escape_until = t + sp.escape_hold_s
             self.escapes += 1
         elif sp.escape_source != "path" and obstacles.shape[0]:
-            self._start_follow(p, t, obstacles)
+            plan = self.plan(p) if self._remembers else None
+            if plan is not None and math.hypot(*(plan.waypoint - p)) >= 2.0 * sp.stall_distance_m:
+                self._start_replan(plan, t, keep_s=sp.escape_hold_s)
+            else:
+                self._start_follow(p, t, obstacles)
 
     # --- boundary following (escape_source scan) ---------------------------------------------
     def _start_follow(self, p: Points, t: float, obstacles: Points) -> None:
