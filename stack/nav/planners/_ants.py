@@ -1,7 +1,9 @@
 """Compiled kernels shared by the ant-colony planners (aco, iaco, iaco_tac).
 
 A colony lives on a grid of ``n`` cells (flat index ``row * cols + col``) and a move
-set of ``m`` offsets; pheromone is stored per directed edge as an ``(n, m)`` array.
+set of ``m`` offsets, only the moves the planner offers (a move never offered would
+cost a column of every table); pheromone is stored per directed edge as an ``(n, m)``
+array.
 Transition rule (paper, P_ij^k):
 
     P_ij = tau_ij^alpha * eta_ij^beta / sum_{j in A_k} tau_ij^alpha * eta_ij^beta
@@ -16,6 +18,18 @@ recomputed; the common factor ``scale^alpha`` cancels in P_ij.
 
 Path lengths are kept exactly as ``a + b sqrt2 + c sqrt5`` with integer a, b, c, so
 equal lengths compare equal (the reward-penalty cases test ``L_k = L_b``).
+
+Memory is bounded by the map, not by the colony (ants, iterations, walk lengths): the
+``(n, m)`` tables (neighbour index, T and T^alpha), a few arrays of one entry a cell, and
+one walk store shared by an iteration's ants that keeps a move index (one byte) a step,
+at most :data:`WALK_STORE_STEPS_PER_CELL` steps a map cell (and at least
+:data:`WALK_STORE_MIN_STEPS`). An ant's cells are its start plus its moves' flat
+offsets. :func:`colony_bytes` is the bound; :class:`ColonyTooLarge` refuses a map over
+``max_memory_mb`` before anything is allocated. The walk store fills in ant order: an ant
+that would walk past its end stops there as deadlocked, counted in
+``extra["walk_store_cutoffs"]``. A run walks at most ``max_ant_steps`` ant steps in all;
+past that it stops with the best path so far (``extra["stopped"]``), or raises
+PlannerTimedOut when no ant has arrived yet.
 """
 
 from __future__ import annotations
@@ -29,7 +43,7 @@ import numpy as np
 import numpy.typing as npt
 from pydantic import Field
 
-from stack.errors import NoPathFound
+from stack.errors import NoPathFound, PlannerTimedOut, PlanningError
 from stack.nav.grid import Cell, CornerRule, GridMap
 from stack.nav.interfaces import (
     CancelToken,
@@ -48,8 +62,9 @@ class ColonyParams(Params):
     the node optimisation."""
 
     iterations: int = Field(100, ge=1, le=100_000, description="K, maximum iterations")
-    ants: int = Field(50, ge=1, le=10_000, description="M, ants per iteration (the colony's "
-                      "walk arrays grow with it: bounded so a typo cannot exhaust memory)")
+    ants: int = Field(50, ge=1, le=10_000, description="M, ants per iteration (their walks "
+                      "share one store bounded by the map; bounded so a typo cannot make a "
+                      "run endless)")
     q: float = Field(1.0, gt=0, description="Q, deposit constant")
     alpha: float = Field(0.9, ge=0, description="pheromone exponent")
     beta: float = Field(9.0, ge=0, description="heuristic exponent")
@@ -61,6 +76,57 @@ class ColonyParams(Params):
                                  "(Chebyshev) either side of the path the search may use")
     corridor_passes: int = Field(2, ge=1, description="optimisation_method=corridor: at most "
                                  "this many passes, each around the previous result")
+    max_ant_steps: int = Field(1_000_000_000, ge=1, description="ant steps (moves and "
+                               "backtracks) a run may take in all; past it the run stops "
+                               "with the best path so far, or fails if no ant arrived")
+    max_memory_mb: int = Field(8192, ge=1, description="the colony's tables and walk store "
+                               "(colony_bytes) must fit in this many MiB, else the map is "
+                               "refused before anything is allocated")
+
+
+class ColonyTooLarge(PlanningError):
+    """The colony's memory for this map would exceed the ``max_memory_mb`` parameter."""
+
+
+WALK_STORE_STEPS_PER_CELL = 4
+"""Steps the shared walk store holds per map cell (one byte each)."""
+WALK_STORE_MIN_STEPS = 1 << 24
+"""Steps the walk store holds at least, so a small map's colony is never cut off."""
+PER_CELL_BYTES = 8 + 8 + 1 + 4
+"""Bytes a cell of the arrays beside the (n, m) tables: the goal distance (log), the
+iteration's eta, the tabu marks and the list of marked cells."""
+PER_EDGE_BYTES = 4 + 8 + 8
+"""Bytes an (n, m) entry: neighbour index (int32), T and T^alpha (float64)."""
+
+
+def walk_store_steps(n_cells: int, n_free: int, ants: int) -> int:
+    """Capacity of the shared walk store: what the ants could use (each at most every free
+    cell), at most WALK_STORE_STEPS_PER_CELL a map cell, at least WALK_STORE_MIN_STEPS."""
+    return min(ants * max(n_free, 1), max(WALK_STORE_STEPS_PER_CELL * n_cells,
+                                          WALK_STORE_MIN_STEPS))
+
+
+def colony_bytes(n_cells: int, n_moves: int, ants: int, n_free: int | None = None) -> int:
+    """Upper bound of the bytes a colony run holds on a map of ``n_cells`` cells with
+    ``n_moves`` offered moves: the (n, m) tables, the per-cell arrays, the walk store
+    and the per-ant counters. ``n_free`` defaults to every cell free."""
+    free = n_cells if n_free is None else n_free
+    return (n_cells * (n_moves * PER_EDGE_BYTES + PER_CELL_BYTES)
+            + walk_store_steps(n_cells, free, ants) + ants * (8 + 4 + 8))
+
+
+def check_colony_memory(planner: str, grid: GridMap, n_moves: int, ants: int,
+                        max_memory_mb: int) -> None:
+    """Raise ColonyTooLarge when :func:`colony_bytes` exceeds ``max_memory_mb`` MiB."""
+    n = grid.rows * grid.cols
+    need = colony_bytes(n, n_moves, ants)
+    if need > max_memory_mb * 2**20:
+        raise ColonyTooLarge(
+            f"{planner}: a {grid.cols}x{grid.rows} map with {n_moves} moves needs "
+            f"{math.ceil(need / 2**20)} MiB for the colony, over max_memory_mb="
+            f"{max_memory_mb}; use a smaller map, fewer moves (extended_moves=false) or "
+            f"--set max_memory_mb={math.ceil(need / 2**20)} if the machine has the memory"
+        )
 
 
 SQRT2 = math.sqrt(2.0)
@@ -104,6 +170,18 @@ def move_table(moves: tuple[tuple[int, int], ...]) -> tuple[npt.NDArray[np.int64
     return offs, terms
 
 
+def offered(moves: tuple[tuple[int, int], ...], allowed: npt.NDArray[np.uint8]
+            ) -> tuple[tuple[int, int], ...]:
+    """The moves whose mask entry is set, in order (the colony's tables hold only these)."""
+    return tuple(m for m, a in zip(moves, allowed, strict=True) if a)
+
+
+def flat_offsets(offsets: npt.NDArray[np.int64], cols: int) -> npt.NDArray[np.int64]:
+    """Each move's change of flat index (d_row * cols + d_col)."""
+    out: npt.NDArray[np.int64] = offsets[:, 0] * cols + offsets[:, 1]
+    return out
+
+
 def move_lengths(terms: IntArr) -> FloatArr:
     """Euclidean move lengths in cells from their exact terms."""
     t = terms.astype(np.float64)
@@ -111,7 +189,6 @@ def move_lengths(terms: IntArr) -> FloatArr:
     return out
 
 
-@numba.njit(cache=True, nogil=True)  # type: ignore[misc, unused-ignore]
 def neighbour_table(
     blocked: npt.NDArray[np.uint8],
     offsets: npt.NDArray[np.int64],
@@ -119,10 +196,23 @@ def neighbour_table(
     rule: int,
 ) -> IntArr:
     """(n, m) flat index of the cell each move reaches, or -1 when the move is off the
-    map, not allowed, or illegal under the corner rule."""
+    map, not allowed, or illegal under the corner rule. Allocated here, not in the
+    kernel, so that tracemalloc sees it like every other table of the colony."""
+    out = np.full((blocked.shape[0] * blocked.shape[1], offsets.shape[0]), -1, dtype=np.int32)
+    _fill_neighbours(blocked, offsets, allowed, rule, out)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)  # type: ignore[misc, unused-ignore]
+def _fill_neighbours(
+    blocked: npt.NDArray[np.uint8],
+    offsets: npt.NDArray[np.int64],
+    allowed: npt.NDArray[np.uint8],
+    rule: int,
+    out: IntArr,
+) -> None:
     rows, cols = blocked.shape
     nm = offsets.shape[0]
-    out = np.full((rows * cols, nm), -1, dtype=np.int32)
     for r in range(rows):
         for c in range(cols):
             if blocked[r, c]:
@@ -136,7 +226,6 @@ def neighbour_table(
                     continue
                 if segment_free_kernel(blocked, r, c, r1, c1, rule):
                     out[r * cols + c, m] = r1 * cols + c1
-    return out
 
 
 @numba.njit(cache=True, nogil=True)  # type: ignore[misc, unused-ignore]
@@ -215,10 +304,17 @@ def _deposits(lengths: FloatArr, q: float, mode: int, elite_weight: float) -> Fl
     return out
 
 
+WALK_DONE = -1
+"""colony_iteration: every ant deadlocked."""
+WALK_OVER_BUDGET = -2
+"""colony_iteration: the step budget ran out before every ant had walked (nothing deposited)."""
+
+
 @numba.njit(cache=True, nogil=True)  # type: ignore[misc, unused-ignore]
 def colony_iteration(
     nbr: IntArr,
     terms: IntArr,
+    flat_off: npt.NDArray[np.int64],
     tau: FloatArr,
     tau_a: FloatArr,
     scale: FloatArr,
@@ -234,43 +330,57 @@ def colony_iteration(
     deposit_mode: int,
     elite_weight: float,
     seed: int,
-    paths: IntArr,
-    moves: IntArr,
+    store: npt.NDArray[np.uint8],
+    first: npt.NDArray[np.int64],
     steps: IntArr,
     lengths: FloatArr,
     visited: npt.NDArray[np.uint8],
+    touched: IntArr,
     backtrack: bool,
+    counters: npt.NDArray[np.int64],
 ) -> int:
     """Walk every ant once (tabu list, no revisits; an ant with no legal unvisited
     neighbour is deadlocked), evaporate, deposit, and return the iteration-best ant
-    (or -1 when every ant deadlocked).
+    (WALK_DONE when every ant deadlocked, WALK_OVER_BUDGET when the step budget ran out).
 
-    Writes ant k's cells to ``paths[k, :steps[k] + 1]``, its moves to
-    ``moves[k, :steps[k]]`` and its length in metres to ``lengths[k]`` (inf when
-    deadlocked). ``tau`` holds T, ``tau_a`` T^alpha, ``scale[0]`` the common factor.
-    With ``backtrack`` a stuck ant steps back to the previous cell instead of
-    stopping (the dead end stays on its tabu list); it deadlocks only at the start.
+    Ant k's moves go to ``store[first[k]:first[k] + steps[k]]`` (its cells are ``start``
+    plus the moves' ``flat_off``), its length in metres to ``lengths[k]`` (inf when
+    deadlocked). The ants share the store in order; one that reaches its end stops as
+    deadlocked. ``counters`` = [steps walked so far, step budget, walk store cut-offs]:
+    each move or backtrack counts one step. ``tau`` holds T, ``tau_a`` T^alpha,
+    ``scale[0]`` the common factor. With ``backtrack`` a stuck ant steps back to the
+    previous cell instead of stopping (the dead end stays on its tabu list); it
+    deadlocks only at the start.
     """
     np.random.seed(seed)
-    n_ants = paths.shape[0]
-    cap = paths.shape[1] - 1
+    n_ants = first.shape[0]
+    cap = store.shape[0]
+    n_cells = visited.shape[0]
     nm = nbr.shape[1]
     cand = np.empty(nm, dtype=np.int64)
     w = np.empty(nm, dtype=np.float64)
-    touched = np.empty(visited.shape[0], dtype=np.int32)
+    walked = counters[0]
+    budget = counters[1]
+    at = 0
     for k in range(n_ants):
         cur = start
         prev = -1
         visited[cur] = 1
         touched[0] = cur
         n_touched = 1
-        paths[k, 0] = cur
+        first[k] = at
+        room = cap - at
         n = 0
         ta = 0
         tb = 0
         tc = 0
         reached = cur == goal
-        while not reached and n < cap:
+        while not reached and n < n_cells:
+            if walked >= budget:
+                for i in range(n_touched):
+                    visited[touched[i]] = 0
+                counters[0] = walked
+                return WALK_OVER_BUDGET
             nc = 0
             goal_slot = -1
             best_h = 0.0
@@ -291,40 +401,46 @@ def colony_iteration(
             if nc == 0:
                 if not backtrack or n == 0:
                     break
+                walked += 1
                 n -= 1
-                mi = moves[k, n]
+                mi = int(store[at + n])
                 ta -= terms[mi, 0]
                 tb -= terms[mi, 1]
                 tc -= terms[mi, 2]
-                cur = paths[k, n]
-                prev = moves[k, n - 1] if n > 0 else -1
+                cur -= flat_off[mi]
+                prev = int(store[at + n - 1]) if n > 0 else -1
                 continue
+            if n >= room:
+                counters[2] += 1
+                break
             if goal_slot >= 0:
                 w[goal_slot] = tau_a[cur, cand[goal_slot]] * (best_h if best_h > 0.0 else 1.0)
             mi = cand[roulette(w, nc)]
+            walked += 1
             cur = nbr[cur, mi]
             visited[cur] = 1
             touched[n_touched] = cur
             n_touched += 1
-            moves[k, n] = mi
+            store[at + n] = mi
             n += 1
-            paths[k, n] = cur
             ta += terms[mi, 0]
             tb += terms[mi, 1]
             tc += terms[mi, 2]
             prev = mi
             reached = cur == goal
         steps[k] = n
+        at += n
         for i in range(n_touched):
             visited[touched[i]] = 0
         if reached:
             lengths[k] = (ta + tb * SQRT2 + tc * SQRT5) * cell_m
         else:
             lengths[k] = math.inf
+    counters[0] = walked
     delta = _deposits(lengths, q, deposit_mode, elite_weight)
     scale[0] *= 1.0 - rho
     s = scale[0]
-    best = -1
+    best = WALK_DONE
     for k in range(n_ants):
         if not math.isfinite(lengths[k]):
             continue
@@ -333,11 +449,12 @@ def colony_iteration(
         if delta[k] == 0.0:
             continue
         add = delta[k] / s
-        for i in range(steps[k]):
-            c = paths[k, i]
-            mi = moves[k, i]
+        c = start
+        for i in range(first[k], first[k] + steps[k]):
+            mi = int(store[i])
             tau[c, mi] += add
             tau_a[c, mi] = tau[c, mi] ** alpha
+            c += flat_off[mi]
     if s < 1e-200:
         for c in range(tau.shape[0]):
             for mi in range(nm):
@@ -349,13 +466,18 @@ def colony_iteration(
 
 @dataclass(frozen=True)
 class ColonyOutcome:
-    """Best raw ant path of a run, with its convergence record."""
+    """Best raw ant path of a run, with its convergence record and what bounded it:
+    ``walk_store_cutoffs`` ants stopped by the walk store, ``stopped`` "" or why the run
+    ended before ``iterations`` iterations, ``ant_steps`` the steps walked."""
 
     cells: tuple[Cell, ...]
     length_m: float
     iterations: int
     convergence: tuple[float, ...]
     arrivals: int
+    walk_store_cutoffs: int = 0
+    stopped: str = ""
+    ant_steps: int = 0
 
 
 EtaSchedule = Callable[[int], FloatArr]
@@ -370,7 +492,8 @@ def run_colony(
     planner: str,
     nbr: IntArr,
     terms: IntArr,
-    tau0: FloatArr,
+    offsets: npt.NDArray[np.int64],
+    tau: FloatArr,
     eta_cell: EtaSchedule,
     eta_move: FloatArr,
     turn: FloatArr,
@@ -385,70 +508,99 @@ def run_colony(
     cancel: CancelToken | None,
     rescore: Callable[[tuple[Cell, ...]], float] | None = None,
     backtrack: bool = False,
+    max_ant_steps: int = 1_000_000_000,
 ) -> ColonyOutcome:
     """Run ``iterations`` colony iterations, checking the cancel token between them.
 
-    ``iterations`` in the outcome is the 1-based iteration at which the best length
-    reached its final value; ``convergence`` the best-so-far length (m) per iteration
-    (inf before any ant arrived). Raises NoPathFound when no ant ever arrived.
+    ``tau`` is the initial pheromone (n, m), taken over and updated in place; ``offsets``
+    the (m, 2) moves of ``nbr``'s columns. ``iterations`` in the outcome is the 1-based
+    iteration at which the best length reached its final value; ``convergence`` the
+    best-so-far length (m) per iteration (inf before any ant arrived). Raises
+    NoPathFound when no ant ever arrived, PlannerTimedOut when ``max_ant_steps`` ran out
+    before any did (with a path, the run stops there and says so in ``stopped``).
     With ``rescore`` (cells -> length in m, e.g. after node optimisation), every
     arriving ant's distinct path is scored by it and the best-scored one is kept;
     the colony's own deposits still use the raw lengths.
     """
+    if nbr.shape[1] > 256:
+        raise ValueError(f"{planner}: {nbr.shape[1]} moves; the walk store holds a move in a byte")
     cols = grid.cols
+    n_cells = grid.rows * cols
     n_free = int(np.count_nonzero(~grid.occupancy))
     s_flat = start[0] * cols + start[1]
     g_flat = goal[0] * cols + goal[1]
-    tau = np.array(tau0, dtype=np.float64, copy=True)
+    flat_off = flat_offsets(offsets, cols)
     tau_a = tau**alpha
     scale = np.ones(1, dtype=np.float64)
-    paths = np.empty((ants, n_free + 1), dtype=np.int32)
-    moves = np.empty((ants, n_free), dtype=np.int32)
+    store = np.empty(walk_store_steps(n_cells, n_free, ants), dtype=np.uint8)
+    first = np.zeros(ants, dtype=np.int64)
     steps = np.zeros(ants, dtype=np.int32)
     lengths = np.empty(ants, dtype=np.float64)
-    visited = np.zeros(grid.rows * cols, dtype=np.uint8)
+    visited = np.zeros(n_cells, dtype=np.uint8)
+    touched = np.empty(n_cells, dtype=np.int32)
+    counters = np.array([0, max_ant_steps, 0], dtype=np.int64)
     best_len = math.inf
-    best_path: IntArr | None = None
+    best_path: npt.NDArray[np.int64] | None = None
     best_iter = 0
     arrivals = 0
+    stopped = ""
     curve: list[float] = []
+
+    def walk_cells(a: int) -> npt.NDArray[np.int64]:
+        mv = store[first[a]: first[a] + steps[a]]
+        out = np.empty(mv.size + 1, dtype=np.int64)
+        out[0] = s_flat
+        np.cumsum(flat_off[mv], out=out[1:])
+        out[1:] += s_flat
+        return out
+
     for it in range(1, iterations + 1):
         check_cancel(cancel, planner)
         k = colony_iteration(
-            nbr, terms, tau, tau_a, scale, eta_cell(it), eta_move, turn, s_flat, g_flat,
-            alpha, rho, q, grid.cell_m, deposit_mode, elite_weight,
-            (kernel_seed * 1_000_003 + it) % (2**32), paths, moves, steps, lengths, visited,
-            backtrack,
+            nbr, terms, flat_off, tau, tau_a, scale, eta_cell(it), eta_move, turn, s_flat,
+            g_flat, alpha, rho, q, grid.cell_m, deposit_mode, elite_weight,
+            (kernel_seed * 1_000_003 + it) % (2**32), store, first, steps, lengths, visited,
+            touched, backtrack, counters,
         )
+        if k == WALK_OVER_BUDGET:
+            stopped = (f"max_ant_steps={max_ant_steps} ran out in iteration {it} of "
+                       f"{iterations}")
+            break
         if k >= 0:
             arrived = np.flatnonzero(np.isfinite(lengths))
             arrivals += int(arrived.size)
             if rescore is None:
                 if lengths[k] < best_len:
                     best_len = float(lengths[k])
-                    best_path = paths[k, : steps[k] + 1].copy()
+                    best_path = walk_cells(k)
                     best_iter = it
             else:
                 seen: set[bytes] = set()
                 for a in arrived:
-                    flat = paths[a, : steps[a] + 1]
-                    key = flat.tobytes()
+                    key = store[first[a]: first[a] + steps[a]].tobytes()
                     if key in seen:
                         continue
                     seen.add(key)
+                    flat = walk_cells(int(a))
                     score = rescore(tuple((int(f) // cols, int(f) % cols) for f in flat))
                     if score < best_len:
                         best_len = score
-                        best_path = flat.copy()
+                        best_path = flat
                         best_iter = it
         curve.append(best_len)
     if best_path is None:
+        where = (f"goal {goal[1]},{goal[0]} (COL,ROW) from start {start[1]},{start[0]}")
+        if stopped:
+            raise PlannerTimedOut(
+                f"{planner}: no ant reached {where} before {stopped} "
+                f"({ants} ants); raise max_ant_steps, or lower iterations or ants"
+            )
         raise NoPathFound(
-            f"{planner}: no ant reached goal {goal[1]},{goal[0]} (COL,ROW) from start "
-            f"{start[1]},{start[0]} in {iterations} iterations of {ants} ants"
+            f"{planner}: no ant reached {where} in {iterations} iterations of {ants} ants"
         )
     cells = tuple((int(f) // cols, int(f) % cols) for f in best_path)
-    return ColonyOutcome(cells, best_len, best_iter, tuple(curve), arrivals)
+    return ColonyOutcome(cells, best_len, best_iter, tuple(curve), arrivals,
+                         int(counters[2]), stopped, int(counters[0]))
 
 
 def kernel_seed_from(rng: np.random.Generator | None) -> int:
@@ -522,6 +674,9 @@ def colony_result(
         extra={
             "kernel_seed": kernel_seed,
             "arrivals": outcome.arrivals,
+            "ant_steps": outcome.ant_steps,
+            "walk_store_cutoffs": outcome.walk_store_cutoffs,
+            **({"stopped": outcome.stopped} if outcome.stopped else {}),
             "node_optimisation": optimise or "none",
             **extra,
         },

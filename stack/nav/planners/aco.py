@@ -52,6 +52,7 @@ def plan(
     if start == goal:
         return _ants.trivial_result(NAME, grid, start, t0, rule, rng)
     kseed = _ants.kernel_seed_from(rng)
+    _ants.check_colony_memory(NAME, grid, len(_ants.UNIT_MOVES), params.ants, params.max_memory_mb)
     offsets, terms = _ants.move_table(_ants.UNIT_MOVES)
     nm = len(_ants.UNIT_MOVES)
     nbr = _ants.neighbour_table(
@@ -66,11 +67,12 @@ def plan(
         eta_cell[goal[0] * grid.cols + goal[1]] = -1.0
     outcome = _ants.run_colony(
         grid, start, goal, planner=NAME, nbr=nbr, terms=terms,
-        tau0=np.full(nbr.shape, params.tau0, dtype=np.float64),
+        offsets=offsets,
+        tau=np.full(nbr.shape, params.tau0, dtype=np.float64),
         eta_cell=lambda _it: eta_cell, eta_move=eta_move, turn=_ants.unit_turn_table(nm),
         iterations=params.iterations, ants=params.ants, alpha=params.alpha, rho=params.rho,
         q=params.q, deposit_mode=_ants.DEPOSIT_ANT_SYSTEM, elite_weight=0.0,
-        kernel_seed=kseed, cancel=cancel,
+        kernel_seed=kseed, cancel=cancel, max_ant_steps=params.max_ant_steps,
     )
     return _ants.colony_result(
         NAME, grid, outcome, t0, rule,

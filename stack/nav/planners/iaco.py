@@ -149,9 +149,11 @@ def move_set(
 
 
 def goal_distances(grid: GridMap, goal: Cell) -> np.ndarray:
-    """Euclidean distance in cells from every flat cell to the goal."""
-    r, c = np.divmod(np.arange(grid.rows * grid.cols), grid.cols)
-    d: np.ndarray = np.hypot(r - goal[0], c - goal[1])
+    """Euclidean distance in cells from every flat cell to the goal (one float a cell,
+    no index temporaries)."""
+    r = np.arange(grid.rows, dtype=np.float64)[:, None] - goal[0]
+    c = np.arange(grid.cols, dtype=np.float64)[None, :] - goal[1]
+    d: np.ndarray = np.hypot(r, c).ravel()
     return d
 
 
@@ -205,34 +207,43 @@ def _plan(
     if start == goal:
         return _ants.trivial_result(name, grid, start, t0, rule, rng)
     kseed = _ants.kernel_seed_from(rng)
-    moves, allowed = move_set(
+    all_moves, allowed = move_set(
         start, goal, extended=p.extended_moves, include_axes=p.quadrant_includes_axes
     )
+    moves = _ants.offered(all_moves, allowed)
+    _ants.check_colony_memory(name, grid, len(moves), p.ants, p.max_memory_mb)
     offsets, terms = _ants.move_table(moves)
-    nbr = _ants.neighbour_table(grid.blocked_u8, offsets, allowed, rule_code(rule))
+    nbr = _ants.neighbour_table(grid.blocked_u8, offsets, np.ones(len(moves), dtype=np.uint8),
+                                rule_code(rule))
     step = _ants.move_lengths(terms)
     d_goal = goal_distances(grid, goal)
+    np.maximum(d_goal, 1.0, out=d_goal)  # clipped at one cell, as both uses need it
     g_flat = goal[0] * grid.cols + goal[1]
 
+    tau = np.empty(nbr.shape)
     if not p.distance_pheromone_init:
-        tau0 = np.full(nbr.shape, p.pheromone_c)
+        tau[:] = p.pheromone_c
     elif p.pheromone_init_distance == "move":
-        tau0 = np.broadcast_to(p.pheromone_c + 1.0 / step, nbr.shape).copy()
+        tau[:] = p.pheromone_c + 1.0 / step
     else:
-        to = np.where(nbr >= 0, nbr, 0)
-        tau0 = p.pheromone_c + 1.0 / np.maximum(d_goal[to], 1.0)
+        for mi in range(nbr.shape[1]):  # one column at a time: no (n, m) temporaries
+            to = nbr[:, mi]
+            tau[:, mi] = p.pheromone_c + 1.0 / d_goal[np.where(to >= 0, to, 0)]
 
     if p.adaptive_heuristic:
-        log_d = np.log(np.maximum(d_goal, 1.0))
+        log_d = np.log(d_goal, out=d_goal)
         k_max = p.iterations
+        eta: np.ndarray = np.empty_like(log_d)
 
         def eta_cell(k_c: int) -> np.ndarray:
-            e: np.ndarray = np.exp(-adaptive_sigma(k_c, k_max) * p.beta * log_d)
-            e[g_flat] = -1.0
-            return e
+            np.multiply(log_d, -adaptive_sigma(k_c, k_max) * p.beta, out=eta)
+            np.exp(eta, out=eta)
+            eta[g_flat] = -1.0
+            return eta
 
         eta_move = np.ones(len(moves))
     else:
+        del d_goal
         ones = np.ones(grid.rows * grid.cols)
 
         def eta_cell(k_c: int) -> np.ndarray:
@@ -241,7 +252,7 @@ def _plan(
         eta_move = (1.0 / step) ** p.beta
 
     outcome = _ants.run_colony(
-        grid, start, goal, planner=name, nbr=nbr, terms=terms, tau0=tau0,
+        grid, start, goal, planner=name, nbr=nbr, terms=terms, offsets=offsets, tau=tau,
         eta_cell=eta_cell, eta_move=eta_move, turn=_ants.unit_turn_table(len(moves)),
         iterations=p.iterations, ants=p.ants, alpha=p.alpha, rho=p.rho, q=p.q,
         deposit_mode=_ants.DEPOSIT_REWARD_PENALTY if p.reward_penalty
@@ -249,8 +260,9 @@ def _plan(
         elite_weight=0.0, kernel_seed=kseed, cancel=cancel,
         rescore=_optimised_length(grid, rule, p)
         if p.node_optimisation and p.select_optimised else None,
-        backtrack=p.deadlock_backtrack,
+        backtrack=p.deadlock_backtrack, max_ant_steps=p.max_ant_steps,
     )
+    del nbr, tau  # the colony's tables, before the exact search allocates its own
     candidates: list[tuple[str, tuple[Cell, ...]]] = []
     if p.exact_candidate != "none" and p.node_optimisation:
         if p.exact_candidate == "astar":

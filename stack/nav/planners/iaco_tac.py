@@ -66,6 +66,7 @@ def plan(
         return _ants.trivial_result(NAME, grid, start, t0, rule, rng)
     kseed = _ants.kernel_seed_from(rng)
     moves = _ants.UNIT_MOVES
+    _ants.check_colony_memory(NAME, grid, len(_ants.UNIT_MOVES), p.ants, p.max_memory_mb)
     offsets, terms = _ants.move_table(moves)
     nbr = _ants.neighbour_table(
         grid.blocked_u8, offsets, np.ones(len(moves), dtype=np.uint8), rule_code(rule)
@@ -74,11 +75,12 @@ def plan(
     eta[goal[0] * grid.cols + goal[1]] = -1.0
     outcome = _ants.run_colony(
         grid, start, goal, planner=NAME, nbr=nbr, terms=terms,
-        tau0=np.full(nbr.shape, p.tau0), eta_cell=lambda _it: eta,
+        offsets=offsets,
+        tau=np.full(nbr.shape, p.tau0), eta_cell=lambda _it: eta,
         eta_move=np.ones(len(moves)), turn=turn_table(moves, p.turn_weight, p.beta),
         iterations=p.iterations, ants=p.ants, alpha=p.alpha, rho=p.rho, q=p.q,
         deposit_mode=_ants.DEPOSIT_ELITIST, elite_weight=p.elite_weight,
-        kernel_seed=kseed, cancel=cancel,
+        kernel_seed=kseed, cancel=cancel, max_ant_steps=p.max_ant_steps,
     )
     return _ants.colony_result(
         NAME, grid, outcome, t0, rule,
