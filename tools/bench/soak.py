@@ -204,6 +204,27 @@ class Missions:
 # --- the graph ---------------------------------------------------------------------------
 
 
+class Counts:
+    """Messages per topic on the graph's keys, from one raw subscription. (Not the
+    launcher's RunMonitor: it keeps every odometry pose of the run, the driven track,
+    which over a soak is a growth of its own, about 1.3 MiB a minute.)"""
+
+    def __init__(self, bus: Any, namespace: str) -> None:
+        self.counts: dict[str, int] = {}
+        self._sub = bus.subscribe_raw(f"antfield/{namespace}/**", self._on_raw,
+                                      queue_size=65536)
+
+    def _on_raw(self, raw: Any) -> None:
+        from stack.errors import TransportError
+        from stack.messages.topics import split_key
+
+        try:
+            name = split_key(raw.key)[1]
+        except TransportError:
+            name = raw.key
+        self.counts[name] = self.counts.get(name, 0) + 1
+
+
 def _scenario_targets(path: str) -> tuple[list[tuple[str, tuple[float, float]]], float]:
     from stack.maps.scenario import load_scenario
 
@@ -245,7 +266,6 @@ def _recorded(files: list[str]) -> tuple[dict[str, int], dict[str, dict[str, int
 def run_soak(args: argparse.Namespace, say: Callable[[str], None]) -> dict[str, Any]:
     """Start the graph, loop missions for ``args.minutes``, stop it; the raw results."""
     from stack.launch.graph import plan_graph, process_specs
-    from stack.launch.monitor import RunMonitor
     from stack.launch.prefork import Prefork
     from stack.launch.recorder_process import GraphRecorder
     from stack.launch.run import node_modules, reserve_port
@@ -290,7 +310,7 @@ def run_soak(args: argparse.Namespace, say: Callable[[str], None]) -> dict[str, 
         prefork = Prefork(node_modules(launch), fork=threading.active_count() == 1)
         bus = ZenohBus(TransportConfig(listen=(hub,), connect=()), namespace=ns)
         recorder.wait_ready(15.0)
-        monitor = RunMonitor(bus, ns, t_start)
+        monitor = Counts(bus, ns)
         missions = Missions(bus, targets, tolerance, args.mission_timeout_s)
         specs = process_specs(launch, planned, [*transport, "--wait-for-recorder", "2"])
         devnull: IO[str] = open(os.devnull, "w")  # noqa: SIM115
@@ -342,7 +362,7 @@ def run_soak(args: argparse.Namespace, say: Callable[[str], None]) -> dict[str, 
             sampler.stop()
             driver.join(10.0)
             devnull.close()
-        published = {k: int(v) for k, v in monitor.counts.items()}
+        published = dict(monitor.counts)
         # what this launcher's own subscriptions dropped or missed (its counts undercount)
         launcher_lost = {name: c.get("dropped", 0) for name, c in live_bus.stats.snapshot().items()
                          if c.get("dropped")}
