@@ -43,9 +43,10 @@ def test_iapf_escapes_a_mirrored_u_within_the_goal_without_a_collision() -> None
 def test_the_table_the_json_and_the_section(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    md = tmp_path / "benchmarks.md"
+    md, png = tmp_path / "benchmarks.md", tmp_path / "traps.png"
     args = ["bench", "traps", str(MIRRORED), "--local", "iapf", "--quiet"]
-    code = main([*args, "--markdown", str(md)])
+    code = main([*args, "--markdown", str(md), "--plot", str(png)])
+    assert png.read_bytes()[:4] == b"\x89PNG"
     out = capsys.readouterr().out.splitlines()
     rows = [ln.split() for ln in out if ln.startswith("u_mirrored")]
     assert [r[1] for r in rows] == ["iapf", traps.BASELINE]
@@ -54,6 +55,7 @@ def test_the_table_the_json_and_the_section(
     assert "<!-- bench:traps -->" in sec and "## bench traps" in sec
     assert "| trap | planner | outcome |" in sec and "| u_mirrored | iapf |" in sec
     assert "Command: `antfield bench traps " in sec
+    assert "](traps.png)" in sec
 
     assert main([*args, "--json"]) in (0, 1)
     lines = [json.loads(ln) for ln in capsys.readouterr().out.splitlines()]

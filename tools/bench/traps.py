@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import sys
 from dataclasses import dataclass
@@ -187,6 +188,10 @@ def run(args: argparse.Namespace) -> int:
         + ", ".join(f"`{_shown(t.path)}`" for t in traps) + ".\n\n"
         + table.markdown() + (f"\n\n{summary}." if summary else "")
     )
+    md_path: Path | None = getattr(args, "markdown", None)
+    if args.plot and md_path is not None:
+        picture = os.path.relpath(args.plot.resolve(), md_path.resolve().parent)
+        body += f"\n\n![every trap's {GOAL_PLANNER} run beside the shortest path]({picture})"
     report.write(args, body, seeds=("each scenario's `sim.seed`" if args.seed is None
                                     else str(args.seed))
                  + " (the runs are deterministic: nothing moves, no LiDAR noise).")
