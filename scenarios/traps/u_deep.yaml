@@ -1,7 +1,7 @@
 # Trap: a deep U (10 m arms, deeper than Table 2's and longer than the LiDAR's 8 m range)
 # on a 26 m x 20 m map: the back wall comes into view only once the rover is inside.
 name: trap_u_deep
-description: "U 10 m deep and 8 m wide opening toward the start, goal behind it, no global planner"
+description: "U with 10 m arms, 8 m wide, opening toward the start, goal behind it, no global planner"
 map:
   cells:
     rows: 20
