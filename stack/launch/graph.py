@@ -22,6 +22,7 @@ from stack.errors import AntfieldError, ConfigError, UnknownName
 from stack.launch.registry import NodeType, get_node_type
 from stack.launch.spec import NodeSpec, ResolvedLaunch
 from stack.launch.supervisor import ProcessSpec
+from stack.maps._validate import safe_load as safe_load_yaml
 from stack.maps.scenario import load_scenario
 from stack.messages.topics import TOPICS
 
@@ -60,7 +61,7 @@ def _load_params_file(spec: NodeSpec, source: Path, i: int) -> dict[str, Any]:
     if not p.is_absolute() and not p.exists():
         p = source.parent / p
     try:
-        data = yaml.safe_load(p.read_text(encoding="utf-8"))
+        data = safe_load_yaml(p.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise ConfigError(f"{source}: nodes[{i}].params_file: {p}: no such file") from None
     except yaml.YAMLError as err:

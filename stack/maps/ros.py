@@ -32,7 +32,7 @@ from PIL import Image, UnidentifiedImageError
 from pydantic import BaseModel, ConfigDict, ValidationError, field_validator, model_validator
 
 from stack.errors import ConfigError, MapFormatError
-from stack.maps._validate import check_map_size, validation_error, yaml_error
+from stack.maps._validate import check_map_size, safe_load, validation_error, yaml_error
 from stack.nav.grid import GridMap
 
 FREE_PIXEL = 254
@@ -101,7 +101,7 @@ class RosMapMeta(BaseModel):
 def parse_ros_yaml(text: str, source: object = "<string>") -> RosMapMeta:
     """Validate the text of a ``map.yaml`` (pure)."""
     try:
-        data = yaml.safe_load(text)
+        data = safe_load(text)
     except yaml.YAMLError as err:
         raise yaml_error(source, err) from err
     return meta_from_dict(data, source)

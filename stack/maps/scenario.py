@@ -67,7 +67,7 @@ from robot_sim.sections import (
     check_against_grid,
 )
 from stack.errors import AntfieldError, ConfigError, MapFormatError
-from stack.maps._validate import check_map_size, validation_error, yaml_error
+from stack.maps._validate import check_map_size, safe_load, validation_error, yaml_error
 from stack.maps.movingai import load_movingai_map
 from stack.maps.ros import load_ros_map
 from stack.nav.grid import Cell, GridMap
@@ -286,7 +286,7 @@ class Scenario:
 def load_yaml(text: str, source: object) -> Any:
     """YAML text to Python data (safe_load); a syntax error names file and line."""
     try:
-        return yaml.safe_load(text)
+        return safe_load(text)
     except yaml.YAMLError as err:
         raise yaml_error(source, err) from err
 
