@@ -118,3 +118,17 @@ def test_missing_image_and_bad_image(tmp_path: Path) -> None:
         load_ros_map(tmp_path / "m.yaml")
     with pytest.raises(MapFormatError, match="no such file"):
         load_ros_map(tmp_path / "other.yaml")
+
+
+@pytest.mark.parametrize("image", [
+    b"P5",  # Pillow: "Reached EOF while reading header" (a ValueError)
+    b"P5\n3\xa02\n255\n\x00\xfe\xcd\xfe\x00\xfe",  # "invalid literal for int()"
+    b"P5\n" + b"1" * 5000,  # "Token too long in file header"
+])
+def test_a_broken_image_header_is_a_map_format_error(tmp_path: Path, image: bytes) -> None:
+    """Found by `antfield bench fuzz`: Pillow reports a broken PGM header with ValueError,
+    which came out of load_ros_map as a traceback."""
+    (tmp_path / "m.yaml").write_text(YAML)
+    (tmp_path / "m.pgm").write_bytes(image)
+    with pytest.raises(MapFormatError, match=r"m\.pgm: cannot decode image 'm\.pgm'"):
+        load_ros_map(tmp_path / "m.yaml")
