@@ -290,9 +290,13 @@ def load_launch(
     if _depth > MAX_INCLUDE_DEPTH:
         raise ConfigError(f"{p}: includes nested deeper than {MAX_INCLUDE_DEPTH} (a cycle?)")
     raw = _read_yaml(p)
+    args = raw.get("args") or {}
+    if not isinstance(args, dict):
+        raise ConfigError(f"{p}: args: expected a mapping of argument names to defaults or "
+                          f"{{default: ..., description: ...}}, got a {type(args).__name__}")
     try:
         declared = {k: ArgSpec.model_validate(v if isinstance(v, dict) else {"default": v})
-                    for k, v in (raw.get("args") or {}).items()}
+                    for k, v in args.items()}
     except ValidationError as err:
         raise _validation_error(p, err) from None
     overrides = dict(overrides or {})

@@ -127,3 +127,13 @@ def test_algorithm_parameters_are_checked_against_the_chosen_algorithm(tmp_path:
     p = _launch(tmp_path, *_demo(planner=", params: {planner: astar, params: {ants: 5}}"))
     with pytest.raises(ConfigError, match=r"planner 'astar' parameters: ants"):
         _plan(p)
+
+
+def test_a_params_file_that_is_no_text_file_is_one_clear_line(tmp_path: Path) -> None:
+    """A params_file naming a folder or a binary file was an IsADirectoryError or a
+    UnicodeDecodeError traceback."""
+    (tmp_path / "binary.yaml").write_bytes(b"\xff\xfe\x00")
+    for name in (".", "binary.yaml"):
+        p = _launch(tmp_path, *_demo(planner=f", params_file: {name}"))
+        with pytest.raises(ConfigError, match=r"g\.yaml: nodes\[2\]\.params_file: .*cannot read"):
+            _plan(p)

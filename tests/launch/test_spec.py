@@ -132,3 +132,10 @@ def test_the_demos_schedule_the_controller_then_the_sensor_ahead_of_the_rest(nam
     assert set(prio.values()) == {0}, prio
     off = load_launch(path, {"controller_priority": "0", "sim_priority": "0"})
     assert {n.realtime for n in off.spec.nodes} == {0}
+
+
+def test_args_that_are_not_a_mapping_are_one_clear_line(tmp_path: Path) -> None:
+    """Found by `antfield bench fuzz`: ``args:`` as a list was an AttributeError."""
+    p = _write(tmp_path, "l.yaml", "args:\n  - speed\nnodes:\n  - {name: p, type: planner}\n")
+    with pytest.raises(ConfigError, match=r"l\.yaml: args: expected a mapping .*got a list"):
+        load_launch(p)
