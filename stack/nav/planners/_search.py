@@ -258,11 +258,63 @@ def open_segment_free(blocked: U8, x0: int, y0: int, x1: int, y1: int) -> bool:
 # --- grid searches ---------------------------------------------------------------------------
 
 
+MOVE_ORTHOGONAL = 0
+"""A unit move along an axis: legal whenever its end cell is free."""
+MOVE_DIAGONAL = 1
+"""A unit diagonal: legal by :func:`diagonal_ok`."""
+MOVE_LONG = 2
+"""Any longer move: legal by :func:`segment_free_kernel`."""
+H_OCTILE = 0
+"""moves_astar_chunk's heuristic: the octile distance (the 8-neighbourhood's exact one)."""
+H_EUCLIDEAN = 1
+"""moves_astar_chunk's heuristic: the Euclidean distance (consistent on any move set)."""
+
+
+@dataclass(frozen=True)
+class MoveTable:
+    """The moves one search expands, in order: (d_row, d_col), cost in cells and kind
+    (MOVE_ORTHOGONAL, MOVE_DIAGONAL or MOVE_LONG: which legality test the move needs)."""
+
+    dr: I64
+    dc: I64
+    cost: F64
+    kind: I64
+
+    @classmethod
+    def of(cls, moves: tuple[tuple[int, int], ...]) -> MoveTable:
+        """Unit moves cost 1 and sqrt2 exactly; longer ones their Euclidean length."""
+        dr = np.array([m[0] for m in moves], dtype=np.int64)
+        dc = np.array([m[1] for m in moves], dtype=np.int64)
+        kind = np.where(np.maximum(abs(dr), abs(dc)) > 1, MOVE_LONG,
+                        np.where((dr != 0) & (dc != 0), MOVE_DIAGONAL, MOVE_ORTHOGONAL))
+        cost = np.where(kind == MOVE_ORTHOGONAL, 1.0,
+                        np.where(kind == MOVE_DIAGONAL, SQRT2, _hypot_of(dr, dc)))
+        return cls(dr, dc, cost.astype(np.float64), kind.astype(np.int64))
+
+
 @numba.njit(cache=True, nogil=True)  # type: ignore[misc,unused-ignore]
-def grid_astar_chunk(
+def _hypot_of(dr: I64, dc: I64) -> F64:
+    """Move lengths by the kernels' own hypot (what the searches have always added)."""
+    out = np.empty(dr.shape[0], dtype=np.float64)
+    for k in range(dr.shape[0]):
+        out[k] = math.hypot(dr[k], dc[k])
+    return out
+
+
+UNIT_MOVES = MoveTable.of(tuple(zip(_DR.tolist(), _DC.tolist(), strict=True)))
+"""The 8-neighbourhood in the order N, NE, E, SE, S, SW, W, NW."""
+
+
+@numba.njit(cache=True, nogil=True)  # type: ignore[misc,unused-ignore]
+def moves_astar_chunk(
     blocked: U8,
     goal: int,
     rule: int,
+    mdr: I64,
+    mdc: I64,
+    cost: F64,
+    kind: I64,
+    h_kind: int,
     h_weight: float,
     g: F64,
     f: F64,
@@ -274,64 +326,10 @@ def grid_astar_chunk(
     st: I64,
     budget: int,
 ) -> int:
-    """A* (h_weight 1, octile) or Dijkstra (h_weight 0) on the 8-neighbourhood."""
-    rows, cols = blocked.shape
-    gr = goal // cols
-    gc = goal % cols
-    done = 0
-    while st[0] > 0:
-        if done >= budget:
-            return RUNNING
-        u = heap_pop(heap, pos, st, f, g, seq)
-        closed[u] = 1
-        st[2] += 1
-        done += 1
-        if u == goal:
-            return FOUND
-        r = u // cols
-        c = u % cols
-        gu = g[u]
-        for k in range(8):
-            nr = r + _DR[k]
-            nc = c + _DC[k]
-            if nr < 0 or nc < 0 or nr >= rows or nc >= cols or blocked[nr, nc]:
-                continue
-            v = nr * cols + nc
-            if closed[v]:
-                continue
-            if k % 2 == 1:
-                if not diagonal_ok(blocked, r, c, nr, nc, rule):
-                    continue
-                ng = gu + SQRT2
-            else:
-                ng = gu + 1.0
-            if ng < g[v]:
-                g[v] = ng
-                f[v] = ng + h_weight * octile(nr, nc, gr, gc)
-                parent[v] = u
-                heap_update(heap, pos, st, v, f, g, seq)
-    return EXHAUSTED
-
-
-@numba.njit(cache=True, nogil=True)  # type: ignore[misc,unused-ignore]
-def moves_astar_chunk(
-    blocked: U8,
-    goal: int,
-    rule: int,
-    mdr: I64,
-    mdc: I64,
-    g: F64,
-    f: F64,
-    seq: I64,
-    parent: I64,
-    closed: U8,
-    heap: I64,
-    pos: I64,
-    st: I64,
-    budget: int,
-) -> int:
-    """A* over the moves (mdr[k], mdc[k]), each costing its Euclidean length and legal
-    when segment_free_kernel passes it under rule; Euclidean h (consistent, so exact)."""
+    """A* over the moves of a :class:`MoveTable` (mdr, mdc, cost, kind), each legal under
+    rule by the test its kind names, with h = h_weight times the octile (H_OCTILE) or
+    Euclidean (H_EUCLIDEAN) distance: on the 8-neighbourhood, octile with weight 1 is
+    A* and weight 0 Dijkstra; on larger neighbourhoods Euclidean (consistent, so exact)."""
     rows, cols = blocked.shape
     gr = goal // cols
     gc = goal % cols
@@ -357,12 +355,20 @@ def moves_astar_chunk(
             v = nr * cols + nc
             if closed[v]:
                 continue
-            ng = gu + math.hypot(mdr[k], mdc[k])
-            if ng < g[v] and segment_free_kernel(blocked, r, c, nr, nc, rule):
-                g[v] = ng
-                f[v] = ng + math.hypot(nr - gr, nc - gc)
-                parent[v] = u
-                heap_update(heap, pos, st, v, f, g, seq)
+            ng = gu + cost[k]
+            if ng >= g[v]:
+                continue
+            kk = kind[k]
+            if kk == MOVE_DIAGONAL:
+                if not diagonal_ok(blocked, r, c, nr, nc, rule):
+                    continue
+            elif kk == MOVE_LONG and not segment_free_kernel(blocked, r, c, nr, nc, rule):
+                continue
+            h = octile(nr, nc, gr, gc) if h_kind == H_OCTILE else math.hypot(nr - gr, nc - gc)
+            g[v] = ng
+            f[v] = ng + h_weight * h
+            parent[v] = u
+            heap_update(heap, pos, st, v, f, g, seq)
     return EXHAUSTED
 
 

@@ -31,9 +31,12 @@ from stack.nav.interfaces import (
 from stack.nav.planners import register
 from stack.nav.planners._search import (
     FOUND,
+    H_EUCLIDEAN,
+    H_OCTILE,
+    UNIT_MOVES,
+    MoveTable,
     SearchState,
     drive,
-    grid_astar_chunk,
     moves_astar_chunk,
     octile,
 )
@@ -66,12 +69,19 @@ def _search(
     state = SearchState.new(grid.rows * cols)
     state.seed(s_id, h_weight * octile(start[0], start[1], goal[0], goal[1]))
 
+    mv = UNIT_MOVES
+
     def step(budget: int) -> int:
         return int(
-            grid_astar_chunk(
+            moves_astar_chunk(
                 blocked,
                 g_id,
                 code,
+                mv.dr,
+                mv.dc,
+                mv.cost,
+                mv.kind,
+                H_OCTILE,
                 h_weight,
                 state.g,
                 state.f,
@@ -149,7 +159,7 @@ def neighbourhood_astar(
     than A*'s path."""
     t0 = time.perf_counter()
     check_endpoints(grid, start, goal)
-    offs = np.array(neighbourhood(moves), dtype=np.int64)
+    mv = MoveTable.of(neighbourhood(moves))
     code = rule_code(corner_rule)
     blocked = grid.blocked_u8
     cols = grid.cols
@@ -160,9 +170,10 @@ def neighbourhood_astar(
     name = f"astar{moves}"
 
     def step(budget: int) -> int:
-        return int(moves_astar_chunk(blocked, g_id, code, offs[:, 0].copy(), offs[:, 1].copy(),
-                                     state.g, state.f, state.seq, state.parent, state.closed,
-                                     state.heap, state.pos, state.st, budget))
+        return int(moves_astar_chunk(blocked, g_id, code, mv.dr, mv.dc, mv.cost, mv.kind,
+                                     H_EUCLIDEAN, 1.0, state.g, state.f, state.seq,
+                                     state.parent, state.closed, state.heap, state.pos,
+                                     state.st, budget))
 
     if drive(step, 65536, cancel, name) != FOUND:
         raise NoPathFound(
