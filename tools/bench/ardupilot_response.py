@@ -25,18 +25,11 @@ side), ``--markdown FILE`` writes the table's section.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import math
-import os
-import shutil
-import signal
-import socket
-import subprocess
 import sys
-import tempfile
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -53,13 +46,8 @@ from stack.vehicle.mavlink_link import (
     open_connection,
 )
 from tools.bench import _report as report
+from tools.bench._sitl import SITL_ENV, start_sitl
 
-SITL_ENV = "ARDUPILOT_SITL"
-HOME = "-35.363262,149.165237,584,353"
-DEFAULTS: dict[str, tuple[str, ...]] = {
-    "rover": ("rover.parm",),
-    "rover-skid": ("rover.parm", "rover-skid.parm"),
-}
 SITL_FRAMES: tuple[Frame, ...] = ("rover", "rover-skid")
 SETPOINT_HZ = 10.0
 TELEMETRY_HZ = 40.0
@@ -175,55 +163,6 @@ def _trace(rows: list[tuple[float, float, float, float, float, float]],
 
 
 # --- SITL --------------------------------------------------------------------------------------
-
-
-def sitl_files(model: str) -> tuple[Path, list[Path]]:
-    """The ``ARDUPILOT_SITL`` binary and the defaults files of ``model`` beside it."""
-    name = os.environ.get(SITL_ENV, "").strip()
-    if not name:
-        raise AntfieldError(f"set {SITL_ENV} to the ardurover SITL binary, or give --url")
-    binary = Path(name).expanduser()
-    if not (binary.is_file() and os.access(binary, os.X_OK)):
-        raise AntfieldError(f"{SITL_ENV}={name}: not an executable file")
-    places = [binary.parent]
-    if len(binary.parents) > 3:
-        places.append(binary.parents[3] / "Tools" / "autotest" / "default_params")
-    for place in places:
-        files = [place / n for n in DEFAULTS[model]]
-        if all(f.is_file() for f in files):
-            return binary, files
-    raise AntfieldError(f"no {' and '.join(DEFAULTS[model])} beside {binary}")
-
-
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-@contextlib.contextmanager
-def start_sitl(model: str, *, speedup: float, instance: int) -> Iterator[str]:
-    """Run one SITL vehicle of ``model`` for the block; yields the URL to open."""
-    binary, files = sitl_files(model)
-    workdir = Path(tempfile.mkdtemp(prefix="ardupilot-response-"))
-    port = _free_udp_port()
-    argv = [str(binary), "--model", model, "--defaults", ",".join(map(str, files)), "-w",
-            "--home", HOME, "--serial0", f"udpclient:127.0.0.1:{port}", "--serial1", "none",
-            "--serial2", "none", "--speedup", f"{speedup:g}", "-I", str(instance)]
-    with open(workdir / "sitl.out", "wb") as out:
-        proc = subprocess.Popen(argv, cwd=workdir, stdin=subprocess.DEVNULL, stdout=out,
-                                stderr=subprocess.STDOUT)
-    try:
-        yield f"udpin:127.0.0.1:{port}"
-    finally:
-        if proc.poll() is None:
-            os.kill(proc.pid, signal.SIGTERM)
-            try:
-                proc.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                os.kill(proc.pid, signal.SIGKILL)
-                proc.wait(timeout=5)
-        shutil.rmtree(workdir, ignore_errors=True)
 
 
 class SitlDriver:
@@ -632,8 +571,9 @@ def run(args: argparse.Namespace) -> int:
         else:
             frames = SITL_FRAMES if args.frame == "both" else (args.frame,)
             for k, frame in enumerate(frames):
-                with start_sitl(frame, speedup=args.speedup, instance=args.instance + k) as url:
-                    _, measured[frame] = measure(url, names, log=log)
+                with start_sitl(frame, args.speedup, instances=range(args.instance + k, 40),
+                                wait=False) as vehicle:
+                    _, measured[frame] = measure(vehicle.url, names, log=log)
     except AntfieldError as err:
         print(f"antfield bench ardupilot-response: {err}", file=sys.stderr)
         return 1
