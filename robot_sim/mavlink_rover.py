@@ -431,6 +431,22 @@ class ArduRoverDynamics:
         return step_state(state, Velocity(v_new, 0.0, -rate), dt, _UNLIMITED)
 
 
+class ArduRoverVehicle:
+    """ArduPilot Rover's GUIDED response as the one-process simulator's vehicle model
+    (:class:`robot_sim.sim.VehicleModel`): the body command ``(vx, wz)`` goes to
+    :class:`ArduRoverDynamics` as the bridge sends it (speed, NED yaw rate = -wz), so a
+    run of ``antfield sim --vehicle rover-skid`` drives SITL's measured dynamics in one
+    process, without the autopilot's protocol."""
+
+    def __init__(self, frame: Literal["rover", "rover-skid"],
+                 params: Mapping[str, float] | None = None) -> None:
+        self.params = frame_params(frame, params)
+        self.dynamics = ArduRoverDynamics(self.params, SITL_PHYSICS[frame])
+
+    def step(self, state: RoverState, command: Velocity, dt: float) -> RoverState:
+        return self.dynamics.step(state, (command.vx, -command.wz), dt)
+
+
 class AutopilotConfig(BaseModel):
     """Identity, start-up, geometry and behaviour of the simulated autopilot."""
 

@@ -30,7 +30,7 @@ import numpy.typing as npt
 from pydantic import ValidationError
 
 from robot_sim.sections import NO_PLANNER, ControllerSection, local_planner_params
-from robot_sim.sim import SimResult, simulate
+from robot_sim.sim import SimResult, VehicleModel, simulate
 from robot_sim.world import World
 from stack.errors import ConfigError
 from stack.maps.scenario import Scenario
@@ -122,8 +122,11 @@ def run_scenario(
     planner_params: dict[str, Any] | None = None,
     controller_params: dict[str, Any] | None = None,
     max_time_s: float | None = None,
+    vehicle: VehicleModel | None = None,
 ) -> SimRun:
-    """Plan, drive and measure one run of scenario (module doc, steps 1-3)."""
+    """Plan, drive and measure one run of scenario (module doc, steps 1-3). ``vehicle``
+    moves the rover instead of the scenario's rate-limited kinematics
+    (:class:`robot_sim.sim.VehicleModel`)."""
     spec = _spec(scenario)
     gname = global_planner or spec.planner.name
     lname = local_planner or spec.controller.name
@@ -175,6 +178,7 @@ def run_scenario(
         max_time_s=max_time_s or spec.sim.max_time_s,
         goal=GoalCheckerParams(tolerance_m=spec.sim.goal_tolerance_m),
         on_collision=spec.sim.on_collision,
+        vehicle=vehicle,
     )
     return SimRun(
         scenario, gname, lname, run_seed, plan, np.asarray(route, dtype=np.float64), world,

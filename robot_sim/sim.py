@@ -3,7 +3,10 @@
 Each step at time t = k dt, driven by the same :class:`~stack.nav.controllers.drive.Driver`
 as the controller node: the progress and goal checks at the pose reached; then, unless
 the robot is in contact or the time is up, a scan of the world and the controller's
-command; integrate the rover over dt with :func:`robot_sim.rover.step_state`; test the
+command; move the rover over dt (its :class:`VehicleModel`: by default the rate-limited
+kinematics of :func:`robot_sim.rover.step_state`; a caller may give another model, such
+as ArduPilot Rover's GUIDED response, so the same run shows how the controller drives a
+real vehicle's dynamics); test the
 straight move for contact with :meth:`robot_sim.world.World.first_contact` (skipped when
 the clearance at the step's start exceeds what the robot and the fastest obstacle can
 close in dt, clearance being 1-Lipschitz). The run ends as
@@ -30,7 +33,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -46,6 +49,24 @@ from stack.nav.controllers.outcomes import Collision, RunFailure, Timeout
 from stack.nav.interfaces import Pose2D, Velocity
 
 OnCollision = Literal["stop", "continue"]
+
+
+class VehicleModel(Protocol):
+    """How the rover answers a command: the state ``dt`` after ``state`` under the
+    body-frame ``command`` (pure, deterministic; it may keep its own internal state,
+    such as an autopilot's filters and integrators, so one model drives one run)."""
+
+    def step(self, state: RoverState, command: Velocity, dt: float) -> RoverState: ...
+
+
+@dataclass(frozen=True)
+class Kinematic:
+    """The default vehicle: :func:`robot_sim.rover.step_state` within ``limits``."""
+
+    limits: RoverLimits
+
+    def step(self, state: RoverState, command: Velocity, dt: float) -> RoverState:
+        return step_state(state, command, dt, self.limits)
 
 
 @dataclass(frozen=True)
@@ -112,14 +133,18 @@ def simulate(
     goal: GoalCheckerParams | None = None,
     progress: ProgressCheckerParams | None = None,
     on_collision: OnCollision = "stop",
+    vehicle: VehicleModel | None = None,
 ) -> SimResult:
     """Drive controller from start_pose toward goal_xy in world; see the module doc.
+    ``vehicle`` moves the rover (default :class:`Kinematic` with ``rover_limits``; the
+    footprint is ``rover_limits.radius_m`` either way).
 
     The path (N, 2 world metres) is given to the controller, with goal_xy appended
     when it does not end there; without one the controller gets [start, goal].
     """
     t_wall = time.perf_counter()
     limits = rover_limits or RoverLimits()
+    model = vehicle or Kinematic(limits)
     if not (math.isfinite(dt) and dt > 0):
         raise ConfigError(f"simulate: dt must be positive, got {dt}")
     if not (math.isfinite(max_time_s) and max_time_s > 0):
@@ -172,7 +197,7 @@ def simulate(
             outcome, message = "NoValidCommand", str(tick.failure)
             end = (pose.x, pose.y, t)
             break
-        new = step_state(state, tick.command, dt, limits)
+        new = model.step(state, tick.command, dt)
         step_len = math.hypot(new.pose.x - pose.x, new.pose.y - pose.y)
         hit = None
         if clearance <= step_len + closing * dt + 1e-3:

@@ -20,6 +20,7 @@ from stack.nav.controllers import controllers
 from stack.nav.planners import planners
 from tools.argtypes import at_least, non_negative_int
 from tools.common import parse_sets, print_json
+from tools.vehicles import VEHICLES, vehicle_model
 
 
 def summary_line(run: SimRun) -> str:
@@ -69,6 +70,11 @@ def register(sub: Any) -> None:
                    help="seed of planner, LiDAR and obstacle timing")
     p.add_argument("--set", action="append", metavar="KEY=VALUE",
                    help="controller parameter, repeatable (e.g. --set goal_distance_exponent=1)")
+    p.add_argument("--vehicle", choices=VEHICLES, default="unicycle",
+                   help="what the rover moves like: unicycle (the scenario's kinematics, "
+                   "default), or ArduPilot Rover's measured GUIDED response on its SITL "
+                   "models rover (a car) and rover-skid (skid steering), with the "
+                   "controller told the vehicle's limits as the bridge tells it")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--plot", metavar="PNG", type=Path, help="draw the run to PNG")
     p.add_argument("--trajectory", metavar="CSV", type=Path,
@@ -84,12 +90,15 @@ def run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
     if args.seed is not None and args.seed < 0:
         raise ConfigError(f"--seed must be >= 0, got {args.seed}")
+    local = args.local_planner or (scenario.spec.controller.name if scenario.spec else "iapf")
+    vehicle, limits = vehicle_model(args.vehicle, local)
     result = run_scenario(
         scenario,
         global_planner=args.global_planner,
         local_planner=args.local_planner,
         seed=args.seed,
-        controller_params=parse_sets(args.set),
+        controller_params={**limits, **parse_sets(args.set)},
+        vehicle=vehicle,
     )
     written = []
     if args.trajectory:
