@@ -24,7 +24,12 @@ and keeps each obstacle's nearest point within d0, as if each were one point
 obstacle of the paper. Both laws use the same selection.
 
 The force becomes a unicycle command: heading = force direction, yaw rate
-``heading_gain`` times the heading error clipped to ``max_yaw_rate_rps``, speed
+``heading_gain`` times the heading error clipped to ``max_yaw_rate_rps``, the error taken
+at the heading the rover will have ``heading_lead_s`` from now at its measured yaw rate
+(e = psi_force - (psi + w_measured T_lead): a derivative term; docs/method.md#heading-lead;
+without it the yaw lag of a real vehicle, its autopilot's rate loop and the link make
+the heading overshoot, the force swing behind and the command flip between full turns
+either way), speed
 min(max_speed_mps, step_m / control_period_s) (the paper's step L per control
 period) times cos(error) (``reverse``, default: negative, backing away, when the
 force points behind; else max(cos(error), 0) and turning in place), slowed to
@@ -232,6 +237,7 @@ class FieldParams(Params):
     max_speed_mps: float = Field(default=0.5, gt=0.0)
     max_yaw_rate_rps: float = Field(default=1.5, gt=0.0)
     heading_gain: float = Field(default=2.0, gt=0.0)
+    heading_lead_s: float = Field(default=0.3, ge=0.0, le=2.0)
     goal_slowdown_m: float = Field(default=0.5, ge=0.0)
     goal_slowdown_gain: float = Field(default=1.0, gt=0.0)
     predict_s: float = Field(default=0.0, ge=0.0)
@@ -315,7 +321,7 @@ class PotentialFieldController:
             escapes=self.subgoals.escapes,
         )
         end = self.subgoals.goal
-        cmd = self._command(pose, force, math.hypot(end[0] - pose.x, end[1] - pose.y))
+        cmd = self._command(pose, velocity, force, math.hypot(end[0] - pose.x, end[1] - pose.y))
         cmd = self._feasible(pose, cmd)
         cmd = self._adjust(pose, cmd, force, obstacles)
         cmd = self._brake(pose, cmd, obstacles) if pr.clearance_braking else cmd
@@ -423,7 +429,9 @@ class PotentialFieldController:
         mean = math.hypot(float(self._unit_sum[0]), float(self._unit_sum[1])) / len(self._unit_hist)
         return weak or mean < pr.oscillation_threshold
 
-    def _command(self, pose: Pose2D, force: Points, goal_dist: float) -> Velocity:
+    def _command(
+        self, pose: Pose2D, velocity: Velocity, force: Points, goal_dist: float
+    ) -> Velocity:
         pr = self.params
         if not (force[0] or force[1]):
             return Velocity()
@@ -432,7 +440,8 @@ class PotentialFieldController:
             speed = min(speed, pr.goal_slowdown_gain * goal_dist)
         heading = math.atan2(float(force[1]), float(force[0]))
         err = wrap_angle(heading - pose.yaw)
-        wz = max(-pr.max_yaw_rate_rps, min(pr.max_yaw_rate_rps, pr.heading_gain * err))
+        lead = wrap_angle(err - velocity.wz * pr.heading_lead_s)
+        wz = max(-pr.max_yaw_rate_rps, min(pr.max_yaw_rate_rps, pr.heading_gain * lead))
         if pr.holonomic:
             return Velocity(vx=speed * math.cos(err), vy=speed * math.sin(err), wz=wz)
         along = math.cos(err)
