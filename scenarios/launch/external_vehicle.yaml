@@ -22,6 +22,7 @@ args:
   vehicle_clock:
     default: false
     description: "true: the graph runs on the vehicle's clock (a SITL at --speedup N runs it N times faster); false: wall time"
+  seed: {default: 0, description: "seed of the planner and the world (moving obstacles, LiDAR noise)"}
   telemetry_rate_hz: {default: 20, description: "odometry rate asked of the vehicle (its time; ArduPilot grants at most 40 Hz at SCHED_LOOP_RATE 50)"}
 namespace: vehicle
 use_sim_time: $(arg vehicle_clock)
@@ -29,7 +30,7 @@ speed: 1
 nodes:
   - name: sensor_sim
     type: sensor_sim
-    params: {scenario: $(arg scenario), speed: 1, follow_clock: $(arg vehicle_clock)}
+    params: {scenario: $(arg scenario), seed: $(arg seed), speed: 1, follow_clock: $(arg vehicle_clock)}
     required: true
   - name: vehicle_bridge
     type: vehicle_bridge
@@ -47,7 +48,7 @@ nodes:
     required: true
   - name: planner
     type: planner
-    params: {planner: iaco, scenario: $(arg scenario)}
+    params: {planner: iaco, scenario: $(arg scenario), seed: $(arg seed)}
   - name: controller
     type: controller
     params: {controller: iapf, scenario: $(arg scenario)}
