@@ -17,7 +17,8 @@ FORBIDDEN = ("zenoh", "mcap", "pymavlink", "matplotlib", "foxglove")
 
 def _pure_modules() -> list[str]:
     mods = ["robot_sim.world", "robot_sim.lidar", "robot_sim.rover", "robot_sim.sim",
-            "robot_sim.sections", "robot_sim.run", "stack.vehicle.convert"]
+            "robot_sim.sections", "robot_sim.run", "stack.vehicle.convert",
+            "stack.vehicle.proximity"]
     nav = ROOT / "stack" / "nav"
     for info in pkgutil.walk_packages([str(nav)], prefix="stack.nav."):
         mods.append(info.name)

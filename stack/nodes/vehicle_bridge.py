@@ -58,7 +58,7 @@ from stack.errors import AntfieldError, ConfigError, VehicleError
 from stack.maps.scenario import load_scenario
 from stack.messages import antfield as af
 from stack.messages import foxglove as fg
-from stack.messages.convert import odometry_from, velocity_of
+from stack.messages.convert import odometry_from, scan_data_of, scan_pose, velocity_of
 from stack.messages.topics import (
     CLOCK,
     CMD_VEL,
@@ -68,6 +68,7 @@ from stack.messages.topics import (
     MISSION_STATUS,
     ODOM,
     PATH,
+    SCAN,
     VEHICLE_LIMITS,
     VEHICLE_STATUS,
 )
@@ -86,6 +87,7 @@ from stack.vehicle.mavlink_link import (
     RejectedCommand,
     signing_key_from_text,
 )
+from stack.vehicle.proximity import obstacle_distance
 from stack.vehicle.session import ArmingFailed, SessionConfig, SessionState, VehicleSession
 
 log = logging.getLogger("stack.nodes.vehicle_bridge")
@@ -163,6 +165,14 @@ class VehicleBridgeParams(NodeParams):
         0.5, ge=0, le=1, description="log when odometry arrives at less than this part of "
         "the rate asked (vehicle time)")
     publish_raw: bool = Field(True, description="raw frames on mavlink/raw")
+    obstacle_distance: bool = Field(
+        True, description="send the scan to the vehicle as OBSTACLE_DISTANCE, so its own "
+        "proximity avoidance can act (PRX1_TYPE 2; docs/mavlink.md#obstacle-distance)")
+    obstacle_distance_rate_hz: float = Field(10.0, gt=0, le=50.0, description="at most "
+                                             "this many OBSTACLE_DISTANCE a second (node time)")
+    obstacle_distance_max_m: float = Field(8.0, gt=0, le=600.0, description="the LiDAR's "
+                                           "range_max: its OBSTACLE_DISTANCE max_distance")
+    obstacle_distance_min_m: float = Field(0.05, ge=0, description="the LiDAR's range_min")
     hold_on_mission_end: bool = True
     odom_before_armed: bool = Field(
         False, description="publish odometry before the vehicle is first armed (default: "
@@ -256,7 +266,7 @@ class VehicleBridgeNode(Node[VehicleBridgeParams]):
     PARAMS: ClassVar[type[NodeParams]] = VehicleBridgeParams
     PUBLISHES = ("odom", "vehicle/status", "vehicle/limits", "mavlink/raw", "log",
                  "node/status", "clock")
-    SUBSCRIBES = ("cmd_vel", "goal", "path", "mission/status", "clock")
+    SUBSCRIBES = ("cmd_vel", "goal", "path", "mission/status", "scan", "clock")
 
     def __init__(
         self,
@@ -308,6 +318,7 @@ class VehicleBridgeNode(Node[VehicleBridgeParams]):
         self._seen_warnings = 0
         self._odom_rate_low = False
         self._clock_thread: threading.Thread | None = None
+        self._last_proximity_t = -float("inf")
 
     @property
     def rate_hz(self) -> float:
@@ -327,6 +338,8 @@ class VehicleBridgeNode(Node[VehicleBridgeParams]):
         self.keep_latest(GOAL, on_sample=self._on_goal)
         self.keep_latest(PATH, on_sample=self._on_path)
         self.keep_latest(MISSION_STATUS, on_sample=self._on_mission_status)
+        if p.obstacle_distance:
+            self.bus.subscribe(SCAN, self._on_scan)
         try:
             self.link.start()
         except VehicleError as err:
@@ -406,6 +419,25 @@ class VehicleBridgeNode(Node[VehicleBridgeParams]):
             return
         self.count("commands")
         self.session.set_command(velocity_of(sample.msg), send_now=True)
+
+    def _on_scan(self, sample: Sample[fg.LaserScan]) -> None:
+        """The scan as OBSTACLE_DISTANCE, at most ``obstacle_distance_rate_hz`` (node
+        time), once the link is up."""
+        t = self._node_seconds()
+        if t - self._last_proximity_t < 1.0 / self.params.obstacle_distance_rate_hz:
+            return
+        p = self.params
+        scan = scan_data_of(sample.msg, range_max=p.obstacle_distance_max_m,
+                            range_min=p.obstacle_distance_min_m)
+        # a scan in the body frame may name a mounting yaw; one in the map frame is taken
+        # from a sensor facing the vehicle's nose
+        mount = 0.0 if sample.msg.frame_id == "map" else scan_pose(sample.msg).yaw
+        od = obstacle_distance(scan.ranges.tolist(), scan.angle_min + mount, scan.angle_increment,
+                               scan.range_min, scan.range_max)
+        with contextlib.suppress(OSError, VehicleError):
+            self.link.send_obstacle_distance(od, int(t * 1e6))
+            self._last_proximity_t = t
+            self.count("obstacle_distances")
 
     def _on_goal(self, sample: Sample[af.Goal]) -> None:
         g = sample.msg
@@ -650,6 +682,7 @@ class VehicleBridgeNode(Node[VehicleBridgeParams]):
                 "rx_messages": s.rx_messages, "tx_messages": s.tx_messages,
                 "bad_frames": s.bad_frames, "unknown_messages": s.unknown_messages,
                 "setpoints_sent": s.setpoints_sent, "link_losses": s.link_losses,
+                "obstacle_distances_sent": s.obstacle_distances_sent,
                 "raw_dropped": self._raw_dropped,
             },
         )

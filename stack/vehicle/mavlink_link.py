@@ -36,6 +36,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from stack.errors import VehicleError
 from stack.vehicle.convert import BodyNedSetpoint
+from stack.vehicle.proximity import ObstacleDistance
 
 MAV_TYPE_GROUND_ROVER = 10
 ROVER_MODES: dict[str, int] = {
@@ -207,6 +208,7 @@ class LinkStats:
     tx_messages: int = 0
     tx_bytes: int = 0
     setpoints_sent: int = 0
+    obstacle_distances_sent: int = 0
     link_losses: int = 0
 
 
@@ -536,6 +538,7 @@ class MavlinkLink:
         self._tx_messages = 0
         self._tx_bytes = 0
         self._setpoints = 0
+        self._obstacle_distances = 0
         self._link_losses = 0
         self._boot = clock()
         self._vehicle_ms: int | None = None
@@ -945,6 +948,17 @@ class MavlinkLink:
         self.send(velocity_body_message(setpoint, self.time_boot_ms(), self._target()))
         self._setpoints += 1
 
+    def send_obstacle_distance(self, od: ObstacleDistance, time_usec: int) -> None:
+        """One OBSTACLE_DISTANCE (:mod:`stack.vehicle.proximity`): the vehicle's proximity
+        library (``PRX1_TYPE`` 2, MAVLink) takes it as a 360-degree sensor. Fire and
+        forget."""
+        self.send(mavlink2.MAVLink_obstacle_distance_message(
+            time_usec & 0xFFFFFFFFFFFFFFFF, od.sensor_type, list(od.distances_cm),
+            min(255, round(od.increment_deg)), od.min_distance_cm, od.max_distance_cm,
+            od.increment_deg, od.angle_offset_deg, od.frame,
+        ))
+        self._obstacle_distances += 1
+
     # -- missions ------------------------------------------------------------------------
 
     def upload_mission(
@@ -1049,6 +1063,7 @@ class MavlinkLink:
                 tx_messages=self._tx_messages,
                 tx_bytes=self._tx_bytes,
                 setpoints_sent=self._setpoints,
+                obstacle_distances_sent=self._obstacle_distances,
                 link_losses=self._link_losses,
             )
 

@@ -266,3 +266,35 @@ def test_mission_mode_uploads_the_path_and_runs_auto(harness: Callable[..., Harn
     wait_until(lambda: h.state_is("stopped"), 10)  # mission complete: HOLD, disarm
     wait_until(lambda: (s := h.last_status()) is not None and not s.armed
                and s.mode == "HOLD", 3)
+
+
+def test_the_scan_reaches_the_vehicle_as_obstacle_distance(
+    harness: Callable[..., Harness],
+) -> None:
+    """Every scan (at most obstacle_distance_rate_hz) goes to the vehicle as
+    OBSTACLE_DISTANCE in the body FRD frame: a return on the left is at -90 degrees."""
+    import numpy as np
+    from pymavlink.dialects.v20 import ardupilotmega as mav
+
+    from stack.messages.convert import scan_from
+    from stack.messages.topics import SCAN
+    from stack.nav.interfaces import ScanData
+
+    h = harness()
+    wait_until(lambda: h.state_is("active"), 15)
+    ranges = np.full(360, np.inf, dtype=np.float32)
+    ranges[270] = 1.5  # +90 deg, counter-clockwise from the nose: the left
+    scan = ScanData(ranges, -math.pi, 2 * math.pi / 360, 8.0, 0.05)
+
+    def sent() -> list[Any]:
+        h.probe.publish(SCAN, scan_from(scan, time.time_ns(), frame_id="base_link"))
+        parser = mav.MAVLink(None)
+        return [parser.decode(bytearray(r.data)) for r in h.received[MAVLINK_RAW.name]
+                if r.direction == "to_vehicle" and r.msg_id == mav.MAVLINK_MSG_ID_OBSTACLE_DISTANCE]
+
+    wait_until(lambda: bool(sent()), 5, step_s=0.1)
+    msg = sent()[-1]
+    assert msg.frame == mav.MAV_FRAME_BODY_FRD and msg.max_distance == 800
+    k = list(msg.distances).index(150)
+    assert msg.angle_offset + k * msg.increment_f == pytest.approx(-90.0)
+    assert h.node.counters["obstacle_distances"] >= 1
