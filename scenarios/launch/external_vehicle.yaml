@@ -15,7 +15,8 @@ args:
   origin: {default: "", description: "map pose X,Y,YAW of the vehicle's local origin; empty: the scenario's start"}
   target_system: {default: 1, description: "MAVLink system id of the vehicle (0 = first heard)"}
   signing_key: {default: "", description: "MAVLink 2 signing key (64 hex digits or a passphrase); empty: unsigned"}
-  mission: {default: false, description: "true: upload the path and run AUTO"}
+  mission: {default: false, description: "true: upload the path and run AUTO (held while the controller yields to a moving obstacle)"}
+  mission_speed: {default: 0.5, description: "AUTO speed, m/s (DO_CHANGE_SPEED; the scenario rover's top speed, not the vehicle's WP_SPEED)"}
   arm_timeout_s:
     default: 90
     description: "how long arming is retried, in the vehicle's time when it runs faster than real time (ArduPilot arms once its EKF uses GPS, ~41 s after boot)"
@@ -41,6 +42,7 @@ nodes:
       target_system: $(arg target_system)
       signing_key: $(arg signing_key)
       mission: $(arg mission)
+      mission_speed_m_s: $(arg mission_speed)
       connect_timeout_s: 30
       arm_timeout_s: $(arg arm_timeout_s)
       clock_master: $(arg vehicle_clock)

@@ -135,6 +135,9 @@ class MissionStatus(Stamped):
     reason: str = ""
     goal_id: int = Field(default=0, ge=0)
     elapsed_s: float = Field(default=0.0, ge=0.0)
+    yielding: bool = False
+    """The controller holds back for a moving obstacle predicted to cross its way (its
+    ``waiting`` state): a vehicle flying the path in AUTO is stopped meanwhile."""
 
 
 class Clock(Stamped):

@@ -280,6 +280,7 @@ class ControllerNode(Node[ControllerNodeParams]):
         self.route: npt.NDArray[np.float64] | None = None
         self.path_key: tuple[int, int, int] | None = None
         self.mission: af.MissionState = "idle"
+        self._yielding = False
         self.outcome: str | None = None
         self.reason = ""
         self.goal_key: tuple[int, float, float] | None = None
@@ -449,6 +450,11 @@ class ControllerNode(Node[ControllerNodeParams]):
             if self._scan_wall is not None:
                 self.timings.add("scan_to_cmd", (time.perf_counter() - self._scan_wall) * 1e6)
                 self._scan_wall = None
+        yielding = self.mission == "driving" and self.controller is not None and \
+            bool(getattr(self.controller.state, "waiting", False))
+        if yielding != self._yielding:  # said at once: a vehicle in AUTO stops on it
+            self._yielding = yielding
+            self._status_due = 0
         self._status_due -= 1
         if self._status_due <= 0:
             self._publish_mission(now_ns)
@@ -503,6 +509,7 @@ class ControllerNode(Node[ControllerNodeParams]):
                 reason=self.reason,
                 goal_id=0 if goal is None else goal.goal_id,
                 elapsed_s=0.0 if start is None else max(now_ns - start, 0) / 1e9,
+                yielding=self._yielding,
             ),
         )
 

@@ -137,6 +137,10 @@ class VehicleBridgeParams(NodeParams):
     scenario: str | None = Field(None, description="scenario file whose start is the origin")
     mission: bool = Field(False, description="upload the global path and run it in AUTO")
     mission_speed_m_s: float | None = Field(None, gt=0)
+    mission_yield: bool = Field(
+        True, description="in AUTO, HOLD while the controller yields to a moving obstacle "
+        "(mission/status yielding), AUTO again when it drives on: AUTO itself does not see "
+        "antfield's moving obstacles")
     odom_rate_hz: float = Field(20.0, gt=0, description="node loop rate: status, raw frames, "
                                 "STATUSTEXT (odometry goes out as each LOCAL_POSITION_NED "
                                 "arrives)")
@@ -319,6 +323,8 @@ class VehicleBridgeNode(Node[VehicleBridgeParams]):
         self._odom_rate_low = False
         self._clock_thread: threading.Thread | None = None
         self._last_proximity_t = -float("inf")
+        self._held = False
+        """mission: HOLD set because the controller yields (AUTO again when it stops)."""
 
     @property
     def rate_hz(self) -> float:
@@ -459,6 +465,13 @@ class VehicleBridgeNode(Node[VehicleBridgeParams]):
                 self.session.state == SessionState.ACTIVE and self.params.hold_on_mission_end:
             self._mission_over = True
             self._jobs.put(("mission_end", f"mission {ms.outcome}"))
+            return
+        p = self.params
+        if p.mission and p.mission_yield and not self._mission_over and \
+                ms.yielding != self._held and self._uploaded_plan is not None and \
+                self.session.state == SessionState.ACTIVE:
+            self._held = ms.yielding
+            self._jobs.put(("yield" if ms.yielding else "resume", None))
 
     # --- the worker: everything that blocks ---------------------------------------------------
     def _work(self) -> None:
@@ -488,6 +501,14 @@ class VehicleBridgeNode(Node[VehicleBridgeParams]):
             self._after_engage()
         elif job == "upload":
             self._upload_and_run()
+        elif job in ("yield", "resume"):
+            if self._mission_over:
+                return
+            mode = "HOLD" if job == "yield" else "AUTO"
+            why = "a moving obstacle crosses the way" if job == "yield" else "the way is clear"
+            self._log(fg.LogLevel.INFO, f"{why}: {mode}")
+            self.link.set_mode(mode)
+            self.count("mission_yields" if job == "yield" else "mission_resumes")
         elif job == "mission_end":
             self._log(fg.LogLevel.INFO, f"{arg}: HOLD, then disarm")
             for err in s.shutdown():

@@ -24,9 +24,9 @@ from stack.transport.memory import InMemoryBus
 from stack.vehicle.mavlink_link import CommandRejected, LinkConfig, MavlinkLink
 from stack.vehicle.session import SessionConfig, SessionState, VehicleSession
 from tests.helpers.procs import free_port, run_launch, wait_until
-from tests.helpers.sitl import start_sitl
+from tests.helpers.sitl import require_sitl, start_sitl
 
-pytestmark = [pytest.mark.integration, pytest.mark.timeout(120)]
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(240)]
 
 ROOT = Path(__file__).resolve().parents[2]
 RATE_REASON = "Requested rate for message ID 32 too fast. Increase SCHED_LOOP_RATE"
@@ -159,3 +159,27 @@ def test_sitl_external_vehicle_graph_runs_on_the_vehicles_clock(tmp_path: Path) 
     assert len(stamps["scan"]) > 50, summary
     for topic, pairs in stamps.items():
         assert 4.5 < sim_per_wall(pairs) < 5.5, (topic, sim_per_wall(pairs))
+
+
+def test_sitl_bench_ardupilot_runs_the_mission_beside_the_one_process_run(
+        tmp_path: Path) -> None:
+    """``antfield bench ardupilot`` on one seed of the skid-steered frame: SITL started and
+    stopped by the bench, the whole graph drove the mission on the vehicle's clock, and
+    the table, the JSON and the verdict line hold the run beside the one-process runs
+    of the same seed (whether SITL's run meets the goal is the bench's, not this test's,
+    question: it depends on the host's load at speedup 5)."""
+    require_sitl("rover-skid")
+    out_json = tmp_path / "ardupilot.json"
+    out = subprocess.run(
+        [sys.executable, "-m", "tools.cli", "bench", "ardupilot", "--seeds", "1", "--seed",
+         "2", "--frame", "rover-skid", "--speedup", "5", "--json", str(out_json), "--quiet"],
+        cwd=ROOT, capture_output=True, text=True, timeout=200)
+    assert out.returncode == 0, out.stderr[-1500:]
+    result = json.loads(out_json.read_text())
+    assert result["seeds"] == [2] and result["speedup"] == 5.0
+    (run,) = result["runs"]["rover-skid"]
+    assert run["one_process"]["outcome"] == "reached"
+    assert run["model"]["length_m"] > 20.0
+    assert run["sitl"]["length_m"] > 10.0, run["sitl"]  # the graph drove the vehicle
+    assert run["sitl"]["outcome"] != "LaunchFailed", run["sitl"]
+    assert "rover-skid: " in out.stdout and "reached without collision" in out.stdout

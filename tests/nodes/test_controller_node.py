@@ -119,6 +119,37 @@ def test_mission_status_reports_distance_remaining_while_driving() -> None:
     assert d[-1] < d[0] <= total + 1.0
 
 
+def test_mission_status_says_at_once_while_the_controller_yields() -> None:
+    """A disc crossing just ahead makes IAPF yield: mission/status says ``yielding`` on
+    the tick it starts (not at the next status period), and no more once it drives on,
+    so a vehicle flying the path in AUTO can be held meanwhile."""
+    from robot_sim.world import MovingObstacle, WorldSpec
+
+    loop = Loop()
+    grid = loop.world.grid
+    disc = MovingObstacle(id="m1", radius_m=0.3, waypoints=((3.4, 0.3), (3.4, 4.0)),
+                          speed_m_s=0.4, mode="once", start_delay_s=1.0)
+    loop.world = World(grid, WorldSpec(moving=(disc,)))
+    loop.publish_plan()
+    said: list[tuple[int, bool]] = []
+    flips = []
+    before = False
+    for k in range(300):
+        loop.step()
+        waiting = bool(loop.node.controller is not None and loop.node.controller.state.waiting)
+        for s in loop.status.drain():
+            said.append((k, s.msg.yielding))
+        if waiting != before:
+            flips.append(k)
+            assert said and said[-1] == (k, waiting), (k, said[-3:])
+        before = waiting
+    assert len(flips) >= 2
+    flags = [y for _, y in said]
+    assert True in flags, "the controller never yielded to the crossing disc"
+    first = flags.index(True)
+    assert False in flags[first:], "it never drove on"
+
+
 def test_stale_scan_commands_zero() -> None:
     loop = Loop(input_timeout_s=0.3)
     loop.publish_plan()

@@ -298,3 +298,27 @@ def test_the_scan_reaches_the_vehicle_as_obstacle_distance(
     k = list(msg.distances).index(150)
     assert msg.angle_offset + k * msg.increment_f == pytest.approx(-90.0)
     assert h.node.counters["obstacle_distances"] >= 1
+
+
+def test_mission_mode_holds_while_the_controller_yields(harness: Callable[..., Harness]) -> None:
+    """In AUTO the vehicle does not see antfield's moving obstacles: while mission/status
+    says the controller yields, the bridge holds the vehicle, and flies on in AUTO once
+    it does not."""
+    h = harness("--start", "0,0,0", origin=(0.0, 0.0, 0.0), mission=True,
+                mission_speed_m_s=0.3)
+    h.probe.declare_latched(PATH, af.GlobalPath(
+        stamp_ns=1, points=((0.0, 0.0), (6.0, 0.0)), planner="test", length_m=6.0, plan_id=1))
+    wait_until(lambda: (s := h.last_status()) is not None and s.mode == "AUTO", 15)
+
+    def status(yielding: bool) -> None:
+        h.probe.publish(MISSION_STATUS, af.MissionStatus(
+            stamp_ns=time.time_ns(), state="driving", yielding=yielding))
+
+    status(True)
+    wait_until(lambda: (s := h.last_status()) is not None and s.mode == "HOLD", 5)
+    assert h.node.counters["mission_yields"] == 1
+    status(True)  # said again: nothing new to do
+    status(False)
+    wait_until(lambda: (s := h.last_status()) is not None and s.mode == "AUTO", 5)
+    assert h.node.counters["mission_yields"] == 1 and h.node.counters["mission_resumes"] == 1
+    assert h.state_is("active")
