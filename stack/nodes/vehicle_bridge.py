@@ -543,13 +543,22 @@ class VehicleBridgeNode(Node[VehicleBridgeParams]):
         self._log(fg.LogLevel.INFO, f"uploaded {len(items)} mission items (plan {path.plan_id})")
         self.link.set_mode("AUTO")
 
-    def _global_origin(self) -> tuple[float, float]:
-        m = self.link.latest("GPS_GLOBAL_ORIGIN")
-        if m is None:
-            with contextlib.suppress(VehicleError):
-                self.link.request_message("GPS_GLOBAL_ORIGIN")
-            m = self.link.wait_message({"GPS_GLOBAL_ORIGIN"}, 2.0) if m is None else m
-        return float(m.latitude) / 1e7, float(m.longitude) / 1e7
+    def _global_origin(self, attempts: int = 3) -> tuple[float, float]:
+        """The vehicle's EKF origin (GPS_GLOBAL_ORIGIN): the one it sent, else asked for
+        up to ``attempts`` times (the answer can pass before a wait starts, or be lost)."""
+        err: VehicleError | None = None
+        for _ in range(attempts):
+            m = self.link.latest("GPS_GLOBAL_ORIGIN")
+            if m is None:
+                with contextlib.suppress(VehicleError):
+                    self.link.request_message("GPS_GLOBAL_ORIGIN")
+                try:
+                    m = self.link.wait_message({"GPS_GLOBAL_ORIGIN"}, 2.0)
+                except VehicleError as e:
+                    err, m = e, self.link.latest("GPS_GLOBAL_ORIGIN")
+            if m is not None:
+                return float(m.latitude) / 1e7, float(m.longitude) / 1e7
+        raise err or VehicleError(f"{self.params.url}: no GPS_GLOBAL_ORIGIN")
 
     def _fail(self, err: VehicleError, *, fatal: bool) -> None:
         self.last_error = str(err)
