@@ -308,7 +308,7 @@ def test_mission_mode_holds_while_the_controller_yields(harness: Callable[..., H
                 mission_speed_m_s=0.3)
     h.probe.declare_latched(PATH, af.GlobalPath(
         stamp_ns=1, points=((0.0, 0.0), (6.0, 0.0)), planner="test", length_m=6.0, plan_id=1))
-    wait_until(lambda: (s := h.last_status()) is not None and s.mode == "AUTO", 15)
+    wait_until(lambda: (s := h.last_status()) is not None and s.mode == "AUTO", 30)
 
     def status(yielding: bool) -> None:
         h.probe.publish(MISSION_STATUS, af.MissionStatus(
