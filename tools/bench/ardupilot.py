@@ -189,6 +189,7 @@ def run(args: argparse.Namespace) -> int:
     verdicts: list[str] = []
     print(table.header())
     t0 = time.monotonic()
+    load0 = os.getloadavg()[0]
     for frame in frames:
         rows: list[dict[str, Any]] = []
         for k, seed in enumerate(seeds):
@@ -212,8 +213,11 @@ def run(args: argparse.Namespace) -> int:
         results[frame] = rows
         verdicts.append(verdict(frame, rows))
         print(verdicts[-1])
+    load = f"{load0:.1f} at the start, {os.getloadavg()[0]:.1f} at the end"
+    print(f"host load average (1 min): {load}")
     if args.json:
         args.json.write_text(json.dumps({"seeds": seeds, "speedup": args.speedup,
+                                         "load_average": [load0, os.getloadavg()[0]],
                                          "mission": args.mission, "runs": results},
                                         default=float, indent=1))
     body = "\n".join([
@@ -221,7 +225,9 @@ def run(args: argparse.Namespace) -> int:
         f"the whole graph against ArduPilot Rover SITL at speedup {args.speedup:g} (the "
         "graph on the vehicle's clock), beside the one-process run of the same seed on "
         "the scenario's kinematics and on ArduPilot's measured response of the frame "
-        "(`antfield sim --vehicle FRAME`). Lengths in metres, times in mission seconds.",
+        "(`antfield sim --vehicle FRAME`). Lengths in metres, times in mission seconds. "
+        "At speedup N a host that delays a process by d delays it by N d of vehicle "
+        f"time: the host's load average (1 min) was {load}.",
         "",
         table.markdown(),
         "",
