@@ -81,6 +81,7 @@ from stack.vehicle import convert
 from stack.vehicle.limits import PARAM_NAMES, describe, limits_from_params
 from stack.vehicle.mavlink_link import (
     LinkConfig,
+    LinkTimeout,
     MavlinkLink,
     MissionItem,
     ParamsMissing,
@@ -137,6 +138,10 @@ class VehicleBridgeParams(NodeParams):
     scenario: str | None = Field(None, description="scenario file whose start is the origin")
     mission: bool = Field(False, description="upload the global path and run it in AUTO")
     mission_speed_m_s: float | None = Field(None, gt=0)
+    mission_wp_radius_m: float | None = Field(
+        0.5, gt=0, description="AUTO: set the vehicle's WP_RADIUS to this before the "
+        "upload (the stock 2-3 m cuts a grid path's corners through obstacles; the vehicle "
+        "keeps the value); null: leave it")
     mission_yield: bool = Field(
         True, description="in AUTO, HOLD while the controller yields to a moving obstacle "
         "(mission/status yielding), AUTO again when it drives on: AUTO itself does not see "
@@ -533,6 +538,13 @@ class VehicleBridgeNode(Node[VehicleBridgeParams]):
         if key == self._uploaded_plan:
             return
         lat0, lon0 = self._global_origin()
+        radius = self.params.mission_wp_radius_m
+        if radius is not None and self.mission_uploads == 0:
+            try:
+                got = self.link.set_param("WP_RADIUS", radius)
+                self._log(fg.LogLevel.INFO, f"WP_RADIUS set to {got:g} m for the mission")
+            except LinkTimeout as err:  # a vehicle without the parameter: fly as it is
+                self._log(fg.LogLevel.WARNING, f"WP_RADIUS left as it is: {err}")
         items = mission_items(
             [(float(x), float(y)) for x, y in path.points], self.origin, lat0, lon0,
             self.params.mission_speed_m_s,

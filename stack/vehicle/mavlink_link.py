@@ -1119,6 +1119,31 @@ class MavlinkLink:
         return got
 
 
+    def set_param(self, name: str, value: float, *, timeout_s: float = 2.0,
+                  retries: int = 3) -> float:
+        """Set the vehicle's parameter ``name`` (PARAM_SET, REAL32) and return the value it
+        reports back in its PARAM_VALUE, the parameter protocol's acknowledgement; the
+        set is sent again each ``timeout_s / retries`` until then. ArduPilot keeps the
+        value in its EEPROM: it outlives the run. :class:`LinkTimeout` when no answer."""
+        ts, tc = self._target()
+        wanted = name.upper()
+        msg = mavlink2.MAVLink_param_set_message(ts, tc, wanted.encode("ascii"), float(value),
+                                                 mavlink2.MAV_PARAM_TYPE_REAL32)
+        deadline = self._clock() + timeout_s
+        with self.subscribe({"PARAM_VALUE"}) as q:
+            for _ in range(max(retries, 1)):
+                self.send(msg)
+                until = min(deadline, self._clock() + timeout_s / max(retries, 1))
+                while (wait := until - self._clock()) > 0:
+                    try:
+                        m = q.get(timeout=wait)
+                    except queue.Empty:
+                        break
+                    if _text(m.param_id) == wanted:
+                        return float(m.param_value)
+        raise LinkTimeout(f"{self.url}: no PARAM_VALUE for {wanted} within {timeout_s:g} s "
+                          f"(is it a parameter of this vehicle?)")
+
 class ParamsMissing(LinkTimeout):
     """Parameters the vehicle did not report within the bound (:meth:`MavlinkLink.read_params`);
     ``values`` holds the ones it did."""

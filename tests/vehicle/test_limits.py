@@ -25,7 +25,7 @@ from stack.vehicle.limits import (
     has_skid_steering,
     limits_from_params,
 )
-from stack.vehicle.mavlink_link import LinkConfig, MavlinkLink, ParamsMissing
+from stack.vehicle.mavlink_link import LinkConfig, LinkTimeout, MavlinkLink, ParamsMissing
 from tests.helpers.procs import wait_until
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -148,12 +148,15 @@ class ParamVehicle:
                 self.conn.mav.heartbeat_send(mav.MAV_TYPE_GROUND_ROVER,
                                              mav.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, 3)
                 next_hb = time.monotonic() + 0.2
-            m = self.conn.recv_match(type="PARAM_REQUEST_READ", blocking=True, timeout=0.05)
+            m = self.conn.recv_match(type=["PARAM_REQUEST_READ", "PARAM_SET"], blocking=True,
+                                     timeout=0.05)
             if m is None:
                 continue
             self.requests += 1
             name = m.param_id if isinstance(m.param_id, str) else m.param_id.decode()
             name = name.split("\x00", 1)[0]
+            if m.get_type() == "PARAM_SET" and name in self.params:
+                self.params[name] = float(m.param_value)
             if name in self.params:
                 self.conn.mav.param_value_send(name.encode(), self.params[name],
                                                mav.MAV_PARAM_TYPE_REAL32, 1000, 0)
@@ -181,6 +184,23 @@ def test_read_params_by_name(link: MavlinkLink) -> None:
         assert time.monotonic() - t0 < 3.0
         assert values == pytest.approx(STOCK_ROVER)
         assert limits_from_params(values).steering == "ackermann"
+    finally:
+        vehicle.close()
+
+
+def test_set_param_returns_the_value_the_vehicle_reports(link: MavlinkLink) -> None:
+    port = link.local_port
+    assert port is not None
+    vehicle = ParamVehicle(port, {"WP_RADIUS": 3.0})
+    try:
+        link.wait_heartbeat(5.0)
+        assert link.set_param("WP_RADIUS", 0.5) == pytest.approx(0.5)
+        assert vehicle.params["WP_RADIUS"] == pytest.approx(0.5)
+        assert link.read_params(["WP_RADIUS"], 2.0) == pytest.approx({"WP_RADIUS": 0.5})
+        t0 = time.monotonic()
+        with pytest.raises(LinkTimeout, match="NO_SUCH_PARAM"):
+            link.set_param("NO_SUCH_PARAM", 1.0, timeout_s=0.6)
+        assert time.monotonic() - t0 < 1.2
     finally:
         vehicle.close()
 
