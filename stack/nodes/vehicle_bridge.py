@@ -146,6 +146,9 @@ class VehicleBridgeParams(NodeParams):
         True, description="in AUTO, HOLD while the controller yields to a moving obstacle "
         "(mission/status yielding), AUTO again when it drives on: AUTO itself does not see "
         "antfield's moving obstacles")
+    mission_resume_after_s: float = Field(
+        0.5, ge=0, description="AUTO again once the controller has not yielded for this "
+        "long (node time): a yield that flickers does not toggle the vehicle's mode")
     odom_rate_hz: float = Field(20.0, gt=0, description="node loop rate: status, raw frames, "
                                 "STATUSTEXT (odometry goes out as each LOCAL_POSITION_NED "
                                 "arrives)")
@@ -330,6 +333,7 @@ class VehicleBridgeNode(Node[VehicleBridgeParams]):
         self._last_proximity_t = -float("inf")
         self._held = False
         """mission: HOLD set because the controller yields (AUTO again when it stops)."""
+        self._clear_since: float | None = None
 
     @property
     def rate_hz(self) -> float:
@@ -472,11 +476,22 @@ class VehicleBridgeNode(Node[VehicleBridgeParams]):
             self._jobs.put(("mission_end", f"mission {ms.outcome}"))
             return
         p = self.params
-        if p.mission and p.mission_yield and not self._mission_over and \
-                ms.yielding != self._held and self._uploaded_plan is not None and \
-                self.session.state == SessionState.ACTIVE:
-            self._held = ms.yielding
-            self._jobs.put(("yield" if ms.yielding else "resume", None))
+        if not (p.mission and p.mission_yield and not self._mission_over
+                and self._uploaded_plan is not None
+                and self.session.state == SessionState.ACTIVE):
+            return
+        t = self._node_seconds()
+        if ms.yielding:
+            self._clear_since = None
+            if not self._held:
+                self._held = True
+                self._jobs.put(("yield", None))
+        elif self._held:  # on again once the way has stayed clear for a while
+            self._clear_since = t if self._clear_since is None else self._clear_since
+            if t - self._clear_since >= p.mission_resume_after_s:
+                self._held = False
+                self._clear_since = None
+                self._jobs.put(("resume", None))
 
     # --- the worker: everything that blocks ---------------------------------------------------
     def _work(self) -> None:

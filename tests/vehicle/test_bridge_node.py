@@ -319,6 +319,14 @@ def test_mission_mode_holds_while_the_controller_yields(harness: Callable[..., H
     assert h.node.counters["mission_yields"] == 1
     status(True)  # said again: nothing new to do
     status(False)
-    wait_until(lambda: (s := h.last_status()) is not None and s.mode == "AUTO", 5)
+    status(True)  # a flicker: the way must stay clear mission_resume_after_s first
+    t0 = time.monotonic()
+
+    def clear_and_flying() -> bool:
+        status(False)
+        return (s := h.last_status()) is not None and s.mode == "AUTO"
+
+    wait_until(clear_and_flying, 5, step_s=0.1)
+    assert time.monotonic() - t0 >= 0.5
     assert h.node.counters["mission_yields"] == 1 and h.node.counters["mission_resumes"] == 1
     assert h.state_is("active")
