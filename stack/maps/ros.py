@@ -157,9 +157,11 @@ def grid_from_image_bytes(
             if mode not in ("1", "P", "L", "LA", "RGB", "RGBA"):
                 raise ConfigError(f"{source}: unsupported image mode {mode!r}; use 8-bit")
             pixels = np.asarray(img.convert("L") if mode in ("1", "P") else img)
-    except (UnidentifiedImageError, OSError, ValueError, Image.DecompressionBombError) as err:
+    except (UnidentifiedImageError, OSError, ValueError, SyntaxError,
+            Image.DecompressionBombError) as err:
         # Pillow says a broken header with ValueError ("Reached EOF while reading header",
-        # "invalid literal for int()") and a huge one with DecompressionBombError
+        # "invalid literal for int()"), a broken PNG chunk with SyntaxError ("broken PNG
+        # file") and a huge image with DecompressionBombError
         raise MapFormatError(source, f"cannot decode image {meta.image!r}: {err}") from err
     occ = occupancy_from_pixels(pixels, meta, unknown_blocked=unknown_blocked)
     return GridMap(occ, meta.resolution, (meta.origin[0], meta.origin[1]), name)

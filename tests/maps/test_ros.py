@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import io
+import struct
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -124,10 +126,18 @@ def test_missing_image_and_bad_image(tmp_path: Path) -> None:
     b"P5",  # Pillow: "Reached EOF while reading header" (a ValueError)
     b"P5\n3\xa02\n255\n\x00\xfe\xcd\xfe\x00\xfe",  # "invalid literal for int()"
     b"P5\n" + b"1" * 5000,  # "Token too long in file header"
+    "broken png",  # Pillow's SyntaxError "broken PNG file" from load()
 ])
-def test_a_broken_image_header_is_a_map_format_error(tmp_path: Path, image: bytes) -> None:
+def test_a_broken_image_header_is_a_map_format_error(tmp_path: Path, image: bytes | str) -> None:
     """Found by `antfield bench fuzz`: Pillow reports a broken PGM header with ValueError,
     which came out of load_ros_map as a traceback."""
+    if image == "broken png":  # the image data cut in half, then a chunk with a bad name
+        png = _png(np.random.default_rng(0).integers(0, 255, (40, 60)))
+        at = png.index(b"IDAT")
+        half = png[at + 4:at + 4 + int.from_bytes(png[at - 4:at], "big") // 2]
+        image = (png[:at - 4] + struct.pack(">I", len(half)) + b"IDAT" + half
+                 + struct.pack(">I", zlib.crc32(b"IDAT" + half)) + b"\0\0\0\x10P\x01\0\0"
+                 + bytes(40))
     (tmp_path / "m.yaml").write_text(YAML)
     (tmp_path / "m.pgm").write_bytes(image)
     with pytest.raises(MapFormatError, match=r"m\.pgm: cannot decode image 'm\.pgm'"):
