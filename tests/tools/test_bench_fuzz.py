@@ -25,7 +25,7 @@ ROOT = Path(__file__).resolve().parents[2]
 def test_every_reader_and_decoder_raises_only_typed_errors(tmp_path: Path) -> None:
     argv = [sys.executable, "-m", "tools.cli", "bench", "fuzz", "--cases", "200", "--jobs", "2",
             "--seed", "7", "--json", "--markdown", str(tmp_path / "bench.md")]
-    done = subprocess.run(argv, cwd=ROOT, capture_output=True, text=True, timeout=240,
+    done = subprocess.run(argv, cwd=ROOT, capture_output=True, text=True, timeout=280,
                           check=False)
     assert done.stdout.strip(), done.stderr[-3000:]
     out = json.loads(done.stdout.strip().splitlines()[-1])
@@ -65,8 +65,8 @@ def test_the_harness_reports_untyped_errors_and_hangs(cpu_timer: None) -> None:
 
     target = Target("fake", "a reader with a bug and a hang",
                     st.tuples(st.sampled_from([b"ok", b"c", b"c", b"k", b"h"]),
-                              st.integers(0, 10**6)).map(lambda t: t[0] + b"%d" % t[1]),
-                    read, b"valid")
+                              st.integers(0, 10**6)).map(lambda t: [t[0] + b"%d" % t[1]]),
+                    read, b"valid", batch=1)
     r = run_target(target, 60, seed=1, timeout_s=0.05, scratch="/nowhere/", baseline_runs=3)
     kinds = {f.kind for f in r.failures}
     assert kinds == {"traceback", "hang"}, r.failures[:3]

@@ -22,6 +22,8 @@ from __future__ import annotations
 import copy
 import io
 import json
+import math
+import random
 import re
 import shutil
 from collections import deque
@@ -46,59 +48,93 @@ EXTREME_NUMBERS = (b"0", b"-1", b"-0", b"1", b"2", b"65535", b"65536", b"4096", 
                    b".nan", b".inf", b"-.inf", b"0x7fffffff", b"1_000_000", b"3.5", b"",
                    b"100000000", b"1" * 5000)
 EXTREME_U64 = (0, 1, 0xFF, 0x7FFFFFFF, 0xFFFFFFFF, 2**40, 2**62, 2**63 - 1, 2**64 - 1)
+SPECIAL_TEXT = ("", "nan", "-1", "../../etc/passwd", "\x00", "~", "$(arg x)", "$(env HOME)",
+                "$(dirname)", "x" * 3000, "[", "{", "*", "@", "é", "\U0001f916", "null",
+                "true", "0x10", "1e5", "scenarios/nowhere.yaml")
+STRUCTURE_BYTES = b" \n\t:-,[]{}#&*!|>'\"%@`?0123456789.eE+aZ_/\\\x00\xff\xc3"
 _DIGITS = re.compile(rb"-?\d+(\.\d+)?")
+MAX_DOCUMENT = 32 * 1024
+"""Bytes a generated input is cut to: a reader's cost grows with its input, and a hang is
+a cost that does not."""
 
-_leaf = (st.none() | st.booleans() | st.integers() | st.integers(-(2**70), 2**70)
-         | st.floats(allow_nan=True, allow_infinity=True) | st.text(max_size=24)
-         | st.sampled_from(["", "nan", "-1", "../../etc/passwd", "\x00", "~", "$(arg x)",
-                            "$(env HOME)", "$(dirname)", "x" * 3000, "[", "{", "*", "@"]))
-ANY_VALUE = st.recursive(
-    _leaf,
-    lambda children: st.lists(children, max_size=4)
-    | st.dictionaries(st.text(max_size=10), children, max_size=4),
-    max_leaves=12,
-)
-"""An arbitrary JSON/YAML value: what a structural mutation puts in place of a node."""
+# Inputs are made by plain functions of a ``random.Random`` that hypothesis seeds for each
+# case (``st.randoms``): one hypothesis draw a case instead of dozens, so the fuzz spends
+# its time in the readers, and a run is reproduced by its hypothesis seed.
 
 
-@st.composite
-def byte_mutants(draw: st.DrawFn, seeds: tuple[bytes, ...]) -> bytes:
-    """One of ``seeds`` with 1-8 byte-level mutations."""
-    data = bytearray(draw(st.sampled_from(seeds)))
-    for _ in range(draw(st.integers(1, 8))):
-        op = draw(st.sampled_from(("flip", "set", "insert", "delete", "duplicate",
-                                   "truncate", "number", "u64")))
+def random_value(rng: random.Random, depth: int = 0) -> Any:
+    """An arbitrary JSON/YAML value: what a structural mutation puts in place of a node."""
+    k = rng.random()
+    if depth < 3 and k < 0.12:
+        return [random_value(rng, depth + 1) for _ in range(rng.randrange(5))]
+    if depth < 3 and k < 0.24:
+        return {random_text(rng): random_value(rng, depth + 1) for _ in range(rng.randrange(5))}
+    leaf = rng.randrange(9)
+    if leaf == 0:
+        return None
+    if leaf == 1:
+        return rng.random() < 0.5
+    if leaf == 2:
+        return rng.randint(-10, 10)
+    if leaf == 3:
+        return rng.randint(-(2**70), 2**70)
+    if leaf == 4:
+        return rng.choice((0.0, -0.0, 1e308, -1e-308, math.nan, math.inf, -math.inf,
+                           rng.uniform(-1e6, 1e6)))
+    if leaf in (5, 6):
+        return random_text(rng)
+    return rng.choice(SPECIAL_TEXT)
+
+
+def random_text(rng: random.Random, max_len: int = 12) -> str:
+    alphabet = "abcxyz_-./ :#[]{}0123456789é\t"
+    return "".join(rng.choice(alphabet) for _ in range(rng.randrange(max_len + 1)))
+
+
+def random_bytes(rng: random.Random) -> bytes:
+    """Arbitrary bytes, or text of the characters file formats give meaning to."""
+    n = rng.randrange(2049)
+    if rng.random() < 0.5:
+        return rng.randbytes(n)
+    return bytes(rng.choices(STRUCTURE_BYTES, k=n))
+
+
+def byte_mutant(rng: random.Random, seeds: tuple[bytes, ...]) -> bytes:
+    """One of ``seeds`` with 1-8 byte-level mutations: flips, inserted and deleted spans,
+    duplicated spans, truncation, numbers swapped for extreme ones, 64-bit fields set."""
+    data = bytearray(rng.choice(seeds))
+    for _ in range(rng.randint(1, 8)):
+        op = rng.randrange(8)
         n = len(data)
-        at = draw(st.integers(0, max(0, n)))
-        if op == "flip" and n:
-            data[min(at, n - 1)] ^= 1 << draw(st.integers(0, 7))
-        elif op == "set" and n:
-            data[min(at, n - 1)] = draw(st.sampled_from((0, 0x0A, 0x20, 0x7F, 0x80, 0xFF,
-                                                          ord(":"), ord("["), ord("{"))))
-        elif op == "insert":
-            data[at:at] = draw(st.binary(max_size=64) | st.sampled_from(EXTREME_NUMBERS))
-        elif op == "delete":
-            del data[at:at + draw(st.integers(1, 64))]
-        elif op == "duplicate" and n:
-            span = bytes(data[at:at + draw(st.integers(1, 256))])
-            data[at:at] = span * draw(st.integers(1, 64))
-        elif op == "truncate":
+        at = rng.randint(0, n)
+        if op == 0 and n:
+            data[min(at, n - 1)] ^= 1 << rng.randrange(8)
+        elif op == 1 and n:
+            data[min(at, n - 1)] = rng.choice(STRUCTURE_BYTES)
+        elif op == 2:
+            data[at:at] = (rng.randbytes(rng.randrange(65)) if rng.random() < 0.5
+                           else rng.choice(EXTREME_NUMBERS))
+        elif op == 3:
+            del data[at:at + rng.randint(1, 64)]
+        elif op == 4 and n:
+            span = bytes(data[at:at + rng.randint(1, 256)])
+            data[at:at] = span * rng.randint(1, 64)
+        elif op == 5:
             del data[at:]
-        elif op == "number":
+        elif op == 6:
             found = list(_DIGITS.finditer(bytes(data)))
             if found:
-                m = draw(st.sampled_from(found))
-                data[m.start():m.end()] = draw(st.sampled_from(EXTREME_NUMBERS))
-        elif op == "u64" and n >= 8:
+                m = rng.choice(found)
+                data[m.start():m.end()] = rng.choice(EXTREME_NUMBERS)
+        elif op == 7 and n >= 8:
             pos = min(at, n - 8)
-            value = draw(st.sampled_from(EXTREME_U64))
-            data[pos:pos + 8] = value.to_bytes(8, "little")
-    return bytes(data)
+            data[pos:pos + 8] = rng.choice(EXTREME_U64).to_bytes(8, "little")
+    return bytes(data[:MAX_DOCUMENT * 4])
 
 
-def _paths(tree: Any, limit: int = 300, depth: int = 12) -> list[tuple[Any, ...]]:
+def _paths(tree: Any, limit: int = 200, depth: int = 12) -> list[tuple[Any, ...]]:
     """Paths to the nodes of ``tree``, breadth first: at most ``limit`` nodes, none
-    deeper than ``depth`` (a mutant nested 3,000 deep is mutated near its top)."""
+    deeper than ``depth`` (a mutant nested 70 deep is mutated near its top)."""
     out: list[tuple[Any, ...]] = []
     todo: deque[tuple[Any, tuple[Any, ...]]] = deque([(tree, ())])
     while todo and len(out) < limit:
@@ -125,30 +161,28 @@ def _nested(value: Any, depth: int, as_dict: bool) -> Any:
     return value
 
 
-@st.composite
-def tree_mutants(draw: st.DrawFn, seeds: tuple[Any, ...]) -> Any:
-    """A deep copy of one parsed document of ``seeds`` with 1-4 structural mutations."""
-    tree = copy.deepcopy(draw(st.sampled_from(seeds)))
-    for _ in range(draw(st.integers(1, 4))):
-        path = draw(st.sampled_from(_paths(tree)))
-        op = draw(st.sampled_from(("replace", "replace", "delete", "add", "nest", "repeat")))
+def tree_mutant(rng: random.Random, seeds: tuple[Any, ...]) -> Any:
+    """A deep copy of one parsed document of ``seeds`` with 1-4 structural mutations: a
+    node replaced by an arbitrary value, a key deleted or added, a value nested deeply, a
+    list repeated (which a YAML writer turns into aliases)."""
+    tree = copy.deepcopy(rng.choice(seeds))
+    for _ in range(rng.randint(1, 4)):
+        path = rng.choice(_paths(tree))
+        op = rng.choice(("replace", "replace", "delete", "add", "nest", "repeat"))
         node = _get(tree, path)
-        if op == "replace":
-            new: Any = draw(ANY_VALUE)
-        elif op == "delete" and path:
-            parent = _get(tree, path[:-1])
-            del parent[path[-1]]
+        if op == "delete" and path:
+            del _get(tree, path[:-1])[path[-1]]
             continue
-        elif op == "add" and isinstance(node, dict):
-            node[draw(st.text(max_size=12) | st.sampled_from(sorted(map(str, node)) or [""]))] = (
-                draw(ANY_VALUE))
+        if op == "add" and isinstance(node, dict):
+            key = rng.choice([random_text(rng), *map(str, node)])
+            node[key] = random_value(rng)
             continue
-        elif op == "nest":
-            new = _nested(node, draw(st.sampled_from((2, 10, 40, 70))), draw(st.booleans()))
+        if op == "nest":
+            new: Any = _nested(node, rng.choice((2, 10, 40, 70)), rng.random() < 0.5)
         elif op == "repeat":
-            new = [node] * draw(st.sampled_from((2, 30, 300)))
+            new = [node] * rng.choice((2, 30, 300))
         else:
-            new = draw(ANY_VALUE)
+            new = random_value(rng)
         if path:
             _get(tree, path[:-1])[path[-1]] = new
         else:
@@ -156,15 +190,10 @@ def tree_mutants(draw: st.DrawFn, seeds: tuple[Any, ...]) -> Any:
     return tree
 
 
-MAX_DOCUMENT = 32 * 1024
-"""Bytes a structural mutant is cut to: the cost of a reader grows with the input, and a
-hang is a cost that does not."""
-
-
 _DUMPER: Any = getattr(yaml, "CSafeDumper", yaml.SafeDumper)  # libyaml's, when built with it
 
 
-def _yaml_text(tree: Any) -> bytes:
+def yaml_text(tree: Any) -> bytes:
     try:
         text = yaml.dump(tree, Dumper=_DUMPER, sort_keys=False, allow_unicode=True,
                          default_flow_style=None).encode("utf-8", "surrogatepass")
@@ -173,7 +202,7 @@ def _yaml_text(tree: Any) -> bytes:
     return text[:MAX_DOCUMENT]
 
 
-def _json_text(tree: Any) -> bytes:
+def json_text(tree: Any) -> bytes:
     try:
         text = json.dumps(tree).encode("utf-8", "surrogatepass")
     except (RecursionError, ValueError, TypeError):
@@ -181,26 +210,33 @@ def _json_text(tree: Any) -> bytes:
     return text[:MAX_DOCUMENT]
 
 
-@st.composite
-def deep_mutants(draw: st.DrawFn, seeds: tuple[bytes, ...]) -> bytes:
-    """A valid document with a deeply nested value appended or put in front."""
-    n = draw(st.sampled_from((10, 63, 64, 65, 200, 1000, 5000)))
-    opener, closer = draw(st.sampled_from(((b"[", b"]"), (b"{a: ", b"}"), (b'{"a":', b"}"))))
-    deep = opener * n + b"1" + closer * n * draw(st.sampled_from((0, 1)))
-    seed = draw(st.sampled_from(seeds))
-    return draw(st.sampled_from((seed + b"\nx: " + deep, deep, seed[:len(seed) // 2] + deep)))
+def deep_mutant(rng: random.Random, seeds: tuple[bytes, ...]) -> bytes:
+    """A valid document with a deeply nested value appended, or only that value."""
+    n = rng.choice((10, 63, 64, 65, 200, 1000, 5000))
+    opener, closer = rng.choice(((b"[", b"]"), (b"{a: ", b"}"), (b'{"a":', b"}")))
+    deep = opener * n + b"1" + closer * n * rng.randrange(2)
+    seed = rng.choice(seeds)
+    return rng.choice((seed + b"\nx: " + deep, deep, seed[:len(seed) // 2] + deep))
+
+
+BATCH = 10
+"""Inputs made from one hypothesis example (its engine costs about a millisecond an
+example, more than most readers take for an input)."""
 
 
 def inputs(seeds: tuple[bytes, ...], trees: tuple[Any, ...] = (),
-           dump: Callable[[Any], bytes] = _yaml_text) -> st.SearchStrategy[bytes]:
-    """Arbitrary bytes, byte mutants of ``seeds`` and (given ``trees``) structural
-    mutants of the parsed documents, written out with ``dump``."""
-    kinds: list[st.SearchStrategy[bytes]] = [st.binary(max_size=2048), byte_mutants(seeds),
-                                             byte_mutants(seeds)]
+           dump: Callable[[Any], bytes] = yaml_text) -> st.SearchStrategy[list[bytes]]:
+    """:data:`BATCH` inputs a hypothesis example: arbitrary bytes, byte mutants of
+    ``seeds``, and (given ``trees``) deeply nested documents and structural mutants of the
+    parsed ``trees`` written out with ``dump``, in equal shares (without trees: bytes a
+    third, byte mutants two thirds)."""
+    makers: list[Callable[[random.Random], bytes]] = [
+        random_bytes, lambda r: byte_mutant(r, seeds), lambda r: byte_mutant(r, seeds)]
     if trees:
-        kinds = [st.binary(max_size=2048), byte_mutants(seeds), deep_mutants(seeds),
-                 tree_mutants(trees).map(dump), tree_mutants(trees).map(dump)]
-    return st.one_of(*kinds)
+        makers = [random_bytes, lambda r: byte_mutant(r, seeds), lambda r: deep_mutant(r, seeds),
+                  lambda r: dump(tree_mutant(r, trees)), lambda r: dump(tree_mutant(r, trees))]
+    return st.randoms(use_true_random=True).map(
+        lambda rng: [rng.choice(makers)(rng) for _ in range(BATCH)])
 
 
 # --- targets -----------------------------------------------------------------------------
@@ -212,10 +248,12 @@ class Target:
 
     name: str
     what: str
-    strategy: st.SearchStrategy[bytes]
+    strategy: st.SearchStrategy[list[bytes]]
     read: Callable[[bytes], object]
     valid: bytes
     allowed: tuple[type[BaseException], ...] = (AntfieldError,)
+    batch: int = BATCH
+    """Inputs in each example the strategy draws."""
 
 
 class Scratch:
@@ -414,7 +452,7 @@ def message_targets() -> list[Target]:
             return decode(t, d)
 
         out.append(Target(f"msg:{name}", f"decode {topic.schema_name} ({name})",
-                          inputs((valid,), (tree,), dump=_json_text), read, valid,
+                          inputs((valid,), (tree,), dump=json_text), read, valid,
                           allowed=(MessageError,)))
     return out
 

@@ -87,6 +87,8 @@ class Result:
     traced: int = 0
     case_peak_bytes: int = 0
     case_peak_head: str = ""
+    cpu_s: float = 0.0
+    """CPU time of the whole target: generating the inputs and reading them."""
     inputs: dict[str, bytes] = field(default_factory=dict)
     """The slowest input, the one that allocated most, and the failing ones (``--save``)."""
     peak_rss_kib: int = 0
@@ -170,6 +172,11 @@ def run_target(target: Any, cases: int, seed: int, timeout_s: float, scratch: st
         times.append(dt)
     res.baseline_s = statistics.median(times)
 
+    def batch(inputs: list[bytes]) -> None:
+        for data in inputs:
+            if res.cases < cases:
+                one(data)
+
     def one(data: bytes) -> None:
         traced = res.cases % trace_every == 0
         if traced:
@@ -203,13 +210,22 @@ def run_target(target: Any, cases: int, seed: int, timeout_s: float, scratch: st
             res.failures.append(Failure("traceback", f"{type(err).__name__}: {str(err)[:300]}",
                                         _where(err), repr(data[:300]), len(data)))
 
-    given_one: Callable[[], None] = given(target.strategy)(one)  # type: ignore[no-untyped-call]
-    test = settings(max_examples=cases, database=None, deadline=None, derandomize=False,
-                    phases=[Phase.generate], suppress_health_check=list(HealthCheck),
-                    verbosity=Verbosity.quiet, report_multiple_bugs=False)(given_one)
-    test = hyp_seed(seed)(test)
     _reset_peak_rss()
-    test()
+    cpu0 = time.process_time()
+    rounds = 0
+    while res.cases < cases:  # one round, unless hypothesis stops short of the examples
+        examples = -(-(cases - res.cases) // max(1, target.batch))
+        given_batch: Callable[[], None] = given(target.strategy)(batch)  # type: ignore[no-untyped-call]
+        test = settings(max_examples=examples, database=None, deadline=None,
+                        derandomize=False, phases=[Phase.generate],
+                        suppress_health_check=list(HealthCheck), verbosity=Verbosity.quiet,
+                        report_multiple_bugs=False)(given_batch)
+        before = res.cases
+        hyp_seed(seed + rounds)(test)()
+        rounds += 1
+        if res.cases == before:
+            break
+    res.cpu_s = time.process_time() - cpu0
     res.peak_rss_kib = _vm("VmHWM")
     return res
 
@@ -218,12 +234,15 @@ _WORKER: dict[str, Any] = {}
 """This process's scratch folder and targets (one set per fuzzing process)."""
 
 
-def _init_worker(max_map_cells: int) -> None:
+def _init_worker(max_map_cells: int, worker: bool = True) -> None:
     """Prepare a process to fuzz: the map limit, the compiled kernels (or numba's cached
-    ones, loaded before any case is timed), the CPU timer's handler, the scratch folder."""
-    from stack.launch.prefork import warm_kernels
+    ones, loaded before any case is timed), the CPU timer's handler, the scratch folder.
+    A ``worker`` of the pool also ends with the bench (a killed bench left them running)."""
+    from stack.launch.prefork import die_with_parent, warm_kernels
     from tools.bench._fuzz_targets import Scratch, file_targets, message_targets
 
+    if worker:
+        die_with_parent(signal.SIGKILL)
     os.environ["ANTFIELD_MAX_MAP_CELLS"] = str(max_map_cells)
     warm_kernels()
     _WORKER["previous"] = signal.signal(signal.SIGPROF, _on_prof)
@@ -254,7 +273,7 @@ def run_all(args: argparse.Namespace) -> tuple[list[Result], dict[str, Any]]:
             print(_line(r), flush=True)
 
     if args.jobs == 1:
-        _init_worker(args.max_map_cells)
+        _init_worker(args.max_map_cells, worker=False)
         try:
             for name in names:
                 show(_fuzz_one(name, args.cases, args.seed, args.case_timeout_s))
@@ -317,7 +336,7 @@ def as_dict(r: Result) -> dict[str, Any]:
         "slowest_s": r.slowest_s, "slowest_input_head": r.slowest_head,
         "p50_s": _p50(r), "per_case_s": per_case, "baseline_s": r.baseline_s,
         "ratio_p50": _p50(r) / r.baseline_s if r.baseline_s > 0 else None,
-        "traced_cases": r.traced, "case_peak_bytes": r.case_peak_bytes,
+        "cpu_s": r.cpu_s, "traced_cases": r.traced, "case_peak_bytes": r.case_peak_bytes,
         "case_peak_input_head": r.case_peak_head,
         "peak_rss_kib": r.peak_rss_kib,
     }
