@@ -17,6 +17,7 @@ import heapq
 import io
 import itertools
 import mmap
+import os
 import struct
 import zlib
 from collections.abc import Iterable, Iterator, Sequence
@@ -27,7 +28,7 @@ from typing import IO
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.opcode import Opcode
-from mcap.reader import make_reader
+from mcap.reader import McapReader, SeekingReader
 from mcap.records import (
     Attachment,
     AttachmentIndex,
@@ -294,6 +295,15 @@ def _opcode_name(opcode: int) -> str:
 # ---------------------------------------------------------------------------------------------
 
 
+def open_reader(stream: IO[bytes], *, validate_crcs: bool = False) -> McapReader:
+    """mcap's reader of a seekable file, refusing any record longer than the file (mcap's
+    ``McapError``). mcap reads a record's declared length, up to its own limit of 4 GiB,
+    before it finds the file too short: a 13 KB file with one damaged length field made
+    it allocate 2 GB (``antfield bench fuzz``)."""
+    size = os.fstat(stream.fileno()).st_size
+    return SeekingReader(stream, validate_crcs=validate_crcs, record_size_limit=max(1, size))
+
+
 def _check_readable(path: Path, stream: IO[bytes]) -> None:
     """Refuse a file without a valid footer and closing magic (needs recovery)."""
     stream.seek(0, io.SEEK_END)
@@ -324,7 +334,7 @@ def _iter_one(
     with stream:
         _check_readable(path, stream)
         try:
-            reader = make_reader(stream, validate_crcs=True)
+            reader = open_reader(stream, validate_crcs=True)
             for schema, channel, message in reader.iter_messages(
                 topics=list(topics) if topics is not None else None,
                 log_time_order=log_time_order,
@@ -360,7 +370,7 @@ def _file_identity(path: Path) -> tuple[str, set[str]]:
     try:
         with path.open("rb") as stream:
             _check_readable(path, stream)
-            reader = make_reader(stream)
+            reader = open_reader(stream)
             summary = reader.get_summary()
             recording_id = _recording_id(reader.iter_metadata())
     except OSError as err:
@@ -460,7 +470,7 @@ def read_stats(path: str | Path) -> dict[str, dict[str, int]]:
     try:
         with p.open("rb") as stream:
             _check_readable(p, stream)
-            for record in make_reader(stream).iter_metadata():
+            for record in open_reader(stream).iter_metadata():
                 if record.name == STATS_METADATA:
                     return {
                         topic: {k: int(v) for k, v in json.loads(value).items()}

@@ -37,8 +37,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Protocol
 
-from mcap.reader import make_reader
-
 from stack.errors import ConfigError, RecordingError
 from stack.messages import antfield as af
 from stack.messages.topics import (
@@ -54,6 +52,7 @@ from stack.recording.reader import (
     RecordingFileError,
     _check_readable,
     iter_messages,
+    open_reader,
 )
 
 NS = 1_000_000_000
@@ -806,7 +805,7 @@ def recording_span(paths: Sequence[str | Path]) -> RecordingSpan:
         try:
             with path.open("rb") as stream:
                 _check_readable(path, stream)
-                summary = make_reader(stream).get_summary()
+                summary = open_reader(stream).get_summary()
         except OSError as err:
             raise RecordingFileError(path, f"cannot open: {err.strerror or err}") from err
         except RecordingError:
