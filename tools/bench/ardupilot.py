@@ -26,29 +26,22 @@ within 10% of the one-process run).
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import math
 import os
-import signal
-import socket
-import subprocess
 import sys
-import tempfile
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-from robot_sim.run import run_scenario
 from stack.errors import AntfieldError
 from stack.maps.scenario import load_scenario
 from tools.argtypes import at_least, non_negative_int
 from tools.bench import _report as report
+from tools.bench._graphrun import Run, launched, one_process, ratio
 from tools.bench._sitl import MODELS, SITL_ENV, Model, start_sitl
-from tools.vehicles import vehicle_model
 
-ROOT = Path(__file__).resolve().parents[2]
 LAUNCH = "scenarios/launch/external_vehicle.yaml"
 BOOT_S = 60.0
 """Vehicle seconds from SITL's boot to armed (its EKF uses GPS after about 41 s)."""
@@ -56,80 +49,15 @@ GOAL_REACHED = 9
 GOAL_LENGTH = 0.10
 
 
-@dataclass(frozen=True)
-class Run:
-    """One run's figures: how it ended, what it drove, in what mission time, what it hit."""
-
-    outcome: str
-    length_m: float
-    time_s: float
-    collisions: int
-    min_clearance_m: float
-    message: str = ""
-
-    @property
-    def ok(self) -> bool:
-        return self.outcome == "reached" and self.collisions == 0
-
-    def cells(self) -> list[str]:
-        return [self.outcome, f"{self.length_m:.2f}", f"{self.time_s:.1f}", str(self.collisions)]
-
-
-def one_process(scenario: Path, seed: int, vehicle: str) -> Run:
-    """The run of ``seed`` in one process on ``vehicle`` (tools.vehicles)."""
-    model, limits = vehicle_model(vehicle, "iapf")
-    run = run_scenario(load_scenario(scenario), seed=seed, controller_params=limits,
-                       vehicle=model)
-    r = run.result
-    return Run(r.outcome, r.path_length_m, r.travel_time_s, len(r.collisions),
-               r.min_clearance_m, r.message)
-
-
-def _free_tcp_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def on_sitl(scenario: Path, seed: int, frame: Model, *, speedup: float, mission: bool,
             max_time_s: float, keep: Path | None) -> Run:
     """The run of ``seed`` through the graph against a fresh SITL vehicle of ``frame``."""
     wall_timeout = (BOOT_S + max_time_s) / speedup * 3.0 + 30.0
-    with start_sitl(frame, speedup) as vehicle, tempfile.TemporaryDirectory() as tmp:
-        out = keep / f"{frame}-{seed}" if keep else Path(tmp)
-        argv = [sys.executable, "-m", "tools.cli", "launch", LAUNCH,
-                f"vehicle_url:={vehicle.url}", "vehicle_clock:=true", f"seed:={seed}",
-                f"scenario:={scenario}", f"mission:={'true' if mission else 'false'}",
-                "--port", str(_free_tcp_port()), "--json", "--quiet", "--out", str(out),
-                "--timeout", f"{wall_timeout:.0f}"]
-        argv += ["--record", str(out / "run.mcap")] if keep else ["--no-record"]
-        proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE,
-                                stderr=subprocess.PIPE, text=True, process_group=0)
-        try:
-            stdout, stderr = proc.communicate(timeout=wall_timeout + 30.0)
-        except subprocess.TimeoutExpired:
-            stdout, stderr = "", "the launcher did not stop by itself"
-        finally:
-            if proc.poll() is None:
-                with contextlib.suppress(ProcessLookupError):
-                    os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait()
-    lines = stdout.strip().splitlines()
-    try:
-        s = json.loads(lines[-1]) if lines else None
-    except json.JSONDecodeError:
-        s = None
-    if not isinstance(s, dict):
-        tail = stderr.strip().splitlines()[-1:] or ["no output"]
-        return Run("LaunchFailed", math.nan, math.nan, 0, math.nan, tail[0])
-    status = str(s.get("reason") or "")
-    outcome = s.get("outcome") or status.split(":", 1)[0] or "unknown"
-    if outcome == "failed":
-        outcome = status.split(": ", 2)[1] if status.count(": ") >= 1 else outcome
-    clearance = s.get("min_clearance_m")
-    return Run(str(outcome), float(s.get("path_length_m") or 0.0),
-               float(s.get("travel_time_s") or math.nan), int(s.get("collisions") or 0),
-               math.nan if clearance is None else float(clearance), status)
+    with start_sitl(frame, speedup) as vehicle:
+        return launched(LAUNCH, {
+            "vehicle_url": vehicle.url, "vehicle_clock": "true", "seed": seed,
+            "scenario": scenario, "mission": "true" if mission else "false",
+        }, timeout_s=wall_timeout, keep=None if keep is None else keep / f"{frame}-{seed}")
 
 
 def register(sub: Any) -> None:
@@ -162,12 +90,6 @@ def register(sub: Any) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     report.add_markdown_option(p, "ardupilot")
     p.set_defaults(func=run)
-
-
-def _ratio(a: Run, b: Run) -> str:
-    if not (b.length_m > 0 and math.isfinite(a.length_m)):
-        return "—"
-    return f"{a.length_m / b.length_m:.3f}"
 
 
 def run(args: argparse.Namespace) -> int:
@@ -207,7 +129,7 @@ def run(args: argparse.Namespace) -> int:
             rows.append({"seed": seed, "one_process": asdict(base), "model": asdict(model),
                          "sitl": asdict(sitl)})
             print(table.add(frame, seed, *base.cells(), model.outcome, f"{model.length_m:.2f}",
-                            *sitl.cells(), _ratio(sitl, base)))
+                            *sitl.cells(), ratio(sitl, base)))
             if log is not None and not sitl.ok:
                 print(f"    SITL: {sitl.message}", file=log)
         results[frame] = rows
