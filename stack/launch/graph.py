@@ -64,7 +64,7 @@ def _load_params_file(spec: NodeSpec, source: Path, i: int) -> dict[str, Any]:
         data = safe_load_yaml(p.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise ConfigError(f"{source}: nodes[{i}].params_file: {p}: no such file") from None
-    except (OSError, UnicodeDecodeError) as err:
+    except (OSError, ValueError) as err:  # ValueError: undecodable, or a NUL in the path
         raise ConfigError(f"{source}: nodes[{i}].params_file: {p}: cannot read: {err}; "
                           "name a YAML file of parameters") from None
     except yaml.YAMLError as err:

@@ -269,6 +269,8 @@ def _read_yaml(path: Path) -> dict[str, Any]:
     except UnicodeDecodeError as err:
         raise ConfigError(f"{path}: not a launch file: byte {err.start} is not UTF-8 text "
                           "(a launch file is YAML)") from None
+    except ValueError as err:  # a NUL in the path (an include's file: from the YAML)
+        raise ConfigError(f"{path!r}: cannot read: {err}") from None
     try:
         data = safe_load_yaml(text)
     except yaml.YAMLError as err:

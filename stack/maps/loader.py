@@ -49,7 +49,7 @@ def load_map(path: str | Path) -> LoadedMap:
         return LoadedMap(load_movingai_map(p), None, None, p)
     try:
         text = p.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as err:
+    except (OSError, ValueError) as err:  # ValueError: undecodable, or a NUL in the path
         raise MapFormatError(p, f"cannot read: {err}") from err
     data = load_yaml(text, p)
     if isinstance(data, dict) and "image" in data:

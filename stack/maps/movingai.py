@@ -55,7 +55,7 @@ def _read_text(path: Path) -> str:
         return path.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise MapFormatError(path, "no such file") from None
-    except (OSError, UnicodeDecodeError) as err:
+    except (OSError, ValueError) as err:  # ValueError: undecodable, or a NUL in the path
         raise MapFormatError(path, f"cannot read: {err}") from err
 
 

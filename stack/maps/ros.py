@@ -174,7 +174,7 @@ def load_ros_map(path: str | Path, *, unknown_blocked: bool = True) -> GridMap:
         text = p.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise MapFormatError(p, "no such file") from None
-    except (OSError, UnicodeDecodeError) as err:
+    except (OSError, ValueError) as err:  # ValueError: undecodable, or a NUL in the path
         raise MapFormatError(p, f"cannot read: {err}") from err
     meta = parse_ros_yaml(text, p)
     image_path = Path(meta.image)
@@ -184,7 +184,7 @@ def load_ros_map(path: str | Path, *, unknown_blocked: bool = True) -> GridMap:
         data = image_path.read_bytes()
     except FileNotFoundError:
         raise MapFormatError(p, f"image: {image_path}: no such file") from None
-    except OSError as err:
+    except (OSError, ValueError) as err:  # ValueError: a NUL in the path
         raise MapFormatError(p, f"image: {image_path}: cannot read: {err}") from err
     name = p.parent.name if p.stem == "map" and p.parent.name else p.stem
     return grid_from_image_bytes(meta, data, image_path, name=name, unknown_blocked=unknown_blocked)

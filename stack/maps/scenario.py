@@ -368,10 +368,14 @@ _MAX_NESTING = 8
 def _scenario_grid(spec: ScenarioSpec, text: str, src: Path, base: Path) -> GridMap:
     """The grid of the scenario file a ``map.scenario`` source names (nesting bounded)."""
     path = _resolve(base, text)
+    try:
+        resolved = path.resolve()
+    except (OSError, ValueError) as err:  # ValueError: a NUL in the path
+        raise ConfigError(f"{src}: map.scenario: {text!r}: cannot read: {err}") from None
     chain = _NESTING.get(())
-    if path.resolve() in chain or len(chain) >= _MAX_NESTING:
+    if resolved in chain or len(chain) >= _MAX_NESTING:
         raise ConfigError(f"{src}: map.scenario: {text} refers back to itself (or nests too deep)")
-    token = _NESTING.set((*chain, src.resolve(), path.resolve()))
+    token = _NESTING.set((*chain, src.resolve(), resolved))
     try:
         grid = load_scenario(path).grid
     except ConfigError as err:
@@ -430,6 +434,6 @@ def load_scenario(path: str | Path) -> Scenario:
         text = p.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise MapFormatError(p, "no such file") from None
-    except (OSError, UnicodeDecodeError) as err:
+    except (OSError, ValueError) as err:  # ValueError: undecodable, or a NUL in the path
         raise MapFormatError(p, f"cannot read: {err}") from err
     return parse_scenario(text, p)

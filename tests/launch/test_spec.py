@@ -139,3 +139,9 @@ def test_args_that_are_not_a_mapping_are_one_clear_line(tmp_path: Path) -> None:
     p = _write(tmp_path, "l.yaml", "args:\n  - speed\nnodes:\n  - {name: p, type: planner}\n")
     with pytest.raises(ConfigError, match=r"l\.yaml: args: expected a mapping .*got a list"):
         load_launch(p)
+
+
+def test_an_include_path_with_a_nul_byte_is_one_clear_line(tmp_path: Path) -> None:
+    p = _write(tmp_path, "l.yaml", 'include:\n  - {file: "a\\0.yaml"}\n')
+    with pytest.raises(ConfigError, match=r"l\.yaml: include\[0\]: .*embedded null byte"):
+        load_launch(p)

@@ -142,3 +142,10 @@ def test_a_broken_image_header_is_a_map_format_error(tmp_path: Path, image: byte
     (tmp_path / "m.pgm").write_bytes(image)
     with pytest.raises(MapFormatError, match=r"m\.pgm: cannot decode image 'm\.pgm'"):
         load_ros_map(tmp_path / "m.yaml")
+
+
+def test_an_image_path_with_a_nul_byte_is_a_map_format_error(tmp_path: Path) -> None:
+    """Found by `antfield bench fuzz`: pathlib raises ValueError for a NUL in a path."""
+    (tmp_path / "m.yaml").write_text('image: "m\\0.pgm"\nresolution: 0.5\norigin: [0, 0, 0]\n')
+    with pytest.raises(MapFormatError, match="cannot read: embedded null byte"):
+        load_ros_map(tmp_path / "m.yaml")

@@ -278,3 +278,11 @@ def test_seeded_start_delay_jitter_is_reproducible_and_bounded() -> None:
     delays = [m.start_delay_s for m in a.moving]
     assert 0.0 <= delays[0] <= 4.0 and 1.0 <= delays[1] <= 5.0
     assert [m.start_delay_s for m in w.to_world_spec(None).moving] == [0.0, 1.0]
+
+
+def test_a_map_path_with_a_nul_byte_is_one_clear_line(tmp_path: Path) -> None:
+    """Found by `antfield bench fuzz`: pathlib raises ValueError for a NUL in a path."""
+    for key in ("movingai", "ros", "scenario"):
+        text = f'name: s\nmap: {{{key}: "a\\0b"}}\nstart: [0, 0]\ngoal: [1, 0]\n'
+        with pytest.raises(ConfigError, match=f"s\\.yaml: map\\.{key}: .*embedded null byte"):
+            parse_scenario(text, tmp_path / "s.yaml")
