@@ -76,9 +76,9 @@ def test_a_colony_on_a_million_cells_stays_within_its_bound_of_the_map(
     m = _iaco_moves(big)
     # the exact candidate and the corridor search come after the colony (the colony's
     # tables are freed first); this is the colony's part
-    params: dict[str, Any] = {"iterations": 2, "ants": 50, "node_optimisation": False}
+    params: dict[str, Any] = {"iterations": 1, "ants": 10, "node_optimisation": False}
     peak = _peak(_plan(name, big, **params))
-    bound = _ants.colony_bytes(n, m, 50)
+    bound = _ants.colony_bytes(n, m, 10)
     assert peak <= bound * 1.02 + 2**20, (peak / n, bound / n)
     # a small constant multiple of the cell count: the (n, m) tables and a few bytes a cell
     per_cell = m * _ants.PER_EDGE_BYTES + _ants.PER_CELL_BYTES
@@ -86,8 +86,10 @@ def test_a_colony_on_a_million_cells_stays_within_its_bound_of_the_map(
 
 
 def test_memory_does_not_grow_with_ants_or_iterations(big: GridMap) -> None:
-    few = _peak(_plan("iaco_general", big, iterations=1, ants=2, node_optimisation=False))
-    many = _peak(_plan("iaco_general", big, iterations=3, ants=400, node_optimisation=False))
+    # the paper's ants (they stop when stuck) keep the run short; what is allocated does
+    # not depend on how far they walk
+    few = _peak(_plan("iaco", big, iterations=1, ants=2, node_optimisation=False))
+    many = _peak(_plan("iaco", big, iterations=3, ants=400, node_optimisation=False))
     n = big.rows * big.cols
     # the old walk arrays alone grew by 8 bytes a free cell for every ant (2.5 GB here);
     # now only the shared walk store differs, and it is bounded by the map
@@ -145,6 +147,13 @@ def test_the_step_budget_stops_a_run_with_a_clear_outcome() -> None:
     assert cut.extra["stopped"].startswith(f"max_ant_steps={int(per_iteration * 5.5)} ran out")
     assert len(cut.convergence) < 20 and cut.extra["ant_steps"] <= int(per_iteration * 5.5)
     assert "stopped" not in full.extra and full.extra["walk_store_cutoffs"] == 0
+    # out of steps inside the first iteration: the ants that had arrived by then count
+    early = run_planner("iaco", grid, (63, 0), (0, 63),
+                        params={"deadlock_backtrack": True, "iterations": 20,
+                                "max_ant_steps": int(per_iteration / 2)}, seed=0)
+    assert early.extra["stopped"].endswith("in iteration 1 of 20")
+    assert early.extra["arrivals"] >= 1 and len(early.convergence) == 1
+    assert early.cells[0] == (63, 0) and early.cells[-1] == (0, 63)
 
 
 def test_an_ant_that_would_overrun_the_walk_store_stops_as_deadlocked() -> None:

@@ -341,7 +341,9 @@ def colony_iteration(
 ) -> int:
     """Walk every ant once (tabu list, no revisits; an ant with no legal unvisited
     neighbour is deadlocked), evaporate, deposit, and return the iteration-best ant
-    (WALK_DONE when every ant deadlocked, WALK_OVER_BUDGET when the step budget ran out).
+    (WALK_DONE when every ant deadlocked, WALK_OVER_BUDGET when the step budget ran out:
+    then nothing is deposited, and the ants that arrived before it have their lengths,
+    the others inf).
 
     Ant k's moves go to ``store[first[k]:first[k] + steps[k]]`` (its cells are ``start``
     plus the moves' ``flat_off``), its length in metres to ``lengths[k]`` (inf when
@@ -379,6 +381,9 @@ def colony_iteration(
             if walked >= budget:
                 for i in range(n_touched):
                     visited[touched[i]] = 0
+                for kk in range(k, n_ants):  # not walked (or cut short) this iteration
+                    lengths[kk] = math.inf
+                    steps[kk] = 0
                 counters[0] = walked
                 return WALK_OVER_BUDGET
             nc = 0
@@ -562,10 +567,12 @@ def run_colony(
             (kernel_seed * 1_000_003 + it) % (2**32), store, first, steps, lengths, visited,
             touched, backtrack, counters,
         )
-        if k == WALK_OVER_BUDGET:
+        over = k == WALK_OVER_BUDGET
+        if over:  # the ants that arrived before the budget ran out still count
             stopped = (f"max_ant_steps={max_ant_steps} ran out in iteration {it} of "
                        f"{iterations}")
-            break
+            finite = np.flatnonzero(np.isfinite(lengths))
+            k = int(finite[np.argmin(lengths[finite])]) if finite.size else WALK_DONE
         if k >= 0:
             arrived = np.flatnonzero(np.isfinite(lengths))
             arrivals += int(arrived.size)
@@ -588,6 +595,8 @@ def run_colony(
                         best_path = flat
                         best_iter = it
         curve.append(best_len)
+        if over:
+            break
     if best_path is None:
         where = (f"goal {goal[1]},{goal[0]} (COL,ROW) from start {start[1]},{start[0]}")
         if stopped:
