@@ -5,19 +5,31 @@ Subscribes raw to ``antfield/**`` (or ``antfield/<ns>/**`` with ``--namespace``)
 advertises one Foxglove channel per key, named by the full key like the recorder's MCAP
 channels (``antfield/demo/scan``), so the layout in ``scenarios/foxglove/`` works
 live and on recordings alike (the layout names the demo's namespace, ``demo``; for
-another, :func:`layout_for` rewrites it). Schemas are the recorder's
-(:func:`stack.recording.recorder.channel_for`): schema encoding ``jsonschema``, the
-registry's schema name and JSON schema, message encoding ``json``. Payload bytes are
-forwarded exactly as they came off the bus; ``log_time`` is the receive time.
+another, :func:`layout_for` rewrites it). Schemas are the recorder's: schema encoding
+``jsonschema``, the registry's schema name and JSON schema, message encoding ``json``.
+Payload bytes are forwarded exactly as they came off the bus; ``log_time`` is the
+receive time.
+
+Validation, as the recorder's (issue 14 §1): a key whose topic is in the registry gets
+the registry's schema (:func:`stack.recording.recorder.registry_channel`), and only a
+sample of the topic's encoding, within its ``max_payload_bytes`` and decoding as a valid
+message of the topic is relayed; its channel is advertised on the first such sample, so
+junk published before any valid message never makes a channel, let alone a schemaless
+one. Every refused sample is counted against its key (``invalid`` or ``too_large``),
+with the last reason per key, in the bridge's counters and node/status. A key outside
+the registry gets its channel from its first sample's encoding
+(:func:`stack.recording.recorder.channel_for`): one naming a registry schema (a remapped
+key) is validated as that topic; other JSON must parse and has no schema; anything else
+Foxglove could not show and is ``refused``, as are later samples of another encoding.
 
 Threads: the Zenoh callback only queues (the bus's raw subscription); the bus's
 dispatcher hands each sample to :meth:`FoxgloveBridge._on_raw`, which only appends to
-a bounded queue (the oldest sample is dropped and counted when it is full) and keeps
-the newest payload of latched topics (map, path, goal, ...). One relay thread creates
-channels and logs to the server. The server's subscribe callback only queues a request;
-the relay thread then re-sends the latched value, so a viewer that connects late still
-gets the map. The SDK cannot address one client, so the re-send reaches every
-subscriber of that channel (a repeated map is harmless).
+a bounded queue (the oldest sample is dropped and counted when it is full). One relay
+thread validates, creates channels, logs to the server and keeps the newest valid
+payload of latched topics (map, path, goal, ...). The server's subscribe callback only
+queues a request; the relay thread then re-sends the latched value, so a viewer that
+connects late still gets the map. The SDK cannot address one client, so the re-send
+reaches every subscriber of that channel (a repeated map is harmless).
 
 Latched values published before the bridge started are asked for once at start (the
 bus's late-joiner query) for the bridge's namespace.
@@ -25,8 +37,10 @@ bus's late-joiner query) for the bridge's namespace.
 The process is a node (:class:`FoxgloveBridgeNode`, run by
 :func:`stack.nodes.base.run_node`): without ``--namespace`` it relays every namespace
 (its own token and node/status are in ``default``); its node/status counts what it
-forwarded, dropped, re-sent and refused. Readiness: once serving and subscribed (token
-and first node/status), one line on stdout::
+forwarded, dropped, re-sent and refused, and the samples not valid (``invalid``) or too
+large (``too_large``); the exit line repeats them with the last reason per key.
+Readiness: once serving and subscribed (token and first node/status), one line on
+stdout::
 
     antfield-foxglove ready pid=1234 url=ws://127.0.0.1:8765 keys=antfield/**
 
@@ -55,10 +69,19 @@ from pydantic import Field
 
 from stack.errors import AntfieldError, TransportError
 from stack.messages import antfield as af
-from stack.messages.topics import KEY_ROOT, TOPICS, check_namespace
+from stack.messages.topics import (
+    KEY_ROOT,
+    TOPICS,
+    MessageError,
+    PayloadTooLarge,
+    Topic,
+    check_namespace,
+    decode,
+    split_key,
+)
 from stack.nodes.base import Node, NodeParams, parse_params, run_node, seconds
 from stack.nodes.ready import FOXGLOVE_READY
-from stack.recording.recorder import channel_for
+from stack.recording.recorder import channel_for, registry_channel
 from stack.transport.bus import BaseBus
 from stack.transport.protocol import Bus
 from stack.transport.samples import RawSample
@@ -89,36 +112,71 @@ class FoxgloveBridgeParams(NodeParams):
     """How long the start-up query for each latched topic waits for an answer."""
 
 
+REASON_CHARS = 512
+"""Characters of a refusal reason kept per key, at most."""
+MAX_REASON_KEYS = 1000
+"""Keys whose last refusal reason is kept (junk can come on any key; bounded anyway)."""
+
+
 @dataclass
 class BridgeStats:
     """Per-key counters: forwarded to the server, dropped from a full queue, re-sent
-    latched values, and samples refused (not JSON, or their key changed encoding)."""
+    latched values, refused (not JSON, or their key changed encoding), and the samples of
+    a registered topic that were not valid messages of it (``invalid``) or over its
+    payload limit (``too_large``), with the last reason per key."""
 
     forwarded: dict[str, int] = field(default_factory=dict)
     dropped: dict[str, int] = field(default_factory=dict)
     resent: dict[str, int] = field(default_factory=dict)
     refused: dict[str, int] = field(default_factory=dict)
+    invalid: dict[str, int] = field(default_factory=dict)
+    too_large: dict[str, int] = field(default_factory=dict)
+    reasons: dict[str, str] = field(default_factory=dict)
 
     @staticmethod
     def _add(counter: dict[str, int], key: str, n: int = 1) -> None:
         counter[key] = counter.get(key, 0) + n
 
-    def as_dict(self) -> dict[str, dict[str, int]]:
+    def _reject(self, key: str, counted_as: str, reason: str) -> None:
+        BridgeStats._add(self.too_large if counted_as == "too_large" else self.invalid, key)
+        if key in self.reasons or len(self.reasons) < MAX_REASON_KEYS:
+            self.reasons[key] = reason[:REASON_CHARS]
+
+    def totals(self) -> dict[str, int]:
+        """Each counter summed over the keys (what node/status reports)."""
+        return {name: sum(getattr(self, name).values())
+                for name in ("forwarded", "dropped", "resent", "refused", "invalid",
+                             "too_large")}
+
+    def as_dict(self) -> dict[str, dict[str, int] | dict[str, str]]:
         return {
             "forwarded": dict(sorted(self.forwarded.items())),
             "dropped": dict(sorted(self.dropped.items())),
             "resent": dict(sorted(self.resent.items())),
             "refused": dict(sorted(self.refused.items())),
+            "invalid": dict(sorted(self.invalid.items())),
+            "too_large": dict(sorted(self.too_large.items())),
+            "reasons": dict(sorted(self.reasons.items())),
         }
 
 
 @dataclass
 class _Relayed:
-    """One advertised key: its Foxglove channel and the bus encoding it was first seen with."""
+    """One advertised key: its Foxglove channel, the bus encoding it was first seen with and
+    the topic its samples are validated as (None: JSON without a schema)."""
 
     channel: foxglove.Channel
     encoding: str
     latched: bool
+    topic: Topic[Any] | None
+
+
+def _registered(key: str) -> Topic[Any] | None:
+    """The registry topic a key ``antfield/<ns>/<topic>`` names, or None."""
+    try:
+        return TOPICS.get(split_key(key)[1])
+    except AntfieldError:
+        return None
 
 
 def _key_expr(namespace: str | None) -> str:
@@ -160,6 +218,7 @@ class FoxgloveBridge:
         self.key_expr = _key_expr(namespace)
         self.stats = BridgeStats()
         self._cond = threading.Condition()
+        self._progress = threading.Condition()
         self._queue: deque[RawSample] = deque()
         self._resend: deque[int] = deque()
         self._latched: dict[str, RawSample] = {}
@@ -253,8 +312,6 @@ class FoxgloveBridge:
                 return
             if raw.latched and raw.key in self._latched:
                 return  # a late-joiner answer after a live value: the live one is newer
-            if _is_latched_key(raw.key):
-                self._latched[raw.key] = raw
             if len(self._queue) >= self.params.queue_size:
                 old = self._queue.popleft()
                 BridgeStats._add(self.stats.dropped, old.key)
@@ -307,46 +364,98 @@ class FoxgloveBridge:
                     self._resend_latched(channel_id)
                 except Exception:
                     log.exception("channel %d: could not re-send the latched value", channel_id)
+            if items or resend:
+                with self._progress:
+                    self._progress.notify_all()
+
+    def wait_for(self, predicate: Callable[[BridgeStats], bool], timeout: float) -> bool:
+        """Block until ``predicate(stats)`` holds (checked now and after every batch the
+        relay thread handles) or ``timeout`` seconds pass; whether it held."""
+        with self._progress:
+            return self._progress.wait_for(lambda: predicate(self.stats), timeout)
+
+    def _check(self, raw: RawSample, topic: Topic[Any] | None, encoding: str) -> str | None:
+        """None when the sample may be relayed on a channel validated as ``topic`` (made
+        from ``encoding``); else why not, counted as ``invalid`` or ``too_large``."""
+        if topic is None:
+            try:
+                json.loads(raw.payload)
+            except (ValueError, UnicodeDecodeError) as err:
+                return f"invalid: not JSON ({str(err)[:200]})"
+            return None
+        if raw.encoding != encoding:
+            return (f"invalid: encoding {raw.encoding[:80]!r} is not the topic's "
+                    f"{encoding[:80]!r}")
+        try:
+            decode(topic, raw.payload)
+        except PayloadTooLarge as err:
+            return f"too_large: {err}"
+        except MessageError as err:
+            return f"invalid: {err}"
+        return None
 
     def _relayed_for(self, raw: RawSample) -> _Relayed | None:
-        """The key's channel, advertised on first use; None for payloads that are not JSON
-        (Foxglove could not show them)."""
+        """The key's channel, advertised on its first valid sample; None (counted) for a
+        sample that is not: not JSON, not its topic's encoding, not a valid message."""
         with self._channels_lock:
             r = self._relayed.get(raw.key)
-            if r is not None:
-                return r
-            ch = channel_for(raw.key, raw.encoding)
-            if ch.message_encoding != "json":
-                return None
-            # an unregistered JSON key gets no schema (Foxglove shows it as plain JSON)
-            schema = None
-            if ch.schema_name and ch.schema_data:
-                schema = foxglove.Schema(
-                    name=ch.schema_name, encoding=SCHEMA_ENCODING, data=ch.schema_data
-                )
+        if r is not None:
+            return r
+        topic = _registered(raw.key)
+        ch = registry_channel(topic) if topic is not None else channel_for(raw.key, raw.encoding)
+        if ch.message_encoding != "json":
+            BridgeStats._add(self.stats.refused, raw.key)
+            return None
+        encoding = topic.encoding if topic is not None else raw.encoding
+        why = self._check(raw, ch.topic, encoding)
+        if why is not None:
+            self._refuse(raw, why)
+            return None
+        schema = None  # an unregistered JSON key gets no schema (shown as plain JSON)
+        if ch.schema_name and ch.schema_data:
+            schema = foxglove.Schema(
+                name=ch.schema_name, encoding=SCHEMA_ENCODING, data=ch.schema_data
+            )
+        with self._channels_lock:  # advertised and listed at once: channels() never lags
             channel = foxglove.Channel(
                 raw.key,
                 schema=schema,
                 message_encoding="json",
                 context=self._context,
-                metadata={"antfield.encoding": raw.encoding},
+                metadata={"antfield.encoding": encoding},
             )
-            r = self._relayed[raw.key] = _Relayed(channel, raw.encoding, ch.latched)
+            r = self._relayed[raw.key] = _Relayed(channel, encoding, ch.latched, ch.topic)
             self._keys_by_channel[channel.id()] = raw.key
-            return r
+        return r
+
+    def _refuse(self, raw: RawSample, why: str) -> None:
+        counted_as, _, reason = why.partition(": ")
+        if raw.key not in self.stats.reasons:
+            log.warning("%s: not relayed: %s", raw.key, reason[:REASON_CHARS])
+        self.stats._reject(raw.key, counted_as, reason)
 
     def _forward(self, raw: RawSample) -> None:
+        known = raw.key in self._relayed
         r = self._relayed_for(raw)
         if r is None:
-            BridgeStats._add(self.stats.refused, raw.key)
             return
-        if raw.encoding != r.encoding:
-            # the key was first seen with another type: keep the first, count this one
-            if raw.key not in self.stats.refused:
-                log.warning("%s: encoding %s differs from the advertised %s; not relayed",
-                            raw.key, raw.encoding, r.encoding)
-            BridgeStats._add(self.stats.refused, raw.key)
-            return
+        if known:  # the first sample was checked when the channel was made
+            if r.topic is None and raw.encoding != r.encoding:
+                # a key outside the registry first seen with another type: keep the first
+                if raw.key not in self.stats.refused:
+                    log.warning("%s: encoding %s differs from the advertised %s; not relayed",
+                                raw.key, raw.encoding, r.encoding)
+                BridgeStats._add(self.stats.refused, raw.key)
+                return
+            why = self._check(raw, r.topic, r.encoding)
+            if why is not None:
+                self._refuse(raw, why)
+                return
+        if r.latched:
+            with self._cond:
+                if raw.latched and raw.key in self._latched:
+                    return  # a late-joiner answer after a live value: the live one is newer
+                self._latched[raw.key] = raw
         r.channel.log(raw.payload, log_time=raw.received_ns)
         BridgeStats._add(self.stats.forwarded, raw.key)
 
@@ -367,15 +476,6 @@ class FoxgloveBridge:
         """Advertised keys -> schema names (for status lines and tests)."""
         with self._channels_lock:
             return {k: str(r.channel.schema_name() or "") for k, r in self._relayed.items()}
-
-
-def _is_latched_key(key: str) -> bool:
-    """Whether the key names a latched registry topic (``antfield/<ns>/map``)."""
-    parts = key.split("/", 2)
-    if len(parts) < 3 or parts[0] != KEY_ROOT:
-        return False
-    topic = TOPICS.get(parts[2])
-    return topic is not None and topic.latched
 
 
 # --- the process ----------------------------------------------------------------------------
@@ -507,13 +607,9 @@ class FoxgloveBridgeNode(Node[FoxgloveBridgeParams]):
         bridge = self.bridge
         if bridge is None:
             return status
-        stats = bridge.stats
         counters = {
             **status.counters,
-            "forwarded": sum(stats.forwarded.values()),
-            "dropped": sum(stats.dropped.values()),
-            "resent": sum(stats.resent.values()),
-            "refused": sum(stats.refused.values()),
+            **bridge.stats.totals(),
             "channels": len(bridge.channels()),
         }
         return status.model_copy(update={"counters": counters,
@@ -551,10 +647,13 @@ def run(
     if code != 0 or not nodes or nodes[0].stats is None:
         return code
     stats = nodes[0].stats
-    total = sum(stats.forwarded.values())
-    dropped = sum(stats.dropped.values())
-    print(f"relayed {total} messages on {len(stats.forwarded)} keys; dropped {dropped}",
-          flush=True)
+    totals = stats.totals()
+    print(f"relayed {totals['forwarded']} messages on {len(stats.forwarded)} keys; dropped "
+          f"{totals['dropped']}; not valid {totals['invalid']}, too large "
+          f"{totals['too_large']}, refused {totals['refused']}", flush=True)
+    for key, reason in sorted(stats.reasons.items())[:20]:
+        print(f"  {key}: {stats.invalid.get(key, 0) + stats.too_large.get(key, 0)} not "
+              f"relayed, last: {reason}", flush=True)
     return 0
 
 

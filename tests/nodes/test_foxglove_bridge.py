@@ -55,6 +55,11 @@ T0 = 1_700_000_000_000_000_000
 SUBPROTOCOL = "foxglove.sdk.v1"
 OFFERED = ["foxglove.sdk.v1", "foxglove.websocket.v1"]
 OP_MESSAGE_DATA = 0x01
+UNKNOWN_CHANNEL = "Unknown channel ID: "
+"""The start of the SDK server's status message refusing a subscription."""
+DEADLINE_S = 30.0
+"""How long a publish-until-seen loop may take. A deadline, not a pause: passing runs
+take a fraction of it; a loaded 2-core machine has needed more than 10 s."""
 
 
 def free_endpoint() -> str:
@@ -90,10 +95,14 @@ class Viewer:
         assert self.ws.subprotocol == SUBPROTOCOL
         self.server_info: dict[str, Any] | None = None
         self.channels: dict[str, dict[str, Any]] = {}
+        self.advertised: list[dict[str, Any]] = []
+        """Every channel ever advertised, in the order the server sent them."""
         self.messages: dict[int, list[tuple[int, bytes]]] = {}
         self._next_sub = 1
+        self._subs: dict[int, int] = {}
+        self._retries = 0
 
-    def pump(self, until: Callable[[], bool], timeout: float = 5.0) -> bool:
+    def pump(self, until: Callable[[], bool], timeout: float = DEADLINE_S) -> bool:
         """Read frames until ``until()`` holds (True) or ``timeout`` s pass (False)."""
         deadline = time.monotonic() + timeout
         while not until():
@@ -121,16 +130,29 @@ class Viewer:
         elif msg["op"] == "advertise":
             for ch in msg["channels"]:
                 self.channels[ch["topic"]] = ch
+                self.advertised.append(ch)
         elif msg["op"] == "unadvertise":
             gone = set(msg["channelIds"])
             self.channels = {t: c for t, c in self.channels.items() if c["id"] not in gone}
+        elif msg["op"] == "status" and str(msg.get("message", "")).startswith(UNKNOWN_CHANNEL):
+            # the SDK server can refuse a subscribe sent right after the advertisement
+            # (its client's channel map lags the advertise frame): subscribe again
+            channel_id = int(str(msg["message"])[len(UNKNOWN_CHANNEL):])
+            for sub_id, ch_id in self._subs.items():
+                if ch_id == channel_id and self._retries < 100:
+                    self._retries += 1
+                    self._send_subscribe(sub_id, ch_id)
 
     def subscribe(self, topic: str) -> int:
         sub_id, self._next_sub = self._next_sub, self._next_sub + 1
         channel_id = self.channels[topic]["id"]
+        self._subs[sub_id] = channel_id
+        self._send_subscribe(sub_id, channel_id)
+        return sub_id
+
+    def _send_subscribe(self, sub_id: int, channel_id: int) -> None:
         self.ws.send(json.dumps({"op": "subscribe",
                                  "subscriptions": [{"id": sub_id, "channelId": channel_id}]}))
-        return sub_id
 
     def payloads(self, sub_id: int) -> list[bytes]:
         return [p for _, p in self.messages.get(sub_id, [])]
@@ -138,7 +160,8 @@ class Viewer:
 
 @contextlib.contextmanager
 def open_viewer(url: str) -> Iterator[Viewer]:
-    with connect(url, subprotocols=[Subprotocol(p) for p in OFFERED], open_timeout=5.0) as ws:
+    offered = [Subprotocol(p) for p in OFFERED]
+    with connect(url, subprotocols=offered, open_timeout=DEADLINE_S) as ws:
         yield Viewer(ws)
 
 
@@ -166,14 +189,14 @@ def publish_until_advertised(
     """Publish until the bridge advertises the topic's key (Zenoh routes form on the first
     samples); returns how many were published."""
     key = pub.key(topic)
-    deadline = time.monotonic() + 10.0
+    deadline = time.monotonic() + DEADLINE_S
     i = 0
     while time.monotonic() < deadline:
         pub.publish(topic, make(i))
         i += 1
         if viewer.pump(lambda: key in viewer.channels, timeout=0.1):
             return i
-    raise AssertionError(f"{key} was not advertised within 10 s")
+    raise AssertionError(f"{key} was not advertised within {DEADLINE_S} s")
 
 
 # --- tests ----------------------------------------------------------------------------------
@@ -186,7 +209,10 @@ def test_viewer_gets_scan_bytes_with_registry_schema_and_late_viewer_gets_map(
     the_map = grid()
     pub.publish(tp.MAP, the_map)  # before the bridge exists: fetched by its start-up query
     bus = bridge_bus(ep)
-    bridge = FoxgloveBridge(bus, FoxgloveBridgeParams(port=0), namespace=NS)
+    # the start-up query returns as soon as the map's answer arrives; the timeout is only
+    # its bound, generous for a loaded machine (the default 1 s has been too short)
+    bridge = FoxgloveBridge(bus, FoxgloveBridgeParams(port=0, latched_timeout_s=DEADLINE_S / 3),
+                            namespace=NS)
     viewers = contextlib.ExitStack()
     try:
         bridge.start()
@@ -205,7 +231,7 @@ def test_viewer_gets_scan_bytes_with_registry_schema_and_late_viewer_gets_map(
 
         sub = first.subscribe(scan_key)
         sent: list[bytes] = []
-        deadline = time.monotonic() + 10.0
+        deadline = time.monotonic() + DEADLINE_S
         # the first samples after a subscribe may precede it: publish until one arrives
         while not first.payloads(sub) and time.monotonic() < deadline:
             msg = scan(1000 + len(sent))
@@ -218,7 +244,7 @@ def test_viewer_gets_scan_bytes_with_registry_schema_and_late_viewer_gets_map(
         for msg in more:
             sent.append(tp.encode(msg, tp.SCAN))
             pub.publish(tp.SCAN, msg)
-        assert first.pump(lambda: first.payloads(sub)[-1:] == sent[-1:], timeout=5.0)
+        assert first.pump(lambda: first.payloads(sub)[-1:] == sent[-1:])
         got = first.payloads(sub)
         assert all(p in sent for p in got)
         assert got[-20:] == sent[-20:]
@@ -250,6 +276,151 @@ def test_viewer_gets_scan_bytes_with_registry_schema_and_late_viewer_gets_map(
         bus.close()
 
 
+# junk before any valid message (issue 14 §1): per topic, the junk kinds a careless or
+# hostile publisher sends; the recorder's test uses the same three topics
+JUNK_TOPICS = (tp.CLOCK_CONTROL, tp.PATH_BLOCKED, tp.SIM_TRUTH)
+
+
+def junk_for(topic: tp.Topic[Any]) -> list[tuple[bytes, str, str]]:
+    """(payload, encoding, counted as): JSON that is not the topic's message, in the
+    topic's encoding; bytes of another encoding; JSON claiming another schema; a payload
+    over the topic's limit."""
+    enc = tp.encoding_for(topic)
+    return [
+        (b'{"junk": 1}', enc, "invalid"),
+        (b"\x00junk", "text/plain", "invalid"),
+        (b'{"junk": 2}', tp.encoding_for(tp.SCAN), "invalid"),
+        (b"x" * (topic.max_payload_bytes + 1), enc, "too_large"),
+    ]
+
+
+def valid_for(topic: tp.Topic[Any], i: int) -> Any:
+    if topic is tp.CLOCK_CONTROL:
+        from stack.messages import antfield as af
+
+        return af.ClockControl(stamp_ns=T0 + i, action="speed", speed=1.0 + i % 7)
+    if topic is tp.PATH_BLOCKED:
+        from stack.messages import antfield as af
+
+        return af.PathBlocked(stamp_ns=T0 + i, plan_id=i, reason=f"blocked {i}")
+    return fg.PoseInFrame(timestamp=fg.Time.from_ns(T0 + i), frame_id="map", pose=fg.Pose())
+
+
+def test_junk_before_any_valid_message_never_makes_a_channel(
+    hub: tuple[str, ZenohBus],
+) -> None:
+    """Junk on three registered topics before any valid message: counted per key as
+    invalid / too_large with a reason, never advertised; the first valid message then
+    makes the channel with the registry's schema, and the viewer gets only valid
+    messages on it, junk published meanwhile included. Every wait is on the bridge's
+    counters or the viewer's frames, per key: nothing depends on which topic's samples
+    arrive first."""
+    ep, pub = hub
+    bus = bridge_bus(ep)
+    bridge = FoxgloveBridge(bus, FoxgloveBridgeParams(port=0, latched_timeout_s=0.05),
+                            namespace=NS)
+    viewers = contextlib.ExitStack()
+    keys = {t.name: pub.key(t) for t in JUNK_TOPICS}
+    try:
+        bridge.start()
+        v = viewers.enter_context(open_viewer(bridge.url))
+        assert v.pump(lambda: v.server_info is not None)
+
+        def junk_counted(st: Any) -> bool:
+            return all(st.invalid.get(k, 0) >= 3 and st.too_large.get(k, 0) >= 1
+                       for k in keys.values())
+
+        # publish junk until the bridge has counted every kind on every key (the first
+        # samples can be lost while Zenoh's routes form)
+        deadline = time.monotonic() + DEADLINE_S
+        while not bridge.wait_for(junk_counted, timeout=0.2):
+            assert time.monotonic() < deadline, f"junk not counted: {bridge.stats.as_dict()}"
+            for topic in JUNK_TOPICS:
+                for payload, enc, _ in junk_for(topic):
+                    pub.publish_raw(keys[topic.name], payload, enc)
+        for topic in JUNK_TOPICS:
+            key = keys[topic.name]
+            assert key not in bridge.channels(), "junk made a channel"
+            assert bridge.stats.forwarded.get(key, 0) == 0
+            assert bridge.stats.reasons[key], "the reason is kept"
+        totals = bridge.stats.totals()
+        assert totals["invalid"] >= 9 and totals["too_large"] >= 3
+
+        # the first valid message makes the channel, with the registry's schema
+        first_valid: dict[str, set[bytes]] = {}
+        for topic in JUNK_TOPICS:
+            n = publish_until_advertised(pub, v, topic, partial_valid(topic))
+            first_valid[topic.name] = {tp.encode(valid_for(topic, i), topic) for i in range(n)}
+            ch = v.channels[keys[topic.name]]
+            assert ch["schemaName"] == topic.schema_name and ch["encoding"] == "json"
+            assert ch["schemaEncoding"] == "jsonschema"
+            assert json.loads(ch["schema"]) == tp.json_schema(topic)
+            assert bridge.channels()[keys[topic.name]] == topic.schema_name
+
+        # valid and junk interleaved on a subscribed channel: only the valid ones arrive
+        for topic in JUNK_TOPICS:
+            key = keys[topic.name]
+            sub = v.subscribe(key)
+            sent = set(first_valid[topic.name])  # those may still be on their way
+            last = b""
+            deadline = time.monotonic() + DEADLINE_S
+            i = 1000
+            while last not in v.payloads(sub) or len(v.payloads(sub)) < 5:
+                assert time.monotonic() < deadline, f"{key}: {len(v.payloads(sub))} arrived"
+                msg = valid_for(topic, i)
+                i += 1
+                last = tp.encode(msg, topic)
+                sent.add(last)
+                pub.publish(topic, msg)
+                for payload, enc, _ in junk_for(topic):
+                    pub.publish_raw(key, payload, enc)
+                v.pump(lambda last=last, sub=sub: last in v.payloads(sub), timeout=0.1)
+            assert set(v.payloads(sub)) <= sent, "a junk payload reached the viewer"
+
+        # no schemaless advertisement of these keys, ever
+        for ch in v.advertised:
+            if ch["topic"] in keys.values():
+                assert ch["schemaName"] and ch["schema"], ch
+        assert sum(1 for ch in v.advertised if ch["topic"] in keys.values()) == len(keys)
+    finally:
+        viewers.close()
+        bridge.stop()
+        bus.close()
+
+
+def partial_valid(topic: tp.Topic[Any]) -> Callable[[int], Any]:
+    return lambda i: valid_for(topic, i)
+
+
+def test_the_node_status_counts_what_was_not_valid() -> None:
+    """The bridge's node/status carries the invalid and too_large totals beside
+    forwarded; in-memory bus, in-process node."""
+    net = MemoryNetwork()
+    pub, bus = InMemoryBus(NS, network=net), InMemoryBus(NS, network=net)
+    node = FoxgloveBridgeNode(bus, FoxgloveBridgeParams(port=0, latched_timeout_s=0.05),
+                              namespace=NS)
+    try:
+        node.setup()
+        assert node.bridge is not None
+        key = pub.key(tp.PATH_BLOCKED)
+        for payload, enc, _ in junk_for(tp.PATH_BLOCKED):
+            pub.publish_raw(key, payload, enc)
+        assert node.bridge.wait_for(
+            lambda st: st.invalid.get(key, 0) == 3 and st.too_large.get(key, 0) == 1, DEADLINE_S
+        ), node.bridge.stats.as_dict()
+        counters = node.status().counters
+        assert counters["invalid"] == 3 and counters["too_large"] == 1
+        assert counters["forwarded"] == 0 and counters["channels"] == 0
+        pub.publish(tp.PATH_BLOCKED, valid_for(tp.PATH_BLOCKED, 1))
+        assert node.bridge.wait_for(lambda st: st.forwarded.get(key, 0) == 1, DEADLINE_S)
+        counters = node.status().counters
+        assert counters["forwarded"] == 1 and counters["channels"] == 1
+    finally:
+        node.on_stop()
+        pub.close()
+        bus.close()
+
+
 def test_unregistered_and_changed_encodings_on_an_in_memory_bus() -> None:
     net = MemoryNetwork()
     pub, bus = InMemoryBus(NS, network=net), InMemoryBus(NS, network=net)
@@ -264,7 +435,7 @@ def test_unregistered_and_changed_encodings_on_an_in_memory_bus() -> None:
         assert v.pump(lambda: key in v.channels)
         assert v.channels[key]["encoding"] == "json"  # plain JSON, no registry schema
         sub = v.subscribe(key)
-        deadline = time.monotonic() + 10.0
+        deadline = time.monotonic() + DEADLINE_S
         # the first sample may reach the viewer late (it was published before the
         # subscription): publish the second until it arrives
         while b'{"a":2}' not in v.payloads(sub) and time.monotonic() < deadline:
@@ -281,7 +452,7 @@ def test_unregistered_and_changed_encodings_on_an_in_memory_bus() -> None:
                 done.set()
             return done.is_set()
 
-        assert v.pump(refused, timeout=5.0)
+        assert v.pump(refused)
         assert f"antfield/{NS}/blob" not in v.channels
     finally:
         viewers.close()
@@ -338,7 +509,9 @@ def test_the_node_process_prints_its_url_and_stops_on_sigint(
 
         reader = threading.Thread(target=read, daemon=True)
         reader.start()
-        assert ready.wait(20.0), f"no ready line: {lines}"
+        # a deadline, not a pause: a cold start (imports, the Zenoh session) on a loaded
+        # 2-core machine has taken over 20 s
+        assert ready.wait(90.0), f"no ready line: {lines}"
         url = f"ws://{HOST}:{port}"
         assert any(url in line and "Foxglove WebSocket" in line for line in lines)
         layout = ROOT / "out" / "foxglove" / f"antfield-{NS}.json"
@@ -348,8 +521,8 @@ def test_the_node_process_prints_its_url_and_stops_on_sigint(
             publish_until_advertised(pub, v, tp.SCAN, scan)
             assert v.channels[pub.key(tp.SCAN)]["schemaName"] == "foxglove.LaserScan"
         proc.send_signal(signal.SIGINT)
-        assert proc.wait(10.0) == 0
-        reader.join(5.0)
+        assert proc.wait(DEADLINE_S) == 0
+        reader.join(DEADLINE_S)
         assert any(line.startswith("relayed ") for line in lines)
     finally:
         viewers.close()
