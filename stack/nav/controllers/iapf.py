@@ -39,18 +39,25 @@ obstacles are the ``yield`` step's below).
 Moving obstacles (``moving_obstacles``, this project's "force to command" step; the
 paper leaves it open):
 
-- ``yield`` (default): the controller tracks discs across scans and chooses the
-  command's speed among candidates along the force direction (and, only when none of
-  those is predicted safe, a lane exit or an evasion) by rolling them out against the
-  discs' predicted motion (:mod:`stack.nav.controllers.tracking`, settings in
-  ``tracking``; the route rollouts follow the look-ahead point and at most
-  ``route_nodes`` path nodes). While it yields it reports ``state.waiting``: the
-  sub-goal manager's stall clock and the progress checker's window then stand still,
-  each for a bounded time (``subgoals.max_hold_s``, ``ProgressCheckerParams.max_wait_s``).
-  A unicycle only (``holonomic`` sends the field's command unchanged).
+- ``yield`` (default): the controller tracks discs across scans
+  (:mod:`stack.nav.controllers.tracking`, settings in ``tracking``) and splits the
+  obstacles in two. The returns within ``track_pad_m`` of a tracked disc leave the
+  field (its repulsion and the clearance braking): a field pushed by a disc that moves
+  past the rover turns it round the disc, which is how the plain field drives loops.
+  The discs are avoided instead with velocity obstacles: the command is the sampled
+  velocity of least penalty (closeness to the field's own velocity plus a cost of the
+  time to collision; Fiorini and Shiller 1998, van den Berg et al. 2008;
+  :mod:`stack.nav.controllers.velocity_obstacle`, settings in ``avoidance``). The
+  samples are the field's command slower or stopped, headings at most pi/2 off the
+  force direction, and backing straight; the route rollouts follow the look-ahead
+  point and at most ``route_nodes`` path nodes. Whenever the sent command is not the
+  field's own it reports ``state.waiting``: the sub-goal manager's stall clock and
+  the progress checker's window then stand still, each for a bounded time
+  (``subgoals.max_hold_s``, ``ProgressCheckerParams.max_wait_s``). A unicycle only
+  (``holonomic`` sends the field's command unchanged).
 - ``ignore``: the field's command as it is (moving discs are scan points like any).
 
-``yield`` changes a command only while a track is moving, so a run among static
+``yield`` changes nothing while no track moves or has moved, so a run among static
 obstacles drives as with ``ignore``.
 """
 
@@ -71,7 +78,13 @@ from stack.nav.controllers.apf import (
     PotentialFieldController,
     _obstacle_terms,
 )
-from stack.nav.controllers.tracking import ObstacleTracker, SpeedChooser, TrackingParams
+from stack.nav.controllers.tracking import ObstacleTracker, TrackingParams, outside_tracks
+from stack.nav.controllers.velocity_obstacle import (
+    BACK,
+    ROUTE,
+    VelocityObstacleChooser,
+    VelocityObstacleParams,
+)
 from stack.nav.interfaces import Pose2D, ScanData, Velocity, wrap_angle
 
 
@@ -102,7 +115,9 @@ class IapfParams(FieldParams):
     lookahead_m: float = Field(default=0.5, gt=0.0)
     moving_obstacles: Literal["yield", "ignore"] = "yield"
     tracking: TrackingParams = Field(default_factory=TrackingParams)
+    avoidance: VelocityObstacleParams = Field(default_factory=VelocityObstacleParams)
     route_nodes: int = Field(default=4, ge=1, le=100)
+    track_pad_m: float = Field(default=0.1, ge=0.0)
 
 
 class IapfController(PotentialFieldController):
@@ -114,27 +129,54 @@ class IapfController(PotentialFieldController):
     def __init__(self, params: IapfParams | None = None) -> None:
         pr = params or IapfParams()
         self.tracker = ObstacleTracker(pr.tracking)
-        self._choose = SpeedChooser(pr.tracking)
+        self._vo = VelocityObstacleChooser(
+            pr.avoidance, pr.max_speed_mps, pr.max_yaw_rate_rps, pr.heading_gain,
+            pr.robot_radius_m,
+        )
         self._route_buf = np.zeros((2 + pr.route_nodes, 2))
+        self._no_tracks = np.zeros((0, 5))
         super().__init__(pr)
 
     def reset(self) -> None:
         super().reset()
         self.tracker.reset()
-        self._choose.reset()
-        self._v0 = 0.0
+        self._vo.reset()
+        self._v0 = self._w0 = 0.0
+        self._tracks: Points = self._no_tracks
+        self._seen: Points | None = None
+        self._static: Points = np.zeros((0, 2))
 
     def compute_command(self, pose: Pose2D, velocity: Velocity, scan: ScanData) -> Velocity:
-        """One command (apf module); the measured forward speed seeds the yield rollouts."""
-        self._v0 = float(velocity.vx)
+        """One command (apf module); the measured forward speed seeds the rollouts."""
+        self._v0, self._w0 = float(velocity.vx), float(velocity.wz)
         return super().compute_command(pose, velocity, scan)
 
     def _use_tracks(self) -> bool:
         return self.params.moving_obstacles == "yield" and not self.params.holonomic
 
     def _observe(self, pose: Pose2D, scan: ScanData, t: float, obstacles: Points) -> None:
-        if self._use_tracks() and self.clock.new:
+        if not self._use_tracks():
+            return
+        if self.clock.new:
             self.tracker.update(scan, pose, t, obstacles)
+        self._tracks = self.tracker.moving()
+        self._seen = obstacles
+        self._static = outside_tracks(obstacles, self._tracks, self.params.track_pad_m)
+
+    def _static_points(self, obstacles: Points) -> Points:
+        """The scan's points without the returns of moving tracks (the velocity obstacles
+        take care of those)."""
+        if obstacles is self._seen:
+            return self._static
+        if not self._use_tracks():
+            return obstacles
+        return outside_tracks(obstacles, self._tracks, self.params.track_pad_m)
+
+    def _repulsion_points(self, p: Points, obstacles: Points) -> Points:
+        return super()._repulsion_points(p, self._static_points(obstacles))
+
+    def _brake(self, pose: Pose2D, cmd: Velocity, obstacles: Points) -> Velocity:
+        return super()._brake(pose, cmd, self._static_points(obstacles))
 
     def _route(self, pose: Pose2D) -> Points:
         """The polyline the field leads along: robot, escape sub-goal or look-ahead
@@ -148,30 +190,41 @@ class IapfController(PotentialFieldController):
         buf[2:n] = nodes
         return buf[:n]
 
+    def _field_speed(self, pose: Pose2D) -> float:
+        """The speed the field asks for along its force (apf module)."""
+        pr = self.params
+        speed = min(pr.max_speed_mps, pr.step_m / pr.control_period_s)
+        end = self.subgoals.goal
+        goal_dist = math.hypot(end[0] - pose.x, end[1] - pose.y)
+        if goal_dist < pr.goal_slowdown_m:
+            speed = min(speed, pr.goal_slowdown_gain * goal_dist)
+        return speed
+
     def _adjust(self, pose: Pose2D, cmd: Velocity, force: Points, obstacles: Points) -> Velocity:
-        """Velocity-obstacle speed choice along the force direction (tracking module, 3)."""
+        """The velocity-obstacle choice among the moving tracks (velocity_obstacle module)."""
         if not self._use_tracks() or not (force[0] or force[1]):
             return cmd
-        tracks = self.tracker.moving()
-        if tracks.shape[0] == 0:
+        if self._tracks.shape[0] == 0:
+            self._vo.reset()
             return cmd
         pr = self.params
-        err = wrap_angle(math.atan2(float(force[1]), float(force[0])) - pose.yaw)
-        choice = self._choose(
-            pose, cmd.vx, err, cmd.wz, pr.max_speed_mps, pr.max_yaw_rate_rps, tracks,
-            obstacles, pr.robot_radius_m, self._route(pose), self._v0,
-        )
-        same = choice.offset_rad == 0.0 and abs(choice.speed_mps - cmd.vx) <= 1e-9
-        if same and choice.safe:
+        heading = math.atan2(float(force[1]), float(force[0]))
+        v_field = self._field_speed(pose)
+        ch = self._vo(pose, self._v0, v_field, heading, self._tracks,
+                      self._static_points(obstacles), self._route(pose))
+        if ch.kind == ROUTE and ch.speed_mps == v_field:
+            if not ch.free:
+                self.state = dataclasses.replace(self.state, waiting=True)
             return cmd
         self.state = dataclasses.replace(self.state, waiting=True)
-        if same:
-            return cmd
-        if choice.offset_rad == 0.0:
-            return Velocity(vx=choice.speed_mps, vy=0.0, wz=cmd.wz)
-        e = wrap_angle(err + choice.offset_rad)
+        if ch.kind == ROUTE:
+            k = ch.speed_mps / v_field if v_field > 0.0 else 0.0
+            return Velocity(vx=cmd.vx * k, vy=0.0, wz=cmd.wz)
+        if ch.kind == BACK and ch.offset_rad == 0.0:  # straight back
+            return Velocity(vx=ch.speed_mps, vy=0.0, wz=0.0)
+        e = wrap_angle(heading + ch.offset_rad - pose.yaw - self._w0 * pr.heading_lead_s)
         wz = max(-pr.max_yaw_rate_rps, min(pr.max_yaw_rate_rps, pr.heading_gain * e))
-        return Velocity(vx=choice.speed_mps, vy=0.0, wz=wz)
+        return Velocity(vx=ch.speed_mps, vy=0.0, wz=wz)
 
     def field_target(self, p: Points, target: Points) -> Points:
         """P_stp: the look-ahead point toward the sub-goal, or the node (``subgoal_point``)."""

@@ -19,6 +19,7 @@ from stack.nav.controllers.apf import (
     classic_repulsive_force,
 )
 from stack.nav.controllers.iapf import IapfController, IapfParams, improved_repulsive_forces
+from stack.nav.controllers.velocity_obstacle import VelocityObstacleParams
 from stack.nav.interfaces import Pose2D, ScanData, Velocity
 from tests.helpers.nav import D0, OMEGA, ORIGIN, M, circle, scan_of, wall
 
@@ -234,7 +235,7 @@ def test_iapf_waits_for_a_disc_crossing_its_corridor() -> None:
         if math.hypot(pose.x - 7.0, pose.y) <= 0.25:
             break
     assert math.hypot(pose.x - 7.0, pose.y) <= 0.25
-    assert waited > 0 and worst > 0.4
+    assert waited > 0 and worst > VelocityObstacleParams().margin_m  # the margin held
 
 
 def test_moving_obstacle_options_are_named() -> None:

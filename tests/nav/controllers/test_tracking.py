@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from stack.nav.controllers.tracking import ObstacleTracker, TrackingParams, choose_speed
+from stack.nav.controllers.tracking import ObstacleTracker, outside_tracks
 from stack.nav.interfaces import Pose2D
 from tests.helpers.nav import circle, scan_of, wall
 
@@ -43,15 +43,27 @@ def test_tracker_keeps_a_disc_that_touches_a_wall() -> None:
     assert tracks.shape[0] == 1 and math.hypot(tracks[0, 0] - 2.5, tracks[0, 1]) < 0.05
 
 
-def test_speed_choice_yields_to_a_crossing_disc_only() -> None:
-    pose, pr = Pose2D(0.0, 0.0, 0.0), TrackingParams()
+def test_a_disc_that_stops_to_turn_round_stays_a_moving_track() -> None:
+    """A shuttling disc slows to zero at each end of its leg: it is still a disc to
+    avoid, so once it has moved it stays in moving() while its track lives."""
+    tr = ObstacleTracker()
+    pose = Pose2D(0.0, 0.0, 0.0)
+    for k in range(30):
+        y = -0.6 + 0.03 * min(k, 15)  # moves for 1.5 s, then stands
+        tr.update(scan_of(circle(2.5, y), pose), pose, 0.1 * k)
+    mov = tr.moving()
+    assert mov.shape == (1, 5) and math.hypot(mov[0, 2], mov[0, 3]) < 0.06
+    still = ObstacleTracker()  # a disc that never moved is not listed
+    for k in range(30):
+        still.update(scan_of(circle(2.5, 0.0), pose), pose, 0.1 * k)
+    assert still.tracks.shape[0] == 1 and still.moving().shape == (0, 5)
 
-    def pick(track: tuple[float, float, float, float]) -> tuple[float, float, bool]:
-        c = choose_speed(pose, 0.5, 0.0, 0.0, 0.5, 1.5, np.array([[*track, 0.35]]),
-                         np.zeros((0, 2)), 0.2, pr)
-        return c.speed_mps, c.offset_rad, c.safe
 
-    assert pick((1.5, 1.0, 0.0, 0.4)) == (0.5, 0.0, True)  # moving away from the path
-    assert pick((-1.5, 0.0, 0.3, 0.0)) == (0.5, 0.0, True)  # slower, behind
-    v, off, safe = pick((1.6, -1.2, 0.0, 0.4))  # crosses the path ahead in ~3 s
-    assert safe and (v < 0.5 or off != 0.0)
+def test_outside_tracks_drops_only_the_returns_of_tracked_discs() -> None:
+    side = wall(0.0, 1.0, 5.0, 1.0)
+    disc = circle(2.5, 0.0)
+    pts = np.vstack([side, disc])
+    track = np.array([[2.5, 0.0, 0.0, 0.3, 0.35]])
+    out = outside_tracks(pts, track, 0.1)
+    assert np.array_equal(out, side)
+    assert outside_tracks(pts, np.zeros((0, 5)), 0.1) is pts

@@ -1,5 +1,6 @@
-"""stack.nav.controllers.tracking: the named columns of its arrays and the two vectors
-that carry the speed choice's inputs to its kernel."""
+"""stack.nav.controllers.tracking and velocity_obstacle: the named columns of their
+arrays and the two vectors that carry the velocity-obstacle choice's inputs to its
+kernel."""
 
 from __future__ import annotations
 
@@ -9,19 +10,20 @@ import numpy as np
 import pytest
 
 from stack.nav.controllers import tracking as tk
+from stack.nav.controllers import velocity_obstacle as vo
 from stack.nav.interfaces import Pose2D
 from tests.helpers.nav import circle, scan_of
 
-SIZES = {"DET_COLS", "TRK_COLS", "TRK_STATE_COLS", "ROV_LEN", "CFG_LEN"}
+SIZES = {"DET_COLS", "TRK_COLS", "TRK_STATE_COLS", "IN_LEN", "CF_LEN"}
 
 
 @pytest.mark.parametrize(
-    ("prefix", "size"),
-    [("DET_", tk.DET_COLS), ("TRK_", tk.TRK_STATE_COLS), ("ROV_", tk.ROV_LEN),
-     ("CFG_", tk.CFG_LEN)],
+    ("module", "prefix", "size"),
+    [(tk, "DET_", tk.DET_COLS), (tk, "TRK_", tk.TRK_STATE_COLS), (vo, "IN_", vo.IN_LEN),
+     (vo, "CF_", vo.CF_LEN)],
 )
-def test_each_layout_names_every_column_once(prefix: str, size: int) -> None:
-    cols = [v for k, v in vars(tk).items() if k.startswith(prefix) and k not in SIZES]
+def test_each_layout_names_every_column_once(module: object, prefix: str, size: int) -> None:
+    cols = [v for k, v in vars(module).items() if k.startswith(prefix) and k not in SIZES]
     assert sorted(cols) == list(range(size))
 
 
@@ -48,14 +50,15 @@ def test_detections_and_tracks_read_by_their_column_names() -> None:
     assert abs(mov[0, tk.TRK_R] - 0.3) < 0.04
 
 
-def test_integer_limits_compile_no_second_speed_kernel() -> None:
+def test_integer_limits_compile_no_second_kernel() -> None:
     """The pose, command and limits reach the kernel as float64 vectors, so a caller
     passing ints (max speed 1) runs the signature a float caller compiled."""
-    pose, pr = Pose2D(0.0, 0.0, 0.0), tk.TrackingParams()
     track = np.array([[1.6, -1.2, 0.0, 0.4, 0.35]])
-    tk.choose_speed(pose, 0.5, 0.0, 0.0, 1.0, 1.5, track, np.zeros((0, 2)), 0.2, pr)
-    before = len(tk._speed_kernel.signatures)
-    a = tk.choose_speed(Pose2D(0, 0, 0), 1, 0, 0, 1, 2, track, np.zeros((0, 2)), 0, pr)
-    b = tk.choose_speed(pose, 1.0, 0.0, 0.0, 1.0, 2.0, track, np.zeros((0, 2)), 0.0, pr)
-    assert len(tk._speed_kernel.signatures) == before
-    assert a == b
+    pr = vo.VelocityObstacleParams()
+    a = vo.VelocityObstacleChooser(pr, 1, 2, 2, 0)
+    first = a(Pose2D(0, 0, 0), 0, 1, 0, track, np.zeros((0, 2)), None)
+    before = len(vo._choose_kernel.signatures)
+    b = vo.VelocityObstacleChooser(pr, 1.0, 2.0, 2.0, 0.0)
+    again = b(Pose2D(0.0, 0.0, 0.0), 0.0, 1.0, 0.0, track, np.zeros((0, 2)), None)
+    assert len(vo._choose_kernel.signatures) == before
+    assert again == first
