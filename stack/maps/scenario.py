@@ -91,7 +91,7 @@ class RandomSource(_Strict):
     rows: int
     cols: int
     density: float
-    seed: int
+    seed: int = Field(ge=0, description="numpy's generators take only seeds >= 0")
 
     @field_validator("rows", "cols")
     @classmethod

@@ -286,3 +286,11 @@ def test_a_map_path_with_a_nul_byte_is_one_clear_line(tmp_path: Path) -> None:
         text = f'name: s\nmap: {{{key}: "a\\0b"}}\nstart: [0, 0]\ngoal: [1, 0]\n'
         with pytest.raises(ConfigError, match=f"s\\.yaml: map\\.{key}: .*embedded null byte"):
             parse_scenario(text, tmp_path / "s.yaml")
+
+
+def test_a_negative_random_map_seed_is_one_clear_line(tmp_path: Path) -> None:
+    """Found by `antfield bench fuzz`: numpy's ValueError from default_rng(-1) came out."""
+    text = ("name: s\nmap: {random: {rows: 5, cols: 5, density: 0.1, seed: -1}}\n"
+            "start: [0, 0]\ngoal: [4, 4]\n")
+    with pytest.raises(ConfigError, match=r"s\.yaml: map\.random\.seed: .*greater than or"):
+        parse_scenario(text, tmp_path / "s.yaml")
