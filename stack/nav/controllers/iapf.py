@@ -131,7 +131,7 @@ class IapfController(PotentialFieldController):
         self.tracker = ObstacleTracker(pr.tracking)
         self._vo = VelocityObstacleChooser(
             pr.avoidance, pr.max_speed_mps, pr.max_yaw_rate_rps, pr.heading_gain,
-            pr.robot_radius_m,
+            pr.robot_radius_m, pr.heading_lead_s,
         )
         self._route_buf = np.zeros((2 + pr.route_nodes, 2))
         self._no_tracks = np.zeros((0, 5))
@@ -211,7 +211,7 @@ class IapfController(PotentialFieldController):
         heading = math.atan2(float(force[1]), float(force[0]))
         v_field = self._field_speed(pose)
         ch = self._vo(pose, self._v0, v_field, heading, self._tracks,
-                      self._static_points(obstacles), self._route(pose))
+                      self._static_points(obstacles), self._route(pose), self._w0)
         if ch.kind == ROUTE and ch.speed_mps == v_field:
             if not ch.free:
                 self.state = dataclasses.replace(self.state, waiting=True)

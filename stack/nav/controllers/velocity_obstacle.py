@@ -19,8 +19,10 @@ For a rover already driving at v, the time it enters VO_i is the smallest root o
     t_c(v) = (d.w - sqrt((d.w)^2 - |w|^2 (|d|^2 - R_i^2))) / |w|^2.
 
 A unicycle does not take a velocity at once: it turns at most ``max_yaw_rate`` and
-changes speed at most ``accel_mps2``. So each candidate command is rolled out with the
-unicycle model in steps of ``step_s`` while the discs move at their tracked velocity,
+changes speed at most ``accel_mps2`` (its yaw rate is the heading gain times the error
+at the heading ``heading_lead_s`` ahead, as the field commands it). So each candidate
+command is rolled out with the unicycle model in steps of ``step_s`` while the discs
+move at their tracked velocity,
 and t_c is the first time the rollout comes within the margin of a disc (linear between
 the steps); for a rover already at the candidate's velocity that is the t_c above. The
 margin grows with time, ``margin_m + uncertainty_mps t``, because a tracked velocity is
@@ -74,14 +76,14 @@ ROUTE, HEADING, BACK = 0, 1, 2
 # The per-call inputs of the kernel in one float64 vector: the rover's pose (m, rad),
 # its measured forward speed (m/s), the field's speed (m/s) and direction (rad), and
 # the previous choice's side (-1, 0, 1).
-IN_X, IN_Y, IN_YAW, IN_V0, IN_VF, IN_THETA, IN_SIDE = range(7)
-IN_LEN = 7
+IN_X, IN_Y, IN_YAW, IN_V0, IN_VF, IN_THETA, IN_SIDE, IN_W0 = range(8)
+IN_LEN = 8
 # The fixed settings in a second vector: limits (m/s, rad/s, m/s^2, heading gain
 # 1/s), radius and static contact distance (m), horizon, step, stop horizon (s),
 # margin (m), side switch cost (m/s).
 (CF_MAX_SPEED, CF_MAX_YAW, CF_ACCEL, CF_GAIN, CF_ROBOT_R, CF_CONTACT, CF_HORIZON,
- CF_STEP, CF_STOP, CF_MARGIN, CF_SWITCH, CF_COLLIDE, CF_SIGMA) = range(13)
-CF_LEN = 13
+ CF_STEP, CF_STOP, CF_MARGIN, CF_SWITCH, CF_COLLIDE, CF_SIGMA, CF_LEAD) = range(14)
+CF_LEN = 14
 
 
 class VelocityObstacleParams(Params):
@@ -136,7 +138,8 @@ def _rollout(
     contact, dt = cf[CF_CONTACT], float(cf[CF_STEP])
     max_yaw, gain = cf[CF_MAX_YAW], cf[CF_GAIN]
     dv = cf[CF_ACCEL] * dt
-    x, y, h, sp = inp[IN_X], inp[IN_Y], inp[IN_YAW], inp[IN_V0]
+    x, y, h, sp, w = inp[IN_X], inp[IN_Y], inp[IN_YAW], inp[IN_V0], inp[IN_W0]
+    lead = cf[CF_LEAD]
     on_route = kind == ROUTE and route.shape[0] >= 2 and s >= 0.0
     check_static = kind != ROUTE
     nr = route.shape[0]
@@ -156,8 +159,10 @@ def _rollout(
                 y = route[seg, 1] + u * (route[seg + 1, 1] - route[seg, 1])
             else:
                 if kind == HEADING:
-                    e = math.atan2(math.sin(theta - h), math.cos(theta - h))
-                    h += min(max(gain * e, -max_yaw), max_yaw) * dt
+                    e = theta - h - w * lead
+                    e = math.atan2(math.sin(e), math.cos(e))
+                    w = min(max(gain * e, -max_yaw), max_yaw)
+                    h += w * dt
                 x += sp * dt * math.cos(h)
                 y += sp * dt * math.sin(h)
             if check_static:
@@ -248,7 +253,7 @@ class VelocityObstacleChooser:
     """The choice of the module doc, with its candidate rows and scratch space kept."""
 
     def __init__(self, params: VelocityObstacleParams, max_speed: float, max_yaw_rate: float,
-                 heading_gain: float, robot_radius: float) -> None:
+                 heading_gain: float, robot_radius: float, heading_lead_s: float = 0.0) -> None:
         self.params = params
         self._cands = candidates(params, max_speed)
         self._scaled = self._cands.copy()
@@ -261,6 +266,7 @@ class VelocityObstacleChooser:
             params.stop_horizon_s
         cf[CF_MARGIN], cf[CF_SWITCH] = params.margin_m, params.side_switch_cost_mps
         cf[CF_COLLIDE], cf[CF_SIGMA] = params.collision_cost_m, params.uncertainty_mps
+        cf[CF_LEAD] = heading_lead_s
         self._near = np.zeros((0, 2))
         self._arc = np.zeros(8)
         self._none = np.zeros((0, 2))
@@ -271,7 +277,8 @@ class VelocityObstacleChooser:
         self._side = 0.0
 
     def __call__(self, pose: Pose2D, v0: float, field_speed: float, field_heading: float,
-                 tracks: Points, obstacles: Points, route: Points | None) -> VoChoice:
+                 tracks: Points, obstacles: Points, route: Points | None,
+                 w0: float = 0.0) -> VoChoice:
         """The command for a rover at pose moving at v0 whose field asks for
         field_speed along field_heading, among the moving tracks (rows x, y, vx, vy, r)
         and the static points obstacles; route: the polyline the field leads along."""
@@ -286,6 +293,7 @@ class VelocityObstacleChooser:
         inp = self._inp
         inp[IN_X], inp[IN_Y], inp[IN_YAW], inp[IN_V0] = pose.x, pose.y, pose.yaw, v0
         inp[IN_VF], inp[IN_THETA], inp[IN_SIDE] = field_speed, field_heading, self._side
+        inp[IN_W0] = w0
         obs = np.ascontiguousarray(obstacles, dtype=np.float64) if obstacles.shape[0] \
             else self._none
         c, t_c = _choose_kernel(inp, self._cf, self._scaled, np.ascontiguousarray(tracks),
