@@ -334,6 +334,13 @@ def warm_kernels() -> None:
         ctl = make_controller(name, {"control_period_s": 0.1, "mode": "subgoals"})
         simulate(world, Pose2D(0.5, 0.5, 0.8), (7.5, 7.5), route, ctl, Lidar(seed=0),
                  dt=0.1, max_time_s=3.0, on_collision="continue")
+    # the trap escape's search runs only once a trap is seen: call it here as well
+    from stack.nav.controllers.escape import EscapeParams, plan_escape
+
+    wall = np.zeros((16, 16), dtype=bool)
+    wall[8, 2:14] = True
+    plan_escape(wall, (0.0, 0.0), 0.2, np.array([0.5, 1.6]), np.array([2.5, 1.6]),
+                EscapeParams())
 
 
 def _child(sock: socket.socket, req: dict[str, Any], fds: list[int]) -> None:
