@@ -8,6 +8,7 @@ sample. A payload that fails validation is counted per topic, never raised.
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from collections import Counter
@@ -18,15 +19,26 @@ from stack.messages import antfield as af
 from stack.messages.topics import ODOM, SIM_CLEARANCE, MessageError, decode, split_key
 from stack.transport.zenoh_bus import ZenohBus
 
+TRACK_STEP_M = 0.02
+"""The drawn track keeps a pose once the rover has moved this far from the last one kept."""
+TRACK_MAX_POINTS = 50_000
+"""Past this many points the drawn track keeps every other one: bounded for any run."""
+
 
 class RunMonitor:
-    """What the launcher keeps from the bus: mission status, counts, the driven track."""
+    """What the launcher keeps from the bus: mission status, counts, the driven track.
+
+    The driven length sums every odometry step as it arrives; the track kept for the
+    run's picture is thinned (:data:`TRACK_STEP_M`, :data:`TRACK_MAX_POINTS`), so a
+    launcher that runs for hours does not grow with its odometry."""
 
     def __init__(self, bus: ZenohBus, namespace: str, t0: float) -> None:
         self.counts: Counter[str] = Counter()
         self.status: af.MissionStatus | None = None
         self.final = threading.Event()
         self.track: list[tuple[float, float]] = []
+        self._length = 0.0
+        self._last: tuple[float, float] | None = None
         self.path: list[tuple[float, float]] = []
         self.plans: set[tuple[int, int]] = set()
         """(goal_id, plan_id) of every global path seen: more than one is a replan."""
@@ -63,7 +75,15 @@ class RunMonitor:
             self.final.set()
 
     def _on_odom(self, msg: af.Odometry) -> None:
-        self.track.append((msg.pose.x, msg.pose.y))
+        p = (msg.pose.x, msg.pose.y)
+        if self._last is not None:
+            self._length += math.hypot(p[0] - self._last[0], p[1] - self._last[1])
+        self._last = p
+        kept = self.track[-1] if self.track else None
+        if kept is None or math.hypot(p[0] - kept[0], p[1] - kept[1]) >= TRACK_STEP_M:
+            self.track.append(p)
+            if len(self.track) > TRACK_MAX_POINTS:
+                self.track = self.track[::2]
 
     def _on_path(self, sample: Any) -> None:
         msg = sample.msg
@@ -78,8 +98,8 @@ class RunMonitor:
         self.min_clearance = c if self.min_clearance is None else min(self.min_clearance, c)
 
     def driven_length(self) -> float:
-        return float(sum(((b[0] - a[0]) ** 2 + (b[1] - a[1]) ** 2) ** 0.5
-                         for a, b in zip(self.track[:-1], self.track[1:], strict=True)))
+        """Metres between consecutive odometry poses, summed over the whole run."""
+        return self._length
 
     def status_line(self) -> str:
         s = self.status
