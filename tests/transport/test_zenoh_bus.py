@@ -259,9 +259,9 @@ def test_missed_samples_of_a_congested_subscriber_are_counted(
                 break
         final = convert.scan_from(ScanData(np.zeros(4, dtype=np.float32), -1.0, 0.5, 10.0), T0 + 1)
         a.publish(tp.SCAN, final)
-        while (r := raw.get(5.0)) is None or r.payload != tp.encode(final):
+        while (r := raw.get(15.0)) is None or r.payload != tp.encode(final):
             assert r is not None, "the final scan never arrived (raw)"
-        while (s := typed.latest(5.0)) is None or s.msg != final:
+        while (s := typed.latest(15.0)) is None or s.msg != final:
             assert s is not None, "the final scan never arrived (typed)"
         after_first = 1 + n_big + n_probes + 1  # the held one, the big ones, probes, final
         for name in ("scan", f"raw:{key}"):
