@@ -14,8 +14,8 @@ args:
   planner: {default: iaco, description: global planner by name}
   controller: {default: iapf, description: local planner by name}
   controller_params:
-    default: scenarios/params/iapf_mavlink.yaml
-    description: "controller node parameters file (scenarios/params/none.yaml with controller:=dwa or apf)"
+    default: scenarios/params/none.yaml
+    description: "controller node parameters file (default none: the scenario's own, as demo.yaml and the one-process run)"
   seed: {default: 0, description: seed of the planner and the world}
   controller_priority: {default: 50, description: "SCHED_FIFO priority of the controller (0: normal scheduling)"}
   sim_priority: {default: 40, description: "SCHED_FIFO priority of the sensor simulator, below the controller (0: normal scheduling)"}

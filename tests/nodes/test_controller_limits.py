@@ -68,7 +68,7 @@ class CarLoop:
             InMemoryBus(network=net),
             ControllerNodeParams.model_validate({
                 "controller": "iapf", "rate_hz": RATE,
-                # as scenarios/params/iapf_mavlink.yaml: the field never reverses, so it
+                # with reverse off the field never reverses, so it
                 # turns in place toward a goal behind
                 "params": {"reverse": False}, **params}),
             clock=self.clock,
