@@ -451,7 +451,7 @@ class ControllerNode(Node[ControllerNodeParams]):
                 self.timings.add("scan_to_cmd", (time.perf_counter() - self._scan_wall) * 1e6)
                 self._scan_wall = None
         yielding = self.mission == "driving" and self.controller is not None and \
-            bool(getattr(self.controller.state, "waiting", False))
+            self.controller.state.waiting
         if yielding != self._yielding:  # said at once: a vehicle in AUTO stops on it
             self._yielding = yielding
             self._status_due = 0

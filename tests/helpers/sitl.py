@@ -16,10 +16,7 @@ from pathlib import Path
 import pytest
 
 from tools.bench import _sitl
-from tools.bench._sitl import HOME, Model, Sitl, SitlError, instance_ports_free
-
-__all__ = ["HOME", "INSTANCES", "Model", "Sitl", "instance_ports_free", "require_sitl",
-           "start_sitl"]
+from tools.bench._sitl import Model, Sitl, SitlError
 
 INSTANCES = range(10, 20)
 

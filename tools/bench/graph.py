@@ -33,7 +33,7 @@ from stack.errors import AntfieldError
 from stack.maps.scenario import load_scenario
 from tools.argtypes import at_least, non_negative_int
 from tools.bench import _report as report
-from tools.bench._graphrun import Run, launched, one_process, ratio
+from tools.bench._graphrun import launched, one_process, ratio
 
 GRAPHS: dict[str, tuple[str, dict[str, object]]] = {
     "graph": ("scenarios/launch/demo.yaml", {}),
@@ -151,5 +151,3 @@ def verdict(graph: str, rows: list[dict[str, Any]]) -> str:
             f"run (goal: every seed, within {GOAL_RATIO:.0%}): "
             f"{'meets the goal' if met else 'misses the goal'}")
 
-
-__all__ = ["Run", "register", "run", "verdict"]
