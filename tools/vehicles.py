@@ -15,7 +15,7 @@ from typing import Any, Literal, get_args
 from robot_sim.mavlink_rover import ArduRoverVehicle
 from robot_sim.sim import VehicleModel
 from stack.nav.controllers import get_controller
-from stack.nodes.controller import ControllerNodeParams, steering_limits
+from stack.nodes.controller import ControllerNodeParams, steering_limits, with_heading_lead
 from stack.vehicle.limits import limits_from_params
 
 VehicleName = Literal["unicycle", "rover", "rover-skid"]
@@ -24,8 +24,10 @@ VEHICLES: tuple[str, ...] = get_args(VehicleName)
 
 def vehicle_model(name: str, controller: str) -> tuple[VehicleModel | None, dict[str, Any]]:
     """The model of vehicle ``name`` (None: the scenario's kinematics) and the controller
-    parameters that tell ``controller`` its limits (empty when it pivots, or when the
-    controller takes no limits)."""
+    parameters that tell ``controller`` what the controller node would be told: its
+    limits when it cannot pivot and the controller takes them, and the heading lead of
+    its turning lag when the controller has one
+    (:func:`stack.nodes.controller.with_heading_lead`)."""
     if name == "unicycle":
         return None, {}
     if name not in VEHICLES:
@@ -33,5 +35,10 @@ def vehicle_model(name: str, controller: str) -> tuple[VehicleModel | None, dict
     vehicle = ArduRoverVehicle("rover-skid" if name == "rover-skid" else "rover")
     limits = steering_limits(ControllerNodeParams(controller=controller),
                              limits_from_params(vehicle.params))
-    takes = "vehicle" in get_controller(controller).params.model_fields
-    return vehicle, ({"vehicle": limits.model_dump()} if takes and limits.shapes else {})
+    model = get_controller(controller).params
+    out: dict[str, Any] = {}
+    if "vehicle" in model.model_fields and limits.shapes:
+        out["vehicle"] = limits.model_dump()
+    if "heading_lead_s" in model.model_fields:
+        out["heading_lead_s"] = with_heading_lead(model(), limits).heading_lead_s
+    return vehicle, out

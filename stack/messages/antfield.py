@@ -254,6 +254,10 @@ class VehicleLimits(Stamped):
     or backward speed, and not tighter than ``min_turn_radius_m``), ``skid`` (skid or
     differential steering: it can pivot in place) or ``unicycle`` (an ideal
     differential drive). A limit of None is one the vehicle did not report.
+    ``max_yaw_accel_rad_s2`` is how fast its autopilot ramps a turn-rate target and
+    ``latency_s`` how long a setpoint takes to show at all: with the yaw-rate limit they
+    say how far the vehicle's turning lags the command (the controller's heading lead,
+    docs/method.md#heading-lead).
     ``source`` names where the numbers came from (``vehicle`` parameters, a ``scenario``
     file, or ``default``); ``params`` keeps the raw vehicle parameters they were read
     from (name -> value), so a recording shows exactly what the vehicle said."""
@@ -268,6 +272,8 @@ class VehicleLimits(Stamped):
     max_accel_m_s2: float | None = Field(default=None, gt=0.0)
     max_yaw_rate_rad_s: float | None = Field(default=None, gt=0.0)
     min_turn_radius_m: float | None = Field(default=None, ge=0.0)
+    max_yaw_accel_rad_s2: float | None = Field(default=None, gt=0.0)
+    latency_s: float | None = Field(default=None, ge=0.0)
     source: Literal["vehicle", "scenario", "default"] = "default"
     params: dict[str, float] = Field(default_factory=dict)
 

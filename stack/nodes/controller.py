@@ -68,9 +68,15 @@ from stack.messages.topics import (
     VEHICLE_LIMITS,
 )
 from stack.nav.controllers import Controller, get_controller, make_controller
+from stack.nav.controllers.apf import MAX_HEADING_LEAD_S
 from stack.nav.controllers.checkers import GoalCheckerParams, ProgressCheckerParams
 from stack.nav.controllers.drive import Driver, DriveTick
-from stack.nav.controllers.feasible import SteeringLimits, cap_yaw_rate, shape_command
+from stack.nav.controllers.feasible import (
+    SteeringLimits,
+    cap_yaw_rate,
+    heading_lead_s,
+    shape_command,
+)
 from stack.nav.interfaces import Pose2D, ScanData, Velocity
 from stack.nodes.base import Node, NodeParams, log, run_node
 from stack.nodes.scheduling import PhaseLocked, Scheduler
@@ -193,6 +199,8 @@ def steering_limits(params: ControllerNodeParams, msg: af.VehicleLimits) -> Stee
         creep_speed_mps=params.creep_speed_m_s,
         three_point_turns=params.three_point_turns,
         yaw_rate_cap=params.yaw_rate_cap,
+        max_yaw_accel_rps2=msg.max_yaw_accel_rad_s2,
+        latency_s=msg.latency_s or 0.0,
     )
 
 
@@ -211,15 +219,29 @@ def build_controller(
     ``control_period_s`` is ``1 / rate_hz``, the speed and acceleration limits come from
     ``rover``, ``mode`` is ``subgoals`` unless the path is the planner-less straight line
     (``straight``); explicit ``params`` win. ``vehicle``: the limits of a vehicle that
-    cannot pivot, for a planner that takes them (:func:`takes_vehicle_limits`). Pure: the
-    node and the offline re-drive build theirs with this one function."""
+    cannot pivot, for a planner that takes them (:func:`takes_vehicle_limits`), and the
+    lag of any vehicle's turning, as the planner's heading lead unless ``params`` set it
+    (:func:`~stack.nav.controllers.feasible.heading_lead_s`). Pure: the node and the
+    offline re-drive build theirs with this one function."""
     given = params.params
     if vehicle is not None and vehicle.shapes and takes_vehicle_limits(params):
         given = {**given, "vehicle": vehicle}
-    return make_controller(params.controller, local_planner_params(
+    local = local_planner_params(
         params.controller, given, period_s=1.0 / params.rate_hz, rover=params.rover,
         subgoals=not straight,
-    ))
+    )
+    if vehicle is not None and "heading_lead_s" not in given:
+        local = with_heading_lead(local, vehicle)
+    return make_controller(params.controller, local)
+
+
+def with_heading_lead(local: Any, vehicle: SteeringLimits) -> Any:
+    """``local`` (a local planner's parameters) with the heading lead of ``vehicle``'s
+    turning lag, when the planner has a heading lead (APF, IAPF); else ``local``."""
+    if "heading_lead_s" not in type(local).model_fields:
+        return local
+    lead = heading_lead_s(vehicle, local.max_yaw_rate_rps)
+    return local.model_copy(update={"heading_lead_s": min(lead, MAX_HEADING_LEAD_S)})
 
 
 def build_driver(params: ControllerNodeParams, path: af.GlobalPath, goal: af.Goal, *,
@@ -286,8 +308,11 @@ class ControllerNode(Node[ControllerNodeParams]):
         self.goal_key: tuple[int, float, float] | None = None
         self.replans = 0
         self.driver: Driver | None = None
+        self.vehicle: SteeringLimits | None = None
+        """The vehicle's limits from ``vehicle/limits`` (its turning lag, and its turn
+        radius when it cannot pivot)."""
         self.steering: SteeringLimits | None = None
-        """The vehicle's limits from ``vehicle/limits``, when it cannot pivot."""
+        """:attr:`vehicle` when it cannot pivot: the commands are shaped."""
         self._driver_shapes = False
         """Whether the current driver's local planner was built with :attr:`steering`."""
         self._last_vx = 0.0
@@ -343,13 +368,16 @@ class ControllerNode(Node[ControllerNodeParams]):
         msg: af.VehicleLimits = sample.msg
         self.count("vehicle_limits")
         steering = steering_limits(self.params, msg)
+        self.vehicle = steering
         self.steering = steering if steering.shapes else None
+        lag = heading_lead_s(steering, 1.0)
         if self.steering is None:
-            log.info("vehicle limits (%s): %s, pivots: commands as the planner gives them",
-                     msg.source, msg.steering)
+            log.info("vehicle limits (%s): %s, pivots: commands as the planner gives them; "
+                     "turning lag %.2f s at 1 rad/s", msg.source, msg.steering, lag)
         else:
             log.info("vehicle limits (%s): %s, cannot pivot, turn radius %.2f m: commands "
-                     "shaped", msg.source, msg.steering, steering.min_turn_radius_m)
+                     "shaped; turning lag %.2f s at 1 rad/s", msg.source, msg.steering,
+                     steering.min_turn_radius_m, lag)
 
     def _on_scan(self, sample: Any) -> None:
         if self.params.sync_to_scan:
@@ -374,7 +402,7 @@ class ControllerNode(Node[ControllerNodeParams]):
         if pkey == self.path_key or self.mission == "reached":
             return
         self.path_key = pkey
-        self.driver = build_driver(self.params, path, goal, vehicle=self.steering)
+        self.driver = build_driver(self.params, path, goal, vehicle=self.vehicle)
         self._driver_shapes = self.steering is not None and takes_vehicle_limits(self.params)
         self.route = self.driver.route
         self.controller = self.driver.controller

@@ -23,7 +23,12 @@ The parameters (ArduPilot Rover, ``Rover/Parameters.cpp``, ``AR_AttitudeControl`
   CRUISE_SPEED): the speed of its own waypoint navigation.
 - ``ATC_ACCEL_MAX`` / ``ATC_DECEL_MAX`` (m/s^2, 0 = no limit / as accel): the speed
   controller's limits. ``ATC_STR_RAT_MAX`` (deg/s, 0 = no limit): the yaw rate limit of
-  the steering rate controller; ``ATC_TURN_MAX_G`` (g): the lateral acceleration limit.
+  the steering rate controller; ``ATC_STR_ACC_MAX`` (deg/s^2, 0 = no limit): how fast
+  that controller ramps its turn-rate target; ``ATC_TURN_MAX_G`` (g): the lateral
+  acceleration limit.
+- ``SCHED_LOOP_RATE`` (Hz): the main loop's rate. A setpoint shows in the vehicle's
+  motion three loops after it arrives (60 ms at the default 50 Hz, measured on SITL:
+  docs/mavlink.md#measured-response), so ``latency_s`` is ``3 / SCHED_LOOP_RATE``.
 - ``TURN_RADIUS`` (m): the turn radius at low speed (a car's minimum turn radius; the
   SITL ``rover`` model turns on a 1.8 m circle). ArduPilot's navigation treats a vehicle
   that can pivot as having radius 0.
@@ -39,8 +44,8 @@ The mapping: skid steering (or an omni frame) gives ``steering="skid"``,
 servo function is taken for a car (it is the conservative reading: a skid-steered rover
 driven as a car still arrives). ``max_speed_m_s`` is SPEED_MAX or its estimate,
 ``cruise_speed_m_s`` CRUISE_SPEED, ``max_accel_m_s2`` ATC_ACCEL_MAX, ``max_yaw_rate_rad_s``
-ATC_STR_RAT_MAX in rad/s; a limit the vehicle did not report, or reported as 0 (no
-limit), is None. ``params`` keeps every value read.
+ATC_STR_RAT_MAX in rad/s, ``max_yaw_accel_rad_s2`` ATC_STR_ACC_MAX in rad/s^2; a limit
+the vehicle did not report, or reported as 0 (no limit), is None. ``params`` keeps every value read.
 """
 
 from __future__ import annotations
@@ -56,6 +61,8 @@ THROTTLE_LEFT = 73
 THROTTLE_RIGHT = 74
 GROUND_STEERING = 26
 OMNI_FRAME_TYPES = frozenset({1, 2, 3, 4})
+SETPOINT_LOOPS = 3
+"""Main loops from a setpoint's arrival to its first effect on the motion (module doc)."""
 
 PARAM_NAMES: tuple[str, ...] = (
     "FRAME_CLASS",
@@ -68,6 +75,8 @@ PARAM_NAMES: tuple[str, ...] = (
     "ATC_ACCEL_MAX",
     "ATC_DECEL_MAX",
     "ATC_STR_RAT_MAX",
+    "ATC_STR_ACC_MAX",
+    "SCHED_LOOP_RATE",
     "ATC_TURN_MAX_G",
     "TURN_RADIUS",
     "WP_PIVOT_ANGLE",
@@ -123,6 +132,8 @@ def limits_from_params(params: Mapping[str, float], stamp_ns: int = 0) -> af.Veh
         return default_limits(stamp_ns)
     skid = has_skid_steering(params)
     yaw_rate = _positive(params.get("ATC_STR_RAT_MAX"))
+    yaw_accel = _positive(params.get("ATC_STR_ACC_MAX"))
+    loop_rate = _positive(params.get("SCHED_LOOP_RATE"))
     radius = params.get("TURN_RADIUS")
     return af.VehicleLimits(
         stamp_ns=stamp_ns,
@@ -132,6 +143,8 @@ def limits_from_params(params: Mapping[str, float], stamp_ns: int = 0) -> af.Veh
         cruise_speed_m_s=_positive(params.get("CRUISE_SPEED")),
         max_accel_m_s2=_positive(params.get("ATC_ACCEL_MAX")),
         max_yaw_rate_rad_s=None if yaw_rate is None else math.radians(yaw_rate),
+        max_yaw_accel_rad_s2=None if yaw_accel is None else math.radians(yaw_accel),
+        latency_s=None if loop_rate is None else SETPOINT_LOOPS / loop_rate,
         min_turn_radius_m=0.0 if skid else (
             radius if radius is not None and math.isfinite(radius) and radius >= 0.0 else None
         ),

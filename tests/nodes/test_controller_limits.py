@@ -179,3 +179,24 @@ def test_asked_yaw_rates_still_creep_and_reach_the_goal() -> None:
     assert loop.node.mission == "reached", (loop.node.reason, loop.pose)
     assert all(c.vx != 0.0 for c in loop.sent if c.wz != 0.0)  # never a turn standing still
     assert any(abs(c.wz) > abs(c.vx) / R_MIN + 0.1 for c in loop.sent)  # full-lock setpoints
+
+
+def test_a_vehicle_that_lags_gets_a_heading_lead_and_explicit_parameters_win() -> None:
+    """A vehicle that reports how fast its autopilot ramps a turn (ATC_STR_ACC_MAX) and
+    its loop latency gets the heading lead of that lag (docs/method.md#heading-lead):
+    latency + min(w_planner, w_vehicle) / (2 a). A vehicle that reports neither (the
+    scenario's kinematic rover, SKID above) drives with the plain law; a lead set in the
+    launch file is kept."""
+    accel = math.radians(120.0)
+    lagging = SKID.model_copy(update={"max_yaw_accel_rad_s2": accel, "latency_s": 0.06})
+    loop = CarLoop(lagging)
+    loop.drive(1)
+    planner = loop.node.controller.params  # type: ignore[union-attr]
+    expected = 0.06 + min(planner.max_yaw_rate_rps, math.radians(120.0)) / (2 * accel)
+    assert planner.heading_lead_s == pytest.approx(expected)
+    plain = CarLoop(SKID)
+    plain.drive(1)
+    assert plain.node.controller.params.heading_lead_s == 0.0  # type: ignore[union-attr]
+    explicit = CarLoop(lagging, params={"heading_lead_s": 0.1})
+    explicit.drive(1)
+    assert explicit.node.controller.params.heading_lead_s == 0.1  # type: ignore[union-attr]

@@ -40,7 +40,10 @@ def test_the_controller_is_told_a_car_cannot_pivot() -> None:
     assert params["vehicle"]["can_pivot"] is False
     assert params["vehicle"]["min_turn_radius_m"] > 0
     skid, skid_params = vehicle_model("rover-skid", "iapf")
-    assert skid is not None and skid_params == {}  # it pivots: commands unchanged
+    assert skid is not None and "vehicle" not in skid_params  # it pivots: commands unchanged
+    # both lag as their autopilot ramps a turn: the heading lead the node would set
+    assert skid_params["heading_lead_s"] == params["heading_lead_s"] > 0.0
+    assert vehicle_model("rover", "dwa")[1] == {}  # DWA takes neither: the node shapes it
     assert vehicle_model("unicycle", "iapf") == (None, {})
     with pytest.raises(ValueError, match="unknown vehicle"):
         vehicle_model("boat", "iapf")

@@ -38,6 +38,7 @@ STOCK_ROVER: dict[str, float] = {
     "FRAME_CLASS": 1.0, "FRAME_TYPE": 0.0, "PILOT_STEER_TYPE": 0.0,
     "CRUISE_SPEED": 5.0, "CRUISE_THROTTLE": 30.0, "SPEED_MAX": 0.0, "WP_SPEED": 5.0,
     "ATC_ACCEL_MAX": 1.0, "ATC_DECEL_MAX": 0.0, "ATC_STR_RAT_MAX": 120.0,
+    "ATC_STR_ACC_MAX": 120.0, "SCHED_LOOP_RATE": 50.0,
     "ATC_TURN_MAX_G": 0.6000000238418579, "TURN_RADIUS": 0.8999999761581421,
     "WP_PIVOT_ANGLE": 60.0, "WP_PIVOT_RATE": 60.0,
     "SERVO1_FUNCTION": 26.0, "SERVO2_FUNCTION": 0.0, "SERVO3_FUNCTION": 70.0,
@@ -62,6 +63,17 @@ def test_the_stock_rover_is_a_car_that_cannot_pivot() -> None:
     assert lim.max_yaw_rate_rad_s == pytest.approx(math.radians(120.0))
     assert lim.params == STOCK_ROVER  # exactly what the vehicle said
     af.VehicleLimits.model_validate_json(lim.model_dump_json())  # a valid message
+
+
+def test_the_turning_lag_is_read_from_the_rate_ramp_and_the_loop_rate() -> None:
+    """ATC_STR_ACC_MAX in rad/s^2; three loops of SCHED_LOOP_RATE before a setpoint shows
+    (docs/mavlink.md#measured-response); none of either when not reported."""
+    lim = limits_from_params(STOCK_ROVER)
+    assert lim.max_yaw_accel_rad_s2 == pytest.approx(math.radians(120.0))
+    assert lim.latency_s == pytest.approx(3 / 50.0)
+    bare = limits_from_params({k: v for k, v in STOCK_ROVER.items()
+                               if k not in ("ATC_STR_ACC_MAX", "SCHED_LOOP_RATE")})
+    assert (bare.max_yaw_accel_rad_s2, bare.latency_s) == (None, None)
 
 
 def test_the_stock_skid_rover_pivots() -> None:

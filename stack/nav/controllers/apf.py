@@ -29,7 +29,8 @@ at the heading the rover will have ``heading_lead_s`` from now at its measured y
 (e = psi_force - (psi + w_measured T_lead): a derivative term; docs/method.md#heading-lead;
 without it the yaw lag of a real vehicle, its autopilot's rate loop and the link make
 the heading overshoot, the force swing behind and the command flip between full turns
-either way), speed
+either way; 0 by default, the plain law, and set from the vehicle's limits by the
+controller node, :func:`stack.nav.controllers.feasible.heading_lead_s`), speed
 min(max_speed_mps, step_m / control_period_s) (the paper's step L per control
 period) times cos(error) (``reverse``, default: negative, backing away, when the
 force points behind; else max(cos(error), 0) and turning in place), slowed to
@@ -79,6 +80,9 @@ Mode = Literal["final_goal", "subgoals"]
 RepulsionPoints = Literal["nearest_per_obstacle", "every_point"]
 
 _MIN_DIST_M = 1e-3
+MAX_HEADING_LEAD_S = 2.0
+"""The largest heading lead a field takes (s): a vehicle lagging more is not tracked by
+a first-order prediction (docs/method.md#heading-lead)."""
 
 
 def attractive_force(p: Points, target: Points, eta: float) -> Points:
@@ -237,7 +241,7 @@ class FieldParams(Params):
     max_speed_mps: float = Field(default=0.5, gt=0.0)
     max_yaw_rate_rps: float = Field(default=1.5, gt=0.0)
     heading_gain: float = Field(default=2.0, gt=0.0)
-    heading_lead_s: float = Field(default=0.3, ge=0.0, le=2.0)
+    heading_lead_s: float = Field(default=0.0, ge=0.0, le=MAX_HEADING_LEAD_S)
     goal_slowdown_m: float = Field(default=0.5, ge=0.0)
     goal_slowdown_gain: float = Field(default=1.0, gt=0.0)
     predict_s: float = Field(default=0.0, ge=0.0)

@@ -89,11 +89,36 @@ class SteeringLimits(Params):
         default="radius", description="radius: |w| <= |v| / R_min; asked: the yaw rate as "
         "asked, for an autopilot that under-steers at low speed (module doc)"
     )
+    max_yaw_accel_rps2: float | None = Field(
+        default=None, gt=0.0, description="how fast the autopilot ramps a turn-rate target"
+    )
+    latency_s: float = Field(
+        default=0.0, ge=0.0, description="how long a setpoint takes to show in the motion"
+    )
 
     @property
     def shapes(self) -> bool:
         """True when the rule changes anything: the vehicle cannot pivot."""
         return not self.can_pivot
+
+
+def heading_lead_s(limits: SteeringLimits, max_yaw_rate_rps: float) -> float:
+    """How far behind the command the vehicle's turning is, in seconds: the heading lead
+    of the local planners' heading law (docs/method.md#heading-lead).
+
+    An autopilot ramps its turn-rate target at ``max_yaw_accel_rps2`` and acts
+    ``latency_s`` after a setpoint arrives. A step of ``w`` through a ramp at ``a`` lags
+    the step by ``w / (2 a)`` on average (the ramp's centroid), so a turn of the
+    planner's largest rate, capped by the vehicle's, lags by
+    ``latency_s + min(w_planner, w_vehicle) / (2 a)``. A vehicle that reported neither
+    (the simulator's kinematic rover, whose rate model the controller's own command
+    limits already match) gets 0: the plain heading law."""
+    if limits.max_yaw_accel_rps2 is None:
+        return limits.latency_s
+    w = max_yaw_rate_rps
+    if limits.max_yaw_rate_rps is not None:
+        w = min(w, limits.max_yaw_rate_rps)
+    return limits.latency_s + w / (2.0 * limits.max_yaw_accel_rps2)
 
 
 def yaw_rate_limit(speed_mps: float, limits: SteeringLimits) -> float:
