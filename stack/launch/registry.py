@@ -107,6 +107,11 @@ NODE_TYPES: dict[str, NodeType] = {
             "live view: every key of the namespace relayed to a Foxglove WebSocket server on "
             "127.0.0.1 (raw subscription, so it needs no producer)",
         ),
+        NodeType(
+            "ros2_bridge", "stack.nodes.ros2_bridge:Ros2BridgeNode",
+            "ROS 2 on rmw_zenoh: map, scan, odom, tf, plan, cmd_vel, clock out with standard "
+            "types; /goal_pose in (and /cmd_vel with teleop)",
+        ),
     )
 }
 
