@@ -5,10 +5,11 @@ Subscribes raw to ``antfield/**`` (or ``antfield/<ns>/**`` with ``--namespace``)
 advertises one Foxglove channel per key, named by the full key like the recorder's MCAP
 channels (``antfield/demo/scan``), so the layout in ``scenarios/foxglove/`` works
 live and on recordings alike (the layout names the demo's namespace, ``demo``; for
-another, :func:`layout_for` rewrites it). Schemas are the recorder's: schema encoding
-``jsonschema``, the registry's schema name and JSON schema, message encoding ``json``.
-Payload bytes are forwarded exactly as they came off the bus; ``log_time`` is the
-receive time.
+another, :func:`layout_for` rewrites it). Channels and messages are the recorder's, in
+its default profile (:mod:`stack.recording.profiles`, ``foxglove``): the Foxglove-typed
+topics as protobuf with foxglove-sdk's schemas (schema and message encoding
+``protobuf``; a beam with no return stays +inf), antfield's own topics as the JSON
+bytes that came off the bus with their JSON schema. ``log_time`` is the receive time.
 
 Validation, as the recorder's (issue 14 §1): a key whose topic is in the registry gets
 the registry's schema (:func:`stack.recording.recorder.registry_channel`), and only a
@@ -68,6 +69,7 @@ from foxglove.websocket import ChannelView, Client, ServerListener, WebSocketSer
 from pydantic import Field
 
 from stack.errors import AntfieldError, TransportError
+from stack.messages import Message
 from stack.messages import antfield as af
 from stack.messages.topics import (
     KEY_ROOT,
@@ -81,6 +83,7 @@ from stack.messages.topics import (
 )
 from stack.nodes.base import Node, NodeParams, parse_params, run_node, seconds
 from stack.nodes.ready import FOXGLOVE_READY
+from stack.recording.profiles import Codec
 from stack.recording.recorder import channel_for, registry_channel
 from stack.transport.bus import BaseBus
 from stack.transport.protocol import Bus
@@ -94,7 +97,6 @@ HOST = "127.0.0.1"
 DEFAULT_PORT = 8765
 READY_PREFIX = FOXGLOVE_READY
 LAYOUT_FILE = "scenarios/foxglove/antfield.json"
-SCHEMA_ENCODING = "jsonschema"
 
 
 class FoxgloveBridgeParams(NodeParams):
@@ -169,6 +171,8 @@ class _Relayed:
     encoding: str
     latched: bool
     topic: Topic[Any] | None
+    codec: Codec | None = None
+    """The bus payload -> the bytes sent (None: sent as they came)."""
 
 
 def _registered(key: str) -> Topic[Any] | None:
@@ -374,59 +378,63 @@ class FoxgloveBridge:
         with self._progress:
             return self._progress.wait_for(lambda: predicate(self.stats), timeout)
 
-    def _check(self, raw: RawSample, topic: Topic[Any] | None, encoding: str) -> str | None:
-        """None when the sample may be relayed on a channel validated as ``topic`` (made
-        from ``encoding``); else why not, counted as ``invalid`` or ``too_large``."""
+    def _check(self, raw: RawSample, topic: Topic[Any] | None, encoding: str,
+               codec: Codec | None) -> str | bytes:
+        """The bytes to send when the sample may be relayed on a channel validated as
+        ``topic`` (made from ``encoding``), what ``codec`` makes of it; else why not,
+        counted as ``invalid`` or ``too_large``."""
         if topic is None:
             try:
                 json.loads(raw.payload)
             except (ValueError, UnicodeDecodeError) as err:
                 return f"invalid: not JSON ({str(err)[:200]})"
-            return None
+            return raw.payload
         if raw.encoding != encoding:
             return (f"invalid: encoding {raw.encoding[:80]!r} is not the topic's "
                     f"{encoding[:80]!r}")
         try:
-            decode(topic, raw.payload)
+            msg: Message = decode(topic, raw.payload)
+            return raw.payload if codec is None else codec.encode(raw.payload, msg)
         except PayloadTooLarge as err:
             return f"too_large: {err}"
         except MessageError as err:
             return f"invalid: {err}"
-        return None
 
-    def _relayed_for(self, raw: RawSample) -> _Relayed | None:
-        """The key's channel, advertised on its first valid sample; None (counted) for a
-        sample that is not: not JSON, not its topic's encoding, not a valid message."""
+    def _relayed_for(self, raw: RawSample) -> tuple[_Relayed, bytes] | None:
+        """The key's channel, advertised on its first valid sample, with the bytes to send
+        for it; None (counted) for a sample that is not: not JSON, not its topic's
+        encoding, not a valid message."""
         with self._channels_lock:
             r = self._relayed.get(raw.key)
         if r is not None:
-            return r
+            return r, b""
         topic = _registered(raw.key)
         ch = registry_channel(topic) if topic is not None else channel_for(raw.key, raw.encoding)
-        if ch.message_encoding != "json":
+        if ch.codec is None and ch.message_encoding != "json":
             BridgeStats._add(self.stats.refused, raw.key)
             return None
         encoding = topic.encoding if topic is not None else raw.encoding
-        why = self._check(raw, ch.topic, encoding)
-        if why is not None:
-            self._refuse(raw, why)
+        out = self._check(raw, ch.topic, encoding, ch.codec)
+        if isinstance(out, str):
+            self._refuse(raw, out)
             return None
         schema = None  # an unregistered JSON key gets no schema (shown as plain JSON)
         if ch.schema_name and ch.schema_data:
             schema = foxglove.Schema(
-                name=ch.schema_name, encoding=SCHEMA_ENCODING, data=ch.schema_data
+                name=ch.schema_name, encoding=ch.schema_encoding, data=ch.schema_data
             )
         with self._channels_lock:  # advertised and listed at once: channels() never lags
             channel = foxglove.Channel(
                 raw.key,
                 schema=schema,
-                message_encoding="json",
+                message_encoding=ch.message_encoding,
                 context=self._context,
                 metadata={"antfield.encoding": encoding},
             )
-            r = self._relayed[raw.key] = _Relayed(channel, encoding, ch.latched, ch.topic)
+            r = self._relayed[raw.key] = _Relayed(channel, encoding, ch.latched, ch.topic,
+                                                  ch.codec)
             self._keys_by_channel[channel.id()] = raw.key
-        return r
+        return r, out
 
     def _refuse(self, raw: RawSample, why: str) -> None:
         counted_as, _, reason = why.partition(": ")
@@ -436,9 +444,10 @@ class FoxgloveBridge:
 
     def _forward(self, raw: RawSample) -> None:
         known = raw.key in self._relayed
-        r = self._relayed_for(raw)
-        if r is None:
+        got = self._relayed_for(raw)
+        if got is None:
             return
+        r, out = got
         if known:  # the first sample was checked when the channel was made
             if r.topic is None and raw.encoding != r.encoding:
                 # a key outside the registry first seen with another type: keep the first
@@ -447,16 +456,17 @@ class FoxgloveBridge:
                                 raw.key, raw.encoding, r.encoding)
                 BridgeStats._add(self.stats.refused, raw.key)
                 return
-            why = self._check(raw, r.topic, r.encoding)
-            if why is not None:
-                self._refuse(raw, why)
+            checked = self._check(raw, r.topic, r.encoding, r.codec)
+            if isinstance(checked, str):
+                self._refuse(raw, checked)
                 return
+            out = checked
         if r.latched:
             with self._cond:
                 if raw.latched and raw.key in self._latched:
                     return  # a late-joiner answer after a live value: the live one is newer
-                self._latched[raw.key] = raw
-        r.channel.log(raw.payload, log_time=raw.received_ns)
+                self._latched[raw.key] = replace(raw, payload=out)  # as sent
+        r.channel.log(out, log_time=raw.received_ns)
         BridgeStats._add(self.stats.forwarded, raw.key)
 
     def _resend_latched(self, channel_id: int) -> None:

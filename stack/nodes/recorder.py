@@ -69,6 +69,7 @@ from stack.messages import antfield as af
 from stack.messages.topics import JSON_ENCODING, KEY_ROOT
 from stack.nodes.base import Node, NodeParams, parse_params, run_node, seconds
 from stack.nodes.ready import RECORDER_FILE, RECORDER_READY
+from stack.recording.profiles import PROFILES
 from stack.recording.recorder import (
     DEFAULT_QUEUE,
     Recorder,
@@ -184,6 +185,10 @@ def add_recorder_arguments(parser: argparse.ArgumentParser) -> None:
                         "every key and then one in 100 (sample); or none (stamps still read)")
     parser.add_argument("--no-validate", action="store_true", help="same as --validate none")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing file")
+    parser.add_argument("--profile", choices=list(PROFILES),
+                        help="how topics are written: foxglove (the default: Foxglove-typed "
+                        "topics as protobuf with foxglove-sdk's schemas, the rest as JSON) or "
+                        "json (every payload as it came off the bus)")
     parser.add_argument("--status-period", type=float, metavar="S",
                         help="publish node/status with the counters this often (default 1 s)")
     parser.add_argument("--launch-file", help="attach this launch file")
@@ -202,6 +207,7 @@ def params_from_args(args: argparse.Namespace, name: str = "recorder") -> Record
         "max_duration_s": args.max_duration, "compression": args.compression,
         "queue_size": args.queue_size, "launch_file": args.launch_file,
         "scenario": args.scenario, "status_period_s": args.status_period,
+        "profile": args.profile,
     }
     data.update({k: v for k, v in flags.items() if v is not None})
     if args.validate:

@@ -2,10 +2,15 @@
 
 ``iter_messages`` is the filter vocabulary of mcap's own reader (``topics``, ``start_time``,
 ``end_time``, ``log_time_order``) over one or several files, merged by log time with
-``heapq.merge`` (rosbags' AnyReader). Times are integer nanoseconds; ``start_time`` is
-inclusive and ``end_time`` exclusive, as in mcap. A complete file is read through its
-summary (chunk indexes); a file without a summary is read linearly; a truncated or corrupt
-file raises :class:`NeedsRecovery` naming the file and the byte offset.
+``heapq.merge`` (rosbags' AnyReader). It yields the bus's payloads: a channel recorded as
+protobuf (the ``foxglove`` profile's Foxglove-typed topics) is decoded against the
+FileDescriptorSet the file carries and given back as the bus's JSON
+(:func:`stack.recording.profiles.bus_decoder`); ``raw=True`` yields the recorded bytes.
+
+Times are integer nanoseconds; ``start_time`` is inclusive and ``end_time`` exclusive, as
+in mcap. A complete file is read through its summary (chunk indexes); a file without a
+summary is read linearly; a truncated or corrupt file raises :class:`NeedsRecovery` naming
+the file and the byte offset.
 
 :class:`RecordScanner` walks a file record by record without trusting its summary, so that
 ``info`` can say whether a file is complete and ``recover`` can keep every intact chunk.
@@ -50,6 +55,8 @@ from mcap.records import (
 from mcap.stream_reader import breakup_chunk
 
 from stack.errors import RecordingError
+from stack.messages.topics import MessageError
+from stack.recording.profiles import JSON_MESSAGE_ENCODING, BusDecoder, bus_decoder
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 STATS_METADATA = "antfield.stats"
@@ -76,7 +83,9 @@ class NeedsRecovery(RecordingFileError):
 
 @dataclass(frozen=True, slots=True)
 class RecordedMessage:
-    """One message as recorded: raw payload bytes, integer epoch nanoseconds."""
+    """One recorded message, integer epoch nanoseconds. ``data`` is the payload in
+    ``message_encoding`` (the bus's JSON for a channel recorded as protobuf, unless read
+    raw); ``recorded_encoding`` is the channel's message encoding in the file."""
 
     topic: str
     schema_name: str
@@ -85,6 +94,7 @@ class RecordedMessage:
     data: bytes
     message_encoding: str = "json"
     sequence: int = 0
+    recorded_encoding: str = ""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -320,13 +330,32 @@ def _check_readable(path: Path, stream: IO[bytes]) -> None:
     stream.seek(0)
 
 
+_Decoders = dict[int, "BusDecoder | None"]
+
+
+def _decoder(decoders: _Decoders, path: Path, schema: Schema | None,
+             channel: Channel) -> BusDecoder | None:
+    key = channel.id
+    if key not in decoders:
+        decoders[key] = None
+        if schema is not None:
+            try:
+                decoders[key] = bus_decoder(schema.name, schema.encoding, schema.data,
+                                            channel.message_encoding)
+            except MessageError as err:
+                raise RecordingFileError(path, f"channel {channel.topic!r}: {err}") from None
+    return decoders[key]
+
+
 def _iter_one(
     path: Path,
     topics: Sequence[str] | None,
     start_time: int | None,
     end_time: int | None,
     log_time_order: bool,
+    raw: bool = False,
 ) -> Iterator[RecordedMessage]:
+    decoders: _Decoders = {}
     try:
         stream = path.open("rb")
     except OSError as err:
@@ -341,14 +370,24 @@ def _iter_one(
                 starting_at=start_time,
                 ending_before=end_time,
             ):
+                data, encoding = message.data, channel.message_encoding
+                to_bus = None if raw else _decoder(decoders, path, schema, channel)
+                if to_bus is not None:
+                    try:
+                        data, encoding = to_bus(data), JSON_MESSAGE_ENCODING
+                    except MessageError as err:
+                        raise RecordingFileError(
+                            path, f"channel {channel.topic!r}, message {message.sequence} "
+                                  f"at log time {message.log_time}: {err}") from None
                 yield RecordedMessage(
                     topic=channel.topic,
                     schema_name=schema.name if schema is not None else "",
                     log_time_ns=message.log_time,
                     publish_time_ns=message.publish_time,
-                    data=message.data,
-                    message_encoding=channel.message_encoding,
+                    data=data,
+                    message_encoding=encoding,
                     sequence=message.sequence,
+                    recorded_encoding=channel.message_encoding,
                 )
         except RecordingError:
             raise
@@ -394,8 +433,10 @@ def iter_messages(
     log_time_order: bool = True,
     *,
     skip_repeated_latched: bool = True,
+    raw: bool = False,
 ) -> Iterator[RecordedMessage]:
-    """Yield the messages of one or several files.
+    """Yield the messages of one or several files, as the bus's payloads (``raw``: as
+    recorded; a message that does not decode raises :class:`RecordingFileError`).
 
     With ``log_time_order`` the files are merged by log time (ties keep file order); without,
     files are read one after the other, each in file order. ``skip_repeated_latched`` drops
@@ -410,7 +451,7 @@ def iter_messages(
         raise RecordingError(f"end_time {end_time} is before start_time {start_time}")
     tagged = [
         _tag(_file_identity(p) if skip_repeated_latched and len(path_list) > 1 else ("", set()),
-             _iter_one(p, topic_list, start_time, end_time, log_time_order))
+             _iter_one(p, topic_list, start_time, end_time, log_time_order, raw))
         for p in path_list
     ]
     merged: Iterator[tuple[RecordedMessage, str, bool]]

@@ -14,12 +14,17 @@ business; :mod:`stack.nodes.recorder` is the process around it.
   ``stamp_ns`` when the payload decodes, else the receive time. Simulated stamps (before
   2000) are shifted onto the recording's wall-clock start.
 - Channels: one per key, declared on the key's first sample whatever that sample is. A
-  key whose topic is in the registry gets the registry's schema (name, JSON schema,
-  message encoding ``json``: :func:`registry_channel`), never one derived from a
-  sample's encoding, so junk arriving first cannot make it schemaless. A key outside the
-  registry gets its channel from its first sample's encoding (:func:`channel_for`: a
-  remapped key keeps its type; other JSON has no schema; other bytes keep their
-  encoding), and later samples of another encoding are refused.
+  key whose topic is in the registry gets its topic's channel in the recording profile
+  (``profile``, :mod:`stack.recording.profiles`: by default the Foxglove-typed topics as
+  protobuf with foxglove-sdk's schemas, antfield's own as JSON with their JSON schema:
+  :func:`registry_channel`), never one derived from a sample's encoding, so junk
+  arriving first cannot make it schemaless. A key outside the registry gets its channel
+  from its first sample's encoding (:func:`channel_for`: a remapped key keeps its type;
+  other JSON has no schema; other bytes keep their encoding), and later samples of
+  another encoding are refused.
+- Payloads: what the key's codec makes of them. A codec that transcodes (protobuf) needs
+  the decoded message, so those samples are always decoded, whatever ``validate`` says,
+  as is a JSON payload holding ``null`` (see :mod:`stack.recording.profiles`).
 - Refused samples, never written to their key's channel: over the topic's
   ``max_payload_bytes`` (checked for every sample, whatever ``validate`` says: counted as
   ``too_large``), of an encoding not the topic's, or decoded and not a valid message of
@@ -78,11 +83,11 @@ from stack.messages.topics import (
     Topic,
     decode,
     encode,
-    json_schema_bytes,
     key_for,
     schema_name_of_encoding,
     split_key,
 )
+from stack.recording.profiles import DEFAULT_PROFILE, Codec, Profile, get_profile
 from stack.recording.replay import TopicSelector
 from stack.recording.writer import (
     MIN_WALL_CLOCK_NS,
@@ -164,6 +169,10 @@ class RecordingOptions(BaseModel):
     messages of every key and then one in 100 (the 20,000 msg/s hot path); ``none``: only
     read the stamp."""
     overwrite: bool = False
+    profile: str = DEFAULT_PROFILE
+    """How topics are written (:data:`stack.recording.profiles.PROFILES`): ``foxglove``
+    (Foxglove-typed topics as protobuf, the rest as JSON) or ``json`` (every payload as it
+    came off the bus)."""
     launch_file: str | None = None
     scenario: str | None = None
     params_files: list[str] = []
@@ -180,13 +189,16 @@ class RecordingOptions(BaseModel):
 
 @dataclass(frozen=True)
 class Channel:
-    """How one key is written."""
+    """How one key is written: its MCAP schema and encodings, its registry topic, and the
+    codec turning its bus payloads into recorded bytes (None: written as they came)."""
 
     schema_name: str
     schema_data: bytes
     message_encoding: str
     topic: Topic[Any] | None
     latched: bool
+    schema_encoding: str = ""
+    codec: Codec | None = None
 
 
 def _registered(key: str) -> Topic[Any] | None:
@@ -196,17 +208,26 @@ def _registered(key: str) -> Topic[Any] | None:
         return None
 
 
-def registry_channel(topic: Topic[Any]) -> Channel:
-    """The channel of a key whose topic is in the registry: the registry's schema, whatever
-    its samples' encodings say (what the recorder declares)."""
-    return Channel(topic.schema_name, json_schema_bytes(topic), "json", topic, topic.latched)
+def _topic_channel(topic: Topic[Any], profile: Profile, latched: bool) -> Channel:
+    codec = profile.codec(topic)
+    ct = codec.channel
+    return Channel(ct.schema_name, ct.schema_data, ct.message_encoding, topic, latched,
+                   ct.schema_encoding, codec)
 
 
-def channel_for(key: str, encoding: str) -> Channel:
+def registry_channel(topic: Topic[Any], profile: Profile | None = None) -> Channel:
+    """The channel of a key whose topic is in the registry: the topic's in ``profile``
+    (default: ``foxglove``), whatever its samples' encodings say (what the recorder
+    declares)."""
+    return _topic_channel(topic, profile or get_profile(DEFAULT_PROFILE), topic.latched)
+
+
+def channel_for(key: str, encoding: str, profile: Profile | None = None) -> Channel:
     """Schema and model for a key and one sample's encoding: the encoding's schema name wins
     (a remapped key keeps its type), else the registry's entry for the key's topic name;
     unknown: no schema. (The recorder uses it only for keys outside the registry; see
     :func:`registry_channel`.)"""
+    profile = profile or get_profile(DEFAULT_PROFILE)
     registered = _registered(key)
     schema = schema_name_of_encoding(encoding)
     topic: Topic[Any] | None = None
@@ -217,8 +238,7 @@ def channel_for(key: str, encoding: str) -> Channel:
     elif schema is None and registered is not None and encoding.startswith(JSON_ENCODING):
         topic = registered
     if topic is not None:
-        return Channel(topic.schema_name, json_schema_bytes(topic), "json", topic,
-                       registered is not None and registered.latched)
+        return _topic_channel(topic, profile, registered is not None and registered.latched)
     is_json = encoding.split(";", 1)[0] == JSON_ENCODING
     return Channel(schema or "", b"", "json" if is_json else encoding or "", None, False)
 
@@ -330,9 +350,11 @@ class Recorder:
         validate: bool | Validate = "auto",
         ignore: Callable[[str], bool] | None = None,
         rejected_key: str | None = None,
+        profile: Profile | str = DEFAULT_PROFILE,
     ) -> None:
         if queue_size < 1:
             raise ConfigError(f"recorder queue size must be at least 1, got {queue_size}")
+        self.profile = get_profile(profile) if isinstance(profile, str) else profile
         self.writer = writer
         self.selector = selector or TopicSelector()
         if validate is True:
@@ -444,12 +466,14 @@ class Recorder:
         if key in self._channels:
             return self._channels[key]
         topic = _registered(key)
-        ch = registry_channel(topic) if topic is not None else channel_for(key, raw.encoding)
+        ch = (registry_channel(topic, self.profile) if topic is not None
+              else channel_for(key, raw.encoding, self.profile))
         kc: _KeyChannel | None = _KeyChannel(ch, topic is not None, raw.encoding)
         if ch.latched:
             self.writer.add_latched(key)
         try:
-            self.writer.declare_topic(key, ch.schema_name, ch.schema_data, ch.message_encoding)
+            self.writer.declare_topic(key, ch.schema_name, ch.schema_data, ch.message_encoding,
+                                      schema_encoding=ch.schema_encoding)
         except SchemaChanged:
             log.warning("%s: already recorded with another schema; not recorded", key)
             kc = None
@@ -468,7 +492,7 @@ class Recorder:
             if encoding != ch.topic.encoding:
                 why = (f"encoding {_clip(encoding, 80)!r} is not the topic's "
                        f"{ch.topic.encoding!r}")
-        elif channel_for(key, encoding) != ch:
+        elif channel_for(key, encoding, self.profile) != ch:
             why = (f"encoding {_clip(encoding, 80)!r} is not the one the key's channel was "
                    f"made from, {_clip(kc.encoding, 80)!r}")
         if len(self._refusals) > 10_000:  # junk can carry any encoding; bound the cache
@@ -494,18 +518,26 @@ class Recorder:
             self._reject(raw, "invalid", refusal, out)
             return
         stamp: int | None = None
-        if topic is not None and self._should_validate(raw.key):
+        codec = kc.channel.codec
+        payload = raw.payload
+        validate = topic is not None and self._should_validate(raw.key)
+        if topic is not None and (validate or (codec is not None and codec.must_decode(payload))):
             try:
-                stamp = _stamp_of_message(decode(topic, raw.payload))
+                msg = decode(topic, payload)
+                if codec is not None:
+                    payload = codec.encode(payload, msg)
             except MessageError as err:
                 self._reject(raw, "invalid", str(err), out)
                 return
+            stamp = _stamp_of_message(msg)
         else:
-            stamp = stamp_of_payload(raw.payload)
+            stamp = stamp_of_payload(payload)
             if topic is not None:
                 self.writer.count_unchecked(raw.key)
+                if codec is not None:
+                    payload = codec.encode(payload, None)
         publish = raw.received_ns if stamp is None else self._wall(stamp)
-        out.append((raw.key, raw.payload, raw.received_ns, publish))
+        out.append((raw.key, payload, raw.received_ns, publish))
 
     def _reject(self, raw: Received, counted_as: Literal["invalid", "too_large"], reason: str,
                 out: list[tuple[str, bytes, int, int]]) -> None:
@@ -515,10 +547,10 @@ class Recorder:
             self.writer.count_too_large(raw.key)
         else:
             self.writer.count_invalid(raw.key)
+        ch = registry_channel(RECORDER_REJECTED, self.profile)
         if not self._rejected_declared:
-            ch = registry_channel(RECORDER_REJECTED)
             self.writer.declare_topic(self.rejected_key, ch.schema_name, ch.schema_data,
-                                      ch.message_encoding)
+                                      ch.message_encoding, schema_encoding=ch.schema_encoding)
             self._rejected_declared = True
         received = max(0, raw.received_ns)
         msg = af.RejectedSample(
@@ -530,7 +562,10 @@ class Recorder:
             reason=_clip(reason, 2 * af.REJECTED_TEXT_CHARS),
             head=bytes(raw.payload[: af.REJECTED_HEAD_BYTES]),
         )
-        out.append((self.rejected_key, encode(msg, RECORDER_REJECTED), received, received))
+        payload = encode(msg, RECORDER_REJECTED)
+        if ch.codec is not None:
+            payload = ch.codec.encode(payload, msg)
+        out.append((self.rejected_key, payload, received, received))
 
     def _should_validate(self, key: str) -> bool:
         if self.validate == "none":
@@ -645,6 +680,10 @@ def open_recording(
     fields too: the node's parameters) go into ``antfield.params``. ``on_file`` is called
     with every file opened, the first one included."""
     selector = TopicSelector.of(options.topics, options.regex, options.exclude, namespace)
+    try:
+        profile = get_profile(options.profile)
+    except AntfieldError as err:
+        raise ConfigError(f"record profile: {err}") from err
     path = expand_path(options.path, name, namespace)
     writer = McapRecorder(
         path,
@@ -652,7 +691,7 @@ def open_recording(
         chunk_size_bytes=options.chunk_size_kb * 1024,
         max_size_bytes=round(options.max_size_mb * 1024 * 1024) if options.max_size_mb else None,
         max_duration_ns=round(options.max_duration_s * 1e9) if options.max_duration_s else None,
-        profile="",
+        profile=profile.mcap_profile,
         overwrite=options.overwrite,
         recording_id=options.recording_id,
         first_part=options.first_part,
@@ -667,6 +706,7 @@ def open_recording(
             "exclude": json.dumps(options.exclude),
             "namespace": namespace or "*",
             "validate": options.validate_payloads,
+            "profile": profile.name,
         })
         writer.add_metadata(PARAMS_METADATA, {"recorder": options.model_dump_json(by_alias=True)})
         files = [("launch", options.launch_file)] if options.launch_file else []
@@ -679,4 +719,5 @@ def open_recording(
         raise
     return Recorder(writer, selector, queue_size=options.queue_size,
                     validate=options.validate_payloads, ignore=ignore,
-                    rejected_key=key_for(namespace or DEFAULT_NAMESPACE, RECORDER_REJECTED))
+                    rejected_key=key_for(namespace or DEFAULT_NAMESPACE, RECORDER_REJECTED),
+                    profile=profile)

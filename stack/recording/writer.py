@@ -1,12 +1,13 @@
 """Raw MCAP recorder: bus payloads in, Foxglove-readable chunked files out.
 
 ``McapRecorder`` sits on :class:`stack.recording.chunked.ChunkedMcapWriter` (mcap's record
-classes, with a packed fast path for messages) and works at the level the bus delivers: a topic
-string, a schema name and JSON schema bytes, a message encoding, the payload bytes exactly
-as they came off the wire, and two integer epoch-nanosecond times (``log_time`` = receive
-time, ``publish_time`` = the message's ``stamp_ns``). It registers one schema and one channel
-per topic the first time the topic is seen, refuses a topic whose schema changes, and never
-re-encodes a payload.
+classes, with a packed fast path for messages) and works at the level of MCAP's records: a
+topic string, a schema name, schema encoding and schema bytes, a message encoding, the
+message bytes (what the recording profile made of the bus payload, see
+:mod:`stack.recording.profiles`), and two integer epoch-nanosecond times (``log_time`` =
+receive time, ``publish_time`` = the message's ``stamp_ns``). It registers one schema and
+one channel per topic the first time the topic is seen, refuses a topic whose schema
+changes, and never re-encodes a message.
 
 Crash safety: the chunk in progress is closed and the file flushed whenever its oldest
 message is ``flush_interval_s`` old (checked on every write and by a small background
@@ -58,6 +59,7 @@ from stack.recording.reader import (
 )
 
 SCHEMA_ENCODING = "jsonschema"
+"""The schema encoding of a topic declared with schema bytes and no schema encoding."""
 MESSAGE_ENCODING = "json"
 # Foxglove treats times before this (2000-01-01) as "not a wall clock"; see TimeOffset.
 MIN_WALL_CLOCK_NS = 946_684_800 * 1_000_000_000
@@ -190,6 +192,7 @@ class _TopicType:
     schema_name: str
     schema_data: bytes
     message_encoding: str
+    schema_encoding: str
 
 
 @dataclass(frozen=True)
@@ -217,7 +220,7 @@ class _Part:
         self.stream = stream
         self.writer = writer
         self.channels: dict[str, int] = {}
-        self.schemas: dict[tuple[str, bytes], int] = {}
+        self.schemas: dict[tuple[str, str, bytes], int] = {}
         self.start_log_ns: int | None = None
         self.oldest_pending_mono: int | None = None
         self.started = False
@@ -341,24 +344,31 @@ class McapRecorder:
         return self._failed
 
     def declare_topic(
-        self, topic: str, schema_name: str, schema_data: bytes, message_encoding: str
+        self, topic: str, schema_name: str, schema_data: bytes, message_encoding: str,
+        *, schema_encoding: str | None = None,
     ) -> None:
-        """Fix ``topic``'s type (schema name, JSON schema, message encoding) for
+        """Fix ``topic``'s type (schema name, schema bytes, message encoding; the schema
+        encoding defaults to ``jsonschema`` when there are schema bytes) for
         :meth:`write_batch`. Raises :class:`SchemaChanged` if it was seen with another."""
         with self._lock:
             self._check_open()
-            self._declare(topic, schema_name, schema_data, message_encoding)
+            self._declare(topic, schema_name, schema_data, message_encoding, schema_encoding)
 
     def _declare(
-        self, topic: str, schema_name: str, schema_data: bytes, message_encoding: str
+        self, topic: str, schema_name: str, schema_data: bytes, message_encoding: str,
+        schema_encoding: str | None = None,
     ) -> None:
+        if schema_encoding is None:
+            schema_encoding = SCHEMA_ENCODING if schema_data else ""
         topic_type = self._types.get(topic)
         if topic_type is None:
-            self._types[topic] = _TopicType(schema_name, bytes(schema_data), message_encoding)
+            self._types[topic] = _TopicType(schema_name, bytes(schema_data), message_encoding,
+                                            schema_encoding)
             return
         if (
             topic_type.schema_name != schema_name
             or topic_type.message_encoding != message_encoding
+            or topic_type.schema_encoding != schema_encoding
             or topic_type.schema_data != schema_data
         ):
             raise SchemaChanged(
@@ -377,12 +387,14 @@ class McapRecorder:
         data: bytes,
         log_time_ns: int,
         publish_time_ns: int,
+        *,
+        schema_encoding: str | None = None,
     ) -> None:
-        """Record one payload as given. Raises :class:`SchemaChanged` if ``topic`` was seen
+        """Record one message as given. Raises :class:`SchemaChanged` if ``topic`` was seen
         with another schema name, schema or encoding."""
         with self._lock:
             self._check_open()
-            self._declare(topic, schema_name, schema_data, message_encoding)
+            self._declare(topic, schema_name, schema_data, message_encoding, schema_encoding)
             self._write_batch(((topic, data, log_time_ns, publish_time_ns),))
 
     def write_batch(self, messages: Iterable[tuple[str, bytes, int, int]]) -> int:
@@ -607,9 +619,9 @@ class McapRecorder:
         topic_type = self._types[topic]
         writer = part.writer
         schema_id = 0
-        encoding = SCHEMA_ENCODING if topic_type.schema_data else ""
+        encoding = topic_type.schema_encoding
         if topic_type.schema_data or topic_type.schema_name:
-            key = (topic_type.schema_name, topic_type.schema_data)
+            key = (topic_type.schema_name, encoding, topic_type.schema_data)
             schema_id = part.schemas.get(key, 0)
             if not schema_id:
                 schema_id = writer.register_schema(

@@ -49,15 +49,16 @@ def test_launch_reaches_goal_and_records_every_topic(tmp_path: Path) -> None:
         counts: dict[str, int] = {}
         pids: set[int] = set()
         logs = 0
-        for _schema, channel, message in reader.iter_messages():
+        for _schema, channel, _message in reader.iter_messages():
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
-            if channel.topic.endswith("/launch/event"):
-                ev = json.loads(message.data)
-                if ev.get("pid"):
-                    pids.add(int(ev["pid"]))
-            if channel.topic.endswith("/log"):
-                log = json.loads(message.data)
-                logs += log["name"] == "launch" and "started" in log["message"]
+    for message in iter_messages(mcap_path):  # the bus's JSON (the log is protobuf in the file)
+        if message.topic.endswith("/launch/event"):
+            ev = json.loads(message.data)
+            if ev.get("pid"):
+                pids.add(int(ev["pid"]))
+        if message.topic.endswith("/log"):
+            log = json.loads(message.data)
+            logs += log["name"] == "launch" and "started" in log["message"]
     for name, n in summary["messages"].items():
         if name in ("launch/event", "log"):
             continue  # published by the launcher itself around start and stop

@@ -1,5 +1,6 @@
-"""The Foxglove bridge: bus samples reach a WebSocket viewer byte for byte, with the
-registry's schemas, and a late viewer still gets the latched map.
+"""The Foxglove bridge: bus samples reach a WebSocket viewer as the recorder writes them
+(Foxglove-typed topics as foxglove-sdk's protobuf, antfield's own as the bus's JSON bytes),
+with the same schemas, and a late viewer still gets the latched map.
 
 The viewer is a plain ``websockets`` client speaking the Foxglove WebSocket protocol
 (serverInfo, advertise, subscribe, binary messageData with opcode 1), so the test checks
@@ -13,6 +14,7 @@ everything is stopped in finally.
 
 from __future__ import annotations
 
+import base64
 import contextlib
 import json
 import os
@@ -29,6 +31,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import ClientConnection, connect
 from websockets.typing import Subprotocol
@@ -45,6 +48,7 @@ from stack.nodes.foxglove_bridge import (
     FoxgloveBridgeParams,
     main,
 )
+from stack.recording.recorder import registry_channel
 from stack.transport.config import TransportConfig
 from stack.transport.memory import InMemoryBus, MemoryNetwork
 from stack.transport.zenoh_bus import ZenohBus
@@ -75,8 +79,28 @@ def scan(i: int) -> fg.LaserScan:
         pose=fg.Pose(),
         start_angle=0.0,
         end_angle=1.0,
-        ranges=(1.0 + i, 2.0, 3.0),
+        ranges=(1.0 + i, 2.0, float("inf")),
     )
+
+
+def wire(msg: Any, topic: tp.Topic[Any]) -> bytes:
+    """The bytes the bridge sends for a message: the recorder's default profile's."""
+    ch = registry_channel(topic)
+    payload = tp.encode(msg, topic)
+    return payload if ch.codec is None else ch.codec.encode(payload, msg)
+
+
+def assert_advertised(ch: dict[str, Any], topic: tp.Topic[Any]) -> None:
+    """The advertisement carries the recorder's channel type for the topic (a protobuf
+    schema is a base64 FileDescriptorSet in the WebSocket protocol)."""
+    want = registry_channel(topic)
+    assert ch["schemaName"] == topic.schema_name
+    assert (ch["schemaEncoding"], ch["encoding"]) == (want.schema_encoding,
+                                                      want.message_encoding)
+    if want.schema_encoding == "jsonschema":
+        assert json.loads(ch["schema"]) == tp.json_schema(topic)
+    else:
+        assert base64.b64decode(ch["schema"]) == want.schema_data
 
 
 def grid() -> fg.Grid:
@@ -226,8 +250,8 @@ def test_viewer_gets_scan_bytes_with_registry_schema_and_late_viewer_gets_map(
         assert scan_key == f"antfield/{NS}/scan"  # channels are named by the full key
         ch = first.channels[scan_key]
         assert ch["schemaName"] == tp.SCAN.schema_name == "foxglove.LaserScan"
-        assert ch["schemaEncoding"] == "jsonschema" and ch["encoding"] == "json"
-        assert json.loads(ch["schema"]) == tp.json_schema(tp.SCAN)
+        assert ch["schemaEncoding"] == "protobuf" and ch["encoding"] == "protobuf"
+        assert_advertised(ch, tp.SCAN)
 
         sub = first.subscribe(scan_key)
         sent: list[bytes] = []
@@ -235,19 +259,26 @@ def test_viewer_gets_scan_bytes_with_registry_schema_and_late_viewer_gets_map(
         # the first samples after a subscribe may precede it: publish until one arrives
         while not first.payloads(sub) and time.monotonic() < deadline:
             msg = scan(1000 + len(sent))
-            sent.append(tp.encode(msg, tp.SCAN))
+            sent.append(wire(msg, tp.SCAN))
             pub.publish(tp.SCAN, msg)
             first.pump(lambda: bool(first.payloads(sub)), timeout=0.1)
         assert first.payloads(sub), "no scan reached the viewer"
         # from now on every scan arrives, byte-identical and in order
         more = [scan(2000 + i) for i in range(20)]
         for msg in more:
-            sent.append(tp.encode(msg, tp.SCAN))
+            sent.append(wire(msg, tp.SCAN))
             pub.publish(tp.SCAN, msg)
         assert first.pump(lambda: first.payloads(sub)[-1:] == sent[-1:])
         got = first.payloads(sub)
         assert all(p in sent for p in got)
         assert got[-20:] == sent[-20:]
+        # decoded against the advertised schema by google.protobuf: no return stays +inf
+        files = descriptor_pb2.FileDescriptorSet.FromString(base64.b64decode(ch["schema"]))
+        pool = descriptor_pool.DescriptorPool()
+        for f in files.file:
+            pool.Add(f)
+        cls = message_factory.GetMessageClass(pool.FindMessageTypeByName("foxglove.LaserScan"))
+        assert list(cls.FromString(got[-1]).ranges) == [2020.0, 2.0, float("inf")]
         stamps = [s for s, _ in first.messages[sub]]
         assert all(abs(s - time.time_ns()) < 60e9 for s in stamps)  # receive time, wall clock
 
@@ -256,12 +287,12 @@ def test_viewer_gets_scan_bytes_with_registry_schema_and_late_viewer_gets_map(
         assert first.channels[map_key]["schemaName"] == "foxglove.Grid"
         map_sub = first.subscribe(map_key)
         assert first.pump(lambda: bool(first.payloads(map_sub)))
-        assert first.payloads(map_sub)[0] == tp.encode(the_map, tp.MAP)
+        assert first.payloads(map_sub)[0] == wire(the_map, tp.MAP)
 
         # a new map, then a viewer that connects after it: it still gets the newest map
         new_map = convert.grid_from(GridMap(np.zeros((3, 5), dtype=bool)), T0 + 5)
         pub.publish(tp.MAP, new_map)
-        new_bytes = tp.encode(new_map, tp.MAP)
+        new_bytes = wire(new_map, tp.MAP)
         assert first.pump(lambda: first.payloads(map_sub)[-1:] == [new_bytes])
         late = viewers.enter_context(open_viewer(bridge.url))
         assert late.pump(lambda: map_key in late.channels and scan_key in late.channels)
@@ -350,11 +381,8 @@ def test_junk_before_any_valid_message_never_makes_a_channel(
         first_valid: dict[str, set[bytes]] = {}
         for topic in JUNK_TOPICS:
             n = publish_until_advertised(pub, v, topic, partial_valid(topic))
-            first_valid[topic.name] = {tp.encode(valid_for(topic, i), topic) for i in range(n)}
-            ch = v.channels[keys[topic.name]]
-            assert ch["schemaName"] == topic.schema_name and ch["encoding"] == "json"
-            assert ch["schemaEncoding"] == "jsonschema"
-            assert json.loads(ch["schema"]) == tp.json_schema(topic)
+            first_valid[topic.name] = {wire(valid_for(topic, i), topic) for i in range(n)}
+            assert_advertised(v.channels[keys[topic.name]], topic)
             assert bridge.channels()[keys[topic.name]] == topic.schema_name
 
         # valid and junk interleaved on a subscribed channel: only the valid ones arrive
@@ -369,7 +397,7 @@ def test_junk_before_any_valid_message_never_makes_a_channel(
                 assert time.monotonic() < deadline, f"{key}: {len(v.payloads(sub))} arrived"
                 msg = valid_for(topic, i)
                 i += 1
-                last = tp.encode(msg, topic)
+                last = wire(msg, topic)
                 sent.add(last)
                 pub.publish(topic, msg)
                 for payload, enc, _ in junk_for(topic):

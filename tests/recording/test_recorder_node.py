@@ -16,6 +16,7 @@ import pytest
 
 from stack.messages import antfield as af
 from stack.messages import foxglove as fg
+from stack.messages.foxglove_proto import proto_schema
 from stack.messages.topics import encode, json_schema_bytes
 from stack.nodes.recorder import READY_PREFIX, RecorderNode, RecorderParams, main
 from stack.recording import inspect, iter_messages, read_stats
@@ -93,7 +94,10 @@ def test_payloads_stamps_schemas_and_invalid_counts(tmp_path: Path) -> None:
     assert meta[VERSION_METADATA]["antfield_version"] and meta[VERSION_METADATA]["git_revision"]
     assert [a.name for a in info.attachments] == ["scenario/scenario.yaml"]
     schemas = {t.topic: t for t in info.topics}
-    assert schemas["antfield/robot/scan"].schema_encoding == "jsonschema"
+    scan, cmd_vel = schemas["antfield/robot/scan"], schemas["antfield/robot/cmd_vel"]
+    assert (scan.schema_encoding, scan.message_encoding) == ("protobuf", "protobuf")
+    assert (cmd_vel.schema_encoding, cmd_vel.message_encoding) == ("jsonschema", "json")
+    assert got["antfield/robot/scan"].recorded_encoding == "protobuf"
     bus.close()
 
 
@@ -105,23 +109,36 @@ def _bad_scans(n: int, every: int) -> list[ReceivedSample]:
                            else encode(laser_scan(i)), enc, WALL + i) for i in range(n)]
 
 
+def _bad_odoms(n: int, every: int) -> list[ReceivedSample]:
+    """n odometries (JSON channels), every ``every``-th one JSON but not an odometry."""
+    enc = "application/json;antfield.Odometry"
+    bad = json.dumps({"stamp_ns": WALL, "pose": "nope"})
+    return [ReceivedSample("antfield/r/odom", bad.encode() if i % every == every - 1
+                           else encode(af.Odometry(stamp_ns=WALL + i,
+                                                   pose=af.Pose2DMsg(x=i, y=0.0))),
+                           enc, WALL + i) for i in range(n)]
+
+
 def test_auto_validation_checks_everything_while_the_writer_keeps_up(tmp_path: Path) -> None:
     """At the demo's rates (small batches) every payload is decoded: a bad one past the
     sampled first 20 is still caught. In a batch larger than AUTO_ALL_BELOW the recorder
-    samples, and says how many it wrote unchecked."""
+    samples a JSON channel, and says how many it wrote unchecked; a protobuf channel (the
+    scans) is decoded whatever the batch, since its payloads are re-encoded."""
     rec = Recorder(McapRecorder(tmp_path / "v.mcap"))
     assert rec.validate == "auto"
-    for i in range(0, 100, 10):  # ten small batches: 100 scans, 5 bad ones past the 20th
-        rec.record_batch(_bad_scans(100, 20)[i:i + 10])
-    stats = rec.writer.stats()["antfield/r/scan"]
+    for i in range(0, 100, 10):  # ten small batches: 100 odometries, 5 bad ones past the 20th
+        rec.record_batch(_bad_odoms(100, 20)[i:i + 10])
+    stats = rec.writer.stats()["antfield/r/odom"]
     assert (stats.written, stats.invalid, stats.unchecked) == (95, 5, 0)
     n = AUTO_ALL_BELOW + 100
-    rec.record_batch(_bad_scans(n, 20))  # the bus outpaced the writer: sampled
-    stats = rec.writer.stats()["antfield/r/scan"]
+    rec.record_batch(_bad_odoms(n, 20) + _bad_scans(n, 20))  # the bus outpaced the writer
+    stats = rec.writer.stats()["antfield/r/odom"]
     assert stats.unchecked > 0.9 * n
     assert stats.written + stats.invalid == 100 + n
+    scans = rec.writer.stats()["antfield/r/scan"]
+    assert (scans.written, scans.invalid, scans.unchecked) == (n - n // 20, n // 20, 0)
     report = rec.finish()
-    assert read_stats(tmp_path / "v.mcap")["antfield/r/scan"]["unchecked"] == stats.unchecked
+    assert read_stats(tmp_path / "v.mcap")["antfield/r/odom"]["unchecked"] == stats.unchecked
     assert any("unchecked" in line for line in report.lines())
 
 
@@ -131,12 +148,14 @@ def test_schema_bytes_are_the_registry_ones(tmp_path: Path) -> None:
     bus = InMemoryBus("r")
     rec = started(bus, RecorderParams(path=str(tmp_path / "s.mcap")))
     bus.publish("scan", laser_scan(0))
+    bus.publish("odom", af.Odometry(stamp_ns=WALL, pose=af.Pose2DMsg(x=1.0, y=2.0)))
     stopped(rec)
     with (tmp_path / "s.mcap").open("rb") as f:
         summary = make_reader(f).get_summary()
     assert summary is not None
-    schemas = {s.name: s.data for s in summary.schemas.values()}
-    assert schemas["foxglove.LaserScan"] == json_schema_bytes("scan")
+    schemas = {s.name: (s.encoding, s.data) for s in summary.schemas.values()}
+    assert schemas["foxglove.LaserScan"] == ("protobuf", proto_schema("foxglove.LaserScan").data)
+    assert schemas["antfield.Odometry"] == ("jsonschema", json_schema_bytes("odom"))
     bus.close()
 
 
@@ -321,7 +340,8 @@ def test_a_burst_right_after_ready_is_recorded_completely(tmp_path: Path) -> Non
     hub = ZenohBus(TransportConfig(listen=(f"tcp/127.0.0.1:{port}",), connect=()), "burst")
     out = tmp_path / "burst.mcap"
     argv = [sys.executable, "-m", "stack.nodes.recorder", "-o", str(out), "--json",
-            "--connect", f"tcp/127.0.0.1:{port}", "--exclude", "antfield/default/node/status"]
+            "--connect", f"tcp/127.0.0.1:{port}", "--exclude", "antfield/default/node/status",
+            "--all-namespaces"]
     proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, text=True)
     try:
         assert proc.stdout is not None
@@ -372,13 +392,13 @@ def test_each_node_started_after_ready_has_its_first_status_recorded(tmp_path: P
     hub = ZenohBus(TransportConfig(listen=(hub_ep,), connect=()), "nodes")
     out = tmp_path / "nodes.mcap"
     argv = [sys.executable, "-m", "stack.nodes.recorder", "-o", str(out), "--connect", hub_ep,
-            "--status-period", "0.05"]
+            "--status-period", "0.05", "--namespace", "nodes"]
     rec = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, text=True)
     names, n = ("planner", "controller", "rover"), 50
     nodes: list[subprocess.Popen[str]] = []
     key = "antfield/nodes/node/status"
     try:
-        statuses = hub.subscribe_raw("antfield/default/node/status")  # the recorder's own
+        statuses = hub.subscribe_raw(key)  # the recorder's own (and the nodes')
         assert rec.stdout is not None
         ready = rec.stdout.readline()
         assert ready.startswith(READY_PREFIX) and "probe=ok" in ready, ready
@@ -414,5 +434,6 @@ def test_each_node_started_after_ready_has_its_first_status_recorded(tmp_path: P
     seqs: dict[str, list[int]] = {}
     for m in iter_messages(out, topics=[key]):
         status = json.loads(m.data)
-        seqs.setdefault(status["node"], []).append(status["counters"]["seq"])
+        if status["node"] in names:  # not the recorder's own
+            seqs.setdefault(status["node"], []).append(status["counters"]["seq"])
     assert seqs == {name: list(range(n)) for name in names}

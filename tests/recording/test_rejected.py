@@ -27,13 +27,14 @@ from stack.messages import antfield as af
 from stack.messages import foxglove as fg
 from stack.messages import topics as tp
 from stack.nodes.recorder import RecorderNode, RecorderParams
-from stack.recording import read_stats
+from stack.recording import iter_messages, read_stats
 from stack.recording.recorder import (
     AUTO_ALL_BELOW,
     ReceivedSample,
     Recorder,
     RecordingOptions,
     open_recording,
+    registry_channel,
 )
 from stack.recording.writer import McapRecorder
 from stack.transport.memory import InMemoryBus
@@ -92,32 +93,35 @@ def file_channels(path: Path) -> dict[str, tuple[str, str, bytes, str]]:
 
 
 def messages(path: Path) -> dict[str, list[bytes]]:
+    """key -> the bus payloads recorded (protobuf channels decoded back to JSON)."""
     out: dict[str, list[bytes]] = defaultdict(list)
-    with path.open("rb") as f:
-        for _schema, channel, message in make_reader(f).iter_messages(log_time_order=False):
-            out[channel.topic].append(message.data)
+    for m in iter_messages(path, log_time_order=False):
+        out[m.topic].append(m.data)
     return out
 
 
+def expected_channel(topic: tp.Topic[Any]) -> tuple[str, str, bytes, str]:
+    """What the default profile declares for a registered topic."""
+    ch = registry_channel(topic)
+    return (ch.schema_name, ch.schema_encoding, ch.schema_data, ch.message_encoding)
+
+
 def assert_every_message_validates(path: Path) -> None:
-    """Every channel of a registered key carries its registry schema, and every message of
-    every channel with a schema validates against it: the file's schema is the registry's
-    JSON schema of a known model, and the message is a valid instance of that model."""
+    """Every channel of a registered key carries its topic's schema in the default profile,
+    and every message of every channel with a schema is a valid message of its model
+    (tests/recording/test_schema_valid.py checks them against the file's schemas)."""
     channels = file_channels(path)
     for key, (name, encoding, data, message_encoding) in channels.items():
         registered = tp.TOPICS.get(tp.split_key(key)[1])
         if registered is not None:
-            assert (name, encoding, message_encoding) == (
-                registered.schema_name, "jsonschema", "json"), key
-            assert data == tp.json_schema_bytes(registered), key
-        if data:
+            assert (name, encoding, data, message_encoding) == expected_channel(registered), key
+        if data and encoding == "jsonschema":
             assert json.loads(data) == tp.json_schema(name), key
-    with path.open("rb") as f:
-        for schema, channel, message in make_reader(f).iter_messages(log_time_order=False):
-            if schema is None or not schema.data:
-                assert tp.TOPICS.get(tp.split_key(channel.topic)[1]) is None, channel.topic
-                continue
-            tp.MODELS[schema.name].model_validate_json(message.data)  # raises if invalid
+    for m in iter_messages(path, log_time_order=False):
+        if not m.schema_name:
+            assert tp.TOPICS.get(tp.split_key(m.topic)[1]) is None, m.topic
+            continue
+        tp.MODELS[m.schema_name].model_validate_json(m.data)  # raises if invalid
 
 
 def rejected(path: Path) -> list[af.RejectedSample]:
@@ -146,7 +150,7 @@ def test_junk_first_then_valid_messages_make_one_channel_with_the_registry_schem
 
     channels = file_channels(path)
     assert set(channels) == {key, REJECTED_KEY}
-    assert channels[key] == (topic.schema_name, "jsonschema", tp.json_schema_bytes(topic), "json")
+    assert channels[key] == expected_channel(topic)
     assert messages(path)[key] == valid
     n_large = 2 * sum(1 for *_, kind in JUNK if kind == "too_large")
     n_invalid = 2 * len(JUNK) - n_large
@@ -198,18 +202,19 @@ def test_an_over_limit_payload_is_never_written_whatever_validate(
 
 
 def test_another_encoding_is_refused_even_unvalidated(tmp_path: Path) -> None:
-    """``validate: none`` decodes nothing, but the encoding and the size are still the
-    topic's or the sample is refused: the key's channel keeps its schema."""
-    topic = tp.SIM_TRUTH
+    """``validate: none`` decodes nothing (on a JSON channel; a protobuf one is always
+    decoded), but the encoding and the size are still the topic's or the sample is
+    refused: the key's channel keeps its schema."""
+    topic = tp.PATH_BLOCKED
     key = tp.key_for(NS, topic)
     path = tmp_path / "n.mcap"
     rec = Recorder(McapRecorder(path), validate="none")
     rec.record_batch([ReceivedSample(key, b"\x00\x01", "application/octet-stream", WALL),
                       ReceivedSample(key, b"{}", "application/json;antfield.Odometry", WALL),
-                      ReceivedSample(key, _valid("sim/truth", 1), topic.encoding, WALL + 1)])
+                      ReceivedSample(key, _valid("path/blocked", 1), topic.encoding, WALL + 1)])
     rec.finish()
     assert file_channels(path)[key][0] == topic.schema_name
-    assert messages(path)[key] == [_valid("sim/truth", 1)]
+    assert messages(path)[key] == [_valid("path/blocked", 1)]
     stats = read_stats(path)[key]
     assert (stats["written"], stats["invalid"], stats["unchecked"]) == (1, 2, 1)
     assert [r.counted_as for r in rejected(path)] == ["invalid", "invalid"]
