@@ -20,7 +20,7 @@ from pydantic import ValidationError
 
 from stack.errors import AntfieldError, ConfigError, UnknownName
 from stack.launch.registry import NodeType, get_node_type
-from stack.launch.spec import NodeSpec, ResolvedLaunch
+from stack.launch.spec import NAME_RE, NodeSpec, ResolvedLaunch
 from stack.launch.supervisor import ProcessSpec
 from stack.maps._validate import safe_load as safe_load_yaml
 from stack.maps.scenario import load_scenario
@@ -52,6 +52,27 @@ class PlannedNode:
         return {self.spec.remap.get(n, n) for n in names}
 
 
+
+
+def with_namespace(launch: ResolvedLaunch, namespace: str | None,
+                   where: str = "--namespace") -> ResolvedLaunch:
+    """``launch`` moved into ``namespace`` (None: as the file says), without editing the
+    file: every node, the recorder, the launcher's own topics and its hub file follow the
+    graph's namespace. A node's own ``namespace:`` stays, it was asked for by name."""
+    if namespace is None or namespace == launch.spec.namespace:
+        return launch
+    if not NAME_RE.match(namespace):
+        raise ConfigError(f"{where} {namespace!r}: a graph's namespace is letters, digits and "
+                          "underscores, not starting with a digit (e.g. robot1)")
+    spec = launch.spec.model_copy(update={"namespace": namespace})
+    return launch.model_copy(update={"spec": spec})
+
+
+def graph_namespaces(launch: ResolvedLaunch) -> list[str]:
+    """Every namespace the graph's nodes are in: the graph's, then the nodes' own."""
+    out = [launch.spec.namespace]
+    out += sorted({n.namespace for n in launch.spec.nodes if n.namespace} - set(out))
+    return out
 
 
 def _load_params_file(spec: NodeSpec, source: Path, i: int) -> dict[str, Any]:

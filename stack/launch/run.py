@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 from typing import IO, Any
 
 from stack.errors import ConfigError, TransportError
-from stack.launch.graph import plan_graph, process_specs
+from stack.launch.graph import graph_namespaces, plan_graph, process_specs
 from stack.launch.monitor import RunMonitor
 from stack.launch.prefork import Prefork
 from stack.launch.recorder_process import GraphRecorder, RecordingSummary
@@ -92,6 +92,7 @@ class GraphRun:
         status, m = self.status, self.monitor
         return {
             "launch": str(self.launch.source),
+            "namespace": self.launch.spec.namespace,
             "outcome": status.outcome if status else None,
             "reason": self.reason,
             "path_length_m": m.driven_length(),
@@ -205,6 +206,11 @@ def run_graph(launch: ResolvedLaunch, options: GraphOptions,
         raise
     if recorder is not None:
         say(f"recording to {recorder.path}")
+        others = graph_namespaces(launch)[1:]
+        if others:  # the recorder records the graph's namespace, not the nodes' own
+            warn(f"[launch] the recorder records namespace {ns}: what the nodes in "
+                 f"{', '.join(others)} publish is not in the recording unless record: "
+                 f"topics names its keys (e.g. antfield/{others[0]}/scan)")
     hub_file = register_hub(hub, ns)
     monitor = RunMonitor(bus, ns, options.started)
     live_bus = bus

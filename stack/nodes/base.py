@@ -103,6 +103,8 @@ class Node(ABC, Generic[P]):
     """Without ``--namespace`` the node spans every namespace (the recorder, the Foxglove
     bridge): ``args.namespace`` is then None, and its bus (token, node/status) is in
     ``default``."""
+    namespace_help: ClassVar[str] = ""
+    """What ``--namespace`` defaults to, for its help, when not the node's usual default."""
 
     @classmethod
     def add_arguments(cls, parser: argparse.ArgumentParser) -> None:
@@ -424,7 +426,8 @@ def build_parser(node_cls: type[Node[Any]], prog: str | None = None) -> argparse
         "--namespace",
         default=None if node_cls.every_namespace else "default",
         help="key layout antfield/<namespace>/<topic>"
-        + (" (default: every namespace)" if node_cls.every_namespace else ""),
+        + (f" ({node_cls.namespace_help})" if node_cls.namespace_help else
+           " (default: every namespace)" if node_cls.every_namespace else ""),
     )
     parser.add_argument(
         "--params-json", default="{}", metavar="JSON", help="parameters as one JSON object"

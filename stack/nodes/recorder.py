@@ -7,17 +7,22 @@ writer thread drains it in batches (after a short linger, so a burst becomes one
 and hands each batch to the recording engine (:mod:`stack.recording.recorder`: selection,
 the ``queue_size`` bound, validation, stamps, channels, metadata, splitting). The
 subscriptions hold up to twice ``queue_size``; what they drop is counted as the bus
-queue's. Without ``--namespace`` the recorder takes every namespace (relative
-``--topics`` names match in any); its own token and node/status are in ``default``.
+queue's. The recorder records one namespace, ``antfield/<ns>/**`` (``--namespace NS``,
+else the running graph's, else ``default``: :mod:`stack.transport.namespaces`), so
+graphs sharing a bus each keep their own file; ``--all-namespaces`` takes every one
+(relative ``--topics`` names then match in any; its own token and node/status are in
+``default``).
 Samples it does not write to their key's channel (over the topic's size limit, another
 encoding than the topic's, invalid) are counted and listed in the file's one diagnostics
 channel, ``antfield/<namespace or default>/recorder/rejected``.
 
 Presence: after its recording subscriptions, the recorder subscribes to
-``antfield/*/@recorder/*`` (nothing is published there, and no other subscription matches
-it); a node started with ``--wait-for-recorder S`` (the launcher passes it when it runs a
-recorder) holds its first publication until that subscription has reached its session,
-so its first messages (the map, its first node/status) are recorded too.
+``antfield/<ns>/@recorder/*`` (nothing is published there, and no other subscription
+matches it); a node of that namespace started with ``--wait-for-recorder S`` (the
+launcher passes it when it runs a recorder) holds its first publication until that
+subscription has reached its session, so its first messages (the map, its first
+node/status) are recorded too. A recorder of another namespace does not end that wait,
+and one of every namespace declares no presence (:mod:`stack.transport.presence`).
 
 Readiness: once subscribed, the recorder declares its liveliness token
 (``antfield/<ns>/@node/<name>``) and publishes its first node/status (counters
@@ -67,7 +72,7 @@ from pydantic import Field
 from stack.errors import AntfieldError
 from stack.messages import antfield as af
 from stack.messages.topics import JSON_ENCODING, KEY_ROOT
-from stack.nodes.base import Node, NodeParams, parse_params, run_node, seconds
+from stack.nodes.base import Node, NodeParams, build_parser, parse_params, run_node, seconds
 from stack.nodes.ready import RECORDER_FILE, RECORDER_READY
 from stack.recording.profiles import PROFILES
 from stack.recording.recorder import (
@@ -81,7 +86,8 @@ from stack.recording.writer import Compression, StorageFailed
 from stack.transport.bus import BaseBus
 from stack.transport.config import TransportConfig, parse_cfg, transport_config_from_args
 from stack.transport.memory import key_matches
-from stack.transport.presence import RECORDER_PRESENCE_EXPR
+from stack.transport.namespaces import add_namespace_arguments, resolve_namespace
+from stack.transport.presence import recorder_presence_expr
 from stack.transport.samples import RawSample
 from stack.transport.subscriptions import RawSubscription
 
@@ -233,7 +239,9 @@ class RecorderNode(Node[RecorderParams]):
     PUBLISHES = ()
     SUBSCRIBES = ()  # key expressions, not registry topics: its node/status lists them
     topic_flags = False
-    every_namespace = True
+    every_namespace = True  # --namespace None: resolved in run(), or --all-namespaces
+    namespace_help = ("default: the running graph's, else default; every namespace only "
+                      "with --all-namespaces")
     linger_s = 0.002
     """How long the writer waits after the first sample of a batch, so a burst is one."""
 
@@ -279,6 +287,7 @@ class RecorderNode(Node[RecorderParams]):
         parser.add_argument("--json", action="store_true",
                             help="print the final report as one JSON line")
         add_recorder_arguments(parser)
+        add_namespace_arguments(parser, spans=True, namespace=False)
 
     @classmethod
     def params_from_args(cls, args: argparse.Namespace) -> RecorderParams:
@@ -314,7 +323,9 @@ class RecorderNode(Node[RecorderParams]):
             self._subs.append(self.bus.subscribe_raw(expr, queue_size=2 * engine.queue_size))
         # Declared last: a link that exists already carries it after the recording ones,
         # and a new link is sent all of the session's subscriptions in one burst.
-        self._presence = self.bus.subscribe_raw(RECORDER_PRESENCE_EXPR, queue_size=1)
+        if self.namespace is not None:
+            self._presence = self.bus.subscribe_raw(recorder_presence_expr(self.namespace),
+                                                    queue_size=1)
         self._thread = threading.Thread(target=self._run, name="recorder-writer", daemon=True)
         self._thread.start()
         if self.params.metadata_stdin:
@@ -494,6 +505,13 @@ def run(
     the ready line, then the report at the end; 2 on bad input or a failed writer, 3
     (:data:`EXIT_RECORDING_FAILED`) when the recording failed (a full disk)."""
     nodes: list[RecorderNode] = []
+    if args is None:
+        args = build_parser(RecorderNode).parse_args(argv)
+    try:  # before the bus opens: its token and node/status go into the recorded namespace
+        args.namespace = resolve_namespace(args.namespace, args.all_namespaces)
+    except AntfieldError as err:
+        print(f"recorder: error: {err}", file=sys.stderr, flush=True)
+        return 2
 
     def ready(node: Node[Any]) -> None:
         assert isinstance(node, RecorderNode)

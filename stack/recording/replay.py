@@ -83,11 +83,13 @@ def _compile(patterns: Iterable[str], flag: str) -> tuple[re.Pattern[str], ...]:
 
 @dataclass(frozen=True)
 class TopicSelector:
-    """Which keys to take. Nothing given: everything under ``antfield/**``.
+    """Which keys to take. Nothing given: everything under ``antfield/<namespace>/**``
+    (``antfield/**`` when ``namespace`` is None: every namespace).
 
     ``topics``: registered or relative names (``scan``, ``mission/status``), resolved in
-    ``namespace`` (None: any namespace), or full keys (``antfield/robot/scan``).
-    ``regex`` and ``exclude``: patterns matched in full against the key or the name.
+    ``namespace`` (None: any namespace), or full keys (``antfield/robot/scan``, taken
+    whatever their namespace: they were named). ``regex`` and ``exclude``: patterns
+    matched in full against the key or the name, ``regex`` within ``namespace``.
     """
 
     topics: tuple[str, ...] = ()
@@ -122,7 +124,7 @@ class TopicSelector:
     def key_exprs(self) -> list[str]:
         """Zenoh key expressions to subscribe to (then filtered with :meth:`matches`)."""
         if self.everything or self.regex:
-            return [f"{KEY_ROOT}/**"]
+            return [f"{KEY_ROOT}/{self.namespace}/**" if self.namespace else f"{KEY_ROOT}/**"]
         out: list[str] = []
         for t in self.topics:
             ns = self.namespace or "*"
@@ -137,14 +139,14 @@ class TopicSelector:
         candidates = (key, name)
         if any(p.fullmatch(c) for p in self._exclude for c in candidates):
             return False
+        if key in self.topics:
+            return True  # a full key, named
+        if self.namespace is not None and (parts is None or parts[0] != self.namespace):
+            return False
         if self.everything:
             return True
-        for t in self.topics:
-            if t.startswith(KEY_ROOT + "/"):
-                if key == t:
-                    return True
-            elif parts is not None and parts[1] == t and self.namespace in (None, parts[0]):
-                return True
+        if parts is not None and parts[1] in self.topics:
+            return True
         return any(p.fullmatch(c) for p in self._regex for c in candidates)
 
 

@@ -1,13 +1,22 @@
-"""Recorder presence: how a publisher tells that a recorder's subscriptions reached it.
+"""Recorder presence: how a publisher tells that its namespace's recorder's subscriptions
+reached it.
 
-A recorder also subscribes to :data:`RECORDER_PRESENCE_EXPR` (``antfield/*/@recorder/*``),
-where nothing is ever published. The ``@recorder`` chunk is verbatim: no wildcard
-subscription (``antfield/**`` of a bridge or ``antfield topic echo``), and no node's
-subscription, matches it, so a publisher on :func:`recorder_presence_key` matches exactly
-when its session knows a recorder's subscriptions. A ZenohBus opened with
+A recorder of one namespace also subscribes to :func:`recorder_presence_expr`
+(``antfield/<ns>/@recorder/*``), where nothing is ever published. The ``@recorder``
+chunk is verbatim: no wildcard subscription (``antfield/**`` of a bridge or ``antfield
+topic echo``), and no node's subscription, matches it, so a publisher on
+:func:`recorder_presence_key` matches exactly when its session knows the subscriptions of
+a recorder that records the publisher's namespace. A ZenohBus opened with
 ``wait_for_recorder_s`` uses that (:class:`RecorderGate`) to hold its first publication
 until then (Zenoh 1.x tells a session that just opened about its peers' subscriptions a
 few milliseconds later; what it publishes before goes nowhere).
+
+Presence is per namespace so that graphs sharing one bus do not answer for each other:
+with one expression for every namespace (``antfield/*/@recorder/*``), a node of graph B
+took graph A's recorder for its own and published its map and goal before B's recorder
+could hear them. For the same reason a recorder of every namespace (``antfield record
+--all-namespaces``) declares no presence: it would end the wait of every graph's nodes
+before their own recorder is known.
 """
 
 from __future__ import annotations
@@ -23,13 +32,21 @@ from stack.messages.topics import KEY_ROOT, check_namespace
 
 RECORDER_CHUNK = "@recorder"
 RECORDER_PRESENCE_EXPR = f"{KEY_ROOT}/*/{RECORDER_CHUNK}/*"
-"""What a recorder subscribes to, besides what it records, so publishers can tell it is
-known to their session (see :func:`recorder_presence_key`)."""
+"""Every namespace's presence keys (what a test's stand-in recorder may subscribe to; a
+recorder node subscribes to its own namespace's alone)."""
+
+
+def recorder_presence_expr(namespace: str) -> str:
+    """What a recorder of ``namespace`` subscribes to, besides what it records, so the
+    publishers of that namespace can tell it is known to their session (see
+    :func:`recorder_presence_key`)."""
+    return f"{KEY_ROOT}/{check_namespace(namespace)}/{RECORDER_CHUNK}/*"
 
 
 def recorder_presence_key(namespace: str, ident: str) -> str:
-    """``antfield/<ns>/@recorder/<ident>``: matched by a recorder's presence subscription
-    and by nothing else (``ident`` names the publishing session, e.g. its Zenoh id)."""
+    """``antfield/<ns>/@recorder/<ident>``: matched by the presence subscription of a
+    recorder of ``ns`` and by nothing else (``ident`` names the publishing session, e.g.
+    its Zenoh id)."""
     return f"{KEY_ROOT}/{check_namespace(namespace)}/{RECORDER_CHUNK}/{ident}"
 
 

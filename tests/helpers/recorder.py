@@ -40,7 +40,8 @@ class RecorderProcess:
         self.out = out
         argv = [sys.executable, "-m", "stack.nodes.recorder", "-o", str(out), "--name", "rec",
                 "--listen", self.endpoint, "--cfg", "connect/endpoints:[]",
-                "--status-period", "0.05", "--exclude", "antfield/default/node/status", *extra]
+                "--status-period", "0.05", "--exclude", "antfield/default/node/status",
+                "--all-namespaces", *extra]
         self.proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE,
                                      stderr=subprocess.PIPE, text=True)
         self.lines: queue.Queue[str] = queue.Queue()

@@ -255,7 +255,7 @@ def test_antfield_record_onto_a_full_disk_one_line_and_a_readable_file(tmpfs: Pa
     endpoint = f"tcp/127.0.0.1:{port}"
     proc = subprocess.Popen(
         [sys.executable, "-m", "tools.cli", "record", "-o", str(out), "--listen", endpoint,
-         "--cfg", "connect/endpoints:[]", "--compression", "none"],
+         "--cfg", "connect/endpoints:[]", "--compression", "none", "--namespace", "robot"],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     ready = threading.Event()
     stdout: list[str] = []

@@ -224,7 +224,8 @@ def recorder(rate: int, seconds: float, payloads: list[bytes], out: Path) -> dic
     port = _port()
     argv = [sys.executable, "-m", "stack.nodes.recorder", "-o", str(out), "--overwrite",
             "--listen", f"tcp/127.0.0.1:{port}", "--cfg", "connect/endpoints:[]",
-            "--status-period", "0.2", "--exclude", "antfield/default/node/status", "--json"]
+            "--status-period", "0.2", "--exclude", "antfield/default/node/status", "--json",
+            "--all-namespaces"]
     proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, text=True)
     lines = _lines(proc)
     try:

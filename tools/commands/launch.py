@@ -1,5 +1,11 @@
 """``antfield launch FILE [name:=value ...]``: start, supervise and stop a process graph.
 
+``--namespace NS`` (or the argument ``namespace:=NS``, which every launch file takes)
+moves the whole graph into NS (``antfield/NS/...``) without editing the file: its nodes,
+its recorder, which records NS alone, and the launcher's own topics; a node's own
+``namespace:`` stays. Three launches of one file in three namespaces share a bus without
+hearing each other, and each recording holds its own graph.
+
 A thin shell over :func:`stack.launch.run.run_graph`: parse the flags, run the graph,
 print the summary, write it as JSON and draw the run. Exit code 0 when the mission
 reached its goal, 1 when it failed or stopped otherwise, or when the recording failed
@@ -14,7 +20,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from stack.launch.graph import plan_graph
+from stack.errors import ConfigError
+from stack.launch.graph import plan_graph, with_namespace
 from stack.launch.run import GraphOptions, GraphRun, run_graph
 from stack.launch.spec import ResolvedLaunch, load_launch, parse_overrides
 from tools.argtypes import non_negative_float, port, positive_float
@@ -33,6 +40,9 @@ def register(sub: Any) -> None:
     )
     p.add_argument("file", type=Path, help="launch file (YAML)")
     p.add_argument("overrides", nargs="*", metavar="name:=value", help="argument overrides")
+    p.add_argument("--namespace", "-n", metavar="NS",
+                   help="run the graph in this namespace instead of the file's namespace: "
+                   "(same as namespace:=NS)")
     p.add_argument("--show-args", action="store_true", help="list the declared arguments")
     p.add_argument("--check", action="store_true", help="check the file and exit")
     p.add_argument("--speed", type=positive_float, help="real-time factor of the simulation clock")
@@ -57,20 +67,43 @@ def register(sub: Any) -> None:
 def show_args(launch: ResolvedLaunch) -> None:
     print(f"{launch.source}: {launch.spec.name} — {launch.spec.description}".rstrip(" —"))
     cells = {name: f"{name}:={launch.args.get(name)!s}" for name in launch.spec.args}
-    width = max((len(c) for c in cells.values()), default=0)
+    builtin = f"{NAMESPACE_ARG}:={launch.spec.namespace}"
+    width = max((len(c) for c in [*cells.values(), builtin]), default=0)
     for name, spec in launch.spec.args.items():
         extra = f" (one of {spec.choices})" if spec.choices else ""
         print(f"  {cells[name]:<{width}}  {spec.description}{extra}")
+    if NAMESPACE_ARG not in launch.spec.args:
+        print(f"  {builtin:<{width}}  the graph's namespace (every launch file takes it)")
+
+
+NAMESPACE_ARG = "namespace"
+"""The launch argument every file takes: ``namespace:=NS`` is ``--namespace NS``."""
+
+
+def load_with_namespace(file: Path, items: list[str], flag: str | None) -> ResolvedLaunch:
+    """The launch file with its overrides, moved into the namespace of ``--namespace`` or
+    ``namespace:=`` (a file that declares a ``namespace`` argument gets the value too)."""
+    overrides = parse_overrides(items)
+    given = overrides.pop(NAMESPACE_ARG, None)
+    if given is not None and flag is not None and given != flag:
+        raise ConfigError(f"--namespace {flag} and namespace:={given} disagree; give one")
+    namespace = flag if flag is not None else given
+    launch = load_launch(file, overrides)
+    if given is not None and NAMESPACE_ARG in launch.spec.args:
+        launch = load_launch(file, {**overrides, NAMESPACE_ARG: given})
+    where = "--namespace" if flag is not None else "namespace:="
+    return with_namespace(launch, namespace, where)
 
 
 def run(args: argparse.Namespace) -> int:
-    launch = load_launch(args.file, parse_overrides(args.overrides))
+    launch = load_with_namespace(args.file, args.overrides, args.namespace)
     if args.show_args:
         show_args(launch)
         return 0
     if args.check:
         planned = plan_graph(launch, speed=args.speed)
-        print(f"{args.file}: ok, {len(planned)} nodes: " + ", ".join(
+        print(f"{args.file}: ok, namespace {launch.spec.namespace}, {len(planned)} nodes: "
+              + ", ".join(
             f"{n.spec.name} ({n.spec.type or n.spec.module})" for n in planned))
         return 0
     options = GraphOptions(

@@ -3,6 +3,8 @@
 Same flags as ``python -m stack.nodes.recorder`` (which the launcher starts for a
 ``record:`` section): ``-o``, ``--topics``, ``--regex``, ``--exclude``, ``--max-size``,
 ``--max-duration``, ``--compression``, ``--for``, ``--json`` and the transport flags.
+It records one namespace (``--namespace``, else the running graph's:
+:mod:`stack.transport.namespaces`), every one only with ``--all-namespaces``.
 
 A full disk stops it at once with one line on stderr (``recorder: error: recording failed:
 PATH: cannot write: No space left on device after N bytes; closed it with its summary (M
@@ -21,9 +23,10 @@ from stack.nodes.recorder import RecorderNode
 from stack.nodes.recorder import run as run_recorder
 
 DESCRIPTION = (
-    "Record every message under antfield/** (or the selected topics) to MCAP, payloads as "
-    "they came off the bus. Prints a ready line once subscribed and the per-topic counts "
-    "(written, dropped, invalid) at the end."
+    "Record every message under antfield/NS/** (one namespace: --namespace, else the "
+    "running graph's; antfield/** with --all-namespaces), or the selected topics, to MCAP, "
+    "payloads as they came off the bus. Prints a ready line once subscribed and the "
+    "per-topic counts (written, dropped, invalid) at the end."
 )
 
 

@@ -5,6 +5,10 @@ On the bus: original timing scaled by ``--rate`` (0 = as fast as possible), ``--
 recording's time as the simulation clock), ``--paused`` (space pauses/resumes, the right
 arrow steps one message, when stdin is a terminal). Ends with the timing error it measured.
 
+In one namespace: ``--namespace NS`` replays NS's keys alone (and its ``--clock``); without
+it, the recording's namespace when it holds one, and ``--all-namespaces`` replays every one
+(:mod:`stack.transport.namespaces`).
+
 Offline: ``--through planner,controller [--json]`` feeds the recorded inputs into fresh
 planner and controller objects and compares their output with the recorded one; exit 1 when
 they diverge.
@@ -25,7 +29,7 @@ from collections.abc import Iterator
 from typing import Any
 
 from stack.errors import ConfigError
-from stack.messages.topics import DEFAULT_NAMESPACE, TOPICS, parse_remaps
+from stack.messages.topics import DEFAULT_NAMESPACE, KEY_ROOT, TOPICS, parse_remaps
 from stack.nodes.redrive import RedriveConfig, parse_stages, redrive
 from stack.recording.replay import (
     Player,
@@ -33,9 +37,11 @@ from stack.recording.replay import (
     TopicSelector,
     clock_payload,
     plan_replay,
+    recording_span,
     replayed_keys,
 )
 from stack.transport.config import add_transport_arguments, transport_config_from_args
+from stack.transport.namespaces import add_namespace_arguments, resolve_namespace
 from tools.argtypes import non_negative_float, positive_float, positive_int
 
 
@@ -62,8 +68,7 @@ def register(sub: Any) -> None:
     p.add_argument("--clock", action="store_true",
                    help="publish the recording's time on clock (recorded clock left out)")
     p.add_argument("--clock-hz", type=positive_float, default=100.0, help="clock ticks per second")
-    p.add_argument("--namespace", default=DEFAULT_NAMESPACE,
-                   help="namespace of the --clock topic (default default)")
+    add_namespace_arguments(p, spans=True)
     p.add_argument("--paused", action="store_true", help="start paused (space, right arrow)")
     p.add_argument("--wait-subscribers", type=non_negative_float, default=2.0, metavar="S",
                    help="wait up to S s for a subscriber of a replayed topic in --namespace "
@@ -92,7 +97,8 @@ def register(sub: Any) -> None:
     g.add_argument("--tolerance", type=non_negative_float, default=0.0,
                    help="largest difference still identical (default 0: bit-identical)")
     g.add_argument("--redrive-namespace", metavar="NS",
-                   help="namespace of the navigation topics (default: the only one)")
+                   help="namespace of the navigation topics (default: --namespace, else the "
+                   "only one)")
     add_transport_arguments(p)
     p.set_defaults(func=run)
 
@@ -121,7 +127,7 @@ def _redrive(args: argparse.Namespace) -> int:
         range_max_m=args.range_max,
         inflate_m=args.inflate,
         atol=args.tolerance,
-        namespace=args.redrive_namespace,
+        namespace=args.redrive_namespace or args.namespace,
     )
     report = redrive(args.files, parse_stages(args.through), config)
     if args.json:
@@ -167,18 +173,36 @@ def _keys(player: Player) -> Iterator[None]:
         termios.tcsetattr(fd, termios.TCSADRAIN, old)
 
 
+def recorded_namespaces(files: list[str], selector: TopicSelector) -> set[str]:
+    """The namespaces of the recordings' keys (``antfield/<ns>/...``) that ``selector``
+    takes (``--regex antfield/robot/.*`` names its namespace)."""
+    out = set()
+    for key in recording_span(files).topics:
+        parts = key.split("/", 2)
+        if len(parts) == 3 and parts[0] == KEY_ROOT and selector.matches(key):
+            out.add(parts[1])
+    return out
+
+
 def _replay(args: argparse.Namespace) -> int:
     from stack.transport.zenoh_bus import ZenohBus
 
+    found = None
+    if args.namespace is None and not args.all_namespaces:
+        found = recorded_namespaces(args.files, TopicSelector.of(args.topics, args.regex,
+                                                                 args.exclude))
+    namespace = resolve_namespace(args.namespace, args.all_namespaces, found,
+                                  f"in {', '.join(args.files)}")
+    bus_namespace = namespace or DEFAULT_NAMESPACE
     options = ReplayOptions(
         rate=args.rate, loop=args.loop, max_loops=args.loops, start_offset_s=args.start_offset,
         duration_s=args.duration, remaps=parse_remaps(args.remap), clock=args.clock,
-        clock_hz=args.clock_hz, clock_namespace=args.namespace, paused=args.paused,
+        clock_hz=args.clock_hz, clock_namespace=bus_namespace, paused=args.paused,
     )
-    selector = TopicSelector.of(args.topics, args.regex, args.exclude)
+    selector = TopicSelector.of(args.topics, args.regex, args.exclude, namespace)
     window, items = plan_replay(args.files, options, selector)
     keys = replayed_keys(args.files, options, selector)
-    with ZenohBus(transport_config_from_args(args), args.namespace) as bus:
+    with ZenohBus(transport_config_from_args(args), bus_namespace) as bus:
         _wait_for_subscriber(bus, keys, args.wait_subscribers)
 
         def on_pause(paused: bool, sim_ns: int) -> None:

@@ -1,4 +1,7 @@
-"""``antfield topic list|echo|hz``: look at a running graph's topics."""
+"""``antfield topic list|echo|hz``: look at a running graph's topics.
+
+In one namespace (``--namespace``, else the running graph's: :mod:`stack.transport.namespaces`);
+``topic list --all-namespaces`` lists every namespace's topics as ``NS/TOPIC``."""
 
 from __future__ import annotations
 
@@ -11,8 +14,9 @@ from collections import Counter
 from typing import Any
 
 from stack.errors import TransportError
-from stack.messages.topics import TOPICS, get_topic, split_key
+from stack.messages.topics import DEFAULT_NAMESPACE, KEY_ROOT, TOPICS, get_topic, split_key
 from stack.transport.config import add_transport_arguments, transport_config_from_args
+from stack.transport.namespaces import add_namespace_arguments, resolve_namespace
 from stack.transport.zenoh_bus import ZenohBus
 from tools.argtypes import non_negative_float, non_negative_int
 
@@ -29,7 +33,7 @@ def register(sub: Any) -> None:
                            ("echo", "print a topic's messages as JSON lines"),
                            ("hz", "measure a topic's publication rate")):
         v = verbs.add_parser(name, help=helptext, description=helptext)
-        v.add_argument("--namespace", "-n", default="main", help="graph namespace (default main)")
+        add_namespace_arguments(v, spans=name == "list")
         if name != "list":
             v.add_argument("topic", help=f"topic name, one of: {', '.join(sorted(TOPICS))}")
         if name == "echo":
@@ -44,33 +48,38 @@ def register(sub: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    with ZenohBus(transport_config_from_args(args), namespace=args.namespace) as bus:
+    namespace = resolve_namespace(args.namespace, getattr(args, "all_namespaces", False))
+    with ZenohBus(transport_config_from_args(args),
+                  namespace=namespace or DEFAULT_NAMESPACE) as bus:
         if args.verb == "list":
-            return _list(bus, args)
+            return _list(bus, args, namespace)
         topic = get_topic(args.topic)
         if args.verb == "echo":
             return _echo(bus, args, topic.name)
         return _hz(bus, args, topic.name)
 
 
-def _list(bus: ZenohBus, args: argparse.Namespace) -> int:
-    counts: Counter[str] = Counter()
-    sub = bus.subscribe_raw(f"antfield/{args.namespace}/**")
+def _list(bus: ZenohBus, args: argparse.Namespace, namespace: str | None) -> int:
+    """Topics seen, by name (``NS/name`` when listing every namespace)."""
+    counts: Counter[tuple[str, str]] = Counter()
+    expr = f"{KEY_ROOT}/{namespace or '*'}/**"
+    sub = bus.subscribe_raw(expr)
     end = time.monotonic() + args.duration
     while (left := end - time.monotonic()) > 0:
         raw = sub.get(timeout=left)
         if raw is None:
             continue
         try:
-            counts[split_key(raw.key)[1]] += 1
+            counts[split_key(raw.key)] += 1
         except TransportError:
-            counts[raw.key] += 1
-    for name in sorted(set(counts) | {n for n, t in TOPICS.items() if t.latched and n in counts}):
+            counts[("", raw.key)] += 1
+    for ns, name in sorted(counts):
         t = TOPICS.get(name)
         schema = t.schema_name if t else "?"
-        print(f"{name:<18} {counts[name] / args.duration:8.1f} Hz  {schema}")
+        shown = name if namespace is not None else f"{ns}/{name}"
+        print(f"{shown:<18} {counts[(ns, name)] / args.duration:8.1f} Hz  {schema}")
     if not counts:
-        print(f"no messages in {args.duration:g} s on antfield/{args.namespace}/** "
+        print(f"no messages in {args.duration:g} s on {expr} "
               "(is a graph running? check --namespace and --connect)")
         return 1
     return 0
