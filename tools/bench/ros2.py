@@ -357,6 +357,7 @@ def _row(table: report.Table, label: str, r: dict[str, Any]) -> None:
 def run(args: argparse.Namespace) -> int:
     duration = max(1.0, min(float(args.duration), 120.0))
     n = max(10, min(int(args.commands), 2000))
+    load0 = os.getloadavg()[0]
     scan = bench_scan(f"tcp/127.0.0.1:{_free_port()}", duration, float(args.speed))
     cmd = bench_cmd(f"tcp/127.0.0.1:{_free_port()}", n, RATES_HZ["cmd_vel"])
     added = {
@@ -365,7 +366,9 @@ def run(args: argparse.Namespace) -> int:
         "cmd_vel_p50_ms": cmd["bridge"]["p50_ms"] - cmd["baseline"]["p50_ms"],
         "cmd_vel_p99_ms": cmd["bridge"]["p99_ms"] - cmd["baseline"]["p99_ms"],
     }
-    out = {"scan": scan, "cmd_vel": cmd, "added": added, "speed": args.speed}
+    load = (load0, os.getloadavg()[0])
+    out = {"scan": scan, "cmd_vel": cmd, "added": added, "speed": args.speed,
+           "loadavg_1min": load}
     table = report.Table(["path", "n", "p50 ms", "p99 ms", "max ms", "lost"],
                          [-40, 5, 9, 9, 9, 5])
     _row(table, "scan: bus -> bridge -> ROS 2 /scan", scan["bridge"])
@@ -377,7 +380,8 @@ def run(args: argparse.Namespace) -> int:
     summary = (f"added by the bridge: scan p50 {added['scan_p50_ms']:+.3f} ms, p99 "
                f"{added['scan_p99_ms']:+.3f} ms; /cmd_vel p50 {added['cmd_vel_p50_ms']:+.3f} ms, "
                f"p99 {added['cmd_vel_p99_ms']:+.3f} ms; bridge CPU {scan['cpu_percent']:.1f}% of "
-               f"one core at {rates} and the map once")
+               f"one core at {rates} and the map once; the host's 1-minute load average "
+               f"{load[0]:.1f} at the start, {load[1]:.1f} at the end (2 cores shared)")
     if args.json:
         print(json.dumps(out))
     else:
