@@ -76,3 +76,10 @@ def resolve_namespace(
                           f"({', '.join(seen)}); choose one with --namespace NS, or "
                           f"{ALL_NAMESPACES_FLAG}")
     return DEFAULT_NAMESPACE
+
+
+def one_namespace(given: str | None) -> str:
+    """The namespace of a command that works in exactly one (``clock``, ``topic echo``)."""
+    namespace = resolve_namespace(given)
+    assert namespace is not None  # only --all-namespaces gives None
+    return namespace

@@ -9,6 +9,7 @@ from typing import Any
 from stack.messages import antfield as af
 from stack.messages.topics import CLOCK, CLOCK_CONTROL
 from stack.transport.config import add_transport_arguments, transport_config_from_args
+from stack.transport.namespaces import add_namespace_arguments, one_namespace
 from stack.transport.zenoh_bus import ZenohBus
 from tools.argtypes import positive_float
 
@@ -30,7 +31,7 @@ def register(sub: Any) -> None:
         v = verbs.add_parser(name, help=text, description=text)
         if name == "speed":
             v.add_argument("factor", type=positive_float, help="real-time factor, > 0 (e.g. 4)")
-        v.add_argument("--namespace", "-n", default="main", help="graph namespace (default main)")
+        add_namespace_arguments(v, spans=False)
         v.add_argument("--timeout", type=positive_float, default=3.0,
                        help="seconds to wait for the master (default 3)")
         add_transport_arguments(v)
@@ -57,8 +58,9 @@ def run(args: argparse.Namespace) -> int:
     if args.verb == "speed" and (factor is None or not 0.0 < factor <= 1000.0):
         print(f"antfield clock speed: the factor must be in (0, 1000], got {factor}")
         return 2
-    key = f"antfield/{args.namespace}/{CLOCK.name}"
-    with ZenohBus(transport_config_from_args(args), namespace=args.namespace) as bus:
+    namespace = one_namespace(args.namespace)
+    key = f"antfield/{namespace}/{CLOCK.name}"
+    with ZenohBus(transport_config_from_args(args), namespace=namespace) as bus:
         clocks = bus.subscribe(CLOCK)
         deadline = time.monotonic() + args.timeout
         first = clocks.get(timeout=args.timeout)
