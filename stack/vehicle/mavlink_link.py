@@ -12,6 +12,16 @@ message rates, velocity setpoints and the mission protocol. Command failures rai
 :class:`CommandRejected` / :class:`CommandTimeout` carrying the operation, the
 vehicle's result and its STATUSTEXT reason (MAVSDK's ActionError style).
 
+Trust (docs/mavlink.md#trust): the link takes vehicle messages only from its target
+system and component (``target_system`` 0: the first autopilot HEARTBEAT's), and counts
+and drops the rest (:class:`LinkStats` ``foreign_messages``); with a key it takes only
+messages signed with it (``unsigned_dropped``, ``bad_signature_dropped``). A UDP
+server link (``udpin``) answers only the addresses its target's messages came from,
+not every sender pymavlink has heard. Sockets bind loopback unless the URL says
+otherwise: ``udpout`` binds 127.0.0.1 toward a loopback peer (pymavlink's own socket
+would bind every interface at its first send) and is connected to its peer, so the
+kernel drops datagrams from anyone else.
+
 Listeners registered with :meth:`MavlinkLink.add_listener` run on the receive thread:
 they must not block (hand data to a queue).
 """
@@ -19,10 +29,12 @@ they must not block (hand data to a queue).
 from __future__ import annotations
 
 import contextlib
-import hashlib
+import errno
+import ipaddress
 import math
 import queue
 import select
+import socket
 import threading
 import time
 from collections import deque
@@ -103,16 +115,6 @@ def mode_name(mode: int) -> str:
     return ROVER_MODE_NAMES.get(mode, f"MODE({mode})")
 
 
-def signing_key_from_text(text: str) -> bytes:
-    """A 32-byte signing key from 64 hex digits, or the SHA-256 of a passphrase
-    (as MAVProxy's ``signing setup PASSPHRASE`` does)."""
-    t = text.strip()
-    if len(t) == 64:
-        with contextlib.suppress(ValueError):
-            return bytes.fromhex(t)
-    return hashlib.sha256(t.encode()).digest()
-
-
 # --- errors ----------------------------------------------------------------------------
 
 
@@ -158,7 +160,10 @@ class LinkTimeout(VehicleError):
 
 
 class LinkConfig(BaseModel):
-    """How to reach the vehicle. ``target_system`` 0 locks onto the first vehicle heard."""
+    """How to reach the vehicle: the only system and component whose messages the link
+    takes. ``target_system`` 0 (``target_component`` 0) locks onto the first autopilot
+    HEARTBEAT's system (component). ``signing_key`` signs every frame and takes only
+    frames signed with it (``allow_unsigned``: unsigned ones too)."""
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
@@ -201,10 +206,18 @@ class RejectedCommand:
 
 @dataclass(frozen=True)
 class LinkStats:
+    """Counts of the link's traffic. ``bad_frames`` includes the signature drops."""
+
     rx_messages: int = 0
     rx_bytes: int = 0
     bad_frames: int = 0
     unknown_messages: int = 0
+    foreign_messages: int = 0
+    """Valid messages from a system or component other than the target, dropped."""
+    unsigned_dropped: int = 0
+    """Unsigned (or MAVLink 1) frames dropped by a signing link."""
+    bad_signature_dropped: int = 0
+    """Signed frames whose signature or timestamp did not verify, dropped."""
     tx_messages: int = 0
     tx_bytes: int = 0
     setpoints_sent: int = 0
@@ -398,6 +411,68 @@ class _TxFile:
         self._link._on_tx(bytes(buf))
 
 
+class _MAVLink(mavlink2.MAVLink):  # type: ignore[misc]
+    """pymavlink's MAVLink 2 codec, verifying signatures as the MAVLink C library does.
+
+    pymavlink's ``check_signature`` stores a frame's timestamp as its stream's newest
+    before it checks the signature, so one forged frame with a far-future timestamp and
+    the vehicle's link id, system and component would make every genuine frame after it
+    "old" and cut the link. The C library (``mavlink_signature_check``) moves a stream's
+    timestamp only for a frame whose signature verified; so does this."""
+
+    def check_signature(self, msgbuf: bytearray, srcSystem: int, srcComponent: int) -> bool:
+        stream = (msgbuf[-13], srcSystem, srcComponent)
+        streams = self.signing.stream_timestamps
+        before = streams.get(stream)
+        ok = bool(super().check_signature(msgbuf, srcSystem, srcComponent))
+        if not ok:
+            if before is None:
+                streams.pop(stream, None)
+            else:
+                streams[stream] = before
+        return ok
+
+
+def url_host(url: str) -> str | None:
+    """The host of a network URL (``udpin:HOST:PORT``, ``tcp:HOST:PORT``, ...); None for
+    a serial device."""
+    kind, _, rest = url.partition(":")
+    if kind not in ("udp", "udpin", "udpout", "udpbcast", "tcp", "tcpin", "mcast"):
+        return None
+    host = rest.rsplit(":", 1)[0] if ":" in rest else rest
+    return host.strip("[]")
+
+
+def is_loopback_url(url: str) -> bool:
+    """True when ``url`` reaches this machine only: a UDP/TCP URL whose host is a
+    loopback address (``127.0.0.0/8``, ``::1``, ``localhost``). A serial device, a
+    wildcard (``0.0.0.0``) or any other host reaches further."""
+    host = url_host(url)
+    if host is None:
+        return False
+    if host.lower() == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def _pin_udp_output(conn: Any, url: str) -> None:
+    """Bind a ``udpout`` socket to loopback toward a loopback peer and connect it to the
+    peer: unbound, the kernel binds it to every interface at its first send, and an
+    unconnected socket takes datagrams from any sender."""
+    sock: socket.socket = conn.port
+    host, port = conn.destination_addr
+    try:
+        if is_loopback_url(url):
+            sock.bind(("127.0.0.1" if host.lower() == "localhost" else host, 0))
+        sock.connect((host, int(port)))
+    except OSError as err:
+        sock.close()
+        raise VehicleError(f"cannot open MAVLink connection {url!r}: {err}") from err
+
+
 def open_connection(
     url: str,
     *,
@@ -406,13 +481,18 @@ def open_connection(
     source_component: int = 190,
     signing_key: bytes | None = None,
     allow_unsigned: bool = False,
+    initial_timestamp: int | None = None,
 ) -> Any:
     """A pymavlink connection for ``url`` fixed to MAVLink 2 / ardupilotmega.
 
     The connection's encoder is replaced by a MAVLink 2 ``ardupilotmega`` one with
     robust parsing (bad bytes become BAD_DATA, never exceptions), and protocol
     auto-detection is switched off so that pymavlink never flips its process-wide
-    dialect through ``os.environ``.
+    dialect through ``os.environ``. A ``udpout`` socket is bound to loopback toward a
+    loopback peer and connected to its peer (:func:`_pin_udp_output`). With
+    ``signing_key`` every frame goes out signed (link id 0) and only frames signed with
+    the key are taken (``allow_unsigned``: unsigned ones too); ``initial_timestamp``
+    (10 us units since 2015, pymavlink's default: now) starts the signing clock.
     """
     try:
         conn = mavutil.mavlink_connection(
@@ -425,19 +505,53 @@ def open_connection(
         )
     except (OSError, ValueError) as err:
         raise VehicleError(f"cannot open MAVLink connection {url!r}: {err}") from err
-    mav = mavlink2.MAVLink(conn, srcSystem=source_system, srcComponent=source_component)
+    if isinstance(conn, mavutil.mavudp) and not conn.udp_server and not conn.broadcast:
+        _pin_udp_output(conn, url)
+    mav = _MAVLink(conn, srcSystem=source_system, srcComponent=source_component)
     mav.robust_parsing = True
     conn.mav = mav
     conn.WIRE_PROTOCOL_VERSION = "2.0"
     conn.first_byte = False
     if signing_key is not None:
-        conn.setup_signing(
-            signing_key,
-            sign_outgoing=True,
-            allow_unsigned_callback=(lambda _mav, _msgid: True) if allow_unsigned else None,
-            link_id=0,
-        )
+        set_signing(conn, signing_key, allow_unsigned=allow_unsigned,
+                    initial_timestamp=initial_timestamp)
     return conn
+
+
+def set_signing(conn: Any, key: bytes | None, *, allow_unsigned: bool = False,
+                initial_timestamp: int | None = None) -> None:
+    """Sign and verify on ``conn`` with ``key`` (pymavlink ``setup_signing``, link id 0);
+    ``None`` or an all-zero key turns signing off, as SETUP_SIGNING's all-zero key does
+    on ArduPilot."""
+    if key is None or not any(key):
+        conn.disable_signing()
+        return
+    conn.setup_signing(
+        key, sign_outgoing=True,
+        allow_unsigned_callback=(lambda _mav, _msgid: True) if allow_unsigned else None,
+        initial_timestamp=initial_timestamp or None, link_id=0,
+    )
+
+
+def signing_timestamp(wall_s: float | None = None) -> int:
+    """A MAVLink 2 signing timestamp: 10 us units since 2015-01-01 UTC (the signing
+    spec's clock), for ``wall_s`` seconds since the Unix epoch (default: now)."""
+    epoch_2015 = 1420070400
+    return int(max((time.time() if wall_s is None else wall_s) - epoch_2015, 0) * 100_000)
+
+
+def read_datagram(conn: Any) -> tuple[bytes, Any]:
+    """One non-blocking read of a UDP connection and the sender's address; (b"", None)
+    when nothing is waiting. pymavlink's own ``recv`` drops the address."""
+    try:
+        data, addr = conn.port.recvfrom(65535)
+    except BlockingIOError:
+        return b"", None
+    except OSError as err:
+        if err.errno in (errno.EAGAIN, errno.EWOULDBLOCK, errno.ECONNREFUSED):
+            return b"", None
+        raise
+    return bytes(data), addr
 
 
 def is_datagram(conn: Any) -> bool:
@@ -453,6 +567,10 @@ def read_available(conn: Any) -> bytes:
     return bytes(data)
 
 
+SIGNATURE_REFUSED = "Invalid signature"
+"""pymavlink's reason for a frame a signing link refuses (unsigned or wrongly signed)."""
+
+
 class FrameParser:
     """Parses bytes into MAVLink messages, counting bad frames.
 
@@ -465,6 +583,10 @@ class FrameParser:
         self.datagram = datagram
         self.bad_frames = 0
         self.unknown = 0
+        self.unsigned = 0
+        """Frames a signing link refused for carrying no signature (MAVLink 1 included)."""
+        self.bad_signature = 0
+        """Signed frames whose signature or timestamp did not verify."""
         self.last_bad_reason = ""
 
     def feed(self, data: bytes) -> list[Any]:
@@ -475,6 +597,14 @@ class FrameParser:
             if t == "BAD_DATA":
                 self.bad_frames += 1
                 self.last_bad_reason = str(m.reason)
+                if self.last_bad_reason == SIGNATURE_REFUSED:
+                    frame = bytes(m.data)
+                    signed = len(frame) > 2 and frame[0] == mavlink2.PROTOCOL_MARKER_V2 \
+                        and frame[2] & mavlink2.MAVLINK_IFLAG_SIGNED
+                    if signed:
+                        self.bad_signature += 1
+                    else:
+                        self.unsigned += 1
             elif t.startswith("UNKNOWN_"):
                 self.unknown += 1
             else:
@@ -528,6 +658,11 @@ class MavlinkLink:
         self._joiner = StatusTextJoiner()
         self._rejected: deque[RejectedCommand] = deque(maxlen=32)
         self._target_system = config.target_system
+        self._target_component = config.target_component
+        self._foreign = 0
+        self._foreign_sources: dict[tuple[int, int], int] = {}
+        self._peers: dict[Any, float] = {}
+        """UDP server links: the addresses the target's messages came from (last time)."""
         self._last_hb: float | None = None
         self._link_ok = False
         self._mode: int | None = None
@@ -587,7 +722,34 @@ class MavlinkLink:
 
     @property
     def target_system(self) -> int:
+        """The vehicle's system id: the configured one, or the one locked onto (0 before)."""
         return self._target_system
+
+    @property
+    def signed(self) -> bool:
+        """True while the link signs and verifies (a key given, or :meth:`setup_signing`)."""
+        conn = self._conn
+        if conn is None:
+            return self.config.signing_key is not None
+        return conn.mav.signing.secret_key is not None
+
+    @property
+    def target_component(self) -> int:
+        """The vehicle's component id: the configured one, or the one locked onto."""
+        return self._target_component
+
+    def foreign_sources(self) -> dict[tuple[int, int], int]:
+        """Dropped messages by (system, component) they claimed, up to 16 sources."""
+        with self._state_lock:
+            return dict(self._foreign_sources)
+
+    def local_address(self) -> tuple[str, int] | None:
+        """The bound local address of a UDP/TCP connection."""
+        port = getattr(self._conn, "port", None)
+        if port is None or not hasattr(port, "getsockname"):
+            return None
+        host, number = port.getsockname()[:2]
+        return str(host), int(number)
 
     @property
     def local_port(self) -> int | None:
@@ -656,9 +818,14 @@ class MavlinkLink:
         conn = self._conn
         parser = self._parser
         assert conn is not None and parser is not None
+        server = isinstance(conn, mavutil.mavudp) and conn.udp_server
         for _ in range(256):
+            addr = None
             with self._io_lock:
-                data = read_available(conn)
+                if server:
+                    data, addr = read_datagram(conn)
+                else:
+                    data = read_available(conn)
             if not data:
                 return
             wall = time.time()
@@ -666,31 +833,64 @@ class MavlinkLink:
                 self._rx_bytes += len(data)
             for hook in self._raw_hooks:
                 hook("rx", data, wall)
+            trusted = False
             for msg in parser.feed(data):
-                self._dispatch(msg)
+                trusted = self._dispatch(msg) or trusted
+            if server and trusted:
+                self._trust_peer(conn, addr)
 
-    def _dispatch(self, msg: Any) -> None:
+    def _trust_peer(self, conn: Any, addr: Any) -> None:
+        """A UDP server link answers the addresses its target's messages came from in the
+        last ``heartbeat_timeout_s`` (at least the latest), never another sender's."""
+        now = self._clock()
+        self._peers[addr] = now
+        keep = {a for a, t in self._peers.items()
+                if now - t <= self.config.heartbeat_timeout_s} | {addr}
+        self._peers = {a: t for a, t in self._peers.items() if a in keep}
+        with self._io_lock:
+            conn.clients = set(keep)
+
+    def _is_vehicle_heartbeat(self, msg: Any) -> bool:
+        """A HEARTBEAT of an autopilot (not a ground station, companion or peripheral)."""
+        return int(msg.autopilot) != mavlink2.MAV_AUTOPILOT_INVALID and int(msg.type) not in (
+            mavlink2.MAV_TYPE_GCS,
+            mavlink2.MAV_TYPE_ONBOARD_CONTROLLER,
+            mavlink2.MAV_TYPE_GIMBAL,
+            mavlink2.MAV_TYPE_ADSB,
+        )
+
+    def _from_target(self, msg: Any) -> bool:
+        """Is ``msg`` from the vehicle? Locks onto the first autopilot HEARTBEAT's system
+        (``target_system`` 0) and component (``target_component`` 0) first."""
+        src, comp = int(msg.get_srcSystem()), int(msg.get_srcComponent())
+        if (self._target_system == 0 or self._target_component == 0) and \
+                msg.get_type() == "HEARTBEAT" and self._is_vehicle_heartbeat(msg) and \
+                self._target_system in (0, src) and self._target_component in (0, comp):
+            self._target_system, self._target_component = src, comp
+        return (src == self._target_system != 0
+                and comp == self._target_component != 0)
+
+    def _drop_foreign(self, msg: Any) -> None:
+        key = (int(msg.get_srcSystem()), int(msg.get_srcComponent()))
+        with self._state_lock:
+            self._foreign += 1
+            if key in self._foreign_sources or len(self._foreign_sources) < 16:
+                self._foreign_sources[key] = self._foreign_sources.get(key, 0) + 1
+
+    def _dispatch(self, msg: Any) -> bool:
+        """Take one valid message: True when it is the vehicle's, False when dropped."""
         t = msg.get_type()
         now = self._clock()
-        src = msg.get_srcSystem()
+        if not self._from_target(msg):
+            self._drop_foreign(msg)
+            return False
         if t == "HEARTBEAT":
-            if self._target_system == 0 and msg.type not in (
-                mavlink2.MAV_TYPE_GCS,
-                mavlink2.MAV_TYPE_ONBOARD_CONTROLLER,
-                mavlink2.MAV_TYPE_GIMBAL,
-                mavlink2.MAV_TYPE_ADSB,
-            ):
-                self._target_system = src
-            if src != self._target_system or msg.get_srcComponent() != self.config.target_component:
-                return
             with self._state_lock:
                 self._last_hb = now
                 self._mode = int(msg.custom_mode)
                 self._armed = bool(msg.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED)
                 self._system_status = int(msg.system_status)
             self._check_link(now)
-        elif self._target_system not in (0, src):
-            return
         with self._state_lock:
             self._rx_messages += 1
             self._latest[t] = msg
@@ -706,6 +906,7 @@ class MavlinkLink:
             s.q.put(msg)
         for fn in self._listeners:
             fn(msg)
+        return True
 
     def _check_link(self, now: float) -> None:
         with self._state_lock:
@@ -752,6 +953,26 @@ class MavlinkLink:
         with self._state_lock:
             return None if self._vehicle_ms is None else self._vehicle_ms / 1000.0
 
+    def setup_signing(self, key: bytes, *, initial_timestamp: int | None = None) -> None:
+        """Give the vehicle ``key`` with SETUP_SIGNING and sign with it from then on.
+
+        The message goes out as the link sends now (unsigned on an unsigned link: the
+        MAVLink spec asks for a secure channel, such as USB or loopback, for it), then the
+        link signs every frame and takes only frames signed with ``key``. ArduPilot keeps
+        the key in its storage and signs and verifies on every channel but the first
+        serial one (USB), where it also takes unsigned frames. An all-zero key turns
+        signing off on both ends."""
+        if len(key) != 32:
+            raise VehicleError(f"a signing key is 32 bytes, got {len(key)}")
+        stamp = signing_timestamp() if initial_timestamp is None else initial_timestamp
+        ts, tc = self._target()
+        with self._tx_lock:
+            if self._conn is None:
+                raise VehicleError(f"{self.url}: link is not started")
+            self._conn.mav.send(mavlink2.MAVLink_setup_signing_message(ts, tc, list(key), stamp))
+            set_signing(self._conn, key, allow_unsigned=self.config.allow_unsigned,
+                        initial_timestamp=stamp)
+
     def _send_gcs_heartbeat(self) -> None:
         with contextlib.suppress(OSError, VehicleError):
             self.send(
@@ -762,7 +983,7 @@ class MavlinkLink:
             )
 
     def _target(self) -> tuple[int, int]:
-        return self._target_system, self.config.target_component
+        return self._target_system, self._target_component
 
     # -- waiting -------------------------------------------------------------------------
 
@@ -1060,6 +1281,9 @@ class MavlinkLink:
                 rx_bytes=self._rx_bytes,
                 bad_frames=0 if p is None else p.bad_frames,
                 unknown_messages=0 if p is None else p.unknown,
+                foreign_messages=self._foreign,
+                unsigned_dropped=0 if p is None else p.unsigned,
+                bad_signature_dropped=0 if p is None else p.bad_signature,
                 tx_messages=self._tx_messages,
                 tx_bytes=self._tx_bytes,
                 setpoints_sent=self._setpoints,

@@ -24,9 +24,9 @@ from stack.vehicle.mavlink_link import (
     LinkTimeout,
     MavlinkLink,
     MissionItem,
-    signing_key_from_text,
 )
 from stack.vehicle.session import ArmingFailed, SessionConfig, SessionState, VehicleSession
+from stack.vehicle.signing import signing_key_from_text
 from tests.helpers.procs import free_port, wait_until
 
 ROOT = Path(__file__).resolve().parents[2]
