@@ -19,6 +19,7 @@ clock at a real-time factor.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import select
@@ -47,8 +48,9 @@ from stack.vehicle.mavlink_link import (
     is_datagram,
     open_connection,
     read_available,
-    signing_key_from_text,
+    set_signing,
 )
+from stack.vehicle.signing import key_from_params
 
 
 def run_rover(
@@ -64,13 +66,22 @@ def run_rover(
     clock: Callable[[], float] = time.monotonic,
     time_scale: float = 1.0,
     linger_s: float = 0.0,
+    counters: dict[str, int] | None = None,
+    on_bound: Callable[[tuple[str, int]], None] | None = None,
 ) -> None:
     """Serve ``autopilot`` on ``url`` until ``stop`` is set. ``clock`` gives simulated
     seconds; ``time_scale`` is how many of them pass per wall second (the waits are
     divided by it), so a clock at a real-time factor keeps the step at ``rate_hz``.
     After ``stop`` the rover keeps serving up to ``linger_s`` wall seconds, until it has
     been disarmed for 0.2 s: a launcher stops every node at once, and the bridge's HOLD,
-    disarm and last HEARTBEAT request should reach the vehicle as they reach a real one."""
+    disarm and last HEARTBEAT request should reach the vehicle as they reach a real one.
+
+    Signing as ArduPilot does it: with ``signing_key`` every frame goes out signed and
+    only frames signed with the key are taken; a SETUP_SIGNING addressed to the rover
+    (and so, once a key is set, signed with it) sets a new key, or with an all-zero key
+    turns signing off. ``counters`` (a node's status counters) gets the frames dropped:
+    ``bad_frames``, ``unsigned_dropped``, ``bad_signature_dropped``; ``on_bound`` the
+    socket's local address once it has one."""
     stop = stop if stop is not None else threading.Event()
     cfg = autopilot.config
     conn = open_connection(
@@ -80,6 +91,27 @@ def run_rover(
     parser = FrameParser(conn.mav, is_datagram(conn))
     rng = np.random.default_rng(seed)
     step = 1.0 / rate_hz
+    bound = False
+
+    def count() -> None:
+        nonlocal bound
+        if counters is not None:
+            counters.update(bad_frames=parser.bad_frames, unsigned_dropped=parser.unsigned,
+                            bad_signature_dropped=parser.bad_signature,
+                            signing=int(conn.mav.signing.secret_key is not None))
+        if not bound and on_bound is not None:
+            with contextlib.suppress(OSError):
+                host, port = conn.port.getsockname()[:2]
+                if port:
+                    bound = True
+                    on_bound((str(host), int(port)))
+
+    def setup_signing(msg: Any) -> bool:
+        if msg.get_type() != "SETUP_SIGNING" or msg.target_system not in (0, cfg.system_id) \
+                or msg.target_component not in (0, cfg.component_id):
+            return False
+        set_signing(conn, bytes(msg.secret_key), initial_timestamp=int(msg.initial_timestamp))
+        return True
 
     def send(msgs: list[Any]) -> None:
         for m in msgs:
@@ -88,6 +120,7 @@ def run_rover(
                 m.y += float(rng.normal(0.0, position_noise_m))
             conn.mav.send(m)
 
+    count()  # a udpout socket is bound and connected already
     try:
         next_t = clock()
         stopped_at: float | None = None
@@ -106,6 +139,7 @@ def run_rover(
             now = clock()
             if now >= next_t:
                 send(autopilot.tick(now, step))
+                count()
                 if on_step is not None:
                     on_step(autopilot.truth())
                 next_t += step
@@ -121,7 +155,9 @@ def run_rover(
                 if not data:
                     break
                 for msg in parser.feed(data):
-                    send(autopilot.handle(msg, clock()))
+                    if not setup_signing(msg):
+                        send(autopilot.handle(msg, clock()))
+            count()
     finally:
         conn.close()
 
@@ -162,7 +198,13 @@ class MavlinkRoverParams(NodeParams):
     rate_hz: float = Field(50.0, gt=0, description="simulation steps per simulated second")
     position_noise_m: float = Field(0.0, ge=0)
     seed: int | None = None
-    signing_key: str | None = None
+    signing_key: str | None = Field(None, description="MAVLink 2 key: 64 hex digits or a "
+                                    "passphrase (prefer signing_key_file)")
+    signing_key_file: str | None = Field(
+        None, description="MAVLink 2 key file (antfield keys init DIR writes DIR/mavlink.key)")
+    run_key_dir: str | None = Field(
+        None, description="no key given: sign with DIR/mavlink.key, made (mode 0600) if "
+        "missing, a run-local key the bridge reads too")
     arm_refusal: str | None = Field(None, description="refuse every arm with this reason")
     frame: Frame = Field("unicycle", description="unicycle (the scenario's rover limits), "
                          "or ArduPilot SITL's rover (Ackermann) or rover-skid response")
@@ -215,7 +257,9 @@ class MavlinkRoverParams(NodeParams):
         return out
 
     def key(self) -> bytes | None:
-        return None if not self.signing_key else signing_key_from_text(self.signing_key)
+        """The signing key in force (:func:`~stack.vehicle.signing.key_from_params`)."""
+        return key_from_params("mavlink_rover", self.signing_key, self.signing_key_file,
+                               self.run_key_dir)
 
 
 def scaled_clock(speed: float) -> Callable[[], float]:
@@ -245,6 +289,9 @@ class MavlinkRoverNode(Node[MavlinkRoverParams]):
     ) -> None:
         super().__init__(bus, params, name=name, use_sim_time=use_sim_time, clock=clock)
         self.autopilot = RoverAutopilot(params.autopilot_config())
+        self.signing_key = params.key()  # a bad key file ends the node before it serves
+        self.bound: tuple[str, int] | None = None
+        """The MAVLink socket's local address, once bound."""
         self.fatal: AntfieldError | None = None
         self._truth: RoverState | None = None
         self._rover_stop = threading.Event()
@@ -266,10 +313,10 @@ class MavlinkRoverNode(Node[MavlinkRoverParams]):
         clock = self._sim_seconds if self.use_sim_time else scaled_clock(p.speed)
         try:
             run_rover(
-                self.autopilot, p.url, rate_hz=p.rate_hz, signing_key=p.key(),
+                self.autopilot, p.url, rate_hz=p.rate_hz, signing_key=self.signing_key,
                 position_noise_m=p.position_noise_m, seed=p.seed, stop=self._rover_stop,
                 on_step=self._on_step, clock=clock, time_scale=p.speed,
-                linger_s=p.linger_s,
+                linger_s=p.linger_s, counters=self.counters, on_bound=self._on_bound,
             )
         except AntfieldError as err:
             self.fatal = err
@@ -277,6 +324,9 @@ class MavlinkRoverNode(Node[MavlinkRoverParams]):
 
     def _on_step(self, state: RoverState) -> None:
         self._truth = state
+
+    def _on_bound(self, address: tuple[str, int]) -> None:
+        self.bound = address
 
     def tick(self, now_ns: int) -> None:
         state = self._truth
@@ -298,6 +348,7 @@ _FLAGS: tuple[tuple[str, str, Callable[[str], Any]], ...] = (
     ("--scenario", "scenario", str),
     ("--seed", "seed", int),
     ("--signing-key", "signing_key", str),
+    ("--signing-key-file", "signing_key_file", str),
     ("--rate-hz", "rate_hz", float),
     ("--system-id", "system_id", int),
     ("--estimate-delay-s", "estimate_delay_s", float),
@@ -361,12 +412,13 @@ def _run_bare(argv: list[str]) -> int:
     """Serve the rover without a bus (``--no-bus``) until SIGINT or SIGTERM."""
     params = parse_params(MavlinkRoverParams, argv[argv.index("--params-json") + 1],
                           "mavlink_rover")
+    key = params.key()
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     run_rover(
         RoverAutopilot(params.autopilot_config()), params.url, rate_hz=params.rate_hz,
-        signing_key=params.key(), position_noise_m=params.position_noise_m, seed=params.seed,
+        signing_key=key, position_noise_m=params.position_noise_m, seed=params.seed,
         stop=stop, clock=scaled_clock(params.speed), time_scale=params.speed,
         linger_s=params.linger_s,
     )

@@ -4,14 +4,21 @@
 # demo.yaml (sensor_sim, planner iaco, controller iapf) with mavlink_rover +
 # vehicle_bridge in place of the direct rover. The rover's true pose goes to sim/truth
 # only; the graph sees the vehicle through the bridge's odom.
+# The MAVLink link is signed (MAVLink 2 signing, docs/mavlink.md#trust): with
+# signing_key:=DIR/mavlink.key (antfield keys init DIR) both ends use that key; without
+# one they share a run-local key, runs/keys/mavlink.key (mode 0600, gitignored with the
+# recordings), which the first of the two to start makes and later demos reuse.
+# key_dir:="" (and no signing_key) runs the link unsigned.
 name: demo_mavlink
 description: "map1 with moving obstacles, IACO + IAPF, driven through MAVLink"
 args:
   scenario: {default: scenarios/dynamic.yaml, description: scenario to drive in}
   speed: {default: 4, description: real-time factor of the clock and the rover}
   mavlink_port: {default: 14550, description: loopback UDP port between rover and bridge}
+  signing_key: {default: "", description: "MAVLink 2 key file of both ends (antfield keys init DIR writes DIR/mavlink.key); empty: the run-local key in key_dir"}
+  key_dir: {default: runs/keys, description: "folder of the run-local key (made on first use) when signing_key is empty; empty too: unsigned"}
   mission: {default: false, description: "true: upload the path and run AUTO (no local planner)"}
-  planner: {default: iaco, description: global planner by name}
+  planner: {default: iaco_paper, description: "global planner by name (default: the paper's IACO, as the scenarios of its experiments use it)"}
   controller: {default: iapf, description: local planner by name}
   controller_params:
     default: scenarios/params/none.yaml
@@ -36,12 +43,16 @@ nodes:
       scenario: $(arg scenario)
       url: udpout:127.0.0.1:$(arg mavlink_port)
       estimate_delay_s: 1.0
+      signing_key_file: $(arg signing_key)
+      run_key_dir: $(arg key_dir)
     required: true
   - name: vehicle_bridge
     type: vehicle_bridge
     params:
       scenario: $(arg scenario)
       url: udpin:127.0.0.1:$(arg mavlink_port)
+      signing_key_file: $(arg signing_key)
+      run_key_dir: $(arg key_dir)
       mission: $(arg mission)
       # odometry at the direct rover's 50 Hz (ArduPilot Rover's loop rate): at 20 Hz the
       # controller drove on poses 45 ms old on average instead of 12 ms

@@ -14,7 +14,9 @@ args:
   vehicle_url: {default: "udpin:127.0.0.1:14550", description: pymavlink URL of the vehicle}
   origin: {default: "", description: "map pose X,Y,YAW of the vehicle's local origin; empty: the scenario's start"}
   target_system: {default: 1, description: "MAVLink system id of the vehicle (0 = first heard)"}
-  signing_key: {default: "", description: "MAVLink 2 signing key (64 hex digits or a passphrase); empty: unsigned"}
+  signing_key: {default: "", description: "MAVLink 2 signing key (64 hex digits or a passphrase); empty: signing_key_file, else unsigned"}
+  signing_key_file: {default: "", description: "MAVLink 2 key file (antfield keys init DIR writes DIR/mavlink.key; the vehicle needs the same key, SETUP_SIGNING)"}
+  insecure: {default: false, description: "true: allow an unsigned link to a vehicle_url beyond this machine (anyone there can then pose as the vehicle)"}
   mission: {default: false, description: "true: upload the path and run AUTO (held while the controller yields to a moving obstacle)"}
   mission_speed: {default: 0.5, description: "AUTO speed, m/s (DO_CHANGE_SPEED; the scenario rover's top speed, not the vehicle's WP_SPEED)"}
   arm_timeout_s:
@@ -41,6 +43,8 @@ nodes:
       scenario: $(arg scenario)
       target_system: $(arg target_system)
       signing_key: $(arg signing_key)
+      signing_key_file: $(arg signing_key_file)
+      insecure: $(arg insecure)
       mission: $(arg mission)
       mission_speed_m_s: $(arg mission_speed)
       connect_timeout_s: 30
@@ -50,7 +54,7 @@ nodes:
     required: true
   - name: planner
     type: planner
-    params: {planner: iaco, scenario: $(arg scenario), seed: $(arg seed)}
+    params: {planner: iaco_paper, scenario: $(arg scenario), seed: $(arg seed)}
   - name: controller
     type: controller
     params: {controller: iapf, scenario: $(arg scenario)}

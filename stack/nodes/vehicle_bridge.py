@@ -30,6 +30,14 @@
   the status says ``link_lost``; when heartbeats return it says ``link_recovered`` and
   the vehicle stays unarmed-by-us until the mission is re-armed explicitly: a new goal
   on ``goal`` (a new ``goal_id`` or stamp) re-runs mode and arming.
+- Trust (docs/mavlink.md#trust): the link takes messages only from the target system
+  and component (``target_system`` 0: the first autopilot HEARTBEAT's) and, with a key
+  (``signing_key_file``, made by ``antfield keys init DIR``), only frames signed with
+  it; the rest are counted (``foreign_messages``, ``unsigned_dropped``,
+  ``bad_signature_dropped`` in ``vehicle/status`` and ``node/status``) and dropped, and
+  the first drops of a burst are logged with the sources they claimed. An unsigned link
+  to a URL that reaches beyond this machine (a wildcard or remote host, a serial radio)
+  is refused unless ``insecure`` (``--insecure``) is given.
 - ``mission: true``: instead of streaming setpoints, uploads the global path as
   MISSION_ITEM_INT waypoints and runs it in AUTO.
 - Mission end (``mission/status`` with an outcome, or the vehicle's mission complete)
@@ -42,7 +50,9 @@ that keeps refusing to arm ends the node with the vehicle's reason (exit code 1)
 
 from __future__ import annotations
 
+import argparse
 import contextlib
+import json
 import logging
 import queue
 import sys
@@ -73,7 +83,7 @@ from stack.messages.topics import (
     VEHICLE_STATUS,
 )
 from stack.nav.interfaces import Pose2D
-from stack.nodes.base import Node, NodeParams, run_node
+from stack.nodes.base import Node, NodeParams, parse_params, run_node
 from stack.nodes.clock import NodeClock, VehicleClock
 from stack.transport.bus import BaseBus
 from stack.transport.samples import Sample
@@ -81,15 +91,17 @@ from stack.vehicle import convert
 from stack.vehicle.limits import PARAM_NAMES, describe, limits_from_params
 from stack.vehicle.mavlink_link import (
     LinkConfig,
+    LinkStats,
     LinkTimeout,
     MavlinkLink,
     MissionItem,
     ParamsMissing,
     RejectedCommand,
-    signing_key_from_text,
+    is_loopback_url,
 )
 from stack.vehicle.proximity import obstacle_distance
 from stack.vehicle.session import ArmingFailed, SessionConfig, SessionState, VehicleSession
+from stack.vehicle.signing import key_from_params
 
 log = logging.getLogger("stack.nodes.vehicle_bridge")
 
@@ -130,8 +142,19 @@ class VehicleBridgeParams(NodeParams):
     baud: int = Field(115200, gt=0, description="serial baud rate")
     target_system: int = Field(1, ge=0, le=255, description="0: the first vehicle heard")
     target_component: int = Field(1, ge=0, le=255)
-    signing_key: str | None = Field(None, description="MAVLink 2 key: 64 hex digits or passphrase")
-    allow_unsigned: bool = False
+    signing_key: str | None = Field(None, description="MAVLink 2 key: 64 hex digits or "
+                                    "passphrase (prefer signing_key_file)")
+    signing_key_file: str | None = Field(
+        None, description="MAVLink 2 key file (antfield keys init DIR writes DIR/mavlink.key)")
+    run_key_dir: str | None = Field(
+        None, description="no key given: sign with DIR/mavlink.key, made (mode 0600) if "
+        "missing, a run-local key the simulated rover reads too")
+    allow_unsigned: bool = Field(False, description="with a key, take unsigned frames too")
+    insecure: bool = Field(
+        False, description="allow an unsigned link to a vehicle URL that reaches beyond "
+        "this machine (--insecure)")
+    drop_log_interval_s: float = Field(5.0, gt=0, description="log dropped (foreign, "
+                                       "unsigned, wrongly signed) messages at most this often")
     origin: tuple[float, float, float] | None = Field(
         None, description="map pose X,Y,YAW of the vehicle's local origin (default: scenario start)"
     )
@@ -208,8 +231,21 @@ class VehicleBridgeParams(NodeParams):
             return scenario_start(self.scenario)
         return convert.MAP_ORIGIN
 
+    def key(self) -> bytes | None:
+        """The signing key in force (:func:`~stack.vehicle.signing.key_from_params`)."""
+        return key_from_params("vehicle_bridge", self.signing_key, self.signing_key_file,
+                               self.run_key_dir)
+
     def link_config(self) -> LinkConfig:
-        key = None if not self.signing_key else signing_key_from_text(self.signing_key)
+        """The link to the vehicle; ConfigError for an unsigned link that reaches beyond
+        this machine without ``insecure``."""
+        key = self.key()
+        if key is None and not self.insecure and not is_loopback_url(self.url):
+            raise ConfigError(
+                f"node vehicle_bridge: url {self.url!r} reaches beyond this machine and the "
+                f"link is unsigned: give signing_key_file (antfield keys init DIR; the "
+                f"vehicle needs the same key, SETUP_SIGNING), or --insecure to accept "
+                f"anyone's messages as the vehicle's")
         return LinkConfig(
             url=self.url, baud=self.baud, target_system=self.target_system,
             target_component=self.target_component, signing_key=key,
@@ -280,6 +316,27 @@ class VehicleBridgeNode(Node[VehicleBridgeParams]):
                  "node/status", "clock")
     SUBSCRIBES = ("cmd_vel", "goal", "path", "mission/status", "scan", "clock")
 
+    @classmethod
+    def add_arguments(cls, parser: argparse.ArgumentParser) -> None:
+        parser.add_argument("--insecure", action="store_true",
+                            help="allow an unsigned link to a vehicle URL that reaches "
+                            "beyond this machine (parameter insecure)")
+        parser.add_argument("--signing-key-file", default=None, metavar="FILE",
+                            help="MAVLink 2 key file (parameter signing_key_file)")
+
+    @classmethod
+    def params_from_args(cls, args: argparse.Namespace) -> NodeParams:
+        params = parse_params(VehicleBridgeParams, args.params_json, args.name)
+        update: dict[str, Any] = {}
+        if getattr(args, "insecure", False):
+            update["insecure"] = True
+        if getattr(args, "signing_key_file", None):
+            update["signing_key_file"] = args.signing_key_file
+        if not update:
+            return params
+        return parse_params(VehicleBridgeParams, json.dumps(
+            {**params.model_dump(mode="json", exclude_unset=True), **update}), args.name)
+
     def __init__(
         self,
         bus: BaseBus,
@@ -334,6 +391,8 @@ class VehicleBridgeNode(Node[VehicleBridgeParams]):
         self._held = False
         """mission: HOLD set because the controller yields (AUTO again when it stops)."""
         self._clear_since: float | None = None
+        self._drops_logged: tuple[int, int, int] = (0, 0, 0)
+        self._drops_logged_t = -float("inf")
 
     @property
     def rate_hz(self) -> float:
@@ -698,8 +757,32 @@ class VehicleBridgeNode(Node[VehicleBridgeParams]):
             rx_messages=s.rx_messages, tx_messages=s.tx_messages,
             setpoints_sent=s.setpoints_sent, link_losses=s.link_losses,
             raw_dropped=self._raw_dropped, statustexts=self._seen_texts,
-            mission_uploads=self.mission_uploads,
+            mission_uploads=self.mission_uploads, foreign_messages=s.foreign_messages,
+            unsigned_dropped=s.unsigned_dropped, bad_signature_dropped=s.bad_signature_dropped,
         )
+        self._log_drops(s)
+
+    def _log_drops(self, s: LinkStats) -> None:
+        """One WARNING per ``drop_log_interval_s`` while messages are being dropped: how
+        many, of which kind, and the (system, component) the foreign ones claimed."""
+        now = time.monotonic()
+        drops = (s.foreign_messages, s.unsigned_dropped, s.bad_signature_dropped)
+        if drops == self._drops_logged or now - self._drops_logged_t < \
+                self.params.drop_log_interval_s:
+            return
+        new = [d - o for d, o in zip(drops, self._drops_logged, strict=True)]
+        self._drops_logged, self._drops_logged_t = drops, now
+        parts = []
+        if new[0]:
+            sources = ", ".join(f"{sy}/{co}: {n}" for (sy, co), n in
+                                sorted(self.link.foreign_sources().items()))
+            parts.append(f"{new[0]} not from system {self.link.target_system} component "
+                         f"{self.link.target_component} (by source so far: {sources})")
+        if new[1]:
+            parts.append(f"{new[1]} unsigned")
+        if new[2]:
+            parts.append(f"{new[2]} with a bad signature or timestamp")
+        self._log(fg.LogLevel.WARNING, "dropped MAVLink messages: " + "; ".join(parts))
 
     def vehicle_status(self, now_ns: int) -> af.VehicleStatus:
         """The vehicle state as published on ``vehicle/status``. ``system_status`` is the
@@ -741,6 +824,10 @@ class VehicleBridgeNode(Node[VehicleBridgeParams]):
                 "setpoints_sent": s.setpoints_sent, "link_losses": s.link_losses,
                 "obstacle_distances_sent": s.obstacle_distances_sent,
                 "raw_dropped": self._raw_dropped,
+                "foreign_messages": s.foreign_messages,
+                "unsigned_dropped": s.unsigned_dropped,
+                "bad_signature_dropped": s.bad_signature_dropped,
+                "signed": int(self.link.signed),
             },
         )
 
