@@ -29,8 +29,12 @@ from stack.errors import ConfigError
 from stack.launch.graph import graph_namespaces, plan_graph, process_specs, with_namespace
 from stack.launch.registry import NODE_TYPES
 from stack.launch.spec import load_launch
+from stack.messages import antfield as af
+from stack.messages.topics import encode
 from stack.recording.reader import iter_messages
+from stack.recording.recorder import ReceivedSample, Recorder
 from stack.recording.replay import TopicSelector
+from stack.recording.writer import McapRecorder
 from stack.transport.config import TransportConfig
 from stack.transport.hubs import HUBS_ENV, register_hub, unregister_hub
 from stack.transport.namespaces import resolve_namespace
@@ -44,6 +48,7 @@ DEMO = ROOT / "scenarios/launch/demo.yaml"
 SHORT = ["scenario:=scenarios/u_trap.yaml", "controller:=dwa", "speed:=8",
          "controller_priority:=0", "sim_priority:=0"]
 """A short mission (the U trap with DWA), and no SCHED_FIFO: three graphs share 2 cores."""
+WALL = 1_700_000_000_000_000_000
 EVENTS = {"sim/collision", "path/blocked"}
 """Topics the graph's nodes publish only when it happens (then the launcher counted them)."""
 
@@ -150,6 +155,40 @@ def test_commands_refuse_to_guess_among_running_graphs(
     err = done.stderr.strip()
     assert len(err.splitlines()) == 1 and "(r1, r2)" in err and "--all-namespaces" in err, err
     assert not (tmp_path / "x.mcap").exists()
+
+
+def _two_namespace_recording(path: Path) -> None:
+    """Ten odometries in r1 and ten in r2, one file (what --all-namespaces records)."""
+    rec = Recorder(McapRecorder(path))
+    rec.record_batch([ReceivedSample(f"antfield/{ns}/odom", encode(af.Odometry(
+        stamp_ns=WALL + i, pose=af.Pose2DMsg(x=float(i), y=0.0))),
+        "application/json;antfield.Odometry", WALL + i) for i in range(10)
+        for ns in ("r1", "r2")])
+    rec.finish()
+
+
+def test_replay_takes_one_namespace_of_a_recording(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str],
+) -> None:
+    path = tmp_path / "two.mcap"
+    _two_namespace_recording(path)
+    hub = f"tcp/127.0.0.1:{free_port()}"
+    base = ["replay", str(path), "--rate", "0", "--wait-subscribers", "0", "--connect", hub]
+    assert main(base) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "(r1, r2)" in err and "--namespace" in err, err
+    with ZenohBus(TransportConfig(listen=(hub,), connect=()), "hub") as bus:
+        sub = bus.subscribe_raw("antfield/**")
+        for argv, want in ((["--namespace", "r2"], {"antfield/r2/odom": 10}),
+                           (["--regex", "antfield/r1/.*"], {"antfield/r1/odom": 10}),
+                           (["--all-namespaces"], {"antfield/r1/odom": 10,
+                                                   "antfield/r2/odom": 10})):
+            # the replay session learns of the hub's subscription as it opens; wait for it
+            assert main([*base, "--wait-subscribers", "5", *argv]) == 0, capsys.readouterr()
+            got: dict[str, int] = {}
+            while sum(got.values()) < sum(want.values()) and (raw := sub.get(2.0)) is not None:
+                got[raw.key] = got.get(raw.key, 0) + 1
+            assert got == want, argv
 
 
 # --- three graphs on one hub -----------------------------------------------------------------
