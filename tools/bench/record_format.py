@@ -19,7 +19,7 @@ carrying protobuf on the bus itself. Four phases, in one process unless said:
    ``foxglove.Log`` payloads at each ``--rates`` msg/s for ``--seconds`` s (as
    ``antfield bench record``): messages sent, in the file, dropped; the recorder's CPU.
 4. the demo (unless ``--no-demo``): ``antfield launch scenarios/launch/demo.yaml
-   speed:=8`` for 5 wall seconds, recorded, then its bus messages written again by the
+   speed:=8`` for 8 wall seconds, recorded, then its bus messages written again by the
    engine in each profile: file size and engine CPU time.
 """
 
@@ -207,13 +207,19 @@ def live(profile: str, rate: int, seconds: float, payloads: list[bytes], out: Pa
         if not ready.startswith("antfield-recorder ready"):
             raise RuntimeError(f"recorder did not start: {ready}")
         with rec_bench._bus(port) as bus:
+            status = bus.subscribe_raw("antfield/default/node/status")
             rec_bench._matched(bus)
             cpu0 = rec_bench._cpu_s(proc.pid)
             t0 = time.perf_counter()
             sent, achieved = rec_bench._publish(bus, rate, seconds, payloads)
+            deadline = time.monotonic() + 20  # until the recorder has written what it got
+            written = 0
+            while written < sent and time.monotonic() < deadline:
+                raw = status.get(timeout=0.2)
+                if raw is not None:
+                    written = json.loads(raw.payload)["counters"].get(f"written:{key}", 0)
             busy_s = time.perf_counter() - t0
-        time.sleep(0.5)  # the recorder drains what is queued (its report counts the rest)
-        cpu_s = rec_bench._cpu_s(proc.pid) - cpu0
+            cpu_s = rec_bench._cpu_s(proc.pid) - cpu0
         os.kill(proc.pid, signal.SIGINT)
         proc.wait(60)
         final: dict[str, Any] = {}
@@ -229,7 +235,7 @@ def live(profile: str, rate: int, seconds: float, payloads: list[bytes], out: Pa
         return {"profile": profile, "rate": rate, "sent": sent, "publish_rate": achieved,
                 "in_file": in_file, "dropped": topic.get("dropped", 0)
                 + final.get("bus_dropped", 0), "invalid": topic.get("invalid", 0),
-                "cpu_percent": 100.0 * cpu_s / (busy_s + 0.5), "file_bytes": info.size_bytes,
+                "cpu_percent": 100.0 * cpu_s / busy_s, "file_bytes": info.size_bytes,
                 "complete": info.complete}
     finally:
         if proc.poll() is None:
@@ -248,16 +254,21 @@ def demo_phase(tmp: Path) -> dict[str, Any]:
     src = tmp / "demo.mcap"
     argv = [sys.executable, "-m", "tools.cli", "launch", "scenarios/launch/demo.yaml",
             "speed:=8", "--port", str(rec_bench._port()), "--record", str(src),
-            "--out", str(tmp / "demo-out"), "--timeout", "5", "--json", "--quiet"]
-    subprocess.run(argv, cwd=ROOT, capture_output=True, text=True, timeout=120, check=False)
+            "--out", str(tmp / "demo-out"), "--timeout", "8", "--json", "--quiet"]
+    done = subprocess.run(argv, cwd=ROOT, capture_output=True, text=True, timeout=120,
+                          check=False)
     samples = []
     for m in iter_messages(src):
         topic = TOPICS.get(split_key(m.topic)[1])
         if topic is not None and m.topic.rsplit("/", 1)[-1] != "rejected":
             samples.append(ReceivedSample(m.topic, m.data, topic.encoding, m.log_time_ns))
+    if len(samples) < 500:
+        raise RuntimeError(f"the demo recorded only {len(samples)} messages (exit "
+                           f"{done.returncode}): {done.stderr[-1500:]}")
     start = min(s.received_ns for s in samples)
     end = max(s.received_ns for s in samples)
-    out: dict[str, Any] = {"messages": len(samples), "seconds": (end - start) / 1e9}
+    out: dict[str, Any] = {"messages": len(samples), "seconds": (end - start) / 1e9,
+                           "recorded_bytes": src.stat().st_size}
     for profile in PROFILES:
         out[profile] = engine(profile, samples, tmp / f"demo-{profile}.mcap", batch=50)
     return out
@@ -356,6 +367,6 @@ def _body(args: argparse.Namespace, result: dict[str, Any]) -> str:
             d = demo[profile]
             t4.add(profile, f"{d['file_bytes'] / 1024:.0f}", f"{d['cpu_s']:.2f}")
         parts += ["", f"The demo, {demo['messages']} bus messages over {demo['seconds']:.1f} s "
-                  "(5 wall seconds at 8x), written again by the engine in each profile "
+                  "(8 wall seconds at 8x), written again by the engine in each profile "
                   "(batches of 50):", "", t4.markdown()]
     return "\n".join(parts)
