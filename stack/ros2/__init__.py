@@ -8,7 +8,9 @@
 - :mod:`stack.ros2.participant`: one ROS 2 participant (session, node, endpoints) on Zenoh;
 - :mod:`stack.ros2.export`: an antfield recording as a rosbag2 MCAP.
 
-It sits between the nodes and the I/O libraries (``docs/architecture.md``): the bridge
-node (:mod:`stack.nodes.ros2_bridge`) uses it, and the exporter reads recordings with
-:mod:`stack.recording`.
+Its modules sit on two layers (``docs/architecture.md``): ``names`` and ``convert`` just
+above :mod:`stack.messages`, so the recorder's encoders may call
+:func:`stack.ros2.convert.bus_to_ros2`; ``attachment``, ``participant`` and ``export``
+above the I/O libraries, for the bridge node (:mod:`stack.nodes.ros2_bridge`) and the
+exporter, which reads recordings with :mod:`stack.recording`.
 """

@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import cache
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -376,9 +376,9 @@ TELEOP_TWIST = RosTopic("/cmd_vel", TWIST, RELIABLE_10, "cmd_vel")
 TELEOP_TWIST_STAMPED = RosTopic("/cmd_vel", TWIST_STAMPED, RELIABLE_10, "cmd_vel")
 
 
-@dataclass(frozen=True)
-class Ros2Message:
-    """One message as rosbag2 stores it: type name, ``ros2msg`` definition, CDR bytes."""
+class Ros2Message(NamedTuple):
+    """One message as rosbag2 stores it: type name, ``ros2msg`` definition, CDR bytes
+    (a tuple: ``msgtype, msgdef, cdr = bus_to_ros2(topic, payload)``)."""
 
     msgtype: str
     msgdef: str
