@@ -34,7 +34,7 @@ so a late joiner has the current map or path without waiting for the next one; s
 lost on the way are counted per key (``bus.missed()``, and ``missed`` in ``bus.stats``):
 see :mod:`stack.transport.latching`. Nodes announce themselves with a liveliness token
 (``antfield/<ns>/@node/<name>``) that vanishes when the process dies; a recorder makes
-itself known to publishers by its presence subscription (``presence``).
+itself known to its namespace's publishers by its presence subscription (``presence``).
 
 The modules, one job each:
 
@@ -48,6 +48,7 @@ The modules, one job each:
 - ``subscriptions``: ``Subscription``, ``RawSubscription`` and their handler types;
 - ``latching``: latched topics, late joiners, missed samples (and the in-memory pieces);
 - ``liveliness``: ``NodeEvent``, node token keys;
-- ``presence``: the recorder's presence key and the gate that waits for it;
+- ``presence``: the recorder's presence key (per namespace) and the gate that waits for it;
+- ``namespaces``: which namespace a command works in, the one rule, and its flags;
 - ``zenoh_bus``, ``memory``: the two buses; ``config``: ``TransportConfig`` and the flags.
 """

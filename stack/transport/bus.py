@@ -337,8 +337,9 @@ class BaseBus(ABC):
     def wait_for_subscribers(self, topic: str | Topic[Any], timeout: float = 5.0) -> bool:
         """True once some subscriber matches the topic's key (within ``timeout`` s): a
         publication after that reaches it. Any subscriber counts (the controller's scan
-        subscription as well as a recorder's ``antfield/**``); to wait for a recorder in
-        particular, open the bus with ``wait_for_recorder_s``."""
+        subscription as well as a recorder's ``antfield/<ns>/**``); to wait for the
+        recorder of this bus's namespace in particular, open the bus with
+        ``wait_for_recorder_s``."""
         self._check_open()
         t = get_topic(topic)
         return self._t_wait_matching(self.key(t), t, timeout)
