@@ -191,6 +191,48 @@ def test_replay_takes_one_namespace_of_a_recording(
             assert got == want, argv
 
 
+def test_topic_and_graph_show_one_namespace_or_every_one(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str],
+) -> None:
+    monkeypatch.setenv(HUBS_ENV, str(tmp_path))  # no launcher of this machine counts
+    hub = f"tcp/127.0.0.1:{free_port()}"
+    stop = threading.Event()
+    with ZenohBus(TransportConfig(listen=(hub,), connect=()), "r1") as r1, \
+            ZenohBus(TransportConfig(connect=(hub,), listen=()), "r2") as r2:
+        tokens = [r1.declare_node("planner"), r2.declare_node("planner")]
+
+        def publish() -> None:
+            i = 0
+            while not stop.wait(0.02):
+                for bus in (r1, r2):
+                    bus.publish("odom", af.Odometry(stamp_ns=WALL + i,
+                                                    pose=af.Pose2DMsg(x=0.0, y=0.0)))
+                i += 1
+
+        thread = threading.Thread(target=publish, daemon=True)
+        thread.start()
+        try:
+            connect = ["--connect", hub]
+            assert main(["topic", "list", "-n", "r2", "--duration", "1", *connect]) == 0
+            listed = capsys.readouterr().out.split()
+            assert "odom" in listed and "r1/odom" not in listed
+            assert main(["topic", "list", "-A", "--duration", "1", *connect]) == 0
+            listed = capsys.readouterr().out.split()
+            assert {"r1/odom", "r2/odom"} <= set(listed)
+            assert main(["graph", "-n", "r1", *connect]) == 0
+            out = capsys.readouterr().out
+            assert out.splitlines()[0] == "r1/planner" and "r2/" not in out
+            assert main(["graph", "--all-namespaces", *connect]) == 0
+            shown = [ln for ln in capsys.readouterr().out.splitlines() if "/" in ln
+                     and not ln.startswith(" ")]
+            assert shown == ["r1/planner", "r2/planner"]
+        finally:
+            stop.set()
+            thread.join(5)
+            for token in tokens:
+                token.close()
+
+
 # --- three graphs on one hub -----------------------------------------------------------------
 
 
