@@ -100,9 +100,9 @@ class Node(ABC, Generic[P]):
     """Whether the command line has ``--use-sim-time`` and ``--remap`` (the recorder, which
     records keys as they came and stamps receive wall time, has neither)."""
     every_namespace: ClassVar[bool] = False
-    """Without ``--namespace`` the node spans every namespace (the recorder, the Foxglove
-    bridge): ``args.namespace`` is then None, and its bus (token, node/status) is in
-    ``default``."""
+    """Without ``--namespace`` the node spans every namespace (the Foxglove bridge; the
+    recorder's ``run`` picks one first, by :mod:`stack.transport.namespaces`):
+    ``args.namespace`` is then None, and its bus (token, node/status) is in ``default``."""
     namespace_help: ClassVar[str] = ""
     """What ``--namespace`` defaults to, for its help, when not the node's usual default."""
 
