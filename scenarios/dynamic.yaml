@@ -18,6 +18,6 @@ world:
     - {id: m4, radius_m: 0.35, waypoints: [[14.43, 17.59], [15.59, 17.01]], speed_m_s: 0.15}
     - {id: m5, radius_m: 0.35, waypoints: [[3.0, 12.5], [14.4, 12.5]], speed_m_s: 0.4}
 lidar: {beams: 360, range_max_m: 8, noise_std_m: 0.01}
-planner: {name: iaco}
+planner: {name: iaco_paper}   # the paper's IACO, as its experiment used it
 controller: {name: iapf}
 sim: {dt_s: 0.1, max_time_s: 200, seed: 0, on_collision: continue}

@@ -12,6 +12,6 @@ world:
     - {id: added_1, t_appear_s: 0, cells: [[5, 13]]}
     - {id: added_2, t_appear_s: 0, cells: [[9, 9]]}
     - {id: added_3, t_appear_s: 0, cells: [[13, 5]]}
-planner: {name: iaco}
+planner: {name: iaco_paper}   # the paper's IACO, as its experiment used it
 controller: {name: iapf}
 sim: {dt_s: 0.1, max_time_s: 200, seed: 0, on_collision: continue}

@@ -7,7 +7,7 @@ description: "map1 with moving obstacles, IACO + IAPF, direct-mode rover"
 args:
   scenario: {default: scenarios/dynamic.yaml, description: scenario to drive in}
   speed: {default: 4, description: real-time factor of the simulation clock}
-  planner: {default: iaco, description: global planner by name}
+  planner: {default: iaco_paper, description: "global planner by name (default: the paper's IACO, as the scenarios of its experiments use it)"}
   controller: {default: iapf, description: local planner by name}
   seed: {default: 0, description: seed of the planner and the world}
   controller_priority: {default: 50, description: "SCHED_FIFO priority of the controller (0: normal scheduling)"}

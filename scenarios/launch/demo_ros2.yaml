@@ -9,7 +9,7 @@ description: "the demo with the ROS 2 bridge (rmw_zenoh) on the hub tcp/127.0.0.
 args:
   scenario: {default: scenarios/dynamic.yaml, description: scenario to drive in}
   speed: {default: 1, description: "real-time factor of the simulation clock (ROS 2 tools follow /clock)"}
-  planner: {default: iaco, description: global planner by name}
+  planner: {default: iaco_paper, description: "global planner by name (default: the paper's IACO, as the scenarios of its experiments use it)"}
   controller: {default: iapf, description: local planner by name}
   seed: {default: 0, description: seed of the planner and the world}
   scenario_goal: {default: true, description: "drive to the scenario's goal at start (false: wait for a /goal_pose)"}

@@ -66,7 +66,7 @@ def test_both_demo_graphs_drive_the_dynamic_demo_like_the_one_process_run(
     tmp_path: Path,
 ) -> None:
     one = run_scenario(load_scenario(str(ROOT / "scenarios" / "dynamic.yaml")),
-                       global_planner="iaco", local_planner="iapf", seed=4).result
+                       local_planner="iapf", seed=4).result  # the scenario's planner, as the graphs
     assert one.reached and not one.collisions, one.message
     direct = _launch(tmp_path, DIRECT, "seed:=4")
     mavlink = _launch(tmp_path, MAVLINK, "seed:=4")

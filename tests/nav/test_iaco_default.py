@@ -1,7 +1,7 @@
-"""IACO with the three decisions beyond the paper (``iaco_general``,
-docs/method.md#iaco-as-shipped): on small generated maps of every family, with fixed
-seeds, it is never longer than A* and within the bench's bound of centre_visibility;
-``iaco`` and ``iaco_paper`` are it with the three decisions turned off."""
+"""IACO with the three decisions beyond the paper (the default ``iaco``, alias
+``iaco_general``, docs/method.md#iaco-as-shipped): on small generated maps of every
+family, with fixed seeds, it is never longer than A* and within the bench's bound of
+centre_visibility; ``iaco_paper`` is it with the three decisions turned off."""
 
 from __future__ import annotations
 
@@ -23,7 +23,7 @@ OFF = {"deadlock_backtrack": False, "optimisation_method": "greedy", "exact_cand
 def test_general_is_never_longer_than_astar_and_near_centre_visibility(family: str) -> None:
     ratios = []
     for i, (_, _, grid, start, goal) in enumerate(family_problems(family, 32, 4, 2, 11)):
-        r = run_planner("iaco_general", grid, start, goal, seed=100 + i)
+        r = run_planner("iaco", grid, start, goal, seed=100 + i)
         a = run_planner("astar", grid, start, goal)
         cv = run_planner("centre_visibility", grid, start, goal)
         assert grid.path_free(list(r.cells), "strict")
@@ -38,22 +38,23 @@ def test_general_is_never_longer_than_astar_and_near_centre_visibility(family: s
     assert max(ratios) <= WORST and statistics.fmean(ratios) <= MEAN
 
 
-def test_iaco_and_iaco_paper_are_iaco_general_with_the_three_decisions_off() -> None:
+def test_iaco_is_the_general_variant_and_iaco_paper_has_the_three_decisions_off() -> None:
     assert {k: getattr(IacoPaperParams(), k) for k in OFF} == OFF
-    assert {k: getattr(IacoParams(), k) for k in OFF} == OFF
-    general = IacoGeneralParams()
-    assert general.deadlock_backtrack and general.exact_candidate == "astar32"
-    assert general.optimisation_method == "corridor"
+    for general in (IacoParams(), IacoGeneralParams()):
+        assert general.deadlock_backtrack and general.exact_candidate == "astar32"
+        assert general.optimisation_method == "corridor"
     same = set(IacoParams.model_fields) - set(OFF)
-    assert all(getattr(general, k) == getattr(IacoPaperParams(), k) for k in same)
+    assert all(getattr(IacoParams(), k) == getattr(IacoPaperParams(), k) for k in same)
     grid = family_map("random20", 24, 3)
     (start, goal), = far_pairs(grid, 1, 3)
     paper = run_planner("iaco_paper", grid, start, goal, seed=4)
-    off = run_planner("iaco_general", grid, start, goal, params=OFF, seed=4)
-    assert paper.planner == "iaco_paper" and off.planner == "iaco_general"
+    off = run_planner("iaco", grid, start, goal, params=OFF, seed=4)
+    assert paper.planner == "iaco_paper" and off.planner == "iaco"
     assert paper.cells == off.cells and paper.convergence == off.convergence
     assert "final_source" not in paper.extra
     assert get_planner("iaco_paper").stochastic
+    alias = run_planner("iaco_general", grid, start, goal, seed=4)
+    assert alias.cells == run_planner("iaco", grid, start, goal, seed=4).cells
 
 
 @pytest.mark.parametrize("exact", ["astar", "astar16", "astar32"])

@@ -29,7 +29,7 @@ from stack.nav.planners import get_planner, run_planner
 from tools.bench import _report as report
 
 REFERENCE = "centre_visibility"
-PLANNERS = ("astar", "theta_star", "iaco", "iaco_general")
+PLANNERS = ("astar", "theta_star", "iaco", "iaco_paper")
 GOAL_PLANNER = "iaco"
 GOAL_MEAN = 1.01
 GOAL_WORST = 1.03
@@ -252,7 +252,7 @@ def run(args: argparse.Namespace) -> int:
     return 1 if missed else 0
 
 
-EXTRA_COLOURS = {"iaco_general": "#ff7f0e"}
+EXTRA_COLOURS = {"iaco_paper": "#ff7f0e"}
 
 
 def _plot(path: Path, panels: list[tuple[str, Problem, dict[str, PlanResult]]]) -> None:

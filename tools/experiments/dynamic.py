@@ -23,7 +23,7 @@ from tools.experiments.output import public, write_experiment
 from tools.experiments.table3 import run_methods
 
 SCENARIO = "scenarios/dynamic.yaml"
-METHODS: tuple[tuple[str, str], ...] = (("none", "apf"), ("aco", "apf"), ("iaco", "iapf"))
+METHODS: tuple[tuple[str, str], ...] = (("none", "apf"), ("aco", "apf"), ("iaco_paper", "iapf"))
 PAPER: dict[str, tuple[float, float] | None] = {
     "APF": None,
     "ACO-APF": None,

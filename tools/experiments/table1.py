@@ -28,16 +28,15 @@ STOCHASTIC: dict[str, tuple[str, dict[str, Any]]] = {
     "aco": ("aco", {}),
     "aco_goal": ("aco", {"heuristic": "goal_distance"}),
     "iaco_tac": ("iaco_tac", {}),
+    "iaco_paper": ("iaco_paper", {}),
     "iaco": ("iaco", {}),
-    "iaco_general": ("iaco_general", {}),
 }
 """``aco`` is the classic ant system exactly as docs/method.md#classic-aco defines it
 (eta = 1/d_ij); ``aco_goal`` is the same with the goal-distance heuristic most grid-ACO
 codes use, so the comparison is also made against the stronger classic baseline.
-``iaco`` is IACO as the paper writes it (the default; ``iaco_paper`` is the same),
-``iaco_general`` adds the decisions of docs/method.md#iaco-as-shipped; the paper's IACO
-row is printed beside both."""
-PAPER_ROW = {"iaco_general": "iaco"}
+``iaco_paper`` is IACO as the paper writes it, ``iaco`` (the default) adds the decisions
+of docs/method.md#iaco-as-shipped; the paper's IACO row is printed beside both."""
+PAPER_ROW = {"iaco_paper": "iaco"}
 """Row label -> the paper's row it is compared with, where the names differ."""
 EXACT = ("astar", "dijkstra", "theta_star", "centre_visibility", "visibility")
 PAPER_PARAMS: dict[str, Any] = {
@@ -176,7 +175,7 @@ def _map_summary(
         s["avg_over_centre_visibility"] = s["avg_length_m"] / cvis if ok else None
     astar = summaries["astar"]
     checks: dict[str, bool] = {}
-    for label in ("iaco", "iaco_general"):
+    for label in ("iaco_paper", "iaco"):
         iaco = summaries[label]
         if iaco["avg_length_m"] is None:
             checks[f"{label}_solved"] = False
@@ -218,8 +217,8 @@ def _map_summary(
         "corner_rule": rows["astar"].best.corner_rule if rows["astar"].best else "strict",
         "planners": summaries,
         "iaco_vs_aco_reduction_pct": {
-            "measured": measured(summaries["iaco"]),
-            "measured_general_variant": measured(summaries["iaco_general"]),
+            "measured": measured(summaries["iaco_paper"]),
+            "measured_general_variant": measured(summaries["iaco"]),
             "paper_table": paper_ratio,
             "paper_claim": PAPER_CLAIMS,
         },
@@ -272,8 +271,9 @@ def to_markdown(results: dict[str, Any]) -> str:
             )
         red = m["iaco_vs_aco_reduction_pct"]
         lines.append("")
-        for which, key in (("IACO", "measured"), ("IACO with the generalising decisions "
-                                                  "(iaco_general)", "measured_general_variant")):
+        for which, key in (("IACO as the paper writes it (iaco_paper)", "measured"),
+                           ("IACO as shipped, with the generalising decisions (iaco)",
+                            "measured_general_variant")):
             for base, got in red[key].items():
                 lines.append(
                     f"{which} against {base} (solved {got['aco_solved']}), reduction in %: "
@@ -321,7 +321,7 @@ def write_outputs(results: dict[str, Any], out_dir: Path) -> list[Path]:
     for name, m in results["maps"].items():
         grid, start, goal = m["_grid"]
         rows: dict[str, Row] = m["_rows"]
-        shown = ("aco", "aco_goal", "iaco_tac", "astar", "iaco", "iaco_general", "visibility")
+        shown = ("aco", "aco_goal", "iaco_tac", "astar", "iaco_paper", "iaco", "visibility")
         best = {label: rows[label].best for label in shown}
         panels.append((name, grid, start, goal, {k: v for k, v in best.items() if v is not None}))
         curves[name] = {p: rows[p].curves for p in STOCHASTIC}

@@ -27,7 +27,7 @@ SCENARIOS = {
     1: "scenarios/static_1.yaml",
     3: "scenarios/static_3.yaml",
 }
-METHODS: tuple[tuple[str, str], ...] = (("astar", "dwa"), ("iaco", "iapf"))
+METHODS: tuple[tuple[str, str], ...] = (("astar", "dwa"), ("iaco_paper", "iapf"))
 # The paper's Table 3: (added obstacles, method) -> (optimal path length m, time s).
 PAPER_TABLE: dict[tuple[int, str], tuple[float, float]] = {
     (0, "ASTAR-DWA"): (30.17, 83.34),
@@ -39,10 +39,16 @@ PAPER_TABLE: dict[tuple[int, str], tuple[float, float]] = {
 }
 
 
+PAPER_NAMES = {"iaco_paper": "iaco"}
+"""Planners shown under the paper's name for them: ``iaco_paper`` is the paper's IACO."""
+
+
 def label(global_planner: str, local_planner: str) -> str:
+    """The paper's name of a method (``IACO-IAPF``, ``ASTAR-DWA``, ``APF``)."""
     if global_planner == "none":
         return local_planner.upper()
-    return f"{global_planner.upper()}-{local_planner.upper()}"
+    name = PAPER_NAMES.get(global_planner, global_planner)
+    return f"{name.upper()}-{local_planner.upper()}"
 
 
 def deterministic(scenario: Scenario, global_planner: str) -> bool:

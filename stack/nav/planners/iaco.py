@@ -29,15 +29,16 @@ deposit nothing, evaporation rho), with the reading of each gap in docs/method.m
    stuck ant steps back instead, the dead end staying tabu. Large maps need it: on
    256x256 at 20% no ant of the paper's colony reaches the goal.
 
-Three registry names (docs/method.md#iaco-as-shipped): ``iaco`` and ``iaco_paper`` are
-the paper as written (greedy sweep, stuck ants stop, nothing but the ants' path), and
-``iaco_general`` adds three decisions beyond the paper so that it holds on maps it was
-not tuned on: ``deadlock_backtrack=true``, ``optimisation_method="corridor"`` (an exact
-centre-visibility search inside a corridor around the path,
+Three registry names (docs/method.md#iaco-as-shipped): ``iaco`` (the default) and its
+alias ``iaco_general`` add three decisions beyond the paper so that it holds on maps it
+was not tuned on: ``deadlock_backtrack=true``, ``optimisation_method="corridor"`` (an
+exact centre-visibility search inside a corridor around the path,
 :func:`stack.nav.path_opt.corridor_optimise`) and ``exact_candidate="astar32"`` (the
 shortest path over the 32-neighbourhood, never longer than A*'s, optimised the same way,
 competes with the ants' path; the shorter is reported, ``extra["final_source"]`` says
-whose). All take every parameter; only the defaults differ.
+whose). ``iaco_paper`` is the paper as written (greedy sweep, stuck ants stop, nothing
+but the ants' path): the paper's experiments use it. All take every parameter; only the
+defaults differ.
 
 Pheromone is per directed edge (cell, move index).
 """
@@ -74,7 +75,7 @@ GENERAL_NAME = "iaco_general"
 
 class IacoParams(_ants.ColonyParams):
     """IACO parameters: the paper's table values, one switch per improvement, and the
-    three decisions beyond the paper, off (docs/method.md#iaco-as-shipped)."""
+    three decisions beyond the paper, on (docs/method.md#iaco-as-shipped)."""
 
     pheromone_c: float = Field(1.0, gt=0, description="c in tau_ij(0) = c + 1/d(i,j)")
     extended_moves: bool = True
@@ -84,25 +85,26 @@ class IacoParams(_ants.ColonyParams):
     reward_penalty: bool = True
     adaptive_heuristic: bool = True
     node_optimisation: bool = True
-    optimisation_method: OptimiseMethod = "greedy"
+    optimisation_method: OptimiseMethod = "corridor"
     select_optimised: bool = False
-    deadlock_backtrack: bool = False
+    deadlock_backtrack: bool = True
     exact_candidate: ExactCandidate = Field(
-        "none", description="with node_optimisation: the path of this exact search (A* on "
-        "the 8-, 16- or 32-neighbourhood), optimised the same way, competes with the ants' "
-        "best; the shorter is reported")
+        "astar32", description="with node_optimisation: the path of this exact search (A* "
+        "on the 8-, 16- or 32-neighbourhood), optimised the same way, competes with the "
+        "ants' best; the shorter is reported")
 
 
 class IacoPaperParams(IacoParams):
     """The paper as written: greedy node sweep, stuck ants stop, the ants' path only."""
 
+    optimisation_method: OptimiseMethod = "greedy"
+    deadlock_backtrack: bool = False
+    exact_candidate: ExactCandidate = "none"
+
 
 class IacoGeneralParams(IacoParams):
-    """The three decisions beyond the paper on (docs/method.md#iaco-as-shipped)."""
-
-    optimisation_method: OptimiseMethod = "corridor"
-    deadlock_backtrack: bool = True
-    exact_candidate: ExactCandidate = "astar32"
+    """``iaco_general``: the default's parameters under the name earlier releases gave
+    the decisions beyond the paper (docs/method.md#iaco-as-shipped)."""
 
 
 def goal_quadrant(start: Cell, goal: Cell) -> int:
@@ -286,8 +288,8 @@ SPEC = register(
         params=IacoParams,
         fn=_entry(NAME),
         stochastic=True,
-        summary="the paper's improved ACO: jump moves, distance pheromone init, "
-        "reward-penalty deposit, adaptive heuristic, greedy node optimisation",
+        summary="IACO with backtracking ants, a corridor centre-visibility node "
+        "optimisation and the 32-neighbourhood A* path as a competing candidate",
     )
 )
 GENERAL_SPEC = register(
@@ -296,8 +298,8 @@ GENERAL_SPEC = register(
         params=IacoGeneralParams,
         fn=_entry(GENERAL_NAME),
         stochastic=True,
-        summary="IACO with backtracking ants, a corridor centre-visibility node "
-        "optimisation and the 32-neighbourhood A* path as a competing candidate",
+        summary="the default iaco under its earlier name: backtracking ants, corridor "
+        "optimisation, the 32-neighbourhood A* path as a competing candidate",
     )
 )
 PAPER_SPEC = register(
