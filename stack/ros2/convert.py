@@ -310,7 +310,8 @@ def goal_of_ros(
 ) -> af.Goal:
     """The mission goal of a ``geometry_msgs/msg/PoseStamped`` (rviz2's "2D Goal Pose"
     sends one in its fixed frame, ``map`` by default; ``odom`` is the same frame here).
-    FrameMismatch for any other frame. ``stamp_ns`` replaces a zero header stamp."""
+    FrameMismatch for any other frame, ConfigError for a position or orientation that is
+    not finite. ``stamp_ns`` replaces a header stamp that is zero or negative."""
     frame = msg.header.frame_id or frames.map
     if frame not in (frames.map, frames.odom):
         raise FrameMismatch(
@@ -319,10 +320,13 @@ def goal_of_ros(
     p = msg.pose.position
     if not (math.isfinite(p.x) and math.isfinite(p.y)):
         raise ConfigError(f"goal_pose at ({p.x}, {p.y}): the position must be finite")
-    stamp = time_ns(msg.header.stamp) or stamp_ns
+    yaw = yaw_of(msg.pose.orientation)
+    if not math.isfinite(yaw):
+        raise ConfigError("goal_pose: the orientation must be a finite quaternion")
+    stamp = time_ns(msg.header.stamp)
     return af.Goal(
-        stamp_ns=stamp, frame_id=frames.map, x=float(p.x), y=float(p.y),
-        yaw=yaw_of(msg.pose.orientation), tolerance_m=tolerance_m, goal_id=goal_id,
+        stamp_ns=stamp if stamp > 0 else max(stamp_ns, 0), frame_id=frames.map, x=float(p.x),
+        y=float(p.y), yaw=yaw, tolerance_m=tolerance_m, goal_id=goal_id,
     )
 
 

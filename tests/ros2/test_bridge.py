@@ -134,10 +134,6 @@ def test_everything_published_decodes_with_rosbags(graph: Graph) -> None:
     assert (m.info.width, m.info.height) == (5, 4)
     assert int(np.asarray(m.data).reshape(4, 5)[2, 2]) == 100
 
-    def published(topic: str) -> bool:
-        return any(topic in k for k in graph.node.counters)
-
-    wait_until(lambda: True, 0.1)
     scan = scan_from(ScanData(np.array([1.0, np.inf, 3.0], np.float32), 0.0, 0.1, 8.0), 2_000,
                      sensor_pose=Pose2D(0, 0, 0))
     odom = af.Odometry(stamp_ns=3_000, pose=af.Pose2DMsg(x=1.5, y=2.5, yaw=0.25))
@@ -159,7 +155,7 @@ def test_everything_published_decodes_with_rosbags(graph: Graph) -> None:
         return len(got) == len(qs)
 
     wait_until(all_arrived, 10.0, step_s=0.05)
-    assert published("/scan")
+    assert graph.node.counters.get("/scan.out", 0) > 0
     s = TS.deserialize_cdr(got["/scan"].payload, "sensor_msgs/msg/LaserScan")
     assert list(s.ranges) == [1.0, float("inf"), 3.0] and s.range_max == 8.0
     o = TS.deserialize_cdr(got["/odom"].payload, "nav_msgs/msg/Odometry")

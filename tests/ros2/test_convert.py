@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from stack.errors import ConfigError
 from stack.messages import antfield as af
@@ -93,6 +95,11 @@ def test_goal_pose_in_map_becomes_the_goal_and_other_frames_are_refused() -> Non
                           tolerance_m=0.4)
     assert (goal.x, goal.y, goal.goal_id, goal.tolerance_m) == (5.0, -2.0, 3, 0.4)
     assert goal.yaw == pytest.approx(1.2) and goal.stamp_ns == T
+    ros.header.stamp.sec = -5  # int32 in CDR: a sender may put anything there
+    assert rc.goal_of_ros(ros, goal_id=1, tolerance_m=0.5, stamp_ns=77).stamp_ns == 77
+    ros.pose.orientation.w = float("nan")
+    with pytest.raises(ConfigError, match="finite quaternion"):
+        rc.goal_of_ros(ros, goal_id=1, tolerance_m=0.5)
     ros.header.frame_id = "base_link"
     with pytest.raises(rc.FrameMismatch, match="Fixed Frame"):
         rc.goal_of_ros(ros, goal_id=1, tolerance_m=0.5)
@@ -114,3 +121,47 @@ def test_junk_cdr_is_a_one_line_config_error() -> None:
     with pytest.raises(ConfigError, match="not a CDR message"):
         rc.deserialize(b"\x00\x01\x00\x00\x05", rc.POSE_STAMPED)
     assert fg.Time.from_ns(T).to_ns() == rc.time_ns(rc.ros_time(T))
+
+
+@settings(max_examples=300, deadline=None, derandomize=True)
+@given(data=st.binary(max_size=256))
+def test_any_inbound_bytes_decode_or_raise_one_typed_error(data: bytes) -> None:
+    """What a ROS 2 node may send the bridge: any bytes are a message or a ConfigError."""
+    for msgtype in (rc.POSE_STAMPED, rc.TWIST, rc.TWIST_STAMPED):
+        try:
+            msg = rc.deserialize(b"\x00\x01\x00\x00" + data, msgtype)
+        except ConfigError:
+            continue
+        try:
+            if msgtype == rc.POSE_STAMPED:
+                goal = rc.goal_of_ros(msg, goal_id=1, tolerance_m=0.5)
+                assert goal.stamp_ns >= 0 and math.isfinite(goal.x)
+            else:
+                rc.command_of_ros(msg, stamp_ns=0)
+        except ConfigError:
+            pass
+
+
+_any_float = st.floats(allow_nan=True, allow_infinity=True, width=64)
+
+
+@settings(max_examples=300, deadline=None, derandomize=True)
+@given(xyz=st.tuples(_any_float, _any_float), q=st.tuples(_any_float, _any_float),
+       sec=st.integers(-(2**31), 2**31 - 1), frame=st.sampled_from(["map", "", "odom", "x"]))
+def test_any_goal_pose_is_a_valid_goal_or_one_typed_error(
+    xyz: tuple[float, float], q: tuple[float, float], sec: int, frame: str
+) -> None:
+    T = rc.typestore().types
+    msg = T[rc.POSE_STAMPED](
+        header=T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](
+            sec=sec, nanosec=0), frame_id=frame),
+        pose=T["geometry_msgs/msg/Pose"](
+            position=T["geometry_msgs/msg/Point"](x=xyz[0], y=xyz[1], z=0.0),
+            orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=q[0], w=q[1])))
+    try:
+        goal = rc.goal_of_ros(rc.deserialize(rc.serialize(msg), rc.POSE_STAMPED), goal_id=1,
+                              tolerance_m=0.5, stamp_ns=5)
+    except ConfigError:
+        return
+    assert goal.stamp_ns >= 0 and math.isfinite(goal.x) and math.isfinite(goal.y)
+    assert goal.yaw is not None and math.isfinite(goal.yaw)
