@@ -222,9 +222,9 @@ class Ros2BridgeNode(Node[Ros2BridgeParams]):
                                                         frames=self.frames))
                 self._teleop_last_ns = now_ns
                 self.count("teleop.in")
-        except AntfieldError as err:
+        except (AntfieldError, ValueError) as err:  # pydantic's ValidationError is a ValueError
             self.count(f"{name}.rejected")
-            log.warning("%s: %s", name, err)
+            log.warning("%s: %s", name, str(err).splitlines()[0])
 
     def publish_goal(self, ros: Any, now_ns: int) -> None:
         latest = self.last_goal.msg
