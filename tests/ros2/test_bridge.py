@@ -264,3 +264,20 @@ def test_on_sim_time_the_clock_goes_out() -> None:
         assert (c.clock.sec, c.clock.nanosec) == (2, 500_000_000)
     finally:
         g.close()
+
+
+@pytest.mark.parametrize(("params", "match"), [
+    ('{"domain_id": 233}', "domain_id"),
+    ('{"node_name": "9bridge"}', "ROS 2 name"),
+    ('{"ros_namespace": "/a b"}', "ROS 2 name"),
+    ('{"teleop": "sometimes"}', "teleop"),
+])
+def test_bad_parameters_are_one_line_and_exit_2(
+    params: str, match: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from stack.nodes.ros2_bridge import main
+
+    assert main(["--params-json", params, "--connect", "tcp/127.0.0.1:1"],
+                bus=InMemoryBus("demo")) == 2
+    err = capsys.readouterr().err.strip()
+    assert match in err and len(err.splitlines()) == 1
