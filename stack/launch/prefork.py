@@ -350,8 +350,11 @@ def _child(sock: socket.socket, req: dict[str, Any], fds: list[int]) -> None:
         sock.close()
         os.setpgid(0, 0)
         die_with_parent()
-        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGCHLD, signal.SIGPIPE):
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGCHLD):
             signal.signal(sig, signal.SIG_DFL)
+        # as a freshly exec'd Python has it: a write to a socket the peer closed (Zenoh's
+        # TLS links write without MSG_NOSIGNAL) is an error, not the node's death
+        signal.signal(signal.SIGPIPE, signal.SIG_IGN)
         for target, fd in enumerate(fds):
             os.dup2(fd, target)
             os.close(fd)
