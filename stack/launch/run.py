@@ -16,6 +16,7 @@ failed is :attr:`GraphRun.recording_failed` (the launcher exits non-zero).
 
 from __future__ import annotations
 
+import dataclasses
 import signal
 import socket
 import sys
@@ -23,6 +24,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import IO, Any
 
 from stack.errors import ConfigError, TransportError
@@ -31,11 +33,11 @@ from stack.launch.monitor import RunMonitor
 from stack.launch.prefork import Prefork
 from stack.launch.recorder_process import GraphRecorder, RecordingSummary
 from stack.launch.registry import NODE_TYPES
+from stack.launch.sessions import FOXGLOVE, GraphSessions, graph_sessions
 from stack.launch.spec import RecordSpec, ResolvedLaunch
 from stack.launch.supervisor import Event, ProcessSpec, Supervisor
 from stack.messages import antfield as af
 from stack.messages import foxglove as fg
-from stack.transport.config import TransportConfig
 from stack.transport.hubs import register_hub, unregister_hub
 from stack.transport.zenoh_bus import ZenohBus
 
@@ -58,6 +60,9 @@ class GraphOptions:
     no_record: bool = False
     prefork: bool = True
     quiet: bool = False
+    zenoh_config: Path | None = None
+    """``--zenoh-config``: the base of every session's configuration (module
+    :mod:`stack.launch.sessions` says which file wins)."""
     started: float = field(default_factory=time.monotonic)
     """``time.monotonic()`` of the launcher's start: launch -> first command is from it."""
 
@@ -173,26 +178,33 @@ def run_graph(launch: ResolvedLaunch, options: GraphOptions,
     """Start, supervise and stop the graph of ``launch`` (module doc). ``say`` gets the
     launcher's own lines (hub, recording); ``warn`` what went wrong with the recorder, at
     once, even when quiet; node output goes to stdout unless quiet."""
-    reserved, hub = _hub(options.port, say)
-    transport = ["--connect", hub]
+    reserved, hub_tcp = _hub(options.port, say)
     ns = launch.spec.namespace
+    sessions: GraphSessions | None = None
+    try:  # the configuration (and a secured graph's rules) before anything starts
+        early = plan_graph(launch, speed=options.speed) if launch.spec.security.enabled else None
+        sessions = graph_sessions(launch, hub_tcp, early, zenoh_config=options.zenoh_config)
+    except (ConfigError, TransportError):
+        reserved.close()
+        raise
+    hub = sessions.hub_endpoint
     record = launch.spec.record
     if options.record_path:
         record = (record or RecordSpec()).model_copy(update={"enabled": True})
     recorder: GraphRecorder | None = None
     if record is not None and record.enabled and not options.no_record:
         # the recorder starts while the graph is checked: it takes longer than the check
-        recorder = GraphRecorder(launch, record, transport, options.record_path)
+        recorder = GraphRecorder(launch, record, sessions.args("recorder"), options.record_path)
     prefork: Prefork | None = None
     bus: ZenohBus | None = None
     try:
-        planned = plan_graph(launch, speed=options.speed)
+        planned = early if early is not None else plan_graph(launch, speed=options.speed)
         # The check imported every node module: fork the template now, while this process
         # has no other thread and no Zenoh session, so the nodes start with them imported.
         reserved.close()  # before the fork: the template must not keep the port bound
         if options.prefork:
             prefork = Prefork(node_modules(launch), fork=threading.active_count() == 1)
-        bus = ZenohBus(TransportConfig(listen=(hub,), connect=()), namespace=ns)
+        bus = ZenohBus(sessions.hub_config, namespace=ns)
         if recorder is not None:
             recorder.wait_ready(15.0)
     except (ConfigError, TransportError):
@@ -203,6 +215,7 @@ def run_graph(launch: ResolvedLaunch, options: GraphOptions,
             prefork.close()
         if bus is not None:
             bus.close()
+        sessions.close()
         raise
     if recorder is not None:
         say(f"recording to {recorder.path}")
@@ -242,12 +255,14 @@ def run_graph(launch: ResolvedLaunch, options: GraphOptions,
     # with a recorder, a node's first publication waits (<= 2 s) until the recorder's
     # subscriptions reached it, so its first messages are recorded
     wait = ["--wait-for-recorder", "2"] if recorder is not None else []
-    specs = process_specs(launch, planned, [*transport, *wait])
-    if launch.spec.foxglove and not any(n.type == "foxglove_bridge" for n in launch.spec.nodes):
+    specs = [dataclasses.replace(s, argv=[*s.argv, *sessions.args(s.name)])
+             for s in process_specs(launch, planned, wait)]
+    if launch.spec.foxglove and not any(n.type == FOXGLOVE for n in launch.spec.nodes):
         specs.append(ProcessSpec(
-            name="foxglove_bridge",
+            name=FOXGLOVE,
             argv=[sys.executable, "-m", "stack.nodes.foxglove_bridge", "--name",
-                  "foxglove_bridge", "--namespace", ns, "--params-json", "{}", *transport],
+                  FOXGLOVE, "--namespace", ns, "--params-json", "{}",
+                  *sessions.args(FOXGLOVE)],
         ))
     out: IO[str] = sys.stdout if not options.quiet else open("/dev/null", "w")  # noqa: SIM115
     sup = Supervisor(specs, on_event=on_event, on_line=on_line, out=out, prefork=prefork)
@@ -276,6 +291,7 @@ def run_graph(launch: ResolvedLaunch, options: GraphOptions,
             recorder.stop()
         bus.close()
         unregister_hub(hub_file)
+        sessions.close()
     if sys.stdout.isatty():
         sys.stderr.write("\r\033[K")
     return GraphRun(

@@ -12,6 +12,7 @@ Shape (every key checked; unknown keys are errors naming the file and field)::
     use_sim_time: true               # every node follows the clock topic
     speed: 4                         # real-time factor of the clock master
     zenoh: {mode: peer, connect: [], listen: [], config: null}
+    security: {enabled: false, keys: DIR, tls: true, usrpwd: true, access_control: true}
     nodes:
       - name: planner
         type: planner                # a registered node type, or module: pkg.mod
@@ -81,13 +82,55 @@ class Include(_Strict):
 
 
 class ZenohSpec(_Strict):
-    """How the graph's processes find each other; empty lists mean the launcher's own
-    loopback endpoint (peer mode, multicast scouting off)."""
+    """How the graph's sessions are configured (the precedence rule is
+    :mod:`stack.transport.config`'s: flags > ``ZENOH_CONFIG`` > this section > defaults).
+
+    ``config`` is a Zenoh JSON5 file, the base of the hub's and every node's session
+    (relative paths from the working folder, else from the launch file's folder);
+    ``mode`` is the nodes' session mode (the hub, a peer, routes for clients too);
+    ``listen`` adds endpoints the hub listens on (so tools on other hosts reach the
+    graph) and ``connect`` endpoints it connects to (a router). Empty lists: the hub's
+    own loopback endpoint only, multicast scouting off."""
 
     mode: Literal["peer", "client", "router"] = "peer"
     connect: list[str] = []
     listen: list[str] = []
     config: str | None = None
+
+
+class SecuritySpec(_Strict):
+    """Authentication, encryption and access control for every session of the graph,
+    from Zenoh's own mechanisms (docs/security.md); off by default.
+
+    ``keys`` is a folder made by ``antfield keys init DIR --launch FILE``: a CA and one
+    certificate and password per node. ``tls``: every link is TLS with mutual
+    authentication (each end shows a certificate signed by the CA; endpoints become
+    ``tls/...``). ``usrpwd``: Zenoh's user-password authentication on every link too.
+    ``access_control``: Zenoh's access-control rules, generated from the graph (each node
+    may publish its outputs and subscribe to its inputs; the recorder and tools read),
+    everything else denied; it needs ``tls``, because a subject is matched by its
+    certificate's common name (Zenoh knows a link's username only on the end that
+    accepted it, and every session of a peer graph both accepts and connects)."""
+
+    enabled: bool = False
+    keys: str | None = None
+    tls: bool = True
+    usrpwd: bool = True
+    access_control: bool = True
+
+    @model_validator(mode="after")
+    def _coherent(self) -> SecuritySpec:
+        if not self.enabled:
+            return self
+        if not self.keys:
+            raise ValueError("security is enabled but names no key folder: set keys: DIR "
+                             "(create it with `antfield keys init DIR --launch FILE`)")
+        if not (self.tls or self.usrpwd):
+            raise ValueError("security is enabled with neither tls nor usrpwd: turn one on")
+        if self.access_control and not self.tls:
+            raise ValueError("access_control needs tls: subjects are matched by certificate "
+                             "common name; set tls: true or access_control: false")
+        return self
 
 
 class RecordSpec(_Strict):
@@ -163,6 +206,7 @@ class LaunchFile(_Strict):
     use_sim_time: bool = False
     speed: float = Field(1.0, gt=0.0)
     zenoh: ZenohSpec = ZenohSpec()
+    security: SecuritySpec = SecuritySpec()
     nodes: list[NodeSpec] = []
     record: RecordSpec | None = None
     foxglove: bool = False

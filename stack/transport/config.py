@@ -25,6 +25,24 @@ One flag away:
 - ``--cfg KEY:VALUE`` sets any configuration path to a JSON5 value
   (``--cfg transport/link/tx/lease:2000``; a bare word is taken as a string).
 
+Which configuration file, and in what order settings apply (the one precedence rule,
+for every command that joins a graph and for every session the launcher starts):
+
+1. a command-line flag: ``--zenoh-config FILE``, ``--mode``, ``--connect``, ``--listen``,
+   ``--cfg KEY:VALUE``;
+2. the ``ZENOH_CONFIG`` environment variable (a file, as zenohd and Zenoh's own
+   ``Config.from_env`` read it), when no ``--zenoh-config`` is given;
+3. the launch file's ``zenoh:`` section (``config``, ``mode``, ``connect``, ``listen``),
+   for ``antfield launch`` and the sessions it starts;
+4. the defaults above.
+
+The file (the first of 1-3 that names one) is the base; flags, then the launch file's
+settings, apply on top of it for each key they set. A file that does not exist or does
+not parse is a ConfigError naming where it came from (``ZENOH_CONFIG=...: no such
+file``), raised while the flags are read, before any session opens. The launcher writes
+each node's resolved configuration into a private file and passes it with
+``--zenoh-config`` (:func:`write_config`), so a node's own environment cannot change it.
+
 ``--wait-for-recorder S`` (the launcher passes it to every node when it runs a recorder)
 holds the session's first publication until a recorder's subscriptions have reached it,
 for at most S seconds after the session opened, then warns and publishes anyway: see
@@ -35,7 +53,8 @@ from __future__ import annotations
 
 import argparse
 import json
-from collections.abc import Sequence
+import os
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, Literal
 
@@ -51,6 +70,8 @@ HUB_ENDPOINT = "tcp/127.0.0.1:7447"
 """Where peers connect by default, and where the launcher (or a router) listens."""
 EPHEMERAL_ENDPOINT = "tcp/127.0.0.1:0"
 
+ZENOH_CONFIG_ENV = "ZENOH_CONFIG"
+"""The environment variable naming a Zenoh JSON5 configuration file (Zenoh's own)."""
 TIMESTAMPING = "timestamping/enabled"
 _DEFAULTS: tuple[tuple[str, str], ...] = (
     ("scouting/multicast/enabled", "false"),
@@ -73,6 +94,9 @@ class TransportConfig(BaseModel):
     connect: tuple[str, ...] | None = None
     listen: tuple[str, ...] | None = None
     zenoh_config: Path | None = None
+    zenoh_config_source: str = "--zenoh-config"
+    """Where ``zenoh_config`` came from, for errors: the flag, ``ZENOH_CONFIG`` or the
+    launch file's ``zenoh.config``."""
     cfg: tuple[str, ...] = ()
     multicast_scouting: bool = False
     wait_for_recorder_s: float = Field(0.0, ge=0.0)
@@ -98,17 +122,50 @@ class TransportConfig(BaseModel):
         return build_zenoh_config(self)
 
 
+def load_config_file(path: Path, source: str = "--zenoh-config") -> Any:
+    """The ``zenoh.Config`` of a JSON5 file; ConfigError naming ``source`` (the flag,
+    ``ZENOH_CONFIG`` or the launch file's field) when it is missing or does not parse."""
+    where = f"{source}={path}" if source == ZENOH_CONFIG_ENV else f"{source} {path}"
+    try:
+        if not path.is_file():
+            raise ConfigError(f"{where}: no such file; give a Zenoh JSON5 configuration file")
+    except (OSError, ValueError) as err:  # a NUL in the path, an unreadable folder
+        raise ConfigError(f"{where}: cannot read: {err}") from None
+    try:
+        return zenoh.Config.from_file(str(path))
+    except zenoh.ZError as err:
+        text = str(err).splitlines()[0] if str(err) else type(err).__name__
+        raise ConfigError(f"{where}: not a valid Zenoh JSON5 config: {text}") from None
+
+
+def config_file(flag: Path | None, environ: Mapping[str, str] | None = None,
+                launch: Path | None = None,
+                launch_source: str = "zenoh.config") -> tuple[Path, str] | None:
+    """The configuration file in effect and where it came from, by the module's rule:
+    ``--zenoh-config`` > ``ZENOH_CONFIG`` > the launch file's ``zenoh.config``; None
+    for the defaults."""
+    env = os.environ if environ is None else environ
+    if flag is not None:
+        return Path(flag), "--zenoh-config"
+    if env.get(ZENOH_CONFIG_ENV):
+        return Path(env[ZENOH_CONFIG_ENV]), ZENOH_CONFIG_ENV
+    if launch is not None:
+        return Path(launch), launch_source
+    return None
+
+
+def write_config(conf: Any, path: Path) -> Path:
+    """Write a ``zenoh.Config`` as a JSON5 file another process opens with
+    ``--zenoh-config`` (created mode 0600: it may name keys and hold a password)."""
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    with os.fdopen(fd, "w", encoding="utf-8") as f:
+        f.write(str(conf))
+    return path
+
+
 def build_zenoh_config(tc: TransportConfig) -> Any:
     if tc.zenoh_config is not None:
-        path = Path(tc.zenoh_config)
-        if not path.is_file():
-            raise ConfigError(f"--zenoh-config {path}: no such file")
-        try:
-            conf: Any = zenoh.Config.from_file(str(path))
-        except zenoh.ZError as err:
-            raise ConfigError(
-                f"--zenoh-config {path}: not a valid Zenoh JSON5 config: {err}"
-            ) from err
+        conf: Any = load_config_file(Path(tc.zenoh_config), tc.zenoh_config_source)
     else:
         conf = zenoh.Config()
         for key, value in _DEFAULTS:
@@ -138,7 +195,8 @@ def _ensure_timestamping(conf: Any, tc: TransportConfig) -> None:
     """``timestamping/enabled: true`` unless a file or a flag said false."""
     enabled = json.loads(conf.get_json(TIMESTAMPING))
     if enabled is False:
-        where = f"--zenoh-config {tc.zenoh_config}" if tc.zenoh_config is not None else "--cfg"
+        where = (f"{tc.zenoh_config_source} {tc.zenoh_config}" if tc.zenoh_config is not None
+                 else "--cfg")
         raise ConfigError(
             f"{where}: {TIMESTAMPING} is false; the bus needs timestamped samples "
             "(latched topics' publisher caches): remove the setting or set it to true"
@@ -181,7 +239,8 @@ def add_transport_arguments(parser: argparse.ArgumentParser) -> None:
         help=f"endpoint to listen on (repeatable; peer default {EPHEMERAL_ENDPOINT})",
     )
     g.add_argument(
-        "--zenoh-config", metavar="FILE", type=Path, help="Zenoh JSON5 configuration file"
+        "--zenoh-config", metavar="FILE", type=Path,
+        help=f"Zenoh JSON5 configuration file (default: ${ZENOH_CONFIG_ENV}, else built in)",
     )
     g.add_argument(
         "--cfg",
@@ -221,9 +280,14 @@ def transport_config_from_args(args: argparse.Namespace) -> TransportConfig:
     default hub, or, when the only running launcher's hub is elsewhere
     (:mod:`stack.transport.hubs`: 7447 was taken), to that one, so a tool finds the
     graph. Never to several: a session linked to two hubs would join their graphs
-    into one (peers gossip each other's endpoints)."""
+    into one (peers gossip each other's endpoints). The configuration file is
+    ``--zenoh-config``, else ``ZENOH_CONFIG``; it is read here once, so a missing or
+    broken one is a ConfigError before anything starts."""
+    chosen = config_file(args.zenoh_config)
+    if chosen is not None:
+        load_config_file(*chosen)  # a missing or broken file stops here, before any session
     connect: tuple[str, ...] | None = tuple(args.connect) if args.connect else None
-    if connect is None and args.zenoh_config is None and args.mode != "router":
+    if connect is None and chosen is None and args.mode != "router":
         hubs = {h.endpoint for h in running_hubs()}
         if len(hubs) == 1 and HUB_ENDPOINT not in hubs:
             connect = tuple(hubs)
@@ -231,7 +295,8 @@ def transport_config_from_args(args: argparse.Namespace) -> TransportConfig:
         mode=args.mode,
         connect=connect,
         listen=tuple(args.listen) if args.listen else None,
-        zenoh_config=args.zenoh_config,
+        zenoh_config=chosen[0] if chosen else None,
+        zenoh_config_source=chosen[1] if chosen else "--zenoh-config",
         cfg=tuple(args.cfg or ()),
         multicast_scouting=bool(args.multicast_scouting),
         wait_for_recorder_s=float(getattr(args, "wait_for_recorder", 0.0) or 0.0),

@@ -58,6 +58,9 @@ def register(sub: Any) -> None:
     p.add_argument("--record", metavar="MCAP",
                    help="record every message to this file (overrides the file's record: path)")
     p.add_argument("--no-record", action="store_true", help="ignore the file's record: section")
+    p.add_argument("--zenoh-config", metavar="FILE", type=Path,
+                   help="Zenoh JSON5 configuration, the base of every session of the graph "
+                   "(default: $ZENOH_CONFIG, else the file's zenoh.config, else built in)")
     p.add_argument("--no-prefork", action="store_true",
                    help="exec every node afresh instead of forking it from a template process "
                    "that has already imported the node modules and loaded their kernels")
@@ -109,7 +112,7 @@ def run(args: argparse.Namespace) -> int:
     options = GraphOptions(
         speed=args.speed, timeout_s=args.timeout, port=args.port, record_path=args.record,
         no_record=args.no_record, prefork=not args.no_prefork, quiet=args.quiet,
-        started=STARTED,
+        zenoh_config=args.zenoh_config, started=STARTED,
     )
     done = run_graph(launch, options)
     summary = done.summary()
