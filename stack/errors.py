@@ -64,6 +64,11 @@ class PlannerTimedOut(PlanningError):
     """The planner was cancelled or ran past its time budget."""
 
 
+class ColonyTooLarge(PlanningError):
+    """An ant colony's memory for this map would exceed its ``max_memory_mb`` parameter
+    (refused before anything is allocated)."""
+
+
 class ControlError(AntfieldError):
     """A local planner run ended without reaching the goal."""
 

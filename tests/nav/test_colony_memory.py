@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from stack.errors import NoPathFound, PlannerTimedOut, PlanningError
+from stack.errors import ColonyTooLarge, NoPathFound, PlannerTimedOut, PlanningError
 from stack.nav.grid import GridMap
 from stack.nav.mapgen import random_map
 from stack.nav.planners import _ants, run_planner
@@ -123,7 +123,7 @@ def test_walk_store_capacity_is_a_formula_of_the_map() -> None:
 def test_a_map_over_max_memory_mb_is_refused_before_allocating() -> None:
     grid = _open_map(300)
     need = _ants.colony_bytes(300 * 300, _iaco_moves(grid), 50)
-    with pytest.raises(_ants.ColonyTooLarge, match=r"300x300 map .* over max_memory_mb=1;"):
+    with pytest.raises(ColonyTooLarge, match=r"300x300 map .* over max_memory_mb=1;"):
         run_planner("iaco", grid, (299, 0), (0, 299), params={"max_memory_mb": 1}, seed=0)
     peak = _peak(_plan("iaco", grid, max_memory_mb=1))
     assert peak < need / 20  # refused up front: nothing of the colony was allocated

@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 from typing import Any
 
 import numpy as np
 
-from stack.errors import ConfigError
+from stack.errors import ConfigError, PlanningError
 from stack.maps.loader import load_map
 from stack.nav.grid import GridMap
 from stack.nav.planners import get_planner, planners, run_planner
@@ -42,9 +43,13 @@ def register(sub: Any) -> None:
 
 def warm_up(name: str, params: dict[str, Any]) -> None:
     """Plan once on a tiny empty map, so the reported time excludes loading the compiled
-    kernels (what a long-running planner node pays once at start-up)."""
+    kernels (what a long-running planner node pays once at start-up). A failure here
+    (parameters that cannot plan on three cells, such as a tiny ``max_ant_steps``) is
+    not the user's run failing: the run itself follows with the same parameters and
+    reports its own error."""
     tiny = GridMap(np.zeros((3, 3), dtype=bool), name="warm-up")
-    run_planner(name, tiny, (2, 0), (0, 2), params=params, seed=0)
+    with contextlib.suppress(PlanningError):
+        run_planner(name, tiny, (2, 0), (0, 2), params=params, seed=0)
 
 
 def run(args: argparse.Namespace) -> int:

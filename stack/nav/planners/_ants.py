@@ -43,7 +43,7 @@ import numpy as np
 import numpy.typing as npt
 from pydantic import Field
 
-from stack.errors import NoPathFound, PlannerTimedOut, PlanningError
+from stack.errors import ColonyTooLarge, NoPathFound, PlannerTimedOut
 from stack.nav.grid import Cell, CornerRule, GridMap
 from stack.nav.interfaces import (
     CancelToken,
@@ -82,10 +82,6 @@ class ColonyParams(Params):
     max_memory_mb: int = Field(8192, ge=1, description="the colony's tables and walk store "
                                "(colony_bytes) must fit in this many MiB, else the map is "
                                "refused before anything is allocated")
-
-
-class ColonyTooLarge(PlanningError):
-    """The colony's memory for this map would exceed the ``max_memory_mb`` parameter."""
 
 
 WALK_STORE_STEPS_PER_CELL = 4
