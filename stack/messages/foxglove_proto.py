@@ -85,20 +85,27 @@ def _sdk_enum_members(ours: type[enum.IntEnum]) -> list[Any]:
     return [m for m in members if isinstance(m, sdk)]
 
 
-@cache
+_PLANS: dict[type[Message], _Plan] = {}
+
+
 def _plan(model: type[Message]) -> _Plan:
-    sdk = getattr(fm, _SDK_NAMES.get(model, model.__name__))
-    fields = tuple((name, *_kind(info.annotation)) for name, info in model.model_fields.items())
-    return _Plan(sdk, fields, model in _SDK_NAMES)
+    plan = _PLANS.get(model)
+    if plan is None:
+        sdk = getattr(fm, _SDK_NAMES.get(model, model.__name__))
+        fields = tuple((name, *_kind(info.annotation))
+                       for name, info in model.model_fields.items())
+        plan = _PLANS[model] = _Plan(sdk, fields, model in _SDK_NAMES)
+    return plan
 
 
 def _to_sdk(msg: Message) -> Any:
-    plan = _plan(type(msg))
+    plan = _PLANS.get(type(msg)) or _plan(type(msg))
+    values = msg.__dict__  # pydantic keeps a model's field values here
     if plan.is_time:
-        return plan.sdk(msg.sec, msg.nsec)  # type: ignore[attr-defined]
+        return plan.sdk(values["sec"], values["nsec"])
     kwargs: dict[str, Any] = {}
     for name, kind, sub in plan.fields:
-        value = getattr(msg, name)
+        value = values[name]
         if kind == _SCALAR:
             kwargs[name] = value
         elif kind == _MSG:
@@ -112,16 +119,50 @@ def _to_sdk(msg: Message) -> Any:
     return plan.sdk(**kwargs)
 
 
-def encode_proto(msg: Message) -> bytes:
-    """The protobuf bytes of a Foxglove-typed model, encoded by foxglove-sdk. MessageError
-    for a value protobuf cannot hold (an integer past its field's width)."""
-    if msg.SCHEMA_NAME not in MODELS:
-        raise MessageError(msg.SCHEMA_NAME or type(msg).__name__,
-                           "has no Foxglove protobuf schema")
+def _to_pb_fields(msg: Message) -> Any:
+    """The model as keyword arguments of google.protobuf's class for its type."""
+    plan = _PLANS.get(type(msg)) or _plan(type(msg))
+    values = msg.__dict__
+    if plan.is_time:
+        return {"seconds": values["sec"], "nanos": values["nsec"]}
+    out: dict[str, Any] = {}
+    for name, kind, _ in plan.fields:
+        value = values[name]
+        if kind == _MSG:
+            out[name] = _to_pb_fields(value)
+        elif kind == _MSGS:
+            out[name] = [_to_pb_fields(v) for v in value]
+        elif kind == _ENUM:
+            out[name] = int(value)
+        else:
+            out[name] = value
+    return out
+
+
+def encode_proto(msg: Message, payload: bytes | None = None) -> bytes:
+    """The protobuf bytes of a Foxglove-typed model, encoded by foxglove-sdk.
+
+    One exception: the SDK leaves out a float field equal to its default, 0, as proto3
+    allows, so a negative zero would come back as ``0.0``; a message holding one is
+    encoded by google.protobuf from the same schema, which writes it (the bytes are
+    otherwise the same). ``payload``, the message's bus JSON when at hand, tells which
+    cheaply: without ``-0.0`` in it there is no negative zero. MessageError for a value
+    protobuf cannot hold (an integer past its field's width)."""
+    name = msg.SCHEMA_NAME
+    if name not in MODELS:
+        raise MessageError(name or type(msg).__name__, "has no Foxglove protobuf schema")
+    text = payload if payload is not None else msg.model_dump_json().encode()
     try:
+        if b"-0.0" in text:
+            return bytes(_pb_class(name)(**_to_pb_fields(msg)).SerializeToString())
         return bytes(_to_sdk(msg).encode())
     except (OverflowError, TypeError, ValueError) as err:
-        raise MessageError(msg.SCHEMA_NAME, f"cannot be written as protobuf: {err}") from None
+        raise MessageError(name, f"cannot be written as protobuf: {err}") from None
+
+
+@cache
+def _pb_class(schema_name: str) -> type[ProtoMessage]:
+    return message_class(schema_name, proto_schema(schema_name).data)
 
 
 @dataclass(frozen=True)
@@ -162,7 +203,7 @@ def message_class(schema_name: str, descriptor_set: bytes) -> type[ProtoMessage]
 
 
 def _to_dict(model: type[Message], pb: Any) -> Any:
-    plan = _plan(model)
+    plan = _PLANS.get(model) or _plan(model)
     if plan.is_time:
         return {"sec": pb.seconds, "nsec": pb.nanos}
     out: dict[str, Any] = {}

@@ -119,7 +119,7 @@ class FoxgloveProtobufCodec:
     def encode(self, payload: bytes, message: Message | None) -> bytes:
         if message is None:  # the recorder always decodes first; a direct caller may not
             raise ValueError("FoxgloveProtobufCodec.encode needs the decoded message")
-        return fp.encode_proto(message)
+        return fp.encode_proto(message, payload)
 
 
 def json_codec(topic: Topic[Any], *, schema: bytes | None = None) -> JsonCodec:

@@ -7,10 +7,10 @@ carrying protobuf on the bus itself. Four phases, in one process unless said:
 
 1. per message (seeded; a 360-beam scan with about 30% beams without a return, a 1 KiB
    ``foxglove.Log``, a ``FrameTransform``, the demo's ``SceneUpdate``): bytes as JSON and
-   as protobuf; microseconds to encode each (what a publisher pays), to decode each (what
-   a subscriber pays), to transcode the bus's JSON to protobuf (what the recorder and the
-   view pay) and to turn protobuf back into the bus's JSON (what replay pays). Median of
-   ``--repeats`` runs.
+   as protobuf; microseconds to encode each (what a publisher pays; protobuf by
+   foxglove-sdk's encoder), to decode each into the model (what a subscriber pays), to
+   transcode the bus's JSON to protobuf (what the recorder and the view pay) and to turn
+   protobuf back into the bus's JSON (what replay pays). Median of ``--repeats`` runs.
 2. the recording engine alone (:class:`stack.recording.recorder.Recorder` into a zstd
    file), fed batches of 1,000 samples (what the 20,000 msg/s bus hands it): messages per
    CPU second and bytes per message in the file, per profile, for the 1 KiB logs and for
@@ -19,8 +19,9 @@ carrying protobuf on the bus itself. Four phases, in one process unless said:
    ``foxglove.Log`` payloads at each ``--rates`` msg/s for ``--seconds`` s (as
    ``antfield bench record``): messages sent, in the file, dropped; the recorder's CPU.
 4. the demo (unless ``--no-demo``): ``antfield launch scenarios/launch/demo.yaml
-   speed:=8`` for 8 wall seconds, recorded, then its bus messages written again by the
-   engine in each profile: file size and engine CPU time.
+   speed:=8 planner:=astar`` (driving within a second) for 8 wall seconds, recorded,
+   then its bus messages written again by the engine in each profile: file size and
+   engine CPU time.
 """
 
 from __future__ import annotations
@@ -102,7 +103,7 @@ def _transcode(topic: Any, payload: bytes) -> bytes:
     from stack.messages import foxglove_proto as fp
     from stack.messages import topics as tp
 
-    return fp.encode_proto(tp.decode(topic, payload))
+    return fp.encode_proto(tp.decode(topic, payload), payload)
 
 
 def per_message(beams: int, repeats: int) -> list[dict[str, Any]]:
@@ -121,7 +122,7 @@ def per_message(beams: int, repeats: int) -> list[dict[str, Any]]:
         out.append({
             "message": name, "json_bytes": len(js), "protobuf_bytes": len(pb),
             "encode_json_us": _time_us(msg.model_dump_json, repeats),
-            "encode_protobuf_us": _time_us(partial(fp.encode_proto, msg), repeats),
+            "encode_protobuf_us": _time_us(partial(fp.encode_proto, msg, b""), repeats),
             "decode_json_us": _time_us(partial(tp.decode, topic, js), repeats),
             "decode_protobuf_us": _time_us(partial(decoder.message, pb), repeats),
             "transcode_us": _time_us(partial(_transcode, topic, js), repeats),
@@ -147,7 +148,7 @@ def _samples(topic: Any, msg: Any, n: int, key: str) -> list[Any]:
     for i in range(n):
         stamp = fg.Time.from_ns(t0 + i * 50_000)
         if isinstance(msg, fg.LaserScan):
-            ranges = np.round(rng.uniform(0.2, 12.0, len(msg.ranges)), 3)
+            ranges = rng.uniform(0.2, 12.0, len(msg.ranges))
             ranges[rng.random(len(msg.ranges)) < 0.3] = math.inf
             m: Any = msg.model_copy(update={"timestamp": stamp, "ranges": tuple(ranges.tolist())})
         else:
@@ -253,7 +254,7 @@ def demo_phase(tmp: Path) -> dict[str, Any]:
 
     src = tmp / "demo.mcap"
     argv = [sys.executable, "-m", "tools.cli", "launch", "scenarios/launch/demo.yaml",
-            "speed:=8", "--port", str(rec_bench._port()), "--record", str(src),
+            "speed:=8", "planner:=astar", "--port", str(rec_bench._port()), "--record", str(src),
             "--out", str(tmp / "demo-out"), "--timeout", "8", "--json", "--quiet"]
     done = subprocess.run(argv, cwd=ROOT, capture_output=True, text=True, timeout=120,
                           check=False)
