@@ -172,3 +172,28 @@ def test_an_old_json_recording_reads_as_before(tmp_path: Path) -> None:
     (m,) = list(iter_messages(path))
     assert (m.data, m.message_encoding, m.recorded_encoding) == (scan, "json", "json")
     assert [s.payload for s in plan_replay([path], ReplayOptions(rate=0.0))[1]] == [scan]
+
+
+def test_a_truncated_protobuf_recording_recovers_and_still_decodes(tmp_path: Path) -> None:
+    """recover copies the schema records as they are: the protobuf channels of the
+    repaired file still decode against their FileDescriptorSets, to the bus's JSON."""
+    from stack.recording.recover import recover
+
+    path = tmp_path / "cut.mcap"
+    rec = Recorder(McapRecorder(path, chunk_size_bytes=4096))
+    sent = []
+    for i in range(60):
+        topic, msg = _foxglove_messages(i)[i % 6]
+        key = tp.key_for("r", topic)
+        payload = tp.encode(msg, topic)
+        sent.append((key, payload))
+        rec.record_batch([ReceivedSample(key, payload, topic.encoding, WALL + i)])
+    rec.finish()
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) * 2 // 3])  # cut inside the data section
+    fixed = tmp_path / "fixed.mcap"
+    recover(path, fixed)
+    got = [(m.topic, m.data) for m in iter_messages(fixed, log_time_order=False)]
+    assert 0 < len(got) < len(sent)
+    assert got == sent[:len(got)]
+    assert {t.message_encoding for t in inspect(fixed).topics} == {"protobuf"}
