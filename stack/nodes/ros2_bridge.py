@@ -84,7 +84,10 @@ class Ros2BridgeNode(Node[Ros2BridgeParams]):
     TYPE = "ros2_bridge"
     PARAMS = Ros2BridgeParams
     PUBLISHES = ("goal", "cmd_vel")
-    SUBSCRIBES = ("map", "scan", "odom", "path", "cmd_vel", "goal")
+    SUBSCRIBES = ()
+    """None that needs a producer: as the Foxglove bridge and the recorder, it mirrors
+    whichever of map, scan, odom, path, cmd_vel and clock the graph has (and reads goal
+    for the next goal_id), so any launch file can add it as it is."""
 
     def __init__(
         self, bus: BaseBus, params: Ros2BridgeParams, *,

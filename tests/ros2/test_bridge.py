@@ -7,6 +7,7 @@ import queue
 import struct
 import threading
 from collections.abc import Iterator
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -281,3 +282,19 @@ def test_bad_parameters_are_one_line_and_exit_2(
                 bus=InMemoryBus("demo")) == 2
     err = capsys.readouterr().err.strip()
     assert match in err and len(err.splitlines()) == 1
+
+
+def test_any_launch_file_can_add_the_bridge_as_it_is(tmp_path: Path) -> None:
+    """A teleop-only graph (no planner, no controller): the bridge needs no optional_inputs
+    (the simulator's own path input is listed for it)."""
+    from tools.cli import main as cli
+
+    root = Path(__file__).resolve().parents[2]
+    launch = tmp_path / "teleop.yaml"
+    launch.write_text(
+        "name: teleop\nnamespace: t\nuse_sim_time: true\nnodes:\n"
+        f"  - {{name: sim, type: sensor_sim, params: {{scenario: {root}/scenarios/u_trap.yaml, "
+        "publish_goal: false}, optional_inputs: [path]}\n"
+        f"  - {{name: rover, type: rover, params: {{scenario: {root}/scenarios/u_trap.yaml}}}}\n"
+        "  - {name: ros2, type: ros2_bridge, params: {teleop: true}}\n")
+    assert cli(["launch", str(launch), "--check"]) == 0
