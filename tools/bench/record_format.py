@@ -45,6 +45,7 @@ import numpy as np
 
 from tools.bench import _report as report
 from tools.bench import record as rec_bench
+from tools.bench._host import StealMeter
 
 ROOT = Path(__file__).resolve().parents[2]
 PROFILES = ("json", "foxglove")
@@ -315,7 +316,9 @@ def run(args: argparse.Namespace) -> int:
         from stack.errors import ConfigError
 
         raise ConfigError("--beams and --repeats must be >= 1 and --seconds > 0")
-    result: dict[str, Any] = {"beams": args.beams, "seed": SEED}
+    result: dict[str, Any] = {"beams": args.beams, "seed": SEED,
+                              "load_1min_before": os.getloadavg()[0]}
+    steal = StealMeter()
     result["per_message"] = per_message(args.beams, args.repeats)
     with tempfile.TemporaryDirectory(prefix="antfield-bench-") as name:
         tmp = Path(name)
@@ -324,6 +327,8 @@ def run(args: argparse.Namespace) -> int:
         result["live"] = [live(profile, rate, args.seconds, payloads, tmp / "live.mcap")
                           for rate in rates for profile in PROFILES]
         result["demo"] = None if args.no_demo else demo_phase(tmp)
+    result["load_1min_after"] = os.getloadavg()[0]
+    result["steal_percent"] = steal.percent
     if args.json:
         print(json.dumps(result, separators=(",", ":")))
     body = _body(args, result)
@@ -355,6 +360,10 @@ def _body(args: argparse.Namespace, result: dict[str, Any]) -> str:
         t3.add(r["profile"], r["rate"], r["sent"], f"{r['publish_rate']:.0f}", r["in_file"],
                r["dropped"], f"{r['cpu_percent']:.0f}", f"{r['file_bytes'] / 1e6:.1f}")
     parts = [
+        f"Load (1-minute average) {result['load_1min_before']:.1f} before and "
+        f"{result['load_1min_after']:.1f} after, on {os.cpu_count()} cores; "
+        f"{result['steal_percent']:.1f}% of the CPU time stolen by the host meanwhile. "
+        "Other work on the machine slows every figure alike; compare within a table.", "",
         f"Per message (median of {args.repeats} runs; the scan has {args.beams} beams, about "
         "30% without a return):", "", t1.markdown(), "",
         "The recording engine alone, batches of 1,000 samples (zstd):", "", t2.markdown(), "",
