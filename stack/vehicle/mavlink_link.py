@@ -22,6 +22,9 @@ otherwise: ``udpout`` binds 127.0.0.1 toward a loopback peer (pymavlink's own so
 would bind every interface at its first send) and is connected to its peer, so the
 kernel drops datagrams from anyone else.
 
+Raw hooks (``mavlink/raw``, recordings) never see a SETUP_SIGNING frame: it carries the
+key in clear.
+
 Listeners registered with :meth:`MavlinkLink.add_listener` run on the receive thread:
 they must not block (hand data to a queue).
 """
@@ -399,6 +402,12 @@ def refusal_reason(
 
 
 # --- connection ------------------------------------------------------------------------
+
+
+def _is_setup_signing(frame: bytes) -> bool:
+    """True for a MAVLink 2 SETUP_SIGNING frame (it carries the secret key in clear)."""
+    return len(frame) >= 10 and frame[0] == mavlink2.PROTOCOL_MARKER_V2 and \
+        frame[7] | (frame[8] << 8) | (frame[9] << 16) == mavlink2.MAVLINK_MSG_ID_SETUP_SIGNING
 
 
 class _TxFile:
@@ -831,10 +840,12 @@ class MavlinkLink:
             wall = time.time()
             with self._state_lock:
                 self._rx_bytes += len(data)
-            for hook in self._raw_hooks:
-                hook("rx", data, wall)
+            msgs = parser.feed(data)
+            if not any(m.get_type() == "SETUP_SIGNING" for m in msgs):  # carries a key
+                for hook in self._raw_hooks:
+                    hook("rx", data, wall)
             trusted = False
-            for msg in parser.feed(data):
+            for msg in msgs:
                 trusted = self._dispatch(msg) or trusted
             if server and trusted:
                 self._trust_peer(conn, addr)
@@ -930,7 +941,7 @@ class MavlinkLink:
             conn.write(buf)
         self._tx_messages += 1
         self._tx_bytes += len(buf)
-        if self._raw_hooks:
+        if self._raw_hooks and not _is_setup_signing(buf):  # a key never reaches a hook
             wall = time.time()
             for hook in self._raw_hooks:
                 hook("tx", buf, wall)

@@ -212,6 +212,8 @@ def test_signing_accepts_key_and_rejects_wrong_key(make_pair: MakePair) -> None:
     link.set_mode("HOLD")
     bad, _ = make_pair("--signing-key", "antfield test key",
                        signing_key=signing_key_from_text("wrong"))
+    # the rover process may take seconds to start under load: wait for its frames
+    wait_until(lambda: bad.stats().bad_signature_dropped >= 1, 15.0)
     with pytest.raises(VehicleError, match="no HEARTBEAT"):
         bad.wait_heartbeat(2.0)
     assert bad.bad_frames >= 1

@@ -338,6 +338,8 @@ def test_signed_rover_refuses_a_forged_disarm(attacker: Attacker) -> None:
 
 def test_setup_signing_turns_signing_on_at_both_ends(peers: Any, attacker: Attacker) -> None:
     link, rover, taken = peers()
+    raw: list[bytes] = []
+    link.add_raw_hook(lambda _d, data, _t: raw.append(data))
     assert not link.signed
     link.setup_signing(KEY)
     assert link.signed
@@ -347,6 +349,7 @@ def test_setup_signing_turns_signing_on_at_both_ends(peers: Any, attacker: Attac
     attacker.send(port_of(link), position, system=1)
     wait_until(lambda: link.stats().unsigned_dropped >= BURST, 5.0)
     assert forged_positions(taken) == 0
+    assert raw and not any(KEY in frame for frame in raw)  # the key never reaches a hook
 
 
 # --- the bridge's parameters ------------------------------------------------------------
