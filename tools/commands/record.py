@@ -2,7 +2,9 @@
 
 Same flags as ``python -m stack.nodes.recorder`` (which the launcher starts for a
 ``record:`` section): ``-o``, ``--topics``, ``--regex``, ``--exclude``, ``--max-size``,
-``--max-duration``, ``--compression``, ``--for``, ``--json`` and the transport flags.
+``--max-duration``, ``--compression``, ``--profile``, ``--for``, ``--json`` and the
+transport flags. The profiles are :data:`stack.recording.profiles.PROFILES`
+(``docs/recording.md``).
 It records one namespace (``--namespace``, else the running graph's:
 :mod:`stack.transport.namespaces`), every one only with ``--all-namespaces``.
 
@@ -24,9 +26,11 @@ from stack.nodes.recorder import run as run_recorder
 
 DESCRIPTION = (
     "Record every message under antfield/NS/** (one namespace: --namespace, else the "
-    "running graph's; antfield/** with --all-namespaces), or the selected topics, to MCAP, "
-    "payloads as they came off the bus. Prints a ready line once subscribed and the "
-    "per-topic counts (written, dropped, invalid) at the end."
+    "running graph's; antfield/** with --all-namespaces), or the selected topics, to MCAP: "
+    "the Foxglove-typed topics as protobuf with foxglove-sdk's schemas, the others as the "
+    "JSON that came off the bus (--profile foxglove, the default; --profile json: every "
+    "payload as it came). Prints a ready line once subscribed and the per-topic counts "
+    "(written, dropped, invalid) at the end."
 )
 
 
