@@ -79,7 +79,8 @@ class SessionSecurity:
 def tool_config(keys: KeyFolder, subject: str, hub: str, *, tls: bool = True,
                 usrpwd: bool = True) -> Any:
     """A read-only tool's session: a Zenoh client of the hub (it accepts no links, so it
-    holds only its own password), for ``--zenoh-config``."""
+    holds only its own password), for ``--zenoh-config``. As a client, it fails to
+    open when the hub is not up."""
     from stack.transport.config import TransportConfig
 
     conf = TransportConfig(mode="client", connect=(secure_endpoint(hub) if tls else hub,),

@@ -22,6 +22,12 @@
    the bus, and SIGINT to the launcher until the launcher and every node process are
    gone; beside the child of (1) (start to its first answer, SIGINT to exit).
 
+With ``--security`` the same run also measures, for the cost of Zenoh's own security
+(docs/security.md), the raw round trip with both sessions on mutually authenticated TLS
+with passwords and generated access-control rules, and (with the graph part)
+``demo_secure.yaml`` the way it measures the demo, observed as the read-only ``tools``
+subject; each secured figure has its plain one as its baseline.
+
 Each part prints the share of the CPU the host took while it measured (``steal`` in
 ``/proc/stat``): on a shared VM the latencies and the jitter move with it.
 
@@ -54,6 +60,9 @@ from tools.bench._host import StealMeter
 
 ROOT = Path(__file__).resolve().parents[2]
 DEMO = ROOT / "scenarios" / "launch" / "demo.yaml"
+DEMO_SECURE = ROOT / "scenarios" / "launch" / "demo_secure.yaml"
+PING, PONG = "bench_ping", "bench_pong"
+"""The raw round trip's two subjects when it is secured."""
 SCENARIO = ROOT / "scenarios" / "dynamic.yaml"
 NAMESPACE = "benchbus"
 FAST_RETRY = "connect/retry:{period_init_ms: 20, period_max_ms: 50, period_increase_factor: 1}"
@@ -144,16 +153,18 @@ def _two_cores() -> None:
 # --- 1. raw Zenoh ping-pong --------------------------------------------------------------------
 
 
-def pong_main(hub: str) -> int:
-    """The child of the raw round trip: answer every ping on ``bench/pong`` at once."""
+def pong_main(hub: str, config: str | None = None) -> int:
+    """The child of the raw round trip: answer every ping on ``bench/pong`` at once
+    (``config``: the secured session's Zenoh configuration file)."""
     import zenoh
 
-    from stack.transport.config import TransportConfig
+    from stack.transport.config import TransportConfig, load_config_file
 
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda s, f: stop.set())
     signal.signal(signal.SIGTERM, lambda s, f: stop.set())
-    conf = TransportConfig(connect=(hub,), cfg=(FAST_RETRY,)).to_zenoh()
+    conf = (load_config_file(Path(config)) if config else
+            TransportConfig(connect=(hub,), cfg=(FAST_RETRY,)).to_zenoh())
     with zenoh.open(conf) as session:
         pub = session.declare_publisher(
             f"antfield/{NAMESPACE}/bench/pong",
@@ -170,14 +181,41 @@ def pong_main(hub: str) -> int:
     return 0
 
 
-def bench_raw(n: int, rate_hz: float, payload_size: int) -> dict[str, Any]:
-    """Round trips of ``n`` pings (``payload_size`` bytes) to a child process and back."""
+def _secured_raw(keys_dir: Path, hub: str) -> tuple[Any, Path]:
+    """The ping side's ``zenoh.Config`` and the pong child's config file, both on TLS
+    with mutual authentication, passwords and access-control rules for the two keys."""
+    from stack.security.acl import AccessPolicy, node_subject
+    from stack.security.keys import init_keys
+    from stack.security.session import SessionSecurity
+    from stack.transport.config import TransportConfig, write_config
+
+    keys = init_keys(keys_dir, [PING, PONG])
+    access = AccessPolicy((node_subject(PING, NAMESPACE, ["bench/ping"], ["bench/pong"]),
+                           node_subject(PONG, NAMESPACE, ["bench/pong"], ["bench/ping"])))
+    sec = SessionSecurity(keys, access=access)
+    ping = sec.apply(TransportConfig(listen=(hub,), connect=()).to_zenoh(), PING)
+    pong = sec.apply(TransportConfig(connect=(hub,), listen=("tls/127.0.0.1:0",),
+                                     cfg=(FAST_RETRY,)).to_zenoh(), PONG)
+    return ping, write_config(pong, keys_dir / f"{PONG}.json5")
+
+
+def bench_raw(n: int, rate_hz: float, payload_size: int,
+              secured: Path | None = None) -> dict[str, Any]:
+    """Round trips of ``n`` pings (``payload_size`` bytes) to a child process and back;
+    ``secured``: a key folder to make, and both sessions secured (module doc)."""
     import zenoh
 
     from stack.transport.config import TransportConfig
 
-    hub = f"tcp/127.0.0.1:{_free_port()}"
-    session: Any = zenoh.open(TransportConfig(listen=(hub,), connect=()).to_zenoh())
+    port = _free_port()
+    hub = f"{'tls' if secured else 'tcp'}/127.0.0.1:{port}"
+    child_conf: list[str] = []
+    if secured is not None:
+        conf, child_file = _secured_raw(secured, hub)
+        child_conf = [str(child_file)]
+    else:
+        conf = TransportConfig(listen=(hub,), connect=()).to_zenoh()
+    session: Any = zenoh.open(conf)
     arrivals: dict[int, int] = {}
     got = threading.Event()
 
@@ -194,7 +232,7 @@ def bench_raw(n: int, rate_hz: float, payload_size: int) -> dict[str, Any]:
     body = b"s" * max(payload_size - 8, 0)
     t_spawn = time.perf_counter()
     child = subprocess.Popen(
-        [sys.executable, "-m", "tools.bench.bus", "--pong", hub],
+        [sys.executable, "-m", "tools.bench.bus", "--pong", hub, *child_conf],
         cwd=ROOT, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
         process_group=0,
     )
@@ -236,7 +274,7 @@ def bench_raw(n: int, rate_hz: float, payload_size: int) -> dict[str, Any]:
         pub.undeclare()
         session.close()
     return {**_stats_ms(rtts), "lost": lost, "payload_bytes": payload_size,
-            "child_start_s": start_s, "child_stop_s": stop_s}
+            "child_start_s": start_s, "child_stop_s": stop_s, "secured": secured is not None}
 
 
 # --- 2. scan -> velocity command through a controller process -----------------------------------
@@ -421,9 +459,12 @@ def _bare_loop(stop: threading.Event, period_s: float, out: list[float]) -> None
 
 
 def bench_graph(
-    launch_file: Path, run_s: float, rate_hz: float, extra: Sequence[str] = ()
+    launch_file: Path, run_s: float, rate_hz: float, extra: Sequence[str] = (),
+    keys_dir: Path | None = None,
 ) -> dict[str, Any]:
-    """Launch the graph at speed 1, time its first command, its ticks, and its Ctrl-C."""
+    """Launch the graph at speed 1, time its first command, its ticks, and its Ctrl-C;
+    ``keys_dir``: the graph is secured with this key folder (made here), and the bench
+    watches it as the read-only tools subject."""
     from stack.launch.spec import load_launch
     from stack.messages import antfield as af
     from stack.messages.topics import CLOCK, CMD_VEL, GOAL, MAP, NODE_STATUS, ODOM, PATH, SCAN
@@ -432,16 +473,32 @@ def bench_graph(
     from stack.transport.samples import RawSample, Sample
     from stack.transport.zenoh_bus import ZenohBus
 
-    ns = load_launch(launch_file, {"speed": "1"}).spec.namespace
+    overrides = {"speed": "1", **({"keys": str(keys_dir)} if keys_dir else {})}
+    spec = load_launch(launch_file, overrides).spec
+    ns = spec.namespace
     port = _free_port()
     hub = f"tcp/127.0.0.1:{port}"
     out_dir = tempfile.mkdtemp(prefix="antfield-bench-bus-")
     argv = [sys.executable, "-m", "tools.cli", "launch", str(launch_file), "speed:=1",
             "--port", str(port), "--quiet", "--out", out_dir, *extra]
-    if launch_file == DEMO and not any(a.startswith("--record") or a == "--no-record"
-                                       for a in extra):
+    if launch_file in (DEMO, DEMO_SECURE) and not any(
+            a.startswith("--record") or a == "--no-record" for a in extra):
         argv += ["--record", str(Path(out_dir) / "bench.mcap")]  # as recorded, not in runs/
-    bus = ZenohBus(TransportConfig(connect=(hub,), cfg=(FAST_RETRY,)), ns)
+    if keys_dir is not None:
+        from stack.security.acl import LAUNCHER, RECORDER, TOOLS
+        from stack.security.keys import init_keys
+        from stack.security.session import SessionSecurity
+
+        keys = init_keys(keys_dir, [LAUNCHER, RECORDER, TOOLS, *(n.name for n in spec.nodes)])
+        argv.append(f"keys:={keys_dir}")
+        # a peer as the tools subject, not tools.json5's client: it must be up before the
+        # launcher's hub is, to see the first command (a client fails to open without it)
+        tls_hub = f"tls/127.0.0.1:{port}"
+        bus = ZenohBus(SessionSecurity(keys).apply(TransportConfig(
+            connect=(tls_hub,), listen=("tls/127.0.0.1:0",), cfg=(FAST_RETRY,)).to_zenoh(),
+            TOOLS), ns)
+    else:
+        bus = ZenohBus(TransportConfig(connect=(hub,), cfg=(FAST_RETRY,)), ns)
     cmds: list[tuple[int, int]] = []
     first = threading.Event()
     rate = {"speed": 1.0}
@@ -633,7 +690,17 @@ def run_all(args: argparse.Namespace) -> dict[str, Any]:
     s2c["scan_bytes"] = scan_bytes
     graph = (bench_graph(Path(args.launch), args.graph_s, 20.0, args.launch_arg)
              if "graph" in args.only else {})
-    return {"raw_rtt": raw, "scan_to_cmd": s2c, "graph": graph}
+    out: dict[str, Any] = {"raw_rtt": raw, "scan_to_cmd": s2c, "graph": graph}
+    if args.security:
+        keys = Path(tempfile.mkdtemp(prefix="antfield-bench-keys-"))
+        try:
+            out["secure_raw_rtt"] = bench_raw(args.pings, 50.0, scan_bytes, keys / "raw")
+            out["secure_graph"] = (bench_graph(DEMO_SECURE, args.graph_s, 20.0,
+                                               args.launch_arg, keys / "graph")
+                                   if "graph" in args.only else {})
+        finally:
+            shutil.rmtree(keys, ignore_errors=True)
+    return out
 
 
 def _verdicts(r: dict[str, Any]) -> list[dict[str, Any]]:
@@ -665,6 +732,25 @@ def _verdicts(r: dict[str, Any]) -> list[dict[str, Any]]:
             {"what": "SIGINT -> all processes gone", "value": g["stop_s"], "unit": "s",
              "goal": GOAL_STOP_S, "baseline": raw["child_stop_s"]},
         ]
+    sraw, sg = r.get("secure_raw_rtt"), r.get("secure_graph") or {}
+    if sraw is not None:
+        rows += [
+            {"what": "secured: raw round trip p50", "value": sraw["p50_ms"], "unit": "ms",
+             "goal": None, "baseline": raw["p50_ms"]},
+            {"what": "secured: raw round trip p99", "value": sraw["p99_ms"], "unit": "ms",
+             "goal": None, "baseline": raw["p99_ms"]},
+            {"what": "secured: session open -> answer", "value": sraw["child_start_s"],
+             "unit": "s", "goal": None, "baseline": raw["child_start_s"]},
+        ]
+    if "jitter" in sg and "jitter" in g:
+        rows += [
+            {"what": "secured: controller jitter p99", "value": sg["jitter"]["p99_ms"],
+             "unit": "ms", "goal": None, "baseline": g["jitter"]["p99_ms"]},
+            {"what": "secured: launch -> first cmd_vel", "value": sg["first_cmd_s"],
+             "unit": "s", "goal": None, "baseline": g["first_cmd_s"]},
+            {"what": "secured: SIGINT -> all gone", "value": sg["stop_s"], "unit": "s",
+             "goal": None, "baseline": g["stop_s"]},
+        ]
     for row in rows:
         row["ratio"] = _ratio(row["value"], row["baseline"])
         row["pass"] = None if row["goal"] is None else bool(row["value"] < row["goal"])
@@ -691,6 +777,9 @@ def register(sub: Any) -> None:
                    help="extra argument for antfield launch (repeatable), e.g. --no-record")
     p.add_argument("--only", default="raw,scan,graph",
                    help="comma-separated parts to run (raw always runs: it is the baseline)")
+    p.add_argument("--security", action="store_true",
+                   help="also measure the raw round trip and demo_secure.yaml with Zenoh's "
+                   "TLS, passwords and access control, beside the plain figures")
     p.add_argument("--json", action="store_true", help="one JSON object")
     report.add_markdown_option(p, "bus")
     p.set_defaults(func=run)
@@ -731,6 +820,13 @@ def run(args: argparse.Namespace) -> int:
                      f"bare loop {g['bare_loop_jitter']['n']}; nodes gone "
                      f"{g['nodes_gone_s']:.2f} s, launcher exit {g['launcher_exit']}; "
                      f"controller {g['controller_reported']}")
+    if "secure_raw_rtt" in result:
+        sr = result["secure_raw_rtt"]
+        notes.append(f"secured (mTLS + usrpwd + access control, same run): raw {sr['n']} "
+                     f"pings, lost {sr['lost']}; graph demo_secure.yaml"
+                     + (f", jitter over {result['secure_graph']['jitter']['n']} periods, "
+                        f"launcher exit {result['secure_graph']['launcher_exit']}"
+                        if "jitter" in (result.get("secure_graph") or {}) else " not run"))
     notes.append(f"baselines: raw round trip; bare 20 Hz sleep loop; ping-pong child start "
                  f"and stop. {result['elapsed_s']:.0f} s. {'PASS' if ok else 'FAIL'}")
     if not args.json:
@@ -752,7 +848,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 if __name__ == "__main__":
-    if len(sys.argv) == 3 and sys.argv[1] == "--pong":
-        sys.exit(pong_main(sys.argv[2]))
+    if len(sys.argv) in (3, 4) and sys.argv[1] == "--pong":
+        sys.exit(pong_main(*sys.argv[2:]))
     print("usage: antfield bench bus [--json]", file=sys.stderr)
     sys.exit(2)
