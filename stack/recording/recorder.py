@@ -617,6 +617,26 @@ def git_revision(cwd: Path | None = None) -> tuple[str, bool | None]:
     return rev or "unknown", bool(dirty)
 
 
+SECRET_CFG_WORDS = ("password", "private_key", "secret", "dictionary")
+"""A ``--cfg KEY:VALUE`` whose key holds one of these keeps its key, not its value, in the
+recording's metadata (Zenoh's ``transport/auth/usrpwd/password``, TLS private keys)."""
+
+
+def redact_argv(argv: Sequence[str]) -> list[str]:
+    """``argv`` with the values of secret-looking ``--cfg`` settings replaced by
+    ``<redacted>``, so a recording never holds a password given on a command line."""
+    out = list(argv)
+    for i, arg in enumerate(out):
+        value = arg.removeprefix("--cfg=") if arg.startswith("--cfg=") else (
+            arg if i > 0 and out[i - 1] == "--cfg" else None)
+        if value is None:
+            continue
+        key, sep, _ = value.partition(":")
+        if sep and any(w in key.lower() for w in SECRET_CFG_WORDS):
+            out[i] = ("--cfg=" if arg.startswith("--cfg=") else "") + f"{key}:<redacted>"
+    return out
+
+
 def version_metadata(argv: Sequence[str] = (), node: str = "recorder") -> dict[str, str]:
     rev, dirty = git_revision()
     try:
@@ -636,7 +656,7 @@ def version_metadata(argv: Sequence[str] = (), node: str = "recorder") -> dict[s
         "host": socket.gethostname(),
         "node": node,
         "pid": str(os.getpid()),
-        "argv": json.dumps(list(argv)),
+        "argv": json.dumps(redact_argv(argv)),
     }
 
 

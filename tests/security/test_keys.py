@@ -3,6 +3,7 @@ re-running adds what is missing and keeps what is there, ``show`` prints no secr
 
 from __future__ import annotations
 
+import json
 import stat
 from pathlib import Path
 
@@ -85,3 +86,14 @@ def test_cli_show_of_no_folder_is_one_line_and_exit_2(
     assert main(["keys", "show", str(tmp_path / "missing")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "antfield keys init" in err[0]
+
+
+def test_a_password_given_as_cfg_is_redacted_from_the_recording_metadata() -> None:
+    from stack.recording.recorder import version_metadata
+
+    argv = ["--name", "r", "--cfg", "transport/auth/usrpwd/password:hunter2",
+            "--cfg=transport/link/tls/listen_private_key:/k/a.key", "--cfg", "mode:peer"]
+    meta = json.loads(version_metadata(argv)["argv"])
+    assert "hunter2" not in json.dumps(meta) and "/k/a.key" not in json.dumps(meta)
+    assert "transport/auth/usrpwd/password:<redacted>" in meta
+    assert "mode:peer" in meta
