@@ -34,10 +34,10 @@
   and component (``target_system`` 0: the first autopilot HEARTBEAT's) and, with a key
   (``signing_key_file``, made by ``antfield keys init DIR``), only frames signed with
   it; the rest are counted (``foreign_messages``, ``unsigned_dropped``,
-  ``bad_signature_dropped`` in ``vehicle/status`` and ``node/status``) and dropped, and
-  the first drops of a burst are logged with the sources they claimed. An unsigned link
-  to a URL that reaches beyond this machine (a wildcard or remote host, a serial radio)
-  is refused unless ``insecure`` (``--insecure``) is given.
+  ``bad_signature_dropped`` in ``vehicle/status`` and ``node/status``) and dropped,
+  and logged at most every ``drop_log_interval_s`` with the sources they claimed. An
+  unsigned link to a URL that reaches beyond this machine (a wildcard or remote host, a
+  serial radio) is refused unless ``insecure`` (``--insecure``) is given.
 - ``mission: true``: instead of streaming setpoints, uploads the global path as
   MISSION_ITEM_INT waypoints and runs it in AUTO.
 - Mission end (``mission/status`` with an outcome, or the vehicle's mission complete)
@@ -763,8 +763,9 @@ class VehicleBridgeNode(Node[VehicleBridgeParams]):
         self._log_drops(s)
 
     def _log_drops(self, s: LinkStats) -> None:
-        """One WARNING per ``drop_log_interval_s`` while messages are being dropped: how
-        many, of which kind, and the (system, component) the foreign ones claimed."""
+        """One line per ``drop_log_interval_s`` while messages are being dropped: how
+        many, of which kind, and the (system, component) the foreign ones claimed; a
+        WARNING when some failed the signature check, else INFO."""
         now = time.monotonic()
         drops = (s.foreign_messages, s.unsigned_dropped, s.bad_signature_dropped)
         if drops == self._drops_logged or now - self._drops_logged_t < \
@@ -782,7 +783,10 @@ class VehicleBridgeNode(Node[VehicleBridgeParams]):
             parts.append(f"{new[1]} unsigned")
         if new[2]:
             parts.append(f"{new[2]} with a bad signature or timestamp")
-        self._log(fg.LogLevel.WARNING, "dropped MAVLink messages: " + "; ".join(parts))
+        # frames that fail the signature check are forgeries or a wrong key; messages of
+        # other systems may be a ground station's beside the bridge (a router's HEARTBEAT)
+        level = fg.LogLevel.WARNING if new[1] or new[2] else fg.LogLevel.INFO
+        self._log(level, "dropped MAVLink messages: " + "; ".join(parts))
 
     def vehicle_status(self, now_ns: int) -> af.VehicleStatus:
         """The vehicle state as published on ``vehicle/status``. ``system_status`` is the

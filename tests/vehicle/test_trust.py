@@ -391,3 +391,59 @@ def test_bridge_cli_exits_2_on_an_insecure_url(capsys: pytest.CaptureFixture[str
     assert code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "reaches beyond this machine" in err[0] and "--insecure" in err[0]
+
+
+def test_rover_cli_exits_2_on_a_bad_key_file(tmp_path: Any,
+                                             capsys: pytest.CaptureFixture[str]) -> None:
+    from robot_sim.nodes.mavlink_rover import main
+
+    code = main(["--no-bus", "--url", f"udpout:{HOST}:9", "--signing-key-file",
+                 str(tmp_path / "none.key")])
+    assert code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "none.key: no such file" in err[0], err
+
+
+def test_bridge_reports_drops_in_its_status_and_log(attacker: Attacker) -> None:
+    from stack.messages import foxglove as fg
+    from stack.messages.topics import LOG, VEHICLE_STATUS
+    from stack.transport.memory import InMemoryBus
+
+    bus = InMemoryBus("trust", synchronous=False)
+    probe = InMemoryBus("trust", network=bus.network, synchronous=False)
+    got: dict[str, list[Any]] = {VEHICLE_STATUS.name: [], LOG.name: []}
+    for topic in (VEHICLE_STATUS, LOG):
+        probe.subscribe(topic, lambda s, n=topic.name: got[n].append(s.msg))
+    node = VehicleBridgeNode(bus, VehicleBridgeParams(
+        url=f"udpin:{HOST}:0", signing_key=KEY.hex(), drop_log_interval_s=0.2,
+        connect_timeout_s=10, arm_timeout_s=5, publish_raw=False))
+    node.start()
+    spin = threading.Thread(target=node.spin, daemon=True)
+    spin.start()
+    rover: Rover | None = None
+    try:
+        port = port_of(node.link)
+        rover = Rover(f"udpout:{HOST}:{port}", KEY)
+        node.link.wait_heartbeat(10)
+        attacker.send(port, position, system=1)
+        attacker.send(port, position, system=1, key=WRONG_KEY)
+
+        def counted() -> bool:
+            st = got[VEHICLE_STATUS.name]
+            c = st[-1].counters if st else {}
+            return bool(c.get("signed") == 1 and c.get("unsigned_dropped", 0) >= BURST
+                        and c.get("bad_signature_dropped", 0) >= BURST)
+
+        wait_until(counted, 10.0)
+        wait_until(lambda: any(
+            m.level == fg.LogLevel.WARNING and "dropped MAVLink messages" in m.message
+            and "unsigned" in m.message and "bad signature" in m.message
+            for m in list(got[LOG.name])), 10.0)
+        assert node.counters["unsigned_dropped"] >= BURST  # node/status carries them too
+    finally:
+        node.request_stop()
+        spin.join(timeout=5)
+        node.close()
+        if rover is not None:
+            rover.close()
+        probe.close()
