@@ -347,9 +347,8 @@ def test_a_burst_right_after_ready_is_recorded_completely(tmp_path: Path) -> Non
         assert proc.stdout is not None
         ready = proc.stdout.readline()
         assert ready.startswith(READY_PREFIX) and "probe=ok" in ready, ready
-        log = fg.Log(timestamp=fg.Time.from_ns(WALL), level=fg.LogLevel.INFO, message="b",
-                     name="t")
-        payloads = [encode(log) + b" " * (i % 7) for i in range(1000)]
+        payloads = [encode(fg.Log(timestamp=fg.Time.from_ns(WALL + i), level=fg.LogLevel.INFO,
+                                  message=f"b{i}", name="t")) for i in range(1000)]
         for payload in payloads:
             hub.publish_raw("antfield/burst/log", payload, "application/json;foxglove.Log")
         threading.Event().wait(0.5)
