@@ -132,6 +132,7 @@ class IapfController(PotentialFieldController):
         self._vo = VelocityObstacleChooser(
             pr.avoidance, pr.max_speed_mps, pr.max_yaw_rate_rps, pr.heading_gain,
             pr.robot_radius_m, pr.heading_lead_s,
+            pr.vehicle.min_turn_radius_m if pr.vehicle.shapes else 0.0,
         )
         self._route_buf = np.zeros((2 + pr.route_nodes, 2))
         self._no_tracks = np.zeros((0, 5))

@@ -20,9 +20,11 @@ For a rover already driving at v, the time it enters VO_i is the smallest root o
 
 A unicycle does not take a velocity at once: it turns at most ``max_yaw_rate`` and
 changes speed at most ``accel_mps2`` (its yaw rate is the heading gain times the error
-at the heading ``heading_lead_s`` ahead, as the field commands it). So each candidate
-command is rolled out with the unicycle model in steps of ``step_s`` while the discs
-move at their tracked velocity,
+at the heading ``heading_lead_s`` ahead, as the field commands it); a vehicle that
+cannot pivot turns at most ``|v| / R_min`` (``min_turn_radius_m``, the bicycle model of
+:mod:`stack.nav.controllers.feasible`), so a car's candidates curve as the car can.
+So each candidate command is rolled out with that model in steps of ``step_s`` while
+the discs move at their tracked velocity,
 and t_c is the first time the rollout comes within the margin of a disc (linear between
 the steps); for a rover already at the candidate's velocity that is the t_c above. The
 margin grows with time, ``margin_m + uncertainty_mps t``, because a tracked velocity is
@@ -80,10 +82,11 @@ IN_X, IN_Y, IN_YAW, IN_V0, IN_VF, IN_THETA, IN_SIDE, IN_W0 = range(8)
 IN_LEN = 8
 # The fixed settings in a second vector: limits (m/s, rad/s, m/s^2, heading gain
 # 1/s), radius and static contact distance (m), horizon, step, stop horizon (s),
-# margin (m), side switch cost (m/s).
+# margin (m), side switch cost (m/s), collision cost (m), uncertainty (m/s), heading
+# lead (s), smallest turn radius (m; 0: the rover pivots).
 (CF_MAX_SPEED, CF_MAX_YAW, CF_ACCEL, CF_GAIN, CF_ROBOT_R, CF_CONTACT, CF_HORIZON,
- CF_STEP, CF_STOP, CF_MARGIN, CF_SWITCH, CF_COLLIDE, CF_SIGMA, CF_LEAD) = range(14)
-CF_LEN = 14
+ CF_STEP, CF_STOP, CF_MARGIN, CF_SWITCH, CF_COLLIDE, CF_SIGMA, CF_LEAD, CF_RMIN) = range(15)
+CF_LEN = 15
 
 
 class VelocityObstacleParams(Params):
@@ -139,7 +142,7 @@ def _rollout(
     max_yaw, gain = cf[CF_MAX_YAW], cf[CF_GAIN]
     dv = cf[CF_ACCEL] * dt
     x, y, h, sp, w = inp[IN_X], inp[IN_Y], inp[IN_YAW], inp[IN_V0], inp[IN_W0]
-    lead = cf[CF_LEAD]
+    lead, r_min = cf[CF_LEAD], cf[CF_RMIN]
     on_route = kind == ROUTE and route.shape[0] >= 2 and s >= 0.0
     check_static = kind != ROUTE
     nr = route.shape[0]
@@ -162,6 +165,8 @@ def _rollout(
                     e = theta - h - w * lead
                     e = math.atan2(math.sin(e), math.cos(e))
                     w = min(max(gain * e, -max_yaw), max_yaw)
+                    if r_min > 0.0:  # a car turns at most |v| / R_min
+                        w = min(max(w, -abs(sp) / r_min), abs(sp) / r_min)
                     h += w * dt
                 x += sp * dt * math.cos(h)
                 y += sp * dt * math.sin(h)
@@ -253,7 +258,8 @@ class VelocityObstacleChooser:
     """The choice of the module doc, with its candidate rows and scratch space kept."""
 
     def __init__(self, params: VelocityObstacleParams, max_speed: float, max_yaw_rate: float,
-                 heading_gain: float, robot_radius: float, heading_lead_s: float = 0.0) -> None:
+                 heading_gain: float, robot_radius: float, heading_lead_s: float = 0.0,
+                 min_turn_radius_m: float = 0.0) -> None:
         self.params = params
         self._cands = candidates(params, max_speed)
         self._scaled = self._cands.copy()
@@ -267,6 +273,7 @@ class VelocityObstacleChooser:
         cf[CF_MARGIN], cf[CF_SWITCH] = params.margin_m, params.side_switch_cost_mps
         cf[CF_COLLIDE], cf[CF_SIGMA] = params.collision_cost_m, params.uncertainty_mps
         cf[CF_LEAD] = heading_lead_s
+        cf[CF_RMIN] = min_turn_radius_m
         self._near = np.zeros((0, 2))
         self._arc = np.zeros(8)
         self._none = np.zeros((0, 2))

@@ -150,3 +150,20 @@ def test_crossing_disc_rover_passes_behind_or_waits_without_a_loop() -> None:
     assert count_loops(path) == 0
     best = np.maximum.accumulate(path[:, 0])
     assert float(np.max(best - path[:, 0])) < 0.7
+
+
+def test_a_car_s_candidates_curve_as_the_car_can() -> None:
+    """A wall a metre ahead and a disc coming head-on behind it: a rover that pivots
+    turns left sharply, clear of the wall; a car with a 2 m turning radius cannot turn
+    that tightly (|w| <= |v| / R_min), so its left turns would reach the wall and it
+    chooses otherwise."""
+    ahead = wall(1.0, -3.0, 1.0, 3.0)
+    track = np.array([[2.0, 0.0, -0.4, 0.0, DISC_R]])
+    pose, heading = Pose2D(0.0, 0.0, 0.0), 0.0
+    params = VelocityObstacleParams(heading_speed_fractions=(1.0,))
+    pivots = VelocityObstacleChooser(params, 0.5, 1.5, 2.0, ROBOT_R)
+    car = VelocityObstacleChooser(params, 0.5, 1.5, 2.0, ROBOT_R, min_turn_radius_m=2.0)
+    a = pivots(pose, 0.5, 0.5, heading, track, ahead, None)
+    b = car(pose, 0.5, 0.5, heading, track, ahead, None)
+    assert a.kind == HEADING and a.free
+    assert (b.kind, b.speed_mps, b.offset_rad) != (a.kind, a.speed_mps, a.offset_rad)
