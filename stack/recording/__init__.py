@@ -1,14 +1,18 @@
-"""MCAP recording core, pure of Zenoh: write raw bus payloads, read them back, inspect, recover.
+"""MCAP recording core, pure of Zenoh: write bus payloads, read them back, inspect, recover.
 
-- :class:`~stack.recording.writer.McapRecorder` — raw writer (topic, schema name, JSON schema
-  bytes, message encoding, payload bytes, log/publish time in ns).
-- :func:`~stack.recording.reader.iter_messages` — typed messages from one or several files,
-  merged by log time.
+- :class:`~stack.recording.writer.McapRecorder` — raw writer (topic, schema name, schema
+  encoding and bytes, message encoding, message bytes, log/publish time in ns).
+- :mod:`~stack.recording.profiles` — how each topic is written (``foxglove``: the
+  Foxglove-typed topics as foxglove-sdk protobuf, the rest as JSON; ``json``) and how a
+  recorded channel is read back as the bus's payloads.
+- :func:`~stack.recording.reader.iter_messages` — the bus's payloads from one or several
+  files, merged by log time.
 - :func:`~stack.recording.info.inspect` / :func:`~stack.recording.info.format_info`.
 - :func:`~stack.recording.recover.recover`.
 """
 
 from stack.recording.info import RecordingInfo, TopicInfo, format_info, inspect
+from stack.recording.profiles import PROFILES, ChannelType, Codec, Profile, get_profile
 from stack.recording.reader import (
     NeedsRecovery,
     RecordedMessage,
@@ -29,9 +33,13 @@ from stack.recording.writer import (
 )
 
 __all__ = [
+    "PROFILES",
+    "ChannelType",
+    "Codec",
     "Compression",
     "McapRecorder",
     "NeedsRecovery",
+    "Profile",
     "RecordedMessage",
     "RecorderFinished",
     "RecordingFileError",
@@ -44,6 +52,7 @@ __all__ = [
     "TopicStats",
     "first_messages",
     "format_info",
+    "get_profile",
     "inspect",
     "iter_messages",
     "latched_messages",
