@@ -30,3 +30,20 @@ def test_the_engine_writes_every_sample_in_both_profiles(tmp_path: Path) -> None
 def test_bad_rates_are_a_config_error(rates: str) -> None:
     with pytest.raises(ConfigError, match="--rates"):
         rf._rates(rates)
+
+
+def test_the_demo_phase_sizes_a_given_recording_in_both_profiles(tmp_path: Path) -> None:
+    """``--demo-mcap FILE``: the file's bus messages written again in each profile."""
+    from stack.recording.recorder import Recorder
+    from stack.recording.writer import McapRecorder
+
+    src = tmp_path / "given.mcap"
+    rec = Recorder(McapRecorder(src))
+    samples = rf._samples(*rf._messages(90, 1)["LaserScan (90 beams)"], 300, "antfield/d/scan")
+    samples += rf._samples(*rf._messages(90, 1)["Log (1 KiB)"], 300, "antfield/d/log")
+    rec.record_batch(samples)
+    rec.finish()
+    out = rf.demo_phase(tmp_path, src)
+    assert out["messages"] == 600
+    assert out["json"]["messages"] == out["foxglove"]["messages"] == 600
+    assert out["foxglove"]["file_bytes"] < out["json"]["file_bytes"]

@@ -248,17 +248,25 @@ def live(profile: str, rate: int, seconds: float, payloads: list[bytes], out: Pa
 # --- 4. the demo -------------------------------------------------------------------------------
 
 
-def demo_phase(tmp: Path) -> dict[str, Any]:
+def demo_phase(tmp: Path, source: Path | None = None) -> dict[str, Any]:
+    """The demo's bus messages (recorded now, or read from ``source``) written again by
+    the engine in each profile."""
     from stack.messages.topics import TOPICS, split_key
     from stack.recording import iter_messages
     from stack.recording.recorder import ReceivedSample
 
-    src = tmp / "demo.mcap"
-    argv = [sys.executable, "-m", "tools.cli", "launch", "scenarios/launch/demo.yaml",
-            "speed:=8", "planner:=astar", "--port", str(rec_bench._port()), "--record", str(src),
-            "--out", str(tmp / "demo-out"), "--timeout", "8", "--json", "--quiet"]
-    done = subprocess.run(argv, cwd=ROOT, capture_output=True, text=True, timeout=120,
-                          check=False)
+    src = source or tmp / "demo.mcap"
+    stderr, code = "", 0
+    if source is None:
+        argv = [sys.executable, "-m", "tools.cli", "launch", "scenarios/launch/demo.yaml",
+                "speed:=8", "planner:=astar", "--port", str(rec_bench._port()), "--record",
+                str(src), "--out", str(tmp / "demo-out"), "--timeout", "8", "--json",
+                "--quiet"]
+        done = subprocess.run(argv, cwd=ROOT, capture_output=True, text=True, timeout=120,
+                              check=False)
+        stderr, code = done.stderr, done.returncode
+        if not src.exists():
+            raise RuntimeError(f"the demo wrote no recording (exit {code}): {stderr[-1500:]}")
     samples = []
     for m in iter_messages(src):
         topic = TOPICS.get(split_key(m.topic)[1])
@@ -266,7 +274,7 @@ def demo_phase(tmp: Path) -> dict[str, Any]:
             samples.append(ReceivedSample(m.topic, m.data, topic.encoding, m.log_time_ns))
     if len(samples) < 500:
         raise RuntimeError(f"the demo recorded only {len(samples)} messages (exit "
-                           f"{done.returncode}): {done.stderr[-1500:]}")
+                           f"{code}): {stderr[-1500:]}")
     start = min(s.received_ns for s in samples)
     end = max(s.received_ns for s in samples)
     out: dict[str, Any] = {"messages": len(samples), "seconds": (end - start) / 1e9,
@@ -293,6 +301,9 @@ def register(sub: Any) -> None:
     p.add_argument("--seconds", type=float, default=10.0,
                    help="seconds per live phase (default 10)")
     p.add_argument("--no-demo", action="store_true", help="skip the demo phase")
+    p.add_argument("--demo-mcap", type=Path, metavar="FILE",
+                   help="size this recording's messages in the demo phase instead of "
+                   "recording the demo")
     p.add_argument("--json", action="store_true", help="one JSON object")
     report.add_markdown_option(p, "record-format")
     p.set_defaults(func=run)
@@ -326,7 +337,7 @@ def run(args: argparse.Namespace) -> int:
         payloads = [rec_bench._payload(1024, i) for i in range(16)]
         result["live"] = [live(profile, rate, args.seconds, payloads, tmp / "live.mcap")
                           for rate in rates for profile in PROFILES]
-        result["demo"] = None if args.no_demo else demo_phase(tmp)
+        result["demo"] = None if args.no_demo else demo_phase(tmp, args.demo_mcap)
     result["load_1min_after"] = os.getloadavg()[0]
     result["steal_percent"] = steal.percent
     if args.json:
@@ -376,7 +387,9 @@ def _body(args: argparse.Namespace, result: dict[str, Any]) -> str:
         for profile in PROFILES:
             d = demo[profile]
             t4.add(profile, f"{d['file_bytes'] / 1024:.0f}", f"{d['cpu_s']:.2f}")
-        parts += ["", f"The demo, {demo['messages']} bus messages over {demo['seconds']:.1f} s "
-                  "(8 wall seconds at 8x), written again by the engine in each profile "
-                  "(batches of 50):", "", t4.markdown()]
+        what = (f"`{args.demo_mcap}`" if args.demo_mcap is not None else
+                "The demo (8 wall seconds at 8x)")
+        parts += ["", f"{what}: {demo['messages']} bus messages over {demo['seconds']:.1f} s, "
+                  "written again by the engine in each profile (batches of 50):", "",
+                  t4.markdown()]
     return "\n".join(parts)
