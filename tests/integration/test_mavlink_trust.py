@@ -81,11 +81,16 @@ def socket_inodes(pid: int) -> set[int]:
 
 
 def find_socket(pred: Callable[[tuple[str, int], tuple[str, int]], bool],
-                timeout_s: float) -> tuple[tuple[str, int], tuple[str, int]]:
+                timeout_s: float, running: Callable[[], bool],
+                why: Callable[[], str]) -> tuple[tuple[str, int], tuple[str, int]]:
+    """The first UDP socket matching ``pred``; fails at once, with ``why()``, when the
+    graph ended before it appeared."""
     found: list[tuple[tuple[str, int], tuple[str, int]]] = []
 
     def look() -> bool:
         found[:] = [(loc, rem) for loc, rem, _ in udp_table() if pred(loc, rem)]
+        if not found and not running():
+            raise AssertionError(f"the launcher ended before the socket appeared: {why()}")
         return bool(found)
 
     wait_until(look, timeout_s, 0.05)
@@ -151,7 +156,7 @@ def run_attacked_demo(tmp_path: Path, *args: str,
     port = free_port(socket.SOCK_DGRAM)
     mcap = tmp_path / "run.mcap"
     argv = [sys.executable, "-m", "tools.cli", "launch", "scenarios/launch/demo_mavlink.yaml",
-            "scenario:=scenarios/u_trap.yaml", "controller:=dwa", "speed:=4",
+            "scenario:=scenarios/u_trap.yaml", "speed:=4",
             f"mavlink_port:={port}", f"key_dir:={tmp_path / 'keys'}", *args,
             "--port", str(free_port()), "--json", "--quiet", "--out", str(tmp_path),
             "--record", str(mcap), "--timeout", "120"]
@@ -166,8 +171,13 @@ def run_attacked_demo(tmp_path: Path, *args: str,
     try:
         # the sockets as any local user sees them: the bridge listens on the port, the
         # rover's socket is connected to it
-        bridge, _ = find_socket(lambda loc, _rem: loc[1] == port, 60)
-        rover, _ = find_socket(lambda _loc, rem: rem == (HOST, port), 60)
+        def why() -> str:
+            runner.join(timeout=5)
+            return str(result.get("run", ("", "", "no result"))[2])[-1500:]
+
+        bridge, _ = find_socket(lambda loc, _rem: loc[1] == port, 60, runner.is_alive, why)
+        rover, _ = find_socket(lambda _loc, rem: rem == (HOST, port), 60, runner.is_alive,
+                               why)
         assert bridge[0] == HOST and rover[0] == HOST, (bridge, rover)
         attack.append(Attack(port, rover[1], same_ids))
         runner.join(timeout=170)
