@@ -2,8 +2,11 @@
 
 ``python -m robot_sim.nodes.mavlink_rover --url udpout:127.0.0.1:14550`` (or ``antfield
 node mavlink_rover ...``) runs the autopilot at a fixed step (default 50 Hz of
-simulated time), answers every datagram as soon as it arrives, and sends MAVLink 2
-(optionally signed). The loop itself is :func:`run_rover`; :class:`MavlinkRoverNode`
+simulated time), answers every datagram as soon as it arrives, and sends MAVLink 2.
+Its ``udpout`` socket binds loopback and is connected to the bridge's port, so it hears
+nobody else; with a key (``signing_key_file``, or the run-local ``run_key_dir`` the
+demo shares with the bridge) it signs and verifies as ArduPilot does
+(docs/mavlink.md#trust). The loop itself is :func:`run_rover`; :class:`MavlinkRoverNode`
 wraps it as a bus node that publishes the rover's *true* pose on ``sim/truth``, for
 the simulation only and apart from the vehicle's own estimate, which reaches the graph
 as the bridge's ``odom``. ``--no-bus`` serves MAVLink alone. The rover's flags
