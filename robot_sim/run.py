@@ -15,12 +15,23 @@ transport, no plotting):
 3. :func:`robot_sim.sim.simulate` drives the rover in the world (added obstacles,
    moving discs with the seeded start-delay jitter) sensing with the seeded LiDAR.
 
+4. With ``max_replans`` (the Table 3 row "A*-DWA, replanning"; 0, the default, is the
+   paper's single plan) a drive that stalls asks for a new plan, as the controller node
+   asks the planner on ``path/blocked``, and so does a route ahead that crosses a cell
+   the scan has marked (Nav2's ``navigate_w_replanning_only_if_path_becomes_invalid``
+   behaviour tree): the same planner, from the robot's cell, on the static map plus the
+   cells the scan's returns fall in within ``replan_mark_range_m``
+   (:func:`stack.nav.costmap.mark_scan`, Nav2's obstacle layer over its static layer;
+   marks are kept for the rest of the run), plan n seeded ``seed + n``, up to
+   ``max_replans`` times.
+
 One seed (default ``sim.seed``) feeds the ant planners, the LiDAR noise and the
 obstacle timing, so a run is reproduced by its seed.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -32,12 +43,14 @@ from pydantic import ValidationError
 from robot_sim.sections import NO_PLANNER, ControllerSection, local_planner_params
 from robot_sim.sim import SimResult, VehicleModel, simulate
 from robot_sim.world import World
-from stack.errors import ConfigError
+from stack.errors import ConfigError, PlanningError
 from stack.maps.scenario import Scenario
-from stack.nav.controllers import get_controller
+from stack.nav.controllers import ScanProjector, get_controller
 from stack.nav.controllers.checkers import GoalCheckerParams
-from stack.nav.interfaces import PlanResult, Pose2D
-from stack.nav.planners import get_planner, run_planner
+from stack.nav.costmap import mark_scan
+from stack.nav.grid import Cell, CornerRule, GridMap
+from stack.nav.interfaces import PlanResult, Pose2D, ScanData
+from stack.nav.planners import get_planner, make_params, run_planner
 from stack.nav.trajectory import count_loops
 
 
@@ -57,6 +70,8 @@ class SimRun:
     goal_xy: tuple[float, float]
     robot_radius_m: float
     result: SimResult
+    replanned: tuple[PlanResult, ...] = ()
+    """The plans of the replans (``max_replans``), in order."""
 
     @property
     def label(self) -> str:
@@ -104,7 +119,58 @@ class SimRun:
             "global_length_m": self.plan.length_m if self.plan else None,
             "global_nodes": len(self.route_m),
             "global_planner_s": self.plan.elapsed_s if self.plan else 0.0,
+            "replans": r.replans,
         }
+
+
+class ScanReplanner:
+    """The one-process side of ``path/blocked`` (module doc, step 4): every scan marks
+    the costmap; a new plan from the robot's cell when the route ahead crosses a marked
+    cell (Nav2's replanning only if the path becomes invalid) or the drive stalled."""
+
+    def __init__(self, grid: GridMap, planner: str, params: dict[str, Any], seed: int | None,
+                 goal: Cell, route: npt.NDArray[np.float64], max_replans: int,
+                 mark_range_m: float) -> None:
+        self.grid, self.planner, self.params, self.seed = grid, planner, params, seed
+        self.goal, self.max_replans, self.mark_range_m = goal, max_replans, mark_range_m
+        self.rule: CornerRule = getattr(make_params(planner, params), "corner_rule", "strict")
+        self.occupancy = np.array(grid.occupancy, dtype=bool)
+        self.route = np.asarray(route, dtype=np.float64)
+        self.plans: list[PlanResult] = []
+        self._project = ScanProjector()
+
+    def __call__(self, pose: Pose2D, scan: ScanData, t: float,
+                 stalled: bool) -> npt.NDArray[np.float64] | None:
+        if len(self.plans) >= self.max_replans:
+            return None
+        sensor = scan.sensor_pose(pose)
+        marked = mark_scan(self.grid, self.occupancy, self._project(scan, pose),
+                           (sensor.x, sensor.y), max_range_m=self.mark_range_m)
+        if not stalled and (not marked or self.route_clear(pose)):
+            return None
+        start = self.grid.cell_at(pose.x, pose.y)
+        if not self.grid.in_bounds(start):
+            return None
+        occ = self.occupancy.copy()
+        occ[start] = occ[self.goal] = False  # the robot's own cell, the goal: never marked
+        seed = None if self.seed is None else self.seed + len(self.plans) + 1
+        try:
+            plan = run_planner(self.planner, self.grid.with_occupancy(occ), start, self.goal,
+                               params=self.params, seed=seed)
+        except PlanningError:
+            return None
+        self.plans.append(plan)
+        self.route = plan.path_m
+        return plan.path_m
+
+    def route_clear(self, pose: Pose2D) -> bool:
+        """Whether the route from the node nearest the robot on is legal on the marked
+        grid (under the planner's corner rule)."""
+        pts = self.route
+        i = max(int(np.argmin(np.hypot(pts[:, 0] - pose.x, pts[:, 1] - pose.y))) - 1, 0)
+        grid = self.grid.with_occupancy(self.occupancy.copy())
+        cells = [grid.cell_at(float(x), float(y)) for x, y in pts[i:]]
+        return all(grid.segment_free(a, b, self.rule) for a, b in itertools.pairwise(cells))
 
 
 def _spec(scenario: Scenario) -> Any:
@@ -123,8 +189,10 @@ def run_scenario(
     controller_params: dict[str, Any] | None = None,
     max_time_s: float | None = None,
     vehicle: VehicleModel | None = None,
+    max_replans: int = 0,
+    replan_mark_range_m: float = 2.5,
 ) -> SimRun:
-    """Plan, drive and measure one run of scenario (module doc, steps 1-3). ``vehicle``
+    """Plan, drive and measure one run of scenario (module doc, steps 1-4). ``vehicle``
     moves the rover instead of the scenario's rate-limited kinematics
     (:class:`robot_sim.sim.VehicleModel`)."""
     spec = _spec(scenario)
@@ -135,6 +203,7 @@ def run_scenario(
     start_xy, goal_xy = grid.centre(scenario.start), grid.centre(scenario.goal)
 
     plan: PlanResult | None = None
+    replanner: ScanReplanner | None = None
     if gname == NO_PLANNER:
         route = np.array([start_xy, goal_xy], dtype=np.float64)
     else:
@@ -146,6 +215,11 @@ def run_scenario(
             seed=run_seed if pspec.stochastic else None,
         )
         route = plan.path_m
+        if max_replans > 0:
+            replanner = ScanReplanner(
+                grid, gname, params, run_seed if pspec.stochastic else None, scenario.goal,
+                route, max_replans, replan_mark_range_m,
+            )
 
     get_controller(lname)
     given = dict(spec.controller.params) if lname == spec.controller.name else {}
@@ -179,8 +253,10 @@ def run_scenario(
         goal=GoalCheckerParams(tolerance_m=spec.sim.goal_tolerance_m),
         on_collision=spec.sim.on_collision,
         vehicle=vehicle,
+        replan=replanner,
     )
     return SimRun(
         scenario, gname, lname, run_seed, plan, np.asarray(route, dtype=np.float64), world,
         start_xy, goal_xy, spec.rover.radius_m, result,
+        tuple(replanner.plans) if replanner is not None else (),
     )

@@ -22,6 +22,14 @@ close in dt, clearance being 1-Lipschitz). The run ends as
 - ``NoValidCommand``: the controller found no admissible command;
 - ``Timeout``: ``max_time_s`` used up.
 
+With a ``replan`` callback (:class:`Replanner`) the callback sees every scan before
+the command, and may return a new route (its own test that the route ahead is
+blocked); a drive that fails on a stall (LocalMinimum, NoProgress, NoValidCommand) is
+not the end either: the callback is asked with ``stalled`` and may return a new route,
+as the controller node asks the planner on ``path/blocked`` (up to its
+``max_replans``). A new route gets a new Driver from where the robot is; the callback
+keeps the budget. Without one, nothing changes.
+
 Collisions are always listed in the result, never hidden. ``seed`` (when given)
 seeds a fresh LiDAR of the same configuration, so a run does not depend on how the
 given sensor was used before; the loop is otherwise deterministic. Every loop is
@@ -46,7 +54,7 @@ from stack.nav.controllers import Controller
 from stack.nav.controllers.checkers import GoalCheckerParams, ProgressCheckerParams
 from stack.nav.controllers.drive import Driver
 from stack.nav.controllers.outcomes import Collision, RunFailure, Timeout
-from stack.nav.interfaces import Pose2D, Velocity
+from stack.nav.interfaces import Pose2D, ScanData, Velocity
 
 OnCollision = Literal["stop", "continue"]
 
@@ -57,6 +65,16 @@ class VehicleModel(Protocol):
     such as an autopilot's filters and integrators, so one model drives one run)."""
 
     def step(self, state: RoverState, command: Velocity, dt: float) -> RoverState: ...
+
+
+class Replanner(Protocol):
+    """A new route (N, 2 world metres) for the robot at ``pose`` at time ``t`` seeing
+    ``scan``, its drive ``stalled`` or not; None: keep the route (a stalled run then
+    ends with the stall)."""
+
+    def __call__(
+        self, pose: Pose2D, scan: ScanData, t: float, stalled: bool
+    ) -> npt.NDArray[np.float64] | None: ...
 
 
 @dataclass(frozen=True)
@@ -87,6 +105,8 @@ class SimResult:
     seed: int | None
     escapes: int
     elapsed_s: float
+    replans: int = 0
+    """How many new routes a :class:`Replanner` gave the run."""
 
     @property
     def reached(self) -> bool:
@@ -134,6 +154,7 @@ def simulate(
     progress: ProgressCheckerParams | None = None,
     on_collision: OnCollision = "stop",
     vehicle: VehicleModel | None = None,
+    replan: Replanner | None = None,
 ) -> SimResult:
     """Drive controller from start_pose toward goal_xy in world; see the module doc.
     ``vehicle`` moves the rover (default :class:`Kinematic` with ``rover_limits``; the
@@ -177,9 +198,17 @@ def simulate(
     failure: RunFailure | None = None
     end: tuple[float, float, float] | None = None
     steps = 0
+    replans = 0
     for k in range(max_steps + 1):
         pose, t = state.pose, k * dt
         final = driver.check(pose, state.t)
+        if final is not None and final.failure is not None and replan is not None:
+            route = replan(pose, sensor.scan(world, pose, t), t, True)
+            if route is not None:
+                driver = Driver(controller, _route(pose, goal_xy, route), goal=goal,
+                                progress=progress)
+                replans += 1
+                final = None
         if final is not None:
             if isinstance(final.failure, RunFailure):
                 failure = final.failure
@@ -192,7 +221,21 @@ def simulate(
         if k == max_steps:
             failure = Timeout(f"goal not reached within {max_time_s:g} s", (pose.x, pose.y), t)
             break
-        tick = driver.command(pose, state.velocity, sensor.scan(world, pose, t))
+        scan = sensor.scan(world, pose, t)
+        if replan is not None:
+            route = replan(pose, scan, t, False)
+            if route is not None:
+                driver = Driver(controller, _route(pose, goal_xy, route), goal=goal,
+                                progress=progress)
+                replans += 1
+        tick = driver.command(pose, state.velocity, scan)
+        if not tick.driving and replan is not None:
+            route = replan(pose, scan, t, True)
+            if route is not None:
+                driver = Driver(controller, _route(pose, goal_xy, route), goal=goal,
+                                progress=progress)
+                replans += 1
+                tick = driver.command(pose, state.velocity, scan)
         if not tick.driving:
             outcome, message = "NoValidCommand", str(tick.failure)
             end = (pose.x, pose.y, t)
@@ -227,6 +270,7 @@ def simulate(
         seed,
         controller,
         t_wall,
+        replans,
     )
 
 
@@ -242,6 +286,7 @@ def _result(
     seed: int | None,
     controller: Controller,
     t_wall: float,
+    replans: int = 0,
 ) -> SimResult:
     return SimResult(
         outcome=outcome,
@@ -257,4 +302,5 @@ def _result(
         seed=seed,
         escapes=controller.state.escapes,
         elapsed_s=time.perf_counter() - t_wall,
+        replans=replans,
     )

@@ -43,6 +43,10 @@ def _draw_static(ax: Any, run: SimRun) -> None:
         colour = PLANNER_COLOURS.get(run.global_planner, "#1f77b4")
         ax.plot(xy[:, 0], xy[:, 1], "--o", color=colour, markersize=3, linewidth=1.2,
                 label=f"{run.global_planner} plan {run.plan.length_m:.2f} m", zorder=4)
+    for k, plan in enumerate(run.replanned):
+        xy = plan.path_m
+        ax.plot(xy[:, 0], xy[:, 1], ":", color="#17becf", linewidth=1.4, zorder=4,
+                label=f"replans ({len(run.replanned)})" if k == 0 else None)
     ax.plot(*run.start_xy, "o", color="#2ca02c", markersize=9, label="start", zorder=6)
     ax.plot(*run.goal_xy, "*", color="#d62728", markersize=14, label="goal", zorder=6)
 

@@ -20,10 +20,10 @@ from typing import Any
 
 from stack.maps.scenario import load_scenario
 from tools.experiments.output import public, write_experiment
-from tools.experiments.table3 import run_methods
+from tools.experiments.table3 import Method, run_methods
 
 SCENARIO = "scenarios/dynamic.yaml"
-METHODS: tuple[tuple[str, str], ...] = (("none", "apf"), ("aco", "apf"), ("iaco_paper", "iapf"))
+METHODS: tuple[Method, ...] = (("none", "apf"), ("aco", "apf"), ("iaco_paper", "iapf"))
 PAPER: dict[str, tuple[float, float] | None] = {
     "APF": None,
     "ACO-APF": None,
@@ -36,7 +36,7 @@ def run_dynamic(
     runs: int = 30,
     base_seed: int = 0,
     scenario: str = SCENARIO,
-    methods: Sequence[tuple[str, str]] = METHODS,
+    methods: Sequence[Method] = METHODS,
     progress: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
     sc = load_scenario(scenario)

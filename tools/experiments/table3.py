@@ -8,6 +8,13 @@ runs would be identical). Collisions are counted, not stopped at
 (``sim.on_collision: continue``); a run succeeds when it reaches the goal with none.
 Lengths and times are means over the successful runs, ``best`` the shortest one
 (the paper's "optimal path length"); min clearance is over every run.
+
+The row ``ASTAR-DWA, replanning`` is not in the paper: the same A*-DWA with the remedy
+a navigation stack adds to it, a new A* plan on the static map plus the cells the scan
+has marked whenever the route ahead crosses one or the drive stalls
+(:func:`robot_sim.run.run_scenario`'s ``max_replans``, the one-process side of the
+controller node's ``path/blocked``). The paper's claims are checked against the
+paper's A*-DWA row only.
 """
 
 from __future__ import annotations
@@ -27,7 +34,13 @@ SCENARIOS = {
     1: "scenarios/static_1.yaml",
     3: "scenarios/static_3.yaml",
 }
-METHODS: tuple[tuple[str, str], ...] = (("astar", "dwa"), ("iaco_paper", "iapf"))
+REPLANS = 5
+"""The replanning row's budget of new plans per run (each obstacle seen costs one)."""
+Method = tuple[str, str] | tuple[str, str, int]
+"""(global planner, local planner) or (global, local, max_replans)."""
+METHODS: tuple[Method, ...] = (
+    ("astar", "dwa"), ("astar", "dwa", REPLANS), ("iaco_paper", "iapf"),
+)
 # The paper's Table 3: (added obstacles, method) -> (optimal path length m, time s).
 PAPER_TABLE: dict[tuple[int, str], tuple[float, float]] = {
     (0, "ASTAR-DWA"): (30.17, 83.34),
@@ -43,12 +56,18 @@ PAPER_NAMES = {"iaco_paper": "iaco"}
 """Planners shown under the paper's name for them: ``iaco_paper`` is the paper's IACO."""
 
 
-def label(global_planner: str, local_planner: str) -> str:
-    """The paper's name of a method (``IACO-IAPF``, ``ASTAR-DWA``, ``APF``)."""
+def label(global_planner: str, local_planner: str, replans: int = 0) -> str:
+    """The paper's name of a method (``IACO-IAPF``, ``ASTAR-DWA``, ``APF``), with
+    ``, replanning`` for a run that may replan."""
     if global_planner == "none":
         return local_planner.upper()
     name = PAPER_NAMES.get(global_planner, global_planner)
-    return f"{name.upper()}-{local_planner.upper()}"
+    text = f"{name.upper()}-{local_planner.upper()}"
+    return f"{text}, replanning" if replans else text
+
+
+def _unpack(method: Method) -> tuple[str, str, int]:
+    return (method[0], method[1], method[2] if len(method) > 2 else 0)
 
 
 def deterministic(scenario: Scenario, global_planner: str) -> bool:
@@ -62,12 +81,12 @@ def deterministic(scenario: Scenario, global_planner: str) -> bool:
 
 
 def planned_runs(runs: int, scenarios: dict[int, str] | None = None,
-                 methods: Sequence[tuple[str, str]] = METHODS) -> int:
+                 methods: Sequence[Method] = METHODS) -> int:
     """How many simulations :func:`run_table3` will do (for a progress bar)."""
     total = 0
     for path in (scenarios or SCENARIOS).values():
         sc = load_scenario(path)
-        total += sum(1 if deterministic(sc, g) else runs for g, _ in methods)
+        total += sum(1 if deterministic(sc, m[0]) else runs for m in methods)
     return total
 
 
@@ -97,6 +116,7 @@ def aggregate(runs: Sequence[SimRun]) -> dict[str, Any]:
         "min_clearance_m": min(r.result.min_clearance_m for r in runs),
         "mean_global_length_m": mean([r.plan.length_m for r in runs if r.plan is not None]),
         "mean_wall_s": mean([r.result.elapsed_s for r in runs]),
+        "replans": sum(r.result.replans for r in runs),
         "seeds": [r.seed for r in runs],
         "per_run": [
             {k: v for k, v in r.summary().items() if k != "collision_events"} for r in runs
@@ -106,7 +126,7 @@ def aggregate(runs: Sequence[SimRun]) -> dict[str, Any]:
 
 def run_methods(
     scenario: Scenario,
-    methods: Sequence[tuple[str, str]],
+    methods: Sequence[Method],
     runs: int,
     base_seed: int,
     progress: Callable[[str], None] | None = None,
@@ -115,17 +135,18 @@ def run_methods(
     (the first successful one, else the first)."""
     rows: dict[str, Any] = {}
     examples: dict[str, SimRun] = {}
-    for g, loc in methods:
-        name = label(g, loc)
+    for method in methods:
+        g, loc, replans = _unpack(method)
+        name = label(g, loc, replans)
         n = 1 if deterministic(scenario, g) else runs
         done = []
         for i in range(n):
             done.append(run_scenario(scenario, global_planner=g, local_planner=loc,
-                                     seed=base_seed + i))
+                                     seed=base_seed + i, max_replans=replans))
             if progress:
                 progress(f"{scenario.name} {name}")
-        rows[name] = {"global": g, "local": loc, "deterministic": n == 1 and runs > 1,
-                      **aggregate(done)}
+        rows[name] = {"global": g, "local": loc, "max_replans": replans,
+                      "deterministic": n == 1 and runs > 1, **aggregate(done)}
         examples[name] = next((r for r in done if r.result.reached), done[0])
     return rows, examples
 
@@ -134,7 +155,7 @@ def run_table3(
     runs: int = 5,
     base_seed: int = 0,
     scenarios: dict[int, str] | None = None,
-    methods: Sequence[tuple[str, str]] = METHODS,
+    methods: Sequence[Method] = METHODS,
     progress: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
     out: dict[str, Any] = {"runs": runs, "base_seed": base_seed, "tables": {}, "_examples": {}}
@@ -152,6 +173,17 @@ def run_table3(
 def _verdict(added: int, name: str, row: dict[str, Any]) -> str:
     paper = PAPER_TABLE.get((added, name))
     bad = [f"{k} x{v}" for k, v in row["outcomes"].items() if k != "reached"]
+    if row.get("max_replans"):
+        parts = [f"not in the paper; {row['replans']} replans over {row['runs']} runs"]
+        if row["successes"] and (ref := PAPER_TABLE.get((added, name.split(",")[0]))):
+            parts.append(f"length {100 * (row['mean_length_m'] - ref[0]) / ref[0]:+.1f}%, time "
+                         f"{100 * (row['mean_time_s'] - ref[1]) / ref[1]:+.1f}% vs the "
+                         "paper's A*-DWA")
+        if row["collisions"]:
+            parts.append(f"{row['collisions']} collisions")
+        if bad:
+            parts.append(f"failures: {', '.join(bad)}")
+        return "; ".join(parts)
     if not row["successes"]:
         return (f"differs: the paper's {name} reaches the goal; here no run did "
                 f"({', '.join(bad) or 'collisions'}); see the per-run messages in the JSON")
@@ -198,7 +230,10 @@ def to_markdown(results: dict[str, Any]) -> str:
         "",
         f"Up to {results['runs']} seeded runs per method (seeds {results['base_seed']}..): "
         "deterministic methods run once. Success = reached with no collision; lengths and "
-        "times are means over successes (best = shortest), simulated seconds.",
+        "times are means over successes (best = shortest), simulated seconds. "
+        "`ASTAR-DWA, replanning` is not in the paper: A*-DWA plus replanning on the scan's "
+        f"marks when the route ahead is blocked or the drive stalls (at most {REPLANS} "
+        "replans a run; docs/method.md#local-baselines).",
         "",
         "| Obstacles | Algorithm | Success | Length (m) | Best (m) | Time (s) | Min clearance (m) "
         "| Collisions | Global plan (m) | Paper length / time | Versus the paper |",

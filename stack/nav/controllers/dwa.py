@@ -7,7 +7,13 @@ Each call:
    a ``velocity_samples`` x ``yaw_rate_samples`` grid (plus w = 0 and the current w).
 2. Each (v, w) is simulated as a circular arc over ``horizon_s`` at
    ``sim_step_s``; ``free arc`` is the arc length before the first sample within
-   ``robot_radius_m`` of a scan point (infinite if none). FBT's admissibility: the
+   ``robot_radius_m`` of a scan point (infinite if none). ``robot_radius_m`` is the
+   rover's radius plus a safety margin (0.25 m for the 0.2 m rover); a robot already
+   inside that margin (the sampled arcs and the vehicle's own response differ a
+   little) counts a sample as a hit only when it is ``margin_slack_m`` nearer than the
+   robot is now, and always within ``min_radius_ratio`` of ``robot_radius_m`` (the
+   rover's own radius for the defaults), so arcs along or away from the obstacle stay
+   admissible and it does not freeze where it stands. FBT's admissibility: the
    robot, holding (v, w) for one period and then braking at ``max_accel_mps2``,
    stops inside the free arc: v T + v^2 / (2 a_v) <= free arc.
 3. Objective G = alpha heading + beta clearance + gamma velocity, each term
@@ -17,9 +23,27 @@ Each call:
    ``clearance_cap_m``, velocity = v. FBT's weights alpha = 2, beta = 0.2,
    gamma = 0.2 are the defaults.
 
-The target is the final goal (mode ``final_goal``, default: plain DWA) or the
-current sub-goal of the path (``subgoals``: A*-DWA) through
-:class:`~stack.nav.controllers.subgoals.SubgoalManager`, escapes off by default.
+The target is the final goal (mode ``final_goal``, default: plain DWA) or, with
+``subgoals`` (A*-DWA), a point on the global path (``target``):
+
+- ``lookahead`` (default): the carrot of pure pursuit and of the A*-DWA papers, the
+  farthest path point at most ``lookahead_m`` beyond the robot's progress along the
+  path that the robot sees: every path point from the progress up to it (in
+  ``carrot_step_m`` steps) has a straight segment from the robot clear of the scan by
+  ``robot_radius_m`` (or by what is left, inside that margin, see 2.). The progress
+  is the arc length of the path point nearest the robot, searched only from the last
+  progress on (``progress_window_m`` ahead, never back), so a path that folds back
+  does not make the target jump. A carrot beyond a
+  corner pulls the heading term across the corner, and FBT's admissibility lets the
+  robot drive on until it must stop there, a local minimum; a visible carrot does not.
+  An obstacle added on the path hides the path behind it, so the carrot stops in front
+  of it: DWA has no way round an obstacle its target lies behind (module doc of
+  :mod:`robot_sim.run`: replanning is the remedy a stack adds).
+- ``node``: the current node of the path through
+  :class:`~stack.nav.controllers.subgoals.SubgoalManager` (its switching rules).
+
+Escapes of the sub-goal manager are off by default (FBT's DWA has none).
+
 With no admissible sample (the robot cannot stop in time, or already touches an
 obstacle) it brakes as hard as the window allows, turning as the slowest sample
 with the longest free arc does (FBT's emergency stop), and reports ``stalled``.
@@ -38,7 +62,7 @@ from pydantic import Field
 
 from stack.nav.controllers import ControllerSpec, ScanProjector, register
 from stack.nav.controllers.checkers import ControllerState
-from stack.nav.controllers.subgoals import SubgoalManager, SubgoalParams
+from stack.nav.controllers.subgoals import SubgoalManager, SubgoalParams, segments_clear
 from stack.nav.interfaces import Params, Pose2D, ScanClock, ScanData, Velocity
 
 Points = npt.NDArray[np.float64]
@@ -65,6 +89,12 @@ class DwaParams(Params):
     velocity_weight: float = Field(default=0.2, ge=0.0)
     goal_slowdown_m: float = Field(default=0.5, ge=0.0)
     stall_speed_ratio: float = Field(default=0.1, ge=0.0)
+    margin_slack_m: float = Field(default=0.01, ge=0.0)
+    min_radius_ratio: float = Field(default=0.8, gt=0.0, le=1.0)
+    target: Literal["lookahead", "node"] = "lookahead"
+    lookahead_m: float = Field(default=1.5, gt=0.0)
+    progress_window_m: float = Field(default=2.0, gt=0.0)
+    carrot_step_m: float = Field(default=0.1, gt=0.0)
     subgoals: SubgoalParams = Field(default_factory=lambda: SubgoalParams(escape=False))
 
 
@@ -106,6 +136,43 @@ class DwaController:
         self.subgoals.reset()
         self.clock.reset()
         self.state = ControllerState()
+        self.progress_m = 0.0
+        """Arc length along the path of the robot's progress (``target: lookahead``)."""
+
+    def carrot(self, p: Points, obstacles: Points) -> Points:
+        """The look-ahead point for robot position p (module doc, ``target``)."""
+        pr = self.params
+        path = self.subgoals.path
+        if len(path) < 2:
+            return np.asarray(path[-1], dtype=np.float64)
+        seg = np.hypot(*np.diff(path, axis=0).T)
+        arc = np.concatenate([[0.0], np.cumsum(seg)])
+        total = float(arc[-1])
+        lo, hi = self.progress_m, min(total, self.progress_m + pr.progress_window_m)
+        n = min(int((hi - lo) / 0.05) + 2, 2000)
+        s = np.linspace(lo, hi, n)
+        pts = np.stack([np.interp(s, arc, path[:, 0]), np.interp(s, arc, path[:, 1])], axis=1)
+        self.progress_m = float(s[int(np.argmin(np.hypot(*(pts - p).T)))])
+        steps = max(1, math.ceil(pr.lookahead_m / pr.carrot_step_m - 1e-9))
+        ahead = np.minimum(self.progress_m + pr.lookahead_m * np.arange(1, steps + 1) / steps,
+                           total)
+        cand = np.stack([np.interp(ahead, arc, path[:, 0]),
+                         np.interp(ahead, arc, path[:, 1])], axis=1)
+        near = obstacles[np.hypot(*(obstacles - p).T) <= pr.lookahead_m + pr.robot_radius_m] \
+            if obstacles.shape[0] else obstacles
+        now = float(np.hypot(*(near - p).T).min()) if near.shape[0] else math.inf
+        seen = segments_clear(p, cand, near, self._hit_radius(now))
+        hidden = np.flatnonzero(~seen)
+        k = steps - 1 if hidden.size == 0 else max(int(hidden[0]) - 1, 0)
+        return np.asarray(cand[k], dtype=np.float64)
+
+    def _hit_radius(self, now: float) -> float:
+        """The distance from a scan point at which a sample counts as a hit, the robot
+        being ``now`` from the nearest one: ``robot_radius_m``, or inside that margin
+        ``margin_slack_m`` less than now, never below ``min_radius_ratio`` of it."""
+        pr = self.params
+        return max(min(pr.robot_radius_m, now - pr.margin_slack_m),
+                   pr.min_radius_ratio * pr.robot_radius_m)
 
     def window(self, velocity: Velocity) -> tuple[Points, Points]:
         """Sampled (v, w) pairs, flattened, inside the dynamic window."""
@@ -130,6 +197,8 @@ class DwaController:
         obstacles = self._project(scan, pose)
         t = self.clock.tick(scan)
         target = self.subgoals.update(p, t, obstacles)
+        if pr.target == "lookahead" and pr.mode == "subgoals":
+            target = self.carrot(p, obstacles)
         v, w = self.window(velocity)
         goal_dist = float(np.hypot(*(self.subgoals.goal - p)))
         if goal_dist < pr.goal_slowdown_m:
@@ -139,12 +208,11 @@ class DwaController:
         near = obstacles[np.hypot(*(obstacles - p).T) <= reach] if len(obstacles) else obstacles
         dist = _distances(xs - pose.x, ys - pose.y, near - p)
         clearance = dist.min(axis=1)
-        hit = dist <= pr.robot_radius_m
+        now = float(np.hypot(*(near - p).T).min()) if len(near) else math.inf
+        hit = dist <= self._hit_radius(now)
         first = np.where(hit.any(axis=1), hit.argmax(axis=1), len(self._times))
         safe_t = np.concatenate([[0.0], self._times])[first]
         free_arc = np.where(first < len(self._times), v * safe_t, np.inf)
-        if len(near) and float(np.hypot(*(near - p).T).min()) <= pr.robot_radius_m:
-            free_arc[:] = 0.0
         ok = v * pr.control_period_s + v * v / (2.0 * pr.max_accel_mps2) <= free_arc
         ok &= free_arc > 0.0
         if not ok.any():
