@@ -244,3 +244,6 @@ class ProtoDecoder:
             raise MessageError(
                 self.schema_name, f"invalid ({summarize_validation_error(err)})"
             ) from None
+        except (AttributeError, TypeError) as err:  # a schema of that name, other fields
+            raise MessageError(self.schema_name, f"the schema's type does not have antfield's "
+                                                 f"fields: {err}") from None

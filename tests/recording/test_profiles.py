@@ -197,3 +197,18 @@ def test_a_truncated_protobuf_recording_recovers_and_still_decodes(tmp_path: Pat
     assert 0 < len(got) < len(sent)
     assert got == sent[:len(got)]
     assert {t.message_encoding for t in inspect(fixed).topics} == {"protobuf"}
+
+
+def test_a_schema_of_the_right_name_but_other_fields_is_a_message_error() -> None:
+    """A FileDescriptorSet naming foxglove.Log with none of its fields (a file written by
+    another tool, or damaged): a typed error, not an AttributeError."""
+    from google.protobuf import descriptor_pb2
+
+    files = descriptor_pb2.FileDescriptorSet()
+    f = files.file.add(name="other.proto", package="foxglove", syntax="proto3")
+    f.message_type.add(name="Log").field.add(
+        name="text", number=1, type=descriptor_pb2.FieldDescriptorProto.TYPE_STRING,
+        label=descriptor_pb2.FieldDescriptorProto.LABEL_OPTIONAL)
+    decoder = fp.ProtoDecoder("foxglove.Log", files.SerializeToString())
+    with pytest.raises(tp.MessageError, match="does not have antfield's fields"):
+        decoder.message(b"")
