@@ -8,6 +8,11 @@ file has a ``record:`` section, forks the prefork template, starts every node un
 graph when the mission ends, on SIGINT/SIGTERM or at the timeout. It returns a typed
 :class:`GraphRun`; printing the summary and drawing it are the caller's.
 
+Every session's Zenoh configuration (the hub's, each node's, the recorder's) comes
+from :func:`stack.launch.sessions.graph_sessions`, read before anything starts: the
+``--zenoh-config`` / ``ZENOH_CONFIG`` / ``zenoh:`` precedence, and with ``security:`` one
+private configuration file per process (TLS, password, access-control rules).
+
 The recorder is supervised too (:class:`~stack.launch.recorder_process.GraphRecorder`):
 its death is a ``launch/event`` and a line on stderr at once, then a restart into the
 next split file, or the graph's stop with ``record: {required: true}``. A recording that

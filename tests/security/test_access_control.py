@@ -121,10 +121,6 @@ def test_the_planner_cannot_subscribe_to_what_it_does_not_use(
     assert spy.values == []
 
 
-def _raw_session(conf: Any) -> Any:
-    return zenoh.open(conf)
-
-
 def test_a_session_without_credentials_is_refused(
         graph: tuple[GraphSessions, Path, str], buses: dict[str, ZenohBus]) -> None:
     _, keys, hub = graph
