@@ -193,3 +193,28 @@ def test_generated_rules_name_exactly_each_nodes_outputs(
     assert tools_rules and all(
         not {"put", "delete", "reply", "liveliness_token", "declare_queryable"}
         & set(r["messages"]) for r in tools_rules)
+
+
+def test_passwords_alone_refuse_a_session_without_one(tmp_path: Path) -> None:
+    """``usrpwd`` without TLS (plain ``tcp/`` links): a session with a graph password
+    links, one without, or with a wrong one, does not."""
+    from stack.security.keys import init_keys as make
+    from stack.security.session import SessionSecurity
+
+    keys = make(tmp_path, ["launch", "rover"])
+    sec = SessionSecurity(keys, tls=False, usrpwd=True)
+    hub = f"tcp/127.0.0.1:{free_port()}"
+    hub_conf = sec.apply(TransportConfig(listen=(hub,), connect=()).to_zenoh(), "launch")
+    with zenoh.open(hub_conf) as hub_session:
+        good = sec.apply(TransportConfig(connect=(hub,), listen=()).to_zenoh(), "rover")
+        with zenoh.open(good) as session:
+            wait_until(lambda: bool(list(session.info.peers_zid())), 10.0)
+        for password in (None, "wrong"):
+            conf = TransportConfig(connect=(hub,), listen=()).to_zenoh()
+            if password is not None:
+                conf.insert_json5("transport/auth/usrpwd",
+                                  json.dumps({"user": "rover", "password": password}))
+            with zenoh.open(conf) as session:
+                session.put("antfield/demo/cmd_vel", encode(_cmd(FORGED_VX)))
+                assert list(session.info.peers_zid()) == []
+        assert len(list(hub_session.info.peers_zid())) == 0
