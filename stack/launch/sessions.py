@@ -118,6 +118,10 @@ def graph_sessions(launch: ResolvedLaunch, hub: str, planned: Sequence[PlannedNo
     """The sessions of ``launch`` around a hub on loopback endpoint ``hub``
     (``tcp/127.0.0.1:PORT``); ``planned`` is needed when security is on."""
     z = launch.spec.zenoh
+    if z.mode == "router":
+        raise ConfigError(f"{launch.source}: zenoh.mode: router: the nodes of a graph are "
+                          "peers or clients; run the router on its own and list it under "
+                          "zenoh.connect")
     chosen = config_file(zenoh_config, environ, _launch_config(launch),
                          f"{launch.source}: zenoh.config")
     if chosen is not None:

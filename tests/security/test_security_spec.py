@@ -80,3 +80,11 @@ def test_launch_of_a_secured_graph_without_keys_exits_2(tmp_path: Path) -> None:
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and "antfield keys init" in lines[0], done.stderr
     assert not (tmp_path / "o").exists()
+
+
+def test_nodes_as_routers_are_refused(tmp_path: Path) -> None:
+    p = tmp_path / "r.yaml"
+    p.write_text("nodes: [{name: rover, type: rover, optional_inputs: [cmd_vel]}]\n"
+                 "zenoh: {mode: router}\n")
+    with pytest.raises(ConfigError, match=r"zenoh.mode: router: the nodes of a graph"):
+        graph_sessions(load_launch(p), "tcp/127.0.0.1:7999", None, environ={})
