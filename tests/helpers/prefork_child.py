@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import sys
 import time
 
@@ -21,6 +22,7 @@ if __name__ == "__main__":
         "cwd": os.getcwd(),
         "nice": os.nice(0),
         "sched": [os.sched_getscheduler(0), os.sched_getparam(0).sched_priority],
+        "sigpipe_ignored": signal.getsignal(signal.SIGPIPE) == signal.SIG_IGN,
     }), flush=True)
     print("to stderr", file=sys.stderr, flush=True)
     if sys.argv[1] == "sleep":
