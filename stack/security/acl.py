@@ -32,7 +32,7 @@ subjects, policies, ``flows``, ``messages``), checked against eclipse-zenoh 1.10
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 from stack.messages.topics import KEY_ROOT, NODE_CHUNK, key_for, node_key
@@ -112,7 +112,6 @@ class AccessPolicy:
     """The graph's subjects and the ``access_control`` section they make."""
 
     subjects: tuple[Subject, ...]
-    notes: list[str] = field(default_factory=list)
 
     def names(self) -> list[str]:
         return [s.name for s in self.subjects]
