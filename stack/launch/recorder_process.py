@@ -239,7 +239,7 @@ class GraphRecorder:
         self.record = record
         params: dict[str, Any] = record.model_dump(mode="json")
         self._nice = int(params.pop("nice"))
-        for key in ("required", "respawn"):
+        for key in ("required", "respawn", "zenoh"):  # the launcher's, not the recorder's
             params.pop(key)
         if path:
             params["path"] = path

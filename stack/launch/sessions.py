@@ -16,6 +16,11 @@ graph's access-control rules (:mod:`stack.security`), passed to the node with
 ``--zenoh-config`` so nothing secret is on a command line. The rules come from the
 planned graph: each node's declared outputs and inputs after its remaps, plus the
 ``node/status`` and ``node/params`` every node publishes and the clock it follows.
+
+A node (or the recorder) with its own ``zenoh: {mode, connect}`` joins through those
+endpoints (its host's router, docs/routers.md) instead of the hub. Access control is then
+refused: every session checks what arrives by the certificate of the link it came over,
+and behind a router everything comes over the router's link.
 """
 
 from __future__ import annotations
@@ -31,7 +36,7 @@ from typing import Any
 
 from stack.errors import ConfigError
 from stack.launch.graph import PlannedNode
-from stack.launch.spec import ResolvedLaunch
+from stack.launch.spec import PlacementSpec, ResolvedLaunch
 from stack.messages.topics import CLOCK, NODE_PARAMS, NODE_STATUS
 from stack.security.acl import LAUNCHER, RECORDER, TOOLS, AccessPolicy, Subject, node_subject
 from stack.security.keys import load_keys
@@ -71,9 +76,13 @@ class GraphSessions:
     node_files: dict[str, Path] = field(default_factory=dict)
     private_dir: Path | None = None
     access: AccessPolicy | None = None
+    node_args: dict[str, list[str]] = field(default_factory=dict)
+    """The flags of processes placed behind a router (``zenoh:`` of a node, ``record:``)."""
 
     def args(self, name: str) -> list[str]:
         """The transport flags of process ``name`` (a node, ``recorder``)."""
+        if name in self.node_args:
+            return list(self.node_args[name])
         path = self.node_files.get(name)
         if self.private_dir is not None and path is None:
             raise ConfigError(f"security: process {name!r} has no session configuration "
@@ -112,6 +121,15 @@ def _subjects(launch: ResolvedLaunch, planned: Sequence[PlannedNode]) -> list[Su
     return subjects + extra
 
 
+def _placements(launch: ResolvedLaunch) -> dict[str, PlacementSpec]:
+    """The processes that join through their own endpoints (a router), by name."""
+    out = {n.name: n.zenoh for n in launch.spec.nodes if n.zenoh is not None}
+    record = launch.spec.record
+    if record is not None and record.zenoh is not None:
+        out["recorder"] = record.zenoh
+    return out
+
+
 def graph_sessions(launch: ResolvedLaunch, hub: str, planned: Sequence[PlannedNode] | None,
                    *, zenoh_config: Path | None = None,
                    environ: Mapping[str, str] | None = None) -> GraphSessions:
@@ -138,9 +156,23 @@ def graph_sessions(launch: ResolvedLaunch, hub: str, planned: Sequence[PlannedNo
         if chosen is not None:
             args += ["--zenoh-config", str(chosen[0].resolve())]
         hub_tc.to_zenoh()  # a bad launch-file endpoint fails here, before anything starts
-        return GraphSessions(hub, hub_tc, args)
+        placed: dict[str, list[str]] = {}
+        for name, where in _placements(launch).items():
+            mode, connect = where.mode or z.mode, tuple(where.connect or [hub])
+            TransportConfig(mode=mode, connect=connect).to_zenoh()  # a bad endpoint fails here
+            placed[name] = [*(a for e in connect for a in ("--connect", e)), "--mode", mode,
+                            *(["--listen", EPHEMERAL_ENDPOINT] if mode == "peer" else []),
+                            *(["--zenoh-config", str(chosen[0].resolve())] if chosen else [])]
+        return GraphSessions(hub, hub_tc, args, node_args=placed)
     if planned is None:
         raise ValueError("a secured graph's sessions need the planned nodes")
+    placements = _placements(launch)
+    if placements and security.access_control:
+        raise ConfigError(
+            f"{launch.source}: security.access_control with {', '.join(sorted(placements))} "
+            "behind a router: each session checks the certificate of the link a message "
+            "came over, and behind a router that is the router's; set access_control: false "
+            "(TLS and passwords still apply) or drop the nodes' zenoh: placement")
     assert security.keys is not None  # SecuritySpec checks it
     keys_dir = Path(security.keys)
     if not keys_dir.is_absolute() and not keys_dir.exists():
@@ -164,9 +196,12 @@ def graph_sessions(launch: ResolvedLaunch, hub: str, planned: Sequence[PlannedNo
         for s in subjects:
             if s.name in (LAUNCHER, TOOLS):
                 continue
-            peer = z.mode != "client"
+            own = placements.get(s.name)
+            mode = (own.mode if own is not None else None) or z.mode
+            peer = mode != "client"
+            connect = tuple(sec.endpoint(e) for e in own.connect) if own else ()
             tc = TransportConfig(
-                mode=z.mode, connect=(hub_ep,),
+                mode=mode, connect=connect or (hub_ep,),
                 listen=(secure_endpoint(EPHEMERAL_ENDPOINT) if security.tls
                         else EPHEMERAL_ENDPOINT,) if peer else (), **file_kw)
             conf = sec.apply(tc.to_zenoh(), s.name, accepts=peer)

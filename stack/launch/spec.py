@@ -25,8 +25,10 @@ Shape (every key checked; unknown keys are errors naming the file and field)::
         optional_inputs: [goal]
         nice: 0                      # niceness, as nice(1)
         realtime: 0                  # SCHED_FIFO priority 1-98 (0: normal scheduling)
+        zenoh: {mode: client, connect: [tcp/10.0.0.2:7447]}  # behind a router, not the hub
     record: {enabled: true, path: runs/demo.mcap, topics: [], exclude: [],
-             required: false, respawn: {policy: on-failure, max_restarts: 5}}
+             required: false, respawn: {policy: on-failure, max_restarts: 5},
+             zenoh: {mode: client, connect: [tcp/10.0.0.2:7447]}}
     foxglove: false
 
 Substitutions, as in ROS 2 launch: ``$(arg NAME)``, ``$(env NAME default)`` and
@@ -98,6 +100,17 @@ class ZenohSpec(_Strict):
     config: str | None = None
 
 
+class PlacementSpec(_Strict):
+    """Where one process joins the bus instead of through the launcher's hub: its own
+    session ``mode`` (default: the file's ``zenoh.mode``) and the endpoints it connects
+    to, typically the Zenoh router of the host it runs on (``antfield router``,
+    docs/routers.md). A client connects to those only, so a node behind a router talks to
+    the rest of the graph through that router. Empty ``connect``: the hub."""
+
+    mode: Literal["peer", "client"] | None = None
+    connect: list[str] = []
+
+
 class SecuritySpec(_Strict):
     """Authentication, encryption and access control for every session of the graph,
     from Zenoh's own mechanisms (docs/security.md); off by default.
@@ -158,6 +171,8 @@ class RecordSpec(_Strict):
     respawn: Respawn = Respawn(policy="on-failure", max_restarts=5, delay_s=0.0)
     """When a recorder that died is started again, into the next split file. Not after a
     full disk (exit 3: it would fail again), nor with ``required``."""
+    zenoh: PlacementSpec | None = None
+    """The recorder behind a router (as a node's ``zenoh:``); None: through the hub."""
 
 
 class NodeSpec(_Strict):
@@ -182,6 +197,8 @@ class NodeSpec(_Strict):
     """``SCHED_FIFO`` priority (1-98; 0 is normal scheduling), for a node whose period
     matters more than anyone's throughput: the controller. Needs ``CAP_SYS_NICE`` (root)
     or an ``RLIMIT_RTPRIO``; without it the node warns and runs at normal priority."""
+    zenoh: PlacementSpec | None = None
+    """This node behind a router (:class:`PlacementSpec`); None: through the hub."""
 
     @field_validator("name")
     @classmethod

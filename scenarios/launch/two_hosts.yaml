@@ -1,0 +1,59 @@
+# The demo's graph split over two hosts, each with its own Zenoh router (docs/routers.md):
+# host A (the vehicle) runs the sensor simulator and the rover, host B (the ground
+# station) the planner, the controller and the recorder. Every node is a client of its
+# own host's router and of nothing else; the routers link the hosts. Start the routers:
+#   A:  antfield router --listen tcp/0.0.0.0:7447
+#   B:  antfield router --listen tcp/0.0.0.0:7447 --connect tcp/HOST_A:7447
+# then, here on one machine for a try (both routers on loopback, ports 7450 and 7451):
+#   antfield router --listen tcp/127.0.0.1:7450 &
+#   antfield router --listen tcp/127.0.0.1:7451 --connect tcp/127.0.0.1:7450 &
+#   antfield launch scenarios/launch/two_hosts.yaml
+# With secure:=true every link (the routers' too) is TLS with mutual authentication and a
+# password: antfield keys init runs/keys --launch scenarios/launch/two_hosts.yaml
+# --name router_a --name router_b, and give the routers --keys runs/keys --name router_a
+# (router_b). Access control is off: behind a router, every sample arrives over the
+# router's link, so the rules cannot tell the nodes apart (docs/routers.md).
+name: two_hosts
+description: "the demo over two routers: sensor_sim and rover behind A, planner, controller and recorder behind B"
+args:
+  scenario: {default: scenarios/static_0.yaml, description: scenario to drive in}
+  speed: {default: 4, description: real-time factor of the simulation clock}
+  planner: {default: astar, description: global planner by name}
+  controller: {default: iapf, description: local planner by name}
+  seed: {default: 0, description: seed of the planner and the world}
+  router_a: {default: "tcp/127.0.0.1:7450", description: "host A's router (the vehicle's)"}
+  router_b: {default: "tcp/127.0.0.1:7451", description: "host B's router (the launcher's)"}
+  secure: {default: false, description: "TLS with mutual authentication and passwords on every link"}
+  keys: {default: runs/keys, description: "key folder made by `antfield keys init DIR` (secure:=true)"}
+namespace: demo
+use_sim_time: true
+speed: $(arg speed)
+# the launcher's hub runs on host B: it joins B's router (the mission monitor hears the graph)
+zenoh: {mode: client, connect: ["$(arg router_b)"]}
+security:
+  enabled: $(arg secure)
+  keys: $(arg keys)
+  access_control: false
+nodes:
+  - name: sensor_sim
+    type: sensor_sim
+    params: {scenario: $(arg scenario), seed: $(arg seed)}
+    required: true
+    zenoh: {mode: client, connect: ["$(arg router_a)"]}
+  - name: rover
+    type: rover
+    params: {scenario: $(arg scenario)}
+    required: true
+    zenoh: {mode: client, connect: ["$(arg router_a)"]}
+  - name: planner
+    type: planner
+    params: {planner: $(arg planner), scenario: $(arg scenario), seed: $(arg seed)}
+    zenoh: {mode: client, connect: ["$(arg router_b)"]}
+  - name: controller
+    type: controller
+    params: {controller: $(arg controller), scenario: $(arg scenario), max_replans: 3}
+    respawn: {policy: on-failure, max_restarts: 3, delay_s: 0.2}
+    zenoh: {mode: client, connect: ["$(arg router_b)"]}
+record:
+  path: runs/{name}-{time}.mcap
+  zenoh: {mode: client, connect: ["$(arg router_b)"]}

@@ -1,0 +1,332 @@
+"""Two hosts on loopback, one Zenoh router each (issue 15 §4): router A with the sensor
+simulator and the rover, router B with the planner, the controller, the recorder and the
+launcher's hub, B linked to A through a TCP relay the test can cut, every link TLS with
+client certificates and passwords (``antfield keys init``, ``antfield router --keys``).
+
+The mission must end as the single-hub run of the same scenario does. Then the link
+between the routers is cut for 2 s while the rover drives: the rover must stop within
+its command timeout (it stops on stale ``cmd_vel``), say so in its ``node/status``, both
+routers must report the lost link, and the mission must resume and complete once the
+relay lets router B reconnect."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import re
+import select
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import IO, Any
+
+import pytest
+import zenoh
+
+from stack.nodes.rover import RoverNodeParams
+from stack.recording.reader import iter_messages
+from stack.security.acl import TOOLS
+from stack.security.keys import load_keys
+from stack.security.session import tool_config
+from stack.transport.hubs import HUBS_ENV
+from tests.helpers.procs import free_port, run_launch, wait_until
+from tools.cli import main
+
+pytestmark = pytest.mark.integration
+ROOT = Path(__file__).resolve().parents[2]
+LAUNCH = ROOT / "scenarios/launch/two_hosts.yaml"
+SCENARIO = "scenarios/static_0.yaml"
+COMMON = [f"scenario:={SCENARIO}", "planner:=astar", "speed:=8"]
+CUT_S = 2.0
+CMD_TIMEOUT_S = RoverNodeParams().cmd_timeout_s
+
+
+class Relay:
+    """A TCP relay on 127.0.0.1 from its own port to ``target``, that :meth:`cut` breaks:
+    every live connection closed, and new ones closed on arrival, until :meth:`restore`.
+    Each connection is two pump threads; nothing here outlives :meth:`close`."""
+
+    def __init__(self, target: int) -> None:
+        self.target = target
+        self.server = socket.create_server(("127.0.0.1", 0))
+        self.port = int(self.server.getsockname()[1])
+        self.lock = threading.Lock()
+        self.open = True
+        self.conns: list[socket.socket] = []
+        self.done = threading.Event()
+        self.thread = threading.Thread(target=self._accept, daemon=True)
+        self.thread.start()
+
+    def _accept(self) -> None:
+        while not self.done.is_set():
+            ready, _, _ = select.select([self.server], [], [], 0.1)
+            if not ready:
+                continue
+            client, _ = self.server.accept()
+            with self.lock:
+                if not self.open:
+                    client.close()
+                    continue
+                try:
+                    upstream = socket.create_connection(("127.0.0.1", self.target), timeout=2)
+                except OSError:
+                    client.close()
+                    continue
+                self.conns += [client, upstream]
+            for a, b in ((client, upstream), (upstream, client)):
+                threading.Thread(target=self._pump, args=(a, b), daemon=True).start()
+
+    def _pump(self, src: socket.socket, dst: socket.socket) -> None:
+        try:
+            while data := src.recv(65536):
+                dst.sendall(data)
+        except OSError:
+            pass
+        for s in (src, dst):
+            with contextlib.suppress(OSError):
+                s.shutdown(socket.SHUT_RDWR)
+
+    def cut(self) -> None:
+        with self.lock:
+            self.open = False
+            conns, self.conns = self.conns, []
+        for s in conns:
+            with contextlib.suppress(OSError):
+                s.shutdown(socket.SHUT_RDWR)
+            s.close()
+
+    def restore(self) -> None:
+        with self.lock:
+            self.open = True
+
+    def close(self) -> None:
+        self.done.set()
+        self.thread.join(2)
+        self.cut()
+        self.server.close()
+
+
+class Router:
+    """``antfield router`` as a process; its stdout lines collected as they come."""
+
+    def __init__(self, args: list[str], env: dict[str, str]) -> None:
+        self.proc = subprocess.Popen([sys.executable, "-m", "tools.cli", "router", *args],
+                                     cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                                     stderr=subprocess.STDOUT, text=True, process_group=0)
+        self.lines: list[str] = []
+        assert self.proc.stdout is not None
+        self.reader = threading.Thread(target=self._read, args=(self.proc.stdout,),
+                                       daemon=True)
+        self.reader.start()
+
+    def _read(self, out: IO[str]) -> None:
+        for line in out:
+            self.lines.append(line.rstrip("\n"))
+
+    def count(self, pattern: str, lines: list[str] | None = None) -> int:
+        return sum(1 for line in list(self.lines if lines is None else lines)
+                   if re.search(pattern, line))
+
+    def zid(self) -> str:
+        wait_until(lambda: self.count(r"^router \w+ listening") > 0, 15.0)
+        head = next(line for line in self.lines if " listening on " in line)
+        return head.split()[1]
+
+    def stop(self) -> int:
+        """SIGTERM by PID, as a user's Ctrl-C would; SIGKILL if it does not exit."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(10)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+                self.proc.wait()
+        self.reader.join(5)
+        return self.proc.returncode
+
+
+class HostAView:
+    """What a read-only tool on host A (a client of router A) sees: odometry, commands
+    and the rover's status, with the rover's node time of each arrival."""
+
+    def __init__(self, session: Any) -> None:
+        self.lock = threading.Lock()
+        self.odom: list[tuple[float, int, float]] = []
+        """(wall time, stamp_ns, |vx| + |wz|) of every odometry message."""
+        self.cmd_arrivals: list[tuple[float, int]] = []
+        """(wall time, newest odometry stamp) at each cmd_vel's arrival."""
+        self.rover_status: list[tuple[float, int, str]] = []
+        self.subs = [
+            session.declare_subscriber("antfield/demo/odom", self._on_odom),
+            session.declare_subscriber("antfield/demo/cmd_vel", self._on_cmd),
+            session.declare_subscriber("antfield/demo/node/status", self._on_status),
+        ]
+
+    def _on_odom(self, sample: Any) -> None:
+        m = json.loads(sample.payload.to_bytes())
+        speed = abs(m["twist"]["vx"]) + abs(m["twist"]["wz"])
+        with self.lock:
+            self.odom.append((time.monotonic(), int(m["stamp_ns"]), speed))
+
+    def _on_cmd(self, sample: Any) -> None:
+        with self.lock:
+            if self.odom:
+                self.cmd_arrivals.append((time.monotonic(), self.odom[-1][1]))
+
+    def _on_status(self, sample: Any) -> None:
+        m = json.loads(sample.payload.to_bytes())
+        if m["node"] == "rover":
+            with self.lock:
+                self.rover_status.append((time.monotonic(), int(m["stamp_ns"]), m["message"]))
+
+    def driving_since(self, wall: float) -> bool:
+        with self.lock:
+            return any(t > wall and speed > 0.05 for t, _, speed in self.odom)
+
+    def stopped_since(self, wall: float) -> bool:
+        with self.lock:
+            return any(t > wall and speed == 0.0 for t, _, speed in self.odom)
+
+    def close(self) -> None:
+        for s in self.subs:
+            s.undeclare()
+
+
+def _summary(rc: int, out: str, err: str) -> dict[str, Any]:
+    assert rc == 0, (err[-3000:], out[-2000:])
+    result: dict[str, Any] = json.loads(out.strip().splitlines()[-1])
+    return result
+
+
+def _plain_peer(endpoint: str) -> Any:
+    conf = zenoh.Config()
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
+    conf.insert_json5("listen/endpoints", "[]")
+    return conf
+
+
+def test_two_routers_drive_the_mission_through_a_cut_link(tmp_path: Path) -> None:
+    env = {**os.environ, HUBS_ENV: str(tmp_path / "runtime")}
+    env.pop("ZENOH_CONFIG", None)
+    # the single-hub run of the same scenario, planner and controller: the outcome to match
+    rc, out, err = run_launch(
+        [sys.executable, "-m", "tools.cli", "launch", "scenarios/launch/demo.yaml", *COMMON,
+         "--no-record", "--port", str(free_port()), "--out", str(tmp_path / "hub"),
+         "--timeout", "60", "--json", "--quiet"], 90, ROOT)
+    hub_run = _summary(rc, out, err)
+    assert hub_run["outcome"] == "reached"
+
+    keys_dir = tmp_path / "keys"
+    assert main(["keys", "init", str(keys_dir), "--launch", str(LAUNCH),
+                 "--name", "router_a", "--name", "router_b"]) == 0
+    keys = load_keys(keys_dir)
+    pa, pb = free_port(), free_port()
+    relay = Relay(pa)
+    routers: list[Router] = []
+    sessions: list[Any] = []
+    view: HostAView | None = None
+    launcher: subprocess.Popen[str] | None = None
+    try:
+        a = Router(["--keys", str(keys_dir), "--name", "router_a",
+                    "--listen", f"tcp/127.0.0.1:{pa}"], env)
+        routers.append(a)
+        zid_a = a.zid()
+        b = Router(["--keys", str(keys_dir), "--name", "router_b",
+                    "--listen", f"tcp/127.0.0.1:{pb}",
+                    "--connect", f"tcp/127.0.0.1:{relay.port}"], env)
+        routers.append(b)
+        zid_b = b.zid()
+        wait_until(lambda: b.count(f"linked router {zid_a}") == 1, 15.0)
+        wait_until(lambda: a.count(f"linked router {zid_b}") == 1, 15.0)
+        assert any(line.startswith(f"router {zid_a} listening on tls/127.0.0.1:{pa}")
+                   for line in a.lines), a.lines
+        # the tool on host A: TLS with the tools certificate and password, router A only
+        tool = zenoh.open(tool_config(keys, TOOLS, f"tcp/127.0.0.1:{pa}"))
+        sessions.append(tool)
+        no_creds = zenoh.open(_plain_peer(f"tcp/127.0.0.1:{pa}"))  # plain TCP: refused
+        sessions.append(no_creds)
+        view = HostAView(tool)
+
+        mcap_path = tmp_path / "two_hosts.mcap"
+        launcher = subprocess.Popen(
+            [sys.executable, "-m", "tools.cli", "launch", str(LAUNCH), *COMMON,
+             "secure:=true", f"keys:={keys_dir}", f"router_a:=tcp/127.0.0.1:{pa}",
+             f"router_b:=tcp/127.0.0.1:{pb}", "--record", str(mcap_path),
+             "--port", str(free_port()), "--out", str(tmp_path / "routed"),
+             "--timeout", "60", "--json", "--quiet"],
+            cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+            process_group=0)
+        # the rover drives (commands from host B reach it), well before the goal
+        t0 = time.monotonic()
+        try:
+            wait_until(lambda: view is not None and view.driving_since(t0)
+                       and len(view.cmd_arrivals) > 50, 40.0)
+        except AssertionError:
+            raise AssertionError(
+                f"no drive seen on host A: {len(view.odom)} odom, {len(view.cmd_arrivals)} "
+                f"cmd_vel, launcher {launcher.poll()}, A {a.lines}, B {b.lines}") from None
+        assert launcher.poll() is None, "the graph ended before the cut"
+
+        t_cut = time.monotonic()
+        relay.cut()
+        wait_until(lambda: b.count(f"lost link to router {zid_a}") == 1, CUT_S)
+        wait_until(lambda: view is not None and view.stopped_since(t_cut), CUT_S)
+        threading.Event().wait(max(0.0, CUT_S - (time.monotonic() - t_cut)))  # hold the cut
+        t_back = time.monotonic()
+        relay.restore()
+        wait_until(lambda: b.count(f"linked router {zid_a}") == 2, 15.0)
+        wait_until(lambda: view is not None and view.driving_since(t_back), 20.0)
+        out, err = launcher.communicate(timeout=60)
+        routed = _summary(launcher.returncode, out, err)
+        seen_a, seen_b = list(a.lines), list(b.lines)  # before the routers stop
+        assert list(no_creds.info.routers_zid()) == [] and list(no_creds.info.peers_zid()) == []
+    finally:
+        if launcher is not None and launcher.poll() is None:
+            os.killpg(launcher.pid, signal.SIGKILL)
+            launcher.wait()
+        if view is not None:
+            view.close()
+        for s in sessions:
+            s.close()
+        codes = [r.stop() for r in reversed(routers)]
+        relay.close()
+    assert codes == [0, 0] and all(r.count("^router stopped$") == 1 for r in routers), codes
+
+    # the same outcome as the single hub, the same route within a few per cent
+    assert routed["outcome"] == hub_run["outcome"] == "reached", routed["reason"]
+    assert routed["collisions"] == 0
+    assert abs(routed["path_length_m"] - hub_run["path_length_m"]) < 0.05 * hub_run[
+        "path_length_m"], (routed["path_length_m"], hub_run["path_length_m"])
+
+    # the rover stopped within its command timeout of the last command it got
+    last_cmd = max(stamp for t, stamp in view.cmd_arrivals if t < t_cut + 0.5)
+    first_stop = min(stamp for t, stamp, speed in view.odom if t > t_cut and speed == 0.0)
+    stop_after_s = (first_stop - last_cmd) / 1e9
+    assert 0.0 < stop_after_s <= CMD_TIMEOUT_S + 0.1, stop_after_s
+    # and stayed stopped until the link came back
+    assert all(speed == 0.0 for t, stamp, speed in view.odom
+               if first_stop <= stamp and t < t_back), "the rover moved during the cut"
+    # it said why, on host A, during the cut
+    assert any(t_cut < t < t_back and "no command" in msg
+               for t, _, msg in view.rover_status), view.rover_status[-5:]
+    # both routers reported the lost link and the link's return
+    for router, other, seen in ((a, zid_b, seen_a), (b, zid_a, seen_b)):
+        assert router.count(f"lost link to router {other}", seen) == 1, seen
+        assert router.count(f"linked router {other}", seen) == 2, seen
+    # every session on host A is a client of router A: no peer gossip across the hosts
+    assert a.count("linked peer", seen_a) == 0 and a.count("linked client", seen_a) >= 3, seen_a
+    assert b.count("linked peer", seen_b) == 1, seen_b  # the launcher's hub
+
+    # the recorder behind router B recorded host A's odometry before and after the cut
+    stamps = [json.loads(m.data)["stamp_ns"]
+              for m in iter_messages(mcap_path, topics=["antfield/demo/odom"])]
+    assert stamps and min(stamps) < last_cmd < max(stamps)
+    print(f"\nrover stopped {stop_after_s:.3f} s (node time) after its last command; "
+          f"path {routed['path_length_m']:.2f} m vs {hub_run['path_length_m']:.2f} m on one "
+          f"hub; wall {routed['wall_time_s']:.1f} s vs {hub_run['wall_time_s']:.1f} s")
