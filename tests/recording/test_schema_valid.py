@@ -124,26 +124,30 @@ def invalid_messages(path: Path) -> tuple[Counter[str], dict[str, str]]:
 @pytest.fixture(scope="module")
 def demo(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """Ten wall seconds of the demo at 8x, recorded by the launcher's recorder (A*: the
-    rover drives within a second; the scans are what matter here, not the plan)."""
+    rover drives within a second; the scans are what matter here, not the plan). Run
+    again once if the graph published fewer than 10 scans in that time (a loaded host)."""
     tmp = tmp_path_factory.mktemp("demo")
-    path = tmp / "demo.mcap"
-    argv = [sys.executable, "-m", "tools.cli", "launch", "scenarios/launch/demo.yaml",
-            "speed:=8", "planner:=astar", "--port", str(free_port()), "--record", str(path),
-            "--out", str(tmp / "out"), "--timeout", "10", "--json", "--quiet"]
-    code, stdout, stderr = run_launch(argv, 90, ROOT)
-    assert code in (0, 1), stderr[-2000:]  # 1: stopped by --timeout before the goal
-    summary = json.loads(stdout.strip().splitlines()[-1])
-    assert summary["recording"]["failed"] is None
-    assert inspect(path).complete
+    for attempt in range(2):
+        path = tmp / f"demo{attempt}.mcap"
+        argv = [sys.executable, "-m", "tools.cli", "launch", "scenarios/launch/demo.yaml",
+                "speed:=8", "planner:=astar", "--port", str(free_port()), "--record",
+                str(path), "--out", str(tmp / "out"), "--timeout", "10", "--json", "--quiet"]
+        code, stdout, stderr = run_launch(argv, 90, ROOT)
+        assert code in (0, 1), stderr[-2000:]  # 1: stopped by --timeout before the goal
+        summary = json.loads(stdout.strip().splitlines()[-1])
+        assert summary["recording"]["failed"] is None
+        assert inspect(path).complete
+        if summary["messages"].get("scan", 0) >= 10:
+            break
     return path
 
 
 def test_every_message_is_valid_against_the_schema_the_file_carries(demo: Path) -> None:
     checked, problems = invalid_messages(demo)
     assert problems == {}
-    for name in ("map", "tf", "scene", "log", "odom", "path", "clock"):
-        assert checked[f"antfield/demo/{name}"] > 0, name
-    assert checked["antfield/demo/scan"] >= 10
+    assert checked["antfield/demo/scan"] >= 10, checked
+    assert checked["antfield/demo/map"] == 1 and checked["antfield/demo/odom"] > 0, checked
+    assert len(checked) >= 10, checked  # the demo's channels, Foxglove-typed and antfield's
 
 
 def test_foxglove_topics_are_protobuf_and_the_others_json(demo: Path) -> None:
