@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import threading
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -91,21 +92,32 @@ class Received:
             return self.cond.wait_for(lambda: vx in self.values, timeout_s)
 
 
+def deliver(bus: ZenohBus, got: Received, vx: float, timeout_s: float = 15.0) -> bool:
+    """Publish a command of ``vx`` every 20 ms until ``got`` has it (a new subscription
+    takes a moment to reach the publisher's session); False after ``timeout_s``."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        bus.publish("cmd_vel", _cmd(vx))
+        if got.wait_for(vx, 0.02):
+            return True
+    return False
+
+
 def test_the_planner_cannot_drive_but_the_controller_can(buses: dict[str, ZenohBus]) -> None:
     got = Received(buses["rover"])
     assert buses["controller"].wait_for_subscribers("cmd_vel", 10.0)
     for _ in range(50):
         buses["planner"].publish("cmd_vel", _cmd(FORGED_VX))
-    for _ in range(5):
-        buses["controller"].publish("cmd_vel", _cmd(0.25))
-    assert got.wait_for(0.25, 10.0), "the controller's command never reached the rover"
+    assert deliver(buses["controller"], got, 0.25), "the controller's command never came"
     # the planner's session is linked and may publish its own output
     assert buses["planner"].peers()
     path = af.GlobalPath(stamp_ns=1, planner="iaco", points=((0.0, 0.0), (1.0, 1.0)),
                          length_m=1.414)
     paths = Received(buses["controller"], "path")
-    buses["planner"].publish("path", path)
-    assert paths.wait_any(10.0), "the planner's path never reached the controller"
+    deadline = time.monotonic() + 15.0
+    while not paths.wait_any(0.02) and time.monotonic() < deadline:
+        buses["planner"].publish("path", path)
+    assert paths.values, "the planner's path never reached the controller"
     assert FORGED_VX not in got.values
 
 
@@ -115,9 +127,7 @@ def test_the_planner_cannot_subscribe_to_what_it_does_not_use(
     to it, while the rover (whose input cmd_vel is) gets every command."""
     spy = Received(buses["planner"])
     got = Received(buses["rover"])
-    for _ in range(5):
-        buses["controller"].publish("cmd_vel", _cmd(0.3))
-    assert got.wait_for(0.3, 10.0)
+    assert deliver(buses["controller"], got, 0.3)
     assert spy.values == []
 
 
@@ -141,9 +151,7 @@ def test_a_session_without_credentials_is_refused(
                 session.put("antfield/demo/cmd_vel", encode(_cmd(FORGED_VX)))
             assert list(session.info.peers_zid()) == []
             assert list(session.info.routers_zid()) == []
-    for _ in range(5):
-        buses["controller"].publish("cmd_vel", _cmd(0.35))
-    assert got.wait_for(0.35, 10.0)
+    assert deliver(buses["controller"], got, 0.35)
     assert FORGED_VX not in got.values
 
 
@@ -159,19 +167,18 @@ def test_a_tool_reads_but_cannot_publish_anything(
     tool = ZenohBus(conf, namespace="demo")
     try:
         seen = Received(tool)  # read-only: it may subscribe to cmd_vel
-        for _ in range(5):
-            buses["controller"].publish("cmd_vel", _cmd(0.4))
-        assert seen.wait_for(0.4, 10.0), "the tool could not read"
+        assert deliver(buses["controller"], seen, 0.4), "the tool could not read"
         for _ in range(20):
             tool.publish("cmd_vel", _cmd(FORGED_VX))
             tool.publish("mission/status", af.MissionStatus(
                 stamp_ns=1, state="reached", outcome="reached", reason="forged"))
         done = af.MissionStatus(stamp_ns=2, state="driving", reason="real")
-        for _ in range(5):
-            buses["controller"].publish("cmd_vel", _cmd(0.45))
+        assert deliver(buses["controller"], got, 0.45)
+        deadline = time.monotonic() + 15.0
+        while "real" not in statuses and time.monotonic() < deadline:
             buses["controller"].publish("mission/status", done)
-        assert got.wait_for(0.45, 10.0)
-        wait_until(lambda: "real" in statuses, 10.0)
+            got.wait_for(-1.0, 0.02)  # a 20 ms pause on the subscription's condition
+        assert "real" in statuses
     finally:
         tool.close()
     assert FORGED_VX not in got.values
