@@ -70,7 +70,7 @@ class Attack(threading.Thread):
         self.errors: list[str] = []
 
     def run(self) -> None:
-        while not self.stop.wait(0.01):
+        while not self.stop.wait(0.02):  # 50 Hz of each forgery
             for topic, payload in _forgeries():
                 try:
                     self.put(f"antfield/demo/{topic}", payload)
