@@ -9,19 +9,29 @@ d = d(P, P_obs) <= d0:
   = omega (1/d - 1/d0) (1/d^2) along (P - P_obs)/d, summed over the points.
 
 Modes (docs/method.md#local-baselines): ``final_goal`` (default) steers to the last
-path node only, the classic APF that Table 2 expects to stall in a U trap;
-``subgoals`` steers along the path nodes through
-:class:`~stack.nav.controllers.subgoals.SubgoalManager` (ACO-APF; escape
-sub-goals off by default, as the baseline has none).
+path node only, the classic APF that Table 2 expects to stall in a U trap, with no
+escape sub-goals; ``subgoals`` steers along the path nodes through
+:class:`~stack.nav.controllers.subgoals.SubgoalManager` (ACO-APF) with the same
+sub-goal machinery as IAPF, escapes included, so that ACO-APF and IACO-IAPF differ
+only where the paper makes them differ: the plan and the repulsive law.
 
 Obstacle points P_obs (``repulsion_points``, this project's reading of the
 paper): the paper sums over obstacles, a 360-beam scan returns dozens of points
 per obstacle, and summing them all (``every_point``) multiplies the repulsion by
-the beam density, so the attraction (and IAPF's F_rep2) no longer matter. The
-default ``nearest_per_obstacle`` splits the scan points (in beam order) into
+the beam density, so the attraction (and IAPF's F_rep2) no longer matter.
+``nearest_per_obstacle`` (IAPF's default) splits the scan points (in beam order) into
 obstacles wherever consecutive points are more than ``obstacle_split_m`` apart,
 and keeps each obstacle's nearest point within d0, as if each were one point
-obstacle of the paper. Both laws use the same selection.
+obstacle of the paper. ``nearest_per_surface`` (APF's default) also splits each such
+obstacle into its locally convex pieces, as Khatib (1986) composes a non-convex
+obstacle of convex primitives, each repelling from its own nearest point: a piece
+ends at a local maximum of the range (a concave corner seen from the robot) at least
+``surface_rise_m`` above the minima on either side, and each piece gives its range
+minimum. The walls of a pocket or a corridor meet at its corners and are one obstacle
+in beam order; with one point for all of them, classic APF is pushed by whichever wall
+is nearest, by up to 80 against an attraction of 5 (ACO-APF's start, a 1 m pocket),
+and flips from side to side. IAPF scales that push by d_stp^m and keeps the plainer
+selection; the two agree wherever every obstacle is convex.
 
 The force becomes a unicycle command: heading = force direction, yaw rate
 ``heading_gain`` times the heading error clipped to ``max_yaw_rate_rps``, the error taken
@@ -67,7 +77,7 @@ from typing import Literal
 import numba
 import numpy as np
 import numpy.typing as npt
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from stack.nav.controllers import ControllerSpec, ScanProjector, register
 from stack.nav.controllers.checkers import ControllerState
@@ -77,7 +87,7 @@ from stack.nav.interfaces import Params, Pose2D, ScanClock, ScanData, Velocity, 
 
 Points = npt.NDArray[np.float64]
 Mode = Literal["final_goal", "subgoals"]
-RepulsionPoints = Literal["nearest_per_obstacle", "every_point"]
+RepulsionPoints = Literal["nearest_per_obstacle", "nearest_per_surface", "every_point"]
 
 _MIN_DIST_M = 1e-3
 MAX_HEADING_LEAD_S = 2.0
@@ -171,6 +181,98 @@ def nearest_per_obstacle(p: Points, points: Points, d0: float, split_m: float) -
     return out[:k]
 
 
+@numba.njit(cache=True, nogil=True)  # type: ignore[misc, unused-ignore]
+def _surface_kernel(
+    points: Points, px: float, py: float, d0: float, split_m: float, rise_m: float,
+    out: Points,
+) -> int:
+    """nearest_per_surface, compiled: writes the points to out, returns their count."""
+    n = points.shape[0]
+    r2 = d0 * d0
+    s2 = split_m * split_m
+    idx = np.empty(n, dtype=np.int64)
+    rng = np.empty(n)
+    m = 0
+    for i in range(n):
+        dx = points[i, 0] - px
+        dy = points[i, 1] - py
+        d = dx * dx + dy * dy
+        if d <= r2:
+            idx[m] = i
+            rng[m] = math.sqrt(d)
+            m += 1
+    if m == 0:
+        return 0
+    new = np.zeros(m, dtype=np.bool_)
+    new[0] = True
+    first_break = -1
+    for j in range(1, m):
+        a, b = idx[j - 1], idx[j]
+        sx = points[b, 0] - points[a, 0]
+        sy = points[b, 1] - points[a, 1]
+        new[j] = (b - a > 1) or (sx * sx + sy * sy > s2)
+        if new[j] and first_break < 0:
+            first_break = j
+    j0 = 0
+    if idx[0] == 0 and idx[m - 1] == n - 1 and first_break > 0:
+        sx = points[idx[m - 1], 0] - points[idx[0], 0]
+        sy = points[idx[m - 1], 1] - points[idx[0], 1]
+        if sx * sx + sy * sy <= s2:  # the last run goes on across the seam into the first
+            new[0] = False
+            j0 = first_break
+    k = 0
+    cand = -1
+    top = 0.0
+    looking = True
+    for step in range(m):
+        j = (j0 + step) % m
+        if step == 0 or new[j]:
+            if step > 0 and looking and cand >= 0:
+                out[k, 0] = points[idx[cand], 0]
+                out[k, 1] = points[idx[cand], 1]
+                k += 1
+            cand = j
+            looking = True
+            continue
+        r = rng[j]
+        if looking:
+            if r < rng[cand]:
+                cand = j
+            elif r > rng[cand] + rise_m:
+                out[k, 0] = points[idx[cand], 0]
+                out[k, 1] = points[idx[cand], 1]
+                k += 1
+                looking = False
+                top = r
+        elif r > top:
+            top = r
+        elif r < top - rise_m:
+            looking = True
+            cand = j
+    if looking and cand >= 0:
+        out[k, 0] = points[idx[cand], 0]
+        out[k, 1] = points[idx[cand], 1]
+        k += 1
+    return k
+
+
+def nearest_per_surface(
+    p: Points, points: Points, d0: float, split_m: float, rise_m: float
+) -> Points:
+    """The nearest point of each locally convex piece of every obstacle within d0 of p
+    (module doc, ``repulsion_points``): the obstacles of :func:`nearest_per_obstacle`,
+    each split where its range from p, in beam order, has a local maximum at least
+    ``rise_m`` above the minima on either side; each piece gives its minimum (compiled,
+    :func:`_surface_kernel`)."""
+    if points.shape[0] == 0:
+        return points
+    pts = np.ascontiguousarray(points, dtype=np.float64)
+    out = np.empty((pts.shape[0], 2))
+    k = _surface_kernel(pts, float(p[0]), float(p[1]), float(d0), float(split_m),
+                        float(rise_m), out)
+    return out[:k]
+
+
 def nearest_per_obstacle_reference(
     p: Points, points: Points, d0: float, split_m: float
 ) -> Points:
@@ -238,6 +340,7 @@ class FieldParams(Params):
     repulsive_gain: float = Field(default=15.0, ge=0.0)
     repulsion_points: RepulsionPoints = "nearest_per_obstacle"
     obstacle_split_m: float = Field(default=0.3, gt=0.0)
+    surface_rise_m: float = Field(default=0.1, gt=0.0)
     max_speed_mps: float = Field(default=0.5, gt=0.0)
     max_yaw_rate_rps: float = Field(default=1.5, gt=0.0)
     heading_gain: float = Field(default=2.0, gt=0.0)
@@ -263,10 +366,20 @@ class FieldParams(Params):
 
 
 class ApfParams(FieldParams):
-    """Classic APF: toward the final goal by default, no escape sub-goals."""
+    """Classic APF: toward the final goal by default, no escape sub-goals; along a
+    path (``subgoals``, ACO-APF) the same sub-goal machinery as IAPF, escapes included,
+    unless ``subgoals`` is given. Obstacle points per convex piece (module doc)."""
 
     mode: Mode = "final_goal"
+    repulsion_points: RepulsionPoints = "nearest_per_surface"
     subgoals: SubgoalParams = Field(default_factory=lambda: SubgoalParams(escape=False))
+
+    @model_validator(mode="before")
+    @classmethod
+    def _path_escapes(cls, data: object) -> object:
+        if isinstance(data, dict) and data.get("mode") == "subgoals" and "subgoals" not in data:
+            return {**data, "subgoals": SubgoalParams()}
+        return data
 
 
 class PotentialFieldController:
@@ -366,6 +479,9 @@ class PotentialFieldController:
         reach = pr.influence_range_m + (pr.predict_max_m if pr.predict_s > 0.0 else 0.0)
         if pr.repulsion_points == "nearest_per_obstacle":
             pts = nearest_per_obstacle(p, obstacles, reach, pr.obstacle_split_m)
+        elif pr.repulsion_points == "nearest_per_surface":
+            pts = nearest_per_surface(p, obstacles, reach, pr.obstacle_split_m,
+                                      pr.surface_rise_m)
         else:
             rel = obstacles - p
             pts = obstacles[rel[:, 0] ** 2 + rel[:, 1] ** 2 <= reach * reach]
