@@ -6,7 +6,10 @@ schemas require are modelled (the optional ``message_id`` and ``lineage`` are le
 out), and unknown fields are refused like every other message.
 
 The matching JSON schemas are written out here by hand (:data:`SCHEMAS`), with the
-same titles (``foxglove.Grid``, ...), for the MCAP channels of the recorder.
+same titles (``foxglove.Grid``, ...): they describe the bus's JSON (and the recorder's
+``json`` profile). Recordings and the live view write these types as protobuf with
+foxglove-sdk's own schemas instead (:mod:`stack.messages.foxglove_proto`), since JSON
+cannot hold a beam with no return as a number.
 
 Foxglove messages carry ``timestamp {sec, nsec}`` instead of ``stamp_ns``; each one
 exposes ``stamp_ns`` as a property, and :meth:`Time.from_ns` builds the timestamp.
@@ -159,7 +162,7 @@ class Grid(Message):
 class LaserScan(Message):
     """``foxglove.LaserScan``: ranges at equal angles from ``start_angle`` to ``end_angle``
     (both inclusive, CCW about +z of ``pose``). A beam with no return is infinity,
-    written as JSON ``null``."""
+    written as JSON ``null`` on the bus and kept as +inf in protobuf recordings."""
 
     SCHEMA_NAME = "foxglove.LaserScan"
 
