@@ -1,10 +1,9 @@
 # The demo's graph split over two hosts, each with its own Zenoh router (docs/routers.md):
-# host A (the vehicle) runs the sensor simulator and the rover, host B (the ground
-# station) the planner, the controller and the recorder. Every node is a client of its
-# own host's router and of nothing else; the routers link the hosts. Start the routers:
-#   A:  antfield router --listen tcp/0.0.0.0:7447
-#   B:  antfield router --listen tcp/0.0.0.0:7447 --connect tcp/HOST_A:7447
-# then, here on one machine for a try (both routers on loopback, ports 7450 and 7451):
+# host A (the vehicle) runs the sensor simulator and the rover (host_vehicle.yaml), host B
+# (the ground station) the planner, the controller and the recorder (host_station.yaml).
+# Every node is a client of its own host's router and of nothing else; the routers link
+# the hosts. On two machines each host launches its own file; this one runs both halves
+# from one launcher, on one machine (both routers on loopback, ports 7450 and 7451):
 #   antfield router --listen tcp/127.0.0.1:7450 &
 #   antfield router --listen tcp/127.0.0.1:7451 --connect tcp/127.0.0.1:7450 &
 #   antfield launch scenarios/launch/two_hosts.yaml
@@ -34,26 +33,13 @@ security:
   enabled: $(arg secure)
   keys: $(arg keys)
   access_control: false
-nodes:
-  - name: sensor_sim
-    type: sensor_sim
-    params: {scenario: $(arg scenario), seed: $(arg seed)}
-    required: true
-    zenoh: {mode: client, connect: ["$(arg router_a)"]}
-  - name: rover
-    type: rover
-    params: {scenario: $(arg scenario)}
-    required: true
-    zenoh: {mode: client, connect: ["$(arg router_a)"]}
-  - name: planner
-    type: planner
-    params: {planner: $(arg planner), scenario: $(arg scenario), seed: $(arg seed)}
-    zenoh: {mode: client, connect: ["$(arg router_b)"]}
-  - name: controller
-    type: controller
-    params: {controller: $(arg controller), scenario: $(arg scenario), max_replans: 3}
-    respawn: {policy: on-failure, max_restarts: 3, delay_s: 0.2}
-    zenoh: {mode: client, connect: ["$(arg router_b)"]}
+include:   # each host's nodes, as each host would launch them (host_vehicle, host_station)
+  - {file: $(dirname)/host_vehicle.yaml, args: {scenario: $(arg scenario), speed: $(arg speed),
+                                               seed: $(arg seed), router: $(arg router_a)}}
+  - {file: $(dirname)/host_station.yaml, args: {scenario: $(arg scenario), seed: $(arg seed),
+                                               planner: $(arg planner),
+                                               controller: $(arg controller),
+                                               router: $(arg router_b)}}
 record:
   path: runs/{name}-{time}.mcap
   zenoh: {mode: client, connect: ["$(arg router_b)"]}

@@ -1,7 +1,10 @@
-"""Two hosts on loopback, one Zenoh router each (issue 15 §4): router A with the sensor
-simulator and the rover, router B with the planner, the controller, the recorder and the
-launcher's hub, B linked to A through a TCP relay the test can cut, every link TLS with
-client certificates and passwords (``antfield keys init``, ``antfield router --keys``).
+"""Two hosts on loopback, one Zenoh router each (issue 15 §4), launched as two machines
+would be (docs/routers.md): host A's launcher runs ``host_vehicle.yaml`` (the sensor
+simulator and the rover) behind router A, host B's runs ``host_station.yaml`` (the
+planner, the controller, the recorder) behind router B; every node is a client of its
+own router only; router B connects to router A through a TCP relay the test can cut;
+every link is TLS with client certificates and passwords (``antfield keys init``,
+``antfield router --keys``).
 
 The mission must end as the single-hub run of the same scenario does. Then the link
 between the routers is cut for 2 s while the rover drives: the rover must stop within
@@ -39,11 +42,13 @@ from tools.cli import main
 
 pytestmark = pytest.mark.integration
 ROOT = Path(__file__).resolve().parents[2]
-LAUNCH = ROOT / "scenarios/launch/two_hosts.yaml"
+VEHICLE = ROOT / "scenarios/launch/host_vehicle.yaml"
+STATION = ROOT / "scenarios/launch/host_station.yaml"
 SCENARIO = "scenarios/static_0.yaml"
-COMMON = [f"scenario:={SCENARIO}", "planner:=astar", "speed:=8"]
 CUT_S = 2.0
 CMD_TIMEOUT_S = RoverNodeParams().cmd_timeout_s
+STOP_SLACK_S = 0.25
+"""Node seconds past the command timeout the rover may take to stop, as the tool sees it."""
 
 
 class Relay:
@@ -216,22 +221,23 @@ def test_two_routers_drive_the_mission_through_a_cut_link(tmp_path: Path) -> Non
     env.pop("ZENOH_CONFIG", None)
     # the single-hub run of the same scenario, planner and controller: the outcome to match
     rc, out, err = run_launch(
-        [sys.executable, "-m", "tools.cli", "launch", "scenarios/launch/demo.yaml", *COMMON,
+        [sys.executable, "-m", "tools.cli", "launch", "scenarios/launch/demo.yaml",
+         f"scenario:={SCENARIO}", "planner:=astar", "speed:=8",
          "--no-record", "--port", str(free_port()), "--out", str(tmp_path / "hub"),
          "--timeout", "60", "--json", "--quiet"], 90, ROOT)
     hub_run = _summary(rc, out, err)
     assert hub_run["outcome"] == "reached"
 
     keys_dir = tmp_path / "keys"
-    assert main(["keys", "init", str(keys_dir), "--launch", str(LAUNCH),
-                 "--name", "router_a", "--name", "router_b"]) == 0
+    assert main(["keys", "init", str(keys_dir), "--launch", str(VEHICLE), "--launch",
+                 str(STATION), "--name", "router_a", "--name", "router_b"]) == 0
     keys = load_keys(keys_dir)
     pa, pb = free_port(), free_port()
     relay = Relay(pa)
     routers: list[Router] = []
     sessions: list[Any] = []
     view: HostAView | None = None
-    launcher: subprocess.Popen[str] | None = None
+    launchers: dict[str, subprocess.Popen[str]] = {}
     try:
         a = Router(["--keys", str(keys_dir), "--name", "router_a",
                     "--listen", f"tcp/127.0.0.1:{pa}"], env)
@@ -253,15 +259,19 @@ def test_two_routers_drive_the_mission_through_a_cut_link(tmp_path: Path) -> Non
         sessions.append(no_creds)
         view = HostAView(tool)
 
-        mcap_path = tmp_path / "two_hosts.mcap"
-        launcher = subprocess.Popen(
-            [sys.executable, "-m", "tools.cli", "launch", str(LAUNCH), *COMMON,
-             "secure:=true", f"keys:={keys_dir}", f"router_a:=tcp/127.0.0.1:{pa}",
-             f"router_b:=tcp/127.0.0.1:{pb}", "--record", str(mcap_path),
-             "--port", str(free_port()), "--out", str(tmp_path / "routed"),
-             "--timeout", "60", "--json", "--quiet"],
-            cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-            process_group=0)
+        # each host launches its own half, as docs/routers.md says, against its own router
+        mcap_path = tmp_path / "station.mcap"
+        for host, file, port, extra in (
+                ("vehicle", VEHICLE, pa, [f"scenario:={SCENARIO}", "speed:=8"]),
+                ("station", STATION, pb, [f"scenario:={SCENARIO}", "planner:=astar",
+                                          "--record", str(mcap_path)])):
+            launchers[host] = subprocess.Popen(
+                [sys.executable, "-m", "tools.cli", "launch", str(file), *extra,
+                 "secure:=true", f"keys:={keys_dir}", f"router:=tcp/127.0.0.1:{port}",
+                 "--port", str(free_port()), "--out", str(tmp_path / host),
+                 "--timeout", "60", "--json", "--quiet"],
+                cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                process_group=0)
         # the rover drives (commands from host B reach it), well before the goal
         t0 = time.monotonic()
         try:
@@ -270,8 +280,9 @@ def test_two_routers_drive_the_mission_through_a_cut_link(tmp_path: Path) -> Non
         except AssertionError:
             raise AssertionError(
                 f"no drive seen on host A: {len(view.odom)} odom, {len(view.cmd_arrivals)} "
-                f"cmd_vel, launcher {launcher.poll()}, A {a.lines}, B {b.lines}") from None
-        assert launcher.poll() is None, "the graph ended before the cut"
+                f"cmd_vel, launchers {[p.poll() for p in launchers.values()]}, "
+                f"A {a.lines}, B {b.lines}") from None
+        assert all(p.poll() is None for p in launchers.values()), "a graph ended before the cut"
 
         t_cut = time.monotonic()
         relay.cut()
@@ -282,14 +293,16 @@ def test_two_routers_drive_the_mission_through_a_cut_link(tmp_path: Path) -> Non
         relay.restore()
         wait_until(lambda: b.count(f"linked router {zid_a}") == 2, 15.0)
         wait_until(lambda: view is not None and view.driving_since(t_back), 20.0)
-        out, err = launcher.communicate(timeout=60)
-        routed = _summary(launcher.returncode, out, err)
+        ends = {host: (*p.communicate(timeout=60), p.returncode)
+                for host, p in launchers.items()}
+        vehicle, routed = (_summary(rc, out, err) for out, err, rc in ends.values())
         seen_a, seen_b = list(a.lines), list(b.lines)  # before the routers stop
         assert list(no_creds.info.routers_zid()) == [] and list(no_creds.info.peers_zid()) == []
     finally:
-        if launcher is not None and launcher.poll() is None:
-            os.killpg(launcher.pid, signal.SIGKILL)
-            launcher.wait()
+        for proc in launchers.values():
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait()
         if view is not None:
             view.close()
         for s in sessions:
@@ -298,17 +311,21 @@ def test_two_routers_drive_the_mission_through_a_cut_link(tmp_path: Path) -> Non
         relay.close()
     assert codes == [0, 0] and all(r.count("^router stopped$") == 1 for r in routers), codes
 
-    # the same outcome as the single hub, the same route within a few per cent
+    # the same outcome as the single hub, along the same route (a few per cent longer or
+    # shorter: the cut stops the rover where it is and the controller resumes from there)
     assert routed["outcome"] == hub_run["outcome"] == "reached", routed["reason"]
-    assert routed["collisions"] == 0
-    assert abs(routed["path_length_m"] - hub_run["path_length_m"]) < 0.05 * hub_run[
+    assert vehicle["outcome"] == "reached"  # host A's launcher saw the same mission end
+    assert routed["collisions"] == hub_run["collisions"] == 0
+    assert abs(routed["path_length_m"] - hub_run["path_length_m"]) < 0.08 * hub_run[
         "path_length_m"], (routed["path_length_m"], hub_run["path_length_m"])
 
-    # the rover stopped within its command timeout of the last command it got
+    # the rover stopped within its command timeout of the last command it got: the timeout,
+    # then its next tick (a 50 Hz step); the slack covers the tool seeing the command and
+    # the odometry a few milliseconds of wall time (x8 in node time) after the rover did
     last_cmd = max(stamp for t, stamp in view.cmd_arrivals if t < t_cut + 0.5)
     first_stop = min(stamp for t, stamp, speed in view.odom if t > t_cut and speed == 0.0)
     stop_after_s = (first_stop - last_cmd) / 1e9
-    assert 0.0 < stop_after_s <= CMD_TIMEOUT_S + 0.1, stop_after_s
+    assert CMD_TIMEOUT_S - 0.1 <= stop_after_s <= CMD_TIMEOUT_S + STOP_SLACK_S, stop_after_s
     # and stayed stopped until the link came back
     assert all(speed == 0.0 for t, stamp, speed in view.odom
                if first_stop <= stamp and t < t_back), "the rover moved during the cut"
@@ -319,9 +336,10 @@ def test_two_routers_drive_the_mission_through_a_cut_link(tmp_path: Path) -> Non
     for router, other, seen in ((a, zid_b, seen_a), (b, zid_a, seen_b)):
         assert router.count(f"lost link to router {other}", seen) == 1, seen
         assert router.count(f"linked router {other}", seen) == 2, seen
-    # every session on host A is a client of router A: no peer gossip across the hosts
-    assert a.count("linked peer", seen_a) == 0 and a.count("linked client", seen_a) >= 3, seen_a
-    assert b.count("linked peer", seen_b) == 1, seen_b  # the launcher's hub
+    # every node is a client of its own router; the one peer of each is its host's hub
+    assert a.count("linked client", seen_a) >= 3, seen_a  # sensor_sim, rover, the tool
+    assert b.count("linked client", seen_b) >= 3, seen_b  # planner, controller, recorder
+    assert a.count("linked peer", seen_a) == 1 and b.count("linked peer", seen_b) == 1
 
     # the recorder behind router B recorded host A's odometry before and after the cut
     stamps = [json.loads(m.data)["stamp_ns"]
