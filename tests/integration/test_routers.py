@@ -287,12 +287,12 @@ def test_two_routers_drive_the_mission_through_a_cut_link(tmp_path: Path) -> Non
         t_cut = time.monotonic()
         relay.cut()
         wait_until(lambda: b.count(f"lost link to router {zid_a}") == 1, CUT_S)
-        wait_until(lambda: view is not None and view.stopped_since(t_cut), CUT_S)
+        stop_wall_s = wait_until(lambda: view is not None and view.stopped_since(t_cut), CUT_S)
         threading.Event().wait(max(0.0, CUT_S - (time.monotonic() - t_cut)))  # hold the cut
         t_back = time.monotonic()
         relay.restore()
-        wait_until(lambda: b.count(f"linked router {zid_a}") == 2, 15.0)
-        wait_until(lambda: view is not None and view.driving_since(t_back), 20.0)
+        relink_s = wait_until(lambda: b.count(f"linked router {zid_a}") == 2, 15.0)
+        drive_s = wait_until(lambda: view is not None and view.driving_since(t_back), 20.0)
         ends = {host: (*p.communicate(timeout=60), p.returncode)
                 for host, p in launchers.items()}
         vehicle, routed = (_summary(rc, out, err) for out, err, rc in ends.values())
@@ -347,4 +347,6 @@ def test_two_routers_drive_the_mission_through_a_cut_link(tmp_path: Path) -> Non
     assert stamps and min(stamps) < last_cmd < max(stamps)
     print(f"\nrover stopped {stop_after_s:.3f} s (node time) after its last command; "
           f"path {routed['path_length_m']:.2f} m vs {hub_run['path_length_m']:.2f} m on one "
-          f"hub; wall {routed['wall_time_s']:.1f} s vs {hub_run['wall_time_s']:.1f} s")
+          f"hub; wall {routed['wall_time_s']:.1f} s vs {hub_run['wall_time_s']:.1f} s; "
+          f"stopped {stop_wall_s:.2f} s (wall) after the cut; relinked {relink_s:.2f} s and "
+          f"driving {relink_s + drive_s:.2f} s after the relay reopened")

@@ -26,15 +26,18 @@ EPILOG = f"""\
 two hosts, A (10.0.0.1) and B (10.0.0.2), one router each:
   host A:  antfield router --listen tcp/0.0.0.0:7447
   host B:  antfield router --listen tcp/0.0.0.0:7447 --connect tcp/10.0.0.1:7447
-Each host's nodes join their own router as clients and nothing else, e.g. in the launch
-file, per node:  zenoh: {{mode: client, connect: [tcp/127.0.0.1:7447]}}
+Each host's nodes join their own router as clients and nothing else:
+  host A:  antfield launch scenarios/launch/host_vehicle.yaml    (sensor_sim, rover)
+  host B:  antfield launch scenarios/launch/host_station.yaml    (planner, controller, ...)
+which place each node, in the launch file:  zenoh: {{mode: client, connect: [tcp/127.0.0.1:7447]}}
 or by hand:  antfield node planner --mode client --connect tcp/127.0.0.1:7447 ...
 
 Secured (TLS with client certificates, and passwords), with one key folder made once and
 copied to both hosts:  antfield keys init runs/keys --name router_a --name router_b ...
-  host A:  antfield router --keys runs/keys --name router_a --listen tls/0.0.0.0:7447
-  host B:  antfield router --keys runs/keys --name router_b --listen tls/0.0.0.0:7447 \\
-             --connect tls/10.0.0.1:7447
+  host A:  antfield router --keys runs/keys --name router_a --listen tcp/0.0.0.0:7447
+  host B:  antfield router --keys runs/keys --name router_b --listen tcp/0.0.0.0:7447 \\
+             --connect tcp/10.0.0.1:7447
+  and launch each half with secure:=true keys:=runs/keys
 Without --listen a router listens on {HUB_ENDPOINT} (this host only). See docs/routers.md.
 """
 
