@@ -51,4 +51,5 @@ The modules, one job each:
 - ``presence``: the recorder's presence key (per namespace) and the gate that waits for it;
 - ``namespaces``: which namespace a command works in, the one rule, and its flags;
 - ``zenoh_bus``, ``memory``: the two buses; ``config``: ``TransportConfig`` and the flags.
+- ``router``: a Zenoh router session (``antfield router``) and the links it reports.
 """
