@@ -240,6 +240,29 @@ def test_a_controller_node_run_redrives_identically_with_its_recorded_params(
     assert main(["replay", str(path), "--through", "controller"]) == 0
 
 
+def test_a_run_recorded_in_the_foxglove_profile_redrives_as_its_json_recording(
+    tmp_path: Path,
+) -> None:
+    """The same run written by the recorder's engine with its scans as protobuf (the
+    default profile) re-drives identically: the reader gives the scans back as the bus's
+    JSON, no-return beams included."""
+    from stack.messages.topics import TOPICS, split_key
+    from stack.recording import inspect, iter_messages
+    from stack.recording.recorder import ReceivedSample, Recorder
+
+    src, proto = tmp_path / "json.mcap", tmp_path / "foxglove.mcap"
+    n = _node_run(src)
+    rec = Recorder(McapRecorder(proto), profile="foxglove")
+    rec.record_batch([ReceivedSample(m.topic, m.data, TOPICS[split_key(m.topic)[1]].encoding,
+                                     m.log_time_ns) for m in iter_messages(src)])
+    rec.finish()
+    scans = [t for t in inspect(proto).topics if t.topic.endswith("/scan")]
+    assert scans and scans[0].message_encoding == "protobuf"
+    report = redrive([proto], ["controller"])
+    assert report.identical, report.lines()
+    assert report.stages["controller"].compared == n
+
+
 def test_a_command_recorded_before_its_odometry_still_redrives_identically(
     tmp_path: Path,
 ) -> None:
