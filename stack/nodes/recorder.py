@@ -1,8 +1,8 @@
 """The recorder node: everything on the bus into MCAP (``python -m stack.nodes.recorder``).
 
 Subscribes to ``antfield/**`` (or the keys of ``--topics``; ``--regex`` and ``--exclude``
-filter further) with raw subscriptions, so payloads are written exactly as they came off
-the bus. The Zenoh callback only copies the sample into the subscription's queue; one
+filter further) with raw subscriptions, so payloads reach the engine exactly as they came
+off the bus. The Zenoh callback only copies the sample into the subscription's queue; one
 writer thread drains it in batches (after a short linger, so a burst becomes one batch)
 and hands each batch to the recording engine (:mod:`stack.recording.recorder`: selection,
 the ``queue_size`` bound, validation, stamps, channels, metadata, splitting). The
@@ -15,6 +15,10 @@ graphs sharing a bus each keep their own file; ``--all-namespaces`` takes every 
 Samples it does not write to their key's channel (over the topic's size limit, another
 encoding than the topic's, invalid) are counted and listed in the file's one diagnostics
 channel, ``antfield/<namespace or default>/recorder/rejected``.
+
+How each topic is written is the recording profile's (``--profile``,
+:mod:`stack.recording.profiles`): by default the Foxglove-typed topics as foxglove-sdk
+protobuf, antfield's own as the bytes that came off the bus.
 
 Presence: after its recording subscriptions, the recorder subscribes to
 ``antfield/<ns>/@recorder/*`` (nothing is published there, and no other subscription
