@@ -16,7 +16,10 @@ args:
 namespace: demo
 use_sim_time: true
 zenoh: {mode: client, connect: ["$(arg router)"]}  # the launcher's hub joins the router too
-security: {enabled: $(arg secure), keys: $(arg keys), access_control: false}
+# secure:=true: TLS, passwords, and the access-control rules in the routers
+# (antfield router --keys DIR --launch host_vehicle.yaml --launch host_station.yaml
+#  --trust router_a ...; docs/routers.md)
+security: {enabled: $(arg secure), keys: $(arg keys)}
 nodes:
   - name: planner
     type: planner

@@ -16,7 +16,10 @@ namespace: demo
 use_sim_time: true
 speed: $(arg speed)
 zenoh: {mode: client, connect: ["$(arg router)"]}  # the launcher's hub joins the router too
-security: {enabled: $(arg secure), keys: $(arg keys), access_control: false}
+# secure:=true: TLS, passwords, and the access-control rules in the routers
+# (antfield router --keys DIR --launch host_vehicle.yaml --launch host_station.yaml
+#  --trust router_b ...; docs/routers.md)
+security: {enabled: $(arg secure), keys: $(arg keys)}
 nodes:
   - name: sensor_sim
     type: sensor_sim

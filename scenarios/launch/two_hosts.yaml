@@ -8,10 +8,11 @@
 #   antfield router --listen tcp/127.0.0.1:7451 --connect tcp/127.0.0.1:7450 &
 #   antfield launch scenarios/launch/two_hosts.yaml
 # With secure:=true every link (the routers' too) is TLS with mutual authentication and a
-# password: antfield keys init runs/keys --launch scenarios/launch/two_hosts.yaml
-# --name router_a --name router_b, and give the routers --keys runs/keys --name router_a
-# (router_b). Access control is off: behind a router, every sample arrives over the
-# router's link, so the rules cannot tell the nodes apart (docs/routers.md).
+# password, and the routers enforce the graph's access-control rules on their clients:
+#   antfield keys init runs/keys --launch scenarios/launch/two_hosts.yaml \
+#       --name router_a --name router_b
+# and give router A  --keys runs/keys --name router_a --launch THIS_FILE --trust router_b
+# (router B the same with router_b, --trust router_a): docs/routers.md.
 name: two_hosts
 description: "the demo over two routers: sensor_sim and rover behind A, planner, controller and recorder behind B"
 args:
@@ -29,10 +30,7 @@ use_sim_time: true
 speed: $(arg speed)
 # the launcher's hub runs on host B: it joins B's router (the mission monitor hears the graph)
 zenoh: {mode: client, connect: ["$(arg router_b)"]}
-security:
-  enabled: $(arg secure)
-  keys: $(arg keys)
-  access_control: false
+security: {enabled: $(arg secure), keys: $(arg keys)}
 include:   # each host's nodes, as each host would launch them (host_vehicle, host_station)
   - {file: $(dirname)/host_vehicle.yaml, args: {scenario: $(arg scenario), speed: $(arg speed),
                                                seed: $(arg seed), router: $(arg router_a)}}

@@ -18,9 +18,11 @@ planned graph: each node's declared outputs and inputs after its remaps, plus th
 ``node/status`` and ``node/params`` every node publishes and the clock it follows.
 
 A node (or the recorder) with its own ``zenoh: {mode, connect}`` joins through those
-endpoints (its host's router, docs/routers.md) instead of the hub. Access control is then
-refused: every session checks what arrives by the certificate of the link it came over,
-and behind a router everything comes over the router's link.
+endpoints (its host's router, docs/routers.md) instead of the hub. With access control
+the rules then go to the routers, not to the graph's sessions
+(:mod:`stack.launch.routers`): a session checks what arrives by the certificate of the
+link it came over, and behind a router everything comes over the router's link, so
+only the router can tell its clients apart. Every node must then be behind a router.
 """
 
 from __future__ import annotations
@@ -96,7 +98,8 @@ class GraphSessions:
             shutil.rmtree(folder, ignore_errors=True)
 
 
-def _subjects(launch: ResolvedLaunch, planned: Sequence[PlannedNode]) -> list[Subject]:
+def graph_subjects(launch: ResolvedLaunch, planned: Sequence[PlannedNode]) -> list[Subject]:
+    """Every session's subject: the nodes, the launcher, the recorder, the tools."""
     ns = launch.spec.namespace
     own = (NODE_STATUS.name, NODE_PARAMS.name)
     subjects: list[Subject] = []
@@ -167,19 +170,25 @@ def graph_sessions(launch: ResolvedLaunch, hub: str, planned: Sequence[PlannedNo
     if planned is None:
         raise ValueError("a secured graph's sessions need the planned nodes")
     placements = _placements(launch)
-    if placements and security.access_control:
-        raise ConfigError(
-            f"{launch.source}: security.access_control with {', '.join(sorted(placements))} "
-            "behind a router: each session checks the certificate of the link a message "
-            "came over, and behind a router that is the router's; set access_control: false "
-            "(TLS and passwords still apply) or drop the nodes' zenoh: placement")
+    routed = bool(placements) and security.access_control
+    if routed:  # the routers hold the rules (stack.launch.routers); every node behind one
+        record = launch.spec.record
+        direct = [n.name for n in launch.spec.nodes if n.name not in placements]
+        if record is not None and record.enabled and "recorder" not in placements:
+            direct.append("recorder")
+        if direct:
+            raise ConfigError(
+                f"{launch.source}: security.access_control with nodes behind routers needs "
+                f"every node behind one, and {', '.join(direct)} is not: the routers check "
+                "the rules, so give it a zenoh: {connect: [ROUTER]} too, or set "
+                "access_control: false")
     assert security.keys is not None  # SecuritySpec checks it
     keys_dir = Path(security.keys)
     if not keys_dir.is_absolute() and not keys_dir.exists():
         keys_dir = launch.source.parent / keys_dir
     keys = load_keys(keys_dir)
-    subjects = _subjects(launch, planned)
-    access = AccessPolicy(tuple(subjects)) if security.access_control else None
+    subjects = graph_subjects(launch, planned)
+    access = AccessPolicy(tuple(subjects)) if security.access_control and not routed else None
     sec = SessionSecurity(keys, tls=security.tls, usrpwd=security.usrpwd, access=access)
     for s in subjects:  # every subject has its certificate and password before anything starts
         if security.tls:

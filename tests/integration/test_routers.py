@@ -31,11 +31,14 @@ from typing import IO, Any
 import pytest
 import zenoh
 
+from stack.messages import antfield as af
+from stack.messages.topics import encode
 from stack.nodes.rover import RoverNodeParams
 from stack.recording.reader import iter_messages
 from stack.security.acl import TOOLS
 from stack.security.keys import load_keys
-from stack.security.session import tool_config
+from stack.security.session import SessionSecurity, tool_config
+from stack.transport.config import TransportConfig
 from stack.transport.hubs import HUBS_ENV
 from tests.helpers.procs import free_port, run_launch, wait_until
 from tools.cli import main
@@ -46,6 +49,7 @@ VEHICLE = ROOT / "scenarios/launch/host_vehicle.yaml"
 STATION = ROOT / "scenarios/launch/host_station.yaml"
 SCENARIO = "scenarios/static_0.yaml"
 CUT_S = 2.0
+FORGED_VX = -0.777
 CMD_TIMEOUT_S = RoverNodeParams().cmd_timeout_s
 STOP_SLACK_S = 0.25
 """Node seconds past the command timeout the rover may take to stop, as the tool sees it."""
@@ -155,6 +159,23 @@ class Router:
         return self.proc.returncode
 
 
+class Forger(threading.Thread):
+    """Puts a forged ``cmd_vel`` every 10 ms from one session until stopped."""
+
+    def __init__(self, session: Any) -> None:
+        super().__init__(daemon=True)
+        self.session = session
+        self.stop = threading.Event()
+        self.sent = 0
+
+    def run(self) -> None:
+        payload = encode(af.VelocityCommand(stamp_ns=1, vx=FORGED_VX))
+        while not self.stop.wait(0.01):
+            with contextlib.suppress(zenoh.ZError):
+                self.session.put("antfield/demo/cmd_vel", payload)
+                self.sent += 1
+
+
 class HostAView:
     """What a read-only tool on host A (a client of router A) sees: odometry, commands
     and the rover's status, with the rover's node time of each arrival."""
@@ -166,6 +187,8 @@ class HostAView:
         self.cmd_arrivals: list[tuple[float, int]] = []
         """(wall time, newest odometry stamp) at each cmd_vel's arrival."""
         self.rover_status: list[tuple[float, int, str]] = []
+        self.forged = 0
+        """Forged commands that reached host A's tool (none may)."""
         self.subs = [
             session.declare_subscriber("antfield/demo/odom", self._on_odom),
             session.declare_subscriber("antfield/demo/cmd_vel", self._on_cmd),
@@ -179,7 +202,9 @@ class HostAView:
             self.odom.append((time.monotonic(), int(m["stamp_ns"]), speed))
 
     def _on_cmd(self, sample: Any) -> None:
+        vx = json.loads(sample.payload.to_bytes())["vx"]
         with self.lock:
+            self.forged += vx == FORGED_VX
             if self.odom:
                 self.cmd_arrivals.append((time.monotonic(), self.odom[-1][1]))
 
@@ -238,12 +263,14 @@ def test_two_routers_drive_the_mission_through_a_cut_link(tmp_path: Path) -> Non
     sessions: list[Any] = []
     view: HostAView | None = None
     launchers: dict[str, subprocess.Popen[str]] = {}
+    forgers: list[Forger] = []
     try:
-        a = Router(["--keys", str(keys_dir), "--name", "router_a",
+        rules = ["--launch", str(VEHICLE), "--launch", str(STATION)]
+        a = Router(["--keys", str(keys_dir), "--name", "router_a", *rules, "--trust", "router_b",
                     "--listen", f"tcp/127.0.0.1:{pa}"], env)
         routers.append(a)
         zid_a = a.zid()
-        b = Router(["--keys", str(keys_dir), "--name", "router_b",
+        b = Router(["--keys", str(keys_dir), "--name", "router_b", *rules, "--trust", "router_a",
                     "--listen", f"tcp/127.0.0.1:{pb}",
                     "--connect", f"tcp/127.0.0.1:{relay.port}"], env)
         routers.append(b)
@@ -258,6 +285,16 @@ def test_two_routers_drive_the_mission_through_a_cut_link(tmp_path: Path) -> Non
         no_creds = zenoh.open(_plain_peer(f"tcp/127.0.0.1:{pa}"))  # plain TCP: refused
         sessions.append(no_creds)
         view = HostAView(tool)
+        # on host A, the planner's stolen certificate and password, and the tools subject,
+        # put forged commands: router A's rules let neither send cmd_vel
+        stolen = zenoh.open(SessionSecurity(keys).apply(TransportConfig(
+            mode="client", connect=(f"tls/127.0.0.1:{pa}",), listen=()).to_zenoh(),
+            "planner", accepts=False))
+        other_tool = zenoh.open(tool_config(keys, TOOLS, f"tcp/127.0.0.1:{pa}"))
+        sessions += [stolen, other_tool]  # (a session hears its own puts: not the viewer's)
+        forgers += [Forger(stolen), Forger(other_tool)]
+        for f in forgers:
+            f.start()
 
         # each host launches its own half, as docs/routers.md says, against its own router
         mcap_path = tmp_path / "station.mcap"
@@ -303,6 +340,10 @@ def test_two_routers_drive_the_mission_through_a_cut_link(tmp_path: Path) -> Non
             if proc.poll() is None:
                 os.killpg(proc.pid, signal.SIGKILL)
                 proc.wait()
+        for f in forgers:
+            f.stop.set()
+        for f in forgers:
+            f.join(5)
         if view is not None:
             view.close()
         for s in sessions:
@@ -310,6 +351,13 @@ def test_two_routers_drive_the_mission_through_a_cut_link(tmp_path: Path) -> Non
         codes = [r.stop() for r in reversed(routers)]
         relay.close()
     assert codes == [0, 0] and all(r.count("^router stopped$") == 1 for r in routers), codes
+
+    # nothing forged reached the rover's host or the recorder behind the other router
+    assert all(f.sent > 100 for f in forgers) and view.forged == 0, (
+        [f.sent for f in forgers], view.forged)
+    commands = [json.loads(m.data)["vx"]
+                for m in iter_messages(mcap_path, topics=["antfield/demo/cmd_vel"])]
+    assert commands and FORGED_VX not in commands
 
     # the same outcome as the single hub, along the same route (a few per cent longer or
     # shorter: the cut stops the rover where it is and the controller resumes from there)

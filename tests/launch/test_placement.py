@@ -1,6 +1,6 @@
 """Nodes placed behind routers: a node's (or the recorder's) ``zenoh: {mode, connect}``
-gives that process its own endpoints instead of the hub's, in plain and secured graphs;
-access control is refused with a placement, in one line naming the processes."""
+gives that process its own endpoints instead of the hub's, in plain and secured graphs.
+With access control the rules go to the routers, and every node must be behind one."""
 
 from __future__ import annotations
 
@@ -12,6 +12,7 @@ import zenoh
 
 from stack.errors import ConfigError
 from stack.launch.graph import plan_graph
+from stack.launch.routers import router_access, router_policy
 from stack.launch.sessions import graph_sessions
 from stack.launch.spec import load_launch
 from stack.security.keys import init_keys
@@ -90,13 +91,35 @@ def test_secured_placement_is_tls_to_the_router(tmp_path: Path,
         s.close()
 
 
-def test_access_control_with_a_placement_is_one_clear_error(
+def test_access_control_behind_routers_is_the_routers(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every node behind a router: the sessions hold no rules, the routers hold them."""
     monkeypatch.chdir(ROOT)
     p = tmp_path / "g.yaml"
     p.write_text(f"include: [{{file: {TWO_HOSTS}}}]\n"
                  f"security: {{enabled: true, keys: {_keys(tmp_path)}}}\n")
     launch = load_launch(p)
-    with pytest.raises(ConfigError, match=r"access_control with controller, planner, rover, "
-                       r"sensor_sim behind a router.*set access_control: false"):
-        graph_sessions(launch, HUB, plan_graph(launch), environ={})
+    planned = plan_graph(launch)
+    s = graph_sessions(launch, HUB, planned, environ={})
+    try:
+        for name in ("rover", "planner"):
+            conf = zenoh.Config.from_json5(Path(s.args(name)[1]).read_text())
+            assert json.loads(conf.get_json("access_control/enabled")) is False
+    finally:
+        s.close()
+    rules = router_access(router_policy([TWO_HOSTS]), ["router_b"])
+    conf = zenoh.Config()
+    conf.insert_json5("access_control", json.dumps(rules))  # Zenoh takes them
+    planner = next(r for r in rules["rules"] if r["id"] == "planner/put")
+    assert "antfield/demo/cmd_vel" not in planner["key_exprs"]
+    assert {"id": "router_b", "cert_common_names": ["router_b"]} in rules["subjects"]
+    with pytest.raises(ConfigError, match="--trust planner: that is a subject of the graph"):
+        router_access(router_policy([TWO_HOSTS]), ["planner"])
+
+
+def test_access_control_with_a_node_not_behind_a_router_is_one_clear_error(
+        tmp_path: Path) -> None:
+    keys = _keys(tmp_path)
+    launch = load_launch(_launch(tmp_path, f"security: {{enabled: true, keys: {keys}}}\n"))
+    with pytest.raises(ConfigError, match=r"needs every node behind one, and rover is not"):
+        graph_sessions(launch, HUB, [], environ={})  # refused before the rules are made

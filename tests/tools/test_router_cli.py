@@ -34,6 +34,8 @@ def test_help_explains_the_two_host_set_up(capsys: pytest.CaptureFixture[str]) -
     (["--keys", "/nonexistent/keys"], "/nonexistent/keys"),
     (["--listen", "nonsense"], "--listen"),
     (["--cfg", "listen/endpoints:[]"], "no listen and no connect endpoint"),
+    (["--launch", "scenarios/launch/two_hosts.yaml"], "access control needs --keys DIR"),
+    (["--keys", "k", "--trust", "router_b"], "give the graph's --launch FILE too"),
 ])
 def test_bad_input_is_one_line_and_exit_2(argv: list[str], says: str,
                                           capsys: pytest.CaptureFixture[str]) -> None:

@@ -2,21 +2,27 @@
 
 The session is :mod:`stack.transport.router`'s (the same ``--listen``, ``--connect``,
 ``--zenoh-config``, ``ZENOH_CONFIG`` and ``--cfg`` handling as every command, mode
-``router``); ``--keys DIR --name SUBJECT`` makes every link TLS with mutual
+``router``). ``--keys DIR --name SUBJECT`` makes every link TLS with mutual
 authentication and a password, from a folder of ``antfield keys init``
-(:mod:`stack.security.session`). It prints where it listens and each link that comes or
-goes, and runs until SIGINT or SIGTERM.
+(:mod:`stack.security.session`). ``--launch FILE`` adds the graph's access-control rules,
+checked against each client's certificate, and ``--trust ROUTER`` names the linked
+routers that may forward anything (:mod:`stack.launch.routers`). It prints where it
+listens and each link that comes or goes, and runs until SIGINT or SIGTERM.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import signal
 import threading
 from pathlib import Path
 from typing import Any
 
+import zenoh
+
 from stack.errors import ConfigError
+from stack.launch.routers import router_access, router_policy
 from stack.security.keys import load_keys
 from stack.security.session import SessionSecurity
 from stack.transport.config import HUB_ENDPOINT, add_transport_arguments, transport_config_from_args
@@ -37,7 +43,10 @@ copied to both hosts:  antfield keys init runs/keys --name router_a --name route
   host A:  antfield router --keys runs/keys --name router_a --listen tcp/0.0.0.0:7447
   host B:  antfield router --keys runs/keys --name router_b --listen tcp/0.0.0.0:7447 \\
              --connect tcp/10.0.0.1:7447
-  and launch each half with secure:=true keys:=runs/keys
+  and launch each half with secure:=true keys:=runs/keys. Its access-control rules are
+  the routers' (each sees its clients' certificates): add to both routers
+  --launch scenarios/launch/host_vehicle.yaml --launch scenarios/launch/host_station.yaml
+  and --trust router_b on A, --trust router_a on B.
 Without --listen a router listens on {HUB_ENDPOINT} (this host only). See docs/routers.md.
 """
 
@@ -58,6 +67,12 @@ def register(sub: Any) -> None:
     p.add_argument("--name", default="router", metavar="SUBJECT",
                    help="the subject whose certificate and password this router shows "
                    "(with --keys; default router)")
+    p.add_argument("--launch", type=Path, action="append", default=[], metavar="FILE",
+                   help="enforce the access-control rules of this launch file's graph on "
+                   "every client (with --keys; repeatable: each host's half)")
+    p.add_argument("--trust", action="append", default=[], metavar="ROUTER",
+                   help="a router linked to this one (its subject), trusted to forward what "
+                   "its own clients may send (with --launch; repeatable)")
     p.set_defaults(func=run)
 
 
@@ -68,6 +83,11 @@ def run(args: argparse.Namespace) -> int:
     args.mode = "router"
     tc = transport_config_from_args(args)
     conf: Any | None = None
+    if (args.launch or args.trust) and args.keys is None:
+        raise ConfigError("router --launch/--trust: access control needs --keys DIR (a "
+                          "client is known by its certificate)")
+    if args.trust and not args.launch:
+        raise ConfigError("router --trust: give the graph's --launch FILE too")
     if args.keys is not None:
         sec = SessionSecurity(load_keys(args.keys))
         connect, listen = tc.endpoints()
@@ -78,6 +98,12 @@ def run(args: argparse.Namespace) -> int:
             **({"listen": tuple(map(sec.endpoint, listen))}
                if ours or tc.listen is not None else {})})
         conf = sec.apply(router_config(tc), args.name)
+        if args.launch:
+            access = router_access(router_policy(args.launch), args.trust)
+            try:
+                conf.insert_json5("access_control", json.dumps(access))
+            except zenoh.ZError as err:
+                raise ConfigError(f"router --launch: Zenoh refused the rules: {err}") from None
     stop = threading.Event()
 
     def on_signal(signum: int, frame: Any) -> None:
