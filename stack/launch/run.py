@@ -32,12 +32,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
-from stack.errors import ConfigError, TransportError
-from stack.launch.graph import graph_namespaces, plan_graph, process_specs
+from stack.errors import ConfigError, TransportError, UnknownName
+from stack.launch.graph import PlannedNode, graph_namespaces, plan_graph, process_specs
 from stack.launch.monitor import RunMonitor
 from stack.launch.prefork import Prefork
 from stack.launch.recorder_process import GraphRecorder, RecordingSummary
-from stack.launch.registry import NODE_TYPES
+from stack.launch.registry import NODE_TYPES, get_node_type
 from stack.launch.sessions import FOXGLOVE, GraphSessions, graph_sessions
 from stack.launch.spec import RecordSpec, ResolvedLaunch
 from stack.launch.supervisor import Event, ProcessSpec, Supervisor
@@ -171,6 +171,24 @@ def _hub(port_flag: int, say: Callable[[str], None]) -> tuple[socket.socket, str
     return reserved, hub
 
 
+def _declared(launch: ResolvedLaunch) -> list[PlannedNode]:
+    """Each node's type and remaps, unchecked: what a secured graph's access rules are
+    made from (its topics), known before the recorder starts, so the recorder starts
+    while :func:`plan_graph` checks the parameters and scenarios, as without security.
+    An unknown node type is the check's own error, here already."""
+    out = []
+    for i, spec in enumerate(launch.spec.nodes):
+        source = launch.node_sources.get(spec.name, launch.source)
+        node_type = None
+        if spec.type is not None:
+            try:
+                node_type = get_node_type(spec.type)
+            except UnknownName as err:
+                raise ConfigError(f"{source}: nodes[{i}].type: {err}") from None
+        out.append(PlannedNode(spec, node_type, {}, source, i))
+    return out
+
+
 def _warn(line: str) -> None:
     """A launcher line on stderr, over the live status line on a terminal."""
     sys.stderr.write(("\r\033[K" if sys.stderr.isatty() else "") + line + "\n")
@@ -187,8 +205,8 @@ def run_graph(launch: ResolvedLaunch, options: GraphOptions,
     ns = launch.spec.namespace
     sessions: GraphSessions | None = None
     try:  # the configuration (and a secured graph's rules) before anything starts
-        early = plan_graph(launch, speed=options.speed) if launch.spec.security.enabled else None
-        sessions = graph_sessions(launch, hub_tcp, early, zenoh_config=options.zenoh_config)
+        declared = _declared(launch) if launch.spec.security.enabled else None
+        sessions = graph_sessions(launch, hub_tcp, declared, zenoh_config=options.zenoh_config)
     except (ConfigError, TransportError):
         reserved.close()
         raise
@@ -203,7 +221,7 @@ def run_graph(launch: ResolvedLaunch, options: GraphOptions,
     prefork: Prefork | None = None
     bus: ZenohBus | None = None
     try:
-        planned = early if early is not None else plan_graph(launch, speed=options.speed)
+        planned = plan_graph(launch, speed=options.speed)
         # The check imported every node module: fork the template now, while this process
         # has no other thread and no Zenoh session, so the nodes start with them imported.
         reserved.close()  # before the fork: the template must not keep the port bound
