@@ -4,7 +4,9 @@ simulator and the rover) behind router A, host B's runs ``host_station.yaml`` (t
 planner, the controller, the recorder) behind router B; every node is a client of its
 own router only; router B connects to router A through a TCP relay the test can cut;
 every link is TLS with client certificates and passwords (``antfield keys init``,
-``antfield router --keys``).
+``antfield router --keys``), and the routers enforce the graph's access-control rules
+(``--launch``, ``--trust``): two forgers on host A, one with the planner's stolen
+identity and one with the tools subject, put ``cmd_vel`` all along, and none may arrive.
 
 The mission must end as the single-hub run of the same scenario does. Then the link
 between the routers is cut for 2 s while the rover drives: the rover must stop within
