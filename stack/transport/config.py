@@ -39,9 +39,10 @@ for every command that joins a graph and for every session the launcher starts):
 The file (the first of 1-3 that names one) is the base; flags, then the launch file's
 settings, apply on top of it for each key they set. A file that does not exist or does
 not parse is a ConfigError naming where it came from (``ZENOH_CONFIG=...: no such
-file``), raised while the flags are read, before any session opens. The launcher writes
-each node's resolved configuration into a private file and passes it with
-``--zenoh-config`` (:func:`write_config`), so a node's own environment cannot change it.
+file``), raised while the flags are read, before any session opens. The launcher passes
+each node the file it resolved with ``--zenoh-config`` and the launch file's settings as
+flags (a secured graph: one private file per node, :func:`write_config`), so a node's
+own environment cannot change them.
 
 ``--wait-for-recorder S`` (the launcher passes it to every node when it runs a recorder)
 holds the session's first publication until a recorder's subscriptions have reached it,
