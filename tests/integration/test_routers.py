@@ -361,13 +361,13 @@ def test_two_routers_drive_the_mission_through_a_cut_link(tmp_path: Path) -> Non
                 for m in iter_messages(mcap_path, topics=["antfield/demo/cmd_vel"])]
     assert commands and FORGED_VX not in commands
 
-    # the same outcome as the single hub, along the same route (a few per cent longer or
-    # shorter: the cut stops the rover where it is and the controller resumes from there)
+    # the same outcome as the single hub. Not always the same route: the cut holds the
+    # rover for 16 s of node time, longer than the controller's progress allowance, so on
+    # the link's return it may ask for a new path from where it stopped
     assert routed["outcome"] == hub_run["outcome"] == "reached", routed["reason"]
     assert vehicle["outcome"] == "reached"  # host A's launcher saw the same mission end
     assert routed["collisions"] == hub_run["collisions"] == 0
-    assert abs(routed["path_length_m"] - hub_run["path_length_m"]) < 0.08 * hub_run[
-        "path_length_m"], (routed["path_length_m"], hub_run["path_length_m"])
+    assert routed["path_length_m"] < 1.3 * hub_run["path_length_m"], (routed, hub_run)
 
     # the rover stopped within its command timeout of the last command it got: the timeout,
     # then its next tick (a 50 Hz step); the slack covers the tool seeing the command and
@@ -399,4 +399,5 @@ def test_two_routers_drive_the_mission_through_a_cut_link(tmp_path: Path) -> Non
           f"path {routed['path_length_m']:.2f} m vs {hub_run['path_length_m']:.2f} m on one "
           f"hub; wall {routed['wall_time_s']:.1f} s vs {hub_run['wall_time_s']:.1f} s; "
           f"stopped {stop_wall_s:.2f} s (wall) after the cut; relinked {relink_s:.2f} s and "
-          f"driving {relink_s + drive_s:.2f} s after the relay reopened")
+          f"driving {relink_s + drive_s:.2f} s after the relay reopened; "
+          f"{routed['global_paths']} global paths vs {hub_run['global_paths']}")
