@@ -36,6 +36,24 @@ passes gaps the global plan leads through. Scan points enter per obstacle
 points nearer, off by default: it does worse on the dynamic scenario, whose moving
 obstacles are the ``yield`` step's below).
 
+Bypass (``bypass``, not in the paper; docs/method.md#bypass): an obstacle added after
+planning that lies across a leg makes a symmetric local minimum in front of it (the
+look-ahead point behind the obstacle, the repulsion straight back), which the escapes
+below only leave after a stall, by a wide detour. When a static scan point (tracked
+discs are the velocity obstacles' business, and no bypass is made within
+``bypass_track_range_m`` of a moving one) lies within ``bypass_block_m`` of the segment
+from the robot to the leg's point ``bypass_probe_m`` ahead, or to the look-ahead point,
+P_stp is turned, ``lookahead_m`` from the robot, to the smallest turn of the probe
+direction (``bypass_step_rad`` steps, at most ``bypass_steps``) whose segment of the
+probe's length is ``bypass_clearance_m`` clear (or, with none, clear by the robot's
+radius and 2 cm): the virtual-target remedy for APF's minima, the gap nearest the goal
+direction as the vector field histogram (Borenstein and Koren 1991) picks it. The side
+is the one the scan memory's route round the obstacle takes (the trap escapes' search,
+which keeps off obstacles and prefers room) and is kept while it has a way. The bypass
+ends when both segments are ``bypass_clearance_m`` clear, and gives up after
+``bypass_max_s`` (the escapes then take over). Only on a path with interior nodes:
+Table 2 and the traps ([start, goal]) are the trap escapes'.
+
 Moving obstacles (``moving_obstacles``, this project's "force to command" step; the
 paper leaves it open):
 
@@ -78,6 +96,7 @@ from stack.nav.controllers.apf import (
     PotentialFieldController,
     _obstacle_terms,
 )
+from stack.nav.controllers.subgoals import segment_clear
 from stack.nav.controllers.tracking import ObstacleTracker, TrackingParams, outside_tracks
 from stack.nav.controllers.velocity_obstacle import (
     BACK,
@@ -118,6 +137,14 @@ class IapfParams(FieldParams):
     avoidance: VelocityObstacleParams = Field(default_factory=VelocityObstacleParams)
     route_nodes: int = Field(default=4, ge=1, le=100)
     track_pad_m: float = Field(default=0.1, ge=0.0)
+    bypass: bool = True
+    bypass_probe_m: float = Field(default=1.5, gt=0.0)
+    bypass_block_m: float = Field(default=0.1, ge=0.0)
+    bypass_clearance_m: float = Field(default=0.3, gt=0.0)
+    bypass_step_rad: float = Field(default=math.pi / 36.0, gt=0.0)
+    bypass_steps: int = Field(default=18, ge=1, le=72)
+    bypass_track_range_m: float = Field(default=3.0, ge=0.0)
+    bypass_max_s: float = Field(default=15.0, gt=0.0)
 
 
 class IapfController(PotentialFieldController):
@@ -146,6 +173,10 @@ class IapfController(PotentialFieldController):
         self._tracks: Points = self._no_tracks
         self._seen: Points | None = None
         self._static: Points = np.zeros((0, 2))
+        self.bypass_side = 0.0
+        """The side (+1 left of the leg, -1 right, 0 none) of the bypass in use."""
+        self._bypass_since = 0.0
+        self._bypass_off_until = -math.inf
 
     def compute_command(self, pose: Pose2D, velocity: Velocity, scan: ScanData) -> Velocity:
         """One command (apf module); the measured forward speed seeds the rollouts."""
@@ -178,6 +209,36 @@ class IapfController(PotentialFieldController):
 
     def _brake(self, pose: Pose2D, cmd: Velocity, obstacles: Points) -> Velocity:
         return super()._brake(pose, cmd, self._static_points(obstacles))
+
+    def _bypass_start_side(self, p: Points, d: Points) -> float:
+        """+1 (left of the probe direction d) or -1: the side of the shortest route on
+        the scan memory round what blocks the leg (the trap escapes' search, which keeps
+        off obstacles and prefers room: escape module); without one, the side of the
+        path's leg the robot is on."""
+        sg = self.subgoals
+        plan = sg.plan(p) if sg.params.escape and sg.params.trap.enabled else None
+        if plan is not None and len(plan.route) > 1:
+            rel = plan.route - p
+            far = np.flatnonzero(np.hypot(*rel.T) >= self.params.bypass_probe_m)
+            q = rel[int(far[0])] if far.size else rel[-1]
+            cross = float(d[0] * q[1] - d[1] * q[0])
+            if abs(cross) > 1e-9:
+                return 1.0 if cross > 0.0 else -1.0
+        a, b = sg.path[max(sg.index - 1, 0)], sg.path[sg.index]
+        lean = float((b[0] - a[0]) * (p[1] - a[1]) - (b[1] - a[1]) * (p[0] - a[0]))
+        return 1.0 if lean >= 0.0 else -1.0
+
+    def _first_clear(self, p: Points, base: float, side: float, dist: float, near: Points,
+                     clearance: float) -> int | None:
+        """The fewest ``bypass_step_rad`` steps to ``side`` of the heading ``base`` whose
+        segment of length ``dist`` from p is ``clearance`` clear of ``near``, or None."""
+        pr = self.params
+        for k in range(1, pr.bypass_steps + 1):
+            ang = base + side * k * pr.bypass_step_rad
+            end = np.array([p[0] + dist * math.cos(ang), p[1] + dist * math.sin(ang)])
+            if segment_clear(p, end, near, clearance):
+                return k
+        return None
 
     def _route(self, pose: Pose2D) -> Points:
         """The polyline the field leads along: robot, escape sub-goal or look-ahead
@@ -228,10 +289,69 @@ class IapfController(PotentialFieldController):
         return Velocity(vx=ch.speed_mps, vy=0.0, wz=wz)
 
     def field_target(self, p: Points, target: Points) -> Points:
-        """P_stp: the look-ahead point toward the sub-goal, or the node (``subgoal_point``)."""
-        if self.params.subgoal_point == "node":
+        """P_stp: the look-ahead point toward the sub-goal, or the node (``subgoal_point``),
+        turned past an obstacle across the leg (``bypass``, module doc)."""
+        pr = self.params
+        if pr.subgoal_point == "node":
             return target
-        return self.subgoals.lookahead(p, self.params.lookahead_m)
+        ahead = self.subgoals.lookahead(p, pr.lookahead_m)
+        return self._bypass(p, ahead) if pr.bypass else ahead
+
+    def _bypass(self, p: Points, ahead: Points) -> Points:
+        """The look-ahead point turned toward the smallest free turn of the probe
+        direction when a static obstacle lies across the leg ahead (module doc)."""
+        pr, sg = self.params, self.subgoals
+        t = self.clock.t
+        if sg.escape_point is not None or len(sg.path) <= 2 or t < self._bypass_off_until:
+            self.bypass_side = 0.0
+            return ahead
+        if self.bypass_side != 0.0 and t - self._bypass_since > pr.bypass_max_s:
+            # no way round found in time: the stall and escape machinery takes over
+            self.bypass_side = 0.0
+            self._bypass_off_until = t + pr.bypass_max_s
+            return ahead
+        pts = self._static
+        probe = sg.lookahead(p, pr.bypass_probe_m)
+        d = probe - p
+        dist = math.hypot(float(d[0]), float(d[1]))
+        if pts.shape[0] == 0 or dist < pr.lookahead_m:
+            self.bypass_side = 0.0
+            return ahead
+        tracks = self._tracks
+        if tracks.shape[0] and float(np.hypot(*(tracks[:, :2] - p).T).min()) <= (
+            pr.bypass_track_range_m
+        ):  # a moving disc near: the velocity obstacles choose, not the bypass
+            self.bypass_side = 0.0
+            return ahead
+        near = pts[np.hypot(*(pts - p).T) <= dist + pr.bypass_clearance_m]
+        if self.bypass_side == 0.0 and segment_clear(p, probe, near, pr.bypass_block_m) and (
+            segment_clear(p, ahead, near, pr.bypass_block_m)
+        ):
+            return ahead
+        if segment_clear(p, probe, near, pr.bypass_clearance_m) and (
+            segment_clear(p, ahead, near, pr.bypass_clearance_m)
+        ):
+            self.bypass_side = 0.0
+            return ahead
+        base = math.atan2(float(d[1]), float(d[0]))
+        tight = min(pr.bypass_clearance_m, pr.robot_radius_m + 0.02)
+        for clearance in (pr.bypass_clearance_m, tight):
+            turns = {side: self._first_clear(p, base, side, dist, near, clearance)
+                     for side in (1.0, -1.0)}
+            side = self.bypass_side
+            if side == 0.0:  # a new bypass: the side the memory's route takes
+                side = self._bypass_start_side(p, d)
+            mine, other = turns[side], turns[-side]
+            if mine is None and other is not None:  # this side has no way: the other
+                side, mine = -side, other
+            if mine is not None:
+                if self.bypass_side == 0.0:
+                    self._bypass_since = t
+                self.bypass_side = side
+                ang = base + side * mine * pr.bypass_step_rad
+                return np.array([p[0] + pr.lookahead_m * math.cos(ang),
+                                 p[1] + pr.lookahead_m * math.sin(ang)])
+        return ahead
 
     def repulsion(self, p: Points, target: Points, obstacles: Points) -> Points:
         pr = self.params
