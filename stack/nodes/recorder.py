@@ -18,7 +18,8 @@ channel, ``antfield/<namespace or default>/recorder/rejected``.
 
 How each topic is written is the recording profile's (``--profile``,
 :mod:`stack.recording.profiles`): by default the Foxglove-typed topics as foxglove-sdk
-protobuf, antfield's own as the bytes that came off the bus.
+protobuf, antfield's own as the bytes that came off the bus; ``ros2``: ROS 2's types and
+names in CDR, a file rosbag2 reads.
 
 Presence: after its recording subscriptions, the recorder subscribes to
 ``antfield/<ns>/@recorder/*`` (nothing is published there, and no other subscription
@@ -197,8 +198,9 @@ def add_recorder_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--overwrite", action="store_true", help="replace an existing file")
     parser.add_argument("--profile", choices=list(PROFILES),
                         help="how topics are written: foxglove (the default: Foxglove-typed "
-                        "topics as protobuf with foxglove-sdk's schemas, the rest as JSON) or "
-                        "json (every payload as it came off the bus)")
+                        "topics as protobuf with foxglove-sdk's schemas, the rest as JSON), "
+                        "json (every payload as it came off the bus) or ros2 (what rosbag2 "
+                        "reads: ROS 2 types and names, cdr)")
     parser.add_argument("--status-period", type=float, metavar="S",
                         help="publish node/status with the counters this often (default 1 s)")
     parser.add_argument("--launch-file", help="attach this launch file")

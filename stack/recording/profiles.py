@@ -4,9 +4,11 @@ A :class:`Profile` maps a registry topic to a :class:`Codec`: the channel's type
 (:class:`ChannelType`: schema name, schema encoding, schema bytes, message encoding, the
 fields of MCAP's Schema and Channel records) and the function from a bus payload (the
 topic's JSON, and its decoded message when the codec needs one) to the bytes recorded.
-The recorder and the live view ask the profile once per key; a new profile (a ``ros2``
-one writing ``ros2msg`` schemas and ``cdr`` messages) is one more class in
-:data:`PROFILES`.
+The recorder and the live view ask the profile once per key; a new profile is one more
+class in :data:`PROFILES`. A profile also names each key's channel
+(:meth:`Profile.channel_of`: the key itself, or a ROS 2 name); a channel named otherwise
+than its key carries the key in its metadata (:data:`KEY_CHANNEL_KEY`), which is how
+readers give the bus's keys back.
 
 - ``foxglove`` (the default): the Foxglove-typed topics (``foxglove.LaserScan``,
   ``Grid``, ``SceneUpdate``, ``PoseInFrame``, ``FrameTransform``, ``Log``) as protobuf
@@ -19,11 +21,21 @@ one writing ``ros2msg`` schemas and ``cdr`` messages) is one more class in
   the ``foxglove`` profile; nothing is re-encoded). Its
   ``foxglove.LaserScan`` schema lets a range be ``null`` (no return), which Foxglove's own
   schema forbids, so that the file stays valid against the schema it carries.
+- ``ros2``: what rosbag2 reads (MCAP profile ``ros2``, ``ros2msg`` schemas, ``cdr``
+  messages, ``offered_qos_profiles`` in each channel's metadata): the standard topics in
+  ROS 2 Jazzy's types and names (``/map``, ``/scan``, ``/odom``, ``/plan``, ``/cmd_vel``,
+  ``/clock``, ``/tf``, ``/goal_pose``), every other registered topic under its own name as
+  ``std_msgs/msg/String`` carrying its JSON: :func:`stack.ros2.convert.bus_to_ros2`'s
+  conversion, the one ``antfield export --profile ros2`` writes. A key outside the
+  registry has no ROS 2 type: it is refused and listed in ``recorder/rejected``.
 
 Reading goes by what a file says, not by a profile: :func:`bus_decoder` turns a channel's
 messages back into the bus's JSON from the channel's own schema record (a protobuf
-channel is parsed against the FileDescriptorSet the file carries), so files of either
-profile, and those written before profiles, replay alike.
+channel is parsed against the FileDescriptorSet the file carries, a ``cdr`` channel with
+rosbags against the ROS 2 definition it carries, reversed by
+:func:`stack.ros2.convert.ros2_to_bus`), so files of every profile, and those written
+before profiles, replay alike. The ``ros2`` profile's standard types do not hold every
+field of the bus's messages (:data:`stack.ros2.convert.LOST_ON_THE_WAY`).
 """
 
 from __future__ import annotations
@@ -35,14 +47,28 @@ from dataclasses import dataclass, field
 from functools import cache
 from typing import Any, ClassVar, Protocol
 
-from stack.errors import UnknownName
+from stack.errors import AntfieldError, ConfigError, UnknownName
 from stack.messages import Message
 from stack.messages import foxglove_proto as fp
-from stack.messages.topics import MODELS, Topic, encode, json_schema, json_schema_bytes
+from stack.messages.topics import (
+    MODELS,
+    TOPICS,
+    MessageError,
+    Topic,
+    encode,
+    json_schema,
+    json_schema_bytes,
+    split_key,
+)
 
 JSON_SCHEMA_ENCODING = "jsonschema"
 JSON_MESSAGE_ENCODING = "json"
 DEFAULT_PROFILE = "foxglove"
+ROS2_SCHEMA_ENCODING = "ros2msg"
+ROS2_MESSAGE_ENCODING = "cdr"
+KEY_CHANNEL_KEY = "antfield.key"
+"""Channel metadata: the bus key of a channel whose MCAP topic is not the key (the ``ros2``
+profile's ``/scan`` holds ``antfield/<ns>/scan``)."""
 
 
 @dataclass(frozen=True)
@@ -87,8 +113,19 @@ class Profile(Protocol):
         """The MCAP header's ``profile`` (``""``: no well-known profile; ``ros2`` for rosbag2)."""
         ...
 
+    @property
+    def writes_unregistered(self) -> bool:
+        """Whether a key outside the registry is written as it came (no schema, or its own
+        encoding); if not, its samples are refused."""
+        ...
+
     def codec(self, topic: Topic[Any]) -> Codec:
         """The topic's channel type and payload conversion (the same object every call)."""
+        ...
+
+    def channel_of(self, key: str, namespace: str | None) -> tuple[str, dict[str, str]]:
+        """The MCAP topic and the channel metadata of a bus key, the recorder recording
+        ``namespace`` (None: every namespace)."""
         ...
 
 
@@ -137,6 +174,11 @@ class FoxgloveProfile:
     mcap_profile: str = ""
     _codecs: dict[str, Codec] = field(default_factory=dict, compare=False, repr=False)
 
+    writes_unregistered: bool = True
+
+    def channel_of(self, key: str, namespace: str | None) -> tuple[str, dict[str, str]]:
+        return key, {}
+
     def codec(self, topic: Topic[Any]) -> Codec:
         got = self._codecs.get(topic.name)
         if got is None:
@@ -168,6 +210,11 @@ class JsonProfile:
     NULLABLE: ClassVar[frozenset[str]] = frozenset({"foxglove.LaserScan"})
     _codecs: dict[str, Codec] = field(default_factory=dict, compare=False, repr=False)
 
+    writes_unregistered: bool = True
+
+    def channel_of(self, key: str, namespace: str | None) -> tuple[str, dict[str, str]]:
+        return key, {}
+
     def codec(self, topic: Topic[Any]) -> Codec:
         got = self._codecs.get(topic.name)
         if got is None:
@@ -179,9 +226,65 @@ class JsonProfile:
         return got
 
 
+@dataclass(frozen=True)
+class Ros2Codec:
+    """A registered topic written as the ROS 2 message rosbag2 stores
+    (:func:`stack.ros2.convert.ros2_of_message`, CDR by rosbags)."""
+
+    channel: ChannelType
+    topic: str
+
+    def must_decode(self, payload: bytes) -> bool:
+        return True
+
+    def encode(self, payload: bytes, message: Message | None) -> bytes:
+        try:
+            rc = _rc()
+            if message is None:  # the recorder always decodes first; a direct caller may not
+                return bytes(rc.bus_to_ros2(self.topic, payload).cdr)
+            return bytes(rc.serialize(rc.ros2_of_message(self.topic, message)))
+        except MessageError:
+            raise
+        except (ConfigError, ValueError, OverflowError) as err:  # e.g. a grid ROS cannot hold
+            raise MessageError(self.topic, f"no ROS 2 message of it: {err}") from None
+
+
+@dataclass(frozen=True)
+class Ros2Profile:
+    """What rosbag2 reads: ROS 2 types and names, ``ros2msg`` schemas, ``cdr`` messages,
+    ``offered_qos_profiles`` per channel; the conversion is ``antfield export``'s."""
+
+    name: str = "ros2"
+    mcap_profile: str = "ros2"
+    writes_unregistered: bool = False
+    _codecs: dict[str, Codec] = field(default_factory=dict, compare=False, repr=False)
+
+    def codec(self, topic: Topic[Any]) -> Codec:
+        got = self._codecs.get(topic.name)
+        if got is None:
+            msgtype = _rc().ros2_type(topic.name)
+            got = Ros2Codec(ChannelType(msgtype, ROS2_SCHEMA_ENCODING,
+                                        _rc().msgdef(msgtype).encode(), ROS2_MESSAGE_ENCODING),
+                            topic.name)
+            self._codecs[topic.name] = got
+        return got
+
+    def channel_of(self, key: str, namespace: str | None) -> tuple[str, dict[str, str]]:
+        """``antfield/<ns>/path`` -> ``/plan`` (export's names) in the recorded namespace,
+        ``/<ns>/plan`` (a ROS 2 namespace) in any other or when recording every one."""
+        try:
+            ns, name = split_key(key)
+        except AntfieldError:
+            return key, {}
+        ros = _rc().ros2_name(name)
+        topic = ros if ns == namespace else f"/{ns}{ros}"
+        return topic, {_rc().QOS_METADATA: _rc().offered_qos(ros)}
+
+
 PROFILES: dict[str, Callable[[], Profile]] = {
     "foxglove": FoxgloveProfile,
     "json": JsonProfile,
+    "ros2": Ros2Profile,
 }
 """Profile name -> constructor (``antfield record --profile NAME``)."""
 
@@ -197,16 +300,28 @@ def get_profile(name: str) -> Profile:
 
 # --- reading back ----------------------------------------------------------------------------
 
+def _rc() -> Any:
+    """:mod:`stack.ros2.convert`, imported on first use: rosbags' type stores cost a
+    reader or recorder of the other profiles nothing."""
+    from stack.ros2 import convert
+
+    return convert
+
+
 BusDecoder = Callable[[bytes], bytes]
 """Recorded bytes of one channel -> the bus's JSON payload."""
 
 
 def bus_decoder(schema_name: str, schema_encoding: str, schema_data: bytes,
-                message_encoding: str) -> BusDecoder | None:
+                message_encoding: str, key: str = "") -> BusDecoder | None:
     """How a channel's recorded messages become the bus's payloads again, from the
     channel's own schema record: None when they are the bus's bytes already (JSON), a
     protobuf decoder for a Foxglove type antfield carries (MessageError for a schema
-    that does not hold it). Other encodings (None too) are left as recorded."""
+    that does not hold it), a ROS 2 decoder for a ``cdr`` channel of a registered topic
+    (``key``, the channel's bus key) whose definition is the ROS 2 Jazzy one antfield
+    writes. Other encodings and definitions (None too) are left as recorded."""
+    if message_encoding == ROS2_MESSAGE_ENCODING and schema_encoding == ROS2_SCHEMA_ENCODING:
+        return _ros2_decoder(schema_name, schema_data, key)
     if message_encoding != fp.MESSAGE_ENCODING or schema_encoding != fp.SCHEMA_ENCODING:
         return None
     model = fp.MODELS.get(schema_name)
@@ -219,3 +334,27 @@ def bus_decoder(schema_name: str, schema_encoding: str, schema_data: bytes,
 
     return to_bus
 
+
+def bus_topic(key: str) -> Topic[Any] | None:
+    """The registered topic of a bus key, or None."""
+    try:
+        return TOPICS.get(split_key(key)[1])
+    except AntfieldError:
+        return None
+
+
+def _ros2_decoder(msgtype: str, schema_data: bytes, key: str) -> BusDecoder | None:
+    topic = bus_topic(key)
+    if topic is None or _rc().ros2_type(topic.name) != msgtype:
+        return None  # not a topic antfield wrote in this type: kept as recorded
+    if schema_data.decode("utf-8", "replace").strip() != _rc().msgdef(msgtype).strip():
+        return None  # another definition of the type: antfield cannot vouch for its fields
+    name = topic.name
+
+    def to_bus(data: bytes) -> bytes:
+        try:
+            return bytes(_rc().ros2_to_bus(name, msgtype, data))
+        except ConfigError as err:
+            raise MessageError(name, str(err).removeprefix(f"{name}: ")) from None
+
+    return to_bus

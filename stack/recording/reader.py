@@ -56,12 +56,20 @@ from mcap.stream_reader import breakup_chunk
 
 from stack.errors import RecordingError
 from stack.messages.topics import MessageError
-from stack.recording.profiles import JSON_MESSAGE_ENCODING, BusDecoder, bus_decoder
+from stack.recording.profiles import (
+    JSON_MESSAGE_ENCODING,
+    KEY_CHANNEL_KEY,
+    BusDecoder,
+    bus_decoder,
+    bus_topic,
+)
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 STATS_METADATA = "antfield.stats"
 RECORDING_METADATA = "antfield.recording"
 LATCHED_CHANNEL_KEY = "antfield.latched"
+
+__all__ = ["KEY_CHANNEL_KEY"]  # re-exported: readers of channels use it with the others
 
 _RECORD_PREFIX = 9  # opcode (1) + record length (8)
 _FOOTER_BODY = 20  # summary_start (8) + summary_offset_start (8) + summary_crc (4)
@@ -330,6 +338,12 @@ def _check_readable(path: Path, stream: IO[bytes]) -> None:
     stream.seek(0)
 
 
+def channel_key(channel: Channel) -> str:
+    """The bus key a channel holds: its topic, or the ``antfield.key`` its metadata names
+    (a ``ros2`` profile channel ``/scan`` holds ``antfield/<ns>/scan``)."""
+    return channel.metadata.get(KEY_CHANNEL_KEY) or channel.topic
+
+
 _Decoders = dict[int, "BusDecoder | None"]
 
 
@@ -341,10 +355,30 @@ def _decoder(decoders: _Decoders, path: Path, schema: Schema | None,
         if schema is not None:
             try:
                 decoders[key] = bus_decoder(schema.name, schema.encoding, schema.data,
-                                            channel.message_encoding)
+                                            channel.message_encoding, channel_key(channel))
             except MessageError as err:
                 raise RecordingFileError(path, f"channel {channel.topic!r}: {err}") from None
     return decoders[key]
+
+
+def _bus_schema_name(schema: Schema | None, channel: Channel) -> str:
+    """The schema name a decoded message is yielded with: the bus topic's for a ``cdr``
+    channel (its schema names the ROS 2 type), else the file's."""
+    if channel.message_encoding != JSON_MESSAGE_ENCODING and KEY_CHANNEL_KEY in channel.metadata:
+        topic = bus_topic(channel_key(channel))
+        if topic is not None:
+            return topic.schema_name
+    return schema.name if schema is not None else ""
+
+
+def _mcap_topics(reader: McapReader, wanted: set[str] | None) -> list[str] | None:
+    """The channel topics holding the ``wanted`` keys, for mcap's own filter (None: all)."""
+    if wanted is None:
+        return None
+    summary = reader.get_summary()
+    if summary is None:
+        return None  # read linearly, filtered by key
+    return sorted({c.topic for c in summary.channels.values() if channel_key(c) in wanted})
 
 
 def _iter_one(
@@ -362,14 +396,22 @@ def _iter_one(
         raise RecordingFileError(path, f"cannot open: {err.strerror or err}") from err
     with stream:
         _check_readable(path, stream)
+        wanted = set(topics) if topics is not None else None
+        names: dict[int, tuple[str, str]] = {}
         try:
             reader = open_reader(stream, validate_crcs=True)
             for schema, channel, message in reader.iter_messages(
-                topics=list(topics) if topics is not None else None,
+                topics=_mcap_topics(reader, wanted),
                 log_time_order=log_time_order,
                 starting_at=start_time,
                 ending_before=end_time,
             ):
+                name = names.get(channel.id)
+                if name is None:
+                    name = names[channel.id] = (channel_key(channel),
+                                                _bus_schema_name(schema, channel))
+                if wanted is not None and name[0] not in wanted:
+                    continue
                 data, encoding = message.data, channel.message_encoding
                 to_bus = None if raw else _decoder(decoders, path, schema, channel)
                 if to_bus is not None:
@@ -380,8 +422,9 @@ def _iter_one(
                             path, f"channel {channel.topic!r}, message {message.sequence} "
                                   f"at log time {message.log_time}: {err}") from None
                 yield RecordedMessage(
-                    topic=channel.topic,
-                    schema_name=schema.name if schema is not None else "",
+                    topic=name[0],
+                    schema_name=(name[1] if to_bus is not None
+                                 else schema.name if schema is not None else ""),
                     log_time_ns=message.log_time,
                     publish_time_ns=message.publish_time,
                     data=data,
@@ -419,7 +462,7 @@ def _file_identity(path: Path) -> tuple[str, set[str]]:
     latched: set[str] = set()
     if summary is not None:
         latched = {
-            c.topic for c in summary.channels.values()
+            channel_key(c) for c in summary.channels.values()
             if c.metadata.get(LATCHED_CHANNEL_KEY) == "true"
         }
     return recording_id, latched

@@ -370,6 +370,7 @@ class Recorder:
         for every sample not written to its key's channel."""
         self._rejected_declared = False
         self._channels: dict[str, _KeyChannel | None] = {}
+        self._unwritten: dict[str, str] = {}
         self._refusals: dict[tuple[str, str], str | None] = {}
         self._selected: dict[str, bool] = {}
         self._seen: dict[str, int] = {}
@@ -468,17 +469,28 @@ class Recorder:
         topic = _registered(key)
         ch = (registry_channel(topic, self.profile) if topic is not None
               else channel_for(key, raw.encoding, self.profile))
+        if ch.topic is None and not self.profile.writes_unregistered:
+            self._channels[key] = None  # no type to write it as: every sample refused
+            self._unwritten[key] = (f"not a registered topic: the {self.profile.name} profile "
+                                    "has no type to write it as")
+            return None
         kc: _KeyChannel | None = _KeyChannel(ch, topic is not None, raw.encoding)
         if ch.latched:
             self.writer.add_latched(key)
         try:
-            self.writer.declare_topic(key, ch.schema_name, ch.schema_data, ch.message_encoding,
-                                      schema_encoding=ch.schema_encoding)
+            self._declare(key, ch)
         except SchemaChanged:
             log.warning("%s: already recorded with another schema; not recorded", key)
             kc = None
         self._channels[key] = kc
         return kc
+
+    def _declare(self, key: str, ch: Channel) -> None:
+        """Declare a key's channel with the writer, named and tagged as the profile says."""
+        name, metadata = self.profile.channel_of(key, self.selector.namespace)
+        self.writer.declare_topic(key, ch.schema_name, ch.schema_data, ch.message_encoding,
+                                  schema_encoding=ch.schema_encoding, metadata=metadata,
+                                  channel_topic=name)
 
     def _refusal(self, kc: _KeyChannel, key: str, encoding: str) -> str | None:
         """Why a sample of this encoding is not written to the key's channel, or None."""
@@ -506,7 +518,8 @@ class Recorder:
         channel."""
         kc = self._channel(raw)
         if kc is None:
-            self._reject(raw, "invalid", "the file records the key with another schema", out)
+            why = self._unwritten.get(raw.key, "the file records the key with another schema")
+            self._reject(raw, "invalid", why, out)
             return
         topic = kc.channel.topic
         if topic is not None and len(raw.payload) > topic.max_payload_bytes:
@@ -549,8 +562,7 @@ class Recorder:
             self.writer.count_invalid(raw.key)
         ch = registry_channel(RECORDER_REJECTED, self.profile)
         if not self._rejected_declared:
-            self.writer.declare_topic(self.rejected_key, ch.schema_name, ch.schema_data,
-                                      ch.message_encoding, schema_encoding=ch.schema_encoding)
+            self._declare(self.rejected_key, ch)
             self._rejected_declared = True
         received = max(0, raw.received_ns)
         msg = af.RejectedSample(

@@ -51,6 +51,7 @@ from stack.recording.reader import (
     RecordedMessage,
     RecordingFileError,
     _check_readable,
+    channel_key,
     iter_messages,
     open_reader,
 )
@@ -829,9 +830,9 @@ def recording_span(paths: Sequence[str | Path]) -> RecordingSpan:
         last = hi if last is None else max(last, hi)
         if summary is not None:
             for c in summary.channels.values():
-                topics.add(c.topic)
+                topics.add(channel_key(c))
                 if c.metadata.get(LATCHED_CHANNEL_KEY) == "true":
-                    latched.add(c.topic)
+                    latched.add(channel_key(c))
     if first is None or last is None:
         raise RecordingError(f"{', '.join(str(p) for p in paths)}: no messages to replay")
     return RecordingSpan(first, last, frozenset(latched), frozenset(topics))

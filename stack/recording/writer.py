@@ -51,6 +51,7 @@ from mcap.writer import LIBRARY_IDENTIFIER
 
 from stack.errors import RecordingError
 from stack.recording.chunked import ChunkedMcapWriter
+from stack.recording.profiles import KEY_CHANNEL_KEY
 from stack.recording.reader import (
     LATCHED_CHANNEL_KEY,
     RECORDING_METADATA,
@@ -193,6 +194,8 @@ class _TopicType:
     schema_data: bytes
     message_encoding: str
     schema_encoding: str
+    metadata: tuple[tuple[str, str], ...] = ()
+    channel_topic: str = ""
 
 
 @dataclass(frozen=True)
@@ -345,31 +348,45 @@ class McapRecorder:
 
     def declare_topic(
         self, topic: str, schema_name: str, schema_data: bytes, message_encoding: str,
-        *, schema_encoding: str | None = None,
+        *, schema_encoding: str | None = None, metadata: Mapping[str, str] | None = None,
+        channel_topic: str | None = None,
     ) -> None:
         """Fix ``topic``'s type (schema name, schema bytes, message encoding; the schema
-        encoding defaults to ``jsonschema`` when there are schema bytes) for
-        :meth:`write_batch`. Raises :class:`SchemaChanged` if it was seen with another."""
+        encoding defaults to ``jsonschema`` when there are schema bytes) and its channel's
+        metadata for :meth:`write_batch`. Raises :class:`SchemaChanged` if it was seen
+        with another. ``channel_topic`` names the MCAP channel otherwise than ``topic``
+        (the ``ros2`` profile's ``/scan``); the channel then carries ``topic`` in its
+        metadata (``antfield.key``), and stats, latching and sequences stay ``topic``'s."""
         with self._lock:
             self._check_open()
-            self._declare(topic, schema_name, schema_data, message_encoding, schema_encoding)
+            self._declare(topic, schema_name, schema_data, message_encoding, schema_encoding,
+                          metadata, channel_topic)
 
     def _declare(
         self, topic: str, schema_name: str, schema_data: bytes, message_encoding: str,
-        schema_encoding: str | None = None,
+        schema_encoding: str | None = None, metadata: Mapping[str, str] | None = None,
+        channel_topic: str | None = None,
     ) -> None:
         if schema_encoding is None:
             schema_encoding = SCHEMA_ENCODING if schema_data else ""
+        extra = dict(metadata or {})
+        if channel_topic is not None and channel_topic != topic:
+            extra[KEY_CHANNEL_KEY] = topic
+        else:
+            channel_topic = None
+        meta = tuple(sorted((str(k), str(v)) for k, v in extra.items()))
         topic_type = self._types.get(topic)
         if topic_type is None:
             self._types[topic] = _TopicType(schema_name, bytes(schema_data), message_encoding,
-                                            schema_encoding)
+                                            schema_encoding, meta, channel_topic or "")
             return
         if (
             topic_type.schema_name != schema_name
             or topic_type.message_encoding != message_encoding
             or topic_type.schema_encoding != schema_encoding
             or topic_type.schema_data != schema_data
+            or (metadata is not None and topic_type.metadata != meta)
+            or (channel_topic is not None and topic_type.channel_topic != channel_topic)
         ):
             raise SchemaChanged(
                 self._part.path,
@@ -628,9 +645,11 @@ class McapRecorder:
                     topic_type.schema_name, encoding, topic_type.schema_data
                 )
                 part.schemas[key] = schema_id
-        metadata = {LATCHED_CHANNEL_KEY: "true"} if topic in self._latched_topics else {}
+        metadata = dict(topic_type.metadata)
+        if topic in self._latched_topics:
+            metadata[LATCHED_CHANNEL_KEY] = "true"
         channel_id = writer.register_channel(
-            topic, topic_type.message_encoding, schema_id, metadata
+            topic_type.channel_topic or topic, topic_type.message_encoding, schema_id, metadata
         )
         part.channels[topic] = channel_id
         return channel_id

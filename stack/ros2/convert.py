@@ -18,19 +18,29 @@ as ``std_msgs/msg/String`` carrying the message's JSON, so rosbag2 can read them
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 from functools import cache
 from typing import Any, NamedTuple
 
 import numpy as np
+import yaml
 
 from stack.errors import ConfigError
 from stack.messages import Message
 from stack.messages import antfield as af
 from stack.messages import foxglove as fg
 from stack.messages.topics import decode, get_topic, schema_name_of_encoding
-from stack.ros2.names import MAP_QOS, RELIABLE_10, SENSOR_DATA, QoS
+from stack.ros2.names import (
+    MAP_QOS,
+    RELIABLE_10,
+    SENSOR_DATA,
+    Durability,
+    History,
+    QoS,
+    Reliability,
+)
 
 try:  # rosbags ships its type stores as plain modules
     from rosbags.typesys import Stores, get_typestore
@@ -419,6 +429,21 @@ def ros2_of_message(topic: str, msg: Message, frames: Frames = FRAMES) -> Any:
     return json_string(msg)
 
 
+ROS2_TYPES: dict[type[Message], str] = {
+    fg.LaserScan: LASER_SCAN, fg.Grid: OCCUPANCY_GRID, af.Odometry: ODOMETRY,
+    af.GlobalPath: PATH, af.VelocityCommand: TWIST_STAMPED, af.Clock: CLOCK,
+    af.Goal: POSE_STAMPED, fg.PoseInFrame: POSE_STAMPED, fg.FrameTransform: TF_MESSAGE,
+}
+"""Bus message type -> the ROS 2 type :func:`ros2_of_message` makes of it; every other
+type becomes ``std_msgs/msg/String``."""
+
+
+def ros2_type(topic: str) -> str:
+    """The ROS 2 type every message of a registered topic becomes (what a channel of it
+    declares before its first message)."""
+    return ROS2_TYPES.get(get_topic(topic).model, STRING)
+
+
 def bus_to_ros2(
     topic: str, payload: bytes | memoryview, encoding: str | None = None
 ) -> Ros2Message:
@@ -435,3 +460,190 @@ def bus_to_ros2(
     msg = decode(t, bytes(payload))
     ros = ros2_of_message(t.name, msg)
     return Ros2Message(ros.__msgtype__, msgdef(ros.__msgtype__), serialize(ros))
+
+
+# --- rosbag2 channel metadata ---------------------------------------------------------------
+
+_INFINITE = {"sec": 9223372036, "nsec": 854775807}
+"""``RMW_DURATION_INFINITE``, as rosbag2 writes an unset deadline, lifespan and lease."""
+QOS_METADATA = "offered_qos_profiles"
+"""The channel metadata key rosbag2 reads a topic's QoS from."""
+
+
+def offered_qos_yaml(qos: QoS) -> str:
+    """rosbag2's ``offered_qos_profiles`` (version 9: names, not numbers) for one publisher."""
+    return yaml.safe_dump([{
+        "history": History(qos.history).name.lower(),
+        "depth": qos.depth,
+        "reliability": Reliability(qos.reliability).name.lower(),
+        "durability": Durability(qos.durability).name.lower(),
+        "deadline": dict(_INFINITE),
+        "lifespan": dict(_INFINITE),
+        "liveliness": "automatic",
+        "liveliness_lease_duration": dict(_INFINITE),
+        "avoid_ros_namespace_conventions": False,
+    }], sort_keys=False).strip()
+
+
+QOS_OF: dict[str, QoS] = {t.name: t.qos for t in (*OUTBOUND, GOAL_POSE)}
+"""ROS 2 topic -> the QoS its publisher offers (the bridge's); reliable depth 10 otherwise."""
+
+
+def offered_qos(ros_topic: str) -> str:
+    """The ``offered_qos_profiles`` YAML of a ROS 2 topic, as export and the ``ros2``
+    recording profile write it into the channel's metadata."""
+    return offered_qos_yaml(QOS_OF.get(ros_topic, QoS()))
+
+
+# --- ROS 2 -> the bus (reading a rosbag2 recording back) -------------------------------------
+
+EXACT: frozenset[str] = frozenset({"tf", "sim/truth"})
+"""Standard-typed antfield topics whose ROS 2 message holds every field of the bus's: they
+come back byte for byte (as do the topics carried as ``std_msgs/msg/String``). ``map``
+does too for antfield's own grids (one uint8 ``occupancy`` field, 0..100)."""
+
+LOST_ON_THE_WAY: dict[str, str] = {
+    "map": "a grid's fields other than the first, its name and cell layout; values above "
+           "100 come back as 255",
+    "scan": "the sensor pose and frame (the ROS scan is in the sensor's frame, base_link), "
+            "float64 ranges (float32 in ROS), ranges at or past range_max (+inf)",
+    "odom": "the last bits of yaw (through a quaternion); the frame comes back as map",
+    "cmd_vel": "odom_stamp_ns and scan_stamp_ns",
+    "path": "planner, length_m (recomputed), seed, plan_id, goal_id, elapsed_s",
+    "goal": "tolerance_m, goal_id, and a goal without a heading (comes back as 0)",
+    "clock": "stamp_ns (comes back as the sim time), rate, paused",
+}
+"""antfield topic -> what its standard ROS 2 type does not carry, so a recording in ROS 2
+types gives it back without (documented in docs/recording.md)."""
+
+
+def _fg_time(stamp: Any) -> fg.Time:
+    return fg.Time(sec=int(stamp.sec), nsec=int(stamp.nanosec))
+
+
+def _fg_pose_of(p: Any) -> fg.Pose:
+    o = p.orientation
+    return fg.Pose(
+        position=fg.Vector3(x=float(p.position.x), y=float(p.position.y), z=float(p.position.z)),
+        orientation=fg.Quaternion(x=float(o.x), y=float(o.y), z=float(o.z), w=float(o.w)),
+    )
+
+
+def _scan_of_ros(msg: Any) -> fg.LaserScan:
+    return fg.LaserScan(
+        timestamp=_fg_time(msg.header.stamp), frame_id=msg.header.frame_id, pose=fg.Pose(),
+        start_angle=float(msg.angle_min), end_angle=float(msg.angle_max),
+        ranges=tuple(float(r) for r in msg.ranges),
+        intensities=tuple(float(v) for v in msg.intensities),
+    )
+
+
+def _grid_of_ros(msg: Any) -> fg.Grid:
+    info = msg.info
+    cells = np.asarray(msg.data, dtype=np.int8).view(np.uint8)
+    return fg.Grid(
+        timestamp=_fg_time(msg.header.stamp), frame_id=msg.header.frame_id,
+        pose=_fg_pose_of(info.origin), column_count=int(info.width),
+        cell_size=fg.Vector2(x=float(info.resolution), y=float(info.resolution)),
+        row_stride=int(info.width), cell_stride=1,
+        fields=(fg.PackedElementField(name="occupancy", offset=0, type=fg.NumericType.UINT8),),
+        data=cells.tobytes(),
+    )
+
+
+def _odom_of_ros(msg: Any, frames: Frames = FRAMES) -> af.Odometry:
+    p, tw = msg.pose.pose, msg.twist.twist
+    return af.Odometry(
+        stamp_ns=time_ns(msg.header.stamp), frame_id=frames.map,
+        child_frame_id=msg.child_frame_id,
+        pose=af.Pose2DMsg(x=float(p.position.x), y=float(p.position.y),
+                          yaw=yaw_of(p.orientation)),
+        twist=af.Twist2D(vx=float(tw.linear.x), vy=float(tw.linear.y), wz=float(tw.angular.z)),
+    )
+
+
+def _path_of_ros(msg: Any) -> af.GlobalPath:
+    pts = tuple((float(s.pose.position.x), float(s.pose.position.y)) for s in msg.poses)
+    length = sum(math.dist(a, b) for a, b in itertools.pairwise(pts))
+    return af.GlobalPath(stamp_ns=time_ns(msg.header.stamp), frame_id=msg.header.frame_id,
+                         points=pts, planner="", length_m=length)
+
+
+def _cmd_of_ros(msg: Any) -> af.VelocityCommand:
+    tw = msg.twist
+    return af.VelocityCommand(stamp_ns=time_ns(msg.header.stamp), frame_id=msg.header.frame_id,
+                              vx=float(tw.linear.x), vy=float(tw.linear.y),
+                              wz=float(tw.angular.z))
+
+
+def _clock_of_ros(msg: Any) -> af.Clock:
+    t = time_ns(msg.clock)
+    return af.Clock(stamp_ns=t, sim_time_ns=t)
+
+
+def _goal_of_ros(msg: Any) -> af.Goal:
+    p = msg.pose.position
+    return af.Goal(stamp_ns=time_ns(msg.header.stamp), frame_id=msg.header.frame_id,
+                   x=float(p.x), y=float(p.y), yaw=yaw_of(msg.pose.orientation))
+
+
+def _pose_in_frame_of_ros(msg: Any) -> fg.PoseInFrame:
+    return fg.PoseInFrame(timestamp=_fg_time(msg.header.stamp), frame_id=msg.header.frame_id,
+                          pose=_fg_pose_of(msg.pose))
+
+
+def _frame_transform_of_ros(msg: Any) -> fg.FrameTransform:
+    if len(msg.transforms) != 1:
+        raise ValueError(f"a TFMessage of {len(msg.transforms)} transforms, not the one an "
+                         "antfield tf message becomes")
+    tr = msg.transforms[0]
+    t, r = tr.transform.translation, tr.transform.rotation
+    return fg.FrameTransform(
+        timestamp=_fg_time(tr.header.stamp), parent_frame_id=tr.header.frame_id,
+        child_frame_id=tr.child_frame_id,
+        translation=fg.Vector3(x=float(t.x), y=float(t.y), z=float(t.z)),
+        rotation=fg.Quaternion(x=float(r.x), y=float(r.y), z=float(r.z), w=float(r.w)),
+    )
+
+
+_OF_ROS: dict[str, Any] = {
+    LASER_SCAN: _scan_of_ros,
+    OCCUPANCY_GRID: _grid_of_ros,
+    ODOMETRY: _odom_of_ros,
+    PATH: _path_of_ros,
+    TWIST_STAMPED: _cmd_of_ros,
+    CLOCK: _clock_of_ros,
+    TF_MESSAGE: _frame_transform_of_ros,
+}
+
+
+def ros2_to_bus(topic: str, msgtype: str, cdr: bytes | memoryview) -> bytes:
+    """The bus payload of one ROS 2 message that :func:`bus_to_ros2` made of ``topic``'s
+    message: the reverse conversion, reading a ``ros2`` recording back. ``std_msgs/msg/String``
+    gives its JSON back as it was; the standard types give back what they hold
+    (:data:`LOST_ON_THE_WAY` says what they do not). ConfigError for a type ``topic``'s
+    messages never become, or bytes that are not a valid message of it."""
+    t = get_topic(topic)
+    msg = deserialize(cdr, msgtype)
+    try:
+        if msgtype == STRING:
+            text: str = decode(t, str(msg.data).encode()).model_dump_json()
+            return text.encode()
+        if msgtype == POSE_STAMPED:
+            out: Message = (_goal_of_ros(msg) if t.model is af.Goal
+                            else _pose_in_frame_of_ros(msg))
+        else:
+            convert = _OF_ROS.get(msgtype)
+            if convert is None:
+                raise ConfigError(f"{topic}: no conversion from ROS 2 type {msgtype}")
+            out = convert(msg)
+    except ConfigError:
+        raise
+    except Exception as err:  # pydantic's ValidationError, ValueError, the bus's MessageError
+        raise ConfigError(f"{topic}: {msgtype} is not a valid message of the topic: "
+                          f"{str(err).splitlines()[0][:200]}") from None
+    if not isinstance(out, t.model):
+        raise ConfigError(f"{topic}: {msgtype} gives {type(out).__name__}, not the topic's "
+                          f"{t.model.__name__}")
+    dumped: str = out.model_dump_json()
+    return dumped.encode()

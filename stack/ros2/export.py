@@ -28,39 +28,20 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import yaml
 from mcap.writer import CompressionType, Writer
 
 from stack.errors import ConfigError, TransportError
 from stack.messages.topics import split_key
 from stack.recording.reader import iter_messages
 from stack.ros2 import convert as rc
-from stack.ros2.names import Durability, History, QoS, Reliability
 
 PROFILE = "ros2"
 SCHEMA_ENCODING = "ros2msg"
 MESSAGE_ENCODING = "cdr"
-QOS_METADATA = "offered_qos_profiles"
-_INFINITE = {"sec": 9223372036, "nsec": 854775807}
-"""``RMW_DURATION_INFINITE``, as rosbag2 writes an unset deadline, lifespan and lease."""
-
-
-def offered_qos_yaml(qos: QoS) -> str:
-    """rosbag2's ``offered_qos_profiles`` (version 9: names, not numbers) for one publisher."""
-    return yaml.safe_dump([{
-        "history": History(qos.history).name.lower(),
-        "depth": qos.depth,
-        "reliability": Reliability(qos.reliability).name.lower(),
-        "durability": Durability(qos.durability).name.lower(),
-        "deadline": dict(_INFINITE),
-        "lifespan": dict(_INFINITE),
-        "liveliness": "automatic",
-        "liveliness_lease_duration": dict(_INFINITE),
-        "avoid_ros_namespace_conventions": False,
-    }], sort_keys=False).strip()
-
-
-_QOS_OF: dict[str, QoS] = {t.name: t.qos for t in (*rc.OUTBOUND, rc.GOAL_POSE)}
+QOS_METADATA = rc.QOS_METADATA
+offered_qos_yaml = rc.offered_qos_yaml
+"""rosbag2's ``offered_qos_profiles`` YAML (in :mod:`stack.ros2.convert`, which the recorder's
+``ros2`` profile shares)."""
 
 
 @dataclass
@@ -102,9 +83,8 @@ class _Out:
             if sid is None:
                 sid = self.schemas[msg.msgtype] = self.writer.register_schema(
                     msg.msgtype, SCHEMA_ENCODING, msg.msgdef.encode())
-            qos = _QOS_OF.get(topic, QoS())
             cid = self.channels[key] = self.writer.register_channel(
-                topic, MESSAGE_ENCODING, sid, {QOS_METADATA: offered_qos_yaml(qos)})
+                topic, MESSAGE_ENCODING, sid, {QOS_METADATA: rc.offered_qos(topic)})
         return cid
 
 

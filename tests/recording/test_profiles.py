@@ -81,7 +81,7 @@ def test_every_foxglove_topic_is_protobuf_in_the_default_profile_and_json_otherw
         assert (ch.schema_encoding, ch.message_encoding) == (
             ("protobuf", "protobuf") if protobuf else ("jsonschema", "json")), topic.name
         assert plain.codec(topic).channel.message_encoding == "json"
-    assert set(PROFILES) == {"foxglove", "json"}
+    assert set(PROFILES) == {"foxglove", "json", "ros2"}
 
 
 def test_unknown_profile_and_unencodable_values_are_typed_errors(tmp_path: Path) -> None:

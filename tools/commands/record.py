@@ -29,7 +29,8 @@ DESCRIPTION = (
     "running graph's; antfield/** with --all-namespaces), or the selected topics, to MCAP: "
     "the Foxglove-typed topics as protobuf with foxglove-sdk's schemas, the others as the "
     "JSON that came off the bus (--profile foxglove, the default; --profile json: every "
-    "payload as it came). Prints a ready line once subscribed and the per-topic counts "
+    "payload as it came; --profile ros2: a file rosbag2 reads, in ROS 2's types). "
+    "Prints a ready line once subscribed and the per-topic counts "
     "(written, dropped, invalid) at the end."
 )
 
