@@ -72,12 +72,14 @@ class SimRun:
     result: SimResult
     replanned: tuple[PlanResult, ...] = ()
     """The plans of the replans (``max_replans``), in order."""
+    max_replans: int = 0
 
     @property
     def label(self) -> str:
         if self.global_planner == NO_PLANNER:
             return self.local_planner.upper()
-        return f"{self.global_planner.upper()}-{self.local_planner.upper()}"
+        text = f"{self.global_planner.upper()}-{self.local_planner.upper()}"
+        return f"{text}, replanning" if self.max_replans else text
 
     @property
     def loops(self) -> int:
@@ -258,5 +260,5 @@ def run_scenario(
     return SimRun(
         scenario, gname, lname, run_seed, plan, np.asarray(route, dtype=np.float64), world,
         start_xy, goal_xy, spec.rover.radius_m, result,
-        tuple(replanner.plans) if replanner is not None else (),
+        tuple(replanner.plans) if replanner is not None else (), max_replans,
     )

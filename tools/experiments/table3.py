@@ -14,7 +14,7 @@ a navigation stack adds to it, a new A* plan on the static map plus the cells th
 has marked whenever the route ahead crosses one or the drive stalls
 (:func:`robot_sim.run.run_scenario`'s ``max_replans``, the one-process side of the
 controller node's ``path/blocked``). The paper's claims are checked against the
-paper's A*-DWA row only.
+paper's A*-DWA row, and (``..._than_replanning``) against this row.
 """
 
 from __future__ import annotations
@@ -213,11 +213,18 @@ def fusion_claims(results: dict[str, Any]) -> dict[str, Any]:
             "iaco_iapf_shorter": i["mean_length_m"] < a["mean_length_m"] if both else None,
             "iaco_iapf_faster": i["mean_time_s"] < a["mean_time_s"] if both else None,
         }
+        r = t["rows"].get("ASTAR-DWA, replanning")
+        if r is not None:  # the same claims against the baseline with a stack's remedy
+            ok = r["mean_length_m"] is not None and i["mean_length_m"] is not None
+            claims[added]["iaco_iapf_shorter_than_replanning"] = (
+                i["mean_length_m"] < r["mean_length_m"] if ok else None)
+            claims[added]["iaco_iapf_faster_than_replanning"] = (
+                i["mean_time_s"] < r["mean_time_s"] if ok else None)
     return claims
 
 
 def _claim(ok: bool | None) -> str:
-    return "n/a (A*-DWA never reached)" if ok is None else ("PASS" if ok else "FAIL")
+    return "n/a (the A*-DWA row never reached)" if ok is None else ("PASS" if ok else "FAIL")
 
 
 def _fmt(v: float | None, digits: int = 2) -> str:
