@@ -11,6 +11,8 @@ from typing import Any
 import pytest
 from PIL import Image
 
+from stack.maps.scenario import load_scenario
+from stack.nav.planners import run_planner
 from tools.cli import main
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -59,8 +61,11 @@ def test_astar_dwa_reaches_on_static_0_without_collision(
     out = _sim(capsys, str(SCEN / "static_0.yaml"), "--global", "astar", "--local", "dwa")
     assert out["outcome"] == "reached" and out["collisions"] == 0
     assert float(out["final_distance_m"]) <= 0.25
-    # the driven path is at least the plan less the goal tolerance
-    assert float(out["path_length_m"]) >= float(out["global_length_m"]) - 0.25 - 1.0
+    # the driven path is at least the any-angle shortest path less the goal tolerance
+    # (following a look-ahead point, DWA cuts the 8-neighbour plan's zigzag)
+    sc = load_scenario(SCEN / "static_0.yaml")
+    shortest = run_planner("visibility", sc.grid, sc.start, sc.goal).length_m
+    assert float(out["path_length_m"]) >= shortest - 0.25
 
 
 def test_u_trap_apf_fails_as_a_typed_local_minimum_and_is_seeded(

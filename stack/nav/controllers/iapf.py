@@ -39,9 +39,9 @@ obstacles are the ``yield`` step's below).
 Bypass (``bypass``, not in the paper; docs/method.md#bypass): an obstacle added after
 planning that lies across a leg makes a symmetric local minimum in front of it (the
 look-ahead point behind the obstacle, the repulsion straight back), which the escapes
-below only leave after a stall, by a wide detour. When a static scan point (tracked
-discs are the velocity obstacles' business, and no bypass is made within
-``bypass_track_range_m`` of a moving one) lies within ``bypass_block_m`` of the segment
+below only leave after a stall, by a wide detour. When a static scan point (the returns
+of tracked discs are left out: those are the velocity obstacles' business) lies within
+``bypass_block_m`` of the segment
 from the robot to the leg's point ``bypass_probe_m`` ahead, or to the look-ahead point,
 P_stp is turned, ``lookahead_m`` from the robot, to the smallest turn of the probe
 direction (``bypass_step_rad`` steps, at most ``bypass_steps``) whose segment of the
@@ -143,7 +143,6 @@ class IapfParams(FieldParams):
     bypass_clearance_m: float = Field(default=0.3, gt=0.0)
     bypass_step_rad: float = Field(default=math.pi / 36.0, gt=0.0)
     bypass_steps: int = Field(default=18, ge=1, le=72)
-    bypass_track_range_m: float = Field(default=3.0, ge=0.0)
     bypass_max_s: float = Field(default=15.0, gt=0.0)
 
 
@@ -187,7 +186,8 @@ class IapfController(PotentialFieldController):
         return self.params.moving_obstacles == "yield" and not self.params.holonomic
 
     def _observe(self, pose: Pose2D, scan: ScanData, t: float, obstacles: Points) -> None:
-        if not self._use_tracks():
+        if not self._use_tracks():  # every point is static (the bypass reads them)
+            self._seen, self._static = obstacles, obstacles
             return
         if self.clock.new:
             self.tracker.update(scan, pose, t, obstacles)
@@ -315,12 +315,6 @@ class IapfController(PotentialFieldController):
         d = probe - p
         dist = math.hypot(float(d[0]), float(d[1]))
         if pts.shape[0] == 0 or dist < pr.lookahead_m:
-            self.bypass_side = 0.0
-            return ahead
-        tracks = self._tracks
-        if tracks.shape[0] and float(np.hypot(*(tracks[:, :2] - p).T).min()) <= (
-            pr.bypass_track_range_m
-        ):  # a moving disc near: the velocity obstacles choose, not the bypass
             self.bypass_side = 0.0
             return ahead
         near = pts[np.hypot(*(pts - p).T) <= dist + pr.bypass_clearance_m]
