@@ -14,6 +14,7 @@
 from stack.recording.info import RecordingInfo, TopicInfo, format_info, inspect
 from stack.recording.profiles import PROFILES, ChannelType, Codec, Profile, get_profile
 from stack.recording.reader import (
+    ChunkTooLarge,
     NeedsRecovery,
     RecordedMessage,
     RecordingFileError,
@@ -35,6 +36,7 @@ from stack.recording.writer import (
 __all__ = [
     "PROFILES",
     "ChannelType",
+    "ChunkTooLarge",
     "Codec",
     "Compression",
     "McapRecorder",

@@ -92,7 +92,8 @@ class _Acc:
 
 def inspect(path: str | Path) -> RecordingInfo:
     """Describe ``path`` and check it end to end. Never raises for damage; raises
-    :class:`~stack.recording.reader.RecordingFileError` only if the file cannot be read."""
+    :class:`~stack.recording.reader.RecordingFileError` only if the file cannot be read
+    (:class:`~stack.recording.reader.ChunkTooLarge`: not within the chunk limit)."""
     scanner = RecordScanner(path)
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}

@@ -12,6 +12,12 @@ in mcap. A complete file is read through its summary (chunk indexes); a file wit
 summary is read linearly; a truncated or corrupt file raises :class:`NeedsRecovery` naming
 the file and the byte offset.
 
+Chunks are bounded before they are decompressed (:func:`check_chunk`): a chunk's declared
+uncompressed size must be one its compressed bytes can hold (at most what zstd or lz4 can
+expand them to, and what the compression frame itself declares) and no more than
+:data:`MAX_CHUNK_BYTES` (``ANTFIELD_MAX_CHUNK_BYTES`` to change it), so a damaged or
+crafted size field costs nothing: mcap's reader would allocate whatever it says.
+
 :class:`RecordScanner` walks a file record by record without trusting its summary, so that
 ``info`` can say whether a file is complete and ``recover`` can keep every intact chunk.
 """
@@ -30,6 +36,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO
 
+import lz4.frame
+import zstandard
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.opcode import Opcode
@@ -71,6 +79,22 @@ LATCHED_CHANNEL_KEY = "antfield.latched"
 
 __all__ = ["KEY_CHANNEL_KEY"]  # re-exported: readers of channels use it with the others
 
+MAX_CHUNK_BYTES = 256 * 2**20
+"""Largest uncompressed chunk read unless ``ANTFIELD_MAX_CHUNK_BYTES`` says otherwise:
+far above what antfield writes (1 MiB chunks by default, plus at most one message past
+it, the largest a topic takes being a map of 24 MiB), far below what a damaged size
+field can claim (up to 2**64 - 1 bytes)."""
+MAX_CHUNK_BYTES_ENV = "ANTFIELD_MAX_CHUNK_BYTES"
+MAX_EXPANSION = {"zstd": 1 << 16, "lz4": 1 << 9, "": 1}
+"""Most bytes one compressed byte can become: zstd's RLE blocks reach about 32,000:1 and
+lz4's matches about 255:1 (doubled here as a margin); uncompressed, exactly one. A chunk
+declaring more holds a damaged size field."""
+_CHUNK_FIXED = 8 + 8 + 8 + 4 + 4
+"""A chunk body's fields before its compression name: start, end, uncompressed size,
+CRC, the name's length."""
+_FRAME_HEAD = 18
+"""Bytes of chunk data read to learn its frame's own content size (zstd: at most 18)."""
+
 _RECORD_PREFIX = 9  # opcode (1) + record length (8)
 _FOOTER_BODY = 20  # summary_start (8) + summary_offset_start (8) + summary_crc (4)
 
@@ -87,6 +111,76 @@ class RecordingFileError(RecordingError):
 
 class NeedsRecovery(RecordingFileError):
     """The file is truncated or has a corrupt chunk; ``antfield recover`` can repair it."""
+
+
+class ChunkTooLarge(RecordingFileError):
+    """A chunk that would decompress to more than the limit in force (its size is one its
+    data could hold, so it may be whole: raise ``ANTFIELD_MAX_CHUNK_BYTES`` to read it)."""
+
+
+def max_chunk_bytes() -> int:
+    """The limit in force: ``ANTFIELD_MAX_CHUNK_BYTES`` when set, else :data:`MAX_CHUNK_BYTES`."""
+    text = os.environ.get(MAX_CHUNK_BYTES_ENV)
+    if text is None or not text.strip():
+        return MAX_CHUNK_BYTES
+    try:
+        value = int(text)
+    except ValueError:
+        raise RecordingError(
+            f"{MAX_CHUNK_BYTES_ENV}={text!r}: expected a whole number of bytes") from None
+    if value < 1:
+        raise RecordingError(f"{MAX_CHUNK_BYTES_ENV}={text!r}: must be >= 1")
+    return value
+
+
+def _frame_content_size(compression: str, head: bytes) -> int | None:
+    """The content size the compression frame at the start of a chunk's data declares
+    (None: it declares none, or cannot be read, which decompression then reports)."""
+    try:
+        if compression == "zstd":
+            size = zstandard.get_frame_parameters(head).content_size
+            return None if size == zstandard.CONTENTSIZE_UNKNOWN else int(size)
+        if compression == "lz4":
+            size = lz4.frame.get_frame_info(head).get("content_size", 0)
+            return int(size) or None
+    except Exception:  # zstandard.ZstdError, RuntimeError from lz4: not a frame
+        return None
+    return None
+
+
+def check_chunk(path: object, offset: int, compression: str, uncompressed_size: int,
+                compressed_size: int, head: bytes, limit: int | None = None) -> str | None:
+    """Whether a chunk may be decompressed, before it is: None if so; the reason its
+    declared ``uncompressed_size`` cannot be true (its ``compressed_size`` bytes cannot
+    expand to it, or its frame declares another size: a damaged chunk); ChunkTooLarge
+    (naming the file, the chunk's byte offset and the limit) if it is over ``limit``
+    (default :func:`max_chunk_bytes`). ``head`` is the first bytes of its data."""
+    expansion = MAX_EXPANSION.get(compression)
+    if expansion is None:
+        return None  # an unknown compression: decompression refuses it
+    if compression == "" and uncompressed_size != compressed_size:
+        return (f"declares {uncompressed_size:,} bytes uncompressed but holds "
+                f"{compressed_size:,} uncompressed bytes")
+    bound = compressed_size * expansion + 64
+    if uncompressed_size > bound:
+        return (f"declares {uncompressed_size:,} bytes uncompressed from "
+                f"{compressed_size:,} {compression} bytes, more than {compression} can "
+                f"expand them to ({bound:,})")
+    framed = _frame_content_size(compression, head)
+    if framed is not None and framed != uncompressed_size:
+        return (f"declares {uncompressed_size:,} bytes uncompressed but its {compression} "
+                f"frame says {framed:,}")
+    limit = max_chunk_bytes() if limit is None else limit
+    # lz4 without a content size in its frame grows to whatever its data holds
+    most = bound if compression == "lz4" and framed is None else uncompressed_size
+    if most > limit:
+        what = (f"declares {uncompressed_size:,} bytes uncompressed" if most ==
+                uncompressed_size else f"may decompress to {most:,} bytes (no size in its "
+                "lz4 frame)")
+        raise ChunkTooLarge(
+            path, f"chunk {what}, over the limit of {limit:,} bytes; set "
+                  f"{MAX_CHUNK_BYTES_ENV} higher to read it", offset)
+    return None
 
 
 @dataclass(frozen=True, slots=True)
@@ -163,7 +257,12 @@ def _parse_body(opcode: int, body: bytes) -> McapRecord | None:
     return record
 
 
-def _open_chunk(chunk: Chunk) -> tuple[tuple[McapRecord, ...] | None, str | None]:
+def _open_chunk(chunk: Chunk, path: object = "", offset: int = 0,
+                limit: int | None = None) -> tuple[tuple[McapRecord, ...] | None, str | None]:
+    damage = check_chunk(path, offset, chunk.compression, chunk.uncompressed_size,
+                         len(chunk.data), chunk.data[:_FRAME_HEAD], limit)
+    if damage is not None:
+        return None, damage
     try:
         records = breakup_chunk(chunk, validate_crc=True)
     except Exception as err:  # zstd/lz4 errors, CRC mismatch, records cut inside the chunk
@@ -184,8 +283,11 @@ class RecordScanner:
     ``size`` is the file size.
     """
 
-    def __init__(self, path: str | Path) -> None:
+    def __init__(self, path: str | Path, *, max_chunk_bytes: int | None = None) -> None:
         self.path = Path(path)
+        self.max_chunk_bytes = max_chunk_bytes
+        """The chunk limit (None: :func:`max_chunk_bytes`'); a chunk over it raises
+        ChunkTooLarge from the iteration rather than being reported as damaged."""
         try:
             self.size = self.path.stat().st_size
         except OSError as err:
@@ -257,7 +359,7 @@ class RecordScanner:
             if isinstance(record, Header):
                 self.header = record
             if isinstance(record, Chunk):
-                records, fault = _open_chunk(record)
+                records, fault = _open_chunk(record, self.path, pos, self.max_chunk_bytes)
                 scanned = ScannedChunk(pos, chunk_index, record, records, fault)
                 if fault is not None:
                     self.faults.append(scanned)
@@ -320,6 +422,69 @@ def open_reader(stream: IO[bytes], *, validate_crcs: bool = False) -> McapReader
     it allocate 2 GB (``antfield bench fuzz``)."""
     size = os.fstat(stream.fileno()).st_size
     return SeekingReader(stream, validate_crcs=validate_crcs, record_size_limit=max(1, size))
+
+
+def _chunk_header(path: Path, stream: IO[bytes], offset: int, size: int,
+                  limit: int) -> None:
+    """Bound the chunk record at ``offset`` before mcap reads it: its lengths must fit
+    the record and the file (mcap allocates what they say), and :func:`check_chunk` its
+    uncompressed size. NeedsRecovery for a damaged one, ChunkTooLarge over ``limit``."""
+    stream.seek(offset)
+    head = stream.read(_RECORD_PREFIX + _CHUNK_FIXED)
+    if len(head) < _RECORD_PREFIX + _CHUNK_FIXED or head[0] != Opcode.CHUNK:
+        raise NeedsRecovery(path, "no chunk record where the chunk index points; run "
+                                  "`antfield recover`", offset)
+    length = struct.unpack_from("<Q", head, 1)[0]
+    usize, _crc, name_len = struct.unpack_from("<QII", head, _RECORD_PREFIX + 16)
+    body = offset + _RECORD_PREFIX
+    if body + length > size or name_len > length - _CHUNK_FIXED - 8:
+        raise NeedsRecovery(path, f"chunk record of {length:,} bytes does not fit the file "
+                                  f"({size:,} bytes); run `antfield recover`", offset)
+    name = stream.read(name_len).decode("utf-8", "replace")
+    data_len = struct.unpack("<Q", stream.read(8))[0]
+    if data_len != length - _CHUNK_FIXED - name_len - 8:
+        raise NeedsRecovery(path, f"chunk data of {data_len:,} bytes in a record of "
+                                  f"{length:,}; run `antfield recover`", offset)
+    damage = check_chunk(path, offset, name, usize, data_len,
+                         stream.read(min(data_len, _FRAME_HEAD)), limit)
+    if damage is not None:
+        raise NeedsRecovery(path, f"chunk {damage}; run `antfield recover`", offset)
+
+
+def _chunk_offsets(path: Path, stream: IO[bytes], size: int) -> Iterator[int]:
+    """The offsets of the data section's chunk records, walking its records' lengths
+    (NeedsRecovery for a record longer than the file: mcap would allocate it)."""
+    pos = len(MCAP_MAGIC)
+    while pos + _RECORD_PREFIX <= size:
+        stream.seek(pos)
+        opcode, length = struct.unpack("<BQ", stream.read(_RECORD_PREFIX))
+        if pos + _RECORD_PREFIX + length > size:
+            raise NeedsRecovery(path, f"{_opcode_name(opcode)} record of {length:,} bytes "
+                                      f"does not fit the file ({size:,} bytes); run "
+                                      "`antfield recover`", pos)
+        if opcode == Opcode.FOOTER:
+            return
+        if opcode == Opcode.CHUNK:
+            yield pos
+        pos += _RECORD_PREFIX + length
+
+
+def check_chunks(path: Path, stream: IO[bytes], reader: McapReader,
+                 limit: int | None = None) -> None:
+    """Bound every chunk mcap's ``reader`` may decompress, before it does: those the
+    summary's chunk indexes point at, or, without them (mcap then reads linearly), every
+    chunk of the data section. NeedsRecovery or ChunkTooLarge (file, offset, limit)."""
+    size = os.fstat(stream.fileno()).st_size
+    limit = max_chunk_bytes() if limit is None else limit
+    summary = reader.get_summary()
+    offsets: Iterable[int]
+    if summary is not None and summary.chunk_indexes:
+        offsets = sorted({ci.chunk_start_offset for ci in summary.chunk_indexes})
+    else:
+        offsets = _chunk_offsets(path, stream, size)
+    for offset in offsets:
+        _chunk_header(path, stream, offset, size, limit)
+    stream.seek(0)
 
 
 def _check_readable(path: Path, stream: IO[bytes]) -> None:
@@ -400,6 +565,7 @@ def _iter_one(
         names: dict[int, tuple[str, str]] = {}
         try:
             reader = open_reader(stream, validate_crcs=True)
+            check_chunks(path, stream, reader)
             for schema, channel, message in reader.iter_messages(
                 topics=_mcap_topics(reader, wanted),
                 log_time_order=log_time_order,

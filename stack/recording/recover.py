@@ -5,7 +5,10 @@ every chunk whose data decompresses and matches its CRC, and every complete reco
 the chunks (schemas, channels, messages, metadata, attachments), and writes them through
 mcap's ``Writer`` into a fresh file with message indexes and a summary. A damaged chunk is
 skipped and reported with its index, byte offset and reason; the messages it held are
-counted from the message-index records that follow it when those survived.
+counted from the message-index records that follow it when those survived. A chunk
+declaring more than its data can hold is damaged and skipped like one; a chunk over the
+reading limit (``ANTFIELD_MAX_CHUNK_BYTES``) stops the recovery before ``dst`` is created
+(:class:`~stack.recording.reader.ChunkTooLarge`), rather than drop a chunk that may be whole.
 
 Two passes: the first gathers every schema and channel definition (from the data section,
 intact chunks and, when present, the summary), so a message is never lost only because its
