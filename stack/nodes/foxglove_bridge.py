@@ -17,7 +17,12 @@ sample of the topic's encoding, within its ``max_payload_bytes`` and decoding as
 message of the topic is relayed; its channel is advertised on the first such sample, so
 junk published before any valid message never makes a channel, let alone a schemaless
 one. Every refused sample is counted against its key (``invalid`` or ``too_large``),
-with the last reason per key, in the bridge's counters and node/status. A key outside
+with the last reason per key, in the bridge's counters and node/status, and listed on
+one diagnostics channel, ``antfield/<namespace or default>/recorder/rejected``, the
+recorder's (one :class:`~stack.messages.antfield.RejectedSample` each: key, encoding,
+size, reason and at most the first 64 bytes, as
+:func:`stack.recording.recorder.rejected_sample` bounds them), advertised with its
+schema on the first refusal: the layout that shows it in a recording shows it live. A key outside
 the registry gets its channel from its first sample's encoding
 (:func:`stack.recording.recorder.channel_for`): one naming a registry schema (a remapped
 key) is validated as that topic; other JSON must parse and has no schema; anything else
@@ -62,7 +67,7 @@ from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import foxglove
 from foxglove.websocket import ChannelView, Client, ServerListener, WebSocketServer
@@ -72,19 +77,23 @@ from stack.errors import AntfieldError, TransportError
 from stack.messages import Message
 from stack.messages import antfield as af
 from stack.messages.topics import (
+    DEFAULT_NAMESPACE,
     KEY_ROOT,
+    RECORDER_REJECTED,
     TOPICS,
     MessageError,
     PayloadTooLarge,
     Topic,
     check_namespace,
     decode,
+    encode,
+    key_for,
     split_key,
 )
 from stack.nodes.base import Node, NodeParams, parse_params, run_node, seconds
 from stack.nodes.ready import FOXGLOVE_READY
 from stack.recording.profiles import Codec
-from stack.recording.recorder import channel_for, registry_channel
+from stack.recording.recorder import Channel, channel_for, registry_channel, rejected_sample
 from stack.transport.bus import BaseBus
 from stack.transport.protocol import Bus
 from stack.transport.samples import RawSample
@@ -133,6 +142,8 @@ class BridgeStats:
     refused: dict[str, int] = field(default_factory=dict)
     invalid: dict[str, int] = field(default_factory=dict)
     too_large: dict[str, int] = field(default_factory=dict)
+    listed: dict[str, int] = field(default_factory=dict)
+    """Refused samples listed on the diagnostics channel, per key they came on."""
     reasons: dict[str, str] = field(default_factory=dict)
 
     @staticmethod
@@ -148,7 +159,7 @@ class BridgeStats:
         """Each counter summed over the keys (what node/status reports)."""
         return {name: sum(getattr(self, name).values())
                 for name in ("forwarded", "dropped", "resent", "refused", "invalid",
-                             "too_large")}
+                             "too_large", "listed")}
 
     def as_dict(self) -> dict[str, dict[str, int] | dict[str, str]]:
         return {
@@ -158,6 +169,7 @@ class BridgeStats:
             "refused": dict(sorted(self.refused.items())),
             "invalid": dict(sorted(self.invalid.items())),
             "too_large": dict(sorted(self.too_large.items())),
+            "listed": dict(sorted(self.listed.items())),
             "reasons": dict(sorted(self.reasons.items())),
         }
 
@@ -220,6 +232,8 @@ class FoxgloveBridge:
         self.params = params or FoxgloveBridgeParams()
         self.namespace = namespace
         self.key_expr = _key_expr(namespace)
+        self.diagnostics_key = key_for(namespace or DEFAULT_NAMESPACE, RECORDER_REJECTED)
+        """The one channel listing the refused samples (the recorder's key for them)."""
         self.stats = BridgeStats()
         self._cond = threading.Condition()
         self._progress = threading.Condition()
@@ -418,29 +432,51 @@ class FoxgloveBridge:
         if isinstance(out, str):
             self._refuse(raw, out)
             return None
+        return self._advertise(raw.key, ch, encoding), out
+
+    def _advertise(self, key: str, ch: Channel, encoding: str) -> _Relayed:
+        """Make and list the key's channel (the first valid sample's, or the diagnostics')."""
         schema = None  # an unregistered JSON key gets no schema (shown as plain JSON)
         if ch.schema_name and ch.schema_data:
             schema = foxglove.Schema(
                 name=ch.schema_name, encoding=ch.schema_encoding, data=ch.schema_data
             )
         with self._channels_lock:  # advertised and listed at once: channels() never lags
+            got = self._relayed.get(key)
+            if got is not None:
+                return got
             channel = foxglove.Channel(
-                raw.key,
+                key,
                 schema=schema,
                 message_encoding=ch.message_encoding,
                 context=self._context,
                 metadata={"antfield.encoding": encoding},
             )
-            r = self._relayed[raw.key] = _Relayed(channel, encoding, ch.latched, ch.topic,
-                                                  ch.codec)
-            self._keys_by_channel[channel.id()] = raw.key
-        return r, out
+            r = self._relayed[key] = _Relayed(channel, encoding, ch.latched, ch.topic,
+                                              ch.codec)
+            self._keys_by_channel[channel.id()] = key
+        return r
+
+    def _list(self, raw: RawSample, counted_as: str, reason: str) -> None:
+        """One RejectedSample for a refused sample on the diagnostics channel (advertised,
+        with its schema, on the first)."""
+        with self._channels_lock:
+            r = self._relayed.get(self.diagnostics_key)
+        if r is None:
+            r = self._advertise(self.diagnostics_key, registry_channel(RECORDER_REJECTED),
+                                RECORDER_REJECTED.encoding)
+        kind: Literal["invalid", "too_large"] = (
+            "too_large" if counted_as == "too_large" else "invalid")
+        msg = rejected_sample(raw, kind, reason)
+        r.channel.log(encode(msg, RECORDER_REJECTED), log_time=msg.stamp_ns)
+        BridgeStats._add(self.stats.listed, raw.key)
 
     def _refuse(self, raw: RawSample, why: str) -> None:
         counted_as, _, reason = why.partition(": ")
         if raw.key not in self.stats.reasons:
             log.warning("%s: not relayed: %s", raw.key, reason[:REASON_CHARS])
         self.stats._reject(raw.key, counted_as, reason)
+        self._list(raw, counted_as, reason)
 
     def _forward(self, raw: RawSample) -> None:
         known = raw.key in self._relayed

@@ -264,6 +264,22 @@ def _clip(text: str, limit: int) -> str:
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
+def rejected_sample(raw: Received, counted_as: Literal["invalid", "too_large"],
+                    reason: str) -> af.RejectedSample:
+    """The diagnostics record of a refused sample (the recorder's ``recorder/rejected``
+    and the live view's): its key, encoding, size, reason and at most its first
+    ``REJECTED_HEAD_BYTES`` bytes, every text cut to its bounded length."""
+    return af.RejectedSample(
+        stamp_ns=max(0, raw.received_ns),
+        key=_clip(raw.key, af.REJECTED_TEXT_CHARS),
+        encoding=_clip(raw.encoding, af.REJECTED_TEXT_CHARS),
+        size_bytes=len(raw.payload),
+        counted_as=counted_as,
+        reason=_clip(reason, 2 * af.REJECTED_TEXT_CHARS),
+        head=bytes(raw.payload[: af.REJECTED_HEAD_BYTES]),
+    )
+
+
 @dataclass(frozen=True, slots=True)
 class _KeyChannel:
     """The channel a key was declared with, on its first sample."""
@@ -564,16 +580,8 @@ class Recorder:
         if not self._rejected_declared:
             self._declare(self.rejected_key, ch)
             self._rejected_declared = True
-        received = max(0, raw.received_ns)
-        msg = af.RejectedSample(
-            stamp_ns=received,
-            key=_clip(raw.key, af.REJECTED_TEXT_CHARS),
-            encoding=_clip(raw.encoding, af.REJECTED_TEXT_CHARS),
-            size_bytes=len(raw.payload),
-            counted_as=counted_as,
-            reason=_clip(reason, 2 * af.REJECTED_TEXT_CHARS),
-            head=bytes(raw.payload[: af.REJECTED_HEAD_BYTES]),
-        )
+        msg = rejected_sample(raw, counted_as, reason)
+        received = msg.stamp_ns
         payload = encode(msg, RECORDER_REJECTED)
         if ch.codec is not None:
             payload = ch.codec.encode(payload, msg)

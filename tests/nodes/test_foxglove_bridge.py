@@ -376,6 +376,9 @@ def test_junk_before_any_valid_message_never_makes_a_channel(
             assert bridge.stats.reasons[key], "the reason is kept"
         totals = bridge.stats.totals()
         assert totals["invalid"] >= 9 and totals["too_large"] >= 3
+        assert totals["listed"] == totals["invalid"] + totals["too_large"]
+        assert v.pump(lambda: bridge.diagnostics_key in v.channels)
+        assert_advertised(v.channels[bridge.diagnostics_key], tp.RECORDER_REJECTED)
 
         # the first valid message makes the channel, with the registry's schema
         first_valid: dict[str, set[bytes]] = {}
@@ -405,11 +408,13 @@ def test_junk_before_any_valid_message_never_makes_a_channel(
                 v.pump(lambda last=last, sub=sub: last in v.payloads(sub), timeout=0.1)
             assert set(v.payloads(sub)) <= sent, "a junk payload reached the viewer"
 
-        # no schemaless advertisement of these keys, ever
+        # no schemaless advertisement of these keys, ever; one diagnostics channel
         for ch in v.advertised:
             if ch["topic"] in keys.values():
                 assert ch["schemaName"] and ch["schema"], ch
         assert sum(1 for ch in v.advertised if ch["topic"] in keys.values()) == len(keys)
+        assert set(v.channels) == {*keys.values(), bridge.diagnostics_key}
+        assert sum(1 for ch in v.advertised if ch["topic"] == bridge.diagnostics_key) == 1
     finally:
         viewers.close()
         bridge.stop()
@@ -438,13 +443,63 @@ def test_the_node_status_counts_what_was_not_valid() -> None:
         ), node.bridge.stats.as_dict()
         counters = node.status().counters
         assert counters["invalid"] == 3 and counters["too_large"] == 1
-        assert counters["forwarded"] == 0 and counters["channels"] == 0
+        assert counters["listed"] == 4
+        assert counters["forwarded"] == 0 and counters["channels"] == 1  # the diagnostics
+        assert node.bridge.channels() == {node.bridge.diagnostics_key: "antfield.RejectedSample"}
         pub.publish(tp.PATH_BLOCKED, valid_for(tp.PATH_BLOCKED, 1))
         assert node.bridge.wait_for(lambda st: st.forwarded.get(key, 0) == 1, DEADLINE_S)
         counters = node.status().counters
-        assert counters["forwarded"] == 1 and counters["channels"] == 1
+        assert counters["forwarded"] == 1 and counters["channels"] == 2
     finally:
         node.on_stop()
+        pub.close()
+        bus.close()
+
+
+def test_the_viewer_gets_every_refusal_on_one_diagnostics_channel() -> None:
+    """A viewer subscribed to the diagnostics channel gets one RejectedSample per refused
+    sample, whatever key it came on, with its reason and at most 64 bytes of it; the
+    junk keys get no channel. In-memory bus, real server."""
+    from stack.messages import antfield as af
+
+    net = MemoryNetwork()
+    pub, bus = InMemoryBus(NS, network=net), InMemoryBus(NS, network=net)
+    bridge = FoxgloveBridge(bus, FoxgloveBridgeParams(port=0, latched_timeout_s=0.05),
+                            namespace=NS)
+    try:
+        bridge.start()
+        assert bridge.diagnostics_key == f"antfield/{NS}/recorder/rejected"
+        with open_viewer(bridge.url) as v:
+            assert v.pump(lambda: v.server_info is not None)
+            first = pub.key(tp.CLOCK_CONTROL)
+            pub.publish_raw(first, b"{", tp.encoding_for(tp.CLOCK_CONTROL))
+            assert v.pump(lambda: bridge.diagnostics_key in v.channels)
+            assert_advertised(v.channels[bridge.diagnostics_key], tp.RECORDER_REJECTED)
+            sub = v.subscribe(bridge.diagnostics_key)
+            sent: list[tuple[str, bytes, str]] = []
+            deadline = time.monotonic() + DEADLINE_S
+            # a subscription takes effect a moment after it is sent: junk until it lists
+            while not v.payloads(sub):
+                assert time.monotonic() < deadline, "no listing reached the viewer"
+                pub.publish_raw(first, b"{", tp.encoding_for(tp.CLOCK_CONTROL))
+                v.pump(lambda: bool(v.payloads(sub)), timeout=0.1)
+            already = len(v.payloads(sub))
+            for topic in JUNK_TOPICS:
+                for payload, enc, kind in junk_for(topic):
+                    pub.publish_raw(pub.key(topic), payload, enc)
+                    sent.append((pub.key(topic), payload, kind))
+            assert v.pump(lambda: len(v.payloads(sub)) >= already + len(sent))
+            listed = [af.RejectedSample.model_validate_json(p) for p in v.payloads(sub)]
+            tail = listed[-len(sent):]
+            assert [(r.key, r.size_bytes, r.counted_as) for r in tail] == [
+                (k, len(p), kind) for k, p, kind in sent]
+            for r, (_, payload, _) in zip(tail, sent, strict=True):
+                assert r.head == payload[: af.REJECTED_HEAD_BYTES] and r.reason
+                assert len(r.reason) <= 2 * af.REJECTED_TEXT_CHARS
+            assert set(v.channels) == {bridge.diagnostics_key}
+            assert bridge.stats.totals()["forwarded"] == 0
+    finally:
+        bridge.stop()
         pub.close()
         bus.close()
 

@@ -292,6 +292,29 @@ def test_the_diagnostics_channel_is_in_the_recorders_namespace(tmp_path: Path) -
     assert read_stats(path)[key]["invalid"] == 1
 
 
+def test_junk_of_every_namespace_is_listed_in_one_diagnostics_channel(tmp_path: Path) -> None:
+    """Recording every namespace, junk on two namespaces' keys and on a key outside the
+    registry: one diagnostics channel (the default namespace's) lists every sample with its
+    reason, cut to the bounded lengths; no junk key gets a channel."""
+    path = tmp_path / "all.mcap"
+    rec = open_recording(RecordingOptions(path=str(path)), namespace=None)
+    batch = []
+    for ns in ("a", "b"):
+        for name in ("clock/control", "path/blocked"):
+            topic = tp.TOPICS[name]
+            batch += _junk(tp.key_for(ns, topic), topic, WALL)
+    rec.record_batch(batch)
+    report = rec.finish()
+    assert set(file_channels(path)) == {REJECTED_KEY}
+    listed = rejected(path)
+    assert len(listed) == len(batch) == report.invalid + report.too_large
+    assert [(r.key, r.size_bytes) for r in listed] == [(s.key, len(s.payload)) for s in batch]
+    for r in listed:
+        assert r.reason and len(r.reason) <= 2 * af.REJECTED_TEXT_CHARS
+        assert len(r.head) <= af.REJECTED_HEAD_BYTES
+    assert {r.counted_as for r in listed} == {"invalid", "too_large"}
+
+
 # --- the node ---------------------------------------------------------------------------------
 
 
