@@ -173,19 +173,10 @@ class RecordSpec(_Strict):
     full disk (exit 3: it would fail again), nor with ``required``."""
     zenoh: PlacementSpec | None = None
     """The recorder behind a router (as a node's ``zenoh:``); None: through the hub."""
-    profile: str = "foxglove"
-    """How topics are written (``antfield record --profile``): ``foxglove``, ``json``, or
-    ``ros2`` (an MCAP rosbag2 reads; docs/recording.md)."""
-
-    @field_validator("profile")
-    @classmethod
-    def _known_profile(cls, value: str) -> str:
-        from stack.recording.profiles import PROFILES  # only when a launch file names one
-
-        if value not in PROFILES:
-            raise ValueError(f"unknown recording profile {value!r}; known: "
-                             f"{', '.join(PROFILES)}")
-        return value
+    profile: Literal["foxglove", "json", "ros2"] = "foxglove"
+    """How topics are written (``antfield record --profile``, the names of
+    ``stack.recording.profiles.PROFILES``, which a test holds equal): ``foxglove``,
+    ``json``, or ``ros2`` (an MCAP rosbag2 reads; docs/recording.md)."""
 
 
 class NodeSpec(_Strict):

@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 import random
 import signal
+import typing
 from pathlib import Path
 
 import numpy as np
@@ -24,7 +25,7 @@ from stack.messages import foxglove as fg
 from stack.messages import topics as tp
 from stack.nav.grid import GridMap
 from stack.nav.interfaces import Pose2D, ScanData
-from stack.recording import inspect, iter_messages
+from stack.recording import PROFILES, inspect, iter_messages
 from stack.recording.recorder import ReceivedSample, Recorder, RecordingOptions, open_recording
 from stack.recording.recover import recover
 from stack.recording.replay import ReplayOptions, plan_replay
@@ -293,7 +294,8 @@ def test_every_namespace_gets_a_ros_2_namespace(tmp_path: Path) -> None:
 def test_a_launch_file_names_the_profile_and_an_unknown_one_is_refused() -> None:
     assert RecordSpec.model_validate({"profile": "ros2"}).profile == "ros2"
     assert RecordSpec().profile == "foxglove"
-    with pytest.raises(ValueError, match="unknown recording profile 'rosbag'; known: "):
+    assert set(typing.get_args(RecordSpec.model_fields["profile"].annotation)) == set(PROFILES)
+    with pytest.raises(ValueError, match="'foxglove', 'json' or 'ros2'"):
         RecordSpec.model_validate({"profile": "rosbag"})
     with pytest.raises(ConfigError, match="record profile"):
         open_recording(RecordingOptions(path="/nonexistent/x.mcap", profile="rosbag"))
