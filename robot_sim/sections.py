@@ -246,8 +246,11 @@ ROVER_TO_CONTROLLER: dict[str, str] = {
     "max_accel_m_s2": "max_accel_mps2",
     "max_yaw_accel_rad_s2": "max_yaw_accel_rps2",
     "holonomic": "holonomic",
+    "radius_m": "robot_radius_m",
 }
-"""RoverLimits field -> the local-planner parameter that models it."""
+"""RoverLimits field -> the local-planner parameter that models it. The footprint is
+the rover's own, as Nav2's ``robot_radius`` is the robot's: a local planner's default
+radius stands only when it runs without a rover (tests, the bare controllers)."""
 
 
 def controller_limits(rover: RoverLimits) -> dict[str, Any]:

@@ -34,3 +34,15 @@ def wall(x0: float, y0: float, x1: float, y1: float, step: float = 0.02) -> np.n
 def circle(cx: float, cy: float, r: float = 0.35, n: int = 720) -> np.ndarray:
     a = np.linspace(0.0, 2.0 * math.pi, n, endpoint=False)
     return np.stack([cx + r * np.cos(a), cy + r * np.sin(a)], axis=1)
+
+
+def corridor_scan(pose: Pose2D, half_width: float = 0.6) -> ScanData:
+    """A scan inside an endless corridor |y| <= half_width along x."""
+    inc = 2 * math.pi / 360
+    ang = pose.yaw - math.pi + inc * np.arange(360)
+    s = np.sin(ang)
+    with np.errstate(divide="ignore"):
+        r = np.where(s > 0, (half_width - pose.y) / s, (-half_width - pose.y) / s)
+    r = np.where(np.abs(s) < 1e-9, np.inf, r)
+    r = np.where(r > 8.0, np.inf, r)
+    return ScanData(r.astype(np.float32), -math.pi, inc, 8.0)

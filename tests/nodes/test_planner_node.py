@@ -128,7 +128,7 @@ def test_parameters_errors_name_node_and_field(capsys: pytest.CaptureFixture[str
 
 def test_scenario_supplies_planner_and_seed() -> None:
     node = PlannerNode(InMemoryBus(), PlannerNodeParams(scenario="scenarios/static_0.yaml"))
-    assert (node.planner, node.seed) == ("iaco", 0)
+    assert (node.planner, node.seed) == ("iaco_paper", 0)  # the paper's experiment
     node = PlannerNode(
         InMemoryBus(), PlannerNodeParams(scenario="scenarios/static_0.yaml", planner="astar")
     )

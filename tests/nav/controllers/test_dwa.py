@@ -8,19 +8,8 @@ import numpy as np
 import pytest
 
 from stack.nav.controllers.dwa import DwaController, DwaParams, rollout
-from stack.nav.interfaces import Pose2D, ScanData, Velocity
-
-
-def corridor_scan(pose: Pose2D, half_width: float = 0.6) -> ScanData:
-    """A scan inside an endless corridor |y| <= half_width along x."""
-    inc = 2 * math.pi / 360
-    ang = pose.yaw - math.pi + inc * np.arange(360)
-    s = np.sin(ang)
-    with np.errstate(divide="ignore"):
-        r = np.where(s > 0, (half_width - pose.y) / s, (-half_width - pose.y) / s)
-    r = np.where(np.abs(s) < 1e-9, np.inf, r)
-    r = np.where(r > 8.0, np.inf, r)
-    return ScanData(r.astype(np.float32), -math.pi, inc, 8.0)
+from stack.nav.interfaces import Pose2D, Velocity
+from tests.helpers.nav import corridor_scan
 
 
 @pytest.mark.parametrize("yaw", [-0.8, -0.3, 0.0, 0.4, 0.9])

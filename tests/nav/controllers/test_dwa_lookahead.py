@@ -9,7 +9,7 @@ import numpy as np
 
 from stack.nav.controllers.dwa import DwaController, DwaParams
 from stack.nav.interfaces import Pose2D, Velocity
-from tests.nav.controllers.test_dwa import corridor_scan
+from tests.helpers.nav import corridor_scan
 
 PATH = np.array([[0.0, 0.0], [2.0, 0.0], [4.0, 0.0], [6.0, 0.0]])
 
