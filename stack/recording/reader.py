@@ -4,8 +4,10 @@
 ``end_time``, ``log_time_order``) over one or several files, merged by log time with
 ``heapq.merge`` (rosbags' AnyReader). It yields the bus's payloads: a channel recorded as
 protobuf (the ``foxglove`` profile's Foxglove-typed topics) is decoded against the
-FileDescriptorSet the file carries and given back as the bus's JSON
-(:func:`stack.recording.profiles.bus_decoder`); ``raw=True`` yields the recorded bytes.
+FileDescriptorSet the file carries, a ``cdr`` one (the ``ros2`` profile) with rosbags, and
+given back as the bus's JSON under the bus key
+(:func:`stack.recording.profiles.bus_decoder`, :func:`channel_key`); ``raw=True`` yields
+the recorded bytes.
 
 Times are integer nanoseconds; ``start_time`` is inclusive and ``end_time`` exclusive, as
 in mcap. A complete file is read through its summary (chunk indexes); a file without a
@@ -185,9 +187,11 @@ def check_chunk(path: object, offset: int, compression: str, uncompressed_size: 
 
 @dataclass(frozen=True, slots=True)
 class RecordedMessage:
-    """One recorded message, integer epoch nanoseconds. ``data`` is the payload in
-    ``message_encoding`` (the bus's JSON for a channel recorded as protobuf, unless read
-    raw); ``recorded_encoding`` is the channel's message encoding in the file."""
+    """One recorded message, integer epoch nanoseconds. ``topic`` is the bus key (the
+    channel's topic, or the ``antfield.key`` its metadata names). ``data`` is the payload
+    in ``message_encoding`` (the bus's JSON for a channel recorded as protobuf or cdr,
+    unless read raw; ``schema_name`` is then the bus topic's); ``recorded_encoding`` is
+    the channel's message encoding in the file."""
 
     topic: str
     schema_name: str
