@@ -224,6 +224,12 @@ def _closed(path: str) -> bool:
         return False
 
 
+FINISH_TIMEOUT_S = 15.0
+"""How long the recorder has at the graph's stop to drain what it holds and write its
+file's summary before it is killed. A killed recorder leaves a file without a summary
+(``antfield recover`` mends it) and fails the recording, so the allowance is generous:
+on a loaded host, draining and closing a secured session took more than 3 s."""
+
 EventKind = Literal["started", "exited", "restarting", "gave_up", "stopping", "killed"]
 
 
@@ -404,7 +410,7 @@ class GraphRecorder:
         return part
 
     # --- the end ----------------------------------------------------------------------------
-    def stop(self, timeout: float = 3.0) -> int | None:
+    def stop(self, timeout: float = FINISH_TIMEOUT_S) -> int | None:
         """Stop supervising, then the recorder (SIGINT: it finishes its file). A recorder
         that exits non-zero here (its last summary failed) fails the recording."""
         self._stopping.set()
