@@ -199,16 +199,23 @@ def simulate(
     end: tuple[float, float, float] | None = None
     steps = 0
     replans = 0
+
+    def replanned(pose: Pose2D, scan: ScanData, t: float, stalled: bool) -> Driver | None:
+        """A driver on the replanner's new route, or None (no replanner, or no new route)."""
+        nonlocal replans
+        route = replan(pose, scan, t, stalled) if replan is not None else None
+        if route is None:
+            return None
+        replans += 1
+        return Driver(controller, _route(pose, goal_xy, route), goal=goal, progress=progress)
+
     for k in range(max_steps + 1):
         pose, t = state.pose, k * dt
         final = driver.check(pose, state.t)
         if final is not None and final.failure is not None and replan is not None:
-            route = replan(pose, sensor.scan(world, pose, t), t, True)
-            if route is not None:
-                driver = Driver(controller, _route(pose, goal_xy, route), goal=goal,
-                                progress=progress)
-                replans += 1
-                final = None
+            fresh = replanned(pose, sensor.scan(world, pose, t), t, True)
+            if fresh is not None:
+                driver, final = fresh, None
         if final is not None:
             if isinstance(final.failure, RunFailure):
                 failure = final.failure
@@ -222,19 +229,14 @@ def simulate(
             failure = Timeout(f"goal not reached within {max_time_s:g} s", (pose.x, pose.y), t)
             break
         scan = sensor.scan(world, pose, t)
-        if replan is not None:
-            route = replan(pose, scan, t, False)
-            if route is not None:
-                driver = Driver(controller, _route(pose, goal_xy, route), goal=goal,
-                                progress=progress)
-                replans += 1
+        fresh = replanned(pose, scan, t, False)
+        if fresh is not None:
+            driver = fresh
         tick = driver.command(pose, state.velocity, scan)
-        if not tick.driving and replan is not None:
-            route = replan(pose, scan, t, True)
-            if route is not None:
-                driver = Driver(controller, _route(pose, goal_xy, route), goal=goal,
-                                progress=progress)
-                replans += 1
+        if not tick.driving:
+            fresh = replanned(pose, scan, t, True)
+            if fresh is not None:
+                driver = fresh
                 tick = driver.command(pose, state.velocity, scan)
         if not tick.driving:
             outcome, message = "NoValidCommand", str(tick.failure)
