@@ -321,8 +321,9 @@ RECORDER_REJECTED = Topic(
     af.RejectedSample,
     priority=Priority.DATA_LOW,
     optional=True,
-    description="samples the recorder refused to write to their key's channel, with the "
-    "reason (written into the recording by the recorder, not published)",
+    description="samples the recorder or the Foxglove viewer refused to give their key's "
+    "channel, with the reason (the recorder writes them into its file, `antfield view` "
+    "sends them on one live channel; never published on the bus)",
     max_payload_bytes=TEXT_PAYLOAD,  # key, encoding and reason cut to a few hundred chars
 )
 
