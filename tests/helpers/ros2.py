@@ -6,6 +6,7 @@ by hand, so the bridge is checked against the document, not against itself."""
 
 from __future__ import annotations
 
+import math
 import queue
 import re
 import struct
@@ -14,9 +15,14 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+import pytest
 import zenoh
 import zenoh.ext
 
+from stack.messages import Message
+from stack.messages import antfield as af
+from stack.messages import foxglove as fg
 from stack.transport.config import TransportConfig
 
 Z: Any = zenoh
@@ -158,3 +164,43 @@ class RmwPeer:
             except zenoh.ZError:
                 pass
         self.session.close()
+
+
+def check_ros2_message(msg: Message, ros: object) -> None:
+    """One ROS 2 message (rosbags' or mcap-ros2-support's object) against the bus message
+    it came from: the fields the conversion keeps (stack.ros2.convert)."""
+    r: object = ros
+    if isinstance(msg, af.Odometry):
+        p = r.pose.pose  # type: ignore[attr-defined]
+        assert (p.position.x, p.position.y) == (msg.pose.x, msg.pose.y)
+        q = p.orientation
+        assert math.atan2(2 * q.w * q.z, 1 - 2 * q.z * q.z) == pytest.approx(msg.pose.yaw)
+        assert r.twist.twist.linear.x == msg.twist.vx  # type: ignore[attr-defined]
+    elif isinstance(msg, fg.LaserScan):
+        got = np.asarray(r.ranges, dtype=np.float32)  # type: ignore[attr-defined]
+        want = np.asarray(msg.ranges, dtype=np.float32)
+        assert np.array_equal(np.isinf(got), np.isinf(want))
+        assert np.array_equal(got[np.isfinite(got)], want[np.isfinite(want)])
+        assert r.angle_min == msg.start_angle  # type: ignore[attr-defined]
+    elif isinstance(msg, fg.Grid):
+        assert r.info.width == msg.column_count  # type: ignore[attr-defined]
+        assert bytes(np.asarray(r.data, dtype=np.int8).view(np.uint8)) == msg.data  # type: ignore
+    elif isinstance(msg, af.GlobalPath):
+        pts = [(s.pose.position.x, s.pose.position.y) for s in r.poses]  # type: ignore
+        assert pts == [tuple(p) for p in msg.points]
+    elif isinstance(msg, af.VelocityCommand):
+        assert (r.twist.linear.x, r.twist.angular.z) == (msg.vx, msg.wz)  # type: ignore
+    elif isinstance(msg, af.Clock):
+        c = r.clock  # type: ignore[attr-defined]
+        assert c.sec * 10**9 + c.nanosec == msg.sim_time_ns
+    elif isinstance(msg, af.Goal):
+        assert (r.pose.position.x, r.pose.position.y) == (msg.x, msg.y)  # type: ignore
+    elif isinstance(msg, fg.FrameTransform):
+        (tr,) = r.transforms  # type: ignore[attr-defined]
+        assert (tr.header.frame_id, tr.child_frame_id) == ("map", "base_link")
+        assert tr.transform.rotation.w == msg.rotation.w
+    elif isinstance(msg, fg.PoseInFrame):
+        assert r.pose.position.x == msg.pose.position.x  # type: ignore[attr-defined]
+        assert r.header.frame_id == msg.frame_id  # type: ignore[attr-defined]
+    else:
+        assert type(msg).model_validate_json(r.data) == msg  # type: ignore[attr-defined]

@@ -33,6 +33,7 @@ from stack.recording.writer import McapRecorder
 from stack.ros2 import convert as rc
 from stack.ros2.export import export_ros2
 from tests.helpers.recorder import WALL, RecorderProcess, StatusWatch, publish_traffic, warm_up
+from tests.helpers.ros2 import check_ros2_message
 from tools.cli import main as cli
 
 NS = "robot"
@@ -93,45 +94,6 @@ def _record(path: Path, profile: str, sent: list[tuple[tp.Topic[object], Message
     return samples
 
 
-def _check(name: str, msg: Message, ros: object) -> None:
-    """One ROS 2 message (either decoder's object) against the bus message it came from."""
-    r: object = ros
-    if isinstance(msg, af.Odometry):
-        p = r.pose.pose  # type: ignore[attr-defined]
-        assert (p.position.x, p.position.y) == (msg.pose.x, msg.pose.y)
-        q = p.orientation
-        assert math.atan2(2 * q.w * q.z, 1 - 2 * q.z * q.z) == pytest.approx(msg.pose.yaw)
-        assert r.twist.twist.linear.x == msg.twist.vx  # type: ignore[attr-defined]
-    elif isinstance(msg, fg.LaserScan):
-        got = np.asarray(r.ranges, dtype=np.float32)  # type: ignore[attr-defined]
-        want = np.asarray(msg.ranges, dtype=np.float32)
-        assert np.array_equal(np.isinf(got), np.isinf(want))
-        assert np.array_equal(got[np.isfinite(got)], want[np.isfinite(want)])
-        assert r.angle_min == msg.start_angle  # type: ignore[attr-defined]
-    elif isinstance(msg, fg.Grid):
-        assert (r.info.width, r.info.height) == (7, 5)  # type: ignore[attr-defined]
-        assert bytes(np.asarray(r.data, dtype=np.int8).view(np.uint8)) == msg.data  # type: ignore
-    elif isinstance(msg, af.GlobalPath):
-        pts = [(s.pose.position.x, s.pose.position.y) for s in r.poses]  # type: ignore
-        assert pts == [tuple(p) for p in msg.points]
-    elif isinstance(msg, af.VelocityCommand):
-        assert (r.twist.linear.x, r.twist.angular.z) == (msg.vx, msg.wz)  # type: ignore
-    elif isinstance(msg, af.Clock):
-        c = r.clock  # type: ignore[attr-defined]
-        assert c.sec * 10**9 + c.nanosec == msg.sim_time_ns
-    elif isinstance(msg, af.Goal):
-        assert (r.pose.position.x, r.pose.position.y) == (msg.x, msg.y)  # type: ignore
-    elif isinstance(msg, fg.FrameTransform):
-        (tr,) = r.transforms  # type: ignore[attr-defined]
-        assert (tr.header.frame_id, tr.child_frame_id) == ("map", "base_link")
-        assert tr.transform.rotation.w == msg.rotation.w
-    elif isinstance(msg, fg.PoseInFrame):
-        assert r.pose.position.x == msg.pose.position.x  # type: ignore[attr-defined]
-        assert r.header.frame_id == msg.frame_id  # type: ignore[attr-defined]
-    else:
-        assert type(msg).model_validate_json(r.data) == msg  # type: ignore[attr-defined]
-
-
 def test_rosbag2_and_mcap_ros2_read_every_recorded_message(tmp_path: Path) -> None:
     path = tmp_path / "ros2.mcap"
     sent = _sent(1)
@@ -165,8 +127,8 @@ def test_rosbag2_and_mcap_ros2_read_every_recorded_message(tmp_path: Path) -> No
         assert name == channel.topic == rc.ros2_name(topic.name)
         assert (schema.encoding, channel.message_encoding) == ("ros2msg", "cdr")
         assert channel.metadata["antfield.key"] == tp.key_for(NS, topic)
-        _check(topic.name, msg, ros)
-        _check(topic.name, msg, decoded)
+        check_ros2_message(msg, ros)
+        check_ros2_message(msg, decoded)
 
 
 def test_the_recording_is_what_export_writes(tmp_path: Path) -> None:

@@ -23,6 +23,7 @@ from stack.nav.grid import GridMap
 from stack.nav.interfaces import Pose2D, ScanData
 from stack.recording.writer import McapRecorder
 from stack.ros2.export import export_ros2
+from tests.helpers.ros2 import check_ros2_message
 from tools.cli import main as cli
 
 T0 = 1_700_000_000_000_000_000
@@ -92,46 +93,14 @@ def test_rosbags_and_mcap_ros2_read_every_message_as_recorded(tmp_path: Path) ->
         assert mcap_reader.get_header().profile == "ros2"
         by_mcap = list(mcap_reader.iter_decoded_messages(log_time_order=True))
     assert len(by_rosbags) == len(by_mcap) == len(sent)
-    for (name, msg, log_t), (topic, t, ros), (schema, channel, message, decoded) in zip(
+    for (_name, msg, log_t), (topic, t, ros), (schema, channel, message, decoded) in zip(
         sent, by_rosbags, by_mcap, strict=True
     ):
         assert t == log_t == message.log_time
         assert channel.topic == topic and channel.message_encoding == "cdr"
         assert schema.encoding == "ros2msg"
-        _check(name, msg, ros)
-        _check(name, msg, decoded)
-
-
-def _check(name: str, msg: Message, ros: object) -> None:
-    """One exported message (either decoder's object) against its source."""
-    r: object = ros
-    if isinstance(msg, af.Odometry):
-        p = r.pose.pose  # type: ignore[attr-defined]
-        assert (p.position.x, p.position.y) == (msg.pose.x, msg.pose.y)
-        q = p.orientation
-        assert math.atan2(2 * q.w * q.z, 1 - 2 * q.z * q.z) == pytest.approx(msg.pose.yaw)
-        assert r.twist.twist.linear.x == msg.twist.vx  # type: ignore[attr-defined]
-    elif name == "scan":
-        got = np.asarray(r.ranges, dtype=np.float32)  # type: ignore[attr-defined]
-        want = np.asarray(msg.ranges, dtype=np.float32)  # type: ignore[attr-defined]
-        assert np.array_equal(np.isinf(got), np.isinf(want))
-        assert np.allclose(got[np.isfinite(got)], want[np.isfinite(want)])
-        assert r.header.frame_id == "base_link"  # type: ignore[attr-defined]
-    elif name == "map":
-        assert (r.info.width, r.info.height) == (6, 4)  # type: ignore[attr-defined]
-        assert sum(1 for v in r.data if v == 100) == bytes(msg.data).count(100)  # type: ignore
-    elif name == "path":
-        pts = [(s.pose.position.x, s.pose.position.y) for s in r.poses]  # type: ignore
-        assert pts == [tuple(p) for p in msg.points]  # type: ignore[attr-defined]
-    elif isinstance(msg, af.VelocityCommand):
-        assert (r.twist.linear.x, r.twist.angular.z) == (msg.vx, msg.wz)  # type: ignore
-    elif isinstance(msg, af.Clock):
-        c = r.clock  # type: ignore[attr-defined]
-        assert c.sec * 10**9 + c.nanosec == msg.sim_time_ns
-    elif isinstance(msg, af.Goal):
-        assert (r.pose.position.x, r.pose.position.y) == (2.0, 3.0)  # type: ignore
-    else:
-        assert type(msg).model_validate_json(r.data) == msg  # type: ignore[attr-defined]
+        check_ros2_message(msg, ros)
+        check_ros2_message(msg, decoded)
 
 
 def test_the_command_refuses_bad_input_with_exit_2(
