@@ -167,29 +167,39 @@ def json_codec(topic: Topic[Any], *, schema: bytes | None = None) -> JsonCodec:
 
 
 @dataclass(frozen=True)
-class FoxgloveProfile:
-    """Foxglove-typed topics as protobuf (foxglove-sdk), antfield's own as JSON."""
+class _CodecCache:
+    """What the profiles share: one codec per topic, made once (:meth:`make_codec`),
+    and channels named by their bus keys unless a profile names them otherwise."""
 
-    name: str = "foxglove"
-    mcap_profile: str = ""
     _codecs: dict[str, Codec] = field(default_factory=dict, compare=False, repr=False)
 
-    writes_unregistered: bool = True
-
-    def channel_of(self, key: str, namespace: str | None) -> tuple[str, dict[str, str]]:
-        return key, {}
+    def make_codec(self, topic: Topic[Any]) -> Codec:
+        raise NotImplementedError
 
     def codec(self, topic: Topic[Any]) -> Codec:
         got = self._codecs.get(topic.name)
         if got is None:
-            if topic.schema_name in fp.MODELS:
-                s = fp.proto_schema(topic.schema_name)
-                got = FoxgloveProtobufCodec(
-                    ChannelType(s.name, s.encoding, s.data, fp.MESSAGE_ENCODING))
-            else:
-                got = json_codec(topic)
-            self._codecs[topic.name] = got
+            got = self._codecs[topic.name] = self.make_codec(topic)
         return got
+
+    def channel_of(self, key: str, namespace: str | None) -> tuple[str, dict[str, str]]:
+        return key, {}
+
+
+@dataclass(frozen=True)
+class FoxgloveProfile(_CodecCache):
+    """Foxglove-typed topics as protobuf (foxglove-sdk), antfield's own as JSON."""
+
+    name: str = "foxglove"
+    mcap_profile: str = ""
+    writes_unregistered: bool = True
+
+    def make_codec(self, topic: Topic[Any]) -> Codec:
+        if topic.schema_name in fp.MODELS:
+            s = fp.proto_schema(topic.schema_name)
+            return FoxgloveProtobufCodec(
+                ChannelType(s.name, s.encoding, s.data, fp.MESSAGE_ENCODING))
+        return json_codec(topic)
 
 
 def _nullable_ranges_schema() -> bytes:
@@ -202,28 +212,18 @@ def _nullable_ranges_schema() -> bytes:
 
 
 @dataclass(frozen=True)
-class JsonProfile:
+class JsonProfile(_CodecCache):
     """Every topic's bus payload as it came, with JSON schemas."""
 
     name: str = "json"
     mcap_profile: str = ""
     NULLABLE: ClassVar[frozenset[str]] = frozenset({"foxglove.LaserScan"})
-    _codecs: dict[str, Codec] = field(default_factory=dict, compare=False, repr=False)
-
     writes_unregistered: bool = True
 
-    def channel_of(self, key: str, namespace: str | None) -> tuple[str, dict[str, str]]:
-        return key, {}
-
-    def codec(self, topic: Topic[Any]) -> Codec:
-        got = self._codecs.get(topic.name)
-        if got is None:
-            if topic.schema_name in self.NULLABLE:
-                got = json_codec(topic, schema=_nullable_ranges_schema())
-            else:
-                got = json_codec(topic)
-            self._codecs[topic.name] = got
-        return got
+    def make_codec(self, topic: Topic[Any]) -> Codec:
+        if topic.schema_name in self.NULLABLE:
+            return json_codec(topic, schema=_nullable_ranges_schema())
+        return json_codec(topic)
 
 
 @dataclass(frozen=True)
@@ -250,24 +250,19 @@ class Ros2Codec:
 
 
 @dataclass(frozen=True)
-class Ros2Profile:
+class Ros2Profile(_CodecCache):
     """What rosbag2 reads: ROS 2 types and names, ``ros2msg`` schemas, ``cdr`` messages,
     ``offered_qos_profiles`` per channel; the conversion is ``antfield export``'s."""
 
     name: str = "ros2"
     mcap_profile: str = "ros2"
     writes_unregistered: bool = False
-    _codecs: dict[str, Codec] = field(default_factory=dict, compare=False, repr=False)
 
-    def codec(self, topic: Topic[Any]) -> Codec:
-        got = self._codecs.get(topic.name)
-        if got is None:
-            msgtype = _rc().ros2_type(topic.name)
-            got = Ros2Codec(ChannelType(msgtype, ROS2_SCHEMA_ENCODING,
-                                        _rc().msgdef(msgtype).encode(), ROS2_MESSAGE_ENCODING),
-                            topic.name)
-            self._codecs[topic.name] = got
-        return got
+    def make_codec(self, topic: Topic[Any]) -> Codec:
+        msgtype = _rc().ros2_type(topic.name)
+        return Ros2Codec(ChannelType(msgtype, ROS2_SCHEMA_ENCODING,
+                                     _rc().msgdef(msgtype).encode(), ROS2_MESSAGE_ENCODING),
+                         topic.name)
 
     def channel_of(self, key: str, namespace: str | None) -> tuple[str, dict[str, str]]:
         """``antfield/<ns>/path`` -> ``/plan`` (export's names) in the recorded namespace,
