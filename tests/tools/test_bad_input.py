@@ -38,6 +38,8 @@ MAP1 = str(ROOT / "scenarios/maps/map1.yaml")
         (["plan", MAP1, "--planner", "iaco", "--set", "ants=1000000000"], "ants"),
         # the planner's own error on the user's map, not the warm-up's on its 3x3 one
         (["plan", MAP1, "--set", "max_ant_steps=1"], "goal 19,0 (COL,ROW) from start 0,19"),
+        (["bench", "graph", "--zenoh-config", "/nonexistent.json5"],
+         "--zenoh-config /nonexistent.json5: no such file"),
     ],
 )
 def test_a_bad_number_is_one_line_and_exit_2(

@@ -35,11 +35,14 @@ def test_the_verdict_wants_every_outcome_and_five_percent() -> None:
 
 @pytest.mark.timeout(300)
 def test_one_seed_through_the_process_graph(tmp_path: Path) -> None:
+    """... with a --zenoh-config the bench hands to the launch it starts."""
     out_json = tmp_path / "graph.json"
+    conf = tmp_path / "zenoh.json5"
+    conf.write_text("{scouting: {multicast: {enabled: false}}}\n")
     out = subprocess.run(
         [sys.executable, "-m", "tools.cli", "bench", "graph", "--scenario",
          "scenarios/static_0.yaml", "--seeds", "1", "--only", "graph", "--speed", "4",
-         "--json", str(out_json), "--quiet"],
+         "--json", str(out_json), "--quiet", "--zenoh-config", str(conf)],
         cwd=ROOT, capture_output=True, text=True, timeout=280)
     assert out.returncode == 0, out.stderr[-1500:]
     (row,) = json.loads(out_json.read_text())["runs"]

@@ -10,6 +10,7 @@ a :class:`Run`.
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import json
 import math
@@ -25,6 +26,7 @@ from pathlib import Path
 
 from robot_sim.run import run_scenario
 from stack.maps.scenario import load_scenario
+from stack.transport.config import config_file, load_config_file
 from tools.vehicles import vehicle_model
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -65,14 +67,34 @@ def free_tcp_port() -> int:
         return int(s.getsockname()[1])
 
 
+def add_zenoh_config_argument(p: argparse.ArgumentParser) -> None:
+    """``--zenoh-config FILE`` for a bench that launches graphs: passed to each launch."""
+    p.add_argument("--zenoh-config", type=Path, metavar="FILE",
+                   help="Zenoh JSON5 configuration for every graph the bench launches "
+                        "(default: $ZENOH_CONFIG, else the built-in loopback one; "
+                        "stack/transport/config.py has the rule)")
+
+
+def zenoh_config_of(args: argparse.Namespace) -> Path | None:
+    """The bench's ``--zenoh-config``, checked before anything starts (ConfigError: one
+    line, exit 2); ``ZENOH_CONFIG`` is checked too and reaches the launches itself."""
+    flag: Path | None = args.zenoh_config
+    found = config_file(flag)
+    if found is not None:
+        load_config_file(*found)
+    return flag
+
+
 def launched(launch: str, args: Mapping[str, object], *, timeout_s: float,
-             keep: Path | None = None) -> Run:
+             keep: Path | None = None, zenoh_config: Path | None = None) -> Run:
     """The run of launch file ``launch`` with ``args`` (``name:=value``), stopped by its
     own ``--timeout`` or killed ``timeout_s + 30`` s later; with ``keep`` its recording,
-    summary and picture go there."""
+    summary and picture go there; ``zenoh_config`` is the launch's ``--zenoh-config``."""
     argv = [sys.executable, "-m", "tools.cli", "launch", launch,
             *(f"{k}:={v}" for k, v in args.items()),
             "--port", str(free_tcp_port()), "--json", "--quiet", "--timeout", f"{timeout_s:.0f}"]
+    if zenoh_config is not None:
+        argv += ["--zenoh-config", str(zenoh_config)]
     with tempfile.TemporaryDirectory(prefix="antfield-bench-") as tmp:
         if keep is not None:
             keep.mkdir(parents=True, exist_ok=True)

@@ -39,7 +39,14 @@ from stack.errors import AntfieldError
 from stack.maps.scenario import load_scenario
 from tools.argtypes import at_least, non_negative_int
 from tools.bench import _report as report
-from tools.bench._graphrun import Run, launched, one_process, ratio
+from tools.bench._graphrun import (
+    Run,
+    add_zenoh_config_argument,
+    launched,
+    one_process,
+    ratio,
+    zenoh_config_of,
+)
 from tools.bench._sitl import MODELS, SITL_ENV, Model, start_sitl
 
 LAUNCH = "scenarios/launch/external_vehicle.yaml"
@@ -50,14 +57,15 @@ GOAL_LENGTH = 0.10
 
 
 def on_sitl(scenario: Path, seed: int, frame: Model, *, speedup: float, mission: bool,
-            max_time_s: float, keep: Path | None) -> Run:
+            max_time_s: float, keep: Path | None, zenoh_config: Path | None = None) -> Run:
     """The run of ``seed`` through the graph against a fresh SITL vehicle of ``frame``."""
     wall_timeout = (BOOT_S + max_time_s) / speedup * 3.0 + 30.0
     with start_sitl(frame, speedup) as vehicle:
         return launched(LAUNCH, {
             "vehicle_url": vehicle.url, "vehicle_clock": "true", "seed": seed,
             "scenario": scenario, "mission": "true" if mission else "false",
-        }, timeout_s=wall_timeout, keep=None if keep is None else keep / f"{frame}-{seed}")
+        }, timeout_s=wall_timeout, keep=None if keep is None else keep / f"{frame}-{seed}",
+            zenoh_config=zenoh_config)
 
 
 def register(sub: Any) -> None:
@@ -88,6 +96,7 @@ def register(sub: Any) -> None:
                    help="keep each SITL run's recording, summary and picture in DIR/FRAME-SEED")
     p.add_argument("--json", type=Path, metavar="FILE", help="write every run's figures")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+    add_zenoh_config_argument(p)
     report.add_markdown_option(p, "ardupilot")
     p.set_defaults(func=run)
 
@@ -99,6 +108,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         spec = load_scenario(scenario).spec
         max_time_s = float(spec.sim.max_time_s) if spec is not None else 200.0
+        zenoh_config = zenoh_config_of(args)
     except (AntfieldError, OSError) as err:
         print(f"antfield bench ardupilot: {err}", file=sys.stderr)
         return 2
@@ -122,7 +132,8 @@ def run(args: argparse.Namespace) -> int:
             model = one_process(scenario, seed, frame)
             try:
                 sitl = on_sitl(scenario, seed, frame, speedup=args.speedup,
-                               mission=args.mission, max_time_s=max_time_s, keep=args.keep)
+                               mission=args.mission, max_time_s=max_time_s, keep=args.keep,
+                               zenoh_config=zenoh_config)
             except AntfieldError as err:
                 print(f"antfield bench ardupilot: {err}", file=sys.stderr)
                 return 1

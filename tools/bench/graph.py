@@ -33,7 +33,13 @@ from stack.errors import AntfieldError
 from stack.maps.scenario import load_scenario
 from tools.argtypes import at_least, non_negative_int
 from tools.bench import _report as report
-from tools.bench._graphrun import launched, one_process, ratio
+from tools.bench._graphrun import (
+    add_zenoh_config_argument,
+    launched,
+    one_process,
+    ratio,
+    zenoh_config_of,
+)
 
 GRAPHS: dict[str, tuple[str, dict[str, object]]] = {
     "graph": ("scenarios/launch/demo.yaml", {}),
@@ -67,6 +73,7 @@ def register(sub: Any) -> None:
                    help="keep each graph run's recording, summary and picture in DIR/GRAPH-SEED")
     p.add_argument("--json", type=Path, metavar="FILE", help="write every run's figures")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+    add_zenoh_config_argument(p)
     report.add_markdown_option(p, "graph")
     p.set_defaults(func=run)
 
@@ -78,6 +85,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         spec = load_scenario(scenario).spec
         max_time_s = float(spec.sim.max_time_s) if spec is not None else 200.0
+        zenoh_config = zenoh_config_of(args)
     except (AntfieldError, OSError) as err:
         print(f"antfield bench graph: {err}", file=sys.stderr)
         return 2
@@ -103,7 +111,7 @@ def run(args: argparse.Namespace) -> int:
             launch, extra = GRAPHS[g]
             r = launched(launch, {"seed": seed, "scenario": scenario, "speed": args.speed,
                                   **extra},
-                         timeout_s=timeout_s,
+                         timeout_s=timeout_s, zenoh_config=zenoh_config,
                          keep=None if args.keep is None else args.keep / f"{g}-{seed}")
             row[g] = asdict(r)
             cells += [r.outcome, f"{r.length_m:.2f}", f"{r.time_s:.1f}", ratio(r, base),
