@@ -488,7 +488,19 @@ def test_the_viewer_gets_every_refusal_on_one_diagnostics_channel() -> None:
                 for payload, enc, kind in junk_for(topic):
                     pub.publish_raw(pub.key(topic), payload, enc)
                     sent.append((pub.key(topic), payload, kind))
-            assert v.pump(lambda: len(v.payloads(sub)) >= already + len(sent))
+            last_key, last_payload, _ = sent[-1]
+
+            def all_listed() -> bool:
+                """Every junk sample listed: at least as many listings, the last of them
+                the last one sent (a "{" still in flight from the loop above may arrive
+                after ``already`` was counted)."""
+                got = v.payloads(sub)
+                if len(got) < already + len(sent):
+                    return False
+                r = af.RejectedSample.model_validate_json(got[-1])
+                return (r.key, r.size_bytes) == (last_key, len(last_payload))
+
+            assert v.pump(all_listed)
             listed = [af.RejectedSample.model_validate_json(p) for p in v.payloads(sub)]
             tail = listed[-len(sent):]
             assert [(r.key, r.size_bytes, r.counted_as) for r in tail] == [
