@@ -13,6 +13,7 @@ import struct
 import threading
 import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -204,3 +205,34 @@ def check_ros2_message(msg: Message, ros: object) -> None:
         assert r.header.frame_id == msg.frame_id  # type: ignore[attr-defined]
     else:
         assert type(msg).model_validate_json(r.data) == msg  # type: ignore[attr-defined]
+
+
+@dataclass(frozen=True)
+class Ros2Bag:
+    """A rosbag2 MCAP read twice: rosbags' connections and (topic, log time, message)
+    decoded with the Jazzy typestore, and mcap-ros2-support's decoded tuples (schema,
+    channel, message, decoded), both in log-time order."""
+
+    connections: list[Any]
+    by_rosbags: list[tuple[str, int, Any]]
+    by_mcap: list[Any]
+
+
+def read_ros2_bag(path: Path) -> Ros2Bag:
+    """Every message of the rosbag2 MCAP at ``path`` by both independent readers; the
+    file's profile must be ``ros2``."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    with Reader(path) as reader:
+        connections = list(reader.connections)
+        by_rosbags = [(c.topic, t, ts.deserialize_cdr(raw, c.msgtype))
+                      for c, t, raw in reader.messages()]
+    with path.open("rb") as f:
+        mcap_reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        assert mcap_reader.get_header().profile == "ros2"
+        by_mcap = list(mcap_reader.iter_decoded_messages(log_time_order=True))
+    return Ros2Bag(connections, by_rosbags, by_mcap)

@@ -14,7 +14,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 from mcap.reader import make_reader
-from mcap_ros2.decoder import DecoderFactory
 from rosbags.rosbag2 import Reader
 
 from stack.errors import ConfigError
@@ -33,7 +32,7 @@ from stack.recording.writer import McapRecorder
 from stack.ros2 import convert as rc
 from stack.ros2.export import export_ros2
 from tests.helpers.recorder import WALL, RecorderProcess, StatusWatch, publish_traffic, warm_up
-from tests.helpers.ros2 import check_ros2_message
+from tests.helpers.ros2 import check_ros2_message, read_ros2_bag
 from tools.cli import main as cli
 
 NS = "robot"
@@ -98,27 +97,21 @@ def test_rosbag2_and_mcap_ros2_read_every_recorded_message(tmp_path: Path) -> No
     path = tmp_path / "ros2.mcap"
     sent = _sent(1)
     _record(path, "ros2", sent)
-    ts = rc.typestore()
-    with Reader(path) as reader:
-        types = {c.topic: c.msgtype for c in reader.connections}
-        assert types == {
-            "/map": "nav_msgs/msg/OccupancyGrid", "/plan": "nav_msgs/msg/Path",
-            "/goal_pose": "geometry_msgs/msg/PoseStamped", "/odom": "nav_msgs/msg/Odometry",
-            "/scan": "sensor_msgs/msg/LaserScan", "/cmd_vel": "geometry_msgs/msg/TwistStamped",
-            "/clock": "rosgraph_msgs/msg/Clock", "/tf": "tf2_msgs/msg/TFMessage",
-            "/sim/truth": "geometry_msgs/msg/PoseStamped",
-            "/sim/clearance": "std_msgs/msg/String", "/mission/status": "std_msgs/msg/String",
-            "/log": "std_msgs/msg/String", "/scene": "std_msgs/msg/String",
-        }
-        qos = {c.topic: c.ext.offered_qos_profiles[0] for c in reader.connections}
-        assert qos["/map"].durability.name == "TRANSIENT_LOCAL"
-        assert qos["/scan"].reliability.name == "BEST_EFFORT"
-        by_rosbags = [(c.topic, t, ts.deserialize_cdr(raw, c.msgtype))
-                      for c, t, raw in reader.messages()]
-    with path.open("rb") as f:
-        mcap_reader = make_reader(f, decoder_factories=[DecoderFactory()])
-        assert mcap_reader.get_header().profile == "ros2"
-        by_mcap = list(mcap_reader.iter_decoded_messages(log_time_order=True))
+    bag = read_ros2_bag(path)
+    types = {c.topic: c.msgtype for c in bag.connections}
+    assert types == {
+        "/map": "nav_msgs/msg/OccupancyGrid", "/plan": "nav_msgs/msg/Path",
+        "/goal_pose": "geometry_msgs/msg/PoseStamped", "/odom": "nav_msgs/msg/Odometry",
+        "/scan": "sensor_msgs/msg/LaserScan", "/cmd_vel": "geometry_msgs/msg/TwistStamped",
+        "/clock": "rosgraph_msgs/msg/Clock", "/tf": "tf2_msgs/msg/TFMessage",
+        "/sim/truth": "geometry_msgs/msg/PoseStamped",
+        "/sim/clearance": "std_msgs/msg/String", "/mission/status": "std_msgs/msg/String",
+        "/log": "std_msgs/msg/String", "/scene": "std_msgs/msg/String",
+    }
+    qos = {c.topic: c.ext.offered_qos_profiles[0] for c in bag.connections}
+    assert qos["/map"].durability.name == "TRANSIENT_LOCAL"
+    assert qos["/scan"].reliability.name == "BEST_EFFORT"
+    by_rosbags, by_mcap = bag.by_rosbags, bag.by_mcap
     assert len(by_rosbags) == len(by_mcap) == len(sent)
     for i, ((topic, msg), (name, t, ros), (schema, channel, message, decoded)) in enumerate(
         zip(sent, by_rosbags, by_mcap, strict=True)

@@ -9,10 +9,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from mcap.reader import make_reader
-from mcap_ros2.decoder import DecoderFactory
-from rosbags.rosbag2 import Reader
-from rosbags.typesys import Stores, get_typestore
 
 from stack.errors import ConfigError
 from stack.messages import Message
@@ -23,7 +19,7 @@ from stack.nav.grid import GridMap
 from stack.nav.interfaces import Pose2D, ScanData
 from stack.recording.writer import McapRecorder
 from stack.ros2.export import export_ros2
-from tests.helpers.ros2 import check_ros2_message
+from tests.helpers.ros2 import check_ros2_message, read_ros2_bag
 from tools.cli import main as cli
 
 T0 = 1_700_000_000_000_000_000
@@ -74,24 +70,18 @@ def test_rosbags_and_mcap_ros2_read_every_message_as_recorded(tmp_path: Path) ->
     summary = export_ros2(src, out)
     assert summary.messages == len(sent)
     assert summary.skipped == {f"antfield/{NS}/odom": 1, "elsewhere/x": 1}
-    ts = get_typestore(Stores.ROS2_JAZZY)
-    with Reader(out) as reader:
-        types = {c.topic: c.msgtype for c in reader.connections}
-        assert types == {
-            "/map": "nav_msgs/msg/OccupancyGrid", "/plan": "nav_msgs/msg/Path",
-            "/odom": "nav_msgs/msg/Odometry", "/scan": "sensor_msgs/msg/LaserScan",
-            "/cmd_vel": "geometry_msgs/msg/TwistStamped", "/clock": "rosgraph_msgs/msg/Clock",
-            "/mission/status": "std_msgs/msg/String",
-            "/goal_pose": "geometry_msgs/msg/PoseStamped",
-        }
-        maps = [c for c in reader.connections if c.topic == "/map"]
-        assert maps[0].ext.offered_qos_profiles[0].durability.name == "TRANSIENT_LOCAL"
-        by_rosbags = [(c.topic, t, ts.deserialize_cdr(raw, c.msgtype))
-                      for c, t, raw in reader.messages()]
-    with out.open("rb") as f:
-        mcap_reader = make_reader(f, decoder_factories=[DecoderFactory()])
-        assert mcap_reader.get_header().profile == "ros2"
-        by_mcap = list(mcap_reader.iter_decoded_messages(log_time_order=True))
+    bag = read_ros2_bag(out)
+    types = {c.topic: c.msgtype for c in bag.connections}
+    assert types == {
+        "/map": "nav_msgs/msg/OccupancyGrid", "/plan": "nav_msgs/msg/Path",
+        "/odom": "nav_msgs/msg/Odometry", "/scan": "sensor_msgs/msg/LaserScan",
+        "/cmd_vel": "geometry_msgs/msg/TwistStamped", "/clock": "rosgraph_msgs/msg/Clock",
+        "/mission/status": "std_msgs/msg/String",
+        "/goal_pose": "geometry_msgs/msg/PoseStamped",
+    }
+    maps = [c for c in bag.connections if c.topic == "/map"]
+    assert maps[0].ext.offered_qos_profiles[0].durability.name == "TRANSIENT_LOCAL"
+    by_rosbags, by_mcap = bag.by_rosbags, bag.by_mcap
     assert len(by_rosbags) == len(by_mcap) == len(sent)
     for (_name, msg, log_t), (topic, t, ros), (schema, channel, message, decoded) in zip(
         sent, by_rosbags, by_mcap, strict=True
