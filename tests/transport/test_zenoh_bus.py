@@ -40,6 +40,7 @@ from stack.transport.liveliness import NodeEvent
 from stack.transport.samples import RawSample
 from stack.transport.subscriptions import RawSubscription, Subscription
 from stack.transport.zenoh_bus import ZenohBus
+from tests.helpers.procs import wait_until
 
 ROOT = Path(__file__).resolve().parents[2]
 T0 = 1_700_000_000_000_000_000
@@ -264,10 +265,19 @@ def test_missed_samples_of_a_congested_subscriber_are_counted(
         while (s := typed.latest(15.0)) is None or s.msg != final:
             assert s is not None, "the final scan never arrived (typed)"
         after_first = 1 + n_big + n_probes + 1  # the held one, the big ones, probes, final
-        for name in ("scan", f"raw:{key}"):
-            st = b.stats[name]
-            assert st.missed > 0, f"{name}: nothing dropped; publish more or larger scans"
-            assert st.received + st.missed == 1 + after_first, name
+        names = ("scan", f"raw:{key}")
+
+        def accounted() -> bool:
+            return all(b.stats[n].received + b.stats[n].missed == 1 + after_first for n in names)
+
+        # zenoh-ext's miss listener can report a large gap after the sample behind it has
+        # been delivered, so the typed count is awaited rather than read at once
+        try:
+            wait_until(accounted, 10.0)
+        except AssertionError:
+            raise AssertionError({n: b.stats[n] for n in names}) from None
+        for name in names:
+            assert b.stats[name].missed > 0, f"{name}: nothing dropped; publish more, larger scans"
         assert b.stats["scan"].missed == b.stats[f"raw:{key}"].missed
         assert b.missed() == {key: 2 * b.stats["scan"].missed}
 
