@@ -1,6 +1,8 @@
 """external_vehicle.yaml against a vehicle the graph did not start: the simulated
 MAVLink rover runs on its own (``--no-bus``, as a real rover or an autopilot's SITL
-would), and the graph drives it to the goal through the vehicle bridge alone."""
+would), and the graph drives it to the goal through the vehicle bridge alone. The rover
+runs its clock at 4x wall time and the graph follows the vehicle's clock
+(``vehicle_clock:=true``), as it does a SITL started with ``--speedup 4``."""
 
 from __future__ import annotations
 
@@ -22,11 +24,12 @@ def test_external_vehicle_graph_drives_a_vehicle_it_did_not_start(tmp_path: Path
     rover = subprocess.Popen(
         [sys.executable, "-m", "robot_sim.nodes.mavlink_rover", "--no-bus",
          "--url", f"udpout:127.0.0.1:{udp}",
-         "--params-json", json.dumps({"scenario": "scenarios/u_trap.yaml"})],
+         "--params-json", json.dumps({"scenario": "scenarios/u_trap.yaml", "speed": 4})],
         cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, process_group=0)
     launch = subprocess.Popen(
         [sys.executable, "-m", "tools.cli", "launch", "scenarios/launch/external_vehicle.yaml",
          "scenario:=scenarios/u_trap.yaml", f"vehicle_url:=udpin:127.0.0.1:{udp}",
+         "vehicle_clock:=true",
          "--port", str(free_port()), "--no-record", "--json", "--quiet",
          "--out", str(tmp_path), "--timeout", "150"],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, process_group=0)
