@@ -4,7 +4,12 @@
 Defaults suit a graph of processes on one machine with no broker: every process is a
 Zenoh **peer**, listens on an ephemeral ``tcp/127.0.0.1`` port and connects to the
 hub endpoint ``tcp/127.0.0.1:7447`` (the launcher listens there); peers then find each
-other by gossip over those links and connect directly. Multicast scouting is off
+other by gossip over those links and connect directly, the one with the greater Zenoh id
+dialling (``autoconnect_strategy`` ``greater-zid``: when both ends of a pair dial at
+once, as Zenoh's default ``always`` has them do, the two half-open TLS links can both
+be dropped and the pair stays unlinked, so nothing flows between them; peers route
+nothing for each other). A peer that listens nowhere keeps ``always``, since only it
+can open its links. Multicast scouting is off
 (nothing leaves loopback, and tests stay isolated), ``scouting/delay`` is 0 (otherwise
 a session takes 0.5 s to open), connection retries start after 50 ms, the link lease
 is 1 s (a hung peer is noticed within a second; a killed one at once, by its closed
@@ -74,6 +79,8 @@ EPHEMERAL_ENDPOINT = "tcp/127.0.0.1:0"
 ZENOH_CONFIG_ENV = "ZENOH_CONFIG"
 """The environment variable naming a Zenoh JSON5 configuration file (Zenoh's own)."""
 TIMESTAMPING = "timestamping/enabled"
+ONE_DIALS = "{peer: {to_router: 'always', to_peer: 'greater-zid'}}"
+"""Of two listening peers only the one with the greater Zenoh id dials the other."""
 _DEFAULTS: tuple[tuple[str, str], ...] = (
     ("scouting/multicast/enabled", "false"),
     ("scouting/delay", "0"),
@@ -181,6 +188,8 @@ def build_zenoh_config(tc: TransportConfig) -> Any:
         _insert(conf, "connect/endpoints", json.dumps(list(connect)), "--connect")
     if not from_file or tc.listen is not None:
         _insert(conf, "listen/endpoints", json.dumps(list(listen)), "--listen")
+    if not from_file and listen:  # one nobody can dial keeps dialling every peer itself
+        _insert(conf, "scouting/gossip/autoconnect_strategy", ONE_DIALS, "default")
     for item in tc.cfg:
         key, value = parse_cfg(item)
         try:

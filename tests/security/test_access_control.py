@@ -63,10 +63,26 @@ def buses(graph: tuple[GraphSessions, Path, str]) -> Iterator[dict[str, ZenohBus
         opened["launch"] = ZenohBus(sessions.hub_config, namespace="demo")
         for name in ("rover", "controller", "planner"):
             opened[name] = _bus(sessions, name)
+        _wait_for_mesh(opened, 20.0)
         yield opened
     finally:
         for bus in opened.values():
             bus.close()
+
+
+def _wait_for_mesh(buses: dict[str, ZenohBus], timeout_s: float) -> None:
+    """Until every session is linked to every other (peers route nothing for each other:
+    each pair needs its own link, which gossip over the hub sets up in the background)."""
+    zids = {name: bus.zid for name, bus in buses.items()}
+
+    def missing() -> dict[str, list[str]]:
+        return {name: gaps for name, bus in buses.items()
+                if (gaps := [o for o, z in zids.items() if o != name and z not in bus.peers()])}
+
+    try:
+        wait_until(lambda: not missing(), timeout_s)
+    except AssertionError:
+        raise AssertionError(f"sessions not linked within {timeout_s} s: {missing()}") from None
 
 
 class Received:
