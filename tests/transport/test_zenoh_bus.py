@@ -401,6 +401,16 @@ def test_default_config() -> None:
     assert hub_cfg.endpoints() == ((), (HUB_ENDPOINT,))  # never connects to itself
 
 
+def test_of_two_listening_peers_one_dials() -> None:
+    """A listening peer dials only peers of a smaller Zenoh id; one that listens nowhere
+    (nobody could dial it) keeps Zenoh's default of dialling every peer it learns of."""
+    strategy = "scouting/gossip/autoconnect_strategy"
+    listening = json.loads(TransportConfig().to_zenoh().get_json(strategy))
+    assert listening["peer"] == {"to_router": "always", "to_peer": "greater-zid"}
+    deaf = json.loads(TransportConfig(listen=()).to_zenoh().get_json(strategy))
+    assert deaf is None or deaf.get("peer", {}).get("to_peer") != "greater-zid"
+
+
 def test_flags_to_config(tmp_path: Path) -> None:
     tc = transport_config_from_argv(
         [
