@@ -55,18 +55,12 @@ class Observer:
     cmds: list[tuple[float, int]] = field(default_factory=list)
     reached: threading.Event = field(default_factory=threading.Event)
     outcome: af.MissionStatus | None = None
-    stopped_after: float | None = None
-    stopped: threading.Event = field(default_factory=threading.Event)
     lock: threading.Lock = field(default_factory=threading.Lock)
 
     def on_odom(self, s: Sample[af.Odometry]) -> None:
         now = time.monotonic()
         with self.lock:
             self.odom.append((now, s.msg))
-        tw = s.msg.twist
-        after = self.stopped_after is not None and now > self.stopped_after
-        if after and abs(tw.vx) < 1e-6 and abs(tw.wz) < 1e-6:
-            self.stopped.set()
 
     def on_scan(self, s: Sample[Any]) -> None:
         self.scans.append(time.monotonic())
@@ -111,7 +105,6 @@ class Graph:
             "controller": "stack.nodes.controller",
         }
         self.procs: dict[str, subprocess.Popen[bytes]] = {}
-        self.old: list[subprocess.Popen[bytes]] = []
 
     def start(self, name: str) -> subprocess.Popen[bytes]:
         argv = [
@@ -145,10 +138,6 @@ class Graph:
                 p.kill()
                 p.wait(2.0)
                 codes[name] = None
-        for p in self.old:
-            if p.poll() is None:
-                p.kill()
-                p.wait(2.0)
         self.bus.close()
         return codes
 
@@ -229,27 +218,3 @@ def test_the_demo_planners_through_the_graph_drive_like_the_one_process_run() ->
     finally:
         codes = g.stop_all()
     assert codes == dict.fromkeys(g.modules, 0), codes
-
-
-def test_controller_killed_mid_mission_stops_the_rover_and_the_restart_reaches(
-    graph: Graph,
-) -> None:
-    graph.start_all()
-    obs = graph.obs
-    deadline = time.monotonic() + 20.0
-    while time.monotonic() < deadline and obs.driven_m() < 5.0:
-        obs.reached.wait(0.05)
-    assert obs.driven_m() >= 5.0, "the rover never got going"
-    victim = graph.procs["controller"]
-    obs.stopped_after = time.monotonic()
-    os.kill(victim.pid, signal.SIGKILL)
-    victim.wait(2.0)
-    graph.old.append(victim)
-    assert obs.stopped.wait(0.5), "the rover did not stop within 0.5 s of the controller's death"
-    at_stop = obs.driven_m()
-    assert not obs.reached.wait(0.3), "an outcome while no controller runs"
-    assert obs.driven_m() == pytest.approx(at_stop, abs=1e-6)
-    graph.start("controller")
-    assert obs.reached.wait(45.0), "no mission outcome after the restart"
-    assert obs.outcome is not None and obs.outcome.outcome == "reached", obs.outcome
-    assert obs.driven_m() > at_stop + 5.0

@@ -225,6 +225,10 @@ def test_sigkilled_controller_stops_the_rover_is_respawned_and_the_mission_reach
     run.wait_for("the launcher restarting the controller",
                  lambda: any(e.event == "restart" and e.node == "controller"
                              for e in run.events), 10.0)
+    # the new process is still importing: no controller runs, so the rover stands and
+    # nobody declares an outcome
+    assert run.outcome is None, run.outcome
+    assert run.driven_m() == pytest.approx(at_stop, abs=1e-6)
     # the new process announces itself once imported and warmed up: slow on a loaded machine
     run.wait_for("the restarted controller up",
                  lambda: run.pids.get("controller", victim) != victim, 30.0)
