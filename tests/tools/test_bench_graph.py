@@ -41,7 +41,7 @@ def test_one_seed_through_the_process_graph(tmp_path: Path) -> None:
     conf.write_text("{scouting: {multicast: {enabled: false}}}\n")
     out = subprocess.run(
         [sys.executable, "-m", "tools.cli", "bench", "graph", "--scenario",
-         "scenarios/static_0.yaml", "--seeds", "1", "--only", "graph", "--speed", "4",
+         "scenarios/u_trap.yaml", "--seeds", "1", "--only", "graph", "--speed", "8",
          "--json", str(out_json), "--quiet", "--zenoh-config", str(conf)],
         cwd=ROOT, capture_output=True, text=True, timeout=280)
     assert out.returncode == 0, out.stderr[-1500:]
