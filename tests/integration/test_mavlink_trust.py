@@ -156,7 +156,7 @@ def run_attacked_demo(tmp_path: Path, *args: str,
     port = free_port(socket.SOCK_DGRAM)
     mcap = tmp_path / "run.mcap"
     argv = [sys.executable, "-m", "tools.cli", "launch", "scenarios/launch/demo_mavlink.yaml",
-            "scenario:=scenarios/u_trap.yaml", "speed:=4",
+            "scenario:=scenarios/u_trap.yaml", "speed:=8",
             f"mavlink_port:={port}", f"key_dir:={tmp_path / 'keys'}", *args,
             "--port", str(free_port()), "--json", "--quiet", "--out", str(tmp_path),
             "--record", str(mcap), "--timeout", "120"]
@@ -189,6 +189,7 @@ def run_attacked_demo(tmp_path: Path, *args: str,
     _code, stdout, stderr = result["run"]
     assert stdout.strip(), stderr[-2000:]
     rounds = attack[0].rounds
+    print(f"\n{rounds} attack rounds")
     return json.loads(stdout.strip().splitlines()[-1]), mcap, rounds
 
 
