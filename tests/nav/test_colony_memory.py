@@ -68,7 +68,7 @@ def _plan(name: str, grid: GridMap, **params: Any) -> Callable[[], object]:
     return lambda: run_planner(name, grid, start, goal, params=params, seed=0)
 
 
-@pytest.mark.parametrize("name", ["iaco", "iaco_general"])
+@pytest.mark.parametrize("name", ["iaco_paper", "iaco"])
 def test_a_colony_on_a_million_cells_stays_within_its_bound_of_the_map(
     big: GridMap, name: str
 ) -> None:
@@ -88,8 +88,8 @@ def test_a_colony_on_a_million_cells_stays_within_its_bound_of_the_map(
 def test_memory_does_not_grow_with_ants_or_iterations(big: GridMap) -> None:
     # the paper's ants (they stop when stuck) keep the run short; what is allocated does
     # not depend on how far they walk
-    few = _peak(_plan("iaco", big, iterations=1, ants=2, node_optimisation=False))
-    many = _peak(_plan("iaco", big, iterations=3, ants=400, node_optimisation=False))
+    few = _peak(_plan("iaco_paper", big, iterations=1, ants=2, node_optimisation=False))
+    many = _peak(_plan("iaco_paper", big, iterations=3, ants=400, node_optimisation=False))
     n = big.rows * big.cols
     # the old walk arrays alone grew by 8 bytes a free cell for every ant (2.5 GB here);
     # now only the shared walk store differs, and it is bounded by the map
