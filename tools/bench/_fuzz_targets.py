@@ -293,6 +293,7 @@ def target_names() -> list[str]:
 def file_targets(scratch: Scratch) -> list[Target]:
     """MovingAI map and scen, ROS map.yaml and image, scenario YAML, launch YAML, MCAP."""
     from stack.launch.graph import plan_graph
+    from stack.launch.registry import NODE_TYPES
     from stack.launch.spec import load_launch
     from stack.maps import movingai, ros
     from stack.maps.loader import load_map
@@ -361,7 +362,8 @@ def file_targets(scratch: Scratch) -> list[Target]:
     tiny = scratch.scenarios / "tiny.yaml"
     tiny.write_text("name: tiny\nmap:\n  cells: {rows_text: ['....', '.##.', '....', '....']}\n"
                     "start: [0, 3]\ngoal: [3, 0]\n")
-    launch_seeds = tuple(re.sub(rb"scenarios/[A-Za-z0-9_/]+\.yaml", str(tiny).encode(),
+    # (scenarios, not the parameter files under scenarios/params/ some launch args name)
+    launch_seeds = tuple(re.sub(rb"scenarios/(?!params/)[A-Za-z0-9_/]+\.yaml", str(tiny).encode(),
                                 p.read_bytes())
                          for p in sorted((SCENARIOS / "launch").glob("*.yaml")))
     write_launch = scratch.writer("launch/case_launch.yaml")
@@ -369,6 +371,12 @@ def file_targets(scratch: Scratch) -> list[Target]:
 
     def read_launch(d: bytes) -> object:
         return plan_graph(load_launch(write_launch(d)))
+
+    # every node type's parameter model, imported now, untimed: otherwise the first case
+    # naming a type demo.yaml does not use imports its node's module inside the timed
+    # case (the MAVLink rover's takes 0.2 s of CPU, a tenth of the hang bound)
+    for node_type in NODE_TYPES.values():
+        node_type.params_model()
 
     out.append(Target("launch-yaml", "launch YAML (load_launch, the graph check)",
                       inputs(launch_seeds, tuple(yaml.safe_load(s) for s in launch_seeds)),
