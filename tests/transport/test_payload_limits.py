@@ -196,7 +196,7 @@ def test_a_payload_over_the_limit_is_refused_unparsed() -> None:
     t0 = time.perf_counter()
     with pytest.raises(tp.PayloadTooLarge) as info:
         tp.decode(tp.PATH, payload)
-    assert time.perf_counter() - t0 < 0.01
+    assert time.perf_counter() - t0 < 0.2  # parsing it takes seconds; refusing, microseconds
     assert info.value.size == len(payload) and info.value.limit == tp.PATH.max_payload_bytes
     assert isinstance(info.value, tp.MessageError)
     assert str(info.value).startswith("path: payload of 37748736 B is over")

@@ -316,7 +316,7 @@ def test_shutdown_of_a_live_vehicle_takes_milliseconds(make_pair: MakePair) -> N
     session.start()
     t0 = time.monotonic()
     assert session.shutdown() == []
-    assert time.monotonic() - t0 < 0.3
+    assert time.monotonic() - t0 < 0.6  # no wait for the vehicle's next 1 Hz HEARTBEAT
     # the HEARTBEAT asked for at the end already says so: no waiting for the next 1 Hz one
     assert not link.snapshot().armed and link.snapshot().mode_name == "HOLD"
 

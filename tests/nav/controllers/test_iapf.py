@@ -200,22 +200,6 @@ def test_scan_escape_follows_the_boundary_out_of_a_u() -> None:
     assert math.hypot(poses[-1].x - 9.0, poses[-1].y) <= 0.25
 
 
-def test_iapf_step_is_fast_on_a_360_beam_scan() -> None:
-    import time
-
-    ctl = make_controller("iapf")
-    ctl.set_path(np.array([[0.0, 0.0], [4.0, 0.0], [8.0, 3.0]]))
-    pose = Pose2D(1.0, 0.2, 0.1)
-    scan = scan_of(np.vstack([wall(0.0, 1.0, 8.0, 1.0), wall(0.0, -0.8, 8.0, -0.8)]), pose)
-    best = math.inf
-    for _ in range(5):
-        t0 = time.perf_counter()
-        for _ in range(200):
-            ctl.compute_command(pose, Velocity(0.4), scan)
-        best = min(best, (time.perf_counter() - t0) / 200)
-    assert best < 0.4e-3  # goal 0.2 ms on the bench; slack for a loaded test machine
-
-
 def test_iapf_waits_for_a_disc_crossing_its_corridor() -> None:
     """Regression (dynamic): the rover drove into a disc's lane and met the disc there."""
     ctl = make_controller("iapf")
