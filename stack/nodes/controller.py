@@ -270,6 +270,23 @@ def route_of(path: af.GlobalPath, goal: af.Goal) -> npt.NDArray[np.float64]:
     return pts
 
 
+def feasible_command(cmd: Velocity, steering: SteeringLimits | None, controller: Any, *,
+                     planner_shapes: bool, last_vx: float) -> tuple[Velocity, bool, float]:
+    """(``cmd`` as a vehicle that cannot pivot can follow it, whether the rule changed it,
+    the speed the next call takes as ``last_vx``) (module doc): the local planner
+    ``controller`` shaped it already when it was built with the limits
+    (``planner_shapes``), else it is shaped here. A vehicle that pivots (``steering``
+    None) and the zero command pass unchanged. What the node and the re-drive run."""
+    if steering is None or cmd is ZERO:
+        return cmd, False, last_vx
+    if planner_shapes:
+        out = cap_yaw_rate(cmd, steering)  # a no-op on the planner's own shaping
+        shaped = out is not cmd or bool(getattr(controller, "last_shaped", False))
+        return out, shaped, out.vx
+    out = shape_command(cmd, steering, last_vx=last_vx)
+    return out, out is not cmd, out.vx
+
+
 def drive_tick(params: ControllerNodeParams, driver: Driver, odom: af.Odometry, scan: Any,
                mission_t_s: float) -> DriveTick:
     """One tick of ``driver`` on the newest odometry and scan messages at ``mission_t_s``
@@ -502,18 +519,10 @@ class ControllerNode(Node[ControllerNodeParams]):
         return self._feasible(done.command)
 
     def _feasible(self, cmd: Velocity) -> Velocity:
-        """``cmd`` as a vehicle that cannot pivot can follow it (module doc): the local
-        planner shaped it already when it was built with the limits, else the node does."""
-        steering = self.steering
-        if steering is None or cmd is ZERO:
-            return cmd
-        if self._driver_shapes:
-            out = cap_yaw_rate(cmd, steering)  # a no-op on the planner's own shaping
-            shaped = out is not cmd or bool(getattr(self.controller, "last_shaped", False))
-        else:
-            out = shape_command(cmd, steering, last_vx=self._last_vx)
-            shaped = out is not cmd
-        self._last_vx = out.vx
+        """``cmd`` as the vehicle can follow it (:func:`feasible_command`)."""
+        out, shaped, self._last_vx = feasible_command(
+            cmd, self.steering, self.controller, planner_shapes=self._driver_shapes,
+            last_vx=self._last_vx)
         if shaped:
             self.count("cmd_shaped")
         return out

@@ -19,12 +19,15 @@ each is one place below):
   and :func:`~stack.nodes.controller.drive_tick` from the parameters the node put in its
   ``node/params`` message (``config`` only overrides; recordings without them fall back to
   ``config`` and the node's defaults). A new path of the current goal builds a fresh
-  controller, as the node's tick does; goal reached, NoValidCommand and NoProgress mean a
-  zero command and end the drive (or wait for a replan). Each ``cmd_vel`` was computed
-  from the newest ``odom`` and ``scan`` stamped at or before its stamp: the messages do not
-  carry the node's input stamps, so a sample the node had not yet received at the tick can
-  be picked (a divergence whose ``inputs`` stamps lie just before ``stamp_ns``). Commands
-  while the node was not driving are not compared.
+  controller, as the node's tick does, with the latest ``vehicle/limits`` before it (the
+  heading lead of the vehicle's turning lag; for a vehicle that cannot pivot, the
+  planner's limits and the node's shaping of every command,
+  :func:`~stack.nodes.controller.feasible_command`); goal reached, NoValidCommand and
+  NoProgress mean a zero command and end the drive (or wait for a replan). Each
+  ``cmd_vel`` was computed from the newest ``odom`` and ``scan`` stamped at or before its
+  stamp: the messages do not carry the node's input stamps, so a sample the node had not
+  yet received at the tick can be picked (a divergence whose ``inputs`` stamps lie just
+  before ``stamp_ns``). Commands while the node was not driving are not compared.
 """
 
 from __future__ import annotations
@@ -49,6 +52,7 @@ from stack.messages.convert import (
 )
 from stack.messages.topics import NODE_PARAMS, MessageError, decode
 from stack.nav.controllers.drive import Driver
+from stack.nav.controllers.feasible import SteeringLimits
 from stack.nav.grid import GridMap
 from stack.nav.interfaces import Velocity
 from stack.nav.planners import run_planner
@@ -57,13 +61,17 @@ from stack.nodes.controller import (
     ControllerNodeParams,
     build_driver,
     drive_tick,
+    feasible_command,
+    steering_limits,
+    takes_vehicle_limits,
 )
 from stack.recording.reader import RecordedMessage, iter_messages
 
 STAGES = ("planner", "controller")
 FALLBACK_CONTROLLER = "iapf"
 """The controller re-driven when neither the recording nor the caller names one."""
-_TOPICS = ("map", "odom", "goal", "scan", "path", "path/blocked", "cmd_vel", "mission/status")
+_TOPICS = ("map", "odom", "goal", "scan", "path", "path/blocked", "cmd_vel", "mission/status",
+           "vehicle/limits")
 
 
 @dataclass(frozen=True)
@@ -302,6 +310,8 @@ def redrive_controller(
     mission = "idle"
     replans = 0
     index = 0
+    vehicle: SteeringLimits | None = None
+    planner_shapes, last_vx = False, 0.0
     # A command names the odometry and scan it was computed from, but the recorder can
     # receive the command before one of them (other links, other latencies): look them up
     # by stamp in the whole recording, not only in what was received before.
@@ -320,6 +330,8 @@ def redrive_controller(
             scans.append(item)
         elif item.name == "odom":
             odoms.append(item)
+        elif item.name == "vehicle/limits":
+            vehicle = steering_limits(p, msg)
         elif item.name == "cmd_vel":
             index += 1
             scan = _used(scans, msg.scan_stamp_ns, msg.stamp_ns, by_stamp["scan"])
@@ -332,7 +344,9 @@ def redrive_controller(
                     and (path.goal_id, path.plan_id, path.stamp_ns) != path_key
                     and mission != "reached"):
                 path_key = (path.goal_id, path.plan_id, path.stamp_ns)
-                driver = build_driver(p, path, goal)
+                driver = build_driver(p, path, goal, vehicle=vehicle)
+                planner_shapes = (vehicle is not None and vehicle.shapes
+                                  and takes_vehicle_limits(p))
                 mission = "driving"
             if mission != "driving" or driver is None:
                 report.skipped += 1  # stop commands, and any before the node drove
@@ -345,7 +359,10 @@ def redrive_controller(
                 if start_ns is None:
                     start_ns = now_ns
                 done = drive_tick(p, driver, odom.msg, scan.msg, (now_ns - start_ns) / 1e9)
-                computed = done.command
+                steering = vehicle if vehicle is not None and vehicle.shapes else None
+                computed, _, last_vx = feasible_command(
+                    done.command, steering, driver.controller, planner_shapes=planner_shapes,
+                    last_vx=last_vx)
                 if done.outcome == "reached":
                     mission = "reached"
                 elif done.failure is not None:

@@ -154,7 +154,7 @@ def test_a_recording_without_navigation_topics_is_refused(tmp_path: Path) -> Non
 
 
 def _node_run(path: Path, steps: int = 60, *, odom_late: bool = False,
-              **params: object) -> int:
+              limits: af.VehicleLimits | None = None, **params: object) -> int:
     """A ControllerNode on an InMemoryBus closed through the rover and LiDAR simulators;
     every sample on ``antfield/**`` is written in the order published, or with
     ``odom_late`` each odometry after the command computed from it (as a recorder on
@@ -163,7 +163,7 @@ def _node_run(path: Path, steps: int = 60, *, odom_late: bool = False,
     from robot_sim.rover import RoverLimits, RoverState, step_state
     from robot_sim.world import World
     from stack.messages.convert import path_from, velocity_of
-    from stack.messages.topics import CMD_VEL, GOAL, ODOM, PATH, SCAN
+    from stack.messages.topics import CMD_VEL, GOAL, ODOM, PATH, SCAN, VEHICLE_LIMITS
     from stack.nodes.clock import ManualClock
     from stack.nodes.controller import ControllerNode, ControllerNodeParams
     from stack.transport.memory import InMemoryBus, MemoryNetwork
@@ -207,6 +207,9 @@ def _node_run(path: Path, steps: int = 60, *, odom_late: bool = False,
     node.start()
     test = InMemoryBus(network=net)
     cmds = test.subscribe(CMD_VEL, queue_size=10_000)
+    if limits is not None:
+        test.publish(VEHICLE_LIMITS, limits)
+        node.tick(clock.now_ns())
     test.publish(GOAL, goal_from(pts[-1], 0, tolerance_m=0.25, goal_id=1))
     test.publish(PATH, path_from(pts, 0, planner="astar", goal_id=1))
     lidar = Lidar(seed=0)
@@ -238,6 +241,24 @@ def test_a_controller_node_run_redrives_identically_with_its_recorded_params(
     assert any("from the recording" in note for note in ctrl.notes)
     # the CLI's default --controller (iapf) does not override the recorded node
     assert main(["replay", str(path), "--through", "controller"]) == 0
+
+
+@pytest.mark.parametrize("steering", ["ackermann", "skid"])
+def test_a_run_on_a_vehicles_limits_redrives_identically(tmp_path: Path, steering: str) -> None:
+    """The node drove with the vehicle's turning lag as its heading lead and, for a car,
+    with every command shaped to the car's turn radius: the re-drive takes the recorded
+    ``vehicle/limits`` as the node did, and computes the same commands."""
+    path = tmp_path / "vehicle.mcap"
+    car = steering == "ackermann"
+    limits = af.VehicleLimits(stamp_ns=0, steering=steering, can_pivot=not car,
+                              max_speed_m_s=0.6, max_yaw_rate_rad_s=1.2,
+                              min_turn_radius_m=0.9 if car else 0.0,
+                              max_yaw_accel_rad_s2=2.0, latency_s=0.06, source="vehicle")
+    n = _node_run(path, limits=limits)
+    report = redrive([path], ["controller"])
+    ctrl = report.stages["controller"]
+    assert report.identical, report.lines()
+    assert ctrl.compared == n and n >= 59
 
 
 def test_a_run_recorded_in_the_foxglove_profile_redrives_as_its_json_recording(
