@@ -9,18 +9,20 @@ runs at speed 4 on the simulation clock. Every process is stopped by PID in
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 import pytest
@@ -105,6 +107,10 @@ class Graph:
             "controller": "stack.nodes.controller",
         }
         self.procs: dict[str, subprocess.Popen[bytes]] = {}
+        self.logs: dict[str, IO[bytes]] = {}
+        self._files = contextlib.ExitStack()
+        self.tails: dict[str, str] = {}
+        """What each process that did not exit 0 last wrote to stderr (after stop_all)."""
 
     def start(self, name: str) -> subprocess.Popen[bytes]:
         argv = [
@@ -113,8 +119,11 @@ class Graph:
             "--params-json", json.dumps(self.params[name]), "--connect", self.hub,
         ]
         env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        # stderr to a file nobody has to drain (a full pipe would block the node), kept
+        # for the failure message
+        log = self.logs[name] = self._files.enter_context(tempfile.TemporaryFile())  # noqa: SIM115
         proc = subprocess.Popen(argv, cwd=ROOT, env=env, process_group=0,
-                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+                                stdout=subprocess.DEVNULL, stderr=log)
         self.procs[name] = proc
         return proc
 
@@ -124,12 +133,14 @@ class Graph:
             self.start(name)
 
     def stop_all(self) -> dict[str, int | None]:
-        """SIGINT every process by PID, SIGKILL what is left after 3 s; exit codes."""
+        """SIGINT every process by PID, SIGKILL what is left after 10 s; exit codes. (The
+        launcher's own allowance is 1 s; on a loaded 2-core box the sensor simulator once
+        took over 3 s to exit here.)"""
         procs = list(self.procs.items())
         for _, p in procs:
             if p.poll() is None:
                 p.send_signal(signal.SIGINT)
-        deadline = time.monotonic() + 3.0
+        deadline = time.monotonic() + 10.0
         codes: dict[str, int | None] = {}
         for name, p in procs:
             try:
@@ -139,6 +150,11 @@ class Graph:
                 p.wait(2.0)
                 codes[name] = None
         self.bus.close()
+        for name, code in codes.items():
+            if code != 0:
+                self.logs[name].seek(0)
+                self.tails[name] = self.logs[name].read().decode(errors="replace")[-1500:]
+        self._files.close()
         return codes
 
 
@@ -194,7 +210,7 @@ def test_graph_reaches_the_goal_like_the_one_process_run(
     )
     assert abs(driven - one) <= 0.05 * one  # the start-up time is bench bus's (goal 3 s)
     codes = graph.stop_all()
-    assert codes == dict.fromkeys(graph.modules, 0), codes
+    assert codes == dict.fromkeys(graph.modules, 0), (codes, graph.tails)
 
 
 def test_the_demo_planners_through_the_graph_drive_like_the_one_process_run() -> None:
@@ -217,4 +233,4 @@ def test_the_demo_planners_through_the_graph_drive_like_the_one_process_run() ->
         assert abs(driven - one) <= 0.05 * one
     finally:
         codes = g.stop_all()
-    assert codes == dict.fromkeys(g.modules, 0), codes
+    assert codes == dict.fromkeys(g.modules, 0), (codes, g.tails)
