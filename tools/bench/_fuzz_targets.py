@@ -374,7 +374,7 @@ def file_targets(scratch: Scratch) -> list[Target]:
 
     # every node type's parameter model, imported now, untimed: otherwise the first case
     # naming a type demo.yaml does not use imports its node's module inside the timed
-    # case (the MAVLink rover's takes 0.2 s of CPU, a tenth of the hang bound)
+    # case (the MAVLink rover's brings in pymavlink)
     for node_type in NODE_TYPES.values():
         node_type.params_model()
 
