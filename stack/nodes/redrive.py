@@ -310,7 +310,8 @@ def redrive_controller(
     mission = "idle"
     replans = 0
     index = 0
-    vehicle: SteeringLimits | None = None
+    vehicle: SteeringLimits | None = None  # the latest vehicle/limits, as the node keeps
+    steering: SteeringLimits | None = None  # the same, when it cannot pivot (shaped)
     planner_shapes, last_vx = False, 0.0
     # A command names the odometry and scan it was computed from, but the recorder can
     # receive the command before one of them (other links, other latencies): look them up
@@ -332,6 +333,7 @@ def redrive_controller(
             odoms.append(item)
         elif item.name == "vehicle/limits":
             vehicle = steering_limits(p, msg)
+            steering = vehicle if vehicle.shapes else None
         elif item.name == "cmd_vel":
             index += 1
             scan = _used(scans, msg.scan_stamp_ns, msg.stamp_ns, by_stamp["scan"])
@@ -345,8 +347,7 @@ def redrive_controller(
                     and mission != "reached"):
                 path_key = (path.goal_id, path.plan_id, path.stamp_ns)
                 driver = build_driver(p, path, goal, vehicle=vehicle)
-                planner_shapes = (vehicle is not None and vehicle.shapes
-                                  and takes_vehicle_limits(p))
+                planner_shapes = steering is not None and takes_vehicle_limits(p)
                 mission = "driving"
             if mission != "driving" or driver is None:
                 report.skipped += 1  # stop commands, and any before the node drove
@@ -359,7 +360,6 @@ def redrive_controller(
                 if start_ns is None:
                     start_ns = now_ns
                 done = drive_tick(p, driver, odom.msg, scan.msg, (now_ns - start_ns) / 1e9)
-                steering = vehicle if vehicle is not None and vehicle.shapes else None
                 computed, _, last_vx = feasible_command(
                     done.command, steering, driver.controller, planner_shapes=planner_shapes,
                     last_vx=last_vx)
